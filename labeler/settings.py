@@ -5,6 +5,7 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from labeler.frontend import TrackerParams
+from labeler.supervision.config import SupervisionConfig
 from labeler.vio import VioParams
 from shared.config import Settings
 
@@ -41,6 +42,10 @@ class LabelerSection(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     odometry: OdometrySettings = OdometrySettings()
+    supervision: SupervisionConfig = Field(
+        default_factory=SupervisionConfig,
+        description="how pseudo-labels are made (hashed into every shard's config_hash)",
+    )
 
 
 class LabelerSettings(Settings):

@@ -22,10 +22,14 @@ import threading
 import time
 import uuid
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from shared.cli import fail, settings_from_args
 from shared.observability import configure_logging, event
+
+if TYPE_CHECKING:
+    from labeler.settings import LabelerSettings
+    from labeler.supervision import SupervisionConfig
 
 LOG = logging.getLogger("visc.labeler.label")
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
@@ -63,14 +67,15 @@ def run(args: argparse.Namespace) -> int:
         return run_worker_command(args)
     if args.log is None:
         raise fail("visc label: give a LOG.mcap, or --worker")
-    from labeler.supervision import OracleSegmenter, SupervisionConfig, label_log, shard_quality
+    from labeler.settings import LabelerSettings
+    from labeler.supervision import OracleSegmenter, label_log, shard_quality
     from labeler.supervision.trajectory import odometry_trajectory, read_trajectory
     from shared.labels import shard_path, write_shard
     from shared.logs import read_log
 
     started = time.perf_counter()
+    config = supervision_config(settings_from_args(args, LabelerSettings), args)
     log = read_log(args.log)
-    config = SupervisionConfig(flow_preset="fast" if args.fast_flow else "medium")
     if args.trajectory is not None:
         trajectory = read_trajectory(args.trajectory)
     elif len(log.radar) < 2:
@@ -90,6 +95,12 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def supervision_config(settings: LabelerSettings, args: argparse.Namespace) -> SupervisionConfig:
+    """``labeler.supervision`` of the settings (file, ``VISC_*`` env), ``--fast-flow`` on top."""
+    config = settings.labeler.supervision
+    return config.model_copy(update={"flow_preset": "fast"}) if args.fast_flow else config
+
+
 def _odometer(path: Path | None) -> Any:
     if path is None:
         return None
@@ -101,7 +112,6 @@ def _odometer(path: Path | None) -> Any:
 def run_worker_command(args: argparse.Namespace) -> int:
     """``visc label --worker``: step until stopped (or the queue is empty)."""
     from labeler.settings import LabelerSettings
-    from labeler.supervision import SupervisionConfig
     from labeler.worker import LabelWorker, default_labeler, run_worker
     from shared.catalog import open_catalog
     from shared.store import open_store
@@ -111,7 +121,7 @@ def run_worker_command(args: argparse.Namespace) -> int:
     worker_id = args.worker_id or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
-    config = SupervisionConfig(flow_preset="fast" if args.fast_flow else "medium")
+    config = supervision_config(settings, args)
     try:
         with open_catalog(settings.catalog) as catalog, open_store(settings.store) as store:
             worker = LabelWorker(

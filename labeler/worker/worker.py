@@ -37,7 +37,7 @@ Labeler = Callable[[Path, str, str], LabelShard]
 
 
 class WrongVersionError(VISCError):
-    """A job for another labeler version (the catalog's claim does not filter by version)."""
+    """A job for another labeler version (the worker claims only its own; a defensive check)."""
 
 
 class Status(StrEnum):
@@ -95,7 +95,9 @@ class LabelWorker:
 
     def step(self) -> StepOutcome:
         """Claim and label one job; IDLE when the queue has none."""
-        job = self.catalog.claim_job(self.worker_id, self.lease_s)
+        job = self.catalog.claim_job(
+            self.worker_id, self.lease_s, labeler_version=self.labeler_version
+        )
         if job is None:
             return StepOutcome(Status.IDLE)
         ids: dict[str, Any] = {

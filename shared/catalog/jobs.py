@@ -17,7 +17,7 @@ Worker ids must be unique per process (e.g. host, pid and a random suffix).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Final
+from typing import Any, Final, cast
 
 from shared.catalog.backend import Row, Tx
 from shared.catalog.core import (
@@ -119,16 +119,26 @@ class JobQueue(CatalogCore):
         return job_from_row(row)
 
     def claim_job(
-        self, worker_id: str, lease_s: float | None = None, now: float | None = None
+        self,
+        worker_id: str,
+        lease_s: float | None = None,
+        now: float | None = None,
+        labeler_version: str | None = None,
     ) -> Job | None:
         """Atomically take the oldest claimable job for ``worker_id``, or None if there is none.
 
         The job becomes running, its attempts go up by one and its lease runs until
-        ``now + lease_s`` (``lease_s`` defaults to the catalog's).
+        ``now + lease_s`` (``lease_s`` defaults to the catalog's). With ``labeler_version``
+        only that version's jobs are claimable (a worker never takes a job it cannot do);
+        None takes any version.
         """
         worker = check_text(worker_id, "worker id", 200)
         lease = self._lease(lease_s)
         t = self._now(now)
+        version_sql, version_args = "", cast(tuple[str, ...], ())
+        if labeler_version is not None:
+            version_sql = " AND labeler_version = ?"
+            version_args = (validate_id(labeler_version, "labeler version"),)
         skip_locked = self.backend.dialect.skip_locked
         with self._tx() as tx:
             tx.execute(
@@ -140,10 +150,10 @@ class JobQueue(CatalogCore):
                 (t, t),
             )
             row = tx.one(
-                "SELECT * FROM label_jobs WHERE state = 'queued' "
-                "OR (state = 'running' AND lease_expires_at <= ? AND attempts < max_attempts) "
-                f"ORDER BY created_at, job_id LIMIT 1{skip_locked}",
-                (t,),
+                "SELECT * FROM label_jobs WHERE (state = 'queued' "
+                "OR (state = 'running' AND lease_expires_at <= ? AND attempts < max_attempts))"
+                f"{version_sql} ORDER BY created_at, job_id LIMIT 1{skip_locked}",
+                (t, *version_args),
             )
             if row is None:
                 return None

@@ -74,3 +74,20 @@ def test_worker_with_an_empty_queue_stops_when_asked_to_until_empty(
     counts = json.loads(capsys.readouterr().out)
     assert counts["idle"] == 1
     assert counts["done"] == 0
+
+
+def test_a_settings_file_tunes_labelling_and_the_shard_hash_follows_it(
+    copied: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from labeler.supervision import SupervisionConfig
+
+    log, tum = copied
+    tuned = SupervisionConfig(flow_preset="fast", doppler_k=3.0)
+    config = tmp_path / "visc.toml"
+    config.write_text('[labeler.supervision]\nflow_preset = "fast"\ndoppler_k = 3.0\n')
+    out = tmp_path / "tuned.npz"
+    args = ["label", str(log), "--trajectory", str(tum), "--out", str(out)]
+    assert main(["--config", str(config), *args]) == 0
+    assert read_shard(out).config_hash == tuned.config_hash()
+    assert tuned.config_hash() != SupervisionConfig(flow_preset="fast").config_hash()
+    capsys.readouterr()

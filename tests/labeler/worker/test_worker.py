@@ -129,17 +129,17 @@ def test_the_lease_is_renewed_while_a_slow_log_is_labelled(
     assert renewed.is_set()
 
 
-def test_a_job_for_another_labeler_version_is_failed_with_the_reason(
+def test_a_job_for_another_labeler_version_is_left_for_a_worker_of_that_version(
     catalog: Catalog, store: FileStore, drive: Drive
 ) -> None:
     key = log_key(VEHICLE, "drone-log-4")
     info = store.put_file(key, drive.mcap)
     catalog.register_log(LogRecord(VEHICLE, "drone-log-4", key, info.sha256, info.size))
-    catalog.enqueue_job(VEHICLE, "drone-log-4", labeler_version="v9", max_attempts=1)
-    outcome = _worker(catalog, store, drive).step()
-    assert outcome.status == Status.FAILED
-    assert outcome.error is not None
-    assert "v9" in outcome.error
+    job = catalog.enqueue_job(VEHICLE, "drone-log-4", labeler_version="v9", max_attempts=1)
+    assert _worker(catalog, store, drive).step().status == Status.IDLE
+    left = catalog.get_job(job.job_id)
+    assert left is not None
+    assert (left.state, left.attempts) == (JobState.QUEUED, 0)
     assert catalog.get_labels(VEHICLE, "drone-log-4", "v9") is None
 
 

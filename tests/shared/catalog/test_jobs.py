@@ -13,6 +13,7 @@ from shared.catalog import (
     JobState,
     LeaseLostError,
 )
+from shared.errors import InvalidInputError
 from tests.shared.catalog.builders import seed_logs
 from tests.shared.catalog.conftest import FakeClock
 
@@ -253,3 +254,39 @@ def test_jobs_are_counted_and_listed_by_state(catalog: Catalog, clock: FakeClock
 
 def test_an_empty_queue_counts_zero_in_every_state(catalog: Catalog) -> None:
     assert catalog.job_counts() == {"queued": 0, "running": 0, "done": 0, "failed": 0}
+
+
+def test_a_claim_for_a_labeler_version_takes_only_that_versions_jobs(
+    catalog: Catalog, clock: FakeClock
+) -> None:
+    seed_logs(catalog, 2)
+    v2 = catalog.enqueue_job("car-1", "log-0000", labeler_version="v2")
+    clock.advance(1)
+    v1 = catalog.enqueue_job("car-1", "log-0001", labeler_version="v1")
+    job = catalog.claim_job("w1", labeler_version="v1")
+    assert job is not None
+    assert (job.job_id, job.labeler_version) == (v1.job_id, "v1")
+    assert catalog.claim_job("w2", labeler_version="v1") is None
+    untouched = catalog.get_job(v2.job_id)
+    assert untouched is not None
+    assert (untouched.state, untouched.attempts) == (JobState.QUEUED, 0)
+    assert claim(catalog, "w3").job_id == v2.job_id  # no version: any job
+
+
+def test_an_expired_lease_is_reclaimed_only_by_a_worker_of_its_version(
+    catalog: Catalog, clock: FakeClock
+) -> None:
+    seed_logs(catalog, 1)
+    catalog.enqueue_job("car-1", "log-0000", labeler_version="v2")
+    first = catalog.claim_job("w1", labeler_version="v2")
+    assert first is not None
+    clock.advance(LEASE + 1)
+    assert catalog.claim_job("w2", labeler_version="v1") is None
+    again = catalog.claim_job("w3", labeler_version="v2")
+    assert again is not None
+    assert (again.job_id, again.attempts, again.lease_owner) == (first.job_id, 2, "w3")
+
+
+def test_a_claim_refuses_a_malformed_labeler_version(catalog: Catalog) -> None:
+    with pytest.raises(InvalidInputError, match="labeler version"):
+        catalog.claim_job("w1", labeler_version="v 1; DROP")

@@ -11,7 +11,15 @@ A chunk is acknowledged only when its record is durable, and a record exists onl
 are durable, so a crash (process or machine) anywhere loses no acknowledged chunk: bytes without
 a record are simply not held and get sent again. A record torn by a crash fails its CRC and is cut
 off when the journal is next read. Both files are created once per upload (with one directory
-fsync), so a chunk costs two ``fdatasync`` calls and no directory fsync.
+fsync), so nothing per chunk touches a directory.
+
+Group commit: chunks of one upload that arrive together (the agent keeps several in flight and
+the service has several workers) each ``pwrite`` their bytes, then wait on the upload's
+:class:`~ingest.group_commit.GroupCommit`. One of them at a time flushes the batch: one
+``fdatasync`` of the data file for every chunk written so far, one append of all their records,
+one ``fdatasync`` of the journal; then every chunk of the batch is durable and may be
+acknowledged. Chunks arriving meanwhile queue for the next batch. So a batch of N chunks costs
+two ``fdatasync`` calls instead of 2N, and the order data-then-record is kept for each chunk.
 
 A duplicate chunk (same range and sha256 as a record) is a no-op; another sha256 for a held range
 is refused. Once the store has taken the data file by hard link (its link count is above one, or
@@ -24,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
 import os
 import shutil
@@ -32,12 +41,13 @@ import threading
 import time
 import zlib
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final
 
 from ingest.errors import StagingBusyError
+from ingest.group_commit import GroupCommit, GroupCommitStats
 from shared.ids import log_id, validate_sha256, vehicle_id
 
 BLOCK: Final = 1 << 20
@@ -74,14 +84,25 @@ class Sealed:
     size: int
 
 
+Span = tuple[int, int]
+#: What a chunk written in place needs made durable: its range and sha256.
+Written = tuple[Span, bytes]
+
+
 @dataclass
 class _Upload:
-    """What this process knows of one upload: durable and in-flight ranges."""
+    """What this process knows of one upload: durable and in-flight ranges, its barrier."""
 
-    durable: dict[tuple[int, int], bytes] = field(default_factory=dict)
-    pending: dict[tuple[int, int], bytes] = field(default_factory=dict)
+    barrier: GroupCommit[Written]
+    durable: dict[Span, bytes] = field(default_factory=dict)
+    pending: dict[Span, bytes] = field(default_factory=dict)
     sealed: bool = False
     done: threading.Condition = field(default_factory=lambda: threading.Condition(threading.Lock()))
+
+
+def _record(span: Span, digest: bytes) -> bytes:
+    body = _RECORD.pack(span[0], span[1], digest)
+    return body + struct.pack("<I", zlib.crc32(body))
 
 
 def _read_journal(path: Path) -> dict[tuple[int, int], bytes]:
@@ -107,6 +128,12 @@ def _read_journal(path: Path) -> dict[tuple[int, int], bytes]:
     return records
 
 
+def _append_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view) :]
+
+
 def _pwrite_all(fd: int, data: bytes, offset: int) -> None:
     view = memoryview(data)
     while view:
@@ -117,8 +144,11 @@ def _pwrite_all(fd: int, data: bytes, offset: int) -> None:
 class Staging:
     """The staging directory of one ingest service (one process per directory)."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, *, fsync: Callable[[int], None] = os.fdatasync) -> None:
+        """Hold ``root`` (exclusively); ``fsync`` makes a file descriptor's data durable."""
         self.root = Path(root)
+        self._fsync = fsync
+        self.stats = GroupCommitStats()  # of uploads no longer cached; see :meth:`flush_stats`
         self.root.mkdir(parents=True, exist_ok=True)
         # The in-flight state below lives in this process: a second process on the same
         # directory could acknowledge two different chunks for one range, so it is refused.
@@ -152,11 +182,12 @@ class Staging:
         """The cached state of one upload (loaded from its journal); call under ``_lock``."""
         upload = self._uploads.get(directory)
         if upload is None:
-            upload = _Upload(durable=_read_journal(directory / JOURNAL))
+            barrier: GroupCommit[Written] = GroupCommit(functools.partial(self._flush, directory))
+            upload = _Upload(barrier, durable=_read_journal(directory / JOURNAL))
             self._uploads[directory] = upload
             idle = [d for d, u in self._uploads.items() if not u.pending and d != directory]
             for stale in idle[: max(0, len(self._uploads) - _CACHED_IDLE)]:
-                del self._uploads[stale]
+                self._retire(self._uploads.pop(stale))
         self._uploads.move_to_end(directory)
         return upload
 
@@ -194,7 +225,8 @@ class Staging:
                 raise FileExistsError(f"{directory}: the upload is being committed")
             upload.pending[span] = digest
         try:
-            self._write(directory, span[0], data, digest)
+            self._write(directory, span[0], data)
+            upload.barrier.commit((span, digest))  # returns once bytes and record are durable
         except BaseException:
             with upload.done:
                 del upload.pending[span]
@@ -206,7 +238,8 @@ class Staging:
             upload.done.notify_all()
         return True
 
-    def _write(self, directory: Path, offset: int, data: bytes, digest: bytes) -> None:
+    def _write(self, directory: Path, offset: int, data: bytes) -> None:
+        """Put a chunk's bytes at ``offset`` in the data file (not yet durable)."""
         data_path, journal = directory / DATA, directory / JOURNAL
         if not journal.exists():
             directory.mkdir(parents=True, exist_ok=True)
@@ -225,17 +258,50 @@ class Staging:
             if os.fstat(fd).st_nlink > 1:  # the store took it: never write into an object
                 raise FileExistsError(f"{data_path} is already stored")
             _pwrite_all(fd, data, offset)
-            os.fdatasync(fd)
         finally:
             os.close(fd)
-        body = _RECORD.pack(offset, len(data), digest)
-        record = body + struct.pack("<I", zlib.crc32(body))
-        jfd = os.open(journal, os.O_WRONLY | os.O_APPEND)
+
+    def _flush(self, directory: Path, batch: list[Written]) -> None:
+        """Make a batch of written chunks durable: data, then their records (the barrier)."""
+        fd = os.open(directory / DATA, os.O_WRONLY)
         try:
-            os.write(jfd, record)  # one append of 48 bytes: whole, or torn only by a crash
-            os.fdatasync(jfd)
+            self._fsync(fd)  # every chunk of the batch was written before it queued
+        finally:
+            os.close(fd)
+        records = b"".join(_record(span, digest) for span, digest in batch)
+        jfd = os.open(directory / JOURNAL, os.O_WRONLY | os.O_APPEND)
+        try:
+            _append_all(jfd, records)  # whole records, or a tail torn only by a crash
+            self._fsync(jfd)
         finally:
             os.close(jfd)
+
+    def _retire(self, upload: _Upload) -> None:
+        """Fold a dropped upload's flush counts into :attr:`stats`."""
+        done = upload.barrier.stats
+        self.stats.flushes += done.flushes
+        self.stats.items += done.items
+        self.stats.failed_flushes += done.failed_flushes
+        self.stats.largest_batch = max(self.stats.largest_batch, done.largest_batch)
+
+    def queued(self, vehicle: str, log: str, log_sha256: str) -> int:
+        """Chunks of one upload written in place and waiting for the next flush."""
+        with self._lock:
+            upload = self._uploads.get(self.upload_dir(vehicle, log, log_sha256))
+        return 0 if upload is None else upload.barrier.queued
+
+    def flush_stats(self) -> GroupCommitStats:
+        """Flushes and chunks made durable by this process so far (every upload)."""
+        total = GroupCommitStats(**vars(self.stats))
+        with self._lock:
+            uploads = list(self._uploads.values())
+        for upload in uploads:
+            done = upload.barrier.stats
+            total.flushes += done.flushes
+            total.items += done.items
+            total.failed_flushes += done.failed_flushes
+            total.largest_batch = max(total.largest_batch, done.largest_batch)
+        return total
 
     def held(self, vehicle: str, log: str, log_sha256: str, chunk_size: int) -> list[int]:
         """The indexes of the chunks held for one upload with ``chunk_size``, sorted."""
@@ -281,7 +347,9 @@ class Staging:
 
     def _forget(self, directory: Path) -> None:
         with self._lock:
-            self._uploads.pop(directory, None)
+            upload = self._uploads.pop(directory, None)
+            if upload is not None:
+                self._retire(upload)
 
     def remove_upload(self, vehicle: str, log: str, log_sha256: str) -> None:
         """Drop one upload, and the log's directory when nothing else is in it."""

@@ -1,0 +1,91 @@
+"""Group commit: writes that arrive together share one durability barrier.
+
+A writer puts its bytes in place (without syncing), then calls :meth:`GroupCommit.commit` with a
+description of what it wrote. The first caller to find no flush running becomes the flusher: it
+takes every item queued so far and calls ``flush(batch)`` once, outside the lock, while new
+writers queue behind it for the next batch. ``commit`` returns only after a flush whose batch
+held the caller's item returned, so a caller that acknowledges after ``commit`` never
+acknowledges anything that is not durable. When a flush raises, every item of its batch gets
+that error (nothing in it is known durable) and the next batch starts afresh.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Generic, TypeVar
+
+T = TypeVar("T")
+
+
+@dataclass
+class _Ticket(Generic[T]):
+    item: T
+    done: bool = False
+    error: BaseException | None = None
+
+
+@dataclass
+class GroupCommitStats:
+    """How many flushes ran and how many items they made durable."""
+
+    flushes: int = 0
+    items: int = 0
+    failed_flushes: int = 0
+    largest_batch: int = 0
+
+
+@dataclass
+class GroupCommit(Generic[T]):
+    """One durability barrier (e.g. per file pair): ``flush`` makes a batch of items durable."""
+
+    flush: Callable[[list[T]], None]
+    stats: GroupCommitStats = field(default_factory=GroupCommitStats)
+    _cond: threading.Condition = field(default_factory=threading.Condition, repr=False)
+    _queue: list[_Ticket[T]] = field(default_factory=list, repr=False)
+    _flushing: bool = field(default=False, repr=False)
+
+    @property
+    def queued(self) -> int:
+        """Items waiting for the next flush (not the one running)."""
+        with self._cond:
+            return len(self._queue)
+
+    def commit(self, item: T) -> None:
+        """Return once ``item`` is durable (a flush covering it returned); raise its error."""
+        ticket = _Ticket(item)
+        with self._cond:
+            self._queue.append(ticket)
+            while not ticket.done:
+                if not self._flushing:
+                    self._lead()  # flushes the queue, this ticket included
+                else:
+                    self._cond.wait()
+        if ticket.error is not None:
+            raise ticket.error
+
+    def _lead(self) -> None:
+        """Flush everything queued; called and returns with the lock held."""
+        batch, self._queue = self._queue, []
+        self._flushing = True
+        error: BaseException | None = None
+        self._cond.release()
+        try:
+            self.flush([t.item for t in batch])
+        except Exception as err:  # each waiter re-raises it; nothing in the batch is durable
+            error = err
+        except BaseException:  # a stop in the flusher's thread: the others just fail
+            error = OSError("the flush of this batch was interrupted")
+            raise
+        finally:
+            self._cond.acquire()
+            self._flushing = False
+            for ticket in batch:
+                ticket.done, ticket.error = True, error
+            self.stats.flushes += 1
+            self.stats.items += len(batch)
+            self.stats.largest_batch = max(self.stats.largest_batch, len(batch))
+            if error is not None:
+                self.stats.failed_flushes += 1
+            self._cond.notify_all()

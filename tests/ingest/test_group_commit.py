@@ -1,0 +1,237 @@
+"""Group commit in staging: acks never precede durability, concurrent chunks share fsyncs.
+
+The staging takes its ``fsync`` as a parameter; the tests pass one that counts calls and keeps,
+at each call, a copy of the file as it is then: the copy is what a power cut right after that
+fsync would leave on disk. A chunk acknowledged (``write_chunk`` returned) must be in those
+copies; a crash before the barrier must lose only chunks never acknowledged.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from ingest.group_commit import GroupCommit
+from ingest.staging import DATA, JOURNAL, Staging
+
+SHA = "cd" * 32
+UP = ("car-a", "log-1", SHA)
+SIZE = 4096
+
+
+def chunk(index: int) -> bytes:
+    return bytes([index % 251]) * SIZE
+
+
+def sha(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+class DurableModel:
+    """An fsync that records each call and what it made durable (a copy of the file)."""
+
+    def __init__(self, gate: threading.Event | None = None, fail_at: int | None = None) -> None:
+        self.calls: list[str] = []
+        self.durable: dict[str, bytes] = {}
+        self.gate = gate
+        self.fail_at = fail_at
+        self.first_called = threading.Event()
+        self._lock = threading.Lock()
+
+    def __call__(self, fd: int) -> None:
+        name = os.path.basename(os.readlink(f"/proc/self/fd/{fd}"))
+        with self._lock:
+            number = len(self.calls)
+            self.calls.append(name)
+        if number == 0:
+            self.first_called.set()
+            if self.gate is not None:
+                assert self.gate.wait(10)
+        if self.fail_at is not None and number >= self.fail_at:
+            raise OSError(5, "simulated power cut")  # nothing from here on is durable
+        # Taken as the call starts: every write made before it is in the copy, and the
+        # fdatasync below makes at least that durable (writes racing it may be missing here,
+        # which only makes the model stricter).
+        copy = Path(os.readlink(f"/proc/self/fd/{fd}")).read_bytes()
+        os.fdatasync(fd)
+        with self._lock:
+            self.durable[name] = copy
+
+
+def write(staging: Staging, index: int) -> bool:
+    data = chunk(index)
+    return staging.write_chunk(*UP, index, data, sha(data), chunk_size=SIZE)
+
+
+def wait_until(condition: Callable[[], bool], timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not reached")
+        time.sleep(0.005)
+
+
+def test_chunks_written_while_a_flush_runs_share_the_next_flush(tmp_path: Path) -> None:
+    gate = threading.Event()
+    fsync = DurableModel(gate)
+    staging = Staging(tmp_path, fsync=fsync)
+    first = threading.Thread(target=write, args=(staging, 0))
+    first.start()
+    assert fsync.first_called.wait(10)  # chunk 0's flush is running (held at the gate)
+    others = [threading.Thread(target=write, args=(staging, i)) for i in range(1, 8)]
+    for t in others:
+        t.start()
+    wait_until(lambda: staging.queued(*UP) == 7)
+    assert staging.held(*UP, SIZE) == []  # nothing durable yet, so nothing held or acked
+    assert all(t.is_alive() for t in [first, *others])
+    gate.set()
+    for t in [first, *others]:
+        t.join(10)
+    assert fsync.calls == [DATA, JOURNAL, DATA, JOURNAL]  # 2 flushes for 8 chunks, not 8
+    stats = staging.flush_stats()
+    assert (stats.flushes, stats.items, stats.largest_batch) == (2, 8, 7)
+    assert staging.held(*UP, SIZE) == list(range(8))
+    assert staging.seal(*UP).path.read_bytes() == b"".join(chunk(i) for i in range(8))
+
+
+def test_an_acknowledged_chunk_is_always_in_what_a_power_cut_would_leave(tmp_path: Path) -> None:
+    fsync = DurableModel()
+    staging = Staging(tmp_path, fsync=fsync)
+    problems: list[str] = []
+
+    def worker(indexes: range) -> None:
+        for index in indexes:
+            assert write(staging, index)
+            # acknowledged now: its bytes and its record must already be durable
+            data, journal = fsync.durable.get(DATA, b""), fsync.durable.get(JOURNAL, b"")
+            if data[index * SIZE : (index + 1) * SIZE] != chunk(index):
+                problems.append(f"chunk {index} acked before its bytes were durable")
+            if index not in held_in(tmp_path, journal):
+                problems.append(f"chunk {index} acked before its record was durable")
+
+    threads = [threading.Thread(target=worker, args=(range(w, 64, 8),)) for w in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert problems == []
+    assert staging.held(*UP, SIZE) == list(range(64))
+    assert staging.flush_stats().items == 64
+    assert len(fsync.calls) == 2 * staging.flush_stats().flushes
+    assert fsync.calls[::2] == [DATA] * (len(fsync.calls) // 2)  # data before its records
+
+
+def held_in(root: Path, journal: bytes) -> list[int]:
+    """The chunks a staging restarted on ``journal`` alone holds (in a scratch copy)."""
+    scratch = root.parent / f"{root.name}-scratch-{threading.get_ident()}-{time.monotonic_ns()}"
+    directory = scratch / UP[0] / UP[1] / UP[2]
+    directory.mkdir(parents=True)
+    (directory / DATA).write_bytes(b"")
+    (directory / JOURNAL).write_bytes(journal)
+    restarted = Staging(scratch)
+    try:
+        return restarted.held(*UP, SIZE)
+    finally:
+        restarted.close()
+
+
+def test_a_power_cut_before_the_barrier_loses_only_unacknowledged_chunks(
+    tmp_path: Path,
+) -> None:
+    fsync = DurableModel(fail_at=6)  # the fourth flush's data fsync fails: the machine is off
+    live = tmp_path / "live"
+    staging = Staging(live, fsync=fsync)
+    acked: set[int] = set()
+    refused: set[int] = set()
+    lock = threading.Lock()
+
+    def worker(indexes: range) -> None:
+        for index in indexes:
+            try:
+                write(staging, index)
+            except OSError:
+                with lock:
+                    refused.add(index)
+                return
+            with lock:
+                acked.add(index)
+
+    threads = [threading.Thread(target=worker, args=(range(w, 32, 4),)) for w in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert acked
+    assert refused
+    # After the cut the disk holds what the last successful fsync of each file made durable.
+    disk = tmp_path / "after-cut"
+    directory = disk / UP[0] / UP[1] / UP[2]
+    directory.mkdir(parents=True)
+    (directory / DATA).write_bytes(fsync.durable[DATA])
+    (directory / JOURNAL).write_bytes(fsync.durable[JOURNAL])
+    restarted = Staging(disk)
+    held = restarted.held(*UP, SIZE)
+    assert set(held) == acked  # every acked chunk survives; nothing unacked is claimed held
+    bytes_on_disk = (directory / DATA).read_bytes()
+    for index in held:
+        assert bytes_on_disk[index * SIZE : (index + 1) * SIZE] == chunk(index)
+    for index in sorted(refused):  # the agent resends what was never acknowledged
+        assert write(restarted, index)
+    assert set(restarted.held(*UP, SIZE)) == acked | refused
+
+
+def test_a_failed_flush_fails_every_chunk_of_its_batch_and_the_next_batch_starts_afresh() -> None:
+    attempts: list[list[int]] = []
+    gate = threading.Event()
+    started = threading.Event()
+
+    def flush(batch: list[int]) -> None:
+        attempts.append(sorted(batch))
+        if len(attempts) == 1:
+            started.set()
+            assert gate.wait(10)
+        if len(attempts) == 2:
+            raise OSError(5, "disk error")
+
+    barrier: GroupCommit[int] = GroupCommit(flush)
+    outcomes: dict[int, str] = {}
+
+    def commit(item: int) -> None:
+        try:
+            barrier.commit(item)
+            outcomes[item] = "durable"
+        except OSError:
+            outcomes[item] = "failed"
+
+    first = threading.Thread(target=commit, args=(0,))
+    first.start()
+    assert started.wait(10)
+    batch = [threading.Thread(target=commit, args=(i,)) for i in (1, 2, 3)]
+    for t in batch:
+        t.start()
+    wait_until(lambda: barrier.queued == 3)
+    gate.set()
+    for t in [first, *batch]:
+        t.join(10)
+    commit(4)
+    assert attempts == [[0], [1, 2, 3], [4]]
+    assert outcomes == {0: "durable", 1: "failed", 2: "failed", 3: "failed", 4: "durable"}
+    assert (barrier.stats.flushes, barrier.stats.failed_flushes) == (3, 1)
+
+
+@pytest.mark.parametrize("count", [1, 4])
+def test_chunks_sent_one_at_a_time_each_get_their_own_durable_flush(
+    tmp_path: Path, count: int
+) -> None:
+    fsync = DurableModel()
+    staging = Staging(tmp_path, fsync=fsync)
+    for index in range(count):
+        assert write(staging, index)
+        assert index in held_in(tmp_path, fsync.durable[JOURNAL])
+    assert fsync.calls == [DATA, JOURNAL] * count

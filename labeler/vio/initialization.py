@@ -69,20 +69,25 @@ def static_start(
     if near:
         if any(np.linalg.norm(m.v_body) >= 0.1 for m in near):
             return None
-    elif len(frames) >= 2 and feature_motion(frames[0], frames[-1]) > params.static_feature_motion:
-        return None
+    elif len(frames) >= 2:
+        motion = feature_motion(frames[0], frames[-1], params.static_min_tracks)
+        if motion > params.static_feature_motion:
+            return None
     acc, gyr = stream.window(t0_ns, t1_ns)
     return np.stack([acc.mean(axis=0), gyr.mean(axis=0)])
 
 
-def feature_motion(a: FeatureFrame, b: FeatureFrame) -> float:
-    """90th percentile displacement of the tracks common to two frames (normalised; 0 if none).
+def feature_motion(a: FeatureFrame, b: FeatureFrame, min_common: int = 1) -> float:
+    """90th percentile displacement of the tracks common to two frames (normalised).
 
     Not the median: moving straight at a far scene leaves the features near the focus of
-    expansion almost still, while the peripheral ones move."""
+    expansion almost still, while the peripheral ones move. Infinite when fewer than
+    ``min_common`` tracks survive from ``a`` to ``b``: a still camera keeps its tracks, and the
+    few that survive a moving camera in smoke (often one or two, near the focus of expansion)
+    say nothing about standstill."""
     _, ia, ib = np.intersect1d(a.track_ids, b.track_ids, return_indices=True)
-    if len(ia) == 0:
-        return 0.0
+    if len(ia) < max(min_common, 1):
+        return float("inf")
     return float(np.percentile(np.linalg.norm(a.xy[ia] - b.xy[ib], axis=1), 90))
 
 

@@ -55,6 +55,9 @@ class VioParams(BaseModel):
     static_feature_motion: float = Field(
         6e-3, gt=0, description="90th-percentile feature displacement of a still camera"
     )
+    static_min_tracks: int = Field(
+        20, ge=1, description="tracks that must survive a still window (fewer: not still)"
+    )
     static_window_s: float = Field(0.5, gt=0, description="span a standstill is judged over")
     zero_velocity_sigma: float = Field(0.01, gt=0, description="m/s, stationary constraint")
     velocity_sigma_scale: float = Field(

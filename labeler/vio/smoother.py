@@ -323,7 +323,8 @@ def _stationary(
         return all(np.linalg.norm(m.v_body) < 0.1 for m in near)
     if blind[j] or blind[k]:
         return False
-    return feature_motion(keyframes[j], keyframes[k]) < params.static_feature_motion
+    motion = feature_motion(keyframes[j], keyframes[k], params.static_min_tracks)
+    return motion < params.static_feature_motion
 
 
 def _add_still(graph: VisualInertialGraph, k: int, params: VioParams) -> None:

@@ -17,7 +17,13 @@ from labeler.vio import (
 from shared.geometry import relative_transform
 from shared.logs import ImuSeries
 from shared.metrics import ate
-from tests.labeler.synthetic import SyntheticDrive, car_motion, drone_motion, make_drive
+from tests.labeler.synthetic import (
+    Motion,
+    SyntheticDrive,
+    car_motion,
+    drone_motion,
+    make_drive,
+)
 
 NOISE: dict[str, Any] = {
     "pixel_sigma": 0.7,
@@ -114,6 +120,38 @@ def test_velocity_measurements_carry_a_blind_stretch() -> None:
     assert helped < 0.75 * plain
     assert helped < 0.25  # metres over the ~85 m driven blind
     assert (plain_fallback, helped_fallback) == ("imu", "imu+velocity")
+
+
+def _short_lived(frames: list[FeatureFrame], after_ns: int, life: int) -> list[FeatureFrame]:
+    """The same features, but from ``after_ns`` on each track is cut into pieces of ``life``
+    frames (a new id per piece, staggered), as in smoke where KLT tracks die within a few
+    frames and are re-detected."""
+    out = []
+    for k, f in enumerate(frames):
+        if f.t_ns < after_ns:
+            out.append(f)
+            continue
+        piece = (k + f.track_ids) // life
+        out.append(FeatureFrame(f.t_ns, f.track_ids * 1000 + piece + 1, f.xy))
+    return out
+
+
+def test_cruising_with_short_lived_tracks_is_not_taken_for_a_standstill() -> None:
+    # regression (car smoke 0.5 without Doppler, ATE 88 m): cruising straight at constant speed
+    # the IMU is as quiet as at rest, and in smoke no track lived through the 0.5 s standstill
+    # window; "no common track" counted as "no feature motion", so zero-velocity factors
+    # stopped the car in mid-drive
+    still = np.zeros((6, 1))
+    motion = Motion(still, still, still, speed=8.0, start_s=1.5, ramp_s=2.0)
+    drive = make_drive(motion, seconds=7.0, camera_hz=10, **NOISE)
+    frames = _short_lived(drive.frames, int(drive.gt_t_ns[0] + 2.0e9), life=4)
+    traj = estimate_trajectory(drive.imu, frames, drive.T_body_camera, FAST)
+    truth = _truth_at(drive, traj.t_ns)
+    assert traj.init_mode == "static"
+    cruising = (traj.t_ns - drive.gt_t_ns[0]) > 4.0e9
+    speed = np.linalg.norm(traj.velocity[cruising], axis=1)
+    assert np.abs(speed - 8.0).max() < 0.3
+    assert ate(traj.positions, truth[:, :3, 3]) < 0.3
 
 
 def test_no_frames_is_a_clear_input_error() -> None:

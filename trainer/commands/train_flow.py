@@ -1,7 +1,8 @@
 """``visc train flow``: train the radar scene-flow model.
 
 ``visc train flow --data DIR --supervision {visc,self,depth,oracle} --out RUN [--steps N |
---epochs E] [--batch-size B] [--lr LR] [--seed S] [--resume] [--device D]``. Distributed:
+--epochs E] [--batch-size B] [--lr LR] [--seed S] [--resume] [--device D]
+[--lambda-opt L] [--opt-normalisation {metric,focal,pixels}]``. Distributed:
 ``torchrun --nproc-per-node 2 -m shared.cli train flow ...`` (gloo on CPU, NCCL on CUDA).
 """
 
@@ -14,7 +15,7 @@ from pydantic import ValidationError
 
 from shared.cli import fail
 from trainer.data import SUPERVISIONS
-from trainer.losses import LossConfig, LossConfigError
+from trainer.losses import OPTICAL_NORMALISATIONS, LossConfig, LossConfigError
 from trainer.training import TrainConfig, train
 
 
@@ -37,6 +38,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.json")
     p.add_argument("--lambda-opt", type=float, default=0.1, help="λ_opt of L_flow (paper: 0.1)")
+    p.add_argument(
+        "--opt-normalisation",
+        choices=OPTICAL_NORMALISATIONS,
+        default="metric",
+        help="units of L_opt's errors: metric (px * depth / focal, m²; default), focal, pixels",
+    )
     p.set_defaults(func=run)
 
 
@@ -62,7 +69,9 @@ def run(args: argparse.Namespace) -> int:
     except ValidationError as err:
         raise fail(f"train flow: {err}") from err
     try:
-        loss_config = LossConfig(lambda_opt=args.lambda_opt)
+        loss_config = LossConfig(
+            lambda_opt=args.lambda_opt, opt_normalisation=args.opt_normalisation
+        )
     except LossConfigError as err:
         raise fail(f"train flow: {err}") from err
     result = train(config, loss_config=loss_config)

@@ -8,7 +8,12 @@ from trainer.losses.dynamic import DynamicFlowLoss
 from trainer.losses.errors import LossInputError
 from trainer.losses.flow import FlowLoss
 from trainer.losses.objective import SupervisionTargets, VISCObjective
-from trainer.losses.optical import OpticalFlowLoss, project
+from trainer.losses.optical import (
+    OPTICAL_NORMALISATIONS,
+    OpticalFlowLoss,
+    OpticalNormalisation,
+    project,
+)
 from trainer.losses.result import LossResult
 from trainer.losses.segmentation import StaticSegmentationLoss
 from trainer.losses.self_supervised import (
@@ -20,6 +25,7 @@ from trainer.losses.self_supervised import (
 from trainer.losses.transform import TransformLoss
 
 __all__ = [
+    "OPTICAL_NORMALISATIONS",
     "DynamicFlowLoss",
     "FlowLoss",
     "LossConfig",
@@ -27,6 +33,7 @@ __all__ = [
     "LossInputError",
     "LossResult",
     "OpticalFlowLoss",
+    "OpticalNormalisation",
     "RadialDisplacementLoss",
     "SelfSupervisedConfig",
     "SelfSupervisedLoss",

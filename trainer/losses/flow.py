@@ -20,7 +20,7 @@ class FlowLoss(nn.Module):
         self.config = config or LossConfig()
         self.self_supervised = SelfSupervisedLoss(self.config.self_supervised)
         self.dynamic = DynamicFlowLoss()
-        self.optical = OpticalFlowLoss(self.config.min_depth)
+        self.optical = OpticalFlowLoss(self.config.min_depth, self.config.opt_normalisation)
 
     def forward(
         self,

@@ -10,14 +10,28 @@ forward, x right, y down) holds at both times, and
 is the pixel displacement from image 1 to image 2 (u right, v down), compared with the optical
 flow target ``o`` sampled at the projection of ``p`` in image 1 (images taken at, or
 interpolated to, the radar timestamps).
+
+Units (``normalisation``): Eq. 8 compares pixels, whose squares (hundreds at the start of
+training) outweigh the other terms of Eq. 9, which are in metres², about 100×. ``"metric"`` (the
+default) divides each pixel error by the focal length and multiplies it by the point's
+frame-1 camera depth, ``e_m = (o - proj(f)) z / (fx, fy)``: the displacement across the viewing
+ray, at the point's depth, that moves its projection by that many pixels. L_opt is then in
+metres², like L_dyn, and λ_opt = 0.1 weighs it as the paper's constant suggests. ``"focal"``
+divides by the focal length only (normalised image coordinates, radians²); ``"pixels"`` is
+Eq. 8 as written. docs/training.md holds the evidence for the default.
 """
 
 from __future__ import annotations
+
+from typing import Literal, get_args
 
 from torch import Tensor, nn
 
 from trainer.losses._masks import as_weights, check_points, check_same, combine, weighted_mean
 from trainer.losses.errors import LossInputError
+
+OpticalNormalisation = Literal["metric", "focal", "pixels"]
+OPTICAL_NORMALISATIONS: tuple[str, ...] = get_args(OpticalNormalisation)
 
 
 def project(
@@ -45,16 +59,26 @@ def _batched(m: Tensor, size: int, batch: int, name: str) -> Tensor:
 
 
 class OpticalFlowLoss(nn.Module):
-    """``L_opt = 1/N Σ_{i ∈ D} |o_i - proj(f̂_i)|²`` (Eq. 8), pixels², over the selected points
-    (dynamic points with an optical-flow target) that lie ahead of the camera at both times.
+    """``L_opt = 1/N Σ_{i ∈ D} |o_i - proj(f̂_i)|²`` (Eq. 8) over the selected points (dynamic
+    points with an optical-flow target) that lie ahead of the camera at both times, with each
+    error in the units of ``normalisation`` (module doc).
 
     Args:
         min_depth: depth (m) in front of the camera below which a point is left out.
+        normalisation: ``"metric"`` (metres², default), ``"focal"`` or ``"pixels"`` (Eq. 8).
     """
 
-    def __init__(self, min_depth: float = 0.1) -> None:
+    def __init__(
+        self, min_depth: float = 0.1, normalisation: OpticalNormalisation = "metric"
+    ) -> None:
         super().__init__()
+        if normalisation not in OPTICAL_NORMALISATIONS:
+            raise LossInputError(
+                f"OpticalFlowLoss: normalisation {normalisation!r} is not one of "
+                f"{OPTICAL_NORMALISATIONS}"
+            )
         self.min_depth = min_depth
+        self.normalisation = normalisation
 
     def forward(
         self,
@@ -87,5 +111,12 @@ class OpticalFlowLoss(nn.Module):
         uv2, ahead2 = project(pc1 + flow_pred, K, T, self.min_depth)
         w = as_weights(combine(selected, weights), pc1, "OpticalFlowLoss: selected")
         w = w * (ahead1 & ahead2).detach().to(w.dtype)
-        err = (optical_flow - (uv2 - uv1)).square().sum(dim=-1)  # (B, N)
+        diff = optical_flow - (uv2 - uv1)  # (B, N, 2) pixels
+        if self.normalisation != "pixels":
+            focal = K.diagonal(dim1=-2, dim2=-1)[..., None, :2]  # (B|1, 1, 2): fx, fy
+            diff = diff / focal
+            if self.normalisation == "metric":
+                cam = pc1 @ T[..., :3, :3].mT + T[..., None, :3, 3]  # (B, N, 3)
+                diff = diff * cam[..., 2:3].detach().clamp_min(self.min_depth)
+        err = diff.square().sum(dim=-1)  # (B, N)
         return weighted_mean(err, w)

@@ -133,10 +133,17 @@ def test_loss_config_defaults_are_the_papers_and_round_trip_through_json() -> No
     assert LossConfig.from_dict(json.loads(json.dumps(custom.to_dict()))) == custom
 
 
+def test_version_1_loss_configs_load_with_l_opt_in_pixels() -> None:
+    old = LossConfig.from_dict({"schema_version": 1, "lambda_opt": 0.1})
+    assert old.opt_normalisation == "pixels"
+    assert LossConfig().opt_normalisation == "metric"
+
+
 @pytest.mark.parametrize(
     "data",
     [
-        {"schema_version": 2},
+        {"schema_version": 3},
+        {"schema_version": 2, "opt_normalisation": "inches"},
         {"schema_version": 1, "lambda": 0.1},
         {"schema_version": 1, "lambda_opt": -1.0},
         {"schema_version": 1, "self_supervised": {"smooth_kernel": "box"}},

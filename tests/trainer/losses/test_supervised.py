@@ -136,15 +136,46 @@ def test_l_opt_is_the_mean_squared_pixel_error() -> None:
     flow = torch.tensor([[[0.0, -1.0, 0.0], [0.0, 0.0, 0.0]]])  # point 0 moves 1 m right
     target = torch.zeros(1, 2, 2)
     target[0, 0, 0] = 30.0  # the camera saw 30 px; projection gives 400 * 1 / 10 = 40 px
-    loss = OpticalFlowLoss()(flow, xyz, target, torch.tensor([[True, True]]), K, T_CAM_RADAR)
+    pixels = OpticalFlowLoss(normalisation="pixels")
+    loss = pixels(flow, xyz, target, torch.tensor([[True, True]]), K, T_CAM_RADAR)
     assert loss.item() == pytest.approx((10.0**2 + 0.0) / 2, rel=1e-5)
+
+
+def test_metric_l_opt_is_the_pixel_error_carried_to_the_points_depth_in_metres() -> None:
+    xyz = torch.tensor([[[10.0, 0.0, 0.2], [20.0, 2.0, 0.2]]])  # camera depths 10 m and 20 m
+    flow = torch.zeros(1, 2, 3)
+    target = torch.tensor([[[40.0, 0.0], [0.0, 20.0]]])  # 40 px at 10 m, 20 px at 20 m
+    selected = torch.tensor([[True, True]])
+    metric = OpticalFlowLoss()(flow, xyz, target, selected, K, T_CAM_RADAR)
+    # 40 px * 10 m / 400 px = 1 m; 20 px * 20 m / 400 px = 1 m: both points are 1 m off.
+    assert metric.item() == pytest.approx(1.0, rel=1e-5)
+    focal = OpticalFlowLoss(normalisation="focal")(flow, xyz, target, selected, K, T_CAM_RADAR)
+    assert focal.item() == pytest.approx(((40 / 400) ** 2 + (20 / 400) ** 2) / 2, rel=1e-5)
+
+
+def test_metric_l_opt_gives_a_moving_point_the_same_loss_as_its_3d_flow_error() -> None:
+    # a point 12 m ahead whose flow misses the truth by 0.3 m across the ray: L_opt ≈ 0.09 m²,
+    # the L_dyn of the same error (first order in the error).
+    xyz = torch.tensor([[[12.0, 1.0, 0.5]]])
+    true_flow = torch.tensor([[[0.0, 0.5, 0.0]]])
+    target, ok = _optical_targets(xyz, true_flow)
+    assert bool(ok.all())
+    guess = true_flow + torch.tensor([[[0.0, 0.3, 0.0]]])
+    loss = OpticalFlowLoss()(guess, xyz, target, ok, K, T_CAM_RADAR)
+    assert loss.item() == pytest.approx(0.09, rel=0.1)
+
+
+def test_l_opt_refuses_an_unknown_normalisation() -> None:
+    with pytest.raises(LossInputError, match="normalisation"):
+        OpticalFlowLoss(normalisation="inches")  # type: ignore[arg-type]
 
 
 def test_l_opt_leaves_out_points_behind_the_camera_and_empty_selections() -> None:
     xyz = torch.tensor([[[10.0, 0.0, 0.2], [-5.0, 0.0, 0.2]]])  # second point is behind
     flow = torch.zeros(1, 2, 3, requires_grad=True)
     target = torch.tensor([[[3.0, 4.0], [1000.0, 1000.0]]])
-    loss = OpticalFlowLoss()(flow, xyz, target, torch.tensor([[True, True]]), K, T_CAM_RADAR)
+    pixels = OpticalFlowLoss(normalisation="pixels")
+    loss = pixels(flow, xyz, target, torch.tensor([[True, True]]), K, T_CAM_RADAR)
     assert loss.item() == pytest.approx(25.0)
     loss.backward()
     assert _finite_grad(flow)

@@ -1,0 +1,113 @@
+"""``visc eval real``: score a model and the classical baseline on real radar pairs.
+
+``visc eval real --model RUN --data DIR [--json] [--per-pair] [--out DIR]``: DIR holds raflow-demo
+JSON pair files. Always: RTE/RAE against ``trans``, ``L_self``, and the proxy EPE against the
+rigid flow of ``trans`` (every point treated as static). Files with ``gt``/``mask`` also get
+EPE, AccS, AccR and static/dynamic mIoU against the truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from trainer.realradar import (
+    RealEvaluation,
+    evaluate_real,
+    label_check,
+    read_pairs,
+    real_baseline_predictor,
+    real_model_predictor,
+)
+from trainer.training import load_model
+
+BASELINE = "classical (Doppler + rigid)"
+COLUMNS = (
+    ("l_self", "L_self", "{:.4f}"),
+    ("rte_m", "RTE m", "{:.3f}"),
+    ("rae_deg", "RAE °", "{:.3f}"),
+    ("proxy_epe_m", "proxy EPE m", "{:.3f}"),
+    ("epe_m", "EPE m", "{:.3f}"),
+    ("acc_s", "AccS", "{:.3f}"),
+    ("acc_r", "AccR", "{:.3f}"),
+    ("miou", "mIoU", "{:.3f}"),
+    ("pairs", "pairs", "{}"),
+)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
+    """Add ``real`` under ``visc eval``."""
+    p = subparsers.add_parser("real", help="score a model on real radar pairs (raflow-demo)")
+    p.add_argument("--model", type=Path, required=True, help="run folder or checkpoint manifest")
+    p.add_argument("--data", type=Path, required=True, help="folder of pair *.json files")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--no-baseline", action="store_true", help="leave out the classical row")
+    p.add_argument("--per-pair", action="store_true", help="with --json: add per-pair scores")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--out", type=Path, help="write eval_real.json (with per-pair scores) here")
+    p.set_defaults(func=run)
+
+
+def _fmt(value: object, fmt: str) -> str:
+    return "–" if value is None else fmt.format(value)
+
+
+def render(rows: list[tuple[str, RealEvaluation]], stream: Any, title: str) -> None:
+    """Print the side-by-side table."""
+    table = Table(title=title, title_justify="left")
+    table.add_column("method")
+    for _, head, _ in COLUMNS:
+        table.add_column(head, justify="right")
+    for name, ev in rows:
+        d = ev.metrics.to_dict()
+        table.add_row(name, *(_fmt(d[k], f) for k, _, f in COLUMNS))
+    Console(file=stream, width=120).print(table)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Score the model (and the baseline) on every pair of the folder."""
+    pairs = read_pairs(args.data)
+    model, ckpt = load_model(args.model)
+    rows = [("model", evaluate_real(real_model_predictor(model, args.device), pairs))]
+    if not args.no_baseline:
+        rows.append((BASELINE, evaluate_real(real_baseline_predictor(), pairs)))
+    meta = {
+        "data": str(args.data),
+        "model": {
+            "checkpoint": str(ckpt.path),
+            "step": ckpt.step,
+            "supervision": ckpt.manifest.get("train_config", {}).get("supervision"),
+        },
+        "label_check": label_check(pairs),
+        "proxy": "proxy_* compare with inv(trans) p - p, every point treated as static",
+        "order": [name for name, _ in rows],
+    }
+
+    def body(per_pair: bool) -> dict[str, Any]:
+        methods = {n: (ev.to_dict() if per_pair else ev.metrics.to_dict()) for n, ev in rows}
+        return {**meta, "methods": methods}
+
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".eval_real.", dir=args.out)
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(body(True), indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, args.out / "eval_real.json")
+    if args.json:
+        print(json.dumps(body(args.per_pair), indent=2, sort_keys=True))
+    else:
+        truth = rows[0][1].metrics.truth_pairs
+        title = (
+            f"Real radar pairs: {args.data} ({len(pairs)} pairs, {truth} with truth; "
+            "proxy EPE treats every point as static)"
+        )
+        render(rows, sys.stdout, title)
+    return 0

@@ -1,0 +1,214 @@
+"""Scores of scene-flow methods on real pairs: against ``trans`` always, against truth when given.
+
+Per pair and pooled over a folder:
+
+* always: RTE (m) / RAE (°) of the predicted ``T_21`` against ``inv(trans)``; the self-supervised
+  loss ``L_self`` of the predicted flow; and a **proxy** EPE / AccS / AccR against the rigid flow
+  ``inv(trans) p - p``, i.e. as if every point were static (moving points and odometry noise both
+  count as error, so it is an upper bound of nothing; compare methods with it, not datasets);
+* where the files carry ``gt`` / ``mask``: EPE, AccS, AccR against the true flow and the
+  static/dynamic IoUs and their mean.
+
+Every figure comes from :mod:`shared.metrics`; flow figures are pooled over points, RTE, RAE and
+``L_self`` are means over pairs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from shared.geometry import rotation_angle
+from shared.metrics import class_iou, flow_metrics, miou, transform_metrics
+from trainer.evaluation import DopplerConfig, EvalPair, Prediction, classical_flow, model_predictor
+from trainer.losses import SelfSupervisedConfig, SelfSupervisedLoss
+from trainer.model import RadarFlowNet
+from trainer.realradar.pairs import RealPair
+
+RealPredictor = Callable[[RealPair], Prediction]
+
+
+@dataclass(frozen=True)
+class PairScore:
+    """One method on one pair; truth fields are None where the file has no ``gt``/``mask``."""
+
+    name: str
+    points: int
+    l_self: float
+    rte_m: float
+    rae_deg: float
+    proxy_epe_m: float
+    epe_m: float | None = None
+    acc_s: float | None = None
+    acc_r: float | None = None
+    miou: float | None = None
+
+
+@dataclass(frozen=True)
+class RealMetrics:
+    """One method pooled over a folder (the ``--json`` keys)."""
+
+    pairs: int
+    points: int
+    l_self: float
+    rte_m: float
+    rae_deg: float
+    proxy_epe_m: float
+    proxy_acc_s: float
+    proxy_acc_r: float
+    truth_pairs: int = 0
+    epe_m: float | None = None
+    acc_s: float | None = None
+    acc_r: float | None = None
+    miou: float | None = None
+    iou_static: float | None = None
+    iou_dynamic: float | None = None
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class RealEvaluation:
+    """A method's pooled figures and its per-pair scores."""
+
+    metrics: RealMetrics
+    per_pair: list[PairScore]
+
+    def to_dict(self) -> dict[str, object]:
+        return {**self.metrics.to_dict(), "per_pair": [asdict(s) for s in self.per_pair]}
+
+
+def real_model_predictor(model: RadarFlowNet, device: torch.device | str = "cpu") -> RealPredictor:
+    """The learned model on one real pair (every point, no padding)."""
+    inner = model_predictor(model, device)
+
+    def predict(pair: RealPair) -> Prediction:
+        n = len(pair.pc1)
+        dummy = np.zeros((n, 3), np.float32)
+        return inner(
+            EvalPair(pair.name, 0, pair.pc1, pair.pc2, pair.dt, dummy, pair.T_21, np.zeros(n, bool))
+        )
+
+    return predict
+
+
+def real_baseline_predictor(config: DopplerConfig | None = None) -> RealPredictor:
+    """The classical baseline of :mod:`trainer.evaluation` (Doppler ego-velocity + rigid flow)."""
+
+    def predict(pair: RealPair) -> Prediction:
+        p = classical_flow(pair.pc1, pair.pc2, pair.dt, config)
+        return Prediction(p.flow, p.T_21, p.dynamic)
+
+    return predict
+
+
+class SelfLossMeter:
+    """``L_self`` of a flow on one pair, unpadded (the value model selection compares)."""
+
+    def __init__(self, config: SelfSupervisedConfig | None = None) -> None:
+        self.loss = SelfSupervisedLoss(config)
+
+    @torch.no_grad()
+    def __call__(self, pair: RealPair, flow: np.ndarray | torch.Tensor) -> float:
+        pc1 = torch.from_numpy(np.ascontiguousarray(pair.pc1))[None]  # (1, N, 5)
+        pc2 = torch.from_numpy(np.ascontiguousarray(pair.pc2))[None]  # (1, M, 5)
+        f = torch.as_tensor(flow, dtype=torch.float32).cpu()[None]  # (1, N, 3)
+        out = self.loss(pc1[..., :3], pc2[..., :3], f, pc1[..., 3], pair.dt)
+        return float(out.total)
+
+
+def _pair_score(pair: RealPair, pred: Prediction, l_self: float) -> PairScore:
+    poses = transform_metrics(pair.T_21, pred.T_21)
+    proxy = flow_metrics(pred.flow, pair.rigid_flow)
+    truth: dict[str, float] = {}
+    if pair.flow is not None and pair.static is not None:
+        f = flow_metrics(pred.flow, pair.flow)
+        seg = miou(np.asarray(pred.dynamic, bool), ~pair.static)
+        truth = {"epe_m": f.epe_m, "acc_s": f.acc_s, "acc_r": f.acc_r, "miou": seg}
+    return PairScore(
+        pair.name, len(pair.pc1), l_self, poses.rte_m, poses.rae_deg, proxy.epe_m, **truth
+    )
+
+
+def score_real(
+    predictions: Sequence[Prediction],
+    pairs: Sequence[RealPair],
+    meter: SelfLossMeter | None = None,
+) -> RealEvaluation:
+    """Score ``predictions`` (same order as ``pairs``); see the module docstring."""
+    meter = meter or SelfLossMeter()
+    per_pair = [
+        _pair_score(pair, pred, meter(pair, pred.flow))
+        for pair, pred in zip(pairs, predictions, strict=True)
+    ]
+    poses = transform_metrics(
+        np.stack([p.T_21 for p in pairs]), np.stack([p.T_21 for p in predictions])
+    )
+    proxy = flow_metrics(
+        np.concatenate([p.flow for p in predictions]),
+        np.concatenate([p.rigid_flow for p in pairs]),
+    )
+    truth: dict[str, float | int] = {}
+    with_truth = [i for i, p in enumerate(pairs) if p.has_truth]
+    if with_truth:
+        gt = np.concatenate([pairs[i].flow for i in with_truth])
+        pred_flow = np.concatenate([predictions[i].flow for i in with_truth])
+        dyn_pred = np.concatenate([np.asarray(predictions[i].dynamic, bool) for i in with_truth])
+        dyn_gt = ~np.concatenate([pairs[i].static for i in with_truth])
+        f = flow_metrics(pred_flow, gt)
+        iou_s, iou_d = class_iou(dyn_pred, dyn_gt)
+        truth = {
+            "truth_pairs": len(with_truth),
+            "epe_m": f.epe_m,
+            "acc_s": f.acc_s,
+            "acc_r": f.acc_r,
+            "miou": miou(dyn_pred, dyn_gt),
+            "iou_static": iou_s,
+            "iou_dynamic": iou_d,
+        }
+    metrics = RealMetrics(
+        pairs=len(pairs),
+        points=proxy.n_points,
+        l_self=float(np.mean([s.l_self for s in per_pair])),
+        rte_m=poses.rte_m,
+        rae_deg=poses.rae_deg,
+        proxy_epe_m=proxy.epe_m,
+        proxy_acc_s=proxy.acc_s,
+        proxy_acc_r=proxy.acc_r,
+        **truth,  # type: ignore[arg-type]
+    )
+    return RealEvaluation(metrics, per_pair)
+
+
+def evaluate_real(
+    predictor: RealPredictor, pairs: Sequence[RealPair], meter: SelfLossMeter | None = None
+) -> RealEvaluation:
+    """Run ``predictor`` on every pair and score it."""
+    return score_real([predictor(p) for p in pairs], pairs, meter)
+
+
+def label_check(pairs: Sequence[RealPair]) -> dict[str, float | int]:
+    """How well ``trans`` agrees with the radar's own Doppler, as a check on the target itself.
+
+    For the rigid flow of ``trans``, ``|f · p/|p| / Δt - v_r|`` is the radial-velocity misfit a
+    static point would have; its median over a frame's points is small when ``trans`` is right
+    (most points are static). Also counts pairs whose ``trans`` is exactly the identity.
+    """
+    residuals, identity = [], 0
+    for p in pairs:
+        xyz = p.pc1[:, :3].astype(np.float64)
+        unit = xyz / np.maximum(np.linalg.norm(xyz, axis=1, keepdims=True), 1e-6)
+        radial = (p.rigid_flow * unit).sum(axis=1) / p.dt
+        residuals.append(float(np.median(np.abs(radial - p.pc1[:, 3]))))
+        still = np.linalg.norm(p.T_12[:3, 3]) < 1e-6 and rotation_angle(p.T_12[:3, :3]) < 1e-9
+        identity += int(still)
+    return {
+        "pairs": len(pairs),
+        "identity_trans_pairs": identity,
+        "trans_vr_residual_median_mps": float(np.median(residuals)),
+        "trans_vr_residual_mean_mps": float(np.mean(residuals)),
+    }

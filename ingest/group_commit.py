@@ -35,6 +35,15 @@ class GroupCommitStats:
     failed_flushes: int = 0
     largest_batch: int = 0
 
+    def plus(self, other: GroupCommitStats) -> GroupCommitStats:
+        """The counts of both (the larger largest batch)."""
+        return GroupCommitStats(
+            self.flushes + other.flushes,
+            self.items + other.items,
+            self.failed_flushes + other.failed_flushes,
+            max(self.largest_batch, other.largest_batch),
+        )
+
 
 @dataclass
 class GroupCommit(Generic[T]):

@@ -14,12 +14,13 @@ off when the journal is next read. Both files are created once per upload (with 
 fsync), so nothing per chunk touches a directory.
 
 Group commit: chunks of one upload that arrive together (the agent keeps several in flight and
-the service has several workers) each ``pwrite`` their bytes, then wait on the upload's
-:class:`~ingest.group_commit.GroupCommit`. One of them at a time flushes the batch: one
-``fdatasync`` of the data file for every chunk written so far, one append of all their records,
-one ``fdatasync`` of the journal; then every chunk of the batch is durable and may be
-acknowledged. Chunks arriving meanwhile queue for the next batch. So a batch of N chunks costs
-two ``fdatasync`` calls instead of 2N, and the order data-then-record is kept for each chunk.
+the service has several workers) each ``pwrite`` their bytes, then pass two barriers in turn
+(:class:`~ingest.group_commit.GroupCommit`): the data barrier, where one ``fdatasync`` of the
+data file covers every chunk written before it started, then the journal barrier, where one
+append of all the waiting chunks' records and one ``fdatasync`` of the journal make them held.
+Only then is a chunk acknowledged. Each barrier has one flusher at a time, and the two run side
+by side (batch N's records while batch N+1's data), so the order data-then-record holds for
+every chunk while a batch of N chunks costs two ``fdatasync`` calls instead of 2N.
 
 A duplicate chunk (same range and sha256 as a record) is a no-op; another sha256 for a held range
 is refused. Once the store has taken the data file by hard link (its link count is above one, or
@@ -91,13 +92,29 @@ Written = tuple[Span, bytes]
 
 @dataclass
 class _Upload:
-    """What this process knows of one upload: durable and in-flight ranges, its barrier."""
+    """What this process knows of one upload: durable and in-flight ranges, its barriers."""
 
-    barrier: GroupCommit[Written]
+    data_barrier: GroupCommit[Span]
+    journal_barrier: GroupCommit[Written]
     durable: dict[Span, bytes] = field(default_factory=dict)
     pending: dict[Span, bytes] = field(default_factory=dict)
     sealed: bool = False
     done: threading.Condition = field(default_factory=lambda: threading.Condition(threading.Lock()))
+
+
+@dataclass(frozen=True)
+class Flushes:
+    """What the barriers did: flushes of each file and the largest batch of each."""
+
+    data: GroupCommitStats = field(default_factory=GroupCommitStats)
+    journal: GroupCommitStats = field(default_factory=GroupCommitStats)
+
+    def plus(self, other: Flushes) -> Flushes:
+        return Flushes(self.data.plus(other.data), self.journal.plus(other.journal))
+
+
+def _flushes(upload: _Upload) -> Flushes:
+    return Flushes(upload.data_barrier.stats, upload.journal_barrier.stats)
 
 
 def _record(span: Span, digest: bytes) -> bytes:
@@ -148,7 +165,7 @@ class Staging:
         """Hold ``root`` (exclusively); ``fsync`` makes a file descriptor's data durable."""
         self.root = Path(root)
         self._fsync = fsync
-        self.stats = GroupCommitStats()  # of uploads no longer cached; see :meth:`flush_stats`
+        self.stats = Flushes()  # of uploads no longer cached; see :meth:`flush_stats`
         self.root.mkdir(parents=True, exist_ok=True)
         # The in-flight state below lives in this process: a second process on the same
         # directory could acknowledge two different chunks for one range, so it is refused.
@@ -182,8 +199,11 @@ class Staging:
         """The cached state of one upload (loaded from its journal); call under ``_lock``."""
         upload = self._uploads.get(directory)
         if upload is None:
-            barrier: GroupCommit[Written] = GroupCommit(functools.partial(self._flush, directory))
-            upload = _Upload(barrier, durable=_read_journal(directory / JOURNAL))
+            upload = _Upload(
+                GroupCommit(functools.partial(self._flush_data, directory)),
+                GroupCommit(functools.partial(self._flush_journal, directory)),
+                durable=_read_journal(directory / JOURNAL),
+            )
             self._uploads[directory] = upload
             idle = [d for d, u in self._uploads.items() if not u.pending and d != directory]
             for stale in idle[: max(0, len(self._uploads) - _CACHED_IDLE)]:
@@ -226,7 +246,8 @@ class Staging:
             upload.pending[span] = digest
         try:
             self._write(directory, span[0], data)
-            upload.barrier.commit((span, digest))  # returns once bytes and record are durable
+            upload.data_barrier.commit(span)  # the bytes are durable: now the record may be
+            upload.journal_barrier.commit((span, digest))  # and now it is: it can be acked
         except BaseException:
             with upload.done:
                 del upload.pending[span]
@@ -261,13 +282,16 @@ class Staging:
         finally:
             os.close(fd)
 
-    def _flush(self, directory: Path, batch: list[Written]) -> None:
-        """Make a batch of written chunks durable: data, then their records (the barrier)."""
+    def _flush_data(self, directory: Path, batch: list[Span]) -> None:
+        """One ``fdatasync`` of the data file for every chunk written before it started."""
         fd = os.open(directory / DATA, os.O_WRONLY)
         try:
-            self._fsync(fd)  # every chunk of the batch was written before it queued
+            self._fsync(fd)
         finally:
             os.close(fd)
+
+    def _flush_journal(self, directory: Path, batch: list[Written]) -> None:
+        """Append the records of chunks whose bytes are durable, in one write; one fsync."""
         records = b"".join(_record(span, digest) for span, digest in batch)
         jfd = os.open(directory / JOURNAL, os.O_WRONLY | os.O_APPEND)
         try:
@@ -278,29 +302,22 @@ class Staging:
 
     def _retire(self, upload: _Upload) -> None:
         """Fold a dropped upload's flush counts into :attr:`stats`."""
-        done = upload.barrier.stats
-        self.stats.flushes += done.flushes
-        self.stats.items += done.items
-        self.stats.failed_flushes += done.failed_flushes
-        self.stats.largest_batch = max(self.stats.largest_batch, done.largest_batch)
+        self.stats = self.stats.plus(_flushes(upload))
 
     def queued(self, vehicle: str, log: str, log_sha256: str) -> int:
-        """Chunks of one upload written in place and waiting for the next flush."""
+        """Chunks of one upload written in place and waiting for a flush (either barrier)."""
         with self._lock:
             upload = self._uploads.get(self.upload_dir(vehicle, log, log_sha256))
-        return 0 if upload is None else upload.barrier.queued
+        if upload is None:
+            return 0
+        return upload.data_barrier.queued + upload.journal_barrier.queued
 
-    def flush_stats(self) -> GroupCommitStats:
-        """Flushes and chunks made durable by this process so far (every upload)."""
-        total = GroupCommitStats(**vars(self.stats))
+    def flush_stats(self) -> Flushes:
+        """Flushes of data and journal, and chunks made durable, by this process so far."""
         with self._lock:
-            uploads = list(self._uploads.values())
-        for upload in uploads:
-            done = upload.barrier.stats
-            total.flushes += done.flushes
-            total.items += done.items
-            total.failed_flushes += done.failed_flushes
-            total.largest_batch = max(total.largest_batch, done.largest_batch)
+            total = self.stats
+            for upload in self._uploads.values():
+                total = total.plus(_flushes(upload))
         return total
 
     def held(self, vehicle: str, log: str, log_sha256: str, chunk_size: int) -> list[int]:

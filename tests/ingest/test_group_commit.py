@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from ingest.group_commit import GroupCommit
-from ingest.staging import DATA, JOURNAL, Staging
+from ingest.staging import _RECORD, DATA, JOURNAL, Staging
 
 SHA = "cd" * 32
 UP = ("car-a", "log-1", SHA)
@@ -42,6 +42,7 @@ class DurableModel:
         self.gate = gate
         self.fail_at = fail_at
         self.first_called = threading.Event()
+        self.problems: list[str] = []
         self._lock = threading.Lock()
 
     def __call__(self, fd: int) -> None:
@@ -62,6 +63,17 @@ class DurableModel:
         os.fdatasync(fd)
         with self._lock:
             self.durable[name] = copy
+            if name == JOURNAL:  # a record may only be durable once its bytes are
+                data = self.durable.get(DATA, b"")
+                for offset, length, digest in records(copy):
+                    if hashlib.sha256(data[offset : offset + length]).digest() != digest:
+                        self.problems.append(f"record for {offset} durable before its bytes")
+
+
+def records(journal: bytes) -> list[tuple[int, int, bytes]]:
+    """The (offset, length, sha256) of each whole record of a journal."""
+    size = _RECORD.size + 4
+    return [_RECORD.unpack_from(journal, i) for i in range(0, len(journal) - size + 1, size)]
 
 
 def write(staging: Staging, index: int) -> bool:
@@ -93,9 +105,13 @@ def test_chunks_written_while_a_flush_runs_share_the_next_flush(tmp_path: Path) 
     gate.set()
     for t in [first, *others]:
         t.join(10)
-    assert fsync.calls == [DATA, JOURNAL, DATA, JOURNAL]  # 2 flushes for 8 chunks, not 8
+    # chunk 0's flushes, then one data and one journal flush for the 7 others: 4, not 16
+    assert sorted(fsync.calls) == [DATA, DATA, JOURNAL, JOURNAL]
+    assert fsync.calls[0] == DATA
     stats = staging.flush_stats()
-    assert (stats.flushes, stats.items, stats.largest_batch) == (2, 8, 7)
+    assert (stats.data.flushes, stats.data.items, stats.data.largest_batch) == (2, 8, 7)
+    assert (stats.journal.flushes, stats.journal.items) == (2, 8)
+    assert fsync.problems == []
     assert staging.held(*UP, SIZE) == list(range(8))
     assert staging.seal(*UP).path.read_bytes() == b"".join(chunk(i) for i in range(8))
 
@@ -121,10 +137,12 @@ def test_an_acknowledged_chunk_is_always_in_what_a_power_cut_would_leave(tmp_pat
     for t in threads:
         t.join(30)
     assert problems == []
+    assert fsync.problems == []  # no record was durable before its chunk's bytes
     assert staging.held(*UP, SIZE) == list(range(64))
-    assert staging.flush_stats().items == 64
-    assert len(fsync.calls) == 2 * staging.flush_stats().flushes
-    assert fsync.calls[::2] == [DATA] * (len(fsync.calls) // 2)  # data before its records
+    stats = staging.flush_stats()
+    assert stats.data.items == stats.journal.items == 64
+    assert fsync.calls.count(DATA) == stats.data.flushes
+    assert fsync.calls.count(JOURNAL) == stats.journal.flushes
 
 
 def held_in(root: Path, journal: bytes) -> list[int]:
@@ -144,7 +162,7 @@ def held_in(root: Path, journal: bytes) -> list[int]:
 def test_a_power_cut_before_the_barrier_loses_only_unacknowledged_chunks(
     tmp_path: Path,
 ) -> None:
-    fsync = DurableModel(fail_at=6)  # the fourth flush's data fsync fails: the machine is off
+    fsync = DurableModel(fail_at=6)  # the 7th fsync and all later ones fail: the machine is off
     live = tmp_path / "live"
     staging = Staging(live, fsync=fsync)
     acked: set[int] = set()

@@ -20,12 +20,16 @@ from rich.console import Console
 from rich.table import Table
 
 from trainer.realradar import (
+    MOVING_MPS,
     RealEvaluation,
-    evaluate_real,
+    RealPair,
+    RealPredictor,
     label_check,
+    motion_subsets,
     read_pairs,
     real_baseline_predictor,
     real_model_predictor,
+    score_real,
 )
 from trainer.training import load_model
 
@@ -72,13 +76,28 @@ def render(rows: list[tuple[str, RealEvaluation]], stream: Any, title: str) -> N
     Console(file=stream, width=120).print(table)
 
 
+Scored = tuple[RealEvaluation, dict[str, RealEvaluation]]
+
+
+def _score(predictor: RealPredictor, pairs: list[RealPair]) -> Scored:
+    """All pairs, and each non-empty motion subset, from one pass of the predictor."""
+    predictions = [predictor(p) for p in pairs]
+    subsets = {
+        name: score_real([predictions[i] for i in idx], [pairs[i] for i in idx])
+        for name, idx in motion_subsets(pairs).items()
+        if idx
+    }
+    return score_real(predictions, pairs), subsets
+
+
 def run(args: argparse.Namespace) -> int:
     """Score the model (and the baseline) on every pair of the folder."""
     pairs = read_pairs(args.data)
     model, ckpt = load_model(args.model)
-    rows = [("model", evaluate_real(real_model_predictor(model, args.device), pairs))]
+    scored = [("model", _score(real_model_predictor(model, args.device), pairs))]
     if not args.no_baseline:
-        rows.append((BASELINE, evaluate_real(real_baseline_predictor(), pairs)))
+        scored.append((BASELINE, _score(real_baseline_predictor(), pairs)))
+    rows = [(name, ev) for name, (ev, _) in scored]
     meta = {
         "data": str(args.data),
         "model": {
@@ -88,11 +107,16 @@ def run(args: argparse.Namespace) -> int:
         },
         "label_check": label_check(pairs),
         "proxy": "proxy_* compare with inv(trans) p - p, every point treated as static",
+        "subsets": f"moving: |t(trans)| / interval >= {MOVING_MPS} m/s; still: the rest",
         "order": [name for name, _ in rows],
     }
 
     def body(per_pair: bool) -> dict[str, Any]:
-        methods = {n: (ev.to_dict() if per_pair else ev.metrics.to_dict()) for n, ev in rows}
+        methods = {}
+        for name, (ev, subsets) in scored:
+            entry: dict[str, Any] = ev.to_dict() if per_pair else dict(ev.metrics.to_dict())
+            entry["subsets"] = {k: sub.metrics.to_dict() for k, sub in subsets.items()}
+            methods[name] = entry
         return {**meta, "methods": methods}
 
     if args.out is not None:
@@ -107,7 +131,12 @@ def run(args: argparse.Namespace) -> int:
         truth = rows[0][1].metrics.truth_pairs
         title = (
             f"Real radar pairs: {args.data} ({len(pairs)} pairs, {truth} with truth; "
-            "proxy EPE treats every point as static)"
+            f"proxy EPE treats every point as static; moving: trans >= {MOVING_MPS} m/s)"
         )
-        render(rows, sys.stdout, title)
+        table = [
+            (f"{name} · {k}" if k else name, e)
+            for name, (ev, subsets) in scored
+            for k, e in [("", ev), *subsets.items()]
+        ]
+        render(table, sys.stdout, title)
     return 0

@@ -7,6 +7,7 @@ the classical baseline on them, :mod:`.finetune` adapts a simulation-trained che
 
 from trainer.realradar.errors import RealPairError, RealPairNotFoundError
 from trainer.realradar.evaluation import (
+    MOVING_MPS,
     PairScore,
     RealEvaluation,
     RealMetrics,
@@ -14,6 +15,7 @@ from trainer.realradar.evaluation import (
     SelfLossMeter,
     evaluate_real,
     label_check,
+    motion_subsets,
     real_baseline_predictor,
     real_model_predictor,
     score_real,
@@ -23,6 +25,7 @@ from trainer.realradar.objective import RealBatch, RealObjective, real_batch
 from trainer.realradar.pairs import RealPair, pair_dict, parse_pair, read_pair, read_pairs
 
 __all__ = [
+    "MOVING_MPS",
     "FinetuneConfig",
     "FinetuneResult",
     "PairScore",
@@ -38,6 +41,7 @@ __all__ = [
     "evaluate_real",
     "finetune",
     "label_check",
+    "motion_subsets",
     "pair_dict",
     "parse_pair",
     "read_pair",

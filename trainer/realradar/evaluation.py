@@ -29,6 +29,7 @@ from trainer.model import RadarFlowNet
 from trainer.realradar.pairs import RealPair
 
 RealPredictor = Callable[[RealPair], Prediction]
+MOVING_MPS = 0.5  # a pair whose trans moves the radar faster than this counts as moving
 
 
 @dataclass(frozen=True)
@@ -189,6 +190,19 @@ def evaluate_real(
 ) -> RealEvaluation:
     """Run ``predictor`` on every pair and score it."""
     return score_real([predictor(p) for p in pairs], pairs, meter)
+
+
+def motion_subsets(pairs: Sequence[RealPair]) -> dict[str, list[int]]:
+    """Indices of the pairs whose ``trans`` moves at least :data:`MOVING_MPS`, and of the rest.
+
+    The split follows the label alone (not any method), so every method is scored on the same
+    pairs; a pair whose odometry froze while the car moved counts as ``still``.
+    """
+    speed = [float(np.linalg.norm(p.T_12[:3, 3])) / p.dt for p in pairs]
+    return {
+        "moving": [i for i, v in enumerate(speed) if v >= MOVING_MPS],
+        "still": [i for i, v in enumerate(speed) if v < MOVING_MPS],
+    }
 
 
 def label_check(pairs: Sequence[RealPair]) -> dict[str, float | int]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from trainer.realradar import (
     SelfLossMeter,
     evaluate_real,
     label_check,
+    motion_subsets,
     read_pairs,
     real_baseline_predictor,
     real_model_predictor,
@@ -112,5 +114,12 @@ def test_eval_real_command_reports_model_and_baseline(
         assert m["epe_m"] is not None
         assert len(m["per_pair"]) == 2
     assert body["label_check"]["pairs"] == 2
+    assert set(body["methods"]["model"]["subsets"]) == {"moving"}
     assert (tmp_path / "report" / "eval_real.json").is_file()
     assert main(["eval", "real", "--model", str(run), "--data", str(tmp_path / "none")]) == 4
+
+
+def test_motion_subsets_follow_the_speed_of_trans(tmp_path: Path) -> None:
+    pairs = read_pairs(write_pairs(tmp_path, range(2)))  # 10 m/s
+    still = replace(pairs[1], T_12=np.eye(4))
+    assert motion_subsets([pairs[0], still]) == {"moving": [0], "still": [1]}

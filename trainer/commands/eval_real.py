@@ -39,6 +39,7 @@ COLUMNS = (
     ("rte_m", "RTE m", "{:.3f}"),
     ("rae_deg", "RAE °", "{:.3f}"),
     ("proxy_epe_m", "proxy EPE m", "{:.3f}"),
+    ("dynamic_share", "dyn. share", "{:.2f}"),
     ("epe_m", "EPE m", "{:.3f}"),
     ("acc_s", "AccS", "{:.3f}"),
     ("acc_r", "AccR", "{:.3f}"),

@@ -6,6 +6,7 @@ Per pair and pooled over a folder:
   loss ``L_self`` of the predicted flow; and a **proxy** EPE / AccS / AccR against the rigid flow
   ``inv(trans) p - p``, i.e. as if every point were static (moving points and odometry noise both
   count as error, so it is an upper bound of nothing; compare methods with it, not datasets);
+* the share of points the method calls dynamic (the model: static score under its threshold);
 * where the files carry ``gt`` / ``mask``: EPE, AccS, AccR against the true flow and the
   static/dynamic IoUs and their mean.
 
@@ -60,6 +61,7 @@ class RealMetrics:
     proxy_epe_m: float
     proxy_acc_s: float
     proxy_acc_r: float
+    dynamic_share: float
     truth_pairs: int = 0
     epe_m: float | None = None
     acc_s: float | None = None
@@ -180,6 +182,9 @@ def score_real(
         proxy_epe_m=proxy.epe_m,
         proxy_acc_s=proxy.acc_s,
         proxy_acc_r=proxy.acc_r,
+        dynamic_share=float(
+            np.mean(np.concatenate([np.asarray(p.dynamic, bool) for p in predictions]))
+        ),
         **truth,  # type: ignore[arg-type]
     )
     return RealEvaluation(metrics, per_pair)

@@ -51,6 +51,7 @@ def test_the_true_answer_scores_perfectly_and_the_proxy_counts_the_movers(
     # The proxy treats the 6 movers (1 m sideways each) of 48 points as static.
     assert m.proxy_epe_m == pytest.approx(6 / 48, abs=1e-5)
     assert m.proxy_acc_s == pytest.approx(42 / 48)
+    assert m.dynamic_share == pytest.approx(6 / 48)
 
 
 def test_a_constant_flow_error_shows_in_epe_per_pair_and_pooled(tmp_path: Path) -> None:

@@ -3,7 +3,9 @@
 Scores the shard given with ``--labels`` (default: ``<log>.labels.npz`` beside the log, made
 first when missing, with ``--trajectory`` or the odometry pipeline's). Keys: static_epe_m,
 dynamic_epe_m, dynamic_rigid_only_epe_m, dynamic_flow_epe_m, mask_precision, mask_recall,
-labelled_share, rte_m, rae_deg (see ``labeler.supervision.truth``).
+labelled_share, rte_m, rae_deg (see ``labeler.supervision.truth``). ``--figure OUT.png`` also
+draws one frame pair (``--pair K``, default the one with most dynamic points) in bird's-eye view:
+frame 1, frame 2, frame 1 warped by the pseudo-labels and by the truth, dynamic points ringed.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--gt", type=Path, required=True, help="the log's .gt.npz")
     parser.add_argument("--labels", type=Path, help="shard to score (default beside the log)")
     parser.add_argument("--trajectory", type=Path, help="TUM trajectory, when labelling here")
+    parser.add_argument("--figure", type=Path, help="also draw a frame pair to this PNG")
+    parser.add_argument("--pair", type=int, help="the pair to draw (default: most dynamic)")
     parser.add_argument("--json", action="store_true", help="one JSON object")
     parser.set_defaults(func=run)
 
@@ -39,6 +43,10 @@ def run(args: argparse.Namespace) -> int:
         trajectory = read_trajectory(args.trajectory) if args.trajectory else None
         shard = label_log(args.log, trajectory)
     scores = evaluate_shard(shard, args.gt)
+    if args.figure is not None:
+        from labeler.supervision.figure import draw_pair_figure
+
+        scores["figure"] = str(draw_pair_figure(shard, args.gt, args.figure, args.pair))
     if args.json:
         print(json.dumps(scores, indent=2))
     else:

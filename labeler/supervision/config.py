@@ -25,7 +25,17 @@ class SupervisionConfig(BaseModel):
     cluster_min_points: int = Field(
         2, ge=1, description="candidates confirmed in clusters this big"
     )
-    flow_preset: Literal["fast", "medium"] = Field("medium", description="DIS optical flow")
+    flow_preset: Literal["ultrafast", "fast", "medium"] = Field(
+        "medium", description="DIS optical flow preset"
+    )
+    flow_finest_scale: int | None = Field(
+        2,
+        ge=0,
+        le=4,
+        description="DIS finest pyramid level (0 = full resolution, None = the preset's); level "
+        "2 of 'medium' labels 3-4x faster than its own level 1 at nearly the same quality "
+        "(bench/bench_label_flow.py on training seeds)",
+    )
     fb_max_px: float = Field(1.0, gt=0, description="forward-backward optical-flow tolerance")
     max_camera_gap_s: float = Field(0.06, gt=0, description="camera frame to radar stamp")
     gap_factor: float = Field(1.6, gt=1, description="an interval over this × median is a gap")

@@ -248,7 +248,8 @@ def _camera_view(
         T_w_r[k], T_w_r[k + 1], T_w_c[0], T_w_c[1], np.asarray(cam.K, np.float64),
         t1, t2, int(tc[0]), int(tc[1]), v_radar,
     )  # fmt: skip
-    return geom, dense_flow(g1, g2, config.fb_max_px, config.flow_preset)
+    flow = dense_flow(g1, g2, config.fb_max_px, config.flow_preset, config.flow_finest_scale)
+    return geom, flow
 
 
 def _static_pixels(geom: PairGeometry, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,41 +14,65 @@ MIN_DEPTH_M = 0.5
 
 @dataclass(frozen=True, eq=False)
 class DenseFlow:
-    """Forward flow image 1 → 2 (H, W, 2) px and where it passed the forward-backward check."""
+    """Flow image 1 → 2 and 2 → 1 (H, W, 2) px; the forward–backward check is made per sample."""
 
-    flow: np.ndarray
-    valid: np.ndarray
+    forward: np.ndarray
+    backward: np.ndarray
+    fb_max_px: float
 
     def sample(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Flow (N, 2) and validity (N,) at pixels ``uv`` (nearest pixel; outside → invalid)."""
-        h, w = self.valid.shape
+        """Flow (N, 2) at pixels ``uv`` (nearest pixel) and whether it is valid (N,).
+
+        Valid: inside image 1, the flow lands inside image 2, and the backward flow there
+        (bilinear) brings it back within ``fb_max_px``. Checking only the sampled pixels, not
+        the whole image, is what makes this cheap.
+        """
+        h, w = self.forward.shape[:2]
         ij = np.round(uv).astype(np.int64)
         inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
         out = np.full((len(uv), 2), np.nan)
         ok = np.zeros(len(uv), bool)
         x, y = ij[inside, 0], ij[inside, 1]
-        out[inside] = self.flow[y, x]
-        ok[inside] = self.valid[y, x]
+        fwd = self.forward[y, x].astype(np.float64)
+        out[inside] = fwd
+        x2, y2 = x + fwd[:, 0], y + fwd[:, 1]
+        lands = (x2 >= 0) & (x2 < w) & (y2 >= 0) & (y2 < h)
+        back = bilinear(self.backward, x2[lands], y2[lands])
+        closes = np.zeros(len(x), bool)
+        closes[lands] = np.linalg.norm(fwd[lands] + back, axis=1) < self.fb_max_px
+        ok[np.flatnonzero(inside)] = closes
         return out, ok
 
 
-PRESETS = {"fast": 1, "medium": 2}  # cv2.DISOPTICAL_FLOW_PRESET_FAST / _MEDIUM
+def bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(N, C) values of an (H, W, C) image at float pixels (edges clamped, as cv2.remap)."""
+    h, w = image.shape[:2]
+    x0 = np.clip(np.floor(x).astype(np.int64), 0, w - 1)
+    y0 = np.clip(np.floor(y).astype(np.int64), 0, h - 1)
+    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    ax, ay = (x - x0)[:, None], (y - y0)[:, None]
+    top = image[y0, x0] * (1 - ax) + image[y0, x1] * ax
+    bottom = image[y1, x0] * (1 - ax) + image[y1, x1] * ax
+    return np.asarray(top * (1 - ay) + bottom * ay, np.float64)
+
+
+PRESETS = {"ultrafast": 0, "fast": 1, "medium": 2}  # cv2.DISOPTICAL_FLOW_PRESET_*
 
 
 def dense_flow(
-    gray1: np.ndarray, gray2: np.ndarray, fb_max_px: float, preset: str = "medium"
+    gray1: np.ndarray,
+    gray2: np.ndarray,
+    fb_max_px: float,
+    preset: str = "medium",
+    finest_scale: int | None = None,
 ) -> DenseFlow:
-    """DIS optical flow both ways; a pixel is valid where the round trip closes within tolerance."""
+    """DIS optical flow both ways (``finest_scale``: the preset's finest pyramid level if None)."""
     dis = cv2.DISOpticalFlow_create(PRESETS[preset])  # type: ignore[attr-defined]
-    fwd = dis.calc(gray1, gray2, None)  # (H, W, 2)
+    if finest_scale is not None:
+        dis.setFinestScale(finest_scale)
+    fwd = dis.calc(gray1, gray2, None)  # (H, W, 2) float32
     bwd = dis.calc(gray2, gray1, None)
-    h, w = gray1.shape
-    xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    back = cv2.remap(bwd, xs + fwd[..., 0], ys + fwd[..., 1], cv2.INTER_LINEAR)
-    err = np.linalg.norm(fwd + back, axis=-1)
-    x2, y2 = xs + fwd[..., 0], ys + fwd[..., 1]
-    inside = (x2 >= 0) & (x2 < w) & (y2 >= 0) & (y2 < h)
-    return DenseFlow(fwd.astype(np.float64), (err < fb_max_px) & inside)
+    return DenseFlow(fwd, bwd, fb_max_px)
 
 
 def project(K: np.ndarray, T_cam_x: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

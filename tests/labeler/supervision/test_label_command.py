@@ -6,6 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from labeler.pipeline import write_tum
@@ -91,3 +92,24 @@ def test_a_settings_file_tunes_labelling_and_the_shard_hash_follows_it(
     assert read_shard(out).config_hash == tuned.config_hash()
     assert tuned.config_hash() != SupervisionConfig(flow_preset="fast").config_hash()
     capsys.readouterr()
+
+
+def test_eval_labels_draws_the_pair_figure(
+    copied: tuple[Path, Path], drive: Drive, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import cv2
+
+    log, tum = copied
+    out = tmp_path / "labels.npz"
+    assert main(["label", str(log), "--trajectory", str(tum), "--out", str(out)]) == 0
+    figure = tmp_path / "img" / "pair.png"
+    args = ["eval", "labels", str(log), "--gt", str(drive.truth), "--labels", str(out)]
+    capsys.readouterr()
+    assert main([*args, "--figure", str(figure), "--pair", "3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["figure"] == str(figure)
+    picture = cv2.imread(str(figure))
+    assert picture is not None
+    h, w, _ = picture.shape
+    assert (h, w) == (2 * 520 + 34, 2 * 520)  # two rows of two panels and a legend
+    assert len(np.unique(picture.reshape(-1, 3), axis=0)) > 10  # something was drawn
+    assert main([*args, "--figure", str(figure), "--pair", "99999"]) == 3

@@ -3,6 +3,12 @@
 :meth:`EdgeAgent.daemons` is the one table of the edge's daemons and how each loops. All of them
 share the spool; the deleter's ``full`` Event is the recorder's pause switch, and the stop Event
 ends every loop (the uploader stops between chunks, the recorder closes its open segment).
+
+A vehicle records whether or not it can reach its router: the recorder and the deleter start at
+once, offline. The uploader and the telemetry (liveliness token included) need the Zenoh session,
+so they start when it opens: given an open session they start at once; given ``connect``
+instead, a connector thread calls it, backing off between failures (the retry policy), until it
+opens or the agent stops, and the agent closes that session when it stops.
 """
 
 from __future__ import annotations
@@ -25,7 +31,8 @@ from edge_agent.settings import EdgeSettings
 from edge_agent.sources import SensorMessage
 from edge_agent.spool import Spool
 from edge_agent.telemetry import Telemetry
-from edge_agent.uploader import Uploader
+from edge_agent.uploader import Uploader, UploadStats
+from shared.errors import UnavailableError
 from shared.observability import event
 from shared.protocol import Signer
 from shared.retry import Backoff, RetryPolicy
@@ -53,24 +60,32 @@ class EdgeAgent:
         self,
         settings: EdgeSettings,
         spool_dir: Path,
-        session: zenoh.Session,
+        session: zenoh.Session | None,
         signer: Signer,
         source: Iterable[SensorMessage] | None = None,
         *,
+        connect: Callable[[], zenoh.Session] | None = None,
         retry: RetryPolicy | None = None,
         stop: threading.Event | None = None,
     ) -> None:
+        """``session`` open now, or None and ``connect`` to open one (it may raise
+        :class:`~shared.errors.UnavailableError`, and is called again after a backoff)."""
+        if session is None and connect is None:
+            raise ValueError("EdgeAgent needs a session or a connect function")
         self.settings = settings
+        self.signer = signer
+        self.connect = connect
         self.stop = stop or threading.Event()
         self.retry = retry or RetryPolicy(initial_s=0.2, max_delay_s=10.0)
         self.spool = Spool(spool_dir, settings.vehicle, settings.chunk_size)
         self.deleter = Deleter(self.spool, settings.quota_bytes, settings.allow_evict_unuploaded)
-        cap = settings.bandwidth_bytes_s
-        bucket = TokenBucket(cap, burst=max(cap, settings.chunk_size)) if cap else None
-        self.client = IngestClient(session, signer, settings.request_timeout_s)
-        self.uploader = Uploader(
-            self.spool, self.client, in_flight=settings.in_flight, bucket=bucket, stop=self.stop
-        )
+        self.session: zenoh.Session | None = None
+        self.uploader: Uploader | None = None
+        self.telemetry: Telemetry | None = None
+        self.online = threading.Event()
+        self._owned: zenoh.Session | None = None  # opened by ``connect``: closed by the agent
+        self._threads: list[threading.Thread] = []
+        self._threads_lock = threading.Lock()
         self.recorder = (
             Recorder(
                 self.spool,
@@ -83,15 +98,24 @@ class EdgeAgent:
             if source is not None
             else None
         )
+        if session is not None:
+            self._attach(session)
+
+    def _attach(self, session: zenoh.Session) -> None:
+        """Build the daemons that need the session (uploader, telemetry) on it."""
+        settings = self.settings
+        cap = settings.bandwidth_bytes_s
+        bucket = TokenBucket(cap, burst=max(cap, settings.chunk_size)) if cap else None
+        client = IngestClient(session, self.signer, settings.request_timeout_s)
+        self.session = session
+        self.uploader = Uploader(
+            self.spool, client, in_flight=settings.in_flight, bucket=bucket, stop=self.stop
+        )
         self.telemetry = Telemetry(session, settings.vehicle, self.report)
 
-    def daemons(self) -> list[Daemon]:
-        """Every daemon of the edge and how it loops."""
-        table = [
-            Daemon("deleter", self.deleter.step, 1.0, idle=("ok", "full")),
-            Daemon("uploader", self.uploader.step, 1.0, idle=("idle", "stopped")),
-            Daemon("telemetry", self.telemetry.step, self.settings.telemetry_s, idle=("sent",)),
-        ]
+    def offline_daemons(self) -> list[Daemon]:
+        """The daemons that run with or without a session: recorder, deleter."""
+        table = [Daemon("deleter", self.deleter.step, 1.0, idle=("ok", "full"))]
         if self.recorder is not None:
             recorder = self.recorder
             table.insert(
@@ -99,10 +123,23 @@ class EdgeAgent:
             )
         return table
 
+    def online_daemons(self) -> list[Daemon]:
+        """The daemons that need the session: uploader, telemetry (none before it opens)."""
+        if self.uploader is None or self.telemetry is None:
+            return []
+        return [
+            Daemon("uploader", self.uploader.step, 1.0, idle=("idle", "stopped")),
+            Daemon("telemetry", self.telemetry.step, self.settings.telemetry_s, idle=("sent",)),
+        ]
+
+    def daemons(self) -> list[Daemon]:
+        """Every daemon of the edge that can run now, and how it loops."""
+        return [*self.offline_daemons(), *self.online_daemons()]
+
     def report(self) -> dict[str, Any]:
         """The telemetry document's body: spool usage, queue, upload counters."""
         states = self.spool.entries()
-        stats = self.uploader.stats
+        stats = self.uploader.stats if self.uploader is not None else UploadStats()
         return {
             "spool_bytes": self.spool.usage_bytes(),
             "quota_bytes": self.settings.quota_bytes,
@@ -119,7 +156,10 @@ class EdgeAgent:
         }
 
     def run(self) -> None:
-        """Recover the spool, run every daemon until ``stop`` is set, then shut down cleanly."""
+        """Recover the spool, run every daemon until ``stop`` is set, then shut down cleanly.
+
+        Recorder and deleter start at once; uploader and telemetry once the session is open.
+        """
         for item in recover(self.spool):
             event(
                 logger,
@@ -129,29 +169,82 @@ class EdgeAgent:
                 messages=item.messages,
                 reason=item.reason,
             )
-        self.telemetry.start()
-        threads = [
-            threading.Thread(target=self._run_daemon, args=(d,), name=f"edge-{d.name}")
-            for d in self.daemons()
-        ]
-        event(
-            logger,
-            "edge_started",
-            vehicle=self.settings.vehicle,
-            spool=self.spool.root,
-            daemons=",".join(t.name for t in threads),
-        )
+        connector: threading.Thread | None = None
         try:
-            for t in threads:
-                t.start()
+            self._start(self.offline_daemons())
+            event(
+                logger,
+                "edge_started",
+                vehicle=self.settings.vehicle,
+                spool=self.spool.root,
+                daemons=",".join(t.name for t in self._threads),
+                online=self.uploader is not None,
+            )
+            if self.uploader is not None:
+                self._go_online()
+            else:
+                connector = threading.Thread(
+                    target=self._connect_loop, name="edge-connect", daemon=True
+                )
+                connector.start()
             wait_in_main_thread(self.stop)
         finally:
             self.stop.set()
+            if connector is not None:
+                connector.join()  # at most one open attempt: every wait is on ``stop``
+            with self._threads_lock:
+                threads = list(self._threads)
             for t in threads:
                 t.join()
-            self.uploader.close()
-            self.telemetry.close()
+            if self.uploader is not None:
+                self.uploader.close()
+            if self.telemetry is not None:
+                self.telemetry.close()
+            if self._owned is not None:
+                self._owned.close()
             event(logger, "edge_stopped", vehicle=self.settings.vehicle)
+
+    def _start(self, daemons: list[Daemon]) -> None:
+        with self._threads_lock:
+            for daemon in daemons:
+                thread = threading.Thread(
+                    target=self._run_daemon, args=(daemon,), name=f"edge-{daemon.name}"
+                )
+                thread.start()
+                self._threads.append(thread)
+
+    def _go_online(self) -> None:
+        """Declare the liveliness token and start uploader and telemetry."""
+        assert self.telemetry is not None  # set by _attach, which comes first
+        self.telemetry.start()
+        self._start(self.online_daemons())
+        self.online.set()
+        event(logger, "edge_online", vehicle=self.settings.vehicle)
+
+    def _connect_loop(self) -> None:
+        """Open the session (backing off between failures) until it opens or the agent stops."""
+        assert self.connect is not None  # no session was given, so connect was
+        backoff = Backoff(self.retry)
+        while not self.stop.is_set():
+            try:
+                session = self.connect()
+            except UnavailableError as err:
+                delay = backoff.next_delay()
+                event(logger, "edge_connect_failed", error=str(err), retry_in_s=round(delay, 2))
+                self.stop.wait(delay)
+                continue
+            except Exception as err:  # a bug must not end the vehicle's recording
+                logger.exception("edge_connect_crashed")
+                delay = backoff.next_delay()
+                event(logger, "edge_connect_failed", error=repr(err), retry_in_s=round(delay, 2))
+                self.stop.wait(delay)
+                continue
+            self._owned = session
+            if self.stop.is_set():
+                return  # run() closes it
+            self._attach(session)
+            self._go_online()
+            return
 
     def _run_daemon(self, daemon: Daemon) -> None:
         try:

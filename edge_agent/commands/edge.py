@@ -7,10 +7,9 @@ import json
 import logging
 import sys
 import threading
-import time
 from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from edge_agent.agent import EdgeAgent
 from edge_agent.errors import EdgeConfigError, SpoolError
@@ -19,16 +18,13 @@ from edge_agent.sources import ReplaySource, SensorMessage, SimSource
 from edge_agent.spool import Spool
 from edge_agent.state import LogState
 from shared.cli import settings_from_args
-from shared.errors import InvalidInputError, UnavailableError
+from shared.errors import InvalidInputError
 from shared.logs import LogError, inspect_log
 from shared.observability import configure_logging, event
 from shared.protocol import Signer, load_private_key
-from shared.retry import Backoff, RetryPolicy
+from shared.retry import RetryPolicy
 from shared.signals import StopRequested, stop_signals
 from shared.transport.session import open_session
-
-if TYPE_CHECKING:
-    import zenoh
 
 logger = logging.getLogger("visc.edge")
 
@@ -123,36 +119,24 @@ def run_command(args: argparse.Namespace) -> int:
     elif args.sim is not None:
         fields = {"seconds": args.sim, "seed": args.sim_seed}
         source = SimSource(fields, realtime=not args.fast, sleep=stop.wait, stop=stop)
+    # A vehicle may boot before its network or router is up: it records at once, and the
+    # agent keeps opening the session (with the retry policy's backoff) for the uploader.
+    agent = EdgeAgent(
+        edge,
+        settings.spool_dir,
+        None,
+        signer,
+        source,
+        connect=lambda: open_session(settings.zenoh),
+        retry=RetryPolicy.from_settings(settings.retry),
+        stop=stop,
+    )
     try:
-        with stop_signals(), _connect(settings) as session:
-            agent = EdgeAgent(
-                edge,
-                settings.spool_dir,
-                session,
-                signer,
-                source,
-                retry=RetryPolicy.from_settings(settings.retry),
-                stop=stop,
-            )
+        with stop_signals():
             agent.run()  # its finally stops every daemon when StopRequested unwinds it
     except StopRequested as caught:
         event(logger, "edge_signal", signal=caught.signal_name)
     return 0
-
-
-def _connect(settings: EdgeAgentSettings) -> zenoh.Session:
-    """Open the Zenoh session, retrying with the retry policy's backoff until it opens.
-
-    A vehicle may boot before its network or router is up; a stop signal ends the wait.
-    """
-    backoff = Backoff(RetryPolicy.from_settings(settings.retry))
-    while True:
-        try:
-            return open_session(settings.zenoh)
-        except UnavailableError as err:
-            delay = backoff.next_delay()
-            event(logger, "edge_connect_failed", error=str(err), retry_in_s=round(delay, 2))
-            time.sleep(delay)
 
 
 def queue_row(state: LogState) -> dict[str, Any]:

@@ -14,6 +14,7 @@ import zenoh
 from edge_agent.agent import EdgeAgent
 from edge_agent.settings import EdgeSettings
 from edge_agent.sources import ReplaySource
+from shared.errors import UnavailableError
 from shared.protocol import Signer
 from shared.retry import RetryPolicy
 from shared.transport.keys import fleet_key, fleet_selector
@@ -82,7 +83,9 @@ def test_recorded_segments_are_uploaded_and_committed_ones_evicted_to_fit_the_qu
             wait_until("the liveliness token", lambda: alive(edge_session) == {ALIVE})
             assert agent.recorder is not None
             wait_until("the drive recorded", lambda: agent.recorder.segments >= 6)  # type: ignore[union-attr]
-            wait_until("every segment uploaded", lambda: not agent.uploader.queue())
+            uploader = agent.uploader
+            assert uploader is not None  # a session was given: online from the start
+            wait_until("every segment uploaded", lambda: not uploader.queue())
             wait_until("the quota met", lambda: agent.spool.usage_bytes() <= quota)
             wait_until("telemetry", lambda: any(r["logs_committed"] == 6 for r in reports))
     finally:
@@ -143,3 +146,63 @@ def test_with_evicting_allowed_a_full_spool_drops_the_oldest_unuploaded_log(
             wait_until("the quota met", lambda: agent.spool.usage_bytes() <= quota)
         assert len(agent.spool.entries()) < agent.recorder.segments
         assert agent.recorder.dropped == 0
+
+
+def test_offline_the_recorder_runs_at_once_and_the_uploader_starts_when_the_session_opens(
+    tmp_path: Path, endpoint: str, signer: Signer, ingest: FakeIngest
+) -> None:
+    drive = write_log(tmp_path / "drive.mcap", seconds=3)
+    network_up = threading.Event()
+    attempts: list[bool] = []
+    sessions: list[zenoh.Session] = []
+
+    def connect() -> zenoh.Session:
+        attempts.append(network_up.is_set())
+        if not network_up.is_set():
+            raise UnavailableError("no route to the router yet")
+        sessions.append(client_session(endpoint))
+        return sessions[-1]
+
+    agent = EdgeAgent(
+        settings(tmp_path),
+        tmp_path / "spool",
+        None,
+        signer,
+        ReplaySource([drive]),
+        connect=connect,
+        retry=FAST_RETRY,
+    )
+    with running(agent):
+        recorder = agent.recorder
+        assert recorder is not None
+        wait_until("the drive recorded offline", lambda: recorder.segments >= 6)
+        assert agent.uploader is None
+        assert not agent.online.is_set()
+        assert len(attempts) >= 2  # it kept trying, backing off
+        assert all(s.state == "recorded" for s in agent.spool.entries())
+        network_up.set()
+        wait_until("online", agent.online.is_set)
+        uploader = agent.uploader
+        assert uploader is not None
+        wait_until("every segment uploaded", lambda: not uploader.queue())
+    assert len(ingest.objects) == recorder.segments
+    assert all(s.state == "committed" for s in agent.spool.entries())
+    assert attempts[-1] is True
+    assert len(sessions) == 1
+    assert sessions[0].is_closed()  # the agent opened it, so the agent closed it
+
+
+def test_an_agent_stopped_while_offline_stops_cleanly(tmp_path: Path, signer: Signer) -> None:
+    attempts: list[int] = []
+
+    def connect() -> zenoh.Session:
+        attempts.append(1)
+        raise UnavailableError("no router")
+
+    agent = EdgeAgent(
+        settings(tmp_path), tmp_path / "spool", None, signer, connect=connect, retry=FAST_RETRY
+    )
+    with running(agent):  # joins the agent's thread: the stop ends the connector's backoff
+        wait_until("a few connection attempts", lambda: len(attempts) >= 3)
+    assert agent.uploader is None
+    assert agent.telemetry is None

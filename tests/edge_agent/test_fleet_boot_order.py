@@ -25,3 +25,36 @@ def test_an_edge_started_before_the_router_connects_once_it_is_up(tmp_path: Path
         assert edge.terminate() == 0
     finally:
         fleet.stop()
+
+
+def test_an_edge_with_no_router_records_at_once_and_uploads_the_segments_once_it_is_up(
+    tmp_path: Path,
+) -> None:
+    fleet = Fleet(tmp_path / "fleet")
+    try:
+        vehicle = "car-offline"
+        drive = write_log(tmp_path / "drive.mcap", seconds=4, seed=3)
+        edge = fleet.edge(vehicle, edge__segment_s=1.0, edge__flush_s=0.2)
+        edge.start("edge_connect_failed", "--replay", str(drive))  # no router, no ingest
+        wait_until("the drive recorded offline", lambda: "segment_closed" in edge.output())
+        wait_until("every segment closed", lambda: _recorded(fleet, vehicle) >= 3, timeout_s=30)
+        recorded = fleet.states(vehicle)
+        assert all(doc["state"] == "recorded" for doc in recorded.values())  # nothing sent yet
+        assert "edge_online" not in edge.output()
+        fleet.start()  # the router and the ingest come up later
+        logs = sorted(recorded)
+        wait_until("the segments committed", lambda: fleet.all_on_server(vehicle, logs))
+        assert "edge_online" in edge.output()
+        stored = fleet.stored(vehicle)
+        ready = fleet.spool(vehicle) / "ready"
+        for log in logs:
+            assert stored[log] == sha256_of(ready / f"{log}.mcap")
+        assert edge.terminate() == 0
+    finally:
+        fleet.stop()
+
+
+def _recorded(fleet: Fleet, vehicle: str) -> int:
+    """Segments closed in the spool (state sidecars), none still being written."""
+    recording = list((fleet.spool(vehicle) / "recording").glob("*.part"))
+    return len(fleet.states(vehicle)) if not recording else 0

@@ -3,7 +3,9 @@
 ``visc eval flow --model RUN --data DIR [--json]`` scores one model (a run folder, its
 ``best.json``, or any checkpoint manifest); ``visc eval flow --compare NAME=RUN ... --data DIR``
 scores several, with the classical radar baseline (Doppler ego-velocity + rigid flow) computed
-in the same run. ``--out DIR`` writes ``eval.json`` and ``eval.md``.
+in the same run. ``--out DIR`` writes ``eval.json`` and ``eval.md``. ``--figure OUT.png`` (with
+``--model``) draws one pair from above, frame 1 warped by the prediction and by the truth
+(``--pair K``: the K-th pair of the data folder; default the pair with the most moving points).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from shared.cli import fail
 from trainer.data import find_logs
 from trainer.evaluation import (
     EvalMetrics,
+    EvalPair,
     baseline_predictor,
     eval_pairs,
     evaluate,
@@ -25,6 +28,7 @@ from trainer.evaluation import (
     report_dict,
     write_report,
 )
+from trainer.evaluation.figure import busiest, flow_figure
 from trainer.training import load_model
 
 BASELINE = "classical (Doppler + rigid)"
@@ -41,6 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--no-baseline", action="store_true", help="leave out the classical row")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--out", type=Path, help="write eval.json and eval.md here")
+    p.add_argument("--figure", type=Path, help="with --model: draw one pair to this PNG")
+    p.add_argument("--pair", type=int, help="--figure: pair index (default: most movers)")
     p.set_defaults(func=run)
 
 
@@ -56,10 +62,25 @@ def _models(args: argparse.Namespace) -> list[tuple[str, Path]]:
     return out
 
 
+def _figure(args: argparse.Namespace, pairs: list[EvalPair]) -> int:
+    if args.model is None:
+        raise fail("eval flow: --figure needs --model")
+    k = busiest(pairs) if args.pair is None else args.pair
+    if not 0 <= k < len(pairs):
+        raise fail(f"eval flow: --pair {k} is not in 0..{len(pairs) - 1}")
+    model, ckpt = load_model(args.model)
+    prediction = model_predictor(model, args.device)(pairs[k])
+    name = str(ckpt.manifest["train_config"]["supervision"])
+    print(flow_figure(pairs[k], prediction, args.figure, name))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Score the models (and the baseline) on every pair of the data folder."""
     models = _models(args)
     pairs = eval_pairs(find_logs(args.data))
+    if args.figure is not None:
+        return _figure(args, pairs)
     rows: list[tuple[str, EvalMetrics]] = []
     meta: dict[str, object] = {"data": str(args.data), "models": {}}
     for name, where in models:

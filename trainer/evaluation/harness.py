@@ -61,6 +61,8 @@ class EvalMetrics:
     miou: float
     pairs: int
     points: int
+    epe_static_m: float = float("nan")
+    epe_dynamic_m: float = float("nan")
 
     def to_dict(self) -> dict[str, float | int]:
         return asdict(self)
@@ -122,6 +124,8 @@ def score(predictions: Sequence[Prediction], pairs: Sequence[EvalPair]) -> EvalM
     flow_pred = np.concatenate([predictions[i].flow for i in keep])
     flow_gt = np.concatenate([pairs[i].flow for i in keep])
     flow = flow_metrics(flow_pred, flow_gt)
+    moving = np.concatenate([pairs[i].dynamic for i in keep])
+    err = np.linalg.norm(flow_pred - flow_gt, axis=1)
     poses = transform_metrics(
         np.stack([p.T_21 for p in pairs]), np.stack([p.T_21 for p in predictions])
     )
@@ -138,6 +142,8 @@ def score(predictions: Sequence[Prediction], pairs: Sequence[EvalPair]) -> EvalM
         miou=seg,
         pairs=len(pairs),
         points=flow.n_points,
+        epe_static_m=float(err[~moving].mean()) if (~moving).any() else float("nan"),
+        epe_dynamic_m=float(err[moving].mean()) if moving.any() else float("nan"),
     )
 
 

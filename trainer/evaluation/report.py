@@ -16,6 +16,8 @@ from trainer.evaluation.harness import EvalMetrics
 
 COLUMNS = (
     ("epe_m", "EPE m", "{:.3f}"),
+    ("epe_static_m", "EPE static", "{:.3f}"),
+    ("epe_dynamic_m", "EPE dyn", "{:.3f}"),
     ("acc_s", "AccS", "{:.3f}"),
     ("acc_r", "AccR", "{:.3f}"),
     ("rte_m", "RTE m", "{:.3f}"),
@@ -45,7 +47,7 @@ def render(rows: Sequence[Row], stream: TextIO, title: str = "Scene flow") -> No
     for name, m in rows:
         d = m.to_dict()
         table.add_row(name, *(fmt.format(d[key]) for key, _, fmt in COLUMNS))
-    Console(file=stream, width=100).print(table)
+    Console(file=stream, width=160).print(table)
 
 
 def markdown(rows: Sequence[Row], title: str = "Scene flow") -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -24,6 +25,7 @@ from trainer.evaluation import (
     markdown,
     score,
 )
+from trainer.evaluation.figure import PANEL, busiest, flow_figure
 
 
 def _static_scene(
@@ -88,6 +90,12 @@ def test_harness_metrics_equal_shared_metrics_on_the_same_arrays(sim_data: Path)
     assert got.rae_deg == poses.rae_deg
     assert got.miou == seg
     assert got.points == sum(len(p.pc1) for p in pairs)
+    moving = np.concatenate([p.dynamic for p in pairs])
+    err = np.linalg.norm(
+        np.concatenate([q.flow for q in preds]) - np.concatenate([p.flow for p in pairs]), axis=1
+    )
+    assert got.epe_dynamic_m == pytest.approx(err[moving].mean())
+    assert got.epe_static_m == pytest.approx(err[~moving].mean())
 
 
 def test_the_truth_scores_perfectly(sim_data: Path) -> None:
@@ -112,9 +120,9 @@ def test_eval_pairs_carry_the_truth_transform_between_frames(sim_data: Path) -> 
 
 
 def test_markdown_table_has_one_row_per_method() -> None:
-    m = EvalMetrics(0.1, 0.5, 0.7, 0.05, 0.2, 0.8, 10, 1000)
+    m = EvalMetrics(0.1, 0.5, 0.7, 0.05, 0.2, 0.8, 10, 1000, epe_static_m=0.04, epe_dynamic_m=0.6)
     text = markdown([("a", m), ("b", m)])
-    assert "| a | 0.100 | 0.500 | 0.700 | 0.050 | 0.200 | 0.800 | 10 |" in text
+    assert "| a | 0.100 | 0.040 | 0.600 | 0.500 | 0.700 | 0.050 | 0.200 | 0.800 | 10 |" in text
     assert text.count("\n| ") == 4  # header, rule, two rows
 
 
@@ -142,6 +150,33 @@ def test_eval_command_compares_models_with_the_classical_baseline(
     single = json.loads(capsys.readouterr().out)
     assert {"epe_m", "acc_s", "acc_r", "rte_m", "rae_deg", "miou"} <= set(single)
     assert single == report["methods"]["self"]
+
+
+def test_eval_command_draws_the_figure_of_the_busiest_pair(
+    sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "run"
+    argv = ["train", "flow", "--data", str(sim_data), "--supervision", "self", "--out", str(run)]
+    argv += ["--steps", "1", "--max-points", "64", "--val-fraction", "0.5", "--device", "cpu"]
+    assert main(argv) == 0
+    png = tmp_path / "fig" / "flow.png"
+    argv = ["eval", "flow", "--model", str(run), "--data", str(sim_data), "--figure", str(png)]
+    assert main(argv) == 0
+    picture = cv2.imread(str(png))
+    assert picture is not None
+    assert picture.shape[1] == 2 * PANEL + 6
+    assert main([*argv, "--pair", "100000"]) == 2
+    capsys.readouterr()
+
+
+def test_busiest_pair_is_the_one_with_the_most_moving_points(
+    sim_data: Path, tmp_path: Path
+) -> None:
+    pairs = eval_pairs(find_logs(sim_data)[:1])
+    k = busiest(pairs)
+    assert pairs[k].dynamic.sum() == max(p.dynamic.sum() for p in pairs)
+    truth = Prediction(pairs[k].flow, pairs[k].T_21, pairs[k].dynamic)
+    assert flow_figure(pairs[k], truth, tmp_path / "t.png").is_file()
 
 
 def test_eval_command_refuses_a_bad_compare_item(

@@ -7,8 +7,12 @@ hash, validate, store, register, enqueue). Printed in the same run:
 
 * disk: sequential write of 256 MiB with fsync, in the staging directory's file system;
 * raw zenoh: 1 MiB requests with a small JSON ack, same concurrency, same router;
+* staging alone: ``Staging.write_chunk`` from --concurrency threads on one upload, in this
+  process, no network (with group commit, how many chunks each flush made durable);
 * chunk handler breakdown: in this process, the seconds per 1 MiB chunk of each step of the
   chunk handler (auth, sha256, durable staging write) over a real service, one at a time;
+* CPU: milliseconds of CPU per 1 MiB request in the raw Zenoh phase, and per chunk in the
+  ingest process and in this one (sender and router) in the chunk phase;
 * ingest: chunk phase (MB/s), commit time, end to end (chunks + commit), and the ingest
   process's peak resident memory (VmHWM) before and after receiving the log.
 
@@ -38,6 +42,7 @@ import numpy as np
 
 from ingest.service import IngestService
 from ingest.settings import IngestSettings
+from ingest.staging import Staging
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings, ZenohSettings
 from shared.logs import (
@@ -166,6 +171,38 @@ def durable_chunks(directory: Path, concurrency: int, total: int = 256 * MiB) ->
     return moved / seconds / MB
 
 
+def staging_alone(directory: Path, concurrency: int, total: int = 256 * MiB) -> tuple[float, str]:
+    """MB/s of the ingest's own staging (``Staging.write_chunk``), ``concurrency`` threads at
+    once on one upload, no network; and how many chunks each flush made durable."""
+    block = os.urandom(MiB)
+    digest = hashlib.sha256(block).hexdigest()
+    staging = Staging(directory / "staging-alone")
+    up = ("bench-car", "alone", "ab" * 32)
+    try:
+        started = time.perf_counter()
+        with ThreadPoolExecutor(concurrency) as pool:
+            moved = sum(
+                pool.map(
+                    lambda i: MiB * staging.write_chunk(*up, i, block, digest, chunk_size=MiB),
+                    range(total // MiB),
+                )
+            )
+        seconds = time.perf_counter() - started
+        stats = getattr(staging, "flush_stats", None)  # absent before group commit
+        grouping = "one flush per chunk"
+        if stats is not None:
+            done = stats()
+            grouping = (
+                f"chunks per fdatasync: {done.data.items / max(done.data.flushes, 1):.1f} "
+                f"of the data (largest batch {done.data.largest_batch}), "
+                f"{done.journal.items / max(done.journal.flushes, 1):.1f} of the journal"
+            )
+    finally:
+        staging.close()
+        shutil.rmtree(directory / "staging-alone")
+    return moved / seconds / MB, grouping
+
+
 def raw_zenoh(endpoint: str, count: int, concurrency: int) -> float:
     """MB/s of 1 MiB requests with a small ack, ``concurrency`` in flight."""
     payload = os.urandom(CHUNK)
@@ -181,9 +218,12 @@ def raw_zenoh(endpoint: str, count: int, concurrency: int) -> float:
 
             with ThreadPoolExecutor(concurrency) as pool:
                 list(pool.map(send, range(10)))
-                started = time.perf_counter()
+                started, cpu0 = time.perf_counter(), cpu_s()
                 moved = sum(pool.map(send, range(count)))
-            return moved / (time.perf_counter() - started) / MB
+                seconds, cpu = time.perf_counter() - started, cpu_s() - cpu0
+            print(f"raw zenoh: CPU {1000 * cpu / count:.2f} ms per 1 MiB request "
+                  f"(sender, server and router all in this process)")  # fmt: skip
+            return moved / seconds / MB
 
 
 def chunks(path: Path) -> Iterator[tuple[int, bytes]]:
@@ -244,6 +284,21 @@ def chunk_breakdown(work: Path, log: Path, ref: UploadRef, count: int = 64) -> d
     return per_chunk
 
 
+def cpu_s(pid: int | None = None) -> float:
+    """CPU seconds (user + system, every thread) used so far by ``pid`` (default: this one)."""
+    return sum(cpu_split(pid))
+
+
+def cpu_split(pid: int | None = None) -> tuple[float, float]:
+    """(user, system) CPU seconds used so far by ``pid`` (default: this process)."""
+    if pid is None:
+        times = os.times()
+        return times.user, times.system
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    tick = os.sysconf("SC_CLK_TCK")
+    return int(fields[11]) / tick, int(fields[12]) / tick
+
+
 def peak_rss_mib(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmHWM:"):
@@ -277,6 +332,9 @@ def main() -> None:
     durable = durable_chunks(data, args.concurrency)
     print(f"disk: durable 1 MiB chunk files, {args.concurrency} at once {durable:8.1f} MB/s "
           "(the ceiling of a fsync-before-ack ingest)")  # fmt: skip
+    alone, grouping = staging_alone(data, args.concurrency)
+    print(f"staging alone (write_chunk), {args.concurrency} threads {alone:8.1f} MB/s "
+          f"({grouping})")  # fmt: skip
     for name, ms in chunk_breakdown(work, log, ref).items():
         print(f"chunk handler, one at a time: {name:24s} {ms:7.2f} ms per 1 MiB chunk")
     endpoint = free_endpoint()
@@ -313,10 +371,13 @@ def main() -> None:
                     )
                     return len(block)
 
-                t0 = time.perf_counter()
+                t0, split0, cpu_here = time.perf_counter(), cpu_split(proc.pid), cpu_s()
                 with ThreadPoolExecutor(args.concurrency) as pool:
                     moved = sum(pool.map(send, chunks(log)))
                 t1 = time.perf_counter()
+                split1, cpu_here = cpu_split(proc.pid), cpu_s() - cpu_here
+                user_ingest, sys_ingest = split1[0] - split0[0], split1[1] - split0[1]
+                cpu_ingest = user_ingest + sys_ingest
                 payload = encode_json(CommitRequest(ref, ref.n_chunks).to_json())
                 reply = signed_request(
                     session, signer, ingest_commit_key("bench-car", "drive"), payload,
@@ -334,6 +395,12 @@ def main() -> None:
     print(f"ingest chunks: {chunk_rate:8.1f} MB/s ({chunk_rate / raw:.0%} of raw zenoh, "
           f"{chunk_rate / durable:.0%} of durable chunk files), workers={args.workers}, "
           f"in flight={args.concurrency}")  # fmt: skip
+    print(f"ingest chunks: CPU {1000 * cpu_ingest / ref.n_chunks:.2f} ms per chunk in the "
+          f"ingest (user {1000 * user_ingest / ref.n_chunks:.2f}, system "
+          f"{1000 * sys_ingest / ref.n_chunks:.2f}), {1000 * cpu_here / ref.n_chunks:.2f} ms in "
+          "this process (sender: read, "
+          f"sha256, sign; router); {(cpu_ingest + cpu_here) / (t1 - t0):.2f} cores busy of "
+          f"{os.cpu_count()}")  # fmt: skip
     print(f"ingest commit: {t2 - t1:6.2f}s for {size / MiB:.0f} MiB "
           f"(seal, validate, store by link + sha256, catalog) -> {committed.state}")  # fmt: skip
     print(f"ingest end to end (chunks + commit): {end_to_end:8.1f} MB/s "

@@ -6,7 +6,9 @@ kept apart from the evaluation drives) to pick the default.
 
     python bench/bench_label_flow.py LOG.mcap... [--variants medium,medium@2,fast,ultrafast]
 
-A variant is ``PRESET`` or ``PRESET@FINEST_SCALE``. Prints a Markdown table (``--json``: rows).
+A variant is ``PRESET``, ``PRESET@FINEST_SCALE``, optionally followed by ``:FIELD=VALUE;...``
+(other ``SupervisionConfig`` fields, e.g. ``medium@2:texture_gradient_min=0;min_textured_share=0``
+for no texture gate). Prints a Markdown table (``--json``: rows).
 """
 
 from __future__ import annotations
@@ -36,11 +38,17 @@ def truth_trajectory(gt: Path) -> Trajectory:
 
 
 def variant_config(text: str) -> SupervisionConfig:
-    """``medium`` or ``medium@2`` → the config."""
-    preset, _, scale = text.partition("@")
-    return SupervisionConfig.model_validate(
-        {"flow_preset": preset, "flow_finest_scale": int(scale) if scale else None}
-    )
+    """``medium``, ``medium@2`` or ``medium@2:field=value;...`` → the config."""
+    flow, _, extra = text.partition(":")
+    preset, _, scale = flow.partition("@")
+    fields: dict[str, Any] = {
+        "flow_preset": preset,
+        "flow_finest_scale": int(scale) if scale else None,
+    }
+    for item in filter(None, extra.split(";")):
+        key, _, value = item.partition("=")
+        fields[key] = json.loads(value)
+    return SupervisionConfig.model_validate(fields)
 
 
 def measure(log_path: Path, variants: list[str]) -> list[dict[str, Any]]:
@@ -80,7 +88,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("logs", type=Path, nargs="+")
-    parser.add_argument("--variants", default="medium,medium@2,fast,ultrafast")
+    parser.add_argument("--variants", default="medium,medium@2,fast,ultrafast", help="comma list")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     rows = [r for log in args.logs for r in measure(log, args.variants.split(","))]

@@ -37,6 +37,13 @@ class SupervisionConfig(BaseModel):
         "(bench/bench_label_flow.py on training seeds)",
     )
     fb_max_px: float = Field(1.0, gt=0, description="forward-backward optical-flow tolerance")
+    texture_gradient_min: float = Field(
+        4.0, ge=0, description="optical flow only near pixels with this smoothed gradient"
+    )
+    texture_window_px: int = Field(15, ge=1, description="... within this window")
+    min_textured_share: float = Field(
+        0.05, ge=0, le=1, description="an image with less textured area is blind (smoke)"
+    )
     max_camera_gap_s: float = Field(0.06, gt=0, description="camera frame to radar stamp")
     gap_factor: float = Field(1.6, gt=1, description="an interval over this × median is a gap")
     flow_sigma_px: float = Field(1.0, gt=0, description="optical-flow std in the 3D solve")

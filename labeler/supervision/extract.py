@@ -9,6 +9,7 @@ targets for ``L_opt``; confidences and flags (camera_blind, no_dynamic, radar_ga
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -81,7 +82,7 @@ def label_log(
     T_w_r = radar_poses(traj.t_ns, traj.T_world_body, radar_t, rig.T_body_radar)
     median_dt = float(np.median(np.diff(radar_t)))
     conf = traj.confidence_at(radar_t)
-    images = Images(log)
+    images = Images(log, config.texture_gradient_min, config.texture_window_px)
     pairs = [
         _label_pair(log, rig, traj, images, T_w_r, k, median_dt, conf, config, segmenter)
         for k in ks
@@ -242,6 +243,9 @@ def _camera_view(
     g1, g2 = images.gray(i1), images.gray(i2)
     if g1 is None or g2 is None or g1.shape != g2.shape:
         return None
+    tex1, tex2 = images.texture(i1), images.texture(i2)
+    if tex1 is None or tex2 is None or min(tex1.mean(), tex2.mean()) < config.min_textured_share:
+        return None  # blinded (smoke, glare): no optical evidence, rigid and Doppler only
     tc = np.array([cam.t_ns[i1], cam.t_ns[i2]], np.int64)
     T_w_c = radar_poses(traj.t_ns, traj.T_world_body, tc, cam.T_body_camera)
     geom = PairGeometry(
@@ -249,7 +253,7 @@ def _camera_view(
         t1, t2, int(tc[0]), int(tc[1]), v_radar,
     )  # fmt: skip
     flow = dense_flow(g1, g2, config.fb_max_px, config.flow_preset, config.flow_finest_scale)
-    return geom, flow
+    return geom, replace(flow, texture1=tex1, texture2=tex2)
 
 
 def _static_pixels(geom: PairGeometry, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -19,13 +19,15 @@ class DenseFlow:
     forward: np.ndarray
     backward: np.ndarray
     fb_max_px: float
+    texture1: np.ndarray | None = None  # (H, W) bool: where image 1 has texture (None: all)
+    texture2: np.ndarray | None = None
 
     def sample(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flow (N, 2) at pixels ``uv`` (nearest pixel) and whether it is valid (N,).
 
-        Valid: inside image 1, the flow lands inside image 2, and the backward flow there
-        (bilinear) brings it back within ``fb_max_px``. Checking only the sampled pixels, not
-        the whole image, is what makes this cheap.
+        Valid: inside image 1, the flow lands inside image 2, the backward flow there
+        (bilinear) brings it back within ``fb_max_px``, and both ends are textured. Checking
+        only the sampled pixels, not the whole image, is what makes this cheap.
         """
         h, w = self.forward.shape[:2]
         ij = np.round(uv).astype(np.int64)
@@ -40,6 +42,12 @@ class DenseFlow:
         back = bilinear(self.backward, x2[lands], y2[lands])
         closes = np.zeros(len(x), bool)
         closes[lands] = np.linalg.norm(fwd[lands] + back, axis=1) < self.fb_max_px
+        if self.texture1 is not None:
+            closes &= self.texture1[y, x]
+        if self.texture2 is not None:
+            xi = np.clip(np.round(x2), 0, w - 1).astype(np.int64)
+            yi = np.clip(np.round(y2), 0, h - 1).astype(np.int64)
+            closes &= self.texture2[yi, xi]
         ok[np.flatnonzero(inside)] = closes
         return out, ok
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from labeler.supervision.errors import SupervisionError
@@ -65,11 +66,16 @@ def clean_points(frame: RadarFrame) -> np.ndarray:
 
 
 class Images:
-    """Decoded grayscale images, cached by index (undecodable → None)."""
+    """Decoded grayscale images and their texture masks, cached by index (undecodable → None).
 
-    def __init__(self, log: DriveLog) -> None:
+    Each image is decoded once however many pairs use it.
+    """
+
+    def __init__(self, log: DriveLog, gradient_min: float = 4.0, window_px: int = 15) -> None:
         self._log = log
+        self._gradient_min, self._window = gradient_min, window_px
         self._cache: dict[int, np.ndarray | None] = {}
+        self._texture: dict[int, np.ndarray | None] = {}
 
     def gray(self, k: int) -> np.ndarray | None:
         if k not in self._cache:
@@ -78,3 +84,24 @@ class Images:
             except LogError:
                 self._cache[k] = None
         return self._cache[k]
+
+    def texture(self, k: int) -> np.ndarray | None:
+        """(H, W) bool: pixels with some image gradient within ``window_px`` (None: no image)."""
+        if k not in self._texture:
+            gray = self.gray(k)
+            self._texture[k] = None if gray is None else texture_mask(
+                gray, self._gradient_min, self._window
+            )
+        return self._texture[k]
+
+
+def texture_mask(gray: np.ndarray, gradient_min: float, window_px: int) -> np.ndarray:
+    """Where optical flow can be trusted at all: near pixels whose smoothed gradient is above
+    ``gradient_min`` (3×3 Sobel units). A smoke-blinded or overexposed stretch is flat, and flat
+    image gives zero flow where the scene moved, which would look like a moving object."""
+    smooth = cv2.GaussianBlur(gray, (5, 5), 0)
+    gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)
+    strong = (cv2.magnitude(gx, gy) > gradient_min).astype(np.uint8)
+    kernel = np.ones((window_px, window_px), np.uint8)
+    return cv2.dilate(strong, kernel).astype(bool)

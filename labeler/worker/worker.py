@@ -2,8 +2,9 @@
 
 openpilot-style: :meth:`LabelWorker.step` does one unit of work and returns what happened
 (:class:`StepOutcome`); only :func:`run_worker` waits between steps. A log that fails is
-``fail_job``'d with its reason (the catalog re-queues it while attempts are left) and the worker
-goes on with the next one.
+``fail_job``'d with its reason and the worker goes on with the next one: the catalog re-queues it
+while attempts are left, except when the log itself is unusable (an ``InvalidInputError``: no
+radar, unreadable file, no trajectory) — stored logs never change, so that job fails at once.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from labeler.supervision.config import LABELER_VERSION
 from labeler.supervision.trajectory import odometry_trajectory
 from labeler.worker.lease import LeaseKeeper
 from shared.catalog import Catalog, Job, LeaseLostError
-from shared.errors import VISCError
+from shared.errors import InvalidInputError, VISCError
 from shared.labels import LabelShard, write_shard
 from shared.logs import read_log
 from shared.observability import event
@@ -121,8 +122,9 @@ class LabelWorker:
             reason = f"{type(err).__name__}: {err}"
             event(LOG, "label_failed", logging.WARNING, **ids, error=reason)
             LOG.debug("label_failed traceback\n%s", traceback.format_exc())
+            retry = not isinstance(err, InvalidInputError)
             try:
-                self.catalog.fail_job(job.job_id, self.worker_id, reason)
+                self.catalog.fail_job(job.job_id, self.worker_id, reason, retry=retry)
             except LeaseLostError:
                 return StepOutcome(Status.LOST, **ids, error=reason)
             return StepOutcome(Status.FAILED, **ids, error=reason)

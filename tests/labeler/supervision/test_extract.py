@@ -15,10 +15,17 @@ from labeler.supervision import (
     label_log,
 )
 from shared.geometry import se3_inv
-from shared.labels import CAMERA_BLIND, RADAR_GAP, LabelShard, read_shard, write_shard
+from shared.labels import (
+    CAMERA_BLIND,
+    NO_DYNAMIC,
+    RADAR_GAP,
+    LabelShard,
+    read_shard,
+    write_shard,
+)
 from shared.logs import DriveLog, LogWriter, read_log
 from shared.sim import load_truth
-from tests.labeler.supervision.drives import Drive
+from tests.labeler.supervision.drives import Drive, with_blinded_images, without_movers
 
 FAST = SupervisionConfig(flow_preset="fast")
 
@@ -162,3 +169,26 @@ def test_empty_and_nan_radar_frames_are_labelled_without_a_crash(
     assert len(odd) == 4
     assert len(odd.pair(1).pc1) == 0
     assert len(odd.pair(2).pc1) == len(log.radar[2].points) - len(log.radar[2].points[::3])
+
+
+def test_a_smoke_blinded_stretch_is_flagged_and_adds_no_false_movers(
+    drive: Drive, tmp_path: Path
+) -> None:
+    log = read_log(drive.mcap)
+    path = with_blinded_images(log, tmp_path / "blinded.mcap", first=8, last=16)
+    shard = label_log(path, drive.trajectory(), FAST)
+    blind = [bool(f & int(CAMERA_BLIND)) for f in shard.arrays["pair_flags"]]
+    assert all(blind[8:16])
+    assert not any(blind[:7])
+    assert not any(blind[17:])
+    scores = evaluate_shard(shard, drive.truth)
+    assert scores["mask_precision"] > 0.9  # flat images give zero flow: no false movers
+    assert scores["static_epe_m"] < 0.005
+
+
+def test_a_drive_without_moving_objects_is_flagged_no_dynamic(drive: Drive, tmp_path: Path) -> None:
+    path = without_movers(read_log(drive.mcap), drive.truth, tmp_path / "still.mcap")
+    shard = label_log(path, drive.trajectory(), FAST)
+    flags = shard.arrays["pair_flags"]
+    assert np.mean([bool(f & int(NO_DYNAMIC)) for f in flags]) > 0.8
+    assert shard.arrays["dynamic"].mean() < 0.01

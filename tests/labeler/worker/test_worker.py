@@ -6,15 +6,17 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from labeler.supervision import SupervisionConfig, label_log
 from labeler.worker import Labeler, LabelWorker, Status, default_labeler, run_worker
 from shared.catalog import Catalog, JobState, LogRecord, open_catalog
 from shared.config import CatalogSettings
-from shared.labels import LabelShard, read_shard
+from shared.labels import CAMERA_BLIND, NO_DYNAMIC, RADAR_GAP, LabelShard, read_shard
+from shared.logs import DriveLog, LogWriter, read_log
 from shared.store import FileStore, label_key, log_key
-from tests.labeler.supervision.drives import Drive
+from tests.labeler.supervision.drives import Drive, with_blinded_images, without_movers
 
 KEY_HEX = "11" * 32
 VEHICLE = "sim-drone-000"
@@ -76,7 +78,7 @@ def test_worker_claims_labels_stores_and_completes_a_job(
     assert worker.step().status == Status.IDLE
 
 
-def test_a_corrupt_log_fails_with_its_reason_and_the_worker_goes_on(
+def test_a_corrupt_log_fails_at_once_with_its_reason_and_the_worker_goes_on(
     catalog: Catalog, store: FileStore, drive: Drive, tmp_path: Path
 ) -> None:
     bad = tmp_path / "bad.mcap"
@@ -85,11 +87,11 @@ def test_a_corrupt_log_fails_with_its_reason_and_the_worker_goes_on(
     _add_log(catalog, store, "good-log", drive.mcap)
     worker = _worker(catalog, store, drive)
     counts = run_worker(worker, threading.Event(), until_empty=True)
-    assert counts == {"done": 1, "failed": 2, "idle": 1, "lost": 0}
+    assert counts == {"done": 1, "failed": 1, "idle": 1, "lost": 0}
     jobs = {j.log_id: j for j in catalog.list_jobs()}
     assert jobs["good-log"].state == JobState.DONE
     assert jobs["bad-log"].state == JobState.FAILED
-    assert jobs["bad-log"].attempts == 2
+    assert jobs["bad-log"].attempts == 1  # a stored log never changes: no retry of bad input
     assert jobs["bad-log"].error is not None
     assert "bad-log.mcap" in jobs["bad-log"].error
 
@@ -151,3 +153,51 @@ def test_the_default_labeler_labels_with_the_odometry_pipeline(
     outcome = LabelWorker(catalog, store, "worker-test-3", labeler=labeler).step()
     assert outcome.status == Status.DONE, outcome.error
     assert outcome.quality["pairs"] > 10
+
+
+def test_logs_missing_things_give_flagged_labels_or_a_clear_failure_never_a_crash(
+    catalog: Catalog, store: FileStore, drive: Drive, tmp_path: Path
+) -> None:
+    log = read_log(drive.mcap)
+    odd = {
+        "no-camera": _rewritten(log, tmp_path / "a.mcap", images=False),
+        "radar-gap": _rewritten(log, tmp_path / "b.mcap", radar=[*range(5), *range(6, 12)]),
+        "blinded": with_blinded_images(log, tmp_path / "c.mcap", first=8, last=16),
+        "no-movers": without_movers(log, drive.truth, tmp_path / "d.mcap"),
+        "no-radar": _rewritten(log, tmp_path / "e.mcap", radar=[]),
+    }
+    for name, path in odd.items():
+        _add_log(catalog, store, name, path, attempts=3)
+    counts = run_worker(_worker(catalog, store, drive), threading.Event(), until_empty=True)
+    assert counts == {"done": 4, "failed": 1, "idle": 1, "lost": 0}
+    jobs = {j.log_id: j for j in catalog.list_jobs()}
+    failed = jobs["no-radar"]
+    assert (failed.state, failed.attempts) == (JobState.FAILED, 1)
+    assert failed.error is not None
+    assert "NoRadarError" in failed.error
+    assert "radar frames" in failed.error
+    expect = {
+        "no-camera": CAMERA_BLIND,
+        "radar-gap": RADAR_GAP,
+        "blinded": CAMERA_BLIND,
+        "no-movers": NO_DYNAMIC,
+    }
+    for name, flag in expect.items():
+        store.get_file(label_key("v1", VEHICLE, name), tmp_path / f"{name}.npz")
+        flags = read_shard(tmp_path / f"{name}.npz").arrays["pair_flags"]
+        assert np.any(flags & int(flag)), name
+
+
+def _rewritten(
+    log: DriveLog, path: Path, images: bool = True, radar: list[int] | None = None
+) -> Path:
+    with LogWriter(path) as w:
+        w.write_tf_static(log.start_ns, log.static_transforms)
+        if log.camera_info is not None:
+            w.write_camera_info(log.camera_info.t_ns, log.camera_info)
+        w.write_imu_batch(log.imu)
+        for frame in log.images if images else []:
+            w.write_image(frame.t_ns, frame.data)
+        for k in range(len(log.radar)) if radar is None else radar:
+            w.write_radar(log.radar[k].t_ns, log.radar[k].points)
+    return path

@@ -282,7 +282,12 @@ def _add_priors(graph: VisualInertialGraph, init: InitialState, params: VioParam
             V(k), init.velocity[0], gtsam.noiseModel.Isotropic.Sigma(3, v_sigma)
         )
     )
-    gyro_sigma = 2e-3 if init.mode == "static" else params.imu.gyro_bias_prior_sigma
+    # at rest the mean rate is the gyro bias, measured to a fraction of a mrad/s; held to that,
+    # it cannot later trade against the accelerometer's lateral bias (which looks like a turn
+    # to tight Doppler velocities) where short smoke tracks barely constrain the heading
+    gyro_sigma = params.imu.gyro_bias_prior_sigma
+    if init.mode == "static":  # the standard error of the mean rate over the still window
+        gyro_sigma = params.imu.gyro_noise_density / np.sqrt(params.init_window_s)
     bias_sigma = np.concatenate(
         [np.full(3, params.imu.accel_bias_prior_sigma), np.full(3, gyro_sigma)]
     )

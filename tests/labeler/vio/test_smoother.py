@@ -154,6 +154,31 @@ def test_cruising_with_short_lived_tracks_is_not_taken_for_a_standstill() -> Non
     assert ate(traj.positions, truth[:, :3, 3]) < 0.3
 
 
+def test_gyro_bias_measured_at_rest_holds_the_heading_under_doppler_velocities() -> None:
+    # regression (car smoke 0.5 with Doppler, ATE 1.75 m): with tight body velocities and
+    # short-lived tracks, a lateral accelerometer bias was explained as a turn (a wrong gyro
+    # bias) and the heading drifted; the static start's gyro bias now holds it
+    drive = make_drive(car_motion(5, static_s=1.5), seconds=12.0, camera_hz=10, **NOISE)
+    frames = _short_lived(drive.frames, int(drive.gt_t_ns[0] + 2.0e9), life=4)
+    rng = np.random.default_rng(0)
+    state = drive.motion.state((drive.gt_t_ns - drive.gt_t_ns[0]) / 1e9 + 0.03)
+    v_body = np.einsum("nji,nj->ni", state["R"], state["v"]) + rng.normal(
+        0, 0.02, (len(state["v"]), 3)
+    )
+    velocities = [
+        VelocityMeasurement(int(t) + 30_000_000, v, np.eye(3) * 0.05**2)
+        for t, v in zip(drive.gt_t_ns, v_body, strict=True)
+    ]
+    traj = estimate_trajectory(drive.imu, frames, drive.T_body_camera, FAST, velocities)
+    truth = _truth_at(drive, traj.t_ns)
+    assert traj.init_mode == "static"
+    assert abs(traj.gyro_bias[-1, 2] - drive.gyro_bias[2]) < 7e-4  # was 1.3e-3
+    yaw_err = np.arctan2(traj.T_world_body[:, 1, 0], traj.T_world_body[:, 0, 0]) - np.arctan2(
+        truth[:, 1, 0], truth[:, 0, 0]
+    )
+    assert abs(np.degrees(np.angle(np.exp(1j * (yaw_err[-1] - yaw_err[0]))))) < 0.5  # was 0.9
+
+
 def test_no_frames_is_a_clear_input_error() -> None:
     drive = make_drive(car_motion(0), seconds=2.0)
     with pytest.raises(VioInputError, match="no camera frames"):

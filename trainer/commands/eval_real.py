@@ -74,7 +74,7 @@ def render(rows: list[tuple[str, RealEvaluation]], stream: Any, title: str) -> N
     for name, ev in rows:
         d = ev.metrics.to_dict()
         table.add_row(name, *(_fmt(d[k], f) for k, _, f in COLUMNS))
-    Console(file=stream, width=120).print(table)
+    Console(file=stream, width=140).print(table)
 
 
 Scored = tuple[RealEvaluation, dict[str, RealEvaluation]]

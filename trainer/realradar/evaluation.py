@@ -210,12 +210,25 @@ def motion_subsets(pairs: Sequence[RealPair]) -> dict[str, list[int]]:
     }
 
 
-def label_check(pairs: Sequence[RealPair]) -> dict[str, float | int]:
-    """How well ``trans`` agrees with the radar's own Doppler, as a check on the target itself.
+def _align_cost(pair: RealPair, T_21: np.ndarray, cap: float) -> float:
+    """Mean truncated squared nearest-neighbour distance from ``T_21 pc1`` to ``pc2`` (m²)."""
+    src = pair.pc1[:, :3].astype(np.float64) @ T_21[:3, :3].T + T_21[:3, 3]
+    dst = pair.pc2[:, :3].astype(np.float64)
+    d2 = ((src[:, None, :] - dst[None, :, :]) ** 2).sum(-1).min(axis=1)
+    return float(np.minimum(d2, cap * cap).mean())
 
-    For the rigid flow of ``trans``, ``|f · p/|p| / Δt - v_r|`` is the radial-velocity misfit a
-    static point would have; its median over a frame's points is small when ``trans`` is right
-    (most points are static). Also counts pairs whose ``trans`` is exactly the identity.
+
+def label_check(pairs: Sequence[RealPair], cap_m: float = 1.0) -> dict[str, float | int]:
+    """How well ``trans`` fits the radar's own data, as a check on the target itself.
+
+    * Doppler: for the rigid flow of ``trans``, ``|f · p/|p| / Δt - v_r|`` is the radial-velocity
+      misfit a static point would have; its median over a frame's points is small when ``trans``
+      is right (most points are static). Reported as the median and mean over pairs.
+    * Geometry, on the moving pairs (:func:`motion_subsets`): the mean truncated (``cap_m``)
+      squared nearest-neighbour distance from the warped frame-1 cloud to frame 2, for no motion,
+      for ``inv(trans)`` and for ``inv(trans)`` with its rotation transposed (the other reading
+      of the convention); the right reading should align best.
+    * How many pairs have exactly the identity as ``trans``.
     """
     residuals, identity = [], 0
     for p in pairs:
@@ -225,9 +238,24 @@ def label_check(pairs: Sequence[RealPair]) -> dict[str, float | int]:
         residuals.append(float(np.median(np.abs(radial - p.pc1[:, 3]))))
         still = np.linalg.norm(p.T_12[:3, 3]) < 1e-6 and rotation_angle(p.T_12[:3, :3]) < 1e-9
         identity += int(still)
+    moving = [pairs[i] for i in motion_subsets(pairs)["moving"]]
+    costs: dict[str, float] = {}
+    if moving:
+        flipped = [p.T_21.copy() for p in moving]
+        for T, p in zip(flipped, moving, strict=True):
+            T[:3, :3] = p.T_21[:3, :3].T
+        costs = {
+            "align_identity_m2": float(np.mean([_align_cost(p, np.eye(4), cap_m) for p in moving])),
+            "align_trans_m2": float(np.mean([_align_cost(p, p.T_21, cap_m) for p in moving])),
+            "align_trans_transposed_m2": float(
+                np.mean([_align_cost(p, T, cap_m) for p, T in zip(moving, flipped, strict=True)])
+            ),
+        }
     return {
         "pairs": len(pairs),
+        "moving_pairs": len(moving),
         "identity_trans_pairs": identity,
         "trans_vr_residual_median_mps": float(np.median(residuals)),
         "trans_vr_residual_mean_mps": float(np.mean(residuals)),
+        **costs,
     }

@@ -89,6 +89,8 @@ def test_the_label_check_finds_trans_consistent_with_doppler(tmp_path: Path) -> 
     assert check["pairs"] == 2
     assert check["identity_trans_pairs"] == 0
     assert check["trans_vr_residual_median_mps"] < 1e-3  # static points: exact v_r
+    assert check["align_trans_m2"] < check["align_identity_m2"]
+    assert check["align_trans_m2"] < check["align_trans_transposed_m2"]
 
 
 def test_the_model_predictor_answers_every_point(tmp_path: Path) -> None:

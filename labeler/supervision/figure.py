@@ -89,12 +89,13 @@ def _panel(
     colour: tuple[int, ...],
 ) -> np.ndarray:
     img = np.full((PANEL_PX, PANEL_PX, 3), 255, np.uint8)
+    a, b = view.px(xyz1[dyn]), view.px(xyz1[dyn] + flow[dyn])
+    for ua, va in a:  # rings under the dots, so the dots stay visible
+        cv2.circle(img, (int(ua), int(va)), 4, RED, 1, cv2.LINE_AA)
     view.dots(img, xyz1, GREY, 2)
     view.dots(img, xyz2, BLUE, 2)
     view.dots(img, xyz1 + flow, colour, 2)
-    a, b = view.px(xyz1[dyn]), view.px(xyz1[dyn] + flow[dyn])
     for (ua, va), (ub, vb) in zip(a, b, strict=True):
-        cv2.circle(img, (int(ua), int(va)), 5, RED, 1, cv2.LINE_AA)
         cv2.line(img, (int(ua), int(va)), (int(ub), int(vb)), colour, 1, cv2.LINE_AA)
     cv2.rectangle(img, (0, 0), (PANEL_PX - 1, PANEL_PX - 1), GREY, 1)
     cv2.putText(img, title, (12, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.55, BLACK, 1, cv2.LINE_AA)

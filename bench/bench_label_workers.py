@@ -1,0 +1,174 @@
+"""Labelling workers on a queue: one worker against two at once, and speed against real time.
+
+    python bench/bench_label_workers.py [--logs 6] [--seconds 8] [--scenario urban-car]
+                                        [--seed 700] [--cache DIR] [--json]
+
+Simulates ``--logs`` drives (seeds ``--seed``, ``--seed``+1, ...; cached in ``--cache``), then for
+each run builds a fresh SQLite catalog and file store holding those logs, queues one labelling
+job per log and starts real ``visc label --worker --until-empty`` processes (each with one
+OpenCV/BLAS/torch thread, so two workers use two cores): (a) one worker for the whole queue,
+(b) two workers at once on a fresh copy. Reports wall time, the real-time factor (seconds of
+drive labelled per wall second; above 1 is faster than real time), the workers' CPU seconds
+(user + system, which other load on the machine does not inflate much; drive seconds per CPU
+second is the real-time factor one worker would have on a core of its own), the 2-vs-1 speed-up,
+the jobs each worker did and the load average. Each worker runs the odometry pipeline (VIO) itself,
+as in production. Prints a Markdown table (``--json``: one object).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from shared.catalog import LogRecord, open_catalog
+from shared.config import CatalogSettings
+from shared.logs import read_log
+from shared.sim import make_config, simulate_drive
+from shared.store import FileStore, log_key
+
+KEY_HEX = "33" * 32
+THREAD_ENV = (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "OPENCV_FOR_THREADS_NUM",
+)
+
+
+def simulate(cache: Path, scenario: str, seconds: float, seeds: list[int]) -> list[Path]:
+    """The drives' logs (simulated once into ``cache``)."""
+    logs = []
+    for seed in seeds:
+        folder = cache / f"{scenario}-{seconds:g}s-{seed}"
+        ready = folder / "ready"
+        if not ready.exists():
+            config = make_config(
+                scenario=scenario, seconds=seconds, seed=seed, depth={"enabled": False}
+            )
+            result = simulate_drive(config, folder)
+            ready.write_text(str(result.mcap))
+        logs.append(Path(ready.read_text()))
+    return logs
+
+
+def build_queue(data: Path, logs: list[Path]) -> None:
+    """A fresh catalog and store under ``data`` with one queued job per log."""
+    store = FileStore(data / "store")
+    url = f"sqlite:///{data / 'catalog.sqlite'}"
+    with open_catalog(CatalogSettings(url=url)) as catalog:
+        vehicles = set()
+        for path in logs:
+            vehicle, log_id = path.parent.name, f"{path.stem}"
+            if vehicle not in vehicles:
+                catalog.add_vehicle(vehicle, KEY_HEX)
+                vehicles.add(vehicle)
+            info = store.put_file(log_key(vehicle, log_id), path)
+            catalog.register_log(LogRecord(vehicle, log_id, info.key, info.sha256, info.size))
+            catalog.enqueue_job(vehicle, log_id)
+
+
+def run_workers(data: Path, count: int) -> dict[str, Any]:
+    """Start ``count`` workers at once on the queue in ``data``; wall time and their counts."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("VISC_")}
+    env.update(dict.fromkeys(THREAD_ENV, "1"))
+    env["VISC_DATA_DIR"] = str(data)
+    cmd = [sys.executable, "-m", "shared.cli", "label", "--worker", "--until-empty", "--json"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.perf_counter()
+    procs = [
+        subprocess.Popen(
+            [*cmd, "--worker-id", f"bench-{count}-{i}"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env=env,
+        )
+        for i in range(count)
+    ]
+    outs = [p.communicate()[0] for p in procs]
+    wall = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    if any(p.returncode != 0 for p in procs):
+        raise SystemExit(f"a worker failed: exit codes {[p.returncode for p in procs]}")
+    counts = [json.loads(out.strip().splitlines()[-1]) for out in outs]
+    with open_catalog(CatalogSettings(url=f"sqlite:///{data / 'catalog.sqlite'}")) as catalog:
+        jobs = catalog.job_counts()
+    return {"wall_s": wall, "cpu_s": cpu, "workers": counts, "jobs": jobs}
+
+
+def drive_seconds(path: Path) -> float:
+    """Seconds between the log's first and last radar frames."""
+    log = read_log(path, load_images=False)
+    return (log.radar[-1].t_ns - log.radar[0].t_ns) / 1e9
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """The table."""
+    lines = [
+        f"{result['logs']} × {result['seconds']} s {result['scenario']} logs "
+        f"(seeds {result['seeds'][0]}–{result['seeds'][-1]}), {result['drive_s']:.1f} s of drive; "
+        f"load average before {result['load_before']}, after {result['load_after']}",
+        "",
+        "| workers | wall s | real-time factor | CPU s (all workers) | drive s per CPU s "
+        "| jobs per worker | jobs done | speed-up |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for n in ("1", "2"):
+        run = result["runs"][n]
+        per = "/".join(str(w["done"]) for w in run["workers"])
+        speed = result["speedup"] if n == "2" else 1.0
+        drive, wall, cpu = result["drive_s"], run["wall_s"], run["cpu_s"]
+        lines.append(
+            f"| {n} | {wall:.1f} | {drive / wall:.2f} | {cpu:.1f} | {drive / cpu:.2f} | "
+            f"{per} | {run['jobs']['done']} | {speed:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--logs", type=int, default=6)
+    parser.add_argument("--seconds", type=float, default=8.0)
+    parser.add_argument("--scenario", default="urban-car")
+    parser.add_argument("--seed", type=int, default=700)
+    parser.add_argument("--cache", type=Path, help="where simulated logs are kept between runs")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    seeds = list(range(args.seed, args.seed + args.logs))
+    with tempfile.TemporaryDirectory(prefix="bench-label-") as tmp:
+        cache = args.cache or Path(tmp) / "sim"
+        logs = simulate(cache, args.scenario, args.seconds, seeds)
+        total = sum(drive_seconds(p) for p in logs)
+        load_before = " ".join(f"{x:.2f}" for x in os.getloadavg())
+        runs = {}
+        for n in (1, 2):
+            data = Path(tmp) / f"run-{n}"
+            build_queue(data, logs)
+            runs[str(n)] = run_workers(data, n)
+        load_after = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    result = {
+        "scenario": args.scenario,
+        "seconds": args.seconds,
+        "logs": args.logs,
+        "seeds": seeds,
+        "drive_s": total,
+        "runs": runs,
+        "speedup": runs["1"]["wall_s"] / runs["2"]["wall_s"],
+        "load_before": load_before,
+        "load_after": load_after,
+    }
+    print(json.dumps(result, indent=2) if args.json else markdown(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import io
+import json
 from pathlib import Path
 
 import pytest
 import torch
 
 from shared.cli import main
+from tests.trainer.data.drives import one_log
 from tests.trainer.realradar.scenes import TINY, tiny_run, write_pairs
 from trainer.realradar import FinetuneConfig, RealObjective, finetune, read_pairs, real_batch
 from trainer.training import load_checkpoint, load_model
@@ -73,3 +76,18 @@ def test_train_real_command_runs_and_eval_real_reads_its_run(
     assert "best validation L_self" in capsys.readouterr().out
     assert main(["eval", "real", "--model", str(out), "--data", str(val), "--json"]) == 0
     assert main([*argv, "--out", str(out), "--steps", "0"]) == 2
+
+
+def test_visc_eval_flow_reads_a_fine_tuned_run(
+    folders: tuple[Path, Path, Path],
+    tmp_path: Path,
+    sim_data: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    out = tmp_path / "ft"
+    finetune(_config(folders, out, steps=2, val_every=2), stream=io.StringIO())
+    held_out = one_log(sim_data, tmp_path / "held_out")
+    assert main(["eval", "flow", "--model", str(out), "--data", str(held_out), "--json"]) == 0
+    body = json.loads(capsys.readouterr().out)
+    assert body["pairs"] > 0
+    assert body["epe_m"] >= 0

@@ -170,3 +170,12 @@ def test_the_demo_data_measures_v_r_with_the_simulators_sign() -> None:
         agree.append(np.median(np.abs(radial - vr)) < np.median(np.abs(radial + vr)))
     assert len(agree) >= 10
     assert all(agree)
+
+
+def test_gt_stored_as_three_lists_is_read_as_n_vectors(tmp_path: Path) -> None:
+    d = _base()
+    flow = np.asarray(d["gt"])
+    d["gt"] = flow.T.tolist()
+    pair = read_pair(_write(tmp_path / "p.json", d))
+    assert pair.flow is not None
+    np.testing.assert_allclose(pair.flow, flow, atol=1e-6)

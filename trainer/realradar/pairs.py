@@ -132,6 +132,8 @@ def _truth(
     data: Mapping[str, Any], n: int, path: Path
 ) -> tuple[NDArray[np.float32] | None, NDArray[np.bool_] | None]:
     gt_raw, mask_raw = data.get("gt", []), data.get("mask", [])
+    if not (isinstance(gt_raw, list) and isinstance(mask_raw, list)):
+        raise RealPairError(f"{path}: gt and mask must be lists")
     has_gt, has_mask = bool(len(gt_raw)), bool(len(mask_raw))
     if not has_gt and not has_mask:
         return None, None

@@ -119,6 +119,7 @@ BAD = {
     "zero interval": (lambda d: _set(d, 0.0, "interval"), "interval must be a positive"),
     "short gt": (lambda d: _set(d, d["gt"][:-1], "gt"), "gt must hold 48 flow vectors"),
     "gt without mask": (lambda d: _set(d, [], "mask"), "gt and mask must both be given"),
+    "gt not a list": (lambda d: _set(d, 3.0, "gt"), "gt and mask must be lists"),
     "mask of twos": (lambda d: _set(d, [2] * 48, "mask"), "mask values must be 0"),
     "empty cloud": (
         lambda d: _set(d, {k: [] for k in d["pc2"]}, "pc2"),

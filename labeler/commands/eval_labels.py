@@ -32,8 +32,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 def run(args: argparse.Namespace) -> int:
     """Score (labelling first when there is no shard yet) and print."""
+    from labeler.commands.label import supervision_config
+    from labeler.settings import LabelerSettings
     from labeler.supervision import evaluate_shard, label_log
     from labeler.supervision.trajectory import read_trajectory
+    from shared.cli import settings_from_args
     from shared.labels import read_shard, shard_path
 
     path = args.labels or shard_path(args.log)
@@ -41,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
         shard = read_shard(path)
     else:
         trajectory = read_trajectory(args.trajectory) if args.trajectory else None
-        shard = label_log(args.log, trajectory)
+        config = supervision_config(settings_from_args(args, LabelerSettings), args)
+        shard = label_log(args.log, trajectory, config)
     scores = evaluate_shard(shard, args.gt)
     if args.figure is not None:
         from labeler.supervision.figure import draw_pair_figure

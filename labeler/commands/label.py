@@ -98,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
 def supervision_config(settings: LabelerSettings, args: argparse.Namespace) -> SupervisionConfig:
     """``labeler.supervision`` of the settings (file, ``VISC_*`` env), ``--fast-flow`` on top."""
     config = settings.labeler.supervision
-    return config.model_copy(update={"flow_preset": "fast"}) if args.fast_flow else config
+    fast = getattr(args, "fast_flow", False)
+    return config.model_copy(update={"flow_preset": "fast"}) if fast else config
 
 
 def _odometer(path: Path | None) -> Any:

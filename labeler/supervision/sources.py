@@ -89,8 +89,8 @@ class Images:
         """(H, W) bool: pixels with some image gradient within ``window_px`` (None: no image)."""
         if k not in self._texture:
             gray = self.gray(k)
-            self._texture[k] = None if gray is None else texture_mask(
-                gray, self._gradient_min, self._window
+            self._texture[k] = (
+                None if gray is None else texture_mask(gray, self._gradient_min, self._window)
             )
         return self._texture[k]
 

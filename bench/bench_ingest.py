@@ -5,21 +5,26 @@ SQLite catalog, staging on the same disk) receives one log of --size-mib (defaul
 a vehicle sending signed 1 MiB chunks with --concurrency in flight, then commits it (assemble,
 hash, validate, store, register, enqueue). Printed in the same run:
 
-* disk: sequential write of 256 MiB with fsync, in the staging directory's file system;
+* disk: sequential write of 256 MiB with fsync, in the staging directory's file system; the
+  ingest's durable pattern (each 1 MiB written, fdatasynced, then a journal record appended and
+  fdatasynced) --concurrency at once and one at a time;
 * raw zenoh: 1 MiB requests with a small JSON ack, same concurrency, same router;
 * staging alone: ``Staging.write_chunk`` from --concurrency threads on one upload, in this
-  process, no network (with group commit, how many chunks each flush made durable);
+  process, no network, with group commit (and how many chunks each flush made durable) and
+  without (``ingest.group_commit = false``: a data and a journal fdatasync per chunk);
 * chunk handler breakdown: in this process, the seconds per 1 MiB chunk of each step of the
   chunk handler (auth, sha256, durable staging write) over a real service, one at a time;
 * CPU: milliseconds of CPU per 1 MiB request in the raw Zenoh phase, and per chunk in the
   ingest process and in this one (sender and router) in the chunk phase;
-* ingest: chunk phase (MB/s), commit time, end to end (chunks + commit), and the ingest
+* ingest, once per --modes (grouped, ungrouped; a fresh ingest process and data directory
+  each): chunk phase (MB/s), commit time, end to end (chunks + commit), and the ingest
   process's peak resident memory (VmHWM) before and after receiving the log.
 
 Staging writes each chunk once, at its offset in the upload's data file; the commit hashes and
 validates that file and the file store takes it by hard link, so each byte hits the disk once.
 
-    .venv/bin/python bench/bench_ingest.py [--size-mib 1024] [--concurrency 4] [--workers 4]
+    .venv/bin/python bench/bench_ingest.py [--size-mib 1024] [--concurrency 8] [--workers 8]
+        [--modes grouped ungrouped]
 """
 
 from __future__ import annotations
@@ -171,12 +176,17 @@ def durable_chunks(directory: Path, concurrency: int, total: int = 256 * MiB) ->
     return moved / seconds / MB
 
 
-def staging_alone(directory: Path, concurrency: int, total: int = 256 * MiB) -> tuple[float, str]:
+def staging_alone(
+    directory: Path, concurrency: int, total: int = 256 * MiB, *, group_commit: bool = True
+) -> tuple[float, str]:
     """MB/s of the ingest's own staging (``Staging.write_chunk``), ``concurrency`` threads at
     once on one upload, no network; and how many chunks each flush made durable."""
     block = os.urandom(MiB)
     digest = hashlib.sha256(block).hexdigest()
-    staging = Staging(directory / "staging-alone")
+    try:
+        staging = Staging(directory / "staging-alone", group_commit=group_commit)
+    except TypeError:  # a tree from before group commit: it has one mode only
+        staging = Staging(directory / "staging-alone")
     up = ("bench-car", "alone", "ab" * 32)
     try:
         started = time.perf_counter()
@@ -189,8 +199,8 @@ def staging_alone(directory: Path, concurrency: int, total: int = 256 * MiB) -> 
             )
         seconds = time.perf_counter() - started
         stats = getattr(staging, "flush_stats", None)  # absent before group commit
-        grouping = "one flush per chunk"
-        if stats is not None:
+        grouping = "a data and a journal fdatasync per chunk"
+        if stats is not None and group_commit:
             done = stats()
             grouping = (
                 f"chunks per fdatasync: {done.data.items / max(done.data.flushes, 1):.1f} "
@@ -306,11 +316,94 @@ def peak_rss_mib(pid: int) -> float:
     return float("nan")
 
 
+def ingest_run(
+    endpoint: str, work: Path, log: Path, ref: UploadRef, args: argparse.Namespace, *,
+    group_commit: bool, raw: float, durable: float, disk: float,
+) -> None:  # fmt: skip
+    """One end-to-end upload of ``log`` to a fresh ``visc ingest`` process; prints its figures."""
+    mode = "group commit" if group_commit else "one flush pair per chunk"
+    data = work / f"data-{'grouped' if group_commit else 'ungrouped'}"
+    data.mkdir()
+    size = ref.log_size
+    private, public = generate_keypair()
+    with open_catalog(CatalogSettings(url=f"sqlite:///{data / 'catalog.sqlite'}")) as cat:
+        cat.add_vehicle("bench-car", public)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("VISC_")}
+    env["VISC_DATA_DIR"] = str(data)
+    env["VISC_INGEST__GROUP_COMMIT"] = "true" if group_commit else "false"
+    output = data / "ingest.log"
+    out = output.open("wb")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shared.cli", "ingest", "--mode", "client",
+         "--connect", endpoint, "--no-metrics", "--workers", str(args.workers)],
+        stdout=out, stderr=subprocess.STDOUT, env=env,
+    )  # fmt: skip
+    try:
+        signer = Signer("bench-car", private)
+        with open_session(ZenohSettings(mode="client", connect=[endpoint])) as session:
+            probe = f"{INGEST_PREFIX}/bench-car/probe/commit"
+            if not wait_until_served(session, probe, timeout_s=60):
+                raise RuntimeError(output.read_text())
+            assert wait_until_served(session, ingest_chunk_key("bench-car", "probe", 0))
+            idle_rss = peak_rss_mib(proc.pid)
+
+            def send(item: tuple[int, bytes]) -> int:
+                index, block = item
+                key = ingest_chunk_key("bench-car", "drive", index)
+                signed_request(session, signer, key, block, chunk_fields(ref, block), timeout_s=60)
+                return len(block)
+
+            t0, split0, cpu_here = time.perf_counter(), cpu_split(proc.pid), cpu_s()
+            with ThreadPoolExecutor(args.concurrency) as pool:
+                moved = sum(pool.map(send, chunks(log)))
+            t1 = time.perf_counter()
+            split1, cpu_here = cpu_split(proc.pid), cpu_s() - cpu_here
+            user_ingest, sys_ingest = split1[0] - split0[0], split1[1] - split0[1]
+            cpu_ingest = user_ingest + sys_ingest
+            payload = encode_json(CommitRequest(ref, ref.n_chunks).to_json())
+            reply = signed_request(
+                session, signer, ingest_commit_key("bench-car", "drive"), payload,
+                timeout_s=600,
+            )  # fmt: skip
+            t2 = time.perf_counter()
+            committed = CommitReply.from_json(reply.json())
+            peak = peak_rss_mib(proc.pid)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+        out.close()
+    n = ref.n_chunks
+    chunk_rate = moved / (t1 - t0) / MB
+    end_to_end = size / (t2 - t0) / MB
+    print(f"[{mode}] ingest chunks: {chunk_rate:8.1f} MB/s ({chunk_rate / raw:.0%} of raw "
+          f"zenoh, {chunk_rate / durable:.0%} of durable chunk files), workers={args.workers}, "
+          f"in flight={args.concurrency}")  # fmt: skip
+    print(f"[{mode}] ingest chunks: CPU {1000 * cpu_ingest / n:.2f} ms per chunk in the ingest "
+          f"(user {1000 * user_ingest / n:.2f}, system {1000 * sys_ingest / n:.2f}), "
+          f"{1000 * cpu_here / n:.2f} ms in this process (sender: read, sha256, sign; router); "
+          f"{(cpu_ingest + cpu_here) / (t1 - t0):.2f} cores busy of {os.cpu_count()}")  # fmt: skip
+    print(f"[{mode}] ingest commit: {t2 - t1:6.2f}s for {size / MiB:.0f} MiB "
+          f"(seal, validate, store by link + sha256, catalog) -> {committed.state}")  # fmt: skip
+    share = f"{end_to_end / raw:.0%} of raw zenoh, {end_to_end / disk:.0%} of the disk"
+    print(f"[{mode}] ingest end to end (chunks + commit): {end_to_end:8.1f} MB/s ({share})")
+    print(f"[{mode}] ingest peak RSS: {idle_rss:.0f} MiB idle, {peak:.0f} MiB after receiving "
+          f"{size / MiB:.0f} MiB (VmHWM)")  # fmt: skip
+    for line in output.read_text().splitlines():
+        if "log_committed" in line or "log_quarantined" in line:
+            timing = " ".join(f for f in line.split() if "_s=" in f)
+            print(f"[{mode}] ingest's own commit timing:", timing)
+    shutil.rmtree(data / "store", ignore_errors=True)  # the 1 GiB object: free the disk
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size-mib", type=int, default=1024, help="log size (MiB)")
     parser.add_argument("--concurrency", type=int, default=8, help="chunk requests in flight")
     parser.add_argument("--workers", type=int, default=8, help="ingest chunk workers")
+    parser.add_argument(
+        "--modes", nargs="+", choices=["grouped", "ungrouped"], default=["grouped", "ungrouped"],
+        help="staging with group commit and/or one flush pair per chunk (ingest.group_commit)",
+    )  # fmt: skip
     parser.add_argument("--dir", type=Path, help="parent of the work directory (default: TMP)")
     parser.add_argument("--keep", action="store_true", help="keep the work directory")
     args = parser.parse_args()
@@ -332,9 +425,14 @@ def main() -> None:
     durable = durable_chunks(data, args.concurrency)
     print(f"disk: durable 1 MiB chunk files, {args.concurrency} at once {durable:8.1f} MB/s "
           "(the ceiling of a fsync-before-ack ingest)")  # fmt: skip
-    alone, grouping = staging_alone(data, args.concurrency)
-    print(f"staging alone (write_chunk), {args.concurrency} threads {alone:8.1f} MB/s "
-          f"({grouping})")  # fmt: skip
+    serial = durable_chunks(data, 1, total=64 * MiB)
+    print(f"disk: durable 1 MiB chunk files, one at a time {serial:8.1f} MB/s "
+          f"({MiB / serial / 1000:.2f} ms per chunk: pwrite + 2 fdatasync)")  # fmt: skip
+    for grouped in (True, False):
+        alone, grouping = staging_alone(data, args.concurrency, group_commit=grouped)
+        print(f"staging alone (write_chunk), {args.concurrency} threads, "
+              f"{'group commit' if grouped else 'ungrouped'}: {alone:8.1f} MB/s "
+              f"({grouping})")  # fmt: skip
     for name, ms in chunk_breakdown(work, log, ref).items():
         print(f"chunk handler, one at a time: {name:24s} {ms:7.2f} ms per 1 MiB chunk")
     endpoint = free_endpoint()
@@ -342,75 +440,11 @@ def main() -> None:
         count = min(ref.n_chunks, 300)
         raw = raw_zenoh(endpoint, count, args.concurrency)
         print(f"raw zenoh: 1 MiB request/ack, in flight={args.concurrency}: {raw:8.1f} MB/s")
-
-        private, public = generate_keypair()
-        with open_catalog(CatalogSettings(url=f"sqlite:///{data / 'catalog.sqlite'}")) as cat:
-            cat.add_vehicle("bench-car", public)
-        env = {k: v for k, v in os.environ.items() if not k.startswith("VISC_")}
-        env["VISC_DATA_DIR"] = str(data)
-        out = (work / "ingest.log").open("wb")
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "shared.cli", "ingest", "--mode", "client",
-             "--connect", endpoint, "--no-metrics", "--workers", str(args.workers)],
-            stdout=out, stderr=subprocess.STDOUT, env=env,
-        )  # fmt: skip
-        try:
-            signer = Signer("bench-car", private)
-            with open_session(ZenohSettings(mode="client", connect=[endpoint])) as session:
-                probe = f"{INGEST_PREFIX}/bench-car/probe/commit"
-                if not wait_until_served(session, probe, timeout_s=60):
-                    raise RuntimeError((work / "ingest.log").read_text())
-                assert wait_until_served(session, ingest_chunk_key("bench-car", "probe", 0))
-                idle_rss = peak_rss_mib(proc.pid)
-
-                def send(item: tuple[int, bytes]) -> int:
-                    index, block = item
-                    key = ingest_chunk_key("bench-car", "drive", index)
-                    signed_request(
-                        session, signer, key, block, chunk_fields(ref, block), timeout_s=60
-                    )
-                    return len(block)
-
-                t0, split0, cpu_here = time.perf_counter(), cpu_split(proc.pid), cpu_s()
-                with ThreadPoolExecutor(args.concurrency) as pool:
-                    moved = sum(pool.map(send, chunks(log)))
-                t1 = time.perf_counter()
-                split1, cpu_here = cpu_split(proc.pid), cpu_s() - cpu_here
-                user_ingest, sys_ingest = split1[0] - split0[0], split1[1] - split0[1]
-                cpu_ingest = user_ingest + sys_ingest
-                payload = encode_json(CommitRequest(ref, ref.n_chunks).to_json())
-                reply = signed_request(
-                    session, signer, ingest_commit_key("bench-car", "drive"), payload,
-                    timeout_s=600,
-                )  # fmt: skip
-                t2 = time.perf_counter()
-                committed = CommitReply.from_json(reply.json())
-                peak = peak_rss_mib(proc.pid)
-        finally:
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(timeout=60)
-            out.close()
-    chunk_rate = moved / (t1 - t0) / MB
-    end_to_end = size / (t2 - t0) / MB
-    print(f"ingest chunks: {chunk_rate:8.1f} MB/s ({chunk_rate / raw:.0%} of raw zenoh, "
-          f"{chunk_rate / durable:.0%} of durable chunk files), workers={args.workers}, "
-          f"in flight={args.concurrency}")  # fmt: skip
-    print(f"ingest chunks: CPU {1000 * cpu_ingest / ref.n_chunks:.2f} ms per chunk in the "
-          f"ingest (user {1000 * user_ingest / ref.n_chunks:.2f}, system "
-          f"{1000 * sys_ingest / ref.n_chunks:.2f}), {1000 * cpu_here / ref.n_chunks:.2f} ms in "
-          "this process (sender: read, "
-          f"sha256, sign; router); {(cpu_ingest + cpu_here) / (t1 - t0):.2f} cores busy of "
-          f"{os.cpu_count()}")  # fmt: skip
-    print(f"ingest commit: {t2 - t1:6.2f}s for {size / MiB:.0f} MiB "
-          f"(seal, validate, store by link + sha256, catalog) -> {committed.state}")  # fmt: skip
-    print(f"ingest end to end (chunks + commit): {end_to_end:8.1f} MB/s "
-          f"({end_to_end / raw:.0%} of raw zenoh, {end_to_end / disk:.0%} of the disk; "
-          "each byte is written once: staged in place, stored by hard link)")  # fmt: skip
-    print(f"ingest peak RSS: {idle_rss:.0f} MiB idle, {peak:.0f} MiB after receiving "
-          f"{size / MiB:.0f} MiB (VmHWM)")  # fmt: skip
-    for line in (work / "ingest.log").read_text().splitlines():
-        if "log_committed" in line or "log_quarantined" in line:
-            print("ingest's own commit timing:", " ".join(f for f in line.split() if "_s=" in f))
+        for mode in args.modes:
+            ingest_run(
+                endpoint, work, log, ref, args,
+                group_commit=mode == "grouped", raw=raw, durable=durable, disk=disk,
+            )  # fmt: skip
     if args.keep:
         print(f"work dir kept: {work}")
     else:

@@ -9,6 +9,8 @@ metric                                      meaning
 ``visc_ingest_rejections_total{kind,reason}``  refused requests by kind and reason code
 ``visc_ingest_request_seconds{kind}``       latency of each request kind
 ``visc_ingest_commit_bytes_total``          bytes of logs assembled and stored
+``visc_ingest_fdatasync_total``             fdatasync calls of staging (group commit:
+                                            chunks / calls = chunks per flush)
 ==========================================  ==========================================
 """
 
@@ -34,6 +36,9 @@ class IngestMetrics:
         self.logs = Counter("visc_ingest_logs", "Logs committed, by state", ["state"], registry=r)
         self.commit_bytes = Counter(
             "visc_ingest_commit_bytes", "Bytes of logs assembled and stored", registry=r
+        )
+        self.fdatasyncs = Counter(
+            "visc_ingest_fdatasync", "fdatasync calls made by staging", registry=r
         )
         self.rejections = Counter(
             "visc_ingest_rejections", "Refused requests", ["kind", "reason"], registry=r

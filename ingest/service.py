@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -122,7 +123,11 @@ class IngestService:
         self.store = store
         self.catalog = catalog
         self.metrics = metrics or IngestMetrics()
-        self.staging = Staging(settings.staging_dir)
+        self.staging = Staging(
+            settings.staging_dir,
+            fsync=self._fdatasync,
+            group_commit=settings.ingest.group_commit,
+        )
         swept = self.staging.sweep_temporary()
         abandoned = self.staging.sweep_abandoned(settings.ingest.abandoned_after_s)
         self.guard = ReplayGuard(
@@ -136,6 +141,10 @@ class IngestService:
             logger, "ingest_ready",
             staging=str(settings.staging_dir), swept=swept, abandoned=abandoned,
         )  # fmt: skip
+
+    def _fdatasync(self, fd: int) -> None:
+        os.fdatasync(fd)
+        self.metrics.fdatasyncs.inc()
 
     # -- queryables -------------------------------------------------------------------------
 

@@ -38,6 +38,9 @@ class IngestSection(Section):
     )
     workers: int = Field(8, ge=1, description="chunk requests handled at once (I/O bound)")
     commit_workers: int = Field(2, ge=1)
+    group_commit: bool = Field(
+        True, description="chunks written together share their fdatasync calls (same durability)"
+    )
     metrics_port: int | None = Field(9464, ge=0, le=65535, description="None = no endpoint")
     metrics_host: str = "127.0.0.1"
     labeler_version: str = "v1"

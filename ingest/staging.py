@@ -161,10 +161,21 @@ def _pwrite_all(fd: int, data: bytes, offset: int) -> None:
 class Staging:
     """The staging directory of one ingest service (one process per directory)."""
 
-    def __init__(self, root: Path, *, fsync: Callable[[int], None] = os.fdatasync) -> None:
-        """Hold ``root`` (exclusively); ``fsync`` makes a file descriptor's data durable."""
+    def __init__(
+        self,
+        root: Path,
+        *,
+        fsync: Callable[[int], None] = os.fdatasync,
+        group_commit: bool = True,
+    ) -> None:
+        """Hold ``root`` (exclusively); ``fsync`` makes a file descriptor's data durable.
+
+        With ``group_commit`` False every chunk makes its own two flushes (data, then journal)
+        as soon as it is written; same durability, more ``fsync`` calls.
+        """
         self.root = Path(root)
         self._fsync = fsync
+        self.group_commit = group_commit
         self.stats = Flushes()  # of uploads no longer cached; see :meth:`flush_stats`
         self.root.mkdir(parents=True, exist_ok=True)
         # The in-flight state below lives in this process: a second process on the same
@@ -246,8 +257,12 @@ class Staging:
             upload.pending[span] = digest
         try:
             self._write(directory, span[0], data)
-            upload.data_barrier.commit(span)  # the bytes are durable: now the record may be
-            upload.journal_barrier.commit((span, digest))  # and now it is: it can be acked
+            if self.group_commit:
+                upload.data_barrier.commit(span)  # the bytes are durable: the record may go
+                upload.journal_barrier.commit((span, digest))  # and now it is: ack it
+            else:
+                self._flush_data(directory, [span])
+                self._flush_journal(directory, [(span, digest)])
         except BaseException:
             with upload.done:
                 del upload.pending[span]

@@ -44,6 +44,8 @@ class DurableModel:
         self.first_called = threading.Event()
         self.problems: list[str] = []
         self._lock = threading.Lock()
+        self._taken = 0
+        self._newest: dict[str, int] = {}
 
     def __call__(self, fd: int) -> None:
         name = os.path.basename(os.readlink(f"/proc/self/fd/{fd}"))
@@ -58,10 +60,17 @@ class DurableModel:
             raise OSError(5, "simulated power cut")  # nothing from here on is durable
         # Taken as the call starts: every write made before it is in the copy, and the
         # fdatasync below makes at least that durable (writes racing it may be missing here,
-        # which only makes the model stricter).
-        copy = Path(os.readlink(f"/proc/self/fd/{fd}")).read_bytes()
+        # which only makes the model stricter). Copies are numbered in the order taken, so a
+        # slower fsync cannot put an older copy over a newer one.
+        with self._lock:
+            copy = Path(os.readlink(f"/proc/self/fd/{fd}")).read_bytes()
+            self._taken += 1
+            taken = self._taken
         os.fdatasync(fd)
         with self._lock:
+            if taken < self._newest.get(name, 0):
+                return
+            self._newest[name] = taken
             self.durable[name] = copy
             if name == JOURNAL:  # a record may only be durable once its bytes are
                 data = self.durable.get(DATA, b"")
@@ -105,20 +114,27 @@ def test_chunks_written_while_a_flush_runs_share_the_next_flush(tmp_path: Path) 
     gate.set()
     for t in [first, *others]:
         t.join(10)
-    # chunk 0's flushes, then one data and one journal flush for the 7 others: 4, not 16
-    assert sorted(fsync.calls) == [DATA, DATA, JOURNAL, JOURNAL]
+    # chunk 0's data flush, then one data flush for the 7 written while it ran: 2, not 8. The
+    # 7 then reach the journal barrier one by one as they wake, so they share its flushes too,
+    # in one batch or a few.
     assert fsync.calls[0] == DATA
+    assert fsync.calls.count(DATA) == 2
+    assert 1 <= fsync.calls.count(JOURNAL) <= 8
     stats = staging.flush_stats()
     assert (stats.data.flushes, stats.data.items, stats.data.largest_batch) == (2, 8, 7)
-    assert (stats.journal.flushes, stats.journal.items) == (2, 8)
+    assert stats.journal.items == 8
+    assert stats.journal.flushes == fsync.calls.count(JOURNAL)
     assert fsync.problems == []
     assert staging.held(*UP, SIZE) == list(range(8))
     assert staging.seal(*UP).path.read_bytes() == b"".join(chunk(i) for i in range(8))
 
 
-def test_an_acknowledged_chunk_is_always_in_what_a_power_cut_would_leave(tmp_path: Path) -> None:
+@pytest.mark.parametrize("group_commit", [True, False], ids=["grouped", "ungrouped"])
+def test_an_acknowledged_chunk_is_always_in_what_a_power_cut_would_leave(
+    tmp_path: Path, group_commit: bool
+) -> None:
     fsync = DurableModel()
-    staging = Staging(tmp_path, fsync=fsync)
+    staging = Staging(tmp_path, fsync=fsync, group_commit=group_commit)
     problems: list[str] = []
 
     def worker(indexes: range) -> None:
@@ -139,6 +155,9 @@ def test_an_acknowledged_chunk_is_always_in_what_a_power_cut_would_leave(tmp_pat
     assert problems == []
     assert fsync.problems == []  # no record was durable before its chunk's bytes
     assert staging.held(*UP, SIZE) == list(range(64))
+    if not group_commit:  # a data and a journal flush for each chunk
+        assert (fsync.calls.count(DATA), fsync.calls.count(JOURNAL)) == (64, 64)
+        return
     stats = staging.flush_stats()
     assert stats.data.items == stats.journal.items == 64
     assert fsync.calls.count(DATA) == stats.data.flushes

@@ -40,6 +40,9 @@ def test_an_upload_is_stored_registered_and_queued_for_labelling(
     assert not (fleet.settings.staging_dir / "car-a" / "log-1").exists()
     assert fleet.service.metrics.value("visc_ingest_logs_total", state="stored") == 1
     assert fleet.service.metrics.value("visc_ingest_chunk_bytes_total") == good_log.stat().st_size
+    chunks = fleet.service.metrics.value("visc_ingest_chunks_total", result="stored")
+    # every chunk durable before its ack: at most a data and a journal flush each
+    assert 2 <= fleet.service.metrics.value("visc_ingest_fdatasync_total") <= 2 * chunks
 
 
 def test_status_reports_held_chunks_and_the_upload_resumes_from_it(

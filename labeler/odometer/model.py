@@ -9,6 +9,7 @@ Output: the segment's 3D translation (m) in that frame and three log-std coeffic
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import torch
 from torch import nn
@@ -26,15 +27,22 @@ class OdometerConfig:
     history_s: float = 1.0  # window length, ending at the segment end
     log_std_min: float = -7.0
     log_std_max: float = 3.0
+    #: inputs are divided by these (ax, ay, az, gx, gy, gz) before the LSTM; training sets them
+    #: to the data's spread (x and y alike, so a yaw rotation keeps its meaning). Unscaled, the
+    #: vertical vibration and the rates are two orders below the horizontal acceleration and
+    #: the LSTM barely learns from them.
+    input_scale: tuple[float, ...] = (1.0,) * INPUT_CHANNELS
 
     @property
     def steps(self) -> int:
         """Samples per window."""
         return round(self.history_s * self.rate_hz)
 
-    def to_dict(self) -> dict[str, float | int]:
-        """Plain fields."""
-        return asdict(self)
+    def to_dict(self) -> dict[str, Any]:
+        """Plain fields (JSON-ready)."""
+        out = asdict(self)
+        out["input_scale"] = [float(v) for v in self.input_scale]
+        return out
 
 
 class InertialOdometer(nn.Module):
@@ -46,10 +54,13 @@ class InertialOdometer(nn.Module):
         c = self.config
         self.lstm = nn.LSTM(INPUT_CHANNELS, c.hidden, num_layers=c.layers, batch_first=True)
         self.head = nn.Linear(c.hidden, 6)
+        scale = torch.tensor(c.input_scale, dtype=torch.float32)
+        self.register_buffer("scale", scale, persistent=False)  # in the config, not the weights
 
     def forward(self, imu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``imu`` (B, T, 6) → translation (B, 3) and log-std ``c`` (B, 3)."""
-        out, _ = self.lstm(imu)  # (B, T, H)
+        scale: torch.Tensor = self.scale  # type: ignore[assignment]
+        out, _ = self.lstm(imu / scale)  # (B, T, H)
         y = self.head(out[:, -1])  # (B, 6): the state after the last sample
         c = y[:, 3:].clamp(self.config.log_std_min, self.config.log_std_max)
         return y[:, :3], c

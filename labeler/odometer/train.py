@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +68,18 @@ def _rotate_z(x: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
     )
 
 
+def input_scale(x: np.ndarray) -> tuple[float, ...]:
+    """Per-channel spread of windows ``x`` (N, T, 6): RMS of x and y pooled (yaw-invariant),
+    the standard deviation of z, for the accelerometer and the gyro alike."""
+    flat = x.reshape(-1, x.shape[-1]).astype(np.float64)
+    out: list[float] = []
+    for base in (0, 3):
+        horizontal = float(np.sqrt(np.mean(flat[:, base : base + 2] ** 2)))
+        vertical = float(np.std(flat[:, base + 2]))
+        out += [horizontal, horizontal, vertical]
+    return tuple(max(v, 1e-6) for v in out)
+
+
 def stack_segments(sets: Sequence[Segments]) -> tuple[np.ndarray, np.ndarray]:
     """The valid windows (N, T, 6) and targets (N, 3) of several logs."""
     xs = [s.imu[s.valid] for s in sets]
@@ -104,6 +116,8 @@ def train(
     X = torch.from_numpy(x).to(dev)  # (N, T, 6)
     Y = torch.from_numpy(y).to(dev)  # (N, 3)
 
+    if all(v == 1.0 for v in model_config.input_scale):
+        model_config = replace(model_config, input_scale=input_scale(x[tr]))
     model = InertialOdometer(model_config).to(dev)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     result = TrainResult(samples=len(tr), validation_samples=len(val))

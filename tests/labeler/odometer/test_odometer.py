@@ -106,6 +106,27 @@ def test_training_reduces_the_loss_and_round_trips_its_checkpoint(tmp_path: Path
     assert len(opt.state) == len(list(model.parameters()))
 
 
+def test_training_scales_the_inputs_to_their_spread_and_the_checkpoint_keeps_it(
+    tmp_path: Path,
+) -> None:
+    seg, _ = _segments(6, seconds=6.0)
+    train([seg], tmp_path, SMALL, TrainConfig(epochs=1, mse_epochs=1, batch_size=16))
+    model, meta = load_checkpoint(tmp_path)
+    scale = np.array(meta["model_config"]["input_scale"])
+    flat = seg.imu[seg.valid].reshape(-1, 6)
+    assert scale[0] == scale[1]  # x and y share one scale: a yaw rotation keeps its meaning
+    assert scale[3] == scale[4]
+    assert scale[2] == pytest.approx(flat[:, 2].std(), rel=0.05)
+    assert scale[5] == pytest.approx(flat[:, 5].std(), rel=0.05)
+    assert tuple(model.config.input_scale) == pytest.approx(tuple(scale))
+    # a checkpoint written before inputs were scaled loads with unit scales
+    doc = json.loads((tmp_path / "checkpoint.json").read_text())
+    del doc["model_config"]["input_scale"]
+    (tmp_path / "checkpoint.json").write_text(json.dumps(doc))
+    old, _ = load_checkpoint(tmp_path)
+    assert tuple(old.config.input_scale) == (1.0,) * 6
+
+
 def test_prediction_gives_world_translations_with_covariances(tmp_path: Path) -> None:
     seg, drive = _segments(5, seconds=6.0)
     train([seg], tmp_path, SMALL, TrainConfig(epochs=1, mse_epochs=1, batch_size=16))

@@ -57,8 +57,9 @@ def flow_figure(
     pair: EvalPair, prediction: Prediction, path: Path | str, name: str = "model"
 ) -> Path:
     """Write the two-panel PNG of ``pair`` and return its path."""
-    reach = np.abs(np.concatenate([pair.pc1[:, :2], pair.pc2[:, :2]])).max(initial=10.0)
-    span = float(min(max(reach, 10.0), 60.0))
+    ranges = np.linalg.norm(np.concatenate([pair.pc1[:, :2], pair.pc2[:, :2]]), axis=1)
+    reach = 1.1 * float(np.quantile(ranges, 0.8)) if len(ranges) else 10.0
+    span = min(max(reach, 10.0), 60.0)  # the nearest 80 % of the points fill the panel
     epe = float(np.linalg.norm(prediction.flow - pair.flow, axis=1).mean()) if len(pair.pc1) else 0
     left = _panel(pair, prediction.flow, f"{name}: frame 1 + predicted flow (EPE {epe:.3f} m)",
                   RED, span)  # fmt: skip

@@ -55,7 +55,18 @@ class SupervisionConfig(BaseModel):
         True, description="... solved per cluster from its points' v_r over several directions"
     )
     doppler_cluster_max_sigma_m: float = Field(
-        0.15, gt=0, description="... used only where its std is below this in every direction"
+        0.03, gt=0, description="... used only where its std is below this in every direction"
+    )
+    doppler_cluster_max_residual_mps: float = Field(
+        0.25, gt=0, description="... and only where one rigid motion fits its v_r (RMS)"
+    )
+    doppler_cluster_first: bool = Field(
+        True,
+        description="a cluster whose v_r fix its motion takes that over the camera's (training "
+        "seeds: dynamic EPE -38 %, bench/bench_label_flow.py)",
+    )
+    blind_doppler_flow: bool = Field(
+        True, description="where the camera is blind, movers still get their v_r-only flow"
     )
     own_radial_fill: bool = Field(
         True, description="a cluster-filled flow keeps the point's own line-of-sight motion"

@@ -133,6 +133,7 @@ def doppler_cluster_displacement(
     max_sigma_m: float,
     prior_m: float = 1.0,
     vertical_m: float = 0.05,
+    max_residual_mps: float = np.inf,
 ) -> np.ndarray:
     """One world displacement per cluster from its points' radial velocities (N, 3).
 
@@ -142,10 +143,35 @@ def doppler_cluster_displacement(
     solution is uncertain (a std over ``max_sigma_m`` in some direction: too narrow a spread of
     directions), get their ray's motion.
     """
+    D, _ = doppler_cluster_solve(
+        g, xyz, v_r, labels, sigma_vr, max_sigma_m, prior_m, vertical_m, max_residual_mps
+    )
+    return D
+
+
+def doppler_cluster_solve(
+    g: PairGeometry,
+    xyz: np.ndarray,
+    v_r: np.ndarray,
+    labels: np.ndarray,
+    sigma_vr: float,
+    max_sigma_m: float,
+    prior_m: float = 1.0,
+    vertical_m: float = 0.05,
+    max_residual_mps: float = np.inf,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`doppler_cluster_displacement` and which points' clusters it solved.
+
+    A cluster is solved when well conditioned and when one rigid motion explains its points'
+    ``v_r`` (RMS residual at most ``max_residual_mps``; walking people, whose limbs move at
+    other speeds than the body, or a cluster that merged a mover with the wall behind it, do
+    not).
+    """
     u_hat = xyz / np.maximum(np.linalg.norm(xyz, axis=1), 1e-6)[:, None]
     H = (u_hat @ g.T_w_r1[:3, :3].T) / g.dt  # (N, 3) rows in world coordinates
     c = v_r + u_hat @ g.v_radar
     out = radial_displacement(g, xyz, v_r)
+    solved = np.zeros(len(xyz), bool)
     prior = np.diag([prior_m**-2, prior_m**-2, vertical_m**-2])
     for k in np.unique(labels):
         m = labels == k
@@ -153,9 +179,13 @@ def doppler_cluster_displacement(
             continue
         A = H[m].T @ H[m] / sigma_vr**2 + prior
         b = H[m].T @ c[m] / sigma_vr**2
-        if np.sqrt(np.linalg.eigvalsh(np.linalg.inv(A)).max()) <= max_sigma_m:
-            out[m] = np.linalg.solve(A, b)
-    return out
+        if np.sqrt(np.linalg.eigvalsh(np.linalg.inv(A)).max()) > max_sigma_m:
+            continue
+        D = np.linalg.solve(A, b)
+        if np.sqrt(np.mean((H[m] @ D - c[m]) ** 2)) <= max_residual_mps:
+            out[m] = D
+            solved[m] = True
+    return out, solved
 
 
 def with_own_radial(g: PairGeometry, xyz: np.ndarray, v_r: np.ndarray, D: np.ndarray) -> np.ndarray:

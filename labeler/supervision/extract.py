@@ -20,6 +20,7 @@ from labeler.supervision.dynamic import (
     PairGeometry,
     cluster_robust,
     doppler_cluster_displacement,
+    doppler_cluster_solve,
     flow_from_displacement,
     radial_displacement,
     solve_displacement,
@@ -153,8 +154,8 @@ def _label_pair(
     opt_target = np.full((n, 2), np.nan)
     opt_valid = np.zeros(n, bool)
     point_conf = np.where(dynamic_valid, 1.0, 0.0)
-    if view is not None and dynamic.any():
-        geom, _ = view
+    if dynamic.any() and (view is not None or config.blind_doppler_flow):
+        geom = view[0] if view is not None else _radar_geometry(T_w_r, k, f1.t_ns, f2.t_ns, v_radar)
         idx = np.flatnonzero(dynamic)
         D = np.full((len(idx), 3), np.nan)
         sigma = np.full(len(idx), np.inf)
@@ -166,6 +167,15 @@ def _label_pair(
             )
         labels = motion.radius_clusters(xyz[idx], config.cluster_radius_m)
         D, own = cluster_robust(D, labels, config.cluster_outlier_m)
+        optical_target = own & solvable  # the camera's own consistent flow: L_opt targets
+        if config.doppler_cluster_first:  # well-conditioned v_r solves win over the camera's
+            R, solved = doppler_cluster_solve(
+                geom, xyz[idx], v_r[idx], labels, config.vr_sigma_mps,
+                config.doppler_cluster_max_sigma_m,
+                max_residual_mps=config.doppler_cluster_max_residual_mps,
+            )  # fmt: skip
+            D[solved] = R[solved]
+            own[solved] = False
         radial = ~np.isfinite(D).all(axis=1)
         if config.radial_only_flow and radial.any():  # unseen by the camera: v_r alone
             if config.doppler_cluster_flow:
@@ -176,6 +186,7 @@ def _label_pair(
                     labels[radial],
                     config.vr_sigma_mps,
                     config.doppler_cluster_max_sigma_m,
+                    max_residual_mps=config.doppler_cluster_max_residual_mps,
                 )
                 D[radial] = with_own_radial(geom, xyz[idx[radial]], v_r[idx[radial]], R)
             else:
@@ -190,10 +201,10 @@ def _label_pair(
         c = np.where(radial, RADIAL_ONLY_CONFIDENCE, c)
         point_conf[idx] = np.where(ok, c, NO_FLOW_CONFIDENCE)
         scale = (f2.t_ns - f1.t_ns) / max(geom.tc2_ns - geom.tc1_ns, 1)
-        keep = idx[own & solvable]
+        keep = idx[optical_target]
         opt_target[keep] = optical[keep] * scale
         opt_valid[keep] = True
-    elif dynamic.any():
+    elif dynamic.any():  # blind, and told not to use the radial velocities alone
         point_conf[dynamic] = NO_FLOW_CONFIDENCE
     if not dynamic.any():
         flags |= int(NO_DYNAMIC)
@@ -254,6 +265,15 @@ def _camera_view(
     )  # fmt: skip
     flow = dense_flow(g1, g2, config.fb_max_px, config.flow_preset, config.flow_finest_scale)
     return geom, replace(flow, texture1=tex1, texture2=tex2)
+
+
+def _radar_geometry(
+    T_w_r: np.ndarray, k: int, t1: int, t2: int, v_radar: np.ndarray
+) -> PairGeometry:
+    """A pair's geometry without a camera (only the radial-velocity solvers use it)."""
+    return PairGeometry(
+        T_w_r[k], T_w_r[k + 1], T_w_r[k], T_w_r[k + 1], np.eye(3), t1, t2, t1, t2, v_radar
+    )
 
 
 def _static_pixels(geom: PairGeometry, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ from labeler.supervision.dynamic import (
     PairGeometry,
     cluster_robust,
     doppler_cluster_displacement,
+    doppler_cluster_solve,
     flow_from_displacement,
     predicted_pixels,
     radial_displacement,
@@ -99,3 +100,18 @@ def test_a_wide_cluster_gets_its_full_motion_from_the_radial_velocities_of_its_p
     np.testing.assert_allclose(D, np.tile(D_true, (4, 1)), atol=0.02)
     lone = doppler_cluster_displacement(g, xyz[:1], v_r[:1], np.zeros(1, np.int64), 0.1, 0.5)
     np.testing.assert_allclose(lone, radial_displacement(g, xyz[:1], v_r[:1]))
+
+
+def test_a_cluster_no_single_rigid_motion_explains_is_left_unsolved() -> None:
+    g = _geometry()
+    xyz = np.array([[8.0, y, 0.0] for y in (-1.5, -0.5, 0.5, 1.5)])
+    D_true = np.array([0.3, 0.8, 0.0])
+    u_hat = xyz / np.linalg.norm(xyz, axis=1)[:, None]
+    v_r = u_hat @ (D_true / g.dt - g.v_radar)
+    labels = np.zeros(4, np.int64)
+    _, rigid = doppler_cluster_solve(g, xyz, v_r, labels, 0.1, 0.5, max_residual_mps=0.25)
+    assert rigid.all()
+    swinging = v_r + np.array([1.0, -1.0, 1.0, -1.0])  # limbs at other speeds than the body
+    D, solved = doppler_cluster_solve(g, xyz, swinging, labels, 0.1, 0.5, max_residual_mps=0.25)
+    assert not solved.any()
+    np.testing.assert_allclose(D, radial_displacement(g, xyz, swinging))

@@ -98,8 +98,13 @@ def test_log_without_images_gets_camera_blind_rigid_only_labels(
     assert len(blind) == len(log.radar) - 1
     assert np.all(a["pair_flags"] & int(CAMERA_BLIND))
     assert not a["optical_flow_valid"].any()
-    assert not a["dynamic_flow_valid"].any()
     assert np.all(np.isfinite(a["static_flow"]))
+    # movers still get a flow from their radial velocities alone, at a low confidence
+    moving = a["dynamic_flow_valid"]
+    assert moving.any()
+    assert np.all(a["point_confidence"][moving] <= 0.5)
+    scores = evaluate_shard(blind, drive.truth)
+    assert scores["dynamic_epe_m"] <= scores["dynamic_rigid_only_epe_m"]
 
 
 def test_a_missing_radar_frame_is_flagged_as_a_gap(drive: Drive, tmp_path: Path) -> None:

@@ -33,6 +33,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--history-s", type=float, default=OdometerConfig().history_s)
     parser.add_argument("--seed", type=int, default=d.seed)
     parser.add_argument("--no-random-yaw", action="store_true", help="disable the yaw perturbation")
+    parser.add_argument(
+        "--yaw-range-deg",
+        type=float,
+        default=d.yaw_range_deg,
+        help="the yaw perturbation's range, ± degrees (default 180: any yaw)",
+    )
     parser.add_argument("--json", action="store_true", help="print the history as JSON")
     parser.set_defaults(func=run)
 
@@ -54,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
         lr=args.lr,
         seed=args.seed,
         random_yaw=not args.no_random_yaw,
+        yaw_range_deg=args.yaw_range_deg,
     )
     sets = []
     for path in args.logs:

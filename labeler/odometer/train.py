@@ -33,6 +33,11 @@ class TrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-5
     random_yaw: bool = True
+    #: the perturbation's range, ± degrees. 180 (any yaw) hides the direction of travel: a car
+    #: cruising straight has no horizontal acceleration, and its vibration marks the forward
+    #: axis but not its sign, so the network could only learn a speed without a direction. A
+    #: few degrees keeps the heading frame's "forward" meaningful and still perturbs it.
+    yaw_range_deg: float = 180.0
     validation_share: float = 0.1
     seed: int = 0
     device: str = "cpu"
@@ -132,7 +137,8 @@ def train(
             idx = perm[start : start + config.batch_size]
             xb, yb = X[idx], Y[idx]
             if config.random_yaw:  # the "random perturbation": same yaw for inputs and target
-                yaw = torch.rand(len(idx), device=dev) * (2 * math.pi)
+                span = math.radians(config.yaw_range_deg)
+                yaw = (torch.rand(len(idx), device=dev) * 2 - 1) * span
                 xb = torch.cat([_rotate_z(xb[..., :3], yaw), _rotate_z(xb[..., 3:], yaw)], -1)
                 yb = _rotate_z(yb, yaw)
             t_hat, c = model(xb)

@@ -7,6 +7,10 @@ writers queue behind it for the next batch. ``commit`` returns only after a flus
 held the caller's item returned, so a caller that acknowledges after ``commit`` never
 acknowledges anything that is not durable. When a flush raises, every item of its batch gets
 that error (nothing in it is known durable) and the next batch starts afresh.
+
+``max_flushers`` (default 1) lets that many batches flush at once: more overlap, smaller batches.
+Each waiter sleeps on its own condition and is woken only when its batch is done, or, as the
+oldest waiter, when it may flush the next batch (no herd of wake-ups per flush).
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ T = TypeVar("T")
 @dataclass
 class _Ticket(Generic[T]):
     item: T
+    wake: threading.Condition  # on the barrier's lock: each waiter is woken on its own
+    taken: bool = False  # in a batch being flushed
     done: bool = False
     error: BaseException | None = None
 
@@ -50,36 +56,39 @@ class GroupCommit(Generic[T]):
     """One durability barrier (e.g. per file pair): ``flush`` makes a batch of items durable."""
 
     flush: Callable[[list[T]], None]
+    max_flushers: int = 1
     stats: GroupCommitStats = field(default_factory=GroupCommitStats)
-    _cond: threading.Condition = field(default_factory=threading.Condition, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     _queue: list[_Ticket[T]] = field(default_factory=list, repr=False)
-    _flushing: bool = field(default=False, repr=False)
+    _flushing: int = field(default=0, repr=False)
 
     @property
     def queued(self) -> int:
         """Items waiting for the next flush (not the one running)."""
-        with self._cond:
+        with self._lock:
             return len(self._queue)
 
     def commit(self, item: T) -> None:
         """Return once ``item`` is durable (a flush covering it returned); raise its error."""
-        ticket = _Ticket(item)
-        with self._cond:
+        with self._lock:
+            ticket = _Ticket(item, threading.Condition(self._lock))
             self._queue.append(ticket)
             while not ticket.done:
-                if not self._flushing:
+                if not ticket.taken and self._flushing < self.max_flushers:
                     self._lead()  # flushes the queue, this ticket included
                 else:
-                    self._cond.wait()
+                    ticket.wake.wait()
         if ticket.error is not None:
             raise ticket.error
 
     def _lead(self) -> None:
         """Flush everything queued; called and returns with the lock held."""
         batch, self._queue = self._queue, []
-        self._flushing = True
+        for ticket in batch:
+            ticket.taken = True
+        self._flushing += 1
         error: BaseException | None = None
-        self._cond.release()
+        self._lock.release()
         try:
             self.flush([t.item for t in batch])
         except Exception as err:  # each waiter re-raises it; nothing in the batch is durable
@@ -88,13 +97,15 @@ class GroupCommit(Generic[T]):
             error = OSError("the flush of this batch was interrupted")
             raise
         finally:
-            self._cond.acquire()
-            self._flushing = False
+            self._lock.acquire()
+            self._flushing -= 1
             for ticket in batch:
                 ticket.done, ticket.error = True, error
+                ticket.wake.notify()
+            if self._queue:  # the oldest waiter flushes the next batch (only it is woken)
+                self._queue[0].wake.notify()
             self.stats.flushes += 1
             self.stats.items += len(batch)
             self.stats.largest_batch = max(self.stats.largest_batch, len(batch))
             if error is not None:
                 self.stats.failed_flushes += 1
-            self._cond.notify_all()

@@ -167,15 +167,18 @@ class Staging:
         *,
         fsync: Callable[[int], None] = os.fdatasync,
         group_commit: bool = True,
+        flushers: int = 1,
     ) -> None:
         """Hold ``root`` (exclusively); ``fsync`` makes a file descriptor's data durable.
 
         With ``group_commit`` False every chunk makes its own two flushes (data, then journal)
-        as soon as it is written; same durability, more ``fsync`` calls.
+        as soon as it is written; same durability, more ``fsync`` calls. ``flushers``: batches
+        of one upload that may flush at once, at each barrier.
         """
         self.root = Path(root)
         self._fsync = fsync
         self.group_commit = group_commit
+        self._flushers = flushers
         self.stats = Flushes()  # of uploads no longer cached; see :meth:`flush_stats`
         self.root.mkdir(parents=True, exist_ok=True)
         # The in-flight state below lives in this process: a second process on the same
@@ -211,8 +214,8 @@ class Staging:
         upload = self._uploads.get(directory)
         if upload is None:
             upload = _Upload(
-                GroupCommit(functools.partial(self._flush_data, directory)),
-                GroupCommit(functools.partial(self._flush_journal, directory)),
+                GroupCommit(functools.partial(self._flush_data, directory), self._flushers),
+                GroupCommit(functools.partial(self._flush_journal, directory), self._flushers),
                 durable=_read_journal(directory / JOURNAL),
             )
             self._uploads[directory] = upload

@@ -272,3 +272,30 @@ def test_chunks_sent_one_at_a_time_each_get_their_own_durable_flush(
         assert write(staging, index)
         assert index in held_in(tmp_path, fsync.durable[JOURNAL])
     assert fsync.calls == [DATA, JOURNAL] * count
+
+
+def test_with_two_flushers_a_second_batch_flushes_while_the_first_runs() -> None:
+    gate = threading.Event()
+    running: list[list[int]] = []
+    lock = threading.Lock()
+
+    def flush(batch: list[int]) -> None:
+        with lock:
+            running.append(sorted(batch))
+        assert gate.wait(10)
+
+    barrier: GroupCommit[int] = GroupCommit(flush, max_flushers=2)
+    threads = [threading.Thread(target=barrier.commit, args=(0,))]
+    threads[0].start()
+    wait_until(lambda: len(running) == 1)
+    threads.append(threading.Thread(target=barrier.commit, args=(1,)))
+    threads[1].start()
+    wait_until(lambda: len(running) == 2)  # not held back by the first flush
+    threads.append(threading.Thread(target=barrier.commit, args=(2,)))
+    threads[2].start()
+    wait_until(lambda: barrier.queued == 1)  # a third waits: two flushes at most
+    gate.set()
+    for t in threads:
+        t.join(10)
+    assert running == [[0], [1], [2]]
+    assert barrier.stats.flushes == 3

@@ -1,4 +1,4 @@
-"""A vehicle that boots before its router keeps trying to connect, then uploads."""
+"""A vehicle that boots before its router records at once, keeps trying to connect, then uploads."""
 
 from __future__ import annotations
 
@@ -58,3 +58,21 @@ def _recorded(fleet: Fleet, vehicle: str) -> int:
     """Segments closed in the spool (state sidecars), none still being written."""
     recording = list((fleet.spool(vehicle) / "recording").glob("*.part"))
     return len(fleet.states(vehicle)) if not recording else 0
+
+
+def test_an_edge_stopped_while_it_cannot_reach_a_router_closes_its_segment_and_exits_0(
+    tmp_path: Path,
+) -> None:
+    fleet = Fleet(tmp_path / "fleet")  # never started: no router at all
+    try:
+        vehicle = "car-stop"
+        drive = write_log(tmp_path / "drive.mcap", seconds=6, seed=5)
+        edge = fleet.edge(vehicle, edge__segment_s=1.0, edge__flush_s=0.2)
+        edge.start("edge_connect_failed", "--replay", str(drive))
+        wait_until("a segment recorded", lambda: "segment_closed" in edge.output())
+        assert edge.terminate() == 0
+        assert "edge_stopped" in edge.output()
+        assert list((fleet.spool(vehicle) / "recording").glob("*.part")) == []
+        assert fleet.states(vehicle)  # what it recorded is in the spool, ready to upload
+    finally:
+        fleet.stop()

@@ -8,6 +8,9 @@ seconds per wall second; above 1 is faster than real time). With ``--gt`` (defau
 top-down trajectories (ground truth, VIO, fused) as PNGs; ``--json`` prints everything.
 
 Without logs it simulates a 60 s urban drive (seed 101) into a temporary folder first.
+``--simulate OUT --scenario S --seed N [--smoke D] [--vibration]`` only writes one drive (as
+``visc sim`` does) — with ``--vibration`` its IMU feels speed-dependent wheel and road
+vibration (``shared.sim.imu.VibratingImuConfig``), which ``visc sim`` does not offer.
 """
 
 from __future__ import annotations
@@ -20,8 +23,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 
 def _single_core(core: int) -> None:
     if core >= 0:
@@ -29,38 +30,6 @@ def _single_core(core: int) -> None:
     import torch
 
     torch.set_num_threads(1)
-
-
-def _plot(path: Path, title: str, tracks: dict[str, np.ndarray]) -> None:
-    """Top-down x/y plot with OpenCV (no plotting library in the environment)."""
-    import cv2
-
-    colours = {"ground truth": (0, 0, 0), "vio": (200, 80, 0), "fused": (0, 0, 220)}
-    pts = np.concatenate([t[:, :2] for t in tracks.values()])
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    size, margin = 900, 60
-    scale = (size - 2 * margin) / max(float((hi - lo).max()), 1e-6)
-    img = np.full((size, size, 3), 255, np.uint8)
-
-    def px(xy: np.ndarray) -> np.ndarray:
-        u = margin + (xy[:, 0] - lo[0]) * scale
-        v = size - margin - (xy[:, 1] - lo[1]) * scale
-        return np.stack([u, v], -1).astype(np.int32)
-
-    for name, track in tracks.items():
-        cv2.polylines(img, [px(track[:, :2])], False, colours.get(name, (0, 150, 0)), 2)
-    for i, name in enumerate(tracks):
-        y = 30 + 25 * i
-        cv2.line(img, (20, y), (60, y), colours.get(name, (0, 150, 0)), 3)
-        cv2.putText(img, name, (70, y + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1)
-    cv2.putText(img, title, (20, size - 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1)
-    metre = max(1, round(10 ** np.floor(np.log10(0.25 * float((hi - lo).max()) + 1e-9))))
-    cv2.line(
-        img, (size - 200, size - 30), (size - 200 + int(metre * scale), size - 30), (0,) * 3, 2
-    )
-    cv2.putText(img, f"{metre} m", (size - 200, size - 40), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0,) * 3)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), img)
 
 
 def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> dict[str, Any]:
@@ -91,17 +60,37 @@ def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> 
         gt_t, gt_T = load_ground_truth(truth)
         row["metrics"] = {k: v.to_dict() for k, v in evaluate(result, gt_t, gt_T).items()}
         if plot is not None:
-            tracks = {"ground truth": interpolate_poses(gt_t, gt_T, result.t_ns)[:, :3, 3]}
-            tracks["vio"] = result.trajectories["vio"][:, :3, 3]
-            if "fused" in result.trajectories:
-                tracks["fused"] = result.trajectories["fused"][:, :3, 3]
+            from labeler.pipeline.plot import plot_trajectories
+
+            at_radar = interpolate_poses(gt_t, gt_T, result.t_ns)
+            tracks = {
+                str(k): result.trajectories[k] for k in ("vio", "fused") if k in result.trajectories
+            }
             name = f"{path.parent.parent.name}-{path.stem}"  # sim layout: DIR/<vehicle>/<log>
-            _plot(plot / f"{name}.png", name, tracks)
+            plot_trajectories(plot / f"{name}.png", name, at_radar, tracks)
     return row
+
+
+def simulate(out: Path, scenario: str, seed: int, smoke: float, seconds: float, vib: bool) -> Path:
+    """Write one drive under ``out`` (vibrating IMU with ``vib``); its MCAP path."""
+    from shared.sim import make_config, simulate_drive
+    from shared.sim.imu import VibratingImuConfig
+
+    fields: dict[str, Any] = {"scenario": scenario, "seconds": seconds, "seed": seed}
+    fields["smoke"] = {"density": smoke}
+    if vib:
+        fields["imu"] = VibratingImuConfig()
+    return Path(simulate_drive(make_config(**fields), out).mcap)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--simulate", type=Path, help="only write one drive into this folder")
+    parser.add_argument("--scenario", default="urban-car", help="with --simulate")
+    parser.add_argument("--seed", type=int, default=101, help="with --simulate")
+    parser.add_argument("--smoke", type=float, default=0.0, help="with --simulate")
+    parser.add_argument("--seconds", type=float, default=60.0, help="with --simulate")
+    parser.add_argument("--vibration", action="store_true", help="with --simulate")
     parser.add_argument("logs", type=Path, nargs="*")
     parser.add_argument("--odometer", type=Path, help="learned odometer checkpoint")
     parser.add_argument("--gt", type=Path, help="ground truth (only with one log)")
@@ -109,6 +98,12 @@ def main() -> None:
     parser.add_argument("--core", type=int, default=0, help="CPU core to pin to (-1: none)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    if args.simulate is not None:
+        path = simulate(
+            args.simulate, args.scenario, args.seed, args.smoke, args.seconds, args.vibration
+        )
+        print(f"wrote {path}")
+        return
     _single_core(args.core)
     from labeler.odometer import load_odometer
 

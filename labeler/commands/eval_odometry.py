@@ -7,14 +7,17 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 from rich.console import Console
 from rich.table import Table
 
 from labeler.commands.odometry import _odometer
 from labeler.pipeline import run_odometry
 from labeler.pipeline.evaluation import MethodMetrics, evaluate, load_ground_truth
+from labeler.pipeline.plot import plot_trajectories
 from labeler.settings import LabelerSettings
 from shared.cli import settings_from_args
+from shared.geometry import interpolate_poses
 from shared.logs import read_log
 
 
@@ -32,6 +35,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("log", type=Path, help="drive log (.mcap)")
     parser.add_argument("--gt", type=Path, required=True, help="ground truth: .gt.npz or TUM")
     parser.add_argument("--odometer", type=Path, help="learned odometer checkpoint directory")
+    parser.add_argument(
+        "--without-doppler",
+        action="store_true",
+        help=(
+            "also run the stages with a visual-inertial-only VIO (no radar ego-velocity, as in "
+            "the paper): extra rows vio_nodoppler (and odometer_/fused_nodoppler)"
+        ),
+    )
+    parser.add_argument(
+        "--plot", type=Path, help="PNG of the top-down trajectories (truth, VIO, fused)"
+    )
     parser.add_argument("--json", action="store_true", help="one object per method")
     parser.set_defaults(func=run)
 
@@ -41,8 +55,23 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args, LabelerSettings)
     gt_t, gt_T = load_ground_truth(args.gt)
     log = read_log(args.log)
-    result = run_odometry(log, settings.labeler.odometry, odometer=_odometer(args.odometer))
+    odometer = _odometer(args.odometer)
+    odometry = settings.labeler.odometry
+    result = run_odometry(log, odometry, odometer=odometer)
     metrics = evaluate(result, gt_t, gt_T)
+    tracks: dict[str, np.ndarray] = {
+        k: result.trajectories[k] for k in ("vio", "fused") if k in result.trajectories
+    }
+    if args.without_doppler:
+        visual = run_odometry(log, odometry.model_copy(update={"use_doppler": False}), odometer)
+        for name, m in evaluate(visual, gt_t, gt_T).items():
+            if name != "imu":
+                metrics[f"{name}_nodoppler"] = m
+        if len(visual.t_ns) == len(result.t_ns) and (visual.t_ns == result.t_ns).all():
+            tracks["vio (no Doppler)"] = visual.trajectories["vio"]
+    if args.plot is not None:
+        gt = interpolate_poses(gt_t, gt_T, result.t_ns)
+        plot_trajectories(args.plot, f"{args.log.name}", gt, tracks)
     if args.json:
         print(json.dumps({k: v.to_dict() for k, v in metrics.items()}, indent=2))
     else:

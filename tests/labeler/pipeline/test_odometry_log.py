@@ -96,6 +96,36 @@ def test_eval_command_prints_one_object_per_method(
         assert set(row) >= {"rte_m", "rae_deg", "ate_m", "drift_pct"}
 
 
+def test_eval_command_adds_visual_only_vio_rows_and_draws_the_plot(
+    sim_log: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import cv2
+
+    mcap, truth = sim_log
+    png = tmp_path / "plots" / "drive.png"
+    args = ["eval", "odometry", str(mcap), "--gt", str(truth), "--without-doppler"]
+    assert main([*args, "--plot", str(png), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"imu", "vio", "vio_nodoppler"}
+    assert doc["vio_nodoppler"]["ate_m"] < 0.1
+    image = cv2.imread(str(png))
+    assert image is not None
+    assert image.shape == (900, 900, 3)
+    assert (image < 128).any()  # something is drawn on the white canvas
+
+
+def test_start_aligned_tracks_begin_at_the_truth() -> None:
+    from labeler.pipeline.plot import align_start
+    from shared.geometry import se3, so3_exp
+
+    gt = np.stack(
+        [se3(so3_exp(np.array([0, 0, 0.1 * i])), np.array([i, 2.0, 0])) for i in range(5)]
+    )
+    offset = se3(so3_exp(np.array([0, 0, 1.0])), np.array([5.0, -3.0, 1.0]))
+    moved = np.einsum("ij,njk->nik", offset, gt)
+    assert np.allclose(align_start(gt, moved), gt)
+
+
 def test_training_command_and_fused_odometry(
     sim_log: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -2,7 +2,8 @@
 
 (a) :func:`fuse_inertial`: network translations + IMU kinematic factors → learned-inertial
 positions (linear MAP, gtsam). (b) :func:`fuse_positions`: a Kalman filter (and RTS smoother)
-propagating with VIO increments and updating with those positions.
+propagating with VIO increments and updating with those positions (their error independent per
+frame, or a random walk as for dead-reckoned positions).
 """
 
 from labeler.fusion.errors import FusionInputError

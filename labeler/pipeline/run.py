@@ -165,8 +165,9 @@ def fuse_with_odometer(
     )
     W = step_var[:, None, None] * np.eye(3)
     gamma = np.where(out.usable[:, None, None], out.covariance, np.eye(3) * 1e2)
-    R = np.concatenate([np.eye(3)[None] * 1e-6, np.cumsum(gamma, axis=0)])
-    fused = fuse_positions(vio.positions, track.position, W, R)
+    # the inertial track is the network's translations summed: its error is a random walk
+    R = np.concatenate([np.eye(3)[None] * 1e-6, gamma])
+    fused = fuse_positions(vio.positions, track.position, W, R, errors="random_walk")
     net_var = np.trace(gamma, axis1=1, axis2=2) / 3
     fused_var = 1.0 / (1.0 / step_var + 1.0 / net_var)
     return {"odometer": track.position, "fused": fused.position}, fused_var

@@ -46,6 +46,31 @@ def test_kalman_fusion_follows_the_vio_where_the_inertial_position_is_vague() ->
     assert np.allclose(fused.position, vio, atol=1e-3)
 
 
+def test_random_walk_inertial_errors_do_not_leak_into_the_fused_increments() -> None:
+    truth = _truth(30.0)
+    K = len(truth)
+    rng = np.random.default_rng(1)
+    vio = truth + np.cumsum(rng.normal(0, 0.002, truth.shape), axis=0)  # mm per step
+    # dead-reckoned inertial positions: 5 cm per step, summed
+    inertial = truth + np.cumsum(rng.normal(0, 0.05, truth.shape), axis=0)
+    W = np.tile(np.eye(3) * 0.002**2, (K - 1, 1, 1))
+    step = np.tile(np.eye(3) * 0.05**2, (K, 1, 1))
+
+    def step_error(fused: np.ndarray) -> float:
+        return float(np.mean(np.linalg.norm(np.diff(fused - truth, axis=0), axis=1)))
+
+    white = fuse_positions(vio, inertial, W, np.cumsum(step, axis=0))
+    walk = fuse_positions(vio, inertial, W, step, errors="random_walk")
+    vio_step = step_error(vio)
+    assert step_error(walk.position) < 1.05 * vio_step  # it follows the far better VIO
+    assert step_error(white.position) > step_error(walk.position)  # white noise leaks drift
+    # equal weights: the mean of the two increments
+    equal = fuse_positions(vio, inertial, step[1:], step, errors="random_walk")
+    assert np.allclose(equal.position, (vio + inertial) / 2 + (vio[0] - inertial[0]) / 2)
+    with pytest.raises(FusionInputError, match="errors="):
+        fuse_positions(vio, inertial, W, step, errors="other")
+
+
 def test_stage_a_recovers_positions_from_exact_translations_and_imu() -> None:
     drive = make_drive(car_motion(3), seconds=8.0, imu_hz=200, camera_hz=10)
     T = drive.gt_poses

@@ -350,7 +350,14 @@ def ingest_run(
             def send(item: tuple[int, bytes]) -> int:
                 index, block = item
                 key = ingest_chunk_key("bench-car", "drive", index)
-                signed_request(session, signer, key, block, chunk_fields(ref, block), timeout_s=60)
+                digest = hashlib.sha256(block).hexdigest()
+                fields = chunk_fields(ref, block, digest)
+                try:
+                    signed_request(
+                        session, signer, key, block, fields, timeout_s=60, payload_sha256=digest
+                    )
+                except TypeError:  # a tree from before payload_sha256: it hashes again
+                    signed_request(session, signer, key, block, fields, timeout_s=60)
                 return len(block)
 
             t0, split0, cpu_here = time.perf_counter(), cpu_split(proc.pid), cpu_s()

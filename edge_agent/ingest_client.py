@@ -39,10 +39,13 @@ class IngestClient:
         self.vehicle = signer.vehicle
         self.timeout_s = timeout_s
 
-    def _request(self, key: str, payload: bytes, fields: Mapping[str, Any]) -> Any:
+    def _request(
+        self, key: str, payload: bytes, fields: Mapping[str, Any], sha256: str | None = None
+    ) -> Any:
         reply: Reply = signed_request(
-            self.session, self.signer, key, payload, fields, timeout_s=self.timeout_s
-        )
+            self.session, self.signer, key, payload, fields,
+            timeout_s=self.timeout_s, payload_sha256=sha256,
+        )  # fmt: skip
         return reply.json()
 
     @staticmethod
@@ -58,8 +61,10 @@ class IngestClient:
     def chunk(self, state: LogState, index: int, data: bytes) -> bool:
         """Send chunk ``index``; True when the server stored it now (False: it had it)."""
         key = ingest_chunk_key(self.vehicle, state.log, index)
-        header = ChunkHeader(self.ref(state), hashlib.sha256(data).hexdigest())
-        ack = ChunkAck.from_json(self._request(key, data, header.to_fields()))
+        # One hash per chunk: it is both the claimed chunk_sha256 and what the signature covers.
+        digest = hashlib.sha256(data).hexdigest()
+        header = ChunkHeader(self.ref(state), digest)
+        ack = ChunkAck.from_json(self._request(key, data, header.to_fields(), digest))
         if ack.index != index:
             raise InvalidInputError(f"{key}: the server acked chunk {ack.index}, not {index}")
         return ack.stored

@@ -41,6 +41,11 @@ class IngestSection(Section):
     group_commit: bool = Field(
         True, description="chunks written together share their fdatasync calls (same durability)"
     )
+    prefix_hash: bool = Field(
+        True,
+        description="hash each upload's gap-free prefix in the background while chunks arrive, "
+        "so the commit checks the whole-log sha256 by hashing only the tail",
+    )
     metrics_port: int | None = Field(9464, ge=0, le=65535, description="None = no endpoint")
     metrics_host: str = "127.0.0.1"
     labeler_version: str = "v1"

@@ -23,8 +23,12 @@ by side (batch N's records while batch N+1's data), so the order data-then-recor
 every chunk while a batch of N chunks costs two ``fdatasync`` calls instead of 2N.
 
 A duplicate chunk (same range and sha256 as a record) is a no-op; another sha256 for a held range
-is refused. Once the store has taken the data file by hard link (its link count is above one, or
-the commit sealed it in this process), no chunk writes into it again. One process holds the
+is refused. With ``prefix_hash``, a background thread hashes the data file's gap-free prefix as
+chunks become durable (:mod:`ingest.prefix_hash`), so :meth:`Staging.log_sha256` at commit only
+hashes the tail.
+
+Once the store has taken the data file by hard link (its link count is above one, or the commit
+sealed it in this process), no chunk writes into it again. One process holds the
 directory at a time (an exclusive ``flock`` on ``.staging.lock``). Names starting with ``.`` are
 the service's own (the lock, the replay guard's database); ids never start with ``.``.
 """
@@ -36,6 +40,7 @@ import fcntl
 import functools
 import hashlib
 import os
+import queue
 import shutil
 import struct
 import threading
@@ -49,6 +54,7 @@ from typing import Final
 
 from ingest.errors import StagingBusyError
 from ingest.group_commit import GroupCommit, GroupCommitStats
+from ingest.prefix_hash import PrefixHash
 from shared.ids import log_id, validate_sha256, vehicle_id
 
 BLOCK: Final = 1 << 20
@@ -96,6 +102,7 @@ class _Upload:
 
     data_barrier: GroupCommit[Span]
     journal_barrier: GroupCommit[Written]
+    prefix: PrefixHash
     durable: dict[Span, bytes] = field(default_factory=dict)
     pending: dict[Span, bytes] = field(default_factory=dict)
     sealed: bool = False
@@ -168,12 +175,15 @@ class Staging:
         fsync: Callable[[int], None] = os.fdatasync,
         group_commit: bool = True,
         flushers: int = 1,
+        prefix_hash: bool = True,
     ) -> None:
         """Hold ``root`` (exclusively); ``fsync`` makes a file descriptor's data durable.
 
         With ``group_commit`` False every chunk makes its own two flushes (data, then journal)
         as soon as it is written; same durability, more ``fsync`` calls. ``flushers``: batches
-        of one upload that may flush at once, at each barrier.
+        of one upload that may flush at once, at each barrier. ``prefix_hash``: hash each
+        upload's gap-free prefix in a background thread while chunks arrive (else
+        :meth:`log_sha256` hashes the whole file at commit).
         """
         self.root = Path(root)
         self._fsync = fsync
@@ -194,9 +204,26 @@ class Staging:
             ) from err
         self._lock = threading.Lock()
         self._uploads: OrderedDict[Path, _Upload] = OrderedDict()
+        self._hash_queue: queue.SimpleQueue[PrefixHash | None] = queue.SimpleQueue()
+        self._hasher: threading.Thread | None = None
+        if prefix_hash:
+            self._hasher = threading.Thread(
+                target=self._hash_forever, name="staging-prefix-hash", daemon=True
+            )
+            self._hasher.start()
+
+    def _hash_forever(self) -> None:
+        while (prefix := self._hash_queue.get()) is not None:
+            # A file removed meanwhile (upload committed or dropped): nothing left to hash.
+            with contextlib.suppress(OSError):
+                prefix.advance()
 
     def close(self) -> None:
         """Release the directory for another process (idempotent)."""
+        hasher, self._hasher = self._hasher, None
+        if hasher is not None:
+            self._hash_queue.put(None)
+            hasher.join()
         fd, self._lock_fd = self._lock_fd, None
         if fd is not None:
             os.close(fd)
@@ -213,12 +240,16 @@ class Staging:
         """The cached state of one upload (loaded from its journal); call under ``_lock``."""
         upload = self._uploads.get(directory)
         if upload is None:
+            durable = _read_journal(directory / JOURNAL)
             upload = _Upload(
                 GroupCommit(functools.partial(self._flush_data, directory), self._flushers),
                 GroupCommit(functools.partial(self._flush_journal, directory), self._flushers),
-                durable=_read_journal(directory / JOURNAL),
+                PrefixHash(directory / DATA, durable),
+                durable=durable,
             )
             self._uploads[directory] = upload
+            if durable and self._hasher is not None:  # e.g. after a restart: from the file
+                self._hash_queue.put(upload.prefix)
             idle = [d for d, u in self._uploads.items() if not u.pending and d != directory]
             for stale in idle[: max(0, len(self._uploads) - _CACHED_IDLE)]:
                 self._retire(self._uploads.pop(stale))
@@ -275,6 +306,8 @@ class Staging:
             del upload.pending[span]
             upload.durable[span] = digest
             upload.done.notify_all()
+        if self._hasher is not None and upload.prefix.add(*span, data):
+            self._hash_queue.put(upload.prefix)
         return True
 
     def _write(self, directory: Path, offset: int, data: bytes) -> None:
@@ -364,6 +397,23 @@ class Staging:
                 upload.done.wait()
         path = directory / DATA
         return Sealed(path, path.stat().st_size)
+
+    def log_sha256(self, vehicle: str, log: str, log_sha256: str, size: int) -> str | None:
+        """The sha256 of the upload's first ``size`` bytes (its whole log once complete).
+
+        Only the part the background hasher has not reached yet is hashed here. None when
+        the held chunks do not cover ``[0, size)`` without a gap.
+        """
+        directory = self.upload_dir(vehicle, log, log_sha256)
+        with self._lock:
+            upload = self._upload(directory)
+        with upload.done:
+            spans = list(upload.durable)
+        if self._hasher is None:  # hash it all now, from a fresh start
+            return PrefixHash(directory / DATA, spans).hexdigest(size)
+        for offset, length in spans:  # a chunk the hasher missed is added (idempotent)
+            upload.prefix.add(offset, length)
+        return upload.prefix.hexdigest(size)
 
     def unseal(self, vehicle: str, log: str, log_sha256: str) -> None:
         """Let chunks in again (a commit that failed before storing)."""

@@ -64,12 +64,16 @@ def signed_request(
     sleep: Sleep = time.sleep,
     rng: random.Random | None = None,
     on_retry: OnRetry | None = None,
+    payload_sha256: str | None = None,
 ) -> Reply:
     """Sign and send one request; with ``policy``, retry with a new signature each time.
 
+    ``payload_sha256``: the payload's hex sha256 when the caller already has it (a chunk's
+    ``chunk_sha256``), so a 1 MiB chunk is hashed once per request, not twice.
+
     Raises what :func:`shared.transport.rpc.request` raises.
     """
-    digest = hashlib.sha256(payload).hexdigest()
+    digest = payload_sha256 or hashlib.sha256(payload).hexdigest()
 
     def attempt() -> Reply:
         attached = signer.attachment(key, payload, fields, payload_sha256=digest)
@@ -82,6 +86,9 @@ def signed_request(
     )
 
 
-def chunk_fields(ref: UploadRef, chunk: bytes) -> dict[str, Any]:
-    """The attachment fields of a chunk request for ``chunk`` of the upload ``ref``."""
-    return ChunkHeader(ref, hashlib.sha256(chunk).hexdigest()).to_fields()
+def chunk_fields(ref: UploadRef, chunk: bytes, sha256: str | None = None) -> dict[str, Any]:
+    """The attachment fields of a chunk request for ``chunk`` of the upload ``ref``.
+
+    ``sha256``: the chunk's hex sha256 when already computed (else it is hashed here).
+    """
+    return ChunkHeader(ref, sha256 or hashlib.sha256(chunk).hexdigest()).to_fields()

@@ -331,6 +331,8 @@ def ingest_run(
     env = {k: v for k, v in os.environ.items() if not k.startswith("VISC_")}
     env["VISC_DATA_DIR"] = str(data)
     env["VISC_INGEST__GROUP_COMMIT"] = "true" if group_commit else "false"
+    if args.prefix_hash:
+        env["VISC_INGEST__PREFIX_HASH"] = "true"
     output = data / "ingest.log"
     out = output.open("wb")
     proc = subprocess.Popen(
@@ -410,6 +412,10 @@ def main() -> None:
     parser.add_argument(
         "--modes", nargs="+", choices=["grouped", "ungrouped"], default=["grouped", "ungrouped"],
         help="staging with group commit and/or one flush pair per chunk (ingest.group_commit)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--prefix-hash", action="store_true",
+        help="ingest.prefix_hash = true: hash the log in the background while chunks arrive",
     )  # fmt: skip
     parser.add_argument("--dir", type=Path, help="parent of the work directory (default: TMP)")
     parser.add_argument("--keep", action="store_true", help="keep the work directory")

@@ -13,13 +13,14 @@ Zenoh session. The protocol is :mod:`shared.protocol`; what is checked and in wh
 * **commit** -- auth, limits, then under a per-log lock: an already registered log is finished
   (job enqueued, staging dropped: each step idempotent) and answered ``duplicate``; otherwise
   every chunk must be held; the upload's data file (chunks written at their offsets) is sealed
-  against chunk writes, its whole-log sha256 checked (mostly hashed already, in the background,
-  while chunks arrived: :mod:`ingest.prefix_hash`), validated, then stored (by hard link on a
-  file store on the same file system) under ``logs/...`` (or ``quarantine/...`` with the
-  reasons), the store checking the whole-log sha256 again as it takes the file; a size or hash
-  mismatch refuses the commit and **drops the upload's chunks** (they cannot make the claimed
-  log; the agent starts the upload again). The log is registered in the catalog, and a
-  labelling job is enqueued for a valid log only. Staging goes last.
+  against chunk writes, with ``ingest.prefix_hash`` its whole-log sha256 checked (mostly
+  hashed already, in the background, while chunks arrived: :mod:`ingest.prefix_hash`),
+  validated, then stored (by hard link on a file store on the same file system) under
+  ``logs/...`` (or ``quarantine/...`` with the reasons), the store checking the whole-log
+  sha256 again as it takes the file; a size or hash mismatch refuses the commit and **drops
+  the upload's chunks** (they cannot make the claimed log; the agent starts the upload again).
+  The log is registered in the catalog, and a labelling job is enqueued for a valid log only.
+  Staging goes last.
 
 Crash safety: the store is write-once with idempotent same-hash puts and the catalog's
 registration and job enqueue are idempotent, so a commit interrupted anywhere is finished by the
@@ -323,12 +324,13 @@ class IngestService:
         try:
             if sealed.size != ref.log_size:
                 raise self._drop_mismatch(k, key, ref, f"a log of {sealed.size} bytes")
-            # Most of the file was hashed in the background as chunks arrived: only the tail is
-            # left, and a wrong whole-log hash is refused before any validation.
-            digest = self.staging.log_sha256(k.vehicle, k.log, ref.log_sha256, sealed.size)
-            if digest != ref.log_sha256:
-                raise self._drop_mismatch(k, key, ref, "a log with another sha256")
-            steps["hash_s"] = time.perf_counter() - started - sum(steps.values())
+            if self.limits.prefix_hash:
+                # Most of the file was hashed in the background as chunks arrived: only the
+                # tail is left, and a wrong whole-log hash is refused before any validation.
+                digest = self.staging.log_sha256(k.vehicle, k.log, ref.log_sha256, sealed.size)
+                if digest != ref.log_sha256:
+                    raise self._drop_mismatch(k, key, ref, "a log with another sha256")
+                steps["hash_s"] = time.perf_counter() - started - sum(steps.values())
             reasons, facts = validate_log(
                 sealed.path,
                 self.settings.topics,

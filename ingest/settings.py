@@ -42,9 +42,11 @@ class IngestSection(Section):
         True, description="chunks written together share their fdatasync calls (same durability)"
     )
     prefix_hash: bool = Field(
-        True,
-        description="hash each upload's gap-free prefix in the background while chunks arrive, "
-        "so the commit checks the whole-log sha256 by hashing only the tail",
+        False,
+        description="hash each upload's gap-free prefix in the background while chunks arrive "
+        "and check the whole-log sha256 at commit (only the tail left to hash) before validating; "
+        "costs ~0.8 ms CPU per MiB during the upload and, while the store re-hashes the file as "
+        "it takes it, saves no commit time: on for early refusal or idle cores",
     )
     metrics_port: int | None = Field(9464, ge=0, le=65535, description="None = no endpoint")
     metrics_host: str = "127.0.0.1"

@@ -175,7 +175,7 @@ class Staging:
         fsync: Callable[[int], None] = os.fdatasync,
         group_commit: bool = True,
         flushers: int = 1,
-        prefix_hash: bool = True,
+        prefix_hash: bool = False,
     ) -> None:
         """Hold ``root`` (exclusively); ``fsync`` makes a file descriptor's data durable.
 

@@ -6,6 +6,7 @@ import hashlib
 import os
 import random
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -13,6 +14,8 @@ import pytest
 
 from ingest.prefix_hash import MAX_HELD, PrefixHash
 from ingest.staging import Staging
+from tests.ingest.client import read_chunks, upload_ref
+from tests.ingest.conftest import Fleet
 
 CHUNK = 4096
 UP = ("car-a", "log-1", "cd" * 32)
@@ -57,7 +60,7 @@ def test_the_hash_equals_hashlibs_over_the_file_for_chunks_out_of_order_with_dup
 
 def test_with_a_gap_the_hash_is_none_until_the_gap_fills(tmp_path: Path) -> None:
     data = log_bytes(6)
-    staging = Staging(tmp_path)
+    staging = Staging(tmp_path, prefix_hash=True)
     try:
         for index in (0, 1, 3, 4, 5, 6):
             put(staging, data, index)
@@ -70,11 +73,11 @@ def test_with_a_gap_the_hash_is_none_until_the_gap_fills(tmp_path: Path) -> None
 
 def test_after_a_restart_mid_upload_the_hash_is_recomputed_from_the_file(tmp_path: Path) -> None:
     data = log_bytes(12)
-    staging = Staging(tmp_path)
+    staging = Staging(tmp_path, prefix_hash=True)
     for index in (5, 0, 1, 2, 9, 7):
         put(staging, data, index)
     staging.close()
-    restarted = Staging(tmp_path)
+    restarted = Staging(tmp_path, prefix_hash=True)
     try:
         for index in range(n_chunks(data)):
             put(restarted, data, index)
@@ -87,7 +90,7 @@ def test_other_bytes_than_the_claimed_log_give_another_hash(tmp_path: Path) -> N
     data = log_bytes(5)
     other = bytearray(data)
     other[3 * CHUNK + 7] ^= 0xFF
-    staging = Staging(tmp_path)
+    staging = Staging(tmp_path, prefix_hash=True)
     try:
         for index in range(n_chunks(data)):
             put(staging, bytes(other), index)
@@ -134,3 +137,20 @@ def test_adds_racing_an_advance_hash_every_byte_once(tmp_path: Path) -> None:
         stop.set()
         thread.join()
     assert prefix.hexdigest(len(data)) == hashlib.sha256(data).hexdigest()
+
+
+def test_a_log_sent_out_of_order_commits_with_prefix_hashing_on(
+    make_fleet: Callable[..., Fleet], good_log: Path
+) -> None:
+    fleet = make_fleet(prefix_hash=True)
+    up = fleet.uploader("car-a")
+    ref = upload_ref(good_log, 1024)
+    parts = list(read_chunks(good_log, 1024))
+    random.Random(2).shuffle(parts)
+    for index, part in parts + parts[:3]:
+        up.chunk("log-1", ref, index, part)
+    reply = up.commit("log-1", ref)
+    assert reply.state == "committed"
+    record = fleet.catalog.get_log("car-a", "log-1")
+    assert record is not None
+    assert record.sha256 == ref.log_sha256

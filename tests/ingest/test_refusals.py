@@ -84,9 +84,11 @@ def test_a_corrupted_chunk_is_refused_as_invalid_and_not_stored(
     assert rejections(fleet, "chunk", "chunk_corrupt") == 1
 
 
+@pytest.mark.parametrize("prefix_hash", [False, True])
 def test_a_wrong_whole_log_hash_is_refused_at_commit_and_nothing_is_registered(
-    fleet: Fleet, good_log: Path
+    make_fleet: Callable[..., Fleet], good_log: Path, prefix_hash: bool
 ) -> None:
+    fleet = make_fleet(prefix_hash=prefix_hash)
     up = fleet.uploader("car-a")
     real = upload_ref(good_log, CHUNK)
     claimed = UploadRef(hashlib.sha256(b"another log").hexdigest(), real.log_size, CHUNK)

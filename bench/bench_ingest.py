@@ -14,6 +14,9 @@ hash, validate, store, register, enqueue). Printed in the same run:
   without (``ingest.group_commit = false``: a data and a journal fdatasync per chunk);
 * chunk handler breakdown: in this process, the seconds per 1 MiB chunk of each step of the
   chunk handler (auth, sha256, durable staging write) over a real service, one at a time;
+* CPU by stage: in this process, one chunk at a time, the CPU (``time.thread_time``) of each
+  stage of the sender (spool read, sha256, sign, JSON, into a ZBytes) and of the ingest (out of
+  the ZBytes, parse, catalog, ed25519 verify, replay guard, sha256, staging write, ack);
 * CPU: milliseconds of CPU per 1 MiB request in the raw Zenoh phase, and per chunk in the
   ingest process and in this one (sender and router) in the chunk phase;
 * ingest, once per --modes (grouped, ungrouped; a fresh ingest process and data directory
@@ -24,7 +27,7 @@ Staging writes each chunk once, at its offset in the upload's data file; the com
 validates that file and the file store takes it by hard link, so each byte hits the disk once.
 
     .venv/bin/python bench/bench_ingest.py [--size-mib 1024] [--concurrency 8] [--workers 8]
-        [--modes grouped ungrouped]
+        [--modes grouped ungrouped] [--prefix-hash]
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 from ingest.service import IngestService
 from ingest.settings import IngestSettings
@@ -59,6 +63,8 @@ from shared.logs import (
     StaticTransform,
 )
 from shared.protocol import (
+    ChunkAck,
+    ChunkHeader,
     CommitReply,
     CommitRequest,
     Signer,
@@ -67,6 +73,7 @@ from shared.protocol import (
     generate_keypair,
     sign_request,
     signed_request,
+    verify_request,
 )
 from shared.store import open_store
 from shared.transport import (
@@ -294,6 +301,95 @@ def chunk_breakdown(work: Path, log: Path, ref: UploadRef, count: int = 64) -> d
     return per_chunk
 
 
+def stage_cpu(work: Path, log: Path, ref: UploadRef, count: int = 64) -> dict[str, float]:
+    """CPU milliseconds (this thread's, ``time.thread_time``) per 1 MiB chunk of each stage of
+    both sides, one chunk at a time, in this process, no network: the sender's (spool read,
+    sha256, sign, attachment JSON, bytes into a ZBytes) and the ingest's (ZBytes to bytes,
+    attachment parse, catalog look-ups, ed25519 verify, replay guard, sha256, staging write,
+    ack JSON), then the whole chunk handler for comparison."""
+    settings = IngestSettings.model_validate(
+        {
+            "data_dir": work / "stages",
+            "catalog": {"url": f"sqlite:///{work / 'stages-catalog.sqlite'}"},
+            "store": {"root": str(work / "stages-store")},
+            "ingest": {"staging_dir": str(work / "stages-staging"), "metrics_port": None},
+        }
+    )
+    private, public = generate_keypair()
+    spent: dict[str, float] = {}
+    clock = time.thread_time
+
+    def timed(name: str, started: float) -> float:
+        now = clock()
+        spent[name] = spent.get(name, 0.0) + now - started
+        return now
+
+    n = min(count, ref.n_chunks)
+    with open_catalog(settings.catalog) as catalog, open_store(settings.store) as store:
+        catalog.add_vehicle("bench-car", public)
+        service = IngestService(settings, store, catalog)
+        fd = os.open(log, os.O_RDONLY)
+        try:
+            for index in range(n):
+                key = ingest_chunk_key("bench-car", "drive", index)
+                t = clock()
+                block = os.pread(fd, CHUNK, index * CHUNK)
+                t = timed("sender: read the spool", t)
+                digest = hashlib.sha256(block).hexdigest()
+                t = timed("sender: sha256", t)
+                auth = sign_request(
+                    private, key, block, vehicle="bench-car", now_ns=time.time_ns(),
+                    fields=chunk_fields(ref, block, digest), payload_sha256=digest,
+                )  # fmt: skip
+                t = timed("sender: sign", t)
+                attachment = encode_json(auth)
+                t = timed("sender: attachment JSON", t)
+                zbytes = zenoh.ZBytes(block)
+                t = timed("sender: bytes -> ZBytes", t)
+                body = zbytes.to_bytes()
+                t = timed("ingest: ZBytes -> bytes", t)
+                fields = service.auth.fields(key, attachment)
+                header = ChunkHeader.from_fields(fields, key)
+                t = timed("ingest: attachment parse", t)
+                vehicle = catalog.get_vehicle("bench-car")
+                assert vehicle is not None
+                catalog.get_log("bench-car", "drive")
+                t = timed("ingest: catalog look-ups", t)
+                verify_request(
+                    vehicle.public_key_bytes, key, body, fields,
+                    payload_sha256=header.chunk_sha256,
+                )  # fmt: skip
+                t = timed("ingest: ed25519 verify", t)
+                service.guard.check("bench-car", fields["nonce"], fields["ts_ns"])
+                t = timed("ingest: replay guard", t)
+                hashlib.sha256(body).hexdigest()
+                t = timed("ingest: sha256", t)
+                service.staging.write_chunk(
+                    "bench-car", "drive", ref.log_sha256, index, body, digest,
+                    chunk_size=ref.chunk_size,
+                )  # fmt: skip
+                t = timed("ingest: staging write", t)
+                encode_json(ChunkAck(index, stored=True).to_json())
+                t = timed("ingest: ack JSON", t)
+            for index in range(n):
+                key = ingest_chunk_key("bench-car", "again", index)
+                block = os.pread(fd, CHUNK, index * CHUNK)
+                digest = hashlib.sha256(block).hexdigest()
+                attachment = encode_json(
+                    sign_request(
+                        private, key, block, vehicle="bench-car", now_ns=time.time_ns(),
+                        fields=chunk_fields(ref, block, digest), payload_sha256=digest,
+                    )
+                )  # fmt: skip
+                t = clock()
+                service.handle_chunk(key, block, attachment)
+                timed("ingest: whole chunk handler", t)
+        finally:
+            os.close(fd)
+            service.close()
+    return {name: 1000 * seconds / n for name, seconds in spent.items()}
+
+
 def cpu_s(pid: int | None = None) -> float:
     """CPU seconds (user + system, every thread) used so far by ``pid`` (default: this one)."""
     return sum(cpu_split(pid))
@@ -448,6 +544,8 @@ def main() -> None:
               f"({grouping})")  # fmt: skip
     for name, ms in chunk_breakdown(work, log, ref).items():
         print(f"chunk handler, one at a time: {name:24s} {ms:7.2f} ms per 1 MiB chunk")
+    for name, ms in stage_cpu(work, log, ref).items():
+        print(f"CPU by stage, one chunk at a time: {name:30s} {ms:6.3f} ms per 1 MiB chunk")
     endpoint = free_endpoint()
     with open_router(ZenohSettings(listen=[endpoint])):
         count = min(ref.n_chunks, 300)

@@ -165,9 +165,11 @@ def fuse_with_odometer(
     )
     W = step_var[:, None, None] * np.eye(3)
     gamma = np.where(out.usable[:, None, None], out.covariance, np.eye(3) * 1e2)
-    # the inertial track is the network's translations summed: its error is a random walk
-    R = np.concatenate([np.eye(3)[None] * 1e-6, gamma])
-    fused = fuse_positions(vio.positions, track.position, W, R, errors="random_walk")
+    # accumulated Γ as independent per-frame noise: as the log goes on the odometer's weight
+    # falls; errors="random_walk" (the exact model) trusts Γ per step, and the network's Γ is
+    # overconfident on held-out drives (fused RTE 1.5-3.8x the VIO's with it, see BENCHMARKS)
+    R = np.concatenate([np.eye(3)[None] * 1e-6, np.cumsum(gamma, axis=0)])
+    fused = fuse_positions(vio.positions, track.position, W, R)
     net_var = np.trace(gamma, axis1=1, axis2=2) / 3
     fused_var = 1.0 / (1.0 / step_var + 1.0 / net_var)
     return {"odometer": track.position, "fused": fused.position}, fused_var

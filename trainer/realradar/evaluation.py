@@ -24,7 +24,14 @@ import torch
 
 from shared.geometry import rotation_angle
 from shared.metrics import class_iou, flow_metrics, miou, transform_metrics
-from trainer.evaluation import DopplerConfig, EvalPair, Prediction, classical_flow, model_predictor
+from trainer.evaluation import (
+    DopplerConfig,
+    EvalPair,
+    Prediction,
+    Predictor,
+    baseline_predictor,
+    model_predictor,
+)
 from trainer.losses import SelfSupervisedConfig, SelfSupervisedLoss
 from trainer.model import RadarFlowNet
 from trainer.realradar.pairs import RealPair
@@ -85,28 +92,33 @@ class RealEvaluation:
         return {**self.metrics.to_dict(), "per_pair": [asdict(s) for s in self.per_pair]}
 
 
-def real_model_predictor(model: RadarFlowNet, device: torch.device | str = "cpu") -> RealPredictor:
-    """The learned model on one real pair (every point, no padding)."""
-    inner = model_predictor(model, device)
+def as_eval_pair(pair: RealPair) -> EvalPair:
+    """``pair`` as the harness's :class:`EvalPair`, for its predictors (which read no truth).
+
+    The truth fields are placeholders (zero flow, nothing dynamic); ``T_21`` is ``inv(trans)``.
+    """
+    n = len(pair.pc1)
+    flow, dynamic = np.zeros((n, 3), np.float32), np.zeros(n, bool)
+    return EvalPair(pair.name, 0, pair.pc1, pair.pc2, pair.dt, flow, pair.T_21, dynamic)
+
+
+def on_real_pairs(predictor: Predictor) -> RealPredictor:
+    """A harness predictor answering real pairs through :func:`as_eval_pair`."""
 
     def predict(pair: RealPair) -> Prediction:
-        n = len(pair.pc1)
-        dummy = np.zeros((n, 3), np.float32)
-        return inner(
-            EvalPair(pair.name, 0, pair.pc1, pair.pc2, pair.dt, dummy, pair.T_21, np.zeros(n, bool))
-        )
+        return predictor(as_eval_pair(pair))
 
     return predict
+
+
+def real_model_predictor(model: RadarFlowNet, device: torch.device | str = "cpu") -> RealPredictor:
+    """The learned model on one real pair (every point, no padding)."""
+    return on_real_pairs(model_predictor(model, device))
 
 
 def real_baseline_predictor(config: DopplerConfig | None = None) -> RealPredictor:
     """The classical baseline of :mod:`trainer.evaluation` (Doppler ego-velocity + rigid flow)."""
-
-    def predict(pair: RealPair) -> Prediction:
-        p = classical_flow(pair.pc1, pair.pc2, pair.dt, config)
-        return Prediction(p.flow, p.T_21, p.dynamic)
-
-    return predict
+    return on_real_pairs(baseline_predictor(config))
 
 
 class SelfLossMeter:

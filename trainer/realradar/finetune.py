@@ -14,7 +14,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, TextIO
+from typing import TextIO
 
 import numpy as np
 import torch
@@ -24,7 +24,8 @@ from trainer.model import RadarFlowNet, count_parameters
 from trainer.realradar.evaluation import SelfLossMeter
 from trainer.realradar.objective import RealObjective, real_batch
 from trainer.realradar.pairs import RealPair, read_pairs
-from trainer.training import load_model, save_checkpoint
+from trainer.training import load_model, optimizer_step, save_checkpoint
+from trainer.training.config import Device
 
 SCHEMA_VERSION = 1
 SUPERVISION = "real:self+trans"  # what the manifest's train_config.supervision says
@@ -67,7 +68,7 @@ class FinetuneConfig(BaseModel):
     val_every: int = Field(20, ge=1)
     max_points: int = Field(512, ge=8)
     log_every: int = Field(10, ge=1)
-    device: Literal["auto", "cpu", "cuda"] = "auto"
+    device: Device = "auto"
 
 
 @dataclass
@@ -180,11 +181,7 @@ def finetune(config: FinetuneConfig, stream: TextIO | None = None) -> FinetuneRe
         rb = real_batch([train_pairs[i] for i in idx], config.max_points).to(device)
         b = rb.batch
         loss = objective(model(b.pc1, b.pc2, b.mask1, b.mask2), rb)
-        optimizer.zero_grad(set_to_none=True)
-        loss.total.backward()
-        if config.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-        optimizer.step()
+        optimizer_step(optimizer, loss.total, model.parameters(), config.grad_clip)
         step += 1
         seen += len(idx)
         if step % config.log_every == 0 or step == config.steps:

@@ -10,6 +10,7 @@ from trainer.training.checkpoint import (
 from trainer.training.config import TrainConfig
 from trainer.training.errors import CheckpointError, CheckpointNotFoundError, TrainConfigError
 from trainer.training.loop import TrainResult, train, validate
+from trainer.training.step import optimizer_step
 
 __all__ = [
     "Checkpoint",
@@ -21,6 +22,7 @@ __all__ = [
     "load_checkpoint",
     "load_model",
     "manifest_path",
+    "optimizer_step",
     "save_checkpoint",
     "train",
     "validate",

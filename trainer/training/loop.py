@@ -27,6 +27,7 @@ from trainer.model import ModelConfig, RadarFlowNet, build_model, count_paramete
 from trainer.training.checkpoint import load_checkpoint, save_checkpoint
 from trainer.training.config import TrainConfig
 from trainer.training.errors import CheckpointNotFoundError, TrainConfigError
+from trainer.training.step import optimizer_step
 
 
 @dataclass
@@ -193,11 +194,7 @@ def train(
             batches = _epoch_batches(sampler, epoch, config.batch_size)
         batch = collate([train_set[i] for i in batches[step % per_epoch]]).to(device)
         loss = _loss(model, objective, batch)
-        optimizer.zero_grad(set_to_none=True)
-        loss.total.backward()
-        if config.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(raw_model.parameters(), config.grad_clip)
-        optimizer.step()
+        optimizer_step(optimizer, loss.total, raw_model.parameters(), config.grad_clip)
         step += 1
         pairs_seen += len(batch) * world
 

@@ -124,31 +124,6 @@ def radial_displacement(g: PairGeometry, xyz: np.ndarray, v_r: np.ndarray) -> np
     return (u_hat * radial[:, None]) @ g.T_w_r1[:3, :3].T
 
 
-def doppler_cluster_displacement(
-    g: PairGeometry,
-    xyz: np.ndarray,
-    v_r: np.ndarray,
-    labels: np.ndarray,
-    sigma_vr: float,
-    max_sigma_m: float,
-    prior_m: float = 1.0,
-    vertical_m: float = 0.05,
-    max_residual_mps: float = np.inf,
-) -> np.ndarray:
-    """One world displacement per cluster from its points' radial velocities (N, 3).
-
-    A rigid object seen from several directions fixes more than its line-of-sight motion: the
-    rows ``û_i · D / dt = v_r,i + û_i · v_radar`` of its points, with a prior toward no vertical
-    motion and a weak one toward rest, are solved together. Lone points, and clusters whose
-    solution is uncertain (a std over ``max_sigma_m`` in some direction: too narrow a spread of
-    directions), get their ray's motion.
-    """
-    D, _ = doppler_cluster_solve(
-        g, xyz, v_r, labels, sigma_vr, max_sigma_m, prior_m, vertical_m, max_residual_mps
-    )
-    return D
-
-
 def doppler_cluster_solve(
     g: PairGeometry,
     xyz: np.ndarray,
@@ -160,12 +135,19 @@ def doppler_cluster_solve(
     vertical_m: float = 0.05,
     max_residual_mps: float = np.inf,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`doppler_cluster_displacement` and which points' clusters it solved.
+    """One world displacement per cluster from its points' radial velocities, and which it solved.
 
-    A cluster is solved when well conditioned and when one rigid motion explains its points'
-    ``v_r`` (RMS residual at most ``max_residual_mps``; walking people, whose limbs move at
-    other speeds than the body, or a cluster that merged a mover with the wall behind it, do
-    not).
+    A rigid object seen from several directions fixes more than its line-of-sight motion: the
+    rows ``û_i · D / dt = v_r,i + û_i · v_radar`` of its points, with a prior toward no vertical
+    motion and a weak one toward rest, are solved together. A cluster is solved when well
+    conditioned (a std of at most ``max_sigma_m`` in every direction: a wide enough spread of
+    directions) and when one rigid motion explains its points' ``v_r`` (RMS residual at most
+    ``max_residual_mps``; walking people, whose limbs move at other speeds than the body, or a
+    cluster that merged a mover with the wall behind it, do not). Lone points and unsolved
+    clusters get their ray's motion.
+
+    Returns:
+        The displacements (N, 3) and the mask (N,) of the points whose cluster was solved.
     """
     u_hat = xyz / np.maximum(np.linalg.norm(xyz, axis=1), 1e-6)[:, None]
     H = (u_hat @ g.T_w_r1[:3, :3].T) / g.dt  # (N, 3) rows in world coordinates

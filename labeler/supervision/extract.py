@@ -19,7 +19,6 @@ from labeler.supervision.config import LABELER_VERSION, SupervisionConfig
 from labeler.supervision.dynamic import (
     PairGeometry,
     cluster_robust,
-    doppler_cluster_displacement,
     doppler_cluster_solve,
     flow_from_displacement,
     radial_displacement,
@@ -179,7 +178,7 @@ def _label_pair(
         radial = ~np.isfinite(D).all(axis=1)
         if config.radial_only_flow and radial.any():  # unseen by the camera: v_r alone
             if config.doppler_cluster_flow:
-                R = doppler_cluster_displacement(
+                R, _ = doppler_cluster_solve(
                     geom,
                     xyz[idx[radial]],
                     v_r[idx[radial]],

@@ -7,7 +7,6 @@ import numpy as np
 from labeler.supervision.dynamic import (
     PairGeometry,
     cluster_robust,
-    doppler_cluster_displacement,
     doppler_cluster_solve,
     flow_from_displacement,
     predicted_pixels,
@@ -96,9 +95,9 @@ def test_a_wide_cluster_gets_its_full_motion_from_the_radial_velocities_of_its_p
     D_true = np.array([0.3, 0.8, 0.0])
     u_hat = xyz / np.linalg.norm(xyz, axis=1)[:, None]
     v_r = u_hat @ (D_true / g.dt - g.v_radar)  # radar frame 1 = world axes here
-    D = doppler_cluster_displacement(g, xyz, v_r, np.zeros(4, np.int64), 0.1, 0.5)
+    D, _ = doppler_cluster_solve(g, xyz, v_r, np.zeros(4, np.int64), 0.1, 0.5)
     np.testing.assert_allclose(D, np.tile(D_true, (4, 1)), atol=0.02)
-    lone = doppler_cluster_displacement(g, xyz[:1], v_r[:1], np.zeros(1, np.int64), 0.1, 0.5)
+    lone, _ = doppler_cluster_solve(g, xyz[:1], v_r[:1], np.zeros(1, np.int64), 0.1, 0.5)
     np.testing.assert_allclose(lone, radial_displacement(g, xyz[:1], v_r[:1]))
 
 

@@ -15,9 +15,14 @@ and, for Umeyama, a scale ``s``:
 numpy input is validated (shapes, NaN/inf, negative weights, all-zero weights raise
 :class:`GeometryError`). torch input is checked for shapes only, so the training loop never
 waits on a device sync; there the weight sum is clamped to ``WEIGHT_EPS`` instead of raising.
-Fewer than three non-collinear points leave ``R`` under-determined; a proper rotation that
-minimises the cost is still returned, but torch gradients through such degenerate (or exactly
-symmetric, repeated-singular-value) configurations are not finite.
+Fewer than three non-collinear points leave ``R`` under-determined. numpy still returns a proper
+rotation that minimises the cost. torch :func:`kabsch` returns the identity for such a frame
+(weights summing to at most ``WEIGHT_EPS``, or every weighted point on one line) with finite
+(zero) gradients, so that one degenerate frame cannot poison a batch with NaN: the frame is
+swapped, without a data-dependent branch, for a fixed point set whose singular values are
+distinct. Other frames of the batch are solved exactly as if it were not there. Exactly
+symmetric (repeated-singular-value) but non-degenerate configurations still have infinite SVD
+gradients.
 """
 
 from __future__ import annotations
@@ -34,8 +39,13 @@ from shared.geometry.errors import GeometryError
 if TYPE_CHECKING:
     import torch
 
-# Weight sums below this are treated as zero (numpy: error; torch: clamped).
+# Weight sums below this are treated as zero (numpy: error; torch: clamped, Kabsch: identity).
 WEIGHT_EPS = 1e-12
+# Relative size of the second weighted-covariance eigenvalue below which points are collinear.
+COLLINEAR_TOL = 1e-10
+# The point set a degenerate torch Kabsch frame is swapped for: it solves to the identity, and its
+# distinct singular values keep the SVD gradient finite.
+_PLACEHOLDER = ((1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 3.0), (-1.0, -2.0, -3.0))
 
 
 def _shape_check(src: Any, dst: Any, weights: Any, name: str) -> None:
@@ -131,11 +141,50 @@ def kabsch(src: Any, dst: Any, weights: Any = None) -> tuple[Any, Any]:
     Returns:
         ``(R, t)`` of shapes (..., 3, 3) and (..., 3), of the input's kind (float64 numpy
         arrays, or tensors of the input's dtype and device, differentiable), so that
-        ``dst ≈ src @ R.T + t``.
+        ``dst ≈ src @ R.T + t``. torch: the identity, with zero gradients, for a frame whose
+        weighted points do not span a plane (see the module docstring).
     """
     ops, s, d, w = _prepare(src, dst, weights, "kabsch")
+    if not ops.is_torch:
+        _, R, t = _procrustes(ops, s, d, w, with_scale=False)
+        return R, t
+    import torch
+
+    shape = torch.broadcast_shapes(s.shape[:-1], w.shape)  # (..., N)
+    s, d, w = s.expand(*shape, 3), d.expand(*shape, 3), w.expand(shape)
+    empty = _degenerate(s, w)  # (...)
+    n = shape[-1]
+    m = min(n, len(_PLACEHOLDER))
+    holder = s.new_zeros(n, 3)
+    holder[:m] = torch.tensor(_PLACEHOLDER[:m], dtype=s.dtype, device=s.device)
+    holder_w = w.new_zeros(n)
+    holder_w[:m] = 1.0
+    s = torch.where(empty[..., None, None], holder, s)
+    d = torch.where(empty[..., None, None], holder, d)
+    w = torch.where(empty[..., None], holder_w, w)
     _, R, t = _procrustes(ops, s, d, w, with_scale=False)
-    return R, t
+    # With fewer than four points the placeholder itself is degenerate: pin the identity.
+    R = torch.where(empty[..., None, None], torch.eye(3, dtype=R.dtype, device=R.device), R)
+    return R, torch.where(empty[..., None], torch.zeros_like(t), t)
+
+
+def _degenerate(src: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """(...) bool: frames whose weights sum to at most ``WEIGHT_EPS`` or whose points are collinear.
+
+    Collinear: the second largest eigenvalue of the weighted covariance of ``src`` is under
+    ``COLLINEAR_TOL`` of the largest. A data check in float64, without gradient.
+    """
+    import torch
+
+    with torch.no_grad():
+        s, w = src.detach().to(torch.float64), w.detach().to(torch.float64)
+        total = w.sum(dim=-1, keepdim=True)  # (..., 1)
+        wn = w / total.clamp_min(1e-300)  # (..., N)
+        centred = s - (wn[..., None] * s).sum(dim=-2, keepdim=True)  # (..., N, 3)
+        cov = centred.mT @ (wn[..., None] * centred)  # (..., 3, 3)
+        ev = torch.linalg.eigvalsh(cov)  # (..., 3), ascending
+        flat = ev[..., 1] <= COLLINEAR_TOL * ev[..., 2].clamp_min(1e-300)
+        return (total[..., 0] <= WEIGHT_EPS) | flat
 
 
 @overload

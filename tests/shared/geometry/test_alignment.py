@@ -278,6 +278,57 @@ def test_torch_mixed_numpy_weights_follow_the_tensor() -> None:
     np.testing.assert_allclose(R.numpy(), np.eye(3), atol=1e-12)
 
 
+DEGENERATE = {
+    "zero weights": ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 1.0, 1.0]], 0.0),
+    "one point": ([[3.0, 1.0, 0.0]], 1.0),
+    "two points": ([[3.0, 1.0, 0.0], [0.0, 2.0, 1.0]], 1.0),
+    "coincident": ([[3.0, 1.0, 0.0]] * 5, 1.0),
+    "collinear": ([[0.0, 0.0, 0.0], [1.0, 1.0, 0.0], [2.0, 2.0, 0.0], [4.0, 4.0, 0.0]], 1.0),
+}
+
+
+@pytest.mark.parametrize("case", sorted(DEGENERATE))
+def test_torch_degenerate_frame_gets_the_identity_with_finite_zero_gradients(case: str) -> None:
+    points, weight = DEGENERATE[case]
+    src = torch.tensor([points], dtype=torch.float64, requires_grad=True)
+    dst = (src.detach() * 2.0 + 1.0).requires_grad_(True)
+    w = torch.full(src.shape[:-1], weight, dtype=torch.float64, requires_grad=True)
+    R, t = kabsch(src, dst, w)
+    assert torch.equal(R[0], torch.eye(3, dtype=torch.float64))
+    assert torch.equal(t[0], torch.zeros(3, dtype=torch.float64))
+    (R.sum() + t.sum()).backward()
+    for x in (src, dst, w):
+        assert x.grad is not None
+        assert torch.all(x.grad == 0)
+
+
+def test_torch_degenerate_frame_leaves_the_rest_of_the_batch_exact() -> None:
+    rng = np.random.default_rng(11)
+    R_true, t_true = random_rotation(rng), rng.normal(size=3)
+    good = rng.normal(size=(8, 3))
+    src = torch.tensor(np.stack([good, np.zeros((8, 3))]), requires_grad=True)
+    dst = torch.tensor(np.stack([apply(R_true, t_true, good), np.ones((8, 3))]))
+    w = torch.tensor(np.stack([rng.uniform(0.5, 1.5, 8), np.zeros(8)]))
+    R, t = kabsch(src, dst, w)
+    R_alone, t_alone = kabsch(src[:1], dst[:1], w[:1])
+    assert torch.equal(R[0], R_alone[0])
+    assert torch.equal(t[0], t_alone[0])
+    np.testing.assert_allclose(R[0].detach().numpy(), R_true, atol=1e-10)
+    assert torch.equal(R[1].detach(), torch.eye(3, dtype=torch.float64))
+    (R.sum() + t.sum()).backward()
+    assert src.grad is not None
+    assert torch.isfinite(src.grad).all()
+    assert torch.all(src.grad[1] == 0)
+
+
+def test_numpy_collinear_points_still_give_a_cost_minimising_rotation() -> None:
+    src = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    dst = src[:, [1, 0, 2]]  # the line turned onto the y axis
+    R, t = kabsch(src, dst)
+    assert cost(R, t, src, dst) == pytest.approx(0.0, abs=1e-20)
+    assert is_rotation(R)
+
+
 def test_torch_shape_errors_are_geometry_errors() -> None:
     with pytest.raises(GeometryError, match="shapes differ"):
         kabsch(torch.zeros(5, 3), torch.zeros(4, 3))

@@ -10,7 +10,7 @@ top-down trajectories (ground truth, VIO, fused) as PNGs; ``--json`` prints ever
 Without logs it simulates a 60 s urban drive (seed 101) into a temporary folder first.
 ``--simulate OUT --scenario S --seed N [--smoke D] [--vibration]`` only writes one drive (as
 ``visc sim`` does) — with ``--vibration`` its IMU feels speed-dependent wheel and road
-vibration (``shared.sim.imu.VibratingImuConfig``), which ``visc sim`` does not offer.
+vibration (``ImuConfig.vibration``, as ``visc sim --imu-vibration``).
 """
 
 from __future__ import annotations
@@ -73,13 +73,12 @@ def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> 
 
 def simulate(out: Path, scenario: str, seed: int, smoke: float, seconds: float, vib: bool) -> Path:
     """Write one drive under ``out`` (vibrating IMU with ``vib``); its MCAP path."""
-    from shared.sim import make_config, simulate_drive
-    from shared.sim.imu import VibratingImuConfig
+    from shared.sim import ImuVibrationConfig, make_config, simulate_drive
 
     fields: dict[str, Any] = {"scenario": scenario, "seconds": seconds, "seed": seed}
     fields["smoke"] = {"density": smoke}
     if vib:
-        fields["imu"] = VibratingImuConfig()
+        fields["imu"] = {"vibration": ImuVibrationConfig()}
     return Path(simulate_drive(make_config(**fields), out).mcap)
 
 

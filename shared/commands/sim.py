@@ -3,7 +3,8 @@
 ``visc sim --scenario urban-car --seconds 60 --seed 7 --vehicles 2 --out DIR`` writes
 ``DIR/<vehicle>/<log>.mcap``, ``<log>.gt.npz`` and ``<log>.depth.npz`` per vehicle and prints
 what it wrote (``--json``: a machine-readable list). ``--pictures DIR`` instead renders the
-documentation's example pictures (docs/simulator.md).
+documentation's example pictures (docs/simulator.md). ``--imu-vibration`` adds the IMU's
+speed-dependent wheel and road vibration (off by default).
 """
 
 from __future__ import annotations
@@ -39,6 +40,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help="moving share of the targets the camera sees (default 0.8)",
     )
     p.add_argument("--imu-rate", type=int, default=100, help="100, 200 or 400 Hz")
+    p.add_argument(
+        "--imu-vibration",
+        action="store_true",
+        help="speed-dependent wheel and road vibration in the IMU (default off)",
+    )
     p.add_argument("--radar-rate", type=float, default=10.0, help="10-20 Hz (default 10)")
     p.add_argument(
         "--radar-offset-ms",
@@ -65,13 +71,25 @@ def _config(args: argparse.Namespace, index: int) -> SimConfig:
         seed=args.seed,
         vehicle_index=index,
         dynamic_share=args.dynamic_share,
-        imu={"rate_hz": args.imu_rate},
+        imu=imu_fields(args.imu_rate, args.imu_vibration),
         radar={"rate_hz": args.radar_rate},
         smoke={"density": args.smoke},
         camera={"light": args.light},
         depth={"enabled": not args.no_depth},
         timing={"radar_time_offset_ns": round(args.radar_offset_ms * 1e6)},
     )
+
+
+def imu_fields(rate_hz: int, vibration: bool) -> dict[str, Any]:
+    """The ``imu`` block of :func:`make_config` for ``--imu-rate`` / ``--imu-vibration``.
+
+    Vibration on takes :class:`~shared.sim.config.ImuVibrationConfig`'s defaults; off leaves the
+    field at its default (None), so such a drive is the one made before the option existed.
+    """
+    fields: dict[str, Any] = {"rate_hz": rate_hz}
+    if vibration:
+        fields["vibration"] = {}
+    return fields
 
 
 def _reporter(label: str) -> tuple[Callable[[float], None], Callable[[], None]]:

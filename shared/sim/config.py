@@ -28,6 +28,26 @@ class Params(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class ImuVibrationConfig(Params):
+    """Speed-dependent wheel and road vibration of a road vehicle's IMU (see :mod:`shared.sim.imu`).
+
+    Defaults: a passenger car's wheels (0.31 m) and a stiff IMU mount, ~0.2 m/s² RMS vertical
+    road vibration at 10 m/s.
+    """
+
+    wheel_radius_m: float = Field(0.31, gt=0, description="m")
+    wheel_accel_per_mps: float = Field(
+        0.01, ge=0, description="wheel-order amplitude, m/s² per m/s of speed"
+    )
+    road_accel_per_mps: float = Field(
+        0.02, ge=0, description="vertical road-vibration RMS, m/s² per m/s of speed"
+    )
+    road_gyro_per_mps: float = Field(
+        4e-4, ge=0, description="pitch/roll road-vibration RMS, rad/s per m/s of speed"
+    )
+    road_band_hz: tuple[float, float] = Field((8.0, 25.0), description="road-vibration band")
+
+
 class ImuConfig(Params):
     """MEMS-grade IMU (Bosch BMI088-class noise densities, continuous time)."""
 
@@ -41,6 +61,9 @@ class ImuConfig(Params):
     gyro_bias_initial_std: float = Field(2.0e-3, ge=0, description="rad/s, per axis")
     scale_error_std: float = Field(0.0, ge=0, le=0.1, description="per-axis scale factor error")
     noise_free: bool = Field(False, description="exact specific force and rate, zero biases")
+    vibration: ImuVibrationConfig | None = Field(
+        None, description="speed-dependent wheel and road vibration (None: off)"
+    )
 
 
 class CameraConfig(Params):

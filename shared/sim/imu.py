@@ -8,15 +8,16 @@ Measurement model, per axis, body frame::
 value and follow a random walk with per-sample step ``random_walk * sqrt(1 / rate)``; ``s`` are
 constant scale-factor errors (0 by default). ``noise_free`` gives the exact values.
 
-Vibration (off by default; on only when the config is a :class:`VibratingImuConfig`). A road
-vehicle's IMU feels its wheels and the road, and both grow with speed — the cue learned inertial
-odometry uses to tell a car's speed from its IMU alone. Two terms, each linear in the speed
-``v``: a wheel-order vibration (an imbalance turning with the wheels, phase ``s / r`` for the
-distance ``s`` driven and wheel radius ``r``: vertical ``A v sin(s / r)``, longitudinal
-``A v cos(s / r) / 2``), and band-limited road roughness (Gaussian, zero mean, a flat spectrum
-between ``road_band_hz``, RMS ``k v`` on the vertical axis, half that laterally and
-longitudinally, and a pitch/roll rate of RMS ``k_g v``). Both have zero mean, so they add no
-bias; at rest they vanish. The draws come after every other draw from the same generator, so
+Vibration (off by default: ``ImuConfig.vibration`` is None; ``visc sim --imu-vibration`` or
+``make_config(imu={"vibration": {}})`` turns it on with :class:`ImuVibrationConfig`'s
+defaults). A road vehicle's IMU feels its wheels and the road, and both grow with speed — the
+cue learned inertial odometry uses to tell a car's speed from its IMU alone. Two terms, each
+linear in the speed ``v``: a wheel-order vibration (an imbalance turning with the wheels, phase
+``s / r`` for the distance ``s`` driven and wheel radius ``r``: vertical ``A v sin(s / r)``,
+longitudinal ``A v cos(s / r) / 2``), and band-limited road roughness (Gaussian, zero mean, a
+flat spectrum between ``road_band_hz``, RMS ``k v`` on the vertical axis, half that laterally
+and longitudinally, and a pitch/roll rate of RMS ``k_g v``). Both have zero mean, so they add
+no bias; at rest they vanish. The draws come after every other draw from the same generator, so
 turning vibration on leaves the rest of the IMU's errors unchanged.
 """
 
@@ -25,30 +26,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import Field
 
-from shared.sim.config import ImuConfig
+from shared.sim.config import ImuConfig, ImuVibrationConfig
 from shared.sim.trajectory import Trajectory
 
 FloatArray = np.ndarray  # dtype noted in the name; numpy dtype generics trip mypy
-
-
-class VibratingImuConfig(ImuConfig):
-    """An :class:`ImuConfig` with speed-dependent vibration (see the module docstring); pass
-    it as ``make_config(imu=VibratingImuConfig(...))``. Defaults: a passenger car's wheels
-    (0.31 m) and a stiff IMU mount, ~0.2 m/s² RMS vertical road vibration at 10 m/s."""
-
-    wheel_radius_m: float = Field(0.31, gt=0, description="m")
-    wheel_accel_per_mps: float = Field(
-        0.01, ge=0, description="wheel-order amplitude, m/s² per m/s of speed"
-    )
-    road_accel_per_mps: float = Field(
-        0.02, ge=0, description="vertical road-vibration RMS, m/s² per m/s of speed"
-    )
-    road_gyro_per_mps: float = Field(
-        4e-4, ge=0, description="pitch/roll road-vibration RMS, rad/s per m/s of speed"
-    )
-    road_band_hz: tuple[float, float] = Field((8.0, 25.0), description="road-vibration band")
 
 
 @dataclass(frozen=True)
@@ -93,8 +75,8 @@ def sample_imu(
     s_g = rng.normal(0.0, config.scale_error_std, 3)
     noise_a = rng.normal(0.0, config.accel_noise_density / np.sqrt(dt), (n, 3))
     noise_g = rng.normal(0.0, config.gyro_noise_density / np.sqrt(dt), (n, 3))
-    if isinstance(config, VibratingImuConfig):
-        vib_a, vib_g = vibration(trajectory, t, config, rng)
+    if config.vibration is not None:
+        vib_a, vib_g = vibration(trajectory, t, config.rate_hz, config.vibration, rng)
         noise_a, noise_g = noise_a + vib_a, noise_g + vib_g
     return ImuSamples(
         t, (1 + s_a) * accel + b_a + noise_a, (1 + s_g) * gyro + b_g + noise_g, b_a, b_g, s_a, s_g
@@ -102,7 +84,11 @@ def sample_imu(
 
 
 def vibration(
-    trajectory: Trajectory, t: FloatArray, config: VibratingImuConfig, rng: np.random.Generator
+    trajectory: Trajectory,
+    t: FloatArray,
+    rate_hz: float,
+    config: ImuVibrationConfig,
+    rng: np.random.Generator,
 ) -> tuple[FloatArray, FloatArray]:
     """Speed-dependent (accel (N, 3), gyro (N, 3)) vibration in the body frame at times ``t``."""
     speed = np.linalg.norm(trajectory.state(t).velocity, axis=1)
@@ -112,7 +98,7 @@ def vibration(
     accel = np.zeros((len(t), 3))
     accel[:, 0] = 0.5 * wheel * np.cos(phase)
     accel[:, 2] = wheel * np.sin(phase)
-    road = _band_noise(len(t), config.rate_hz, config.road_band_hz, rng, 5)
+    road = _band_noise(len(t), rate_hz, config.road_band_hz, rng, 5)
     accel += road[:, :3] * (config.road_accel_per_mps * speed)[:, None] * [0.5, 0.5, 1.0]
     gyro = np.zeros((len(t), 3))
     gyro[:, :2] = road[:, 3:] * (config.road_gyro_per_mps * speed)[:, None]

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from shared.sim import make_config
+from shared.commands.sim import imu_fields
+from shared.ids import sha256_file
+from shared.sim import ImuVibrationConfig, make_config, simulate_drive
 from shared.sim.config import ImuConfig
-from shared.sim.imu import VibratingImuConfig, sample_imu, vibration
+from shared.sim.imu import sample_imu, vibration
 from shared.sim.trajectory import Trajectory
 from shared.sim.world import build_scene
 
@@ -20,12 +24,15 @@ def _car(seconds: float = 25.0, seed: int = 2) -> Trajectory:
 def test_a_plain_config_has_no_vibration_and_the_option_leaves_other_errors_unchanged() -> None:
     traj = _car()
     t = np.arange(0.0, 25.0, 0.01)
+    assert ImuConfig().vibration is None
     plain = sample_imu(traj, t, ImuConfig(), np.random.default_rng(3))
-    quiet = VibratingImuConfig(wheel_accel_per_mps=0, road_accel_per_mps=0, road_gyro_per_mps=0)
-    same = sample_imu(traj, t, quiet, np.random.default_rng(3))
+    still = ImuVibrationConfig(wheel_accel_per_mps=0, road_accel_per_mps=0, road_gyro_per_mps=0)
+    same = sample_imu(traj, t, ImuConfig(vibration=still), np.random.default_rng(3))
     assert np.array_equal(plain.accel, same.accel)
     assert np.array_equal(plain.gyro, same.gyro)
-    shaken = sample_imu(traj, t, VibratingImuConfig(), np.random.default_rng(3))
+    shaken = sample_imu(
+        traj, t, ImuConfig(vibration=ImuVibrationConfig()), np.random.default_rng(3)
+    )
     assert np.array_equal(plain.accel_bias, shaken.accel_bias)
     assert not np.allclose(plain.accel, shaken.accel)
 
@@ -33,8 +40,8 @@ def test_a_plain_config_has_no_vibration_and_the_option_leaves_other_errors_unch
 def test_vibration_vanishes_at_rest_and_grows_with_speed_with_zero_mean() -> None:
     traj = _car()
     t = np.arange(0.0, 25.0, 0.01)
-    config = VibratingImuConfig()
-    accel, gyro = vibration(traj, t, config, np.random.default_rng(0))
+    config = ImuVibrationConfig()
+    accel, gyro = vibration(traj, t, 100, config, np.random.default_rng(0))
     speed = np.linalg.norm(traj.state(t).velocity, axis=1)
     rest, fast = speed < 0.01, speed > 0.8 * speed.max()
     assert rest.sum() > 50
@@ -55,8 +62,8 @@ def test_vibration_vanishes_at_rest_and_grows_with_speed_with_zero_mean() -> Non
 def test_wheel_order_frequency_is_speed_over_wheel_circumference() -> None:
     traj = _car()
     t = np.arange(0.0, 25.0, 0.01)
-    config = VibratingImuConfig(road_accel_per_mps=0.0, road_gyro_per_mps=0.0)
-    accel, _ = vibration(traj, t, config, np.random.default_rng(0))
+    config = ImuVibrationConfig(road_accel_per_mps=0.0, road_gyro_per_mps=0.0)
+    accel, _ = vibration(traj, t, 100, config, np.random.default_rng(0))
     speed = np.linalg.norm(traj.state(t).velocity, axis=1)
     fast = np.flatnonzero(speed > 0.9 * speed.max())
     seg = slice(fast[0], fast[0] + min(len(fast), 400))
@@ -66,6 +73,27 @@ def test_wheel_order_frequency_is_speed_over_wheel_circumference() -> None:
     assert abs(crossings - cycles) <= 1.5
 
 
-def test_make_config_keeps_the_vibrating_imu() -> None:
-    config = make_config(scenario="urban-car", seconds=1.0, imu=VibratingImuConfig())
-    assert isinstance(config.imu, VibratingImuConfig)
+def test_vibration_is_a_field_of_the_simulator_config_that_round_trips() -> None:
+    config = make_config(scenario="urban-car", seconds=1.0, imu=imu_fields(100, True))
+    assert config.imu.vibration == ImuVibrationConfig()
+    again = make_config(**config.model_dump(mode="json"))
+    assert again == config
+    assert make_config(scenario="urban-car", seconds=1.0, imu=imu_fields(100, False)) == (
+        make_config(scenario="urban-car", seconds=1.0)
+    )
+
+
+def test_default_drive_is_unchanged_and_vibration_changes_only_the_imu_stream(
+    tmp_path: Path,
+) -> None:
+    def drive(name: str, **imu: object) -> list[str]:  # 3 s: the car moves after 2 s
+        r = simulate_drive(
+            short_config(seconds=3.0, seed=8, depth={"enabled": False}, imu=imu), tmp_path / name
+        )
+        return [sha256_file(r.mcap), sha256_file(r.truth)]
+
+    default = drive("default")
+    assert drive("explicit-off", vibration=None) == default
+    mcap, truth = drive("vibrating", vibration={})
+    assert truth == default[1]  # the truth (biases included) draws before the vibration
+    assert mcap != default[0]

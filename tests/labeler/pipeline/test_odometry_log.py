@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +12,10 @@ from labeler.pipeline import OdometryInputError, read_tum, run_odometry
 from labeler.pipeline.evaluation import evaluate, load_ground_truth
 from labeler.vio import VioInputError
 from shared.cli import main
-from shared.logs import DriveLog, ImuSeries, LogWriter, read_log
+from shared.logs import DriveLog, ImuSeries, read_log
 from shared.metrics import ate
 from shared.sim import make_config, simulate_drive
+from tests.labeler.logs import no_images, rewritten_log
 
 
 @pytest.fixture(scope="module")
@@ -25,27 +25,6 @@ def sim_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     config = make_config(scenario="urban-car", seconds=5.0, seed=7, depth={"enabled": False})
     result = simulate_drive(config, out)
     return result.mcap, result.truth
-
-
-def _rewrite(
-    log: DriveLog,
-    path: Path,
-    imu: ImuSeries | None = None,
-    image: Callable[[int, bytes], bytes | None] = lambda i, b: b,
-) -> Path:
-    """Copy ``log`` to ``path`` with another IMU and/or images (None drops an image)."""
-    with LogWriter(path) as w:
-        w.write_tf_static(log.start_ns, log.static_transforms)
-        assert log.camera_info is not None
-        w.write_camera_info(log.camera_info.t_ns, log.camera_info)
-        w.write_imu_batch(imu if imu is not None else log.imu)
-        for i, frame in enumerate(log.images):
-            data = image(i, frame.data)
-            if data is not None:
-                w.write_image(frame.t_ns, data)
-        for scan in log.radar:
-            w.write_radar(scan.t_ns, scan.points)
-    return path
 
 
 def test_vio_tracks_a_simulated_drive(sim_log: tuple[Path, Path]) -> None:
@@ -149,7 +128,7 @@ def test_log_without_camera_frames_is_a_clear_error(
     sim_log: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     log = read_log(sim_log[0])
-    path = _rewrite(log, tmp_path / "blind.mcap", image=lambda i, b: None)
+    path = rewritten_log(log, tmp_path / "blind.mcap", image=no_images)
     with pytest.raises(VioInputError, match="no camera frames"):
         run_odometry(read_log(path))
     assert main(["odometry", str(path)]) == 3
@@ -161,7 +140,7 @@ def test_frozen_camera_runs_on_imu_and_doppler_and_says_so(
 ) -> None:
     log = read_log(sim_log[0])
     first = log.images[0].data
-    path = _rewrite(log, tmp_path / "frozen.mcap", image=lambda i, b: first)
+    path = rewritten_log(log, tmp_path / "frozen.mcap", image=lambda i, frame: first)
     result = run_odometry(read_log(path))
     camera = [d for d in result.degraded if d.reason == "camera"]
     assert camera
@@ -178,7 +157,7 @@ def test_imu_gaps_are_bridged_or_refused(sim_log: tuple[Path, Path], tmp_path: P
     def without(lo_s: float, hi_s: float) -> DriveLog:
         keep = (t < lo_s * 1e9) | (t > hi_s * 1e9)
         imu = ImuSeries(log.imu.t_ns[keep], log.imu.accel[keep], log.imu.gyro[keep])
-        return read_log(_rewrite(log, tmp_path / f"gap{lo_s}-{hi_s}.mcap", imu=imu))
+        return read_log(rewritten_log(log, tmp_path / f"gap{lo_s}-{hi_s}.mcap", imu=imu))
 
     short = run_odometry(without(3.0, 3.2))
     assert [d.reason for d in short.degraded if d.reason == "imu_gap"] == ["imu_gap"]
@@ -188,6 +167,6 @@ def test_imu_gaps_are_bridged_or_refused(sim_log: tuple[Path, Path], tmp_path: P
 
 def test_log_without_imu_is_a_clear_error(sim_log: tuple[Path, Path], tmp_path: Path) -> None:
     log = read_log(sim_log[0])
-    path = _rewrite(log, tmp_path / "noimu.mcap", imu=ImuSeries.empty())
+    path = rewritten_log(log, tmp_path / "noimu.mcap", imu=ImuSeries.empty())
     with pytest.raises(OdometryInputError, match="IMU"):
         run_odometry(read_log(path))

@@ -17,8 +17,9 @@ import pytest
 
 from labeler.supervision import Trajectory
 from shared.geometry import quat_to_rot, se3
-from shared.logs import DriveLog, LogWriter
+from shared.logs import DriveLog, ImageFrame
 from shared.sim import load_truth, make_config, simulate_drive
+from tests.labeler.logs import rewritten_log
 
 SCENARIO, SECONDS, SEED = "campus-drone", 2.5, 4
 
@@ -60,27 +61,14 @@ def with_blinded_images(log: DriveLog, path: Path, first: int, last: int) -> Pat
     grey = np.full((log.camera_info.height, log.camera_info.width), 190, np.uint8)
     flat = cv2.imencode(".jpg", grey)[1].tobytes()
     t0, t1 = log.radar[first].t_ns - 30_000_000, log.radar[last].t_ns + 30_000_000
-    with LogWriter(path) as w:
-        w.write_tf_static(log.start_ns, log.static_transforms)
-        w.write_camera_info(log.camera_info.t_ns, log.camera_info)
-        w.write_imu_batch(log.imu)
-        for frame in log.images:
-            w.write_image(frame.t_ns, flat if t0 <= frame.t_ns <= t1 else frame.data)
-        for scan in log.radar:
-            w.write_radar(scan.t_ns, scan.points)
-    return path
+
+    def image(_: int, frame: ImageFrame) -> bytes:
+        return flat if t0 <= frame.t_ns <= t1 else frame.data
+
+    return rewritten_log(log, path, image=image)
 
 
 def without_movers(log: DriveLog, truth: Path, path: Path) -> Path:
     """The log with the radar returns of moving objects removed (images kept)."""
     gt = load_truth(truth)
-    with LogWriter(path) as w:
-        w.write_tf_static(log.start_ns, log.static_transforms)
-        if log.camera_info is not None:
-            w.write_camera_info(log.camera_info.t_ns, log.camera_info)
-        w.write_imu_batch(log.imu)
-        for frame in log.images:
-            w.write_image(frame.t_ns, frame.data)
-        for k, scan in enumerate(log.radar):
-            w.write_radar(scan.t_ns, scan.points[~gt.radar(k)["dynamic"]])
-    return path
+    return rewritten_log(log, path, points=lambda k, points: points[~gt.radar(k)["dynamic"]])

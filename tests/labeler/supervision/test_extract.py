@@ -25,6 +25,7 @@ from shared.labels import (
 )
 from shared.logs import DriveLog, LogWriter, read_log
 from shared.sim import load_truth
+from tests.labeler.logs import no_images, rewritten_log
 from tests.labeler.supervision.drives import Drive, with_blinded_images, without_movers
 
 FAST = SupervisionConfig(flow_preset="fast")
@@ -33,19 +34,6 @@ FAST = SupervisionConfig(flow_preset="fast")
 @pytest.fixture(scope="module")
 def shard(drive: Drive) -> LabelShard:
     return label_log(drive.mcap, drive.trajectory(), FAST)
-
-
-def _rewrite(log: DriveLog, path: Path, images: bool = True, radar: slice = slice(None)) -> Path:
-    with LogWriter(path) as w:
-        w.write_tf_static(log.start_ns, log.static_transforms)
-        if log.camera_info is not None:
-            w.write_camera_info(log.camera_info.t_ns, log.camera_info)
-        w.write_imu_batch(log.imu)
-        for frame in log.images if images else []:
-            w.write_image(frame.t_ns, frame.data)
-        for scan in log.radar[radar]:
-            w.write_radar(scan.t_ns, scan.points)
-    return path
 
 
 def test_rigid_labels_equal_the_truth_static_flow_with_the_truth_trajectory(
@@ -92,7 +80,7 @@ def test_log_without_images_gets_camera_blind_rigid_only_labels(
     drive: Drive, tmp_path: Path
 ) -> None:
     log = read_log(drive.mcap)
-    path = _rewrite(log, tmp_path / "blind.mcap", images=False)
+    path = rewritten_log(log, tmp_path / "blind.mcap", image=no_images)
     blind = label_log(path, drive.trajectory(), FAST)
     a = blind.arrays
     assert len(blind) == len(log.radar) - 1
@@ -122,7 +110,7 @@ def test_a_missing_radar_frame_is_flagged_as_a_gap(drive: Drive, tmp_path: Path)
 
 def test_log_without_radar_is_refused(drive: Drive, tmp_path: Path) -> None:
     log = read_log(drive.mcap)
-    path = _rewrite(log, tmp_path / "noradar.mcap", radar=slice(0, 0))
+    path = rewritten_log(log, tmp_path / "noradar.mcap", radar=[])
     with pytest.raises(NoRadarError, match="radar frames") as err:
         label_log(path, drive.trajectory(), FAST)
     assert err.value.exit_code == 3

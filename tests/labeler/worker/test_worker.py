@@ -14,8 +14,9 @@ from labeler.worker import Labeler, LabelWorker, Status, default_labeler, run_wo
 from shared.catalog import Catalog, JobState, LogRecord, open_catalog
 from shared.config import CatalogSettings
 from shared.labels import CAMERA_BLIND, NO_DYNAMIC, RADAR_GAP, LabelShard, read_shard
-from shared.logs import DriveLog, LogWriter, read_log
+from shared.logs import read_log
 from shared.store import FileStore, label_key, log_key
+from tests.labeler.logs import no_images, rewritten_log
 from tests.labeler.supervision.drives import Drive, with_blinded_images, without_movers
 
 KEY_HEX = "11" * 32
@@ -160,11 +161,11 @@ def test_logs_missing_things_give_flagged_labels_or_a_clear_failure_never_a_cras
 ) -> None:
     log = read_log(drive.mcap)
     odd = {
-        "no-camera": _rewritten(log, tmp_path / "a.mcap", images=False),
-        "radar-gap": _rewritten(log, tmp_path / "b.mcap", radar=[*range(5), *range(6, 12)]),
+        "no-camera": rewritten_log(log, tmp_path / "a.mcap", image=no_images),
+        "radar-gap": rewritten_log(log, tmp_path / "b.mcap", radar=[*range(5), *range(6, 12)]),
         "blinded": with_blinded_images(log, tmp_path / "c.mcap", first=8, last=16),
         "no-movers": without_movers(log, drive.truth, tmp_path / "d.mcap"),
-        "no-radar": _rewritten(log, tmp_path / "e.mcap", radar=[]),
+        "no-radar": rewritten_log(log, tmp_path / "e.mcap", radar=[]),
     }
     for name, path in odd.items():
         _add_log(catalog, store, name, path, attempts=3)
@@ -186,18 +187,3 @@ def test_logs_missing_things_give_flagged_labels_or_a_clear_failure_never_a_cras
         store.get_file(label_key("v1", VEHICLE, name), tmp_path / f"{name}.npz")
         flags = read_shard(tmp_path / f"{name}.npz").arrays["pair_flags"]
         assert np.any(flags & int(flag)), name
-
-
-def _rewritten(
-    log: DriveLog, path: Path, images: bool = True, radar: list[int] | None = None
-) -> Path:
-    with LogWriter(path) as w:
-        w.write_tf_static(log.start_ns, log.static_transforms)
-        if log.camera_info is not None:
-            w.write_camera_info(log.camera_info.t_ns, log.camera_info)
-        w.write_imu_batch(log.imu)
-        for frame in log.images if images else []:
-            w.write_image(frame.t_ns, frame.data)
-        for k in range(len(log.radar)) if radar is None else radar:
-            w.write_radar(log.radar[k].t_ns, log.radar[k].points)
-    return path

@@ -1,7 +1,8 @@
 """Fixtures every suite may use: the real servers the tests run against, on loopback.
 
 One PostgreSQL server and one S3-compatible (moto) server per test process (so per xdist
-worker), each started on first use and stopped at the end of the session.
+worker), each started on first use and stopped at the end of the session; ``catalog_url`` runs
+a test on each catalog backend.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import uuid
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -49,6 +51,15 @@ def postgres_server() -> Iterator[PostgresServer]:
 def postgres_url(postgres_server: PostgresServer) -> str:
     """The URL of a new, empty database, so tests never see each other's rows."""
     return postgres_server.create_database()
+
+
+@pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
+def catalog_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """A fresh catalog URL on each backend in turn: a SQLite file in ``tmp_path``, PostgreSQL."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'catalog.sqlite'}"
+    url: str = request.getfixturevalue("postgres_url")
+    return url
 
 
 @pytest.fixture(scope="session")

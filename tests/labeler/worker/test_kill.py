@@ -25,17 +25,10 @@ LOG_ID = "drone-kill-1"
 LEASE_S = 3.0  # short, so the killed worker's lease runs out within the test
 
 
-@pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
-def catalog_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
-    if request.param == "sqlite":
-        return f"sqlite:///{tmp_path / 'data' / 'catalog.sqlite'}"
-    url: str = request.getfixturevalue("postgres_url")
-    return url
-
-
 @pytest.fixture
 def catalog(catalog_url: str, tmp_path: Path) -> Iterator[Catalog]:
-    (tmp_path / "data").mkdir()
+    """The catalog on each backend (``catalog_url``: tests/conftest.py), with the vehicle."""
+    (tmp_path / "data").mkdir()  # the workers' DATA_DIR
     with open_catalog(CatalogSettings(url=catalog_url)) as opened:
         opened.add_vehicle(VEHICLE, KEY_HEX)
         yield opened

@@ -126,13 +126,18 @@ def test_markdown_table_has_one_row_per_method() -> None:
     assert text.count("\n| ") == 4  # header, rule, two rows
 
 
+def _one_step_run(data: Path, run: Path) -> Path:
+    """A ``self``-supervised run of one optimiser step (``visc train flow``) in ``run``."""
+    argv = ["train", "flow", "--data", str(data), "--supervision", "self", "--out", str(run)]
+    argv += ["--steps", "1", "--max-points", "64", "--val-fraction", "0.5", "--device", "cpu"]
+    assert main(argv) == 0
+    return run
+
+
 def test_eval_command_compares_models_with_the_classical_baseline(
     sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    run = tmp_path / "run"
-    argv = ["train", "flow", "--data", str(sim_data), "--supervision", "self", "--out", str(run)]
-    argv += ["--steps", "1", "--max-points", "64", "--val-fraction", "0.5", "--device", "cpu"]
-    assert main(argv) == 0
+    run = _one_step_run(sim_data, tmp_path / "run")
     capsys.readouterr()
     held_out = one_log(sim_data, tmp_path / "held-out")
     out = tmp_path / "report"
@@ -155,10 +160,7 @@ def test_eval_command_compares_models_with_the_classical_baseline(
 def test_eval_command_draws_the_figure_of_the_busiest_pair(
     sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    run = tmp_path / "run"
-    argv = ["train", "flow", "--data", str(sim_data), "--supervision", "self", "--out", str(run)]
-    argv += ["--steps", "1", "--max-points", "64", "--val-fraction", "0.5", "--device", "cpu"]
-    assert main(argv) == 0
+    run = _one_step_run(sim_data, tmp_path / "run")
     png = tmp_path / "fig" / "flow.png"
     argv = ["eval", "flow", "--model", str(run), "--data", str(sim_data), "--figure", str(png)]
     assert main(argv) == 0

@@ -18,6 +18,7 @@ from pathlib import Path
 from shared.cli import fail
 from trainer.data import find_logs
 from trainer.evaluation import (
+    BASELINE,
     EvalMetrics,
     EvalPair,
     baseline_predictor,
@@ -30,8 +31,6 @@ from trainer.evaluation import (
 )
 from trainer.evaluation.figure import busiest, flow_figure
 from trainer.training import load_model
-
-BASELINE = "classical (Doppler + rigid)"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]

@@ -16,9 +16,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console
-from rich.table import Table
-
+from trainer.evaluation import BASELINE
+from trainer.evaluation.report import Column, render_table
 from trainer.realradar import (
     MOVING_MPS,
     RealEvaluation,
@@ -33,8 +32,7 @@ from trainer.realradar import (
 )
 from trainer.training import load_model
 
-BASELINE = "classical (Doppler + rigid)"
-COLUMNS = (
+COLUMNS: tuple[Column, ...] = (
     ("l_self", "L_self", "{:.4f}"),
     ("rte_m", "RTE m", "{:.3f}"),
     ("rae_deg", "RAE °", "{:.3f}"),
@@ -61,20 +59,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.set_defaults(func=run)
 
 
-def _fmt(value: object, fmt: str) -> str:
-    return "–" if value is None else fmt.format(value)
-
-
 def render(rows: list[tuple[str, RealEvaluation]], stream: Any, title: str) -> None:
     """Print the side-by-side table."""
-    table = Table(title=title, title_justify="left")
-    table.add_column("method")
-    for _, head, _ in COLUMNS:
-        table.add_column(head, justify="right")
-    for name, ev in rows:
-        d = ev.metrics.to_dict()
-        table.add_row(name, *(_fmt(d[k], f) for k, _, f in COLUMNS))
-    Console(file=stream, width=140).print(table)
+    table = [(name, ev.metrics.to_dict()) for name, ev in rows]
+    render_table(table, COLUMNS, stream, title, width=140)
 
 
 Scored = tuple[RealEvaluation, dict[str, RealEvaluation]]

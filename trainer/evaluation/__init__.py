@@ -13,6 +13,7 @@ from trainer.evaluation.doppler import (
     pair_transform,
 )
 from trainer.evaluation.harness import (
+    BASELINE,
     EvalMetrics,
     EvalPair,
     Prediction,
@@ -26,6 +27,7 @@ from trainer.evaluation.harness import (
 from trainer.evaluation.report import markdown, render, report_dict, write_report
 
 __all__ = [
+    "BASELINE",
     "BaselinePrediction",
     "DopplerConfig",
     "EgoEstimate",

@@ -47,6 +47,7 @@ class Prediction:
 
 
 Predictor = Callable[[EvalPair], Prediction]
+BASELINE = "classical (Doppler + rigid)"  # the table name of :func:`baseline_predictor`
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -27,6 +27,24 @@ COLUMNS = (
 )
 
 Row = tuple[str, EvalMetrics]
+Column = tuple[str, str, str]  # (key, heading, format)
+
+
+def render_table(
+    rows: Sequence[tuple[str, Mapping[str, Any]]],
+    columns: Sequence[Column],
+    stream: TextIO,
+    title: str,
+    width: int = 160,
+) -> None:
+    """Print one row per method (its figures by key) under ``columns``; None prints as a dash."""
+    table = Table(title=title, title_justify="left")
+    table.add_column("method")
+    for _, head, _ in columns:
+        table.add_column(head, justify="right")
+    for name, d in rows:
+        table.add_row(name, *("–" if d[k] is None else f.format(d[k]) for k, _, f in columns))
+    Console(file=stream, width=width).print(table)
 
 
 def report_dict(rows: Sequence[Row], meta: dict[str, Any]) -> dict[str, Any]:
@@ -40,14 +58,7 @@ def report_dict(rows: Sequence[Row], meta: dict[str, Any]) -> dict[str, Any]:
 
 def render(rows: Sequence[Row], stream: TextIO, title: str = "Scene flow") -> None:
     """Print the side-by-side table."""
-    table = Table(title=title, title_justify="left")
-    table.add_column("method")
-    for _, head, _ in COLUMNS:
-        table.add_column(head, justify="right")
-    for name, m in rows:
-        d = m.to_dict()
-        table.add_row(name, *(fmt.format(d[key]) for key, _, fmt in COLUMNS))
-    Console(file=stream, width=160).print(table)
+    render_table([(name, m.to_dict()) for name, m in rows], COLUMNS, stream, title)
 
 
 def markdown(rows: Sequence[Row], title: str = "Scene flow") -> str:

@@ -17,6 +17,7 @@ from shared.cli import fail
 from trainer.data import SUPERVISIONS
 from trainer.losses import OPTICAL_NORMALISATIONS, LossConfig, LossConfigError
 from trainer.training import TrainConfig, train
+from trainer.training.config import DEVICES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -35,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--val-every", type=int, help="steps between validations (default: epoch)")
     p.add_argument("--max-points", type=int, default=512, help="points kept per cloud")
     p.add_argument("--log-every", type=int, default=10, help="steps between progress lines")
-    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
+    p.add_argument("--device", choices=DEVICES, default="auto")
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.json")
     p.add_argument("--lambda-opt", type=float, default=0.1, help="λ_opt of L_flow (paper: 0.1)")
     p.add_argument(

@@ -15,6 +15,7 @@ from pydantic import ValidationError
 
 from shared.cli import fail
 from trainer.realradar import FinetuneConfig, finetune
+from trainer.training.config import DEVICES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -32,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--val-every", type=int, default=20)
     p.add_argument("--max-points", type=int, default=512)
     p.add_argument("--log-every", type=int, default=10)
-    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
+    p.add_argument("--device", choices=DEVICES, default="auto")
     p.set_defaults(func=run)
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -10,6 +10,7 @@ from trainer.data import BUCKETS, Supervision
 
 SCHEMA_VERSION = 1
 Device = Literal["auto", "cpu", "cuda"]
+DEVICES: tuple[str, ...] = get_args(Device)  # the --device choices of the training commands
 # Fields a resumed run may change; every other field must equal the checkpoint's.
 RESUMABLE_CHANGES = frozenset({"steps", "epochs", "device", "log_every", "resume"})
 

@@ -44,6 +44,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         ),
     )
     parser.add_argument(
+        "--fusion-errors",
+        choices=("independent", "random_walk"),
+        default="independent",
+        help="stage (b)'s model of the learned-inertial position error (default independent)",
+    )
+    parser.add_argument(
         "--plot", type=Path, help="PNG of the top-down trajectories (truth, VIO, fused)"
     )
     parser.add_argument("--json", action="store_true", help="one object per method")
@@ -57,13 +63,15 @@ def run(args: argparse.Namespace) -> int:
     log = read_log(args.log)
     odometer = _odometer(args.odometer)
     odometry = settings.labeler.odometry
-    result = run_odometry(log, odometry, odometer=odometer)
+    result = run_odometry(log, odometry, odometer, args.fusion_errors)
     metrics = evaluate(result, gt_t, gt_T)
     tracks: dict[str, np.ndarray] = {
         k: result.trajectories[k] for k in ("vio", "fused") if k in result.trajectories
     }
     if args.without_doppler:
-        visual = run_odometry(log, odometry.model_copy(update={"use_doppler": False}), odometer)
+        visual = run_odometry(
+            log, odometry.model_copy(update={"use_doppler": False}), odometer, args.fusion_errors
+        )
         for name, m in evaluate(visual, gt_t, gt_T).items():
             if name != "imu":
                 metrics[f"{name}_nodoppler"] = m

@@ -4,6 +4,7 @@ Self-supervised: trained on the VIO's own translations (:func:`train`, ``visc tr
 run with :func:`load_odometer` and :meth:`Odometer.predict`.
 """
 
+from labeler.odometer.calibration import Calibration, calibrate, fit_variance_scale
 from labeler.odometer.checkpoint import load_checkpoint, load_optimizer_state, save_checkpoint
 from labeler.odometer.errors import CheckpointError, OdometerError
 from labeler.odometer.inputs import Segments, build_segments, yaw_rotation
@@ -13,6 +14,7 @@ from labeler.odometer.predict import Odometer, OdometerOutput, load_odometer
 from labeler.odometer.train import EpochReport, TrainConfig, TrainResult, train
 
 __all__ = [
+    "Calibration",
     "CheckpointError",
     "EpochReport",
     "InertialOdometer",
@@ -24,6 +26,8 @@ __all__ = [
     "TrainConfig",
     "TrainResult",
     "build_segments",
+    "calibrate",
+    "fit_variance_scale",
     "gaussian_nll",
     "load_checkpoint",
     "load_odometer",

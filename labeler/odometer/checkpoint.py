@@ -122,3 +122,14 @@ def _flatten_optimizer(
             else:
                 scalars.setdefault(str(idx), {})[name] = float(value)
     return tensors, {"scalars": scalars, "param_groups": sd["param_groups"]}
+
+
+def save_calibration(path: Path, calibration: dict[str, Any]) -> None:
+    """Store ``calibration`` in the checkpoint at ``path`` (its JSON rewritten atomically).
+
+    Raises:
+        CheckpointError: ``path`` is not an odometer checkpoint.
+    """
+    _model, meta = load_checkpoint(path)
+    meta["calibration"] = calibration
+    _replace(path / META_FILE, lambda p: p.write_text(json.dumps(meta, indent=2, sort_keys=True)))

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
+from labeler.odometer.calibration import Calibration
 from labeler.odometer.checkpoint import load_checkpoint
 from labeler.odometer.inputs import build_segments
 from labeler.odometer.model import InertialOdometer, OdometerConfig
@@ -32,11 +34,17 @@ class OdometerOutput:
 
 
 class Odometer:
-    """A loaded odometer."""
+    """A loaded odometer; its covariances carry the checkpoint's calibration (factor 1 if none)."""
 
-    def __init__(self, model: InertialOdometer, meta: dict[str, object] | None = None) -> None:
+    def __init__(
+        self,
+        model: InertialOdometer,
+        meta: dict[str, Any] | None = None,
+        calibration: Calibration | None = None,
+    ) -> None:
         self.model = model.eval()
         self.meta = meta or {}
+        self.calibration = calibration or Calibration.from_meta(self.meta)
 
     @property
     def config(self) -> OdometerConfig:
@@ -54,7 +62,7 @@ class Odometer:
         c = torch.cat([p[1] for p in parts]).numpy().astype(np.float64)
         R = seg.heading
         translation = np.einsum("sij,sj->si", R, t_hat)
-        var = np.exp(2.0 * c)
+        var = np.exp(2.0 * c) * np.asarray(self.calibration.variance_scale)
         covariance = np.einsum("sij,sj,skj->sik", R, var, R)
         return OdometerOutput(seg.t_ns, translation, covariance, seg.valid)
 

@@ -62,9 +62,15 @@ class OdometryResult:
 
 
 def run_odometry(
-    log: DriveLog, settings: OdometrySettings | None = None, odometer: Any = None
+    log: DriveLog,
+    settings: OdometrySettings | None = None,
+    odometer: Any = None,
+    fusion_errors: str = "independent",
 ) -> OdometryResult:
     """Run the odometry stages on ``log``.
+
+    ``fusion_errors`` is stage (b)'s model of the inertial position error (see
+    :func:`labeler.fusion.fuse_positions`).
 
     Raises:
         OdometryInputError: the log lacks IMU, calibration or radar frames.
@@ -123,7 +129,7 @@ def run_odometry(
     step_var = _vio_step_variance(vio, settings)
     if odometer is not None:
         tic = time.perf_counter()
-        fused, step_var = fuse_with_odometer(log, vio, odometer, step_var, settings)
+        fused, step_var = fuse_with_odometer(log, vio, odometer, step_var, settings, fusion_errors)
         for name, positions in fused.items():
             T = vio.T_world_body.copy()
             T[:, :3, 3] = positions
@@ -147,6 +153,7 @@ def fuse_with_odometer(
     odometer: Any,
     step_var: np.ndarray,
     settings: OdometrySettings,
+    errors: str = "independent",
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Stages (a) and (b); the odometer's and the fused keyframe positions, and the fused
     increments' variance."""
@@ -168,8 +175,11 @@ def fuse_with_odometer(
     # accumulated Γ as independent per-frame noise: as the log goes on the odometer's weight
     # falls; errors="random_walk" (the exact model) trusts Γ per step, and the network's Γ is
     # overconfident on held-out drives (fused RTE 1.5-3.8x the VIO's with it, see BENCHMARKS)
-    R = np.concatenate([np.eye(3)[None] * 1e-6, np.cumsum(gamma, axis=0)])
-    fused = fuse_positions(vio.positions, track.position, W, R)
+    if errors == "random_walk":  # R[k]: the inertial increment into k
+        R = np.concatenate([np.eye(3)[None], gamma])
+    else:
+        R = np.concatenate([np.eye(3)[None] * 1e-6, np.cumsum(gamma, axis=0)])
+    fused = fuse_positions(vio.positions, track.position, W, R, errors=errors)
     net_var = np.trace(gamma, axis1=1, axis2=2) / 3
     fused_var = 1.0 / (1.0 / step_var + 1.0 / net_var)
     return {"odometer": track.position, "fused": fused.position}, fused_var

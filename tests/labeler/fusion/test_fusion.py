@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from labeler.fusion import FusionInputError, fuse_inertial, fuse_positions
+from labeler.odometer import fit_variance_scale
 from tests.labeler.synthetic import car_motion, make_drive
 
 
@@ -117,3 +118,41 @@ def test_mismatched_inputs_are_errors() -> None:
             np.zeros((2, 3)),
             np.zeros((2, 3, 3)),
         )
+
+
+@pytest.mark.parametrize("errors", ["independent", "random_walk"])
+def test_a_calibrated_overconfident_odometer_does_not_make_the_vio_worse(errors: str) -> None:
+    truth = _truth(60.0)
+    K = len(truth)
+    rng = np.random.default_rng(7)
+    sigma_vio, sigma_net, claimed = 0.003, 0.15, 0.01  # m per 0.1 s step; the net claims 1 cm
+
+    def drive() -> tuple[np.ndarray, np.ndarray]:
+        vio = truth + np.cumsum(rng.normal(0, sigma_vio, truth.shape), axis=0)
+        net_steps = np.diff(truth, axis=0) + rng.normal(0, sigma_net, (K - 1, 3))
+        return vio, net_steps
+
+    # calibration drive: the network's translations against the VIO's
+    vio_cal, net_cal = drive()
+    scale = fit_variance_scale(net_cal - np.diff(vio_cal, axis=0), np.full((K - 1, 3), claimed**2))
+    assert np.allclose(scale, (sigma_net**2 + 2 * sigma_vio**2) / claimed**2, rtol=0.15)
+
+    # held-out drive: the dead-reckoned network positions fused with the VIO
+    vio, net_steps = drive()
+    inertial = truth[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(net_steps, axis=0)])
+    W = np.tile(np.eye(3) * sigma_vio**2, (K - 1, 1, 1))
+
+    def fused_rte(variance: np.ndarray) -> float:
+        gamma = np.tile(np.diag(variance), (K, 1, 1))
+        R = gamma if errors == "random_walk" else np.cumsum(gamma, axis=0)
+        fused = fuse_positions(vio, inertial, W, R, errors=errors).position
+        return float(np.mean(np.linalg.norm(np.diff(fused - truth, axis=0), axis=1)))
+
+    vio_rte = float(np.mean(np.linalg.norm(np.diff(vio - truth, axis=0), axis=1)))
+    overconfident = fused_rte(np.full(3, claimed**2))
+    calibrated = fused_rte(claimed**2 * scale)
+    assert overconfident > 1.3 * vio_rte  # the test has teeth: uncalibrated, fusion hurts
+    if errors == "random_walk":
+        assert calibrated < 1.02 * vio_rte  # calibrated, it is the VIO within noise
+    else:  # white-noise inertial errors leak a little of the random walk even when calibrated
+        assert calibrated < 1.1 * vio_rte

@@ -170,3 +170,27 @@ def test_log_without_imu_is_a_clear_error(sim_log: tuple[Path, Path], tmp_path: 
     path = rewritten_log(log, tmp_path / "noimu.mcap", imu=ImuSeries.empty())
     with pytest.raises(OdometryInputError, match="IMU"):
         run_odometry(read_log(path))
+
+
+def test_calibration_command_refuses_training_drives_and_stores_its_factors(
+    sim_log: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    mcap, truth = sim_log
+    ckpt = tmp_path / "odometer"
+    args = ["train", "odometer", str(mcap), "--out", str(ckpt), "--epochs", "2"]
+    assert main([*args, "--mse-epochs", "1", "--history-s", "0.5", "--json"]) == 0
+    capsys.readouterr()
+    assert main(["train", "odometer", "--out", str(ckpt), "--calibrate", str(mcap)]) == 2
+    assert "must not be training drives" in capsys.readouterr().err
+    config = make_config(scenario="urban-car", seconds=5.0, seed=8, depth={"enabled": False})
+    cal = simulate_drive(config, tmp_path / "cal").mcap
+    assert main(["train", "odometer", "--out", str(ckpt), "--calibrate", str(cal), "--json"]) == 0
+    stored = json.loads(capsys.readouterr().out)["calibration"]
+    assert len(stored["variance_scale"]) == 3
+    assert all(s > 0 for s in stored["variance_scale"])
+    assert stored["nis_after"] == pytest.approx(3.0)
+    meta = json.loads((ckpt / "checkpoint.json").read_text())
+    assert meta["calibration"] == stored
+    eval_args = ["eval", "odometry", str(mcap), "--gt", str(truth), "--odometer", str(ckpt)]
+    assert main([*eval_args, "--fusion-errors", "random_walk", "--json"]) == 0
+    assert set(json.loads(capsys.readouterr().out)) == {"imu", "vio", "odometer", "fused"}

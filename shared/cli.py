@@ -11,12 +11,11 @@ import argparse
 import sys
 import traceback
 from collections.abc import Sequence
-from importlib import import_module
-from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any, TypeVar, overload
 
 from shared import __version__
+from shared.commands.groups import add_entry_commands
 from shared.config import Settings, load_settings
 from shared.errors import ConfigError, VISCError
 
@@ -24,26 +23,12 @@ ENTRY_POINT_GROUP = "visc.commands"
 S = TypeVar("S", bound=Settings)
 
 
-# Global options that take a value, so the subcommand can be found without a full parse.
-_VALUED_OPTIONS = frozenset({"--config", "--data-dir", "--log-level"})
-
-
-def requested_command(argv: Sequence[str], names: set[str]) -> str | None:
-    """The subcommand named in ``argv`` (the first positional token), if it is one of ``names``."""
-    tokens = iter(argv)
-    for token in tokens:
-        if token in _VALUED_OPTIONS:
-            next(tokens, None)
-        elif not token.startswith("-"):
-            return token if token in names else None
-    return None
-
-
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The top-level parser.
 
     With ``argv`` naming a subcommand, only that subcommand's module is imported, so starting
-    ``visc ingest`` never loads the trainer's torch; ``visc --help`` imports them all.
+    ``visc ingest`` never loads the trainer's torch; with ``argv`` naming none (``visc --help``)
+    the subcommands are listed without importing any; with no ``argv`` every module is imported.
     """
     parser = argparse.ArgumentParser(
         prog="visc",
@@ -54,33 +39,8 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--data-dir", type=Path, help="where embedded state lives (VISC_DATA_DIR)")
     parser.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    entries = sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name)
-    wanted = requested_command(argv, {e.name for e in entries}) if argv is not None else None
-    for entry in entries:
-        if wanted is not None and entry.name != wanted:
-            continue
-        try:
-            module = import_module(entry.value)
-        except ImportError as err:  # a broken plugin must not take every other command down
-            _register_broken(subparsers, entry.name, entry.value, err)
-            continue
-        module.register(subparsers)
+    add_entry_commands(subparsers, ENTRY_POINT_GROUP, argv)
     return parser
-
-
-def _register_broken(
-    subparsers: argparse._SubParsersAction, name: str, target: str, err: ImportError
-) -> None:
-    """A stand-in for a subcommand whose module cannot be imported: it explains, exit 1."""
-    message = f"cannot load {target}: {err}"
-    parser = subparsers.add_parser(name, help=f"(unavailable: {message})", add_help=False)
-    parser.add_argument("rest", nargs=argparse.REMAINDER)
-
-    def unavailable(_: argparse.Namespace) -> int:
-        print(f"visc {name}: {message} (is the installation complete?)", file=sys.stderr)
-        return 1
-
-    parser.set_defaults(func=unavailable)
 
 
 @overload

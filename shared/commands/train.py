@@ -9,12 +9,16 @@ imports neither package, and neither imports the other.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 
 from shared.commands.groups import add_group
 
 ENTRY_POINT_GROUP = "visc.train"
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
-    """Add ``visc train`` and its registered subcommands."""
-    add_group(subparsers, "train", "train a model", ENTRY_POINT_GROUP)
+def register(
+    subparsers: argparse._SubParsersAction,  # type: ignore[type-arg,unused-ignore]
+    argv: Sequence[str] | None = None,
+) -> None:
+    """Add ``visc train`` and its registered subcommands (``argv``: the tokens after the word)."""
+    add_group(subparsers, "train", "train a model", ENTRY_POINT_GROUP, argv)

@@ -173,8 +173,8 @@ def fuse_with_odometer(
     W = step_var[:, None, None] * np.eye(3)
     gamma = np.where(out.usable[:, None, None], out.covariance, np.eye(3) * 1e2)
     # accumulated Γ as independent per-frame noise: as the log goes on the odometer's weight
-    # falls; errors="random_walk" (the exact model) trusts Γ per step, and the network's Γ is
-    # overconfident on held-out drives (fused RTE 1.5-3.8x the VIO's with it, see BENCHMARKS)
+    # falls; errors="random_walk" (the exact model) trusts Γ and W per step: even with a
+    # calibrated Γ it made 10 of 12 held-out rows worse with W = (3 mm)² (see BENCHMARKS)
     if errors == "random_walk":  # R[k]: the inertial increment into k
         R = np.concatenate([np.eye(3)[None], gamma])
     else:

@@ -6,8 +6,6 @@ Built once per test session even under xdist (a lock file in the session's share
 
 from __future__ import annotations
 
-import fcntl
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +18,7 @@ from shared.geometry import quat_to_rot, se3
 from shared.logs import DriveLog, ImageFrame
 from shared.sim import load_truth, make_config, simulate_drive
 from tests.labeler.logs import rewritten_log
+from tests.session_cache import built_once
 
 SCENARIO, SECONDS, SEED = "campus-drone", 2.5, 4
 
@@ -39,19 +38,16 @@ class Drive:
 
 def shared_drive(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> Drive:
     """The drive (simulated on first use; other xdist workers of the session wait for it)."""
-    base = tmp_path_factory.getbasetemp()
-    root = (base if worker_id == "master" else base.parent) / "supervision-drive"
-    root.mkdir(exist_ok=True)
-    with (root / "lock").open("w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (root / "ready").exists():
-            shutil.rmtree(root / "sim", ignore_errors=True)
-            config = make_config(
-                scenario=SCENARIO, seconds=SECONDS, seed=SEED, depth={"enabled": False}
-            )
-            result = simulate_drive(config, root / "sim")
-            (root / "ready").write_text(f"{result.mcap}\n{result.truth}\n")
-    mcap, truth = (root / "ready").read_text().split()
+
+    def build(work: Path) -> None:
+        config = make_config(
+            scenario=SCENARIO, seconds=SECONDS, seed=SEED, depth={"enabled": False}
+        )
+        result = simulate_drive(config, work / "sim")
+        (work / "paths").write_text(f"{result.mcap}\n{result.truth}\n")
+
+    work = built_once(tmp_path_factory, worker_id, "supervision-drive", build)
+    mcap, truth = (work / "paths").read_text().split()
     return Drive(Path(mcap), Path(truth))
 
 

@@ -8,7 +8,6 @@ stand-in for the labeler's, valid per the shard contract).
 
 from __future__ import annotations
 
-import fcntl
 import shutil
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import pytest
 
 from shared.labels import write_shard
 from shared.sim import make_config, simulate_drive
+from tests.session_cache import built_once
 from trainer.data import find_logs, oracle_shard, read_radar
 
 SECONDS, SEED = 3.0, 11
@@ -34,21 +34,11 @@ def _build(root: Path) -> None:
             shutil.copy(src, folder / (stem + src.name.removeprefix(result.log)))
     for files in find_logs(data):
         write_shard(files.labels, oracle_shard(read_radar(files)))
-    (root / "ready").touch()
 
 
 def shared_data(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> Path:
     """The data folder (built on first use; other xdist workers of the session wait for it)."""
-    base = tmp_path_factory.getbasetemp()
-    root = (base if worker_id == "master" else base.parent) / "trainer-drives"
-    root.mkdir(exist_ok=True)
-    with (root / "lock").open("w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (root / "ready").exists():
-            shutil.rmtree(root / "raw", ignore_errors=True)
-            shutil.rmtree(root / "data", ignore_errors=True)
-            _build(root)
-    return root / "data"
+    return built_once(tmp_path_factory, worker_id, "trainer-drives", _build) / "data"
 
 
 def one_log(data: Path, folder: Path) -> Path:

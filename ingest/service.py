@@ -13,12 +13,13 @@ Zenoh session. The protocol is :mod:`shared.protocol`; what is checked and in wh
 * **commit** -- auth, limits, then under a per-log lock: an already registered log is finished
   (job enqueued, staging dropped: each step idempotent) and answered ``duplicate``; otherwise
   every chunk must be held; the upload's data file (chunks written at their offsets) is sealed
-  against chunk writes, with ``ingest.prefix_hash`` its whole-log sha256 checked (mostly
-  hashed already, in the background, while chunks arrived: :mod:`ingest.prefix_hash`),
-  validated, then stored (by hard link on a file store on the same file system) under
-  ``logs/...`` (or ``quarantine/...`` with the reasons), the store checking the whole-log
-  sha256 again as it takes the file; a size or hash mismatch refuses the commit and **drops
-  the upload's chunks** (they cannot make the claimed log; the agent starts the upload again).
+  against chunk writes, hashed (whole-log sha256, in a thread beside the validation; with
+  ``ingest.prefix_hash`` mostly hashed already while chunks arrived: :mod:`ingest.prefix_hash`)
+  and validated, then stored under ``logs/...`` (or ``quarantine/...`` with the reasons) with
+  that verified sha256 (a file store on the same file system takes the file by hard link
+  without reading it again; S3 hashes what it sends); a size or hash mismatch refuses the
+  commit and **drops the upload's chunks** (they cannot make the claimed log; the agent starts
+  the upload again).
   The log is registered in the catalog, and a labelling job is enqueued for a valid log only.
   Staging goes last.
 
@@ -29,12 +30,14 @@ agent simply sending the commit again.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Final
 
@@ -140,6 +143,10 @@ class IngestService:
         self._services: list[Service] = []
         # Commits of one log run one at a time: a bounded set of lock stripes, by log.
         self._locks = [threading.Lock() for _ in range(_LOCK_STRIPES)]
+        # Whole-log hashing at commit, beside validation (one thread per commit worker).
+        self._hasher = ThreadPoolExecutor(
+            max(1, settings.ingest.commit_workers), thread_name_prefix="ingest-log-hash"
+        )
         event(
             logger, "ingest_ready",
             staging=str(settings.staging_dir), swept=swept, abandoned=abandoned,
@@ -167,6 +174,7 @@ class IngestService:
         services, self._services = self._services, []
         for service in services:
             service.close()
+        self._hasher.shutdown(wait=True)
         self.guard.close()
         self.staging.close()
 
@@ -316,21 +324,22 @@ class IngestService:
             )
         started = time.perf_counter()
         # The data file already is the log (chunks were written at their offsets): seal it
-        # against further chunk writes, validate it and hand it to the store, which checks its
-        # sha256 as it takes it (by hard link on a file store on the same file system).
+        # against further chunk writes, then hash it (in another thread: hashlib releases the
+        # GIL) while validating it here, and hand exactly those hashed bytes to the store with
+        # their verified sha256 (a file store takes them by hard link without reading them
+        # again; a store that copies hashes what it sends and checks it once more).
         sealed = self.staging.seal(k.vehicle, k.log, ref.log_sha256)
         steps = {"seal_s": time.perf_counter() - started}
         stored = False
+        hashing: Future[str | None] | None = None
         try:
             if sealed.size != ref.log_size:
                 raise self._drop_mismatch(k, key, ref, f"a log of {sealed.size} bytes")
-            if self.limits.prefix_hash:
-                # Most of the file was hashed in the background as chunks arrived: only the
-                # tail is left, and a wrong whole-log hash is refused before any validation.
-                digest = self.staging.log_sha256(k.vehicle, k.log, ref.log_sha256, sealed.size)
-                if digest != ref.log_sha256:
-                    raise self._drop_mismatch(k, key, ref, "a log with another sha256")
-                steps["hash_s"] = time.perf_counter() - started - sum(steps.values())
+            # With ingest.prefix_hash most of the file was hashed as chunks arrived: only the
+            # tail is left.
+            hashing = self._hasher.submit(
+                self.staging.log_sha256, k.vehicle, k.log, ref.log_sha256, sealed.size
+            )
             reasons, facts = validate_log(
                 sealed.path,
                 self.settings.topics,
@@ -338,6 +347,10 @@ class IngestService:
                 self.limits.max_log_bytes,
             )
             steps["validate_s"] = time.perf_counter() - started - sum(steps.values())
+            digest, hashing = hashing.result(), None
+            steps["hash_wait_s"] = time.perf_counter() - started - sum(steps.values())
+            if digest != ref.log_sha256:
+                raise self._drop_mismatch(k, key, ref, "a log with another sha256")
             state = LogState.QUARANTINED if reasons else LogState.STORED
             object_key = (quarantine_key if reasons else log_key)(k.vehicle, k.log)
             try:
@@ -347,6 +360,7 @@ class IngestService:
                     sha256=ref.log_sha256,
                     content_type=MCAP_CONTENT_TYPE,
                     take=True,
+                    verified_sha256=digest,
                 )
             except ChecksumMismatchError as err:
                 raise self._drop_mismatch(k, key, ref, "a log with another sha256") from err
@@ -370,6 +384,9 @@ class IngestService:
             self.catalog.register_log(record)
             steps["catalog_s"] = time.perf_counter() - started - sum(steps.values())
         except BaseException:
+            if hashing is not None:  # let it finish reading the file before anything else
+                with contextlib.suppress(Exception):
+                    hashing.result()
             if not stored:  # the store may not hold it: chunks may come in again
                 self.staging.unseal(k.vehicle, k.log, ref.log_sha256)
             raise

@@ -137,6 +137,7 @@ class ObjectStore(ABC):
         content_type: str | None = None,
         metadata: Mapping[str, str] | None = None,
         take: bool = False,
+        verified_sha256: str | None = None,
     ) -> ObjectInfo:
         """Store the content of the local file ``path`` under ``key`` (read in blocks).
 
@@ -144,15 +145,41 @@ class ObjectStore(ABC):
         store, on the same file system, makes it read-only and links it as the object instead of
         copying it; the content is still hashed and checked). Other backends copy as usual.
 
+        ``verified_sha256`` (only with ``take``): the caller has itself hashed exactly the bytes
+        of ``path`` it gives up, after its last write, and they hash to this. The file store
+        then links the file without reading it again (the recorded sha256 is this one); a
+        backend that copies (S3, or another file system) still hashes what it sends and checks
+        it against this. With ``sha256`` as well, the two must agree.
+
         Raises:
             LocalFileError: ``path`` cannot be read.
+            ChecksumMismatchError: ``sha256`` and ``verified_sha256`` differ (nothing stored),
+                or the content is not ``sha256``.
+            InvalidInputError: ``verified_sha256`` without ``take``.
         """
         validate_key(key)
+        expected = _expected(sha256)
+        trusted = _expected(verified_sha256)
+        if trusted is not None:
+            if not take:
+                raise InvalidInputError(
+                    f"object {key}: verified_sha256 is only for a file the caller gives up "
+                    "(take=True)"
+                )
+            check_digest(key, expected, trusted)
+            return self._take_file(
+                key,
+                Path(path),
+                sha256=trusted,
+                content_type=check_content_type(content_type, key) or DEFAULT_CONTENT_TYPE,
+                metadata=check_metadata(metadata, key),
+                verified=True,
+            )
         put = self._take_file if take else self._put_file
         return put(
             key,
             Path(path),
-            sha256=_expected(sha256),
+            sha256=expected,
             content_type=check_content_type(content_type, key) or DEFAULT_CONTENT_TYPE,
             metadata=check_metadata(metadata, key),
         )
@@ -201,8 +228,13 @@ class ObjectStore(ABC):
         sha256: str | None,
         content_type: str,
         metadata: dict[str, str],
+        verified: bool = False,
     ) -> ObjectInfo:
-        """Backend put of a file the caller gives up; by default a copy like :meth:`_put_file`."""
+        """Backend put of a file the caller gives up; by default a copy like :meth:`_put_file`.
+
+        ``verified``: the caller hashed the file to ``sha256`` itself (a backend that does not
+        re-read the file may trust it; the default copy checks it as it reads).
+        """
         return self._put_file(
             key, path, sha256=sha256, content_type=content_type, metadata=metadata
         )

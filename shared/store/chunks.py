@@ -22,15 +22,25 @@ class Tally:
     def __init__(self) -> None:
         self.size = 0
         self._digest = hashlib.sha256()
+        self._trusted: str | None = None
+
+    @classmethod
+    def trusted(cls, size: int, sha256: str) -> Tally:
+        """A tally of ``size`` bytes its caller already hashed to ``sha256`` (nothing is read)."""
+        tally = cls()
+        tally.size, tally._trusted = size, sha256
+        return tally
 
     def update(self, chunk: Chunk) -> None:
         """Add ``chunk`` (its bytes: a memoryview of wider items counts every byte)."""
+        if self._trusted is not None:
+            raise ValueError("a trusted tally takes no more bytes")
         self.size += chunk.nbytes if isinstance(chunk, memoryview) else len(chunk)
         self._digest.update(chunk)
 
     def hexdigest(self) -> str:
         """The sha256 of everything added."""
-        return self._digest.hexdigest()
+        return self._trusted if self._trusted is not None else self._digest.hexdigest()
 
 
 def check_digest(key: str, expected: str | None, actual: str) -> None:

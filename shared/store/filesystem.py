@@ -24,7 +24,8 @@ of a crashed write are ignored and removed by ``sweep``. A file placed under the
 
 ``put_file(..., take=True)`` on the store's own file system links the caller's file to the
 temporary name instead of copying it (made read-only, fsynced and hashed, then published the
-same way), so a log staged on the same disk is stored without writing its bytes again.
+same way), so a log staged on the same disk is stored without writing its bytes again; with
+``verified_sha256`` (the caller hashed exactly those bytes itself) it is not read again either.
 
 Needs a local POSIX file system with hard links (ext4, xfs, btrfs, tmpfs).
 """
@@ -158,13 +159,16 @@ class FileStore(ObjectStore):
         sha256: str | None,
         content_type: str,
         metadata: dict[str, str],
+        verified: bool = False,
     ) -> ObjectInfo:
         """Take a file the caller gives up by hard link when it is on the store's file system.
 
         The file is linked to a temporary name beside the key, made read-only, fsynced and
         hashed (the checksum is checked as for any put), then published like any put, so the
         write-once and crash guarantees are those of :meth:`_put_stream`; no byte is copied.
-        Elsewhere (another file system, no hard links) it is copied.
+        With ``verified`` (the caller hashed exactly these bytes to ``sha256``), the linked
+        file is not read again: its size is its length, its sha256 the caller's. Elsewhere
+        (another file system, no hard links) it is copied, and hashed as it is copied.
         """
         data_path, _ = self._paths(key)
         copy = lambda: self._put_file(  # noqa: E731
@@ -189,8 +193,11 @@ class FileStore(ObjectStore):
             tally = Tally()
             try:
                 with tmp.open("rb") as stream:
-                    for block in file_chunks(stream, 1 << 20):
-                        tally.update(block)
+                    if verified and sha256 is not None:
+                        tally = Tally.trusted(os.fstat(stream.fileno()).st_size, sha256)
+                    else:
+                        for block in file_chunks(stream, 1 << 20):
+                            tally.update(block)
                     os.fsync(stream.fileno())
             except OSError as err:
                 raise StoreError(f"cannot read {tmp} for object {key}: {err}") from err

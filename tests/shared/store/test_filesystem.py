@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from shared.errors import InvalidInputError
 from shared.store import (
     ChecksumMismatchError,
     CorruptObjectError,
@@ -216,3 +217,47 @@ def test_a_taken_file_with_the_wrong_checksum_stores_nothing(fs: FileStore, tmp_
     assert fs.head("logs/a.mcap") is None
     assert os.stat(source).st_nlink == 1  # no link left behind in the store
     assert list(fs.list_keys()) == []
+
+
+def test_a_file_taken_with_a_verified_sha256_is_linked_without_being_read_again(
+    fs: FileStore, tmp_path: Path
+) -> None:
+    source = tmp_path / "staged.bin"
+    source.write_bytes(b"payload" * 1000)
+    # The caller vouches for a hash; the store records it without reading the file (here the
+    # claim is deliberately false, so only a store that did not re-hash records it).
+    claimed = hashlib.sha256(b"the caller hashed something else").hexdigest()
+    info = fs.put_file("logs/a.mcap", source, take=True, verified_sha256=claimed)
+    stored = fs.root / "logs" / "a.mcap"
+    assert os.stat(stored).st_ino == os.stat(source).st_ino
+    assert not os.stat(stored).st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)
+    assert (info.sha256, info.size) == (claimed, 7000)
+    assert fs.head("logs/a.mcap") == info
+    with pytest.raises(ChecksumMismatchError):  # reads still check the recorded hash
+        fs.get_bytes("logs/a.mcap")
+
+
+def test_a_verified_sha256_that_differs_from_the_expected_one_stores_nothing(
+    fs: FileStore, tmp_path: Path
+) -> None:
+    source = tmp_path / "staged.bin"
+    source.write_bytes(b"payload")
+    sha = hashlib.sha256(b"payload").hexdigest()
+    with pytest.raises(ChecksumMismatchError):
+        fs.put_file("logs/a.mcap", source, sha256="00" * 32, take=True, verified_sha256=sha)
+    assert fs.head("logs/a.mcap") is None
+    assert os.stat(source).st_nlink == 1
+    info = fs.put_file("logs/a.mcap", source, sha256=sha, take=True, verified_sha256=sha)
+    assert info.sha256 == sha
+    assert fs.get_bytes("logs/a.mcap") == b"payload"
+
+
+def test_a_verified_sha256_is_refused_for_a_file_the_caller_keeps(
+    fs: FileStore, tmp_path: Path
+) -> None:
+    source = tmp_path / "kept.bin"
+    source.write_bytes(b"payload")
+    sha = hashlib.sha256(b"payload").hexdigest()
+    with pytest.raises(InvalidInputError, match="take=True"):
+        fs.put_file("logs/a.mcap", source, verified_sha256=sha)
+    assert fs.head("logs/a.mcap") is None

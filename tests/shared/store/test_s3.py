@@ -14,6 +14,7 @@ from shared.config import MiB, StoreSettings
 from shared.errors import ConfigError, UnavailableError
 from shared.store import (
     BucketNotFoundError,
+    ChecksumMismatchError,
     CorruptObjectError,
     ObjectExistsError,
     S3Credentials,
@@ -203,3 +204,15 @@ def test_the_test_server_answers_http_and_stops_its_process(tmp_path: Path) -> N
         store.put_bytes("k", b"up")
         assert server.process.poll() is None
     assert server.process.poll() is not None
+
+
+def test_a_verified_sha256_does_not_spare_s3_its_checksum(s3: S3Store, tmp_path: Path) -> None:
+    source = tmp_path / "staged.bin"
+    source.write_bytes(b"payload")
+    claimed = hashlib.sha256(b"something else").hexdigest()
+    with pytest.raises(ChecksumMismatchError):  # S3 copies the file and hashes what it sends
+        s3.put_file("logs/a.mcap", source, take=True, verified_sha256=claimed)
+    assert s3.head("logs/a.mcap") is None
+    sha = hashlib.sha256(b"payload").hexdigest()
+    assert s3.put_file("logs/a.mcap", source, take=True, verified_sha256=sha).sha256 == sha
+    assert s3.get_bytes("logs/a.mcap") == b"payload"

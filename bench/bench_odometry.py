@@ -8,9 +8,11 @@ seconds per wall second; above 1 is faster than real time). With ``--gt`` (defau
 top-down trajectories (ground truth, VIO, fused) as PNGs; ``--json`` prints everything.
 
 Without logs it simulates a 60 s urban drive (seed 101) into a temporary folder first.
-``--simulate OUT --scenario S --seed N [--smoke D] [--vibration]`` only writes one drive (as
-``visc sim`` does) — with ``--vibration`` its IMU feels speed-dependent wheel and road
-vibration (``ImuConfig.vibration``, as ``visc sim --imu-vibration``).
+``--simulate OUT --scenario S --seed N [--smoke D] [--vibration] [--blackout START:END]`` only
+writes one drive (as ``visc sim`` does) — with ``--vibration`` its IMU feels speed-dependent
+wheel and road vibration (``ImuConfig.vibration``, as ``visc sim --imu-vibration``); with
+``--blackout`` the camera's frames are black in that interval (``CameraConfig.blackouts``: an
+unlit tunnel), the other sensors unchanged.
 """
 
 from __future__ import annotations
@@ -71,15 +73,34 @@ def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> 
     return row
 
 
-def simulate(out: Path, scenario: str, seed: int, smoke: float, seconds: float, vib: bool) -> Path:
-    """Write one drive under ``out`` (vibrating IMU with ``vib``); its MCAP path."""
+def simulate(
+    out: Path,
+    scenario: str,
+    seed: int,
+    smoke: float,
+    seconds: float,
+    vib: bool,
+    blackouts: tuple[tuple[float, float], ...] = (),
+) -> Path:
+    """Write one drive under ``out`` (vibrating IMU with ``vib``, black camera frames inside
+    ``blackouts``); its MCAP path."""
     from shared.sim import ImuVibrationConfig, make_config, simulate_drive
 
     fields: dict[str, Any] = {"scenario": scenario, "seconds": seconds, "seed": seed}
     fields["smoke"] = {"density": smoke}
     if vib:
         fields["imu"] = {"vibration": ImuVibrationConfig()}
+    if blackouts:
+        fields["camera"] = {"blackouts": blackouts}
     return Path(simulate_drive(make_config(**fields), out).mcap)
+
+
+def _interval(text: str) -> tuple[float, float]:
+    start, _, end = text.partition(":")
+    try:
+        return float(start), float(end)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected START:END in seconds") from err
 
 
 def main() -> None:
@@ -90,6 +111,14 @@ def main() -> None:
     parser.add_argument("--smoke", type=float, default=0.0, help="with --simulate")
     parser.add_argument("--seconds", type=float, default=60.0, help="with --simulate")
     parser.add_argument("--vibration", action="store_true", help="with --simulate")
+    parser.add_argument(
+        "--blackout",
+        type=_interval,
+        action="append",
+        default=[],
+        metavar="START:END",
+        help="with --simulate: black camera frames from START to END s (repeatable)",
+    )
     parser.add_argument("logs", type=Path, nargs="*")
     parser.add_argument("--odometer", type=Path, help="learned odometer checkpoint")
     parser.add_argument("--gt", type=Path, help="ground truth (only with one log)")
@@ -99,7 +128,13 @@ def main() -> None:
     args = parser.parse_args()
     if args.simulate is not None:
         path = simulate(
-            args.simulate, args.scenario, args.seed, args.smoke, args.seconds, args.vibration
+            args.simulate,
+            args.scenario,
+            args.seed,
+            args.smoke,
+            args.seconds,
+            args.vibration,
+            tuple(args.blackout),
         )
         print(f"wrote {path}")
         return

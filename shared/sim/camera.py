@@ -97,4 +97,6 @@ def capture(
     counts = np.bincount(image.ids.ravel(), minlength=len(target_lut))
     visible = np.flatnonzero((counts >= MIN_TARGET_PIXELS) & target_lut).astype(np.int32)
     rgb = add_noise(image.rgb, config.read_noise / np.sqrt(config.light), seed)
+    if config.blacked_out(t):  # opt-in darkness: nothing reaches the sensor, noise clipped at 0
+        rgb = np.zeros_like(rgb)
     return CameraFrame(encode_jpeg(rgb, config.jpeg_quality), moving_lut[image.ids], visible, image)

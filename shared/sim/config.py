@@ -79,6 +79,24 @@ class CameraConfig(Params):
     light: float = Field(1.0, gt=0, le=1, description="scene illumination; < 1 is low light")
     near_m: float = Field(0.25, gt=0)
     far_m: float = Field(400.0, gt=0)
+    blackouts: tuple[tuple[float, float], ...] = Field(
+        (),
+        description=(
+            "camera-blind intervals (start_s, end_s) since the drive's start, e.g. an unlit "
+            "tunnel: frames captured inside are black; other sensors and the truth unchanged"
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _ordered_blackouts(self) -> CameraConfig:
+        for start, end in self.blackouts:
+            if not 0 <= start < end:
+                raise ValueError(f"blackout ({start}, {end}): need 0 <= start < end")
+        return self
+
+    def blacked_out(self, t_s: float) -> bool:
+        """Whether a frame captured ``t_s`` after the drive's start falls in a blackout."""
+        return any(start <= t_s < end for start, end in self.blackouts)
 
     def intrinsics(self) -> NDArray[np.float64]:
         """The 3x3 matrix K (principal point at the image centre)."""

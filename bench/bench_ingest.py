@@ -19,7 +19,7 @@ hash, validate, store, register, enqueue). Printed in the same run:
   the ZBytes, parse, catalog, ed25519 verify, replay guard, sha256, staging write, ack);
 * CPU: milliseconds of CPU per 1 MiB request in the raw Zenoh phase, and per chunk in the
   ingest process and in this one (sender and router) in the chunk phase;
-* ingest, once per --modes (grouped, ungrouped; a fresh ingest process and data directory
+* ingest, once per --modes (grouped, ungrouped, pool; a fresh ingest process and data directory
   each): chunk phase (MB/s), commit time, end to end (chunks + commit), and the ingest
   process's peak resident memory (VmHWM) before and after receiving the log.
 
@@ -27,12 +27,13 @@ Staging writes each chunk once, at its offset in the upload's data file; the com
 validates that file and the file store takes it by hard link, so each byte hits the disk once.
 
     .venv/bin/python bench/bench_ingest.py [--size-mib 1024] [--concurrency 8] [--workers 8]
-        [--modes grouped ungrouped] [--prefix-hash]
+        [--modes grouped ungrouped pool] [--prefix-hash]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import os
 import shutil
@@ -41,10 +42,12 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import zenoh
@@ -243,6 +246,17 @@ def raw_zenoh(endpoint: str, count: int, concurrency: int) -> float:
             return moved / seconds / MB
 
 
+def read_chunk(fd: int, index: int, buffers: threading.local) -> bytes:
+    """Chunk ``index`` of the open log ``fd``, read into this thread's own reused buffer (a
+    full chunk; the shorter last one is copied out)."""
+    buffer = getattr(buffers, "buffer", None)
+    if buffer is None:
+        buffer = buffers.buffer = bytearray(CHUNK)
+    got = os.preadv(fd, [buffer], index * CHUNK)
+    # Zenoh takes a bytearray payload as it takes bytes (it copies it as it sends).
+    return cast(bytes, buffer) if got == CHUNK else bytes(buffer[:got])
+
+
 def chunks(path: Path) -> Iterator[tuple[int, bytes]]:
     with path.open("rb") as f:
         index = 0
@@ -405,6 +419,22 @@ def cpu_split(pid: int | None = None) -> tuple[float, float]:
     return int(fields[11]) / tick, int(fields[12]) / tick
 
 
+def faults_and_switches(pid: int | None = None) -> tuple[int, int]:
+    """(minor page faults, context switches of the live threads) of ``pid`` (default: this
+    process) so far."""
+    where = Path(f"/proc/{pid or os.getpid()}")
+    faults = int((where / "stat").read_text().rsplit(")", 1)[1].split()[7])
+    switches = 0
+    for task in (where / "task").iterdir():
+        try:
+            for line in (task / "status").read_text().splitlines():
+                if line.endswith("ctxt_switches:") or "ctxt_switches:" in line:
+                    switches += int(line.split()[1])
+        except OSError:  # the thread ended meanwhile
+            continue
+    return faults, switches
+
+
 def peak_rss_mib(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmHWM:"):
@@ -414,11 +444,13 @@ def peak_rss_mib(pid: int) -> float:
 
 def ingest_run(
     endpoint: str, work: Path, log: Path, ref: UploadRef, args: argparse.Namespace, *,
-    group_commit: bool, raw: float, durable: float, disk: float,
+    group_commit: bool, raw: float, durable: float, disk: float, pulled: bool = True,
 ) -> None:  # fmt: skip
     """One end-to-end upload of ``log`` to a fresh ``visc ingest`` process; prints its figures."""
     mode = "group commit" if group_commit else "one flush pair per chunk"
-    data = work / f"data-{'grouped' if group_commit else 'ungrouped'}"
+    if not pulled:
+        mode += ", thread-pool serving"
+    data = work / f"data-{'grouped' if group_commit else 'ungrouped'}{'' if pulled else '-pool'}"
     data.mkdir()
     size = ref.log_size
     private, public = generate_keypair()
@@ -427,6 +459,7 @@ def ingest_run(
     env = {k: v for k, v in os.environ.items() if not k.startswith("VISC_")}
     env["VISC_DATA_DIR"] = str(data)
     env["VISC_INGEST__GROUP_COMMIT"] = "true" if group_commit else "false"
+    env["VISC_INGEST__PULLED"] = "true" if pulled else "false"
     if args.prefix_hash:
         env["VISC_INGEST__PREFIX_HASH"] = "true"
     output = data / "ingest.log"
@@ -445,8 +478,13 @@ def ingest_run(
             assert wait_until_served(session, ingest_chunk_key("bench-car", "probe", 0))
             idle_rss = peak_rss_mib(proc.pid)
 
-            def send(item: tuple[int, bytes]) -> int:
-                index, block = item
+            fd = os.open(log, os.O_RDONLY)
+            buffers = threading.local()
+
+            def send(index: int) -> int:
+                # Like the edge uploader: each sending thread reads its chunk from the spool
+                # into a buffer of its own, reused (no fresh 1 MiB allocation per chunk).
+                block = read_chunk(fd, index, buffers)
                 key = ingest_chunk_key("bench-car", "drive", index)
                 digest = hashlib.sha256(block).hexdigest()
                 fields = chunk_fields(ref, block, digest)
@@ -459,10 +497,12 @@ def ingest_run(
                 return len(block)
 
             t0, split0, cpu_here = time.perf_counter(), cpu_split(proc.pid), cpu_s()
+            ingest0, here0 = faults_and_switches(proc.pid), faults_and_switches()
             with ThreadPoolExecutor(args.concurrency) as pool:
-                moved = sum(pool.map(send, chunks(log)))
+                moved = sum(pool.map(send, range(ref.n_chunks)))
             t1 = time.perf_counter()
             split1, cpu_here = cpu_split(proc.pid), cpu_s() - cpu_here
+            ingest1, here1 = faults_and_switches(proc.pid), faults_and_switches()
             user_ingest, sys_ingest = split1[0] - split0[0], split1[1] - split0[1]
             cpu_ingest = user_ingest + sys_ingest
             payload = encode_json(CommitRequest(ref, ref.n_chunks).to_json())
@@ -477,6 +517,8 @@ def ingest_run(
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=60)
         out.close()
+        with contextlib.suppress(NameError, OSError):
+            os.close(fd)
     n = ref.n_chunks
     chunk_rate = moved / (t1 - t0) / MB
     end_to_end = size / (t2 - t0) / MB
@@ -487,6 +529,10 @@ def ingest_run(
           f"(user {1000 * user_ingest / n:.2f}, system {1000 * sys_ingest / n:.2f}), "
           f"{1000 * cpu_here / n:.2f} ms in this process (sender: read, sha256, sign; router); "
           f"{(cpu_ingest + cpu_here) / (t1 - t0):.2f} cores busy of {os.cpu_count()}")  # fmt: skip
+    print(f"[{mode}] ingest chunks: per chunk {(ingest1[0] - ingest0[0]) / n:.1f} page faults and "
+          f"{(ingest1[1] - ingest0[1]) / n:.1f} context switches in the ingest, "
+          f"{(here1[0] - here0[0]) / n:.1f} and {(here1[1] - here0[1]) / n:.1f} in this "
+          "process")  # fmt: skip
     print(f"[{mode}] ingest commit: {t2 - t1:6.2f}s for {size / MiB:.0f} MiB "
           f"(seal, validate, store by link + sha256, catalog) -> {committed.state}")  # fmt: skip
     share = f"{end_to_end / raw:.0%} of raw zenoh, {end_to_end / disk:.0%} of the disk"
@@ -506,8 +552,11 @@ def main() -> None:
     parser.add_argument("--concurrency", type=int, default=8, help="chunk requests in flight")
     parser.add_argument("--workers", type=int, default=8, help="ingest chunk workers")
     parser.add_argument(
-        "--modes", nargs="+", choices=["grouped", "ungrouped"], default=["grouped", "ungrouped"],
-        help="staging with group commit and/or one flush pair per chunk (ingest.group_commit)",
+        "--modes", nargs="+", choices=["grouped", "ungrouped", "pool"],
+        default=["grouped", "ungrouped"],
+        help="staging with group commit and/or one flush pair per chunk (ingest.group_commit); "
+        "pool: group commit, queries handed to a thread pool by a Zenoh callback "
+        "(ingest.pulled = false) instead of pulled from a channel by the workers",
     )  # fmt: skip
     parser.add_argument(
         "--prefix-hash", action="store_true",
@@ -554,7 +603,8 @@ def main() -> None:
         for mode in args.modes:
             ingest_run(
                 endpoint, work, log, ref, args,
-                group_commit=mode == "grouped", raw=raw, durable=durable, disk=disk,
+                group_commit=mode != "ungrouped", raw=raw, durable=durable, disk=disk,
+                pulled=mode != "pool",
             )  # fmt: skip
     if args.keep:
         print(f"work dir kept: {work}")

@@ -16,6 +16,7 @@ so the commit no longer reads the whole log to learn its sha256.
 from __future__ import annotations
 
 import hashlib
+import mmap
 import os
 import threading
 from collections.abc import Iterable
@@ -24,8 +25,33 @@ from typing import Final
 
 #: Chunks ahead of the hashed prefix whose bytes are kept in memory (per upload).
 MAX_HELD: Final = 8
+#: Bytes of a file mapped and hashed at once by :func:`hash_file` (a multiple of any page size).
+WINDOW: Final = 32 << 20
 
 Span = tuple[int, int]
+
+
+def hash_file(path: Path, size: int) -> str:
+    """The hex sha256 of the first ``size`` bytes of ``path`` (OSError when it is shorter).
+
+    The file is mapped a window at a time and each window is hashed in one call, which
+    releases the GIL for its whole length: a thread hashing a log beside a busy Python thread
+    (validation) takes the GIL back once per window, not once per block read, and no byte is
+    copied out of the page cache. Memory stays bounded (one window mapped at a time).
+    """
+    sha = hashlib.sha256()
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        if os.fstat(fd).st_size < size:
+            raise OSError(f"{path}: shorter than the {size} bytes to hash")
+        for offset in range(0, size, WINDOW):
+            length = min(WINDOW, size - offset)
+            with mmap.mmap(fd, length, access=mmap.ACCESS_READ, offset=offset) as window:
+                window.madvise(mmap.MADV_SEQUENTIAL)
+                sha.update(window)
+    finally:
+        os.close(fd)
+    return sha.hexdigest()
 
 
 class PrefixHash:

@@ -44,9 +44,14 @@ class IngestSection(Section):
     prefix_hash: bool = Field(
         False,
         description="hash each upload's gap-free prefix in the background while chunks arrive "
-        "and check the whole-log sha256 at commit (only the tail left to hash) before validating; "
-        "costs ~0.8 ms CPU per MiB during the upload and, while the store re-hashes the file as "
-        "it takes it, saves no commit time: on for early refusal or idle cores",
+        "(the commit then hashes only the tail); costs ~0.8 ms CPU per MiB during the upload, "
+        "when the CPU is busiest, to save the commit's whole-log hash, which already runs in a "
+        "thread beside validation: on only with idle cores during uploads",
+    )
+    pulled: bool = Field(
+        True,
+        description="workers take queries straight from a bounded Zenoh channel (one thread "
+        "hand-off per request); false: a Zenoh callback hands each query to a thread pool",
     )
     metrics_port: int | None = Field(9464, ge=0, le=65535, description="None = no endpoint")
     metrics_host: str = "127.0.0.1"

@@ -54,7 +54,7 @@ from typing import Final
 
 from ingest.errors import StagingBusyError
 from ingest.group_commit import GroupCommit, GroupCommitStats
-from ingest.prefix_hash import PrefixHash
+from ingest.prefix_hash import PrefixHash, hash_file
 from shared.ids import log_id, validate_sha256, vehicle_id
 
 BLOCK: Final = 1 << 20
@@ -410,7 +410,12 @@ class Staging:
         with upload.done:
             spans = list(upload.durable)
         if self._hasher is None:  # hash it all now, from a fresh start
-            return PrefixHash(directory / DATA, spans).hexdigest(size)
+            end = 0
+            for offset, length in sorted(spans):
+                if offset > end:
+                    break
+                end = max(end, offset + length)
+            return hash_file(directory / DATA, size) if end >= size else None
         for offset, length in spans:  # a chunk the hasher missed is added (idempotent)
             upload.prefix.add(offset, length)
         return upload.prefix.hexdigest(size)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import mmap
 import os
 import random
 import threading
@@ -12,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from ingest.prefix_hash import MAX_HELD, PrefixHash
+import ingest.prefix_hash as prefix_hash_module
+from ingest.prefix_hash import MAX_HELD, PrefixHash, hash_file
 from ingest.staging import Staging
 from tests.ingest.client import read_chunks, upload_ref
 from tests.ingest.conftest import Fleet
@@ -58,9 +60,10 @@ def test_the_hash_equals_hashlibs_over_the_file_for_chunks_out_of_order_with_dup
         staging.close()
 
 
-def test_with_a_gap_the_hash_is_none_until_the_gap_fills(tmp_path: Path) -> None:
+@pytest.mark.parametrize("prefix_hash", [True, False])
+def test_with_a_gap_the_hash_is_none_until_the_gap_fills(tmp_path: Path, prefix_hash: bool) -> None:
     data = log_bytes(6)
-    staging = Staging(tmp_path, prefix_hash=True)
+    staging = Staging(tmp_path, prefix_hash=prefix_hash)
     try:
         for index in (0, 1, 3, 4, 5, 6):
             put(staging, data, index)
@@ -154,3 +157,16 @@ def test_a_log_sent_out_of_order_commits_with_prefix_hashing_on(
     record = fleet.catalog.get_log("car-a", "log-1")
     assert record is not None
     assert record.sha256 == ref.log_sha256
+
+
+def test_hashing_a_file_by_windows_covers_every_window_and_the_tail(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(prefix_hash_module, "WINDOW", mmap.ALLOCATIONGRANULARITY)
+    data = random.Random(3).randbytes(5 * mmap.ALLOCATIONGRANULARITY + 123)
+    path = tmp_path / "data"
+    path.write_bytes(data + b"beyond the size hashed")
+    assert hash_file(path, len(data)) == hashlib.sha256(data).hexdigest()
+    assert hash_file(path, 0) == hashlib.sha256(b"").hexdigest()
+    with pytest.raises(OSError, match="shorter"):
+        hash_file(path, len(data) + 1000)

@@ -4,7 +4,8 @@ On loopback: a ``visc router`` subprocess, a ``visc ingest`` subprocess (file st
 catalog, staging on the same disk) and, in this process, the edge agent's own spool, ingest
 client and uploader (the code ``visc edge run`` uses). One log of --size-mib is added to the
 spool once per upload window (1, 4, 8 chunks in flight, each under a new log id); the time from
-the first status request to the committed reply is the upload's, printed as MB/s per window.
+the first status request to the committed reply is the upload's, printed as MB/s per window,
+with the CPU each process (edge = this one, ingest, router) spent per MiB meanwhile.
 
     .venv/bin/python bench/bench_edge_upload.py [--size-mib 256] [--windows 1 4 8]
 """
@@ -23,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_ingest import free_endpoint, peak_rss_mib, write_log
+from bench_ingest import cpu_s, free_endpoint, peak_rss_mib, write_log
 
 from edge_agent.ingest_client import IngestClient
 from edge_agent.spool import Spool
@@ -112,13 +113,20 @@ def main() -> None:
                 added = spool.add_file(log, log=f"drive-w{window}")
                 with Uploader(spool, client, in_flight=window) as uploader:
                     started = time.perf_counter()
+                    cpu = cpu_s(), cpu_s(ingest.pid), cpu_s(router.pid)
                     result = uploader.step()
                     seconds = time.perf_counter() - started
+                    spent = [after - before for after, before in zip(
+                        (cpu_s(), cpu_s(ingest.pid), cpu_s(router.pid)), cpu, strict=True
+                    )]  # fmt: skip
                 if result.outcome != "done" or result.log != added.log:
                     raise RuntimeError(f"window {window}: {result}")
+                edge_ms, ingest_ms, router_ms = (1000 * t * MiB / size for t in spent)
                 print(
                     f"edge spool -> {result.detail}, window={window}: {size / seconds / MB:8.1f}"
-                    f" MB/s ({seconds:.2f}s for {size / MiB:.0f} MiB)"
+                    f" MB/s ({seconds:.2f}s for {size / MiB:.0f} MiB); CPU per MiB: edge "
+                    f"{edge_ms:.2f} ms, ingest {ingest_ms:.2f} ms (commit included), router "
+                    f"{router_ms:.2f} ms"
                 )
             print(f"ingest peak RSS: {peak_rss_mib(ingest.pid):.0f} MiB (VmHWM)")
     finally:

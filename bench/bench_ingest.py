@@ -19,7 +19,7 @@ hash, validate, store, register, enqueue). Printed in the same run:
   the ZBytes, parse, catalog, ed25519 verify, replay guard, sha256, staging write, ack);
 * CPU: milliseconds of CPU per 1 MiB request in the raw Zenoh phase, and per chunk in the
   ingest process and in this one (sender and router) in the chunk phase;
-* ingest, once per --modes (grouped, ungrouped, pool; a fresh ingest process and data directory
+* ingest, once per --modes (grouped, ungrouped; a fresh ingest process and data directory
   each): chunk phase (MB/s), commit time, end to end (chunks + commit), and the ingest
   process's peak resident memory (VmHWM) before and after receiving the log.
 
@@ -27,7 +27,7 @@ Staging writes each chunk once, at its offset in the upload's data file; the com
 validates that file and the file store takes it by hard link, so each byte hits the disk once.
 
     .venv/bin/python bench/bench_ingest.py [--size-mib 1024] [--concurrency 8] [--workers 8]
-        [--modes grouped ungrouped pool] [--prefix-hash]
+        [--modes grouped ungrouped] [--prefix-hash]
 """
 
 from __future__ import annotations
@@ -444,13 +444,11 @@ def peak_rss_mib(pid: int) -> float:
 
 def ingest_run(
     endpoint: str, work: Path, log: Path, ref: UploadRef, args: argparse.Namespace, *,
-    group_commit: bool, raw: float, durable: float, disk: float, pulled: bool = True,
+    group_commit: bool, raw: float, durable: float, disk: float,
 ) -> None:  # fmt: skip
     """One end-to-end upload of ``log`` to a fresh ``visc ingest`` process; prints its figures."""
     mode = "group commit" if group_commit else "one flush pair per chunk"
-    if not pulled:
-        mode += ", thread-pool serving"
-    data = work / f"data-{'grouped' if group_commit else 'ungrouped'}{'' if pulled else '-pool'}"
+    data = work / f"data-{'grouped' if group_commit else 'ungrouped'}"
     data.mkdir()
     size = ref.log_size
     private, public = generate_keypair()
@@ -459,7 +457,6 @@ def ingest_run(
     env = {k: v for k, v in os.environ.items() if not k.startswith("VISC_")}
     env["VISC_DATA_DIR"] = str(data)
     env["VISC_INGEST__GROUP_COMMIT"] = "true" if group_commit else "false"
-    env["VISC_INGEST__PULLED"] = "true" if pulled else "false"
     if args.prefix_hash:
         env["VISC_INGEST__PREFIX_HASH"] = "true"
     output = data / "ingest.log"
@@ -552,11 +549,8 @@ def main() -> None:
     parser.add_argument("--concurrency", type=int, default=8, help="chunk requests in flight")
     parser.add_argument("--workers", type=int, default=8, help="ingest chunk workers")
     parser.add_argument(
-        "--modes", nargs="+", choices=["grouped", "ungrouped", "pool"],
-        default=["grouped", "ungrouped"],
-        help="staging with group commit and/or one flush pair per chunk (ingest.group_commit); "
-        "pool: group commit, queries handed to a thread pool by a Zenoh callback "
-        "(ingest.pulled = false) instead of pulled from a channel by the workers",
+        "--modes", nargs="+", choices=["grouped", "ungrouped"], default=["grouped", "ungrouped"],
+        help="staging with group commit and/or one flush pair per chunk (ingest.group_commit)",
     )  # fmt: skip
     parser.add_argument(
         "--prefix-hash", action="store_true",
@@ -603,8 +597,7 @@ def main() -> None:
         for mode in args.modes:
             ingest_run(
                 endpoint, work, log, ref, args,
-                group_commit=mode != "ungrouped", raw=raw, durable=durable, disk=disk,
-                pulled=mode != "pool",
+                group_commit=mode == "grouped", raw=raw, durable=durable, disk=disk,
             )  # fmt: skip
     if args.keep:
         print(f"work dir kept: {work}")

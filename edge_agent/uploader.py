@@ -21,7 +21,7 @@ import time
 from collections import deque
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, cast
 
 from edge_agent import ranges
 from edge_agent.bandwidth import TokenBucket
@@ -177,7 +177,10 @@ class Uploader:
     def _send(self, state: LogState, todo: list[int]) -> bool:
         """Send chunks ``todo`` through the window; False when told to stop first."""
         pending = deque(todo)
-        in_flight: dict[Future[bool], tuple[int, int]] = {}
+        in_flight: dict[Future[bool], tuple[int, int, bytearray | None]] = {}
+        # Full chunks are read into buffers reused across requests (at most one per request in
+        # flight): no fresh chunk-sized allocation, and its page faults, per chunk.
+        free: list[bytearray] = []
         error: BaseException | None = None
         acked = state.acked
         path = self.spool.mcap_path(state.log)
@@ -194,16 +197,19 @@ class Uploader:
                     and len(in_flight) < int(self.window)
                 ):
                     index = pending.popleft()
-                    data = _read_chunk(f.fileno(), state, index)
+                    buffer = free.pop() if free else None
+                    data, buffer = _read_chunk(f.fileno(), state, index, buffer)
                     if self.bucket is not None:
                         self.bucket.take(len(data))
                     future = self._pool.submit(self.client.chunk, state, index, data)
-                    in_flight[future] = (index, len(data))
+                    in_flight[future] = (index, len(data), buffer)
                 if not in_flight:
                     break
                 done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
                 for future in done:
-                    index, size = in_flight.pop(future)
+                    index, size, buffer = in_flight.pop(future)
+                    if buffer is not None:  # the request is over: Zenoh copied it as it sent
+                        free.append(buffer)
                     try:
                         stored = future.result()
                     except Exception as err:  # re-raised below, once the window has drained
@@ -258,19 +264,33 @@ class Uploader:
         )
 
 
-def _read_chunk(fd: int, state: LogState, index: int) -> bytes:
+def _read_chunk(
+    fd: int, state: LogState, index: int, buffer: bytearray | None
+) -> tuple[bytes, bytearray | None]:
+    """Chunk ``index``, and the reusable buffer holding it (None: a shorter, last chunk).
+
+    A full chunk is read into ``buffer`` (a new one when None); the payload is that buffer
+    (Zenoh sends a bytearray as it sends bytes), so it must not be reused before the request
+    that carries it is over.
+    """
     offset = index * state.chunk_size
     want = min(state.chunk_size, state.size - offset)
     try:
-        data = os.pread(fd, want, offset)
+        if want == state.chunk_size:
+            buffer = buffer if buffer is not None else bytearray(want)
+            got = os.preadv(fd, [buffer], offset)
+            data = cast(bytes, buffer)
+        else:
+            buffer, data = None, os.pread(fd, want, offset)
+            got = len(data)
     except OSError as err:
         raise LogUnreadableError(f"{state.log}: cannot read chunk {index}: {err}") from err
-    if len(data) != want:
+    if got != want:
         raise LogUnreadableError(
-            f"{state.log}: chunk {index} is {len(data)} bytes on disk, expected {want} "
+            f"{state.log}: chunk {index} is {got} bytes on disk, expected {want} "
             "(the file changed after it was spooled)"
         )
-    return data
+    return data, buffer
 
 
 def _metadata(state: LogState) -> dict[str, str]:

@@ -26,7 +26,7 @@ from typing import Final
 #: Chunks ahead of the hashed prefix whose bytes are kept in memory (per upload).
 MAX_HELD: Final = 8
 #: Bytes of a file mapped and hashed at once by :func:`hash_file` (a multiple of any page size).
-WINDOW: Final = 32 << 20
+WINDOW: Final = 8 << 20
 
 Span = tuple[int, int]
 

@@ -53,7 +53,6 @@ from ingest.errors import (
     SizeLimitError,
 )
 from ingest.metrics import IngestMetrics
-from ingest.serving import PulledService, serve_pulled
 from ingest.settings import IngestSettings
 from ingest.staging import Staging
 from ingest.validation import reason_code, validate_log
@@ -141,7 +140,7 @@ class IngestService:
             Path(settings.staging_dir) / REPLAY_DB, settings.ingest.replay_window_s, clock_ns
         )
         self.auth = Authenticator(catalog, self.guard)
-        self._services: list[Service | PulledService] = []
+        self._services: list[Service] = []
         # Commits of one log run one at a time: a bounded set of lock stripes, by log.
         self._locks = [threading.Lock() for _ in range(_LOCK_STRIPES)]
         # Whole-log hashing at commit, beside validation (one thread per commit worker).
@@ -167,11 +166,7 @@ class IngestService:
             (INGEST_STATUS_SELECTOR, "status", self.handle_status, 2),
             (INGEST_COMMIT_SELECTOR, "commit", self.handle_commit, self.limits.commit_workers),
         ):
-            timed = self._timed(kind, handler)
-            if self.limits.pulled:
-                self._services.append(serve_pulled(session, selector, timed, workers=n))
-            else:
-                self._services.append(serve(session, selector, timed, workers=n))
+            self._services.append(serve(session, selector, self._timed(kind, handler), workers=n))
         event(logger, "ingest_serving", workers=workers)
 
     def close(self) -> None:

@@ -48,11 +48,6 @@ class IngestSection(Section):
         "when the CPU is busiest, to save the commit's whole-log hash, which already runs in a "
         "thread beside validation: on only with idle cores during uploads",
     )
-    pulled: bool = Field(
-        True,
-        description="workers take queries straight from a bounded Zenoh channel (one thread "
-        "hand-off per request); false: a Zenoh callback hands each query to a thread pool",
-    )
     metrics_port: int | None = Field(9464, ge=0, le=65535, description="None = no endpoint")
     metrics_host: str = "127.0.0.1"
     labeler_version: str = "v1"

@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from labeler.frontend import TrackerParams
 from labeler.supervision.config import SupervisionConfig
 from labeler.vio import VioParams
 from shared.config import Settings
+
+# Fitted by maximum likelihood against ground truth on the calibration drives only (vibrating
+# car seeds 13-16, drone seeds 23-26; VIO with and without Doppler pooled), never on the held-out
+# drives: `python bench/calibrate_vio_steps.py LOGS` (BENCHMARKS.md, odometry, fourth measurement).
+CALIBRATED_SCALE_DRIFT = 1e-2
+CALIBRATED_ACCEL_WALK = 3e-2
+CALIBRATED_STEP_VARIANCE_SCALE = 0.374
 
 
 class OdometrySettings(BaseModel):
@@ -25,11 +34,44 @@ class OdometrySettings(BaseModel):
         0.2, gt=0, description="m/s, the same along the radar's poorly resolved vertical axis"
     )
 
+    vio_step_model: Literal["sensors", "fixed"] = Field(
+        "sensors",
+        description=(
+            "stage (b)'s VIO step covariance W: 'sensors' from what the VIO had at each step "
+            "and its noise model (labeler.pipeline.vio_steps), times vio_step_variance_scale; "
+            "'fixed': vio_step_sigma_m / vio_blind_step_sigma_m"
+        ),
+    )
+    vio_camera_step_sigma_m: float = Field(
+        0.001, gt=0, description="'sensors': std of the camera's relative position per step"
+    )
+    vio_scale_drift: float = Field(
+        CALIBRATED_SCALE_DRIFT,
+        gt=0,
+        description="'sensors': random walk of the camera's scale error, 1/√s (calibrated)",
+    )
+    vio_accel_walk: float = Field(
+        CALIBRATED_ACCEL_WALK,
+        ge=0,
+        description=(
+            "'sensors': random walk (m/s²/√s) of an acceleration error the VIO's IMU noise "
+            "model lacks; it sets how fast a camera-blind stretch loses accuracy (calibrated)"
+        ),
+    )
+    vio_step_variance_scale: float = Field(
+        CALIBRATED_STEP_VARIANCE_SCALE,
+        gt=0,
+        description="'sensors': multiplies the modelled W (calibrated)",
+    )
     vio_step_sigma_m: float = Field(
-        0.003, gt=0, description="std of a VIO keyframe increment where the camera sees"
+        0.003, gt=0, description="'fixed': std of a VIO keyframe increment where the camera sees"
     )
     vio_blind_step_sigma_m: float = Field(
-        0.03, gt=0, description="the same where the camera is blind"
+        0.03, gt=0, description="'fixed': the same where the camera is blind"
+    )
+    fusion_errors: Literal["independent", "random_walk"] = Field(
+        "independent",
+        description="stage (b)'s model of the learned-inertial error (labeler.fusion.loose)",
     )
     confidence_scale_m: float = Field(
         0.02, gt=0, description="confidence = exp(-σ_increment / this)"

@@ -46,8 +46,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument(
         "--fusion-errors",
         choices=("independent", "random_walk"),
-        default="independent",
-        help="stage (b)'s model of the learned-inertial position error (default independent)",
+        default=None,
+        help=(
+            "stage (b)'s model of the learned-inertial position error (default: the "
+            "labeler.odometry.fusion_errors setting)"
+        ),
     )
     parser.add_argument(
         "--plot", type=Path, help="PNG of the top-down trajectories (truth, VIO, fused)"

@@ -8,6 +8,7 @@ baseline) → learned inertial odometer and two-stage fusion when an odometer is
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,10 +19,12 @@ from labeler.fusion import fuse_inertial, fuse_positions
 from labeler.pipeline.errors import OdometryInputError
 from labeler.pipeline.features import track_images
 from labeler.pipeline.radar_inputs import radar_evidence
+from labeler.pipeline.vio_steps import vio_step_variance
 from labeler.settings import OdometrySettings
 from labeler.vio import (
     DegradedInterval,
     ImuStream,
+    VelocityMeasurement,
     VioTrajectory,
     dead_reckon,
     estimate_trajectory,
@@ -65,12 +68,12 @@ def run_odometry(
     log: DriveLog,
     settings: OdometrySettings | None = None,
     odometer: Any = None,
-    fusion_errors: str = "independent",
+    fusion_errors: str | None = None,
 ) -> OdometryResult:
     """Run the odometry stages on ``log``.
 
     ``fusion_errors`` is stage (b)'s model of the inertial position error (see
-    :func:`labeler.fusion.fuse_positions`).
+    :func:`labeler.fusion.fuse_positions`; None: ``settings.fusion_errors``).
 
     Raises:
         OdometryInputError: the log lacks IMU, calibration or radar frames.
@@ -126,10 +129,11 @@ def run_odometry(
     trajectories["imu"] = imu_baseline(log, vio, t_ns, settings)
     timings["imu_s"] = time.perf_counter() - tic
 
-    step_var = _vio_step_variance(vio, settings)
+    step_var = vio_step_variances(vio, velocities, settings)
     if odometer is not None:
         tic = time.perf_counter()
-        fused, step_var = fuse_with_odometer(log, vio, odometer, step_var, settings, fusion_errors)
+        errors = fusion_errors or settings.fusion_errors
+        fused, step_var = fuse_with_odometer(log, vio, odometer, step_var, settings, errors)
         for name, positions in fused.items():
             T = vio.T_world_body.copy()
             T[:, :3, 3] = positions
@@ -139,12 +143,26 @@ def run_odometry(
     return OdometryResult(t_ns, trajectories, confidence, vio, vio.degraded, timings)
 
 
-def _vio_step_variance(vio: VioTrajectory, settings: OdometrySettings) -> np.ndarray:
-    """(K - 1,) variance (m², per axis) of each VIO keyframe increment: small where the camera
-    saw, large where it was blind (then IMU and Doppler carry the estimate)."""
+def vio_step_variances(
+    vio: VioTrajectory, velocities: Sequence[VelocityMeasurement], settings: OdometrySettings
+) -> np.ndarray:
+    """(K - 1, 3) variance (m², world axes) of each VIO keyframe increment: from the VIO's
+    sensors and noise model, calibrated (``vio_step_model="sensors"``, see
+    :mod:`labeler.pipeline.vio_steps`), or the fixed seen/blind values (``"fixed"``)."""
+    if settings.vio_step_model == "sensors":
+        return vio_step_variance(
+            vio,
+            velocities,
+            settings.vio,
+            settings.vio_camera_step_sigma_m,
+            settings.vio_scale_drift,
+            settings.vio_accel_walk,
+            settings.vio_step_variance_scale,
+        )
     blind = vio.degraded_mask(vio.t_ns)
     step_blind = blind[:-1] | blind[1:]
-    return np.where(step_blind, settings.vio_blind_step_sigma_m, settings.vio_step_sigma_m) ** 2
+    sigma = np.where(step_blind, settings.vio_blind_step_sigma_m, settings.vio_step_sigma_m)
+    return np.repeat(sigma[:, None] ** 2, 3, axis=1)
 
 
 def fuse_with_odometer(
@@ -156,7 +174,7 @@ def fuse_with_odometer(
     errors: str = "independent",
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Stages (a) and (b); the odometer's and the fused keyframe positions, and the fused
-    increments' variance."""
+    increments' variance (K - 1, 3)."""
     out = odometer.predict(log.imu, vio.t_ns, vio.T_world_body)
     track = fuse_inertial(
         log.imu,
@@ -170,7 +188,7 @@ def fuse_with_odometer(
         out.usable,
         settings.vio.imu,
     )
-    W = step_var[:, None, None] * np.eye(3)
+    W = step_var[:, :, None] * np.eye(3)
     gamma = np.where(out.usable[:, None, None], out.covariance, np.eye(3) * 1e2)
     # accumulated Γ as independent per-frame noise: as the log goes on the odometer's weight
     # falls; errors="random_walk" (the exact model) trusts Γ and W per step: even with a
@@ -180,7 +198,7 @@ def fuse_with_odometer(
     else:
         R = np.concatenate([np.eye(3)[None] * 1e-6, np.cumsum(gamma, axis=0)])
     fused = fuse_positions(vio.positions, track.position, W, R, errors=errors)
-    net_var = np.trace(gamma, axis1=1, axis2=2) / 3
+    net_var = np.einsum("kii->ki", gamma)
     fused_var = 1.0 / (1.0 / step_var + 1.0 / net_var)
     return {"odometer": track.position, "fused": fused.position}, fused_var
 
@@ -188,9 +206,10 @@ def fuse_with_odometer(
 def _confidence(
     key_t_ns: np.ndarray, step_var: np.ndarray, t_ns: np.ndarray, scale_m: float
 ) -> np.ndarray:
-    """Per radar frame, ``exp(−σ / scale)`` with σ the std of the keyframe increment it lies in."""
+    """Per radar frame, ``exp(−σ / scale)`` with σ the std (all axes) of the keyframe increment
+    it lies in."""
     seg = np.clip(np.searchsorted(key_t_ns, t_ns, side="right") - 1, 0, len(step_var) - 1)
-    return np.exp(-np.sqrt(3.0 * step_var[seg]) / scale_m)
+    return np.exp(-np.sqrt(step_var[seg].sum(axis=1)) / scale_m)
 
 
 def imu_baseline(

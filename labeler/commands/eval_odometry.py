@@ -55,6 +55,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument(
         "--plot", type=Path, help="PNG of the top-down trajectories (truth, VIO, fused)"
     )
+    parser.add_argument(
+        "--window",
+        type=_interval,
+        metavar="START:END",
+        help=(
+            "also the metrics of the radar frames from START to END s after the truth's first "
+            "sample (rows METHOD_window), e.g. a camera blackout"
+        ),
+    )
     parser.add_argument("--json", action="store_true", help="one object per method")
     parser.set_defaults(func=run)
 
@@ -67,7 +76,11 @@ def run(args: argparse.Namespace) -> int:
     odometer = _odometer(args.odometer)
     odometry = settings.labeler.odometry
     result = run_odometry(log, odometry, odometer, args.fusion_errors)
+    window = None
+    if args.window is not None:
+        window = (int(gt_t[0] + args.window[0] * 1e9), int(gt_t[0] + args.window[1] * 1e9))
     metrics = evaluate(result, gt_t, gt_T)
+    windowed = {f"{k}_window": v for k, v in evaluate(result, gt_t, gt_T, window).items()}
     tracks: dict[str, np.ndarray] = {
         k: result.trajectories[k] for k in ("vio", "fused") if k in result.trajectories
     }
@@ -78,8 +91,13 @@ def run(args: argparse.Namespace) -> int:
         for name, m in evaluate(visual, gt_t, gt_T).items():
             if name != "imu":
                 metrics[f"{name}_nodoppler"] = m
+        for name, m in evaluate(visual, gt_t, gt_T, window).items():
+            if name != "imu":
+                windowed[f"{name}_nodoppler_window"] = m
         if len(visual.t_ns) == len(result.t_ns) and (visual.t_ns == result.t_ns).all():
             tracks["vio (no Doppler)"] = visual.trajectories["vio"]
+    if window is not None:
+        metrics.update(windowed)
     if args.plot is not None:
         gt = interpolate_poses(gt_t, gt_T, result.t_ns)
         plot_trajectories(args.plot, f"{args.log.name}", gt, tracks)
@@ -88,6 +106,17 @@ def run(args: argparse.Namespace) -> int:
     else:
         render(metrics, str(args.log))
     return 0
+
+
+def _interval(text: str) -> tuple[float, float]:
+    start, _, end = text.partition(":")
+    try:
+        bounds = float(start), float(end)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected START:END in seconds") from err
+    if not bounds[0] < bounds[1]:
+        raise argparse.ArgumentTypeError(f"{text!r}: START must be before END")
+    return bounds
 
 
 def render(metrics: dict[str, MethodMetrics], title: str) -> None:

@@ -60,10 +60,16 @@ def load_ground_truth(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def evaluate(
-    result: OdometryResult, gt_t_ns: np.ndarray, gt_T: np.ndarray
+    result: OdometryResult,
+    gt_t_ns: np.ndarray,
+    gt_T: np.ndarray,
+    window_ns: tuple[int, int] | None = None,
 ) -> dict[str, MethodMetrics]:
-    """Metrics of every trajectory in ``result`` at the radar frames the truth covers."""
+    """Metrics of every trajectory in ``result`` at the radar frames the truth covers (and,
+    with ``window_ns``, only those inside it: ATE and drift are then of that stretch alone)."""
     inside = (result.t_ns >= gt_t_ns[0]) & (result.t_ns <= gt_t_ns[-1])
+    if window_ns is not None:
+        inside &= (result.t_ns >= window_ns[0]) & (result.t_ns <= window_ns[1])
     if inside.sum() < 3:
         raise OdometryInputError("ground truth covers fewer than 3 of the result's radar frames")
     t = result.t_ns[inside]

@@ -75,6 +75,18 @@ def test_eval_command_prints_one_object_per_method(
         assert set(row) >= {"rte_m", "rae_deg", "ate_m", "drift_pct"}
 
 
+def test_eval_command_adds_the_rows_of_a_time_window(
+    sim_log: tuple[Path, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    mcap, truth = sim_log
+    args = ["eval", "odometry", str(mcap), "--gt", str(truth), "--window", "2:4", "--json"]
+    assert main(args) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"imu", "vio", "imu_window", "vio_window"}
+    assert 15 <= doc["vio_window"]["pairs"] <= 21  # 2 s of 10 Hz radar
+    assert doc["vio_window"]["pairs"] < doc["vio"]["pairs"]
+
+
 def test_eval_command_adds_visual_only_vio_rows_and_draws_the_plot(
     sim_log: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -5,8 +5,8 @@ Chunks arrive out of order and are written in place in the upload's data file. A
 :meth:`PrefixHash.advance` hashes forward from the end of the prefix hashed so far, through
 every durable chunk that follows it without a gap: a chunk that arrived ahead of a gap waits
 until the gap fills. A chunk's bytes are hashed from memory when they were handed over (at
-most :data:`MAX_HELD` per upload are kept), else read back from the data file (the page cache,
-just written). After a restart the durable chunks of the journal are added without bytes and
+most :data:`MAX_HELD` per upload are kept), else hashed from the data file, mapped (the page
+cache, just written; no copy). After a restart the durable chunks of the journal are added without bytes and
 the prefix is recomputed from the file.
 
 At commit, :meth:`PrefixHash.hexdigest` hashes whatever tail is left in the caller's thread,
@@ -21,7 +21,7 @@ import os
 import threading
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 #: Chunks ahead of the hashed prefix whose bytes are kept in memory (per upload).
 MAX_HELD: Final = 8
@@ -31,24 +31,38 @@ WINDOW: Final = 8 << 20
 Span = tuple[int, int]
 
 
+def _update_from_file(sha: Any, fd: int, offset: int, length: int) -> None:
+    """Hash ``length`` bytes of ``fd`` at ``offset`` (OSError when the file is shorter).
+
+    The range is mapped, a window at a time, and each window is hashed in one call, which
+    releases the GIL for its whole length: no copy out of the page cache, no allocation (and
+    page faults) of a fresh buffer per block, and a thread hashing beside a busy Python thread
+    takes the GIL back once per window, not once per block read.
+    """
+    if os.fstat(fd).st_size < offset + length:
+        raise OSError(f"file descriptor {fd}: shorter than {offset + length} bytes to hash")
+    end = offset + length
+    while offset < end:
+        start = offset - offset % mmap.ALLOCATIONGRANULARITY
+        stop = min(end, start + WINDOW)
+        with mmap.mmap(fd, stop - start, access=mmap.ACCESS_READ, offset=start) as window:
+            window.madvise(mmap.MADV_SEQUENTIAL)
+            with memoryview(window)[offset - start :] as view:
+                sha.update(view)
+        offset = stop
+
+
 def hash_file(path: Path, size: int) -> str:
     """The hex sha256 of the first ``size`` bytes of ``path`` (OSError when it is shorter).
 
-    The file is mapped a window at a time and each window is hashed in one call, which
-    releases the GIL for its whole length: a thread hashing a log beside a busy Python thread
-    (validation) takes the GIL back once per window, not once per block read, and no byte is
-    copied out of the page cache. Memory stays bounded (one window mapped at a time).
+    Memory stays bounded: one window (:data:`WINDOW`) is mapped at a time.
     """
     sha = hashlib.sha256()
     fd = os.open(path, os.O_RDONLY)
     try:
-        if os.fstat(fd).st_size < size:
-            raise OSError(f"{path}: shorter than the {size} bytes to hash")
-        for offset in range(0, size, WINDOW):
-            length = min(WINDOW, size - offset)
-            with mmap.mmap(fd, length, access=mmap.ACCESS_READ, offset=offset) as window:
-                window.madvise(mmap.MADV_SEQUENTIAL)
-                sha.update(window)
+        _update_from_file(sha, fd, 0, size)
+    except OSError as err:
+        raise OSError(f"{path}: {err}") from err
     finally:
         os.close(fd)
     return sha.hexdigest()
@@ -112,20 +126,22 @@ class PrefixHash:
                 while (item := self._next()) is not None:
                     length, data = item
                     if data is None:
+                        # Hashed straight from the page cache; a range the file does not hold
+                        # whole leaves the hash as it was (a partial update is undone).
+                        saved = self._sha.copy()
                         try:
                             if fd is None:
                                 fd = os.open(self.path, os.O_RDONLY)
-                            data = os.pread(fd, length, self._hashed)
-                        except OSError:
-                            self._unclaim(length)
-                            raise
-                        if len(data) != length:
+                            _update_from_file(self._sha, fd, self._hashed, length)
+                        except OSError as err:
+                            self._sha = saved
                             self._unclaim(length)
                             raise OSError(
-                                f"{self.path}: {len(data)} bytes at {self._hashed}, "
-                                f"expected a durable chunk of {length}"
-                            )
-                    self._sha.update(data)
+                                f"{self.path}: no durable chunk of {length} bytes at "
+                                f"{self._hashed}: {err}"
+                            ) from err
+                    else:
+                        self._sha.update(data)
                     self._hashed += length
             finally:
                 if fd is not None:

@@ -6,7 +6,10 @@ resends only what never arrived), sends the missing chunks with up to ``in_fligh
 outstanding, and commits. Congestion control blocks rather than drops: when the window is
 full the step waits for an ack; a timeout halves the window (down to 1), each ack grows it by
 ``1/window`` (up to ``in_flight``), and the failed step ends so the loop backs off. A token
-bucket caps the bandwidth. Every ack is written to the log's sidecar before the next is counted.
+bucket caps the bandwidth. Acks are written to the log's sidecar (its progress) at most every
+``progress_s`` and when the sending ends, not once per chunk (each write is a temp file, two
+fsyncs and a rename: ~0.5 ms of CPU, ~1 ms in the loop's thread); the sidecar's ``acked`` is
+progress to show, never what a restart trusts: that is the server's status.
 
 A log the server refuses as invalid becomes ``rejected`` and is skipped; a log whose file
 cannot be read is set aside under ``broken/``; neither stops the uploader.
@@ -74,6 +77,7 @@ class Uploader:
         in_flight: int = 4,
         bucket: TokenBucket | None = None,
         stop: threading.Event | None = None,
+        progress_s: float = 0.25,
     ) -> None:
         if in_flight < 1:
             raise ValueError(f"in_flight must be >= 1, got {in_flight}")
@@ -83,6 +87,7 @@ class Uploader:
         self.window = float(in_flight)
         self.bucket = bucket
         self.stop = stop or threading.Event()
+        self.progress_s = progress_s
         self.stats = UploadStats()
         self._pool = ThreadPoolExecutor(in_flight, thread_name_prefix="edge-upload")
 
@@ -182,7 +187,8 @@ class Uploader:
         # flight): no fresh chunk-sized allocation, and its page faults, per chunk.
         free: list[bytearray] = []
         error: BaseException | None = None
-        acked = state.acked
+        acked, sent = state.acked, state.bytes_sent
+        saved_at, unsaved = time.monotonic(), False
         path = self.spool.mcap_path(state.log)
         try:
             f = open(path, "rb")  # noqa: SIM115 (closed below)
@@ -216,20 +222,28 @@ class Uploader:
                         error = error or err
                         self.window = max(1.0, self.window / 2)
                         continue
-                    acked = ranges.add(acked, index)
+                    acked, sent = ranges.add(acked, index), sent + size
                     self.stats.bytes_sent += size
                     self.stats.chunks_sent += 1
                     self.stats.chunks_stored += int(stored)
-                    state = self.spool.update(
-                        state.log,
-                        acked=acked,
-                        state="uploading",
-                        bytes_sent=state.bytes_sent + size,
-                    )
+                    unsaved = True
+                    if time.monotonic() - saved_at >= self.progress_s:
+                        self._progress(state, acked, sent)
+                        saved_at, unsaved = time.monotonic(), False
                     self.window = min(float(self.max_window), self.window + 1 / self.window)
+        if unsaved:
+            try:
+                self._progress(state, acked, sent)
+            except (SpoolError, OSError):
+                if error is None:
+                    raise
         if error is not None:
             raise error
         return not pending
+
+    def _progress(self, state: LogState, acked: tuple[tuple[int, int], ...], sent: int) -> None:
+        """Write the acks so far to the log's sidecar."""
+        self.spool.update(state.log, acked=acked, state="uploading", bytes_sent=sent)
 
     def _finish(
         self,

@@ -5,9 +5,9 @@ Chunks arrive out of order and are written in place in the upload's data file. A
 :meth:`PrefixHash.advance` hashes forward from the end of the prefix hashed so far, through
 every durable chunk that follows it without a gap: a chunk that arrived ahead of a gap waits
 until the gap fills. A chunk's bytes are hashed from memory when they were handed over (at
-most :data:`MAX_HELD` per upload are kept), else hashed from the data file, mapped (the page
-cache, just written; no copy). After a restart the durable chunks of the journal are added without bytes and
-the prefix is recomputed from the file.
+most :data:`MAX_HELD` per upload are kept), else read back from the data file (the page cache,
+just written) into one reused buffer. After a restart the durable chunks of the journal are
+added without bytes and the prefix is recomputed from the file.
 
 At commit, :meth:`PrefixHash.hexdigest` hashes whatever tail is left in the caller's thread,
 so the commit no longer reads the whole log to learn its sha256.
@@ -16,7 +16,6 @@ so the commit no longer reads the whole log to learn its sha256.
 from __future__ import annotations
 
 import hashlib
-import mmap
 import os
 import threading
 from collections.abc import Iterable
@@ -25,42 +24,35 @@ from typing import Any, Final
 
 #: Chunks ahead of the hashed prefix whose bytes are kept in memory (per upload).
 MAX_HELD: Final = 8
-#: Bytes of a file mapped and hashed at once by :func:`hash_file` (a multiple of any page size).
-WINDOW: Final = 8 << 20
+#: Bytes read from a file and hashed at a time (one reused buffer).
+BLOCK: Final = 1 << 20
 
 Span = tuple[int, int]
 
 
-def _update_from_file(sha: Any, fd: int, offset: int, length: int) -> None:
+def _update_from_file(sha: Any, fd: int, offset: int, length: int, buffer: bytearray) -> None:
     """Hash ``length`` bytes of ``fd`` at ``offset`` (OSError when the file is shorter).
 
-    The range is mapped, a window at a time, and each window is hashed in one call, which
-    releases the GIL for its whole length: no copy out of the page cache, no allocation (and
-    page faults) of a fresh buffer per block, and a thread hashing beside a busy Python thread
-    takes the GIL back once per window, not once per block read.
+    Read a block at a time into ``buffer``, reused: measured here, a 1 MiB buffer that stays in
+    the CPU cache costs less CPU than a fresh buffer per block (page faults) or hashing the
+    mapped file (faults again), and less than larger blocks (which leave the cache).
     """
-    if os.fstat(fd).st_size < offset + length:
-        raise OSError(f"file descriptor {fd}: shorter than {offset + length} bytes to hash")
+    view = memoryview(buffer)
     end = offset + length
     while offset < end:
-        start = offset - offset % mmap.ALLOCATIONGRANULARITY
-        stop = min(end, start + WINDOW)
-        with mmap.mmap(fd, stop - start, access=mmap.ACCESS_READ, offset=start) as window:
-            window.madvise(mmap.MADV_SEQUENTIAL)
-            with memoryview(window)[offset - start :] as view:
-                sha.update(view)
-        offset = stop
+        got = os.preadv(fd, [view[: min(len(buffer), end - offset)]], offset)
+        if got == 0:
+            raise OSError(f"file descriptor {fd}: shorter than {end} bytes to hash")
+        sha.update(view[:got])
+        offset += got
 
 
 def hash_file(path: Path, size: int) -> str:
-    """The hex sha256 of the first ``size`` bytes of ``path`` (OSError when it is shorter).
-
-    Memory stays bounded: one window (:data:`WINDOW`) is mapped at a time.
-    """
+    """The hex sha256 of the first ``size`` bytes of ``path`` (OSError when it is shorter)."""
     sha = hashlib.sha256()
     fd = os.open(path, os.O_RDONLY)
     try:
-        _update_from_file(sha, fd, 0, size)
+        _update_from_file(sha, fd, 0, size, bytearray(BLOCK))
     except OSError as err:
         raise OSError(f"{path}: {err}") from err
     finally:
@@ -122,17 +114,19 @@ class PrefixHash:
         """Hash every chunk that continues the prefix without a gap; the prefix's length."""
         with self._hashing:
             fd: int | None = None
+            buffer: bytearray | None = None
             try:
                 while (item := self._next()) is not None:
                     length, data = item
                     if data is None:
-                        # Hashed straight from the page cache; a range the file does not hold
-                        # whole leaves the hash as it was (a partial update is undone).
+                        # Read back from the file (the page cache, just written); a range the
+                        # file does not hold whole leaves the hash as it was.
                         saved = self._sha.copy()
                         try:
                             if fd is None:
                                 fd = os.open(self.path, os.O_RDONLY)
-                            _update_from_file(self._sha, fd, self._hashed, length)
+                            buffer = bytearray(BLOCK) if buffer is None else buffer
+                            _update_from_file(self._sha, fd, self._hashed, length, buffer)
                         except OSError as err:
                             self._sha = saved
                             self._unclaim(length)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import mmap
 import os
 import random
 import threading
@@ -159,11 +158,11 @@ def test_a_log_sent_out_of_order_commits_with_prefix_hashing_on(
     assert record.sha256 == ref.log_sha256
 
 
-def test_hashing_a_file_by_windows_covers_every_window_and_the_tail(
+def test_hashing_a_file_by_blocks_covers_every_block_and_the_tail(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(prefix_hash_module, "WINDOW", mmap.ALLOCATIONGRANULARITY)
-    data = random.Random(3).randbytes(5 * mmap.ALLOCATIONGRANULARITY + 123)
+    monkeypatch.setattr(prefix_hash_module, "BLOCK", 4096)
+    data = random.Random(3).randbytes(5 * 4096 + 123)
     path = tmp_path / "data"
     path.write_bytes(data + b"beyond the size hashed")
     assert hash_file(path, len(data)) == hashlib.sha256(data).hexdigest()

@@ -44,9 +44,9 @@ class IngestSection(Section):
     prefix_hash: bool = Field(
         False,
         description="hash each upload's gap-free prefix in the background while chunks arrive "
-        "(the commit then hashes only the tail); costs ~0.8 ms CPU per MiB during the upload, "
-        "when the CPU is busiest, to save the commit's whole-log hash, which already runs in a "
-        "thread beside validation: on only with idle cores during uploads",
+        "(the commit then hashes only the tail); measured +0.8 ms ingest CPU per 1 MiB chunk "
+        "during the upload, the CPU-bound phase, to spare the commit's whole-log hash, which "
+        "already runs in a thread beside validation: on for hosts idle during uploads",
     )
     metrics_port: int | None = Field(9464, ge=0, le=65535, description="None = no endpoint")
     metrics_host: str = "127.0.0.1"

@@ -69,6 +69,13 @@ class OdometrySettings(BaseModel):
     vio_blind_step_sigma_m: float = Field(
         0.03, gt=0, description="'fixed': the same where the camera is blind"
     )
+    fusion_covariance_matching: bool = Field(
+        True,
+        description=(
+            "random_walk: check W and Γ against the log's own VIO-vs-network increments and "
+            "rescale them (labeler.fusion.match_covariances)"
+        ),
+    )
     fusion_errors: Literal["independent", "random_walk"] = Field(
         "independent",
         description="stage (b)'s model of the learned-inertial error (labeler.fusion.loose)",

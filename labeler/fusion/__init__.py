@@ -7,7 +7,14 @@ frame, or a random walk as for dead-reckoned positions).
 """
 
 from labeler.fusion.errors import FusionInputError
-from labeler.fusion.loose import FusedTrack, fuse_positions
+from labeler.fusion.loose import FusedTrack, fuse_positions, match_covariances
 from labeler.fusion.tight import InertialTrack, fuse_inertial
 
-__all__ = ["FusedTrack", "FusionInputError", "InertialTrack", "fuse_inertial", "fuse_positions"]
+__all__ = [
+    "FusedTrack",
+    "FusionInputError",
+    "InertialTrack",
+    "fuse_inertial",
+    "fuse_positions",
+    "match_covariances",
+]

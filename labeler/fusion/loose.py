@@ -24,6 +24,9 @@ import numpy as np
 
 from labeler.fusion.errors import FusionInputError
 
+_GATE = 3.0
+_MIN_SHARE = 0.01
+
 
 @dataclass(frozen=True)
 class FusedTrack:
@@ -83,6 +86,78 @@ def fuse_positions(
             x[k] = x[k] + C @ (x[k + 1] - x_pred[k + 1])
             P[k] = P[k] + C @ (P[k + 1] - P_pred[k + 1]) @ C.T
     return FusedTrack(x, P)
+
+
+def match_covariances(
+    vio_position: np.ndarray,
+    inertial_position: np.ndarray,
+    W: np.ndarray,
+    R: np.ndarray,
+    blind: np.ndarray,
+    min_steps: int = 10,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Check ``W`` and ``R`` against this log's own increments, without ground truth.
+
+    Per step the two increments differ by ``d = Δp^I − Δp^V``, of variance ``W + R`` when both
+    are honest. The labeler sees the whole log, so (covariance matching, as in adaptive
+    Kalman filters):
+
+    * where the camera sees (``W`` ≪ ``R``), ``d`` is the inertial error: ``R`` is inflated per
+      axis by ``k = mean(d² / (W + R))`` (at least 1: a network worse here than on its
+      calibration drives is down-weighted; bad VIO steps can only inflate it further), and
+      a step whose ``d`` exceeds 3 σ of ``W + k R`` on an axis, or where the inertial
+      increment would carry under 1 % of the weight, is left out there;
+    * in each blind stretch of at least ``min_steps`` steps, the inertial error is taken to be
+      as large as where the camera saw (the network does not know the camera is blind), so the
+      VIO's share, the lower 95 % bound of ``mean(d² − k R)``, rescales that stretch's ``W`` per
+      axis (by 0.01–100): a VIO is trusted less than its model says only where the evidence is
+      clear.
+
+    Args:
+        vio_position, inertial_position: (K, 3).
+        W: (K - 1, 3, 3) VIO increment covariances; R: (K - 1, 3, 3) inertial ones (a trace
+            of 1 m² or more marks an unusable step).
+        blind: (K - 1,) steps where the VIO's camera was blind at either end.
+
+    Returns:
+        ``W`` and ``R`` rescaled, and the (3,) inflation of ``R``.
+    """
+    d2 = (np.diff(inertial_position, axis=0) - np.diff(vio_position, axis=0)) ** 2
+    w, r = np.einsum("kii->ki", W), np.einsum("kii->ki", R)
+    usable = np.isfinite(d2).all(axis=1) & (r.sum(axis=1) < 1.0)
+    seen = usable & ~blind
+    k = np.ones(3)
+    if seen.sum() >= min_steps:
+        k = np.maximum(1.0, np.mean(d2[seen] / (w[seen] + r[seen]), axis=0))
+    # a step whose inertial increment is off by more than 3 σ of W + kR (per axis) is left out:
+    # the network's errors are heavy-tailed (a braking car misread for several steps)
+    gate = d2 > _GATE**2 * (w + k * r)
+    # and so is one where it would carry under 1 % of the weight: its gain there is below 1 %
+    # of the step's variance, while its heavy tails cost more (dev car seed 14, smoke 0.5)
+    gate |= w < _MIN_SHARE * (w + k * r)
+    inflate = np.sqrt(k) * np.where(gate, 1e3, 1.0)
+    R_out = R * (inflate[:, :, None] * inflate[:, None, :])
+    W_out = W.copy()
+    for lo, hi in _stretches(blind):
+        sel = np.zeros(len(blind), bool)
+        sel[lo:hi] = True
+        sel &= usable
+        if sel.sum() < min_steps:
+            continue
+        excess = d2[sel] - k * r[sel]
+        # its lower 95 % bound: the VIO gets the benefit of the doubt (a smaller W only moves
+        # the fused track towards the VIO)
+        low = excess.mean(axis=0) - 2.0 * excess.std(axis=0) / np.sqrt(len(excess))
+        factor = np.clip(low / np.mean(w[sel], axis=0), 1e-2, 1e2)
+        D = np.sqrt(factor)
+        W_out[lo:hi] = W[lo:hi] * (D[:, None] * D[None, :])
+    return W_out, R_out, k
+
+
+def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``[lo, hi)`` index ranges of the True runs of ``mask``."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def _fuse_increments(

@@ -15,7 +15,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from labeler.fusion import fuse_inertial, fuse_positions
+from labeler.fusion import fuse_inertial, fuse_positions, match_covariances
 from labeler.pipeline.errors import OdometryInputError
 from labeler.pipeline.features import track_images
 from labeler.pipeline.radar_inputs import radar_evidence
@@ -190,14 +190,27 @@ def fuse_with_odometer(
     )
     W = step_var[:, :, None] * np.eye(3)
     gamma = np.where(out.usable[:, None, None], out.covariance, np.eye(3) * 1e2)
-    # accumulated Γ as independent per-frame noise: as the log goes on the odometer's weight
-    # falls; errors="random_walk" (the exact model) trusts Γ and W per step: even with a
-    # calibrated Γ it made 10 of 12 held-out rows worse with W = (3 mm)² (see BENCHMARKS)
-    if errors == "random_walk":  # R[k]: the inertial increment into k
-        R = np.concatenate([np.eye(3)[None], gamma])
+    if errors == "random_walk":
+        # the exact model weighs each VIO increment against an inertial increment by their
+        # covariances, so both must be honest: Γ is calibrated for the network's own
+        # translations, not for stage (a)'s track, whose IMU factors carry the VIO's bias
+        # errors (held-out car smoke 0.5, vibrating: stage (a) on the no-Doppler VIO had RTE
+        # 0.26 m, on the Doppler VIO 0.03 m; random walk on it made the fused RTE 1.5x the VIO's)
+        steps = np.where(out.usable[:, None], out.translation, 0.0)
+        inertial = vio.positions[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(steps, 0)])
+        if settings.fusion_covariance_matching:
+            blind = vio.degraded_mask(vio.t_ns)
+            W, gamma, _ = match_covariances(
+                vio.positions, inertial, W, gamma, blind[:-1] | blind[1:]
+            )
+            step_var = np.einsum("kii->ki", W)
+        R = np.concatenate([np.eye(3)[None], gamma])  # R[k]: the increment into k
     else:
+        # accumulated Γ as independent per-frame noise on stage (a)'s positions: as the log
+        # goes on the odometer's weight falls
+        inertial = track.position
         R = np.concatenate([np.eye(3)[None] * 1e-6, np.cumsum(gamma, axis=0)])
-    fused = fuse_positions(vio.positions, track.position, W, R, errors=errors)
+    fused = fuse_positions(vio.positions, inertial, W, R, errors=errors)
     net_var = np.einsum("kii->ki", gamma)
     fused_var = 1.0 / (1.0 / step_var + 1.0 / net_var)
     return {"odometer": track.position, "fused": fused.position}, fused_var

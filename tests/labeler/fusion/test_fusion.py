@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labeler.fusion import FusionInputError, fuse_inertial, fuse_positions
+from labeler.fusion import FusionInputError, fuse_inertial, fuse_positions, match_covariances
 from labeler.odometer import fit_variance_scale
 from tests.labeler.synthetic import car_motion, make_drive
 
@@ -156,3 +156,60 @@ def test_a_calibrated_overconfident_odometer_does_not_make_the_vio_worse(errors:
         assert calibrated < 1.02 * vio_rte  # calibrated, it is the VIO within noise
     else:  # white-noise inertial errors leak a little of the random walk even when calibrated
         assert calibrated < 1.1 * vio_rte
+
+
+def _matched_inputs(
+    rng: np.random.Generator, vio_sigma: np.ndarray, net_sigma: float, net_claims: float
+) -> tuple[np.ndarray, ...]:
+    truth = _truth(60.0)
+    steps = len(truth) - 1
+    vio = truth + np.concatenate(
+        [np.zeros((1, 3)), np.cumsum(rng.normal(0, 1, (steps, 3)) * vio_sigma[:, None], 0)]
+    )
+    inertial = truth + np.concatenate(
+        [np.zeros((1, 3)), np.cumsum(rng.normal(0, net_sigma, (steps, 3)), 0)]
+    )
+    W = (vio_sigma**2)[:, None, None] * np.eye(3)
+    R = np.tile(np.eye(3) * net_claims**2, (steps, 1, 1))
+    return vio, inertial, W, R
+
+
+def test_covariance_matching_leaves_honest_inputs_alone_and_catches_an_overconfident_network() -> (
+    None
+):
+    rng = np.random.default_rng(4)
+    vio_sigma = np.full(600, 0.001)
+    blind = np.zeros(600, bool)
+    vio, inertial, W, R = _matched_inputs(rng, vio_sigma, 0.05, 0.05)
+    W2, R2, k = match_covariances(vio, inertial, W, R, blind)
+    np.testing.assert_allclose(k, 1.0, atol=0.15)
+    np.testing.assert_array_equal(W2, W)
+    vio, inertial, W, R = _matched_inputs(rng, vio_sigma, 0.15, 0.05)  # claims 3x too little
+    _, R2, k = match_covariances(vio, inertial, W, R, blind)
+    np.testing.assert_allclose(k, 9.0, rtol=0.2)  # 0.15² / 0.05²
+    # against a 1 mm VIO a 15 cm network would carry under 1 % of the weight: left out
+    assert np.all(R2[:, 0, 0] > 1.0)
+
+
+def test_covariance_matching_rescales_the_vio_steps_of_a_blind_stretch() -> None:
+    rng = np.random.default_rng(5)
+    blind = np.zeros(600, bool)
+    blind[200:500] = True
+    vio_sigma = np.where(blind, 0.02, 0.001)  # the VIO's real error
+    vio, inertial, W, R = _matched_inputs(rng, vio_sigma, 0.02, 0.02)
+    W_claimed = W.copy()
+    W_claimed[blind] *= 25.0  # the model said 10 cm per blind step
+    W2, _, _ = match_covariances(vio, inertial, W_claimed, R, blind)
+    matched = np.sqrt(W2[blind, 0, 0])  # from 10 cm towards the real 2 cm, never above it
+    assert np.all((matched > 0.01) & (matched < 0.022))
+    np.testing.assert_array_equal(W2[~blind], W[~blind])
+    # fused with the matched W, the blind stretch is better than either input alone
+    fused = fuse_positions(
+        vio, inertial, W2, np.concatenate([np.eye(3)[None], R]), errors="random_walk"
+    ).position
+    truth = _truth(60.0)
+
+    def blind_err(p: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.diff(p - truth, axis=0)[blind] ** 2)))
+
+    assert blind_err(fused) < 0.8 * min(blind_err(vio), blind_err(inertial))

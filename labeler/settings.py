@@ -77,8 +77,12 @@ class OdometrySettings(BaseModel):
         ),
     )
     fusion_errors: Literal["independent", "random_walk"] = Field(
-        "independent",
-        description="stage (b)'s model of the learned-inertial error (labeler.fusion.loose)",
+        "random_walk",
+        description=(
+            "stage (b)'s model of the learned-inertial error (labeler.fusion.loose); "
+            "random_walk with covariance matching never made a held-out drive worse than the "
+            "VIO (BENCHMARKS.md, odometry, fourth measurement)"
+        ),
     )
     confidence_scale_m: float = Field(
         0.02, gt=0, description="confidence = exp(-σ_increment / this)"

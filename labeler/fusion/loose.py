@@ -13,7 +13,9 @@ summed): its error is a random walk, and a filter that takes it for white noise 
 drift into every fused increment. ``errors="random_walk"`` is the same filter with the inertial
 error as a state (``e_k = e_{k−1} + n_k``, ``n_k ~ R_k``, ``z_k = x_k + e_k``); solved
 exactly, every fused increment is the information-weighted mean of the VIO's and the inertial
-increment, ``(W⁻¹ + R⁻¹)⁻¹ (W⁻¹ Δp^V + R⁻¹ Δp^I)``.
+increment, ``(W⁻¹ + R⁻¹)⁻¹ (W⁻¹ Δp^V + R⁻¹ Δp^I)``. That needs both covariances honest:
+:func:`match_covariances` checks them against the log's own increments first (the labeler's
+default, with ``W`` from :mod:`labeler.pipeline.vio_steps`).
 """
 
 from __future__ import annotations

@@ -171,7 +171,7 @@ def fuse_with_odometer(
     odometer: Any,
     step_var: np.ndarray,
     settings: OdometrySettings,
-    errors: str = "independent",
+    errors: str = "random_walk",
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Stages (a) and (b); the odometer's and the fused keyframe positions, and the fused
     increments' variance (K - 1, 3)."""

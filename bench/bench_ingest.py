@@ -530,8 +530,8 @@ def ingest_run(
           f"{(ingest1[1] - ingest0[1]) / n:.1f} context switches in the ingest, "
           f"{(here1[0] - here0[0]) / n:.1f} and {(here1[1] - here0[1]) / n:.1f} in this "
           "process")  # fmt: skip
-    print(f"[{mode}] ingest commit: {t2 - t1:6.2f}s for {size / MiB:.0f} MiB "
-          f"(seal, validate, store by link + sha256, catalog) -> {committed.state}")  # fmt: skip
+    print(f"[{mode}] ingest commit: {t2 - t1:6.2f}s for {size / MiB:.0f} MiB (seal, validate "
+          f"beside the whole-log hash, store by link, catalog) -> {committed.state}")  # fmt: skip
     share = f"{end_to_end / raw:.0%} of raw zenoh, {end_to_end / disk:.0%} of the disk"
     print(f"[{mode}] ingest end to end (chunks + commit): {end_to_end:8.1f} MB/s ({share})")
     print(f"[{mode}] ingest peak RSS: {idle_rss:.0f} MiB idle, {peak:.0f} MiB after receiving "

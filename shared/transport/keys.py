@@ -43,6 +43,8 @@ INGEST_STATUS_SELECTOR: Final = f"{INGEST_PREFIX}/*/*/status"
 INGEST_SELECTOR: Final = f"{INGEST_PREFIX}/**"
 #: Every manifest, every model (for the edge's subscriber).
 MODEL_MANIFEST_SELECTOR: Final = f"{MODELS_PREFIX}/*/manifest"
+#: Every blob chunk of every model version (for the model server).
+MODEL_BLOB_SELECTOR: Final = f"{MODELS_PREFIX}/*/*/blob/*"
 #: Everything every vehicle publishes under ``visc/v1/fleet``.
 FLEET_SELECTOR: Final = f"{FLEET_PREFIX}/**"
 
@@ -158,6 +160,38 @@ def model_blob_key(name: str, version: str, index: int) -> str:
 def model_blob_selector(name: str, version: str) -> str:
     """Every blob chunk of one model version: ``visc/v1/models/{name}/{version}/blob/*``."""
     return f"{MODELS_PREFIX}/{_model(name)}/{_version(version)}/blob/*"
+
+
+@dataclass(frozen=True)
+class ModelKey:
+    """A parsed model key: a manifest (``version`` and ``index`` None) or one blob chunk."""
+
+    name: str
+    kind: Literal["manifest", "blob"]
+    version: str | None = None
+    index: int | None = None
+
+
+def parse_model_key(key: str) -> ModelKey:
+    """Split a manifest or blob key into its parts, or raise InvalidKeyError."""
+    prefix = MODELS_PREFIX + "/"
+    if not isinstance(key, str) or not key.startswith(prefix):
+        raise InvalidKeyError(f"invalid model key {key!r}: does not start with {prefix!r}")
+    parts = key[len(prefix) :].split("/")
+    try:
+        if len(parts) == 2 and parts[1] == "manifest":
+            return ModelKey(_model(parts[0]), "manifest")
+        if len(parts) == 4 and parts[2] == "blob":
+            version = _version(parts[1])
+            return ModelKey(_model(parts[0]), "blob", version, _parse_index(parts[3], key))
+    except InvalidKeyError:
+        raise
+    except InvalidInputError as err:
+        raise InvalidKeyError(f"invalid model key {key!r}: {err}") from err
+    raise InvalidKeyError(
+        f"invalid model key {key!r}: expected {prefix}NAME/manifest or "
+        f"{prefix}NAME/VERSION/blob/INDEX"
+    )
 
 
 def fleet_key(vehicle: str, *parts: str) -> str:

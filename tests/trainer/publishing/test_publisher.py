@@ -1,0 +1,144 @@
+"""Publishing: gate, write-once store, catalog states, idempotency and rollback (real store and
+SQLite catalog)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from shared.catalog import Catalog, open_catalog
+from shared.catalog.records import ModelState
+from shared.config import CatalogSettings
+from shared.errors import GateError, RefusedError
+from shared.models import ModelManifest, TrustedKeys, check_weights, verify_manifest
+from shared.protocol import generate_keypair
+from shared.store import FileStore, model_key, model_manifest_key
+from tests.trainer.publishing.checkpoints import make_run
+from trainer.publishing import GateRule, ModelGateError, publish, rollback
+from trainer.publishing.gate import decide
+
+NAME = "radar-flow"
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> FileStore:
+    return FileStore(tmp_path / "store")
+
+
+@pytest.fixture
+def catalog(tmp_path: Path) -> Iterator[Catalog]:
+    catalog = open_catalog(CatalogSettings(url=f"sqlite:///{tmp_path / 'catalog.sqlite'}"))
+    try:
+        yield catalog
+    finally:
+        catalog.close()
+
+
+@pytest.fixture(scope="module")
+def keys() -> tuple[bytes, bytes]:
+    return generate_keypair()
+
+
+def test_first_publish_is_promoted_signed_and_stored(
+    tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
+) -> None:
+    run = make_run(tmp_path / "run")
+    result = publish(run, name=NAME, private_key=keys[0], store=store, catalog=catalog,
+                     metrics={"epe_m": 0.3}, version="v1")  # fmt: skip
+    assert result.created
+    assert result.record.state == ModelState.PROMOTED
+    stored = ModelManifest.from_json(store.get_bytes(model_manifest_key(NAME, "v1")))
+    assert stored == result.manifest
+    verify_manifest(stored, TrustedKeys([keys[1]]))
+    check_weights(stored, store.get_bytes(model_key(NAME, "v1")))
+    assert stored.training["step"] == 1
+    assert stored.metrics == {"epe_m": 0.3}
+    assert catalog.latest_promoted(NAME).version == "v1"  # type: ignore[union-attr]
+
+
+def test_gate_refuses_a_regression_and_records_it_rejected(
+    tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
+) -> None:
+    common = {"name": NAME, "private_key": keys[0], "store": store, "catalog": catalog}
+    publish(make_run(tmp_path / "a", seed=1), metrics={"epe_m": 0.30}, version="v1", **common)
+    with pytest.raises(GateError, match="beyond the allowed regression"):
+        publish(make_run(tmp_path / "b", seed=2), metrics={"epe_m": 0.40}, version="v2", **common)
+    assert catalog.get_model(NAME, "v2").state == ModelState.REJECTED  # type: ignore[union-attr]
+    assert catalog.latest_promoted(NAME).version == "v1"  # type: ignore[union-attr]
+    # Within the allowed regression (5 %) it passes; better always passes.
+    loose = GateRule("epe_m", max_regression=0.05)
+    publish(make_run(tmp_path / "c", seed=3), metrics={"epe_m": 0.31}, version="v3",
+            rule=loose, **common)  # fmt: skip
+    assert catalog.latest_promoted(NAME).version == "v3"  # type: ignore[union-attr]
+
+
+def test_gate_knows_which_metrics_grow_better() -> None:
+    record = type("R", (), {"metrics": {"miou": 0.6}, "version": "v1"})()
+    assert decide(GateRule("miou"), {"miou": 0.7}, record).passed  # type: ignore[arg-type]
+    assert not decide(GateRule("miou"), {"miou": 0.5}, record).passed  # type: ignore[arg-type]
+
+
+def test_gate_without_the_metric_is_an_input_error(
+    tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
+) -> None:
+    with pytest.raises(Exception, match="no finite metric 'epe_m'"):
+        publish(make_run(tmp_path / "run"), name=NAME, private_key=keys[0], store=store,
+                catalog=catalog, metrics={"miou": 0.5})  # fmt: skip
+
+
+def test_publish_is_idempotent_and_write_once(
+    tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
+) -> None:
+    common = {"name": NAME, "private_key": keys[0], "store": store, "catalog": catalog}
+    run = make_run(tmp_path / "run", seed=4)
+    first = publish(run, metrics={"epe_m": 0.3}, **common)
+    manifest_bytes = store.get_bytes(model_manifest_key(NAME, first.manifest.version))
+    again = publish(run, metrics={"epe_m": 0.3}, **common)
+    assert not again.created
+    assert again.manifest == first.manifest
+    assert store.get_bytes(model_manifest_key(NAME, first.manifest.version)) == manifest_bytes
+    assert len(catalog.list_models(NAME)) == 1
+    # The same version name for other weights is refused (store write-once, catalog sha).
+    with pytest.raises(RefusedError):
+        publish(make_run(tmp_path / "other", seed=5), metrics={"epe_m": 0.2},
+                version=first.manifest.version, **common)  # fmt: skip
+    # Rejected weights published again are refused again, not silently accepted.
+    rejected_run = make_run(tmp_path / "worse", seed=6)
+    with pytest.raises(ModelGateError):
+        publish(rejected_run, metrics={"epe_m": 0.9}, **common)
+    with pytest.raises(ModelGateError, match="rejected"):
+        publish(rejected_run, metrics={"epe_m": 0.9}, **common)
+
+
+def test_rollback_serves_the_version_promoted_before(
+    tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
+) -> None:
+    common = {"name": NAME, "private_key": keys[0], "store": store, "catalog": catalog}
+    publish(make_run(tmp_path / "a", seed=1), metrics={"epe_m": 0.3}, version="v1", **common)
+    publish(make_run(tmp_path / "b", seed=2), metrics={"epe_m": 0.2}, version="v2", **common)
+    assert rollback(catalog, NAME).version == "v2"
+    assert catalog.latest_promoted(NAME).version == "v1"  # type: ignore[union-attr]
+
+
+def test_model_commands_keygen_publish_list_rollback(tmp_path: Path) -> None:
+    from shared.cli import main
+
+    data = ["--data-dir", str(tmp_path / "data")]
+    key = tmp_path / "keys" / "signing.key"
+    assert main([*data, "model", "keygen", "--out", str(key)]) == 0
+    assert main([*data, "model", "keygen", "--out", str(key)]) == 2  # never overwritten
+    metrics = tmp_path / "metrics.json"
+    metrics.write_text(json.dumps({"epe_m": 0.25}))
+    run = make_run(tmp_path / "run")
+    publish_args = ["model", "publish", str(run), "--name", NAME, "--key", str(key),
+                    "--metrics", str(metrics), "--version", "v1"]  # fmt: skip
+    assert main([*data, *publish_args]) == 0
+    metrics.write_text(json.dumps({"epe_m": 0.5}))
+    worse = make_run(tmp_path / "worse", seed=9)
+    worse_args = [*publish_args[:2], str(worse), *publish_args[3:-1], "v2"]
+    assert main([*data, *worse_args]) == GateError.exit_code
+    assert main([*data, "model", "list", "--name", NAME]) == 0
+    assert main([*data, "model", "rollback", NAME]) == 0

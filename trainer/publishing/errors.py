@@ -1,0 +1,17 @@
+"""Errors of model publishing; each is also the ``shared.errors`` class of its exit code."""
+
+from __future__ import annotations
+
+from shared.errors import GateError, InvalidInputError, VISCError
+
+
+class PublishError(VISCError):
+    """Base class of the publishing errors."""
+
+
+class ModelGateError(PublishError, GateError):
+    """The candidate did not pass the quality gate: it is recorded as rejected, not promoted."""
+
+
+class MetricsError(PublishError, InvalidInputError):
+    """Candidate metrics that cannot be read or lack the gate's metric."""

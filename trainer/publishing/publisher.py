@@ -1,0 +1,177 @@
+"""Publish a trained checkpoint: sign its manifest, store it write-once, register and gate it.
+
+Order, so a crash at any point leaves nothing half-published that an edge could fetch: the
+weights are stored, then the signed manifest (``models/{name}/{version}/...``, DESIGN §3), then
+the version is registered as a ``candidate``; the gate then promotes it (the model servers
+answer with the latest promoted one) or rejects it. A rejected version's objects stay in the
+store for inspection; nothing serves them.
+
+Publishing is idempotent: the same weights under the same name give back the version already
+published (a retry after a crash, or a scheduled run with nothing new), and a version name is
+never reused for other weights (the store and the catalog both refuse).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from safetensors.torch import save as save_tensors
+
+from shared.catalog import Catalog
+from shared.catalog.errors import CatalogNotFoundError
+from shared.catalog.records import ModelRecord, ModelState
+from shared.ids import model_version, sha256_bytes
+from shared.models import ModelManifest, WeightsInfo, sign_manifest, utc_stamp
+from shared.store import ObjectStore, model_key, model_manifest_key
+from trainer.publishing.errors import ModelGateError
+from trainer.publishing.gate import GateDecision, GateRule, decide
+from trainer.training import Checkpoint, load_model
+
+
+@dataclass(frozen=True)
+class PublishResult:
+    """What a publish did: the signed manifest, the catalog row, the gate's verdict.
+
+    ``created`` is False when these weights were already published under this name (then
+    ``decision`` is None: the earlier verdict stands, see ``record.state``).
+    """
+
+    manifest: ModelManifest
+    record: ModelRecord
+    decision: GateDecision | None
+    created: bool
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with non-finite floats as None, tuples as lists, other leaves as strings."""
+    if isinstance(value, Mapping):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    return str(value)
+
+
+def default_version(now_s: float, sha256: str) -> str:
+    """``YYYYMMDDTHHMMSS-<8 hex of the weights' sha256>``: sortable and tied to the weights."""
+    stamp = datetime.fromtimestamp(now_s, UTC).strftime("%Y%m%dT%H%M%S")
+    return model_version(f"{stamp}-{sha256[:8]}")
+
+
+def training_summary(ckpt: Checkpoint, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The manifest's ``training`` record: checkpoint, step, supervision, data summary."""
+    manifest = ckpt.manifest
+    train_config = manifest.get("train_config") or {}
+    summary = {
+        "checkpoint": ckpt.path.name,
+        "step": ckpt.step,
+        "val_loss": manifest.get("val_loss"),
+        "supervision": train_config.get("supervision"),
+        "code_version": manifest.get("code_version"),
+        "data": manifest.get("data", {}),
+        **(extra or {}),
+    }
+    return dict(json_safe(summary))
+
+
+def publish(
+    run: Path,
+    *,
+    name: str,
+    private_key: bytes,
+    store: ObjectStore,
+    catalog: Catalog,
+    metrics: Mapping[str, Any],
+    rule: GateRule | None = None,
+    version: str | None = None,
+    checkpoint: str = "best",
+    training: Mapping[str, Any] | None = None,
+    now: Callable[[], float] = time.time,
+) -> PublishResult:
+    """Sign, store, register and gate checkpoint ``checkpoint`` of run folder ``run``.
+
+    Args:
+        run: a training run folder (or a checkpoint manifest path).
+        name: the model's name (one line of models, e.g. ``radar-flow``).
+        private_key: the 32-byte ed25519 signing key.
+        store: where ``model.safetensors`` and ``manifest.json`` go.
+        catalog: where the version is registered and promoted or rejected.
+        metrics: the candidate's evaluation figures (the gate reads ``rule.metric``).
+        rule: the gate (default: EPE must not regress).
+        version: the version name; default :func:`default_version`.
+        checkpoint: which checkpoint of the run (``best`` or ``last``).
+        training: more fields for the manifest's ``training`` record (e.g. ``eval_data``).
+        now: the clock, epoch seconds.
+
+    Raises:
+        ModelGateError: the gate refused the candidate (it is recorded as ``rejected``).
+        ObjectExistsError, ModelConflictError: ``version`` is taken by other weights.
+    """
+    rule = rule or GateRule()
+    model, ckpt = load_model(run, checkpoint)  # checks sha256s and that the weights fit
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    weights = save_tensors(state)
+    sha = sha256_bytes(weights)
+    earlier = [r for r in catalog.list_models(name) if r.sha256 == sha]
+    if earlier and version in (None, earlier[-1].version):
+        return _already(store, earlier[-1])
+    version = model_version(version or default_version(now(), sha))
+    clean_metrics = dict(json_safe(metrics))
+    manifest = sign_manifest(
+        ModelManifest(
+            name=name,
+            version=version,
+            weights=WeightsInfo(sha256=sha, size=len(weights)),
+            model_config=ckpt.model_config.to_dict(),
+            training=training_summary(ckpt, training),
+            metrics=clean_metrics,
+            created_at=utc_stamp(now()),
+        ),
+        private_key,
+    )
+    key = model_key(name, version)
+    store.put_bytes(key, weights, sha256=sha)
+    store.put_bytes(
+        model_manifest_key(name, version), manifest.to_json(), content_type="application/json"
+    )
+    catalog.add_model(name, version, sha, key, clean_metrics, manifest.to_dict())
+    decision = decide(rule, clean_metrics, catalog.latest_promoted(name))
+    if not decision.passed:
+        catalog.set_model_state(name, version, ModelState.REJECTED)
+        raise ModelGateError(f"model {name} {version} rejected by the gate: {decision.reason}")
+    record = catalog.promote_model(name, version)
+    return PublishResult(manifest, record, decision, created=True)
+
+
+def _already(store: ObjectStore, record: ModelRecord) -> PublishResult:
+    """The earlier publish of the same weights; a rejected one is refused again."""
+    manifest = ModelManifest.from_json(
+        store.get_bytes(model_manifest_key(record.name, record.version)),
+        f"stored manifest of {record.name} {record.version}",
+    )
+    if record.state == ModelState.REJECTED:
+        raise ModelGateError(
+            f"model {record.name}: these weights were published as {record.version} and "
+            "rejected by the gate"
+        )
+    return PublishResult(manifest, record, None, created=False)
+
+
+def rollback(catalog: Catalog, name: str, version: str | None = None) -> ModelRecord:
+    """Roll back ``version`` (default: the latest promoted); the one promoted before it is
+    served again. Returns the rolled-back record."""
+    if version is None:
+        latest = catalog.latest_promoted(name)
+        if latest is None:
+            raise CatalogNotFoundError(f"model {name} has no promoted version to roll back")
+        version = latest.version
+    return catalog.set_model_state(name, version, ModelState.ROLLED_BACK)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -62,7 +63,12 @@ def test_first_publish_is_promoted_signed_and_stored(
 def test_gate_refuses_a_regression_and_records_it_rejected(
     tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
 ) -> None:
-    common = {"name": NAME, "private_key": keys[0], "store": store, "catalog": catalog}
+    common: dict[str, Any] = {
+        "name": NAME,
+        "private_key": keys[0],
+        "store": store,
+        "catalog": catalog,
+    }
     publish(make_run(tmp_path / "a", seed=1), metrics={"epe_m": 0.30}, version="v1", **common)
     with pytest.raises(GateError, match="beyond the allowed regression"):
         publish(make_run(tmp_path / "b", seed=2), metrics={"epe_m": 0.40}, version="v2", **common)
@@ -77,8 +83,8 @@ def test_gate_refuses_a_regression_and_records_it_rejected(
 
 def test_gate_knows_which_metrics_grow_better() -> None:
     record = type("R", (), {"metrics": {"miou": 0.6}, "version": "v1"})()
-    assert decide(GateRule("miou"), {"miou": 0.7}, record).passed  # type: ignore[arg-type]
-    assert not decide(GateRule("miou"), {"miou": 0.5}, record).passed  # type: ignore[arg-type]
+    assert decide(GateRule("miou"), {"miou": 0.7}, record).passed
+    assert not decide(GateRule("miou"), {"miou": 0.5}, record).passed
 
 
 def test_gate_without_the_metric_is_an_input_error(
@@ -92,7 +98,12 @@ def test_gate_without_the_metric_is_an_input_error(
 def test_publish_is_idempotent_and_write_once(
     tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
 ) -> None:
-    common = {"name": NAME, "private_key": keys[0], "store": store, "catalog": catalog}
+    common: dict[str, Any] = {
+        "name": NAME,
+        "private_key": keys[0],
+        "store": store,
+        "catalog": catalog,
+    }
     run = make_run(tmp_path / "run", seed=4)
     first = publish(run, metrics={"epe_m": 0.3}, **common)
     manifest_bytes = store.get_bytes(model_manifest_key(NAME, first.manifest.version))
@@ -116,7 +127,12 @@ def test_publish_is_idempotent_and_write_once(
 def test_rollback_serves_the_version_promoted_before(
     tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
 ) -> None:
-    common = {"name": NAME, "private_key": keys[0], "store": store, "catalog": catalog}
+    common: dict[str, Any] = {
+        "name": NAME,
+        "private_key": keys[0],
+        "store": store,
+        "catalog": catalog,
+    }
     publish(make_run(tmp_path / "a", seed=1), metrics={"epe_m": 0.3}, version="v1", **common)
     publish(make_run(tmp_path / "b", seed=2), metrics={"epe_m": 0.2}, version="v2", **common)
     assert rollback(catalog, NAME).version == "v2"

@@ -18,12 +18,13 @@ import threading
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
 from edge_agent.bandwidth import TokenBucket
 from edge_agent.deleter import Deleter
+from edge_agent.errors import EdgeConfigError
 from edge_agent.ingest_client import IngestClient
 from edge_agent.loop import run_loop
 from edge_agent.recorder import Recorder, recover
@@ -37,6 +38,12 @@ from shared.observability import event
 from shared.protocol import Signer
 from shared.retry import Backoff, RetryPolicy
 from shared.signals import wait_in_main_thread
+from shared.transport.messages import JSON_ENCODING
+
+if TYPE_CHECKING:  # torch loads only when a model runs
+    from edge_agent.inference import Inference, RadarTap
+    from edge_agent.model_client import ModelClient
+    from edge_agent.model_runtime import ModelSlot
 
 logger = logging.getLogger("visc.edge")
 
@@ -54,7 +61,8 @@ class Daemon:
 
 
 class EdgeAgent:
-    """The vehicle daemon: recorder (with a source), deleter, uploader and telemetry."""
+    """The vehicle daemon: recorder (with a source), deleter, uploader, telemetry, and with
+    ``edge.model_name`` set the model client and radar inference."""
 
     def __init__(
         self,
@@ -84,8 +92,16 @@ class EdgeAgent:
         self.telemetry: Telemetry | None = None
         self.online = threading.Event()
         self._owned: zenoh.Session | None = None  # opened by ``connect``: closed by the agent
+        self._told_refused: set[str | None] = set()
+        self._told_inference: set[str] = set()
         self._threads: list[threading.Thread] = []
         self._threads_lock = threading.Lock()
+        self.model_slot: ModelSlot | None = None
+        self.radar: RadarTap | None = None
+        self.model_client: ModelClient | None = None
+        self.inference: Inference | None = None
+        if settings.model_name is not None:
+            source = self._model_parts(source)
         self.recorder = (
             Recorder(
                 self.spool,
@@ -101,6 +117,65 @@ class EdgeAgent:
         if session is not None:
             self._attach(session)
 
+    def _model_parts(
+        self, source: Iterable[SensorMessage] | None
+    ) -> Iterable[SensorMessage] | None:
+        """The model slot, and the radar tap around ``source`` (which it returns)."""
+        from edge_agent.inference import RadarTap
+        from edge_agent.model_runtime import ModelSlot
+
+        if not self.settings.model_keys:
+            raise EdgeConfigError(
+                f"edge.model_name is {self.settings.model_name} but edge.model_keys is empty: "
+                "no model could be verified"
+            )
+        self.model_slot = ModelSlot()
+        self.radar = RadarTap(source if source is not None else ())
+        return self.radar if source is not None else None
+
+    def _attach_models(self, session: zenoh.Session) -> None:
+        from edge_agent.inference import Inference
+        from edge_agent.model_client import ModelClient
+        from shared.models import TrustedKeys
+
+        settings = self.settings
+        if settings.model_name is None or self.model_slot is None or self.radar is None:
+            return
+        self.model_client = ModelClient(
+            session,
+            settings.model_name,
+            TrustedKeys.parse(settings.model_keys),
+            self.spool.root / "models",
+            self.model_slot,
+            timeout_s=settings.request_timeout_s,
+        )
+
+        def put(key: str, data: bytes) -> None:
+            session.put(key, data, encoding=JSON_ENCODING)
+
+        self.inference = Inference(self.model_slot, self.radar, settings.vehicle, put)
+
+    def model_step(self) -> Any:
+        """One model-client step, with an event when the model changes or is refused."""
+        assert self.model_client is not None  # only in the daemon table when it exists
+        result = self.model_client.step()
+        if result.outcome == "updated":
+            event(logger, "model_updated", model=self.model_client.name, version=result.version)
+        elif result.outcome == "refused" and result.version not in self._told_refused:
+            self._told_refused.add(result.version)
+            event(logger, "model_refused", logging.WARNING, model=self.model_client.name,
+                  version=result.version or "", error=result.error)  # fmt: skip
+        return result
+
+    def inference_step(self) -> Any:
+        """One inference step; the first summary of each model version is an event."""
+        assert self.inference is not None  # only in the daemon table when it exists
+        result = self.inference.step()
+        if result.outcome == "ran" and result.summary["version"] not in self._told_inference:
+            self._told_inference.add(result.summary["version"])
+            event(logger, "inference", **{k: v for k, v in result.summary.items() if k != "v"})
+        return result
+
     def _attach(self, session: zenoh.Session) -> None:
         """Build the daemons that need the session (uploader, telemetry) on it."""
         settings = self.settings
@@ -112,6 +187,7 @@ class EdgeAgent:
             self.spool, client, in_flight=settings.in_flight, bucket=bucket, stop=self.stop
         )
         self.telemetry = Telemetry(session, settings.vehicle, self.report)
+        self._attach_models(session)
 
     def offline_daemons(self) -> list[Daemon]:
         """The daemons that run with or without a session: recorder, deleter."""
@@ -127,10 +203,19 @@ class EdgeAgent:
         """The daemons that need the session: uploader, telemetry (none before it opens)."""
         if self.uploader is None or self.telemetry is None:
             return []
-        return [
+        table = [
             Daemon("uploader", self.uploader.step, 1.0, idle=("idle", "stopped")),
             Daemon("telemetry", self.telemetry.step, self.settings.telemetry_s, idle=("sent",)),
         ]
+        if self.model_client is not None and self.inference is not None:
+            poll = self.settings.model_poll_s
+            table += [
+                Daemon("model", self.model_step, poll, idle=("updated", "current", "refused",
+                                                            "none")),
+                Daemon("inference", self.inference_step, self.settings.inference_s,
+                       idle=("idle", "ran")),
+            ]  # fmt: skip
+        return table
 
     def daemons(self) -> list[Daemon]:
         """Every daemon of the edge that can run now, and how it loops."""
@@ -153,6 +238,29 @@ class EdgeAgent:
             "upload_failures": stats.failures,
             "recording": self.recorder is not None and not self.deleter.full.is_set(),
             "dropped_messages": self.recorder.dropped if self.recorder is not None else 0,
+            **self._model_report(),
+        }
+
+    def _model_report(self) -> dict[str, Any]:
+        """The model part of telemetry: what runs, what was refused, the last problem."""
+        if self.model_slot is None:
+            return {}
+        current, previous = self.model_slot.current, self.model_slot.previous
+        status = self.model_client.status if self.model_client is not None else None
+        inference = self.inference
+        errors = [e for e in (status.last_error if status else "",
+                              inference.last_error if inference else "") if e]  # fmt: skip
+        return {
+            "model": {
+                "name": self.settings.model_name,
+                "version": current.version if current is not None else None,
+                "previous": previous.version if previous is not None else None,
+                "swaps": self.model_slot.swaps,
+                "rollbacks": self.model_slot.rollbacks,
+                "refused": dict(status.refused) if status else {},
+                "last_error": errors[-1] if errors else "",
+                "inferences": inference.runs if inference is not None else 0,
+            }
         }
 
     def run(self) -> None:

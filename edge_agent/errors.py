@@ -31,3 +31,7 @@ class SourceError(EdgeError, InvalidInputError):
 
 class EdgeConfigError(EdgeError, ConfigError):
     """The edge settings cannot work (e.g. no private key to sign with)."""
+
+
+class ModelLoadError(EdgeError, InvalidInputError):
+    """A verified model that cannot be loaded, or fails its smoke inference."""

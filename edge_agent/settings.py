@@ -7,7 +7,7 @@ from pathlib import Path
 from pydantic import Field, field_validator, model_validator
 
 from shared.config import MiB, Section, Settings
-from shared.ids import vehicle_id
+from shared.ids import model_name, vehicle_id
 from shared.logs import TopicNames
 
 
@@ -29,11 +29,25 @@ class EdgeSettings(Section):
     telemetry_s: float = Field(5.0, gt=0, description="telemetry put period")
     request_timeout_s: float = Field(10.0, gt=0, description="one chunk/status/commit request")
     topics: TopicNames = Field(default_factory=TopicNames)
+    model_name: str | None = Field(
+        None, description="model to fetch, verify, hot-swap and run; None = no model client"
+    )
+    model_keys: list[str] = Field(
+        default_factory=list,
+        description="trusted model-signing public keys: 64 hex digits or KEY.pub files",
+    )
+    model_poll_s: float = Field(30.0, gt=0, description="ask for a new model this often")
+    inference_s: float = Field(0.5, gt=0, description="radar inference at most this often")
 
     @field_validator("vehicle")
     @classmethod
     def _vehicle(cls, value: str) -> str:
         return vehicle_id(value)
+
+    @field_validator("model_name")
+    @classmethod
+    def _model_name(cls, value: str | None) -> str | None:
+        return None if value is None else model_name(value)
 
 
 class EdgeAgentSettings(Settings):

@@ -1,4 +1,5 @@
-"""``visc edge``: the vehicle daemon (``run``), its queue (``queue``), and imports (``upload``)."""
+"""``visc edge``: the vehicle daemon (``run``), its queue (``queue``), imports (``upload``), and a
+one-shot model update (``model-update``)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ from edge_agent.sources import ReplaySource, SensorMessage, SimSource
 from edge_agent.spool import Spool
 from edge_agent.state import LogState
 from shared.cli import settings_from_args
-from shared.errors import InvalidInputError
+from shared.errors import InvalidInputError, NotFoundError, UnavailableError
+from shared.ids import model_name
 from shared.logs import LogError, inspect_log
 from shared.observability import configure_logging, event
 from shared.protocol import Signer, load_private_key
@@ -48,7 +50,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     run.add_argument("--fast", action="store_true", help="replay as fast as possible")
     run.add_argument("--private-key", type=Path, help="ed25519 key (edge.private_key)")
     run.add_argument("--connect", action="append", metavar="ENDPOINT", help="router endpoint")
+    _model_options(run)
     run.set_defaults(func=run_command)
+
+    update = sub.add_parser(
+        "model-update",
+        help="fetch, verify and install the latest model once",
+        description="Ask for the latest promoted model; verify, install and smoke-test it.",
+    )
+    _common(update)
+    update.add_argument("--connect", action="append", metavar="ENDPOINT", help="router endpoint")
+    _model_options(update)
+    update.add_argument("--json", action="store_true")
+    update.set_defaults(func=model_update_command)
 
     queue = sub.add_parser("queue", help="show the spool: each log, its state and progress")
     _common(queue)
@@ -74,6 +88,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     requeue.set_defaults(func=requeue_command)
 
 
+def _model_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model", metavar="NAME", help="model to fetch and run (edge.model_name)")
+    parser.add_argument(
+        "--model-key", action="append", metavar="KEY", help="trusted signing key (edge.model_keys)"
+    )
+
+
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicle", help="vehicle id (edge.vehicle)")
     parser.add_argument("--spool", type=Path, help="spool folder (edge.spool_dir)")
@@ -90,6 +111,10 @@ def _settings(args: argparse.Namespace) -> EdgeAgentSettings:
     if getattr(args, "connect", None):
         settings.zenoh.mode = "client"
         settings.zenoh.connect = list(args.connect)
+    if getattr(args, "model", None):
+        settings.edge.model_name = model_name(args.model)
+    if getattr(args, "model_key", None):
+        settings.edge.model_keys = list(args.model_key)
     return settings
 
 
@@ -233,4 +258,40 @@ def requeue_command(args: argparse.Namespace) -> int:
             print(json.dumps(row))
         else:
             print(f"{row['log']}: {row['state']} priority={row['priority']} pinned={row['pinned']}")
+    return 0
+
+
+def model_update_command(args: argparse.Namespace) -> int:
+    """Check for a new model once; exit 0 if the latest verified model is installed."""
+    from edge_agent.model_client import ModelClient
+    from edge_agent.model_runtime import ModelSlot
+    from shared.models import ManifestSignatureError, TrustedKeys
+
+    settings = _settings(args)
+    edge = settings.edge
+    if edge.model_name is None or not edge.model_keys:
+        raise EdgeConfigError("model-update needs --model NAME and --model-key KEY (or settings)")
+    slot = ModelSlot()
+    with open_session(settings.zenoh) as session:
+        client = ModelClient(
+            session,
+            edge.model_name,
+            TrustedKeys.parse(edge.model_keys),
+            settings.spool_dir / "models",
+            slot,
+            timeout_s=edge.request_timeout_s,
+        )
+        result = client.step()
+    running = slot.current.version if slot.current is not None else None
+    doc = {"outcome": result.outcome, "version": result.version, "running": running,
+           "error": result.error}  # fmt: skip
+    print(json.dumps(doc) if args.json else
+          f"model {edge.model_name}: {result.outcome} {result.version or ''} "
+          f"(running {running or 'nothing'}) {result.error}".rstrip())  # fmt: skip
+    if result.outcome == "refused":
+        raise ManifestSignatureError(f"model {edge.model_name}: refused: {result.error}")
+    if result.outcome == "failed":
+        raise UnavailableError(f"model {edge.model_name}: {result.error}")
+    if result.outcome == "none":
+        raise NotFoundError(f"model {edge.model_name}: {result.error}")
     return 0

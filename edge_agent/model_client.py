@@ -1,0 +1,209 @@
+"""The model client: fetch the latest promoted model over Zenoh, verify it, install, hot-swap.
+
+One :meth:`ModelClient.step`:
+
+1. asks ``visc/v1/models/{name}/manifest`` for the latest manifest and verifies its ed25519
+   signature against the trusted keys (``edge.model_keys``) — before anything else is fetched;
+2. if that version already runs, or was refused before, stops there;
+3. fetches ``.../{version}/blob/0, 1, ...`` until it holds the manifest's size, then checks size
+   and sha256;
+4. writes ``models/{name}/{version}/model.safetensors`` and ``manifest.json`` in the spool
+   (temporary file, fsync, rename; the manifest last), loads the weights with safetensors,
+   smoke-tests the network, swaps it in, and only then points ``models/{name}/current`` at it.
+
+A bad signature, a corrupted blob, or a model that will not load or fails its smoke test is
+refused: the running model keeps running, the version is remembered as refused (not fetched
+again) and the error shows in telemetry. On start the client loads ``current`` from disk,
+verifying it again, so a vehicle runs its model offline after a reboot.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import zenoh
+
+from edge_agent.errors import ModelLoadError, SpoolError
+from edge_agent.model_runtime import LoadedModel, ModelSlot, load_network
+from edge_agent.state import write_atomic
+from shared.errors import InvalidInputError, NotFoundError, RefusedError, UnavailableError
+from shared.ids import model_name
+from shared.models import (
+    MANIFEST_FILE,
+    WEIGHTS_FILE,
+    ArtifactIntegrityError,
+    ModelManifest,
+    TrustedKeys,
+    check_weights,
+    verify_manifest,
+)
+from shared.transport.keys import model_blob_key, model_manifest_key
+from shared.transport.rpc import request
+
+Outcome = Literal["updated", "current", "refused", "none", "failed"]
+
+
+@dataclass(frozen=True)
+class ModelUpdate:
+    """What one step did; ``error`` says why for ``refused``, ``none`` and ``failed``."""
+
+    outcome: Outcome
+    version: str | None = None
+    error: str = ""
+
+
+@dataclass
+class ModelStatus:
+    """Counters and the last problem, for telemetry."""
+
+    updates: int = 0
+    refused: dict[str, str] = field(default_factory=dict)  # version -> why
+    last_error: str = ""
+    checks: int = 0
+
+
+class ModelClient:
+    """Keeps ``slot`` running the latest promoted, verified version of model ``name``."""
+
+    def __init__(
+        self,
+        session: zenoh.Session | None,
+        name: str,
+        trusted: TrustedKeys,
+        folder: Path,
+        slot: ModelSlot,
+        *,
+        timeout_s: float = 10.0,
+    ) -> None:
+        self.session = session
+        self.name = model_name(name)
+        self.trusted = trusted
+        self.folder = Path(folder) / self.name
+        self.slot = slot
+        self.timeout_s = timeout_s
+        self.status = ModelStatus()
+        self._booted = False
+
+    # --- the step ---------------------------------------------------------------------------
+    def step(self) -> ModelUpdate:
+        """Check for a new version once and install it if it verifies, loads and runs."""
+        if not self._booted:
+            self._booted = True
+            self.load_local()
+        if self.session is None:
+            return ModelUpdate("failed", error="no session")
+        self.status.checks += 1
+        try:
+            manifest = self.fetch_manifest()
+        except NotFoundError as err:
+            return ModelUpdate("none", error=str(err))
+        except RefusedError as err:  # a bad or untrusted signature: refuse, keep running
+            return self._refused(None, err)
+        except (UnavailableError, InvalidInputError) as err:
+            self.status.last_error = str(err)
+            return ModelUpdate("failed", error=str(err))
+        version = manifest.version
+        running = self.slot.current
+        if running is not None and running.version == version:
+            return ModelUpdate("current", version)
+        if version in self.status.refused:
+            return ModelUpdate("refused", version, self.status.refused[version])
+        try:
+            weights = self.fetch_weights(manifest)
+            self.install(manifest, weights)
+        except (ArtifactIntegrityError, ModelLoadError) as err:
+            return self._refused(version, err)
+        except (UnavailableError, NotFoundError, InvalidInputError, SpoolError) as err:
+            self.status.last_error = str(err)
+            return ModelUpdate("failed", version, str(err))
+        self.status.updates += 1
+        self.status.last_error = ""
+        return ModelUpdate("updated", version)
+
+    def _refused(self, version: str | None, err: Exception) -> ModelUpdate:
+        self.status.last_error = str(err)
+        if version is not None:
+            self.status.refused[version] = str(err)
+        return ModelUpdate("refused", version, str(err))
+
+    # --- the pieces -------------------------------------------------------------------------
+    def fetch_manifest(self) -> ModelManifest:
+        """The latest manifest, its signature verified (ManifestSignatureError if not)."""
+        if self.session is None:
+            raise UnavailableError(f"model {self.name}: no Zenoh session")
+        key = model_manifest_key(self.name)
+        reply = request(self.session, key, timeout_s=self.timeout_s)
+        manifest = ModelManifest.from_json(reply.payload, f"manifest from {key}")
+        if manifest.name != self.name:
+            raise ArtifactIntegrityError(f"{key} answered a manifest of model {manifest.name}")
+        verify_manifest(manifest, self.trusted)
+        return manifest
+
+    def fetch_weights(self, manifest: ModelManifest) -> bytes:
+        """Every blob of the manifest's version, checked against its size and sha256."""
+        if self.session is None:
+            raise UnavailableError(f"model {self.name}: no Zenoh session")
+        size = manifest.weights.size
+        parts: list[bytes] = []
+        have = 0
+        index = 0
+        while have < size:
+            key = model_blob_key(manifest.name, manifest.version, index)
+            blob = request(self.session, key, timeout_s=self.timeout_s).payload
+            if not blob:
+                raise ArtifactIntegrityError(f"{key}: empty blob before the end of the weights")
+            parts.append(blob)
+            have += len(blob)
+            index += 1
+            if have > size:
+                break  # check_weights reports the size
+        data = b"".join(parts)
+        check_weights(manifest, data)
+        return data
+
+    def install(self, manifest: ModelManifest, weights: bytes) -> LoadedModel:
+        """Write the version to disk, load it, swap it in, then make it ``current`` on disk."""
+        loaded = load_network(manifest, weights)  # refuse before touching the disk
+        where = self.folder / manifest.version
+        try:
+            where.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise SpoolError(f"{where}: cannot create the model folder: {err}") from err
+        write_atomic(where / WEIGHTS_FILE, weights)
+        write_atomic(where / MANIFEST_FILE, manifest.to_json())
+        self.slot.swap(loaded)
+        write_atomic(self.folder / "current", manifest.version.encode() + b"\n")
+        self._prune(keep={manifest.version, *self._previous_version()})
+        return loaded
+
+    def _previous_version(self) -> set[str]:
+        previous = self.slot.previous
+        return {previous.version} if previous is not None else set()
+
+    def _prune(self, keep: set[str]) -> None:
+        """Remove installed versions other than ``keep`` (the running one and its fallback)."""
+        for path in self.folder.iterdir():
+            if path.is_dir() and path.name not in keep:
+                shutil.rmtree(path, ignore_errors=True)
+
+    def load_local(self) -> LoadedModel | None:
+        """Load the version ``current`` names on disk (verified again), or None."""
+        pointer = self.folder / "current"
+        try:
+            version = pointer.read_text().strip()
+            where = self.folder / version
+            manifest = ModelManifest.from_json((where / MANIFEST_FILE).read_bytes())
+            verify_manifest(manifest, self.trusted)
+            weights = (where / WEIGHTS_FILE).read_bytes()
+            check_weights(manifest, weights)
+            loaded = load_network(manifest, weights)
+        except FileNotFoundError:
+            return None
+        except (OSError, InvalidInputError, RefusedError) as err:
+            self.status.last_error = f"installed model unusable: {err}"
+            return None
+        self.slot.swap(loaded)
+        return loaded

@@ -1,9 +1,10 @@
 """``visc demo``: the whole fleet loop on one machine, on the embedded defaults.
 
 Every stage is a real process of the ``visc`` command — router, ingest, simulated vehicles,
-labeler, trainer — talking over Zenoh on loopback and sharing one data directory (SQLite
-catalog, file store), so the demo exercises exactly the entry points an operator deploys. A
-stage whose command is not installed yet is reported as missing, never faked.
+labeler, trainer, model publishing and serving, a vehicle running the published model — talking
+over Zenoh on loopback and sharing one data directory (SQLite catalog, file store), so the demo
+exercises exactly the entry points an operator deploys. A stage whose command is not installed
+yet is reported as missing, never faked.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from shared.store import open_store
 
 VISC = [sys.executable, "-m", "shared.cli"]
 STOP_GRACE_S = 15.0
+MODEL_NAME = "radar-flow"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -172,9 +174,11 @@ def run(args: argparse.Namespace) -> int:
             demo.stop({"ingest", "router"})
         if demo.has("label", "label"):
             demo.run("label", ["label", "--worker", "--until-empty"])
+        trained = None
         if uploaded and demo.has("train", "train"):
-            _train_and_evaluate(demo, args)
-        demo.has("publish", "publish")
+            trained = _train_and_evaluate(demo, args)
+        if trained is not None and demo.has("model", "publish"):
+            _publish_and_deploy(demo, *trained, vehicles[0])
         print(demo.run("status", ["status"]), end="")
     if demo.missing:
         print(f"demo: ran what exists; stages still to be built: {', '.join(demo.missing)}")
@@ -225,8 +229,12 @@ def _spool_done(demo: Demo, vehicle: str) -> bool:
     return bool(logs) and not queue["recording"] and all(x["state"] in finished for x in logs)
 
 
-def _train_and_evaluate(demo: Demo, args: argparse.Namespace) -> None:
-    """Train on the fleet's stored logs, then evaluate on a held-out simulated drive."""
+def _train_and_evaluate(demo: Demo, args: argparse.Namespace) -> tuple[Path, Path]:
+    """Train on the fleet's stored logs, then evaluate on a held-out simulated drive.
+
+    Returns:
+        The run folder and the held-out drive's folder.
+    """
     fleet = demo.work / "fleet-logs"
     shards = 0
     with open_store(load_settings(overrides={"data_dir": demo.work}).store) as store:
@@ -262,3 +270,42 @@ def _train_and_evaluate(demo: Demo, args: argparse.Namespace) -> None:
     )  # fmt: skip
     table = demo.run("evaluate", ["eval", "flow", "--model", str(run_dir), "--data", str(held_out)])
     print(table, end="")
+    return run_dir, held_out
+
+
+def _publish_and_deploy(demo: Demo, run_dir: Path, held_out: Path, vehicle: str) -> None:
+    """Gate, sign and publish the trained model; serve it; a vehicle fetches, verifies,
+    hot-swaps and runs it on the held-out drive's radar."""
+    key = demo.work / "keys" / "model-signing.key"
+    demo.run("model-keygen", ["model", "keygen", "--out", str(key)])
+    published = demo.run(
+        "publish",
+        ["model", "publish", str(run_dir), "--name", MODEL_NAME, "--key", str(key),
+         "--eval-data", str(held_out)],
+    )  # fmt: skip
+    print(f"demo: publish: {published.strip()}")
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    demo.start("model-router", ["router", "--listen", endpoint])
+    demo.wait_for_event("model-router", "router_started")
+    demo.start("model-server", ["model", "serve", "--connect", endpoint])
+    demo.wait_for_event("model-server", "model_server_started")
+    name = f"{vehicle}-model"
+    drives = sorted(str(p) for p in held_out.rglob("*.mcap"))
+    demo.start(
+        name,
+        [
+            "edge", "run", "--vehicle", vehicle, "--spool", str(demo.work / "spool-model"),
+            "--replay", *drives, "--private-key", str(demo.work / "keys" / f"{vehicle}.key"),
+            "--connect", endpoint, "--model", MODEL_NAME, "--model-key", f"{key}.pub",
+        ],
+        env=child_environment({"VISC_EDGE__MODEL_POLL_S": "1"}),
+    )  # fmt: skip
+    started = time.monotonic()
+    demo.wait_for_event(name, "model_updated")
+    demo.wait_for_event(name, "inference")
+    log = (demo.work / "logs" / f"{name}.log").read_text(errors="replace").splitlines()
+    for wanted in (" model_updated ", " inference "):
+        line = next(x for x in log if wanted in x)
+        print(f"demo: vehicle {vehicle}:{line.split(':', 3)[-1]}")
+    print(f"demo: deploy: fetched, verified, swapped and ran in {time.monotonic() - started:.1f} s")
+    demo.stop({name, "model-server", "model-router"})

@@ -20,21 +20,16 @@ from typing import Any
 
 from shared.catalog import open_catalog
 from shared.cli import fail, settings_from_args
+from shared.config import MiB
 from shared.models import write_signing_key
 from shared.observability import configure_logging, event
 from shared.protocol import load_private_key
 from shared.signals import stop_signals
 from shared.store import open_store
 from shared.transport.session import open_session
-from trainer.publishing import (
-    DEFAULT_BLOB_SIZE,
-    GateRule,
-    ModelServer,
-    evaluate_run,
-    publish,
-    read_metrics,
-    rollback,
-)
+
+# trainer.publishing loads torch: imported by the commands that need it, so keygen and list
+# start at once.
 
 logger = logging.getLogger("visc.model")
 
@@ -66,7 +61,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
     srv = sub.add_parser("serve", help="answer the vehicles' manifest and blob queries")
     srv.add_argument("--connect", action="append", metavar="ENDPOINT", help="router endpoint")
-    srv.add_argument("--blob-size", type=int, default=DEFAULT_BLOB_SIZE, help="bytes per blob")
+    srv.add_argument("--blob-size", type=int, default=MiB, help="bytes per blob")
     srv.add_argument("--announce-s", type=float, default=2.0, help="check for a new latest every")
     srv.set_defaults(func=serve_command)
 
@@ -92,6 +87,8 @@ def keygen_command(args: argparse.Namespace) -> int:
 
 def publish_command(args: argparse.Namespace) -> int:
     """Score, gate, sign, store and register one checkpoint."""
+    from trainer.publishing import GateRule, evaluate_run, publish, read_metrics
+
     settings = settings_from_args(args)
     private_key = load_private_key(args.key)
     if args.eval_data is not None:
@@ -132,6 +129,8 @@ def publish_command(args: argparse.Namespace) -> int:
 
 def serve_command(args: argparse.Namespace) -> int:
     """Serve models until SIGINT or SIGTERM."""
+    from trainer.publishing import ModelServer
+
     settings = settings_from_args(args)
     if args.connect:
         settings.zenoh.mode = "client"
@@ -196,6 +195,8 @@ def list_command(args: argparse.Namespace) -> int:
 
 def rollback_command(args: argparse.Namespace) -> int:
     """Roll back a version; print what is served now."""
+    from trainer.publishing.publisher import rollback
+
     settings = settings_from_args(args)
     with contextlib.closing(open_catalog(settings.catalog)) as catalog:
         record = rollback(catalog, args.name, args.version)

@@ -9,6 +9,11 @@ once, offline. The uploader and the telemetry (liveliness token included) need t
 so they start when it opens: given an open session they start at once; given ``connect``
 instead, a connector thread calls it, backing off between failures (the retry policy), until it
 opens or the agent stops, and the agent closes that session when it stops.
+
+With ``edge.model_name`` set, two more online daemons run: ``model`` (the model client: check
+for a new signed version every ``model_poll_s``, verify, install, hot-swap; see
+:mod:`edge_agent.model_client`) and ``inference`` (radar-only inference on the latest radar pair
+of the source, tapped on its way to the recorder; see :mod:`edge_agent.inference`).
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ from safetensors.torch import save as save_tensors
 from edge_agent.agent import EdgeAgent
 from edge_agent.inference import Inference, RadarTap
 from edge_agent.model_client import ModelClient
-from edge_agent.model_runtime import ModelSlot, load_network
+from edge_agent.model_runtime import LoadedModel, ModelSlot, load_network
 from edge_agent.sources import ReplaySource
 from shared.catalog import Catalog, open_catalog
 from shared.cli import main
@@ -35,7 +35,7 @@ from tests.edge_agent.logs import write_log
 from tests.edge_agent.test_agent import FAST_RETRY, running, wait_until
 from tests.edge_agent.test_agent import settings as agent_settings
 from tests.trainer.publishing.checkpoints import make_run
-from trainer.model import ModelConfig, build_model
+from trainer.model import FlowOutput, ModelConfig, RadarFlowNet, build_model
 from trainer.publishing import ModelServer, publish
 
 NAME = "radar-flow"
@@ -347,3 +347,35 @@ def test_edge_model_update_command_installs_the_latest_model(
     other = tmp_path / "other.pub"
     other.write_text(generate_keypair()[1].hex())
     assert main([*args[:-1], str(other), "--spool", str(tmp_path / "spool2")]) == 6
+
+
+class BreaksOnRealData(RadarFlowNet):
+    """A network that passed its smoke test but fails on the vehicle's own radar."""
+
+    def forward(self, *args: object, **kwargs: object) -> FlowOutput:
+        raise RuntimeError("kernel failed on this input")
+
+
+def test_a_model_failing_at_inference_is_rolled_back_to_the_previous_one() -> None:
+    config = ModelConfig(hidden=4, feat_dim=4, encoder_k=(4,), encoder_radius=(2.0,),
+                         cost_k=4, local_k=4)  # fmt: skip
+    weights = save_tensors(build_model(config).state_dict())
+    info = WeightsInfo(sha256_bytes(weights), len(weights))
+    good = load_network(ModelManifest(NAME, "good", info, config.to_dict()), weights)
+    bad = LoadedModel(ModelManifest(NAME, "bad", info, config.to_dict()),
+                      BreaksOnRealData(config), 0)  # fmt: skip
+    slot = ModelSlot()
+    slot.swap(good)
+    slot.swap(bad)
+    tap = RadarTap(())
+    cloud = np.random.default_rng(1).uniform(-10, 10, (40, 5)).astype(np.float32)
+    tap.add(0, cloud)
+    tap.add(100_000_000, cloud)
+    inference = Inference(slot, tap, VEHICLE)
+    failed = inference.step()
+    assert failed.outcome == "failed"
+    assert "bad failed at inference" in failed.error
+    assert slot.current is good
+    ran = inference.step()
+    assert ran.outcome == "ran"
+    assert ran.summary["version"] == "good"

@@ -43,6 +43,7 @@ from shared.observability import event
 from shared.protocol import Signer
 from shared.retry import Backoff, RetryPolicy
 from shared.signals import wait_in_main_thread
+from shared.transport.keys import model_manifest_key
 from shared.transport.messages import JSON_ENCODING
 
 if TYPE_CHECKING:  # torch loads only when a model runs
@@ -99,6 +100,7 @@ class EdgeAgent:
         self._owned: zenoh.Session | None = None  # opened by ``connect``: closed by the agent
         self._told_refused: set[str | None] = set()
         self._told_inference: set[str] = set()
+        self._announcements: Any = None  # the subscriber to new-manifest announcements
         self._threads: list[threading.Thread] = []
         self._threads_lock = threading.Lock()
         self.model_slot: ModelSlot | None = None
@@ -153,6 +155,11 @@ class EdgeAgent:
             self.spool.root / "models",
             self.model_slot,
             timeout_s=settings.request_timeout_s,
+            poll_s=settings.model_poll_s,
+        )
+        client = self.model_client
+        self._announcements = session.declare_subscriber(
+            model_manifest_key(settings.model_name), lambda _sample: client.notify()
         )
 
         def put(key: str, data: bytes) -> None:
@@ -213,10 +220,11 @@ class EdgeAgent:
             Daemon("telemetry", self.telemetry.step, self.settings.telemetry_s, idle=("sent",)),
         ]
         if self.model_client is not None and self.inference is not None:
-            poll = self.settings.model_poll_s
+            # Steps are cheap while waiting, so an announcement is acted on within a second.
+            wake = min(1.0, self.settings.model_poll_s)
             table += [
-                Daemon("model", self.model_step, poll, idle=("updated", "current", "refused",
-                                                            "none")),
+                Daemon("model", self.model_step, wake, idle=("updated", "current", "refused",
+                                                            "none", "waiting")),
                 Daemon("inference", self.inference_step, self.settings.inference_s,
                        idle=("idle", "ran")),
             ]  # fmt: skip
@@ -313,6 +321,8 @@ class EdgeAgent:
                 self.uploader.close()
             if self.telemetry is not None:
                 self.telemetry.close()
+            if self._announcements is not None:
+                self._announcements.undeclare()
             if self._owned is not None:
                 self._owned.close()
             event(logger, "edge_stopped", vehicle=self.settings.vehicle)

@@ -15,11 +15,19 @@ A bad signature, a corrupted blob, or a model that will not load or fails its sm
 refused: the running model keeps running, the version is remembered as refused (not fetched
 again) and the error shows in telemetry. On start the client loads ``current`` from disk,
 verifying it again, so a vehicle runs its model offline after a reboot.
+
+With ``poll_s`` set, a step asks at most every ``poll_s`` seconds (else it returns
+``waiting``), unless :meth:`ModelClient.notify` was called since — the agent calls it when the
+model server announces a new latest manifest (a put on the manifest key), so a vehicle hears of
+a promotion or rollback at once and polling is only the fallback.
 """
 
 from __future__ import annotations
 
 import shutil
+import threading
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -43,7 +51,7 @@ from shared.models import (
 from shared.transport.keys import model_blob_key, model_manifest_key
 from shared.transport.rpc import request
 
-Outcome = Literal["updated", "current", "refused", "none", "failed"]
+Outcome = Literal["updated", "current", "refused", "none", "failed", "waiting"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +85,8 @@ class ModelClient:
         slot: ModelSlot,
         *,
         timeout_s: float = 10.0,
+        poll_s: float | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.session = session
         self.name = model_name(name)
@@ -85,7 +95,15 @@ class ModelClient:
         self.slot = slot
         self.timeout_s = timeout_s
         self.status = ModelStatus()
+        self.poll_s = poll_s
+        self.clock = clock
         self._booted = False
+        self._last_check: float | None = None
+        self._wake = threading.Event()
+
+    def notify(self) -> None:
+        """Ask on the next step, whatever ``poll_s`` says (a new manifest was announced)."""
+        self._wake.set()
 
     # --- the step ---------------------------------------------------------------------------
     def step(self) -> ModelUpdate:
@@ -95,6 +113,14 @@ class ModelClient:
             self.load_local()
         if self.session is None:
             return ModelUpdate("failed", error="no session")
+        now = self.clock()
+        due = (
+            self._last_check is None or self.poll_s is None or now - self._last_check >= self.poll_s
+        )
+        if not due and not self._wake.is_set():
+            return ModelUpdate("waiting")
+        self._wake.clear()
+        self._last_check = now
         self.status.checks += 1
         try:
             manifest = self.fetch_manifest()

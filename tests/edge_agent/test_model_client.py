@@ -89,22 +89,22 @@ def fleet(tmp_path: Path) -> Iterator[Fleet]:
         catalog.close()
 
 
-def _serve(endpoint: str, fleet: Fleet, cls: type[ModelServer]) -> Iterator[zenoh.Session]:
+def _serve(endpoint: str, fleet: Fleet, cls: type[ModelServer]) -> Iterator[ModelServer]:
     with client_session(endpoint) as session:
         server = cls(session, fleet.store, fleet.catalog, blob_size=BLOB).start()
         try:
-            yield session
+            yield server
         finally:
             server.close()
 
 
 @pytest.fixture
-def server(endpoint: str, fleet: Fleet) -> Iterator[zenoh.Session]:
+def server(endpoint: str, fleet: Fleet) -> Iterator[ModelServer]:
     yield from _serve(endpoint, fleet, ModelServer)
 
 
 @pytest.fixture
-def vehicle(endpoint: str, server: zenoh.Session) -> Iterator[zenoh.Session]:
+def vehicle(endpoint: str, server: ModelServer) -> Iterator[zenoh.Session]:
     with client_session(endpoint) as session:
         assert wait_until_served(session, manifest_topic(NAME))
         yield session
@@ -268,10 +268,10 @@ def test_hot_swap_while_inference_runs_never_mixes_models(
         assert summary["mean_flow_m"] == reference[str(summary["version"])]
 
 
-def test_the_agent_runs_the_model_on_live_radar_and_hot_swaps_a_new_one(
+def test_the_agent_runs_the_model_on_live_radar_and_hot_swaps_an_announced_one(
     tmp_path: Path,
     fleet: Fleet,
-    server: zenoh.Session,
+    server: ModelServer,
     edge_session: zenoh.Session,
     signer: Signer,
 ) -> None:
@@ -279,7 +279,7 @@ def test_the_agent_runs_the_model_on_live_radar_and_hot_swaps_a_new_one(
     drive = write_log(tmp_path / "drive.mcap", seconds=3)
     agent = EdgeAgent(
         agent_settings(tmp_path, model_name=NAME, model_keys=[fleet.keys[1].hex()],
-                       model_poll_s=0.2, inference_s=0.05),
+                       model_poll_s=600.0, inference_s=0.05),
         tmp_path / "spool",
         edge_session,
         signer,
@@ -295,6 +295,8 @@ def test_the_agent_runs_the_model_on_live_radar_and_hot_swaps_a_new_one(
         with running(agent):
             wait_until("an inference with v1", lambda: any(s["version"] == "v1" for s in summaries))
             fleet.publish("v2", seed=2, epe=0.2)
+            # Polling is 10 minutes away: the server's announcement is what brings v2.
+            assert server.step().announced == (NAME,)
             wait_until("an inference with v2", lambda: any(s["version"] == "v2" for s in summaries))
             report = agent.report()["model"]
     finally:
@@ -333,7 +335,7 @@ def test_slot_rollback_returns_to_the_previous_model_only_for_the_running_versio
 
 
 def test_edge_model_update_command_installs_the_latest_model(
-    tmp_path: Path, endpoint: str, fleet: Fleet, server: zenoh.Session
+    tmp_path: Path, endpoint: str, fleet: Fleet, server: ModelServer
 ) -> None:
     fleet.publish("v1", seed=1, epe=0.3)
     pub = tmp_path / "signing.pub"

@@ -33,6 +33,9 @@ INFERENCE_SCHEMA_VERSION = 1
 RADAR_ROLE = "radar"
 #: Clouds above this many points are subsampled (evenly) to bound the edge's latency.
 MAX_POINTS = 1024
+#: Frames with fewer points are skipped: too little to estimate motion from, and a failure on
+#: them must not count against the model (a failing inference rolls the model back).
+MIN_POINTS = 3
 
 
 @dataclass(frozen=True)
@@ -66,7 +69,9 @@ class RadarTap:
         """Take one radar frame (also for tests and other feeds)."""
         cloud = np.nan_to_num(np.asarray(points, dtype=np.float32))
         with self._lock:
-            if self._last is not None and len(cloud) and len(self._last[1]):
+            if len(cloud) < MIN_POINTS:
+                return
+            if self._last is not None:
                 self._seq += 1
                 self._pair = RadarPair(self._seq, self._last[0], t_ns, self._last[1], cloud)
             self._last = (t_ns, cloud)

@@ -5,7 +5,12 @@
 the latest version. ``visc model`` (:mod:`trainer.commands.model`) drives them.
 """
 
-from trainer.publishing.errors import MetricsError, ModelGateError, PublishError
+from trainer.publishing.errors import (
+    MetricsError,
+    ModelGateError,
+    PublishConflictError,
+    PublishError,
+)
 from trainer.publishing.gate import HIGHER_IS_BETTER, GateDecision, GateRule, decide
 from trainer.publishing.metrics import evaluate_run, read_metrics
 from trainer.publishing.publisher import (
@@ -26,6 +31,7 @@ __all__ = [
     "MetricsError",
     "ModelGateError",
     "ModelServer",
+    "PublishConflictError",
     "PublishError",
     "PublishResult",
     "ServeStep",

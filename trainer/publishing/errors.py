@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from shared.errors import GateError, InvalidInputError, VISCError
+from shared.errors import GateError, InvalidInputError, RefusedError, VISCError
 
 
 class PublishError(VISCError):
@@ -15,3 +15,7 @@ class ModelGateError(PublishError, GateError):
 
 class MetricsError(PublishError, InvalidInputError):
     """Candidate metrics that cannot be read or lack the gate's metric."""
+
+
+class PublishConflictError(PublishError, RefusedError):
+    """A version name already holds another model's objects in the store."""

@@ -7,8 +7,9 @@ answer with the latest promoted one) or rejects it. A rejected version's objects
 store for inspection; nothing serves them.
 
 Publishing is idempotent: the same weights under the same name give back the version already
-published (a retry after a crash, or a scheduled run with nothing new), and a version name is
-never reused for other weights (the store and the catalog both refuse).
+published (a scheduled run with nothing new), a publish that crashed after storing its manifest
+but before the catalog finishes with that stored manifest when run again with the same version,
+and a version name is never reused for other weights (the store and the catalog both refuse).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from shared.catalog.records import ModelRecord, ModelState
 from shared.ids import model_version, sha256_bytes
 from shared.models import ModelManifest, WeightsInfo, sign_manifest, utc_stamp
 from shared.store import ObjectStore, model_key, model_manifest_key
-from trainer.publishing.errors import ModelGateError
+from trainer.publishing.errors import ModelGateError, PublishConflictError
 from trainer.publishing.gate import GateDecision, GateRule, decide
 from trainer.training import Checkpoint, load_model
 
@@ -125,24 +126,24 @@ def publish(
     if earlier and version in (None, earlier[-1].version):
         return _already(store, earlier[-1])
     version = model_version(version or default_version(now(), sha))
-    clean_metrics = dict(json_safe(metrics))
-    manifest = sign_manifest(
-        ModelManifest(
-            name=name,
-            version=version,
-            weights=WeightsInfo(sha256=sha, size=len(weights)),
-            model_config=ckpt.model_config.to_dict(),
-            training=training_summary(ckpt, training),
-            metrics=clean_metrics,
-            created_at=utc_stamp(now()),
-        ),
-        private_key,
-    )
-    key = model_key(name, version)
+    key, manifest_key = model_key(name, version), model_manifest_key(name, version)
+    manifest = _stored(store, manifest_key, sha)  # a publish that crashed before the catalog
+    if manifest is None:
+        manifest = sign_manifest(
+            ModelManifest(
+                name=name,
+                version=version,
+                weights=WeightsInfo(sha256=sha, size=len(weights)),
+                model_config=ckpt.model_config.to_dict(),
+                training=training_summary(ckpt, training),
+                metrics=dict(json_safe(metrics)),
+                created_at=utc_stamp(now()),
+            ),
+            private_key,
+        )
     store.put_bytes(key, weights, sha256=sha)
-    store.put_bytes(
-        model_manifest_key(name, version), manifest.to_json(), content_type="application/json"
-    )
+    store.put_bytes(manifest_key, manifest.to_json(), content_type="application/json")
+    clean_metrics = dict(manifest.metrics)
     catalog.add_model(name, version, sha, key, clean_metrics, manifest.to_dict())
     decision = decide(rule, clean_metrics, catalog.latest_promoted(name))
     if not decision.passed:
@@ -150,6 +151,23 @@ def publish(
         raise ModelGateError(f"model {name} {version} rejected by the gate: {decision.reason}")
     record = catalog.promote_model(name, version)
     return PublishResult(manifest, record, decision, created=True)
+
+
+def _stored(store: ObjectStore, key: str, sha256: str) -> ModelManifest | None:
+    """The manifest already stored under ``key`` for these weights (None: nothing stored).
+
+    Raises:
+        PublishConflictError: the key holds the manifest of other weights.
+    """
+    if not store.exists(key):
+        return None
+    manifest = ModelManifest.from_json(store.get_bytes(key), f"stored manifest {key}")
+    if manifest.weights.sha256 != sha256:
+        raise PublishConflictError(
+            f"{key} is the manifest of weights {manifest.weights.sha256[:12]}, not {sha256[:12]}: "
+            "choose another version"
+        )
+    return manifest
 
 
 def _already(store: ObjectStore, record: ModelRecord) -> PublishResult:

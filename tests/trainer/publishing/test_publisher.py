@@ -158,3 +158,27 @@ def test_model_commands_keygen_publish_list_rollback(tmp_path: Path) -> None:
     assert main([*data, *worse_args]) == GateError.exit_code
     assert main([*data, "model", "list", "--name", NAME]) == 0
     assert main([*data, "model", "rollback", NAME]) == 0
+
+
+def test_a_publish_that_crashed_before_the_catalog_finishes_with_its_stored_manifest(
+    tmp_path: Path, store: FileStore, keys: tuple[bytes, bytes]
+) -> None:
+    run = make_run(tmp_path / "run")
+    lost = open_catalog(CatalogSettings(url=f"sqlite:///{tmp_path / 'lost.sqlite'}"))
+    try:  # stands for a publish whose catalog write never happened
+        first = publish(run, name=NAME, private_key=keys[0], store=store, catalog=lost,
+                        metrics={"epe_m": 0.3}, version="v1", now=lambda: 1.0e9)  # fmt: skip
+    finally:
+        lost.close()
+    fresh = open_catalog(CatalogSettings(url=f"sqlite:///{tmp_path / 'fresh.sqlite'}"))
+    try:
+        again = publish(run, name=NAME, private_key=keys[0], store=store, catalog=fresh,
+                        metrics={"epe_m": 0.3}, version="v1", now=lambda: 2.0e9)  # fmt: skip
+        assert again.created
+        assert again.manifest == first.manifest  # the stored one, not a re-signed copy
+        assert again.record.state == ModelState.PROMOTED
+        with pytest.raises(RefusedError, match="choose another version"):
+            publish(make_run(tmp_path / "other", seed=7), name=NAME, private_key=keys[0],
+                    store=store, catalog=fresh, metrics={"epe_m": 0.3}, version="v1")  # fmt: skip
+    finally:
+        fresh.close()

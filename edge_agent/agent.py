@@ -101,6 +101,7 @@ class EdgeAgent:
         self._told_refused: set[str | None] = set()
         self._told_inference: set[str] = set()
         self._announcements: Any = None  # the subscriber to new-manifest announcements
+        self._trusted: Any = None  # TrustedKeys, with a model
         self._threads: list[threading.Thread] = []
         self._threads_lock = threading.Lock()
         self.model_slot: ModelSlot | None = None
@@ -136,6 +137,9 @@ class EdgeAgent:
                 f"edge.model_name is {self.settings.model_name} but edge.model_keys is empty: "
                 "no model could be verified"
             )
+        from shared.models import TrustedKeys
+
+        self._trusted = TrustedKeys.parse(self.settings.model_keys)  # bad keys fail at start
         self.model_slot = ModelSlot()
         self.radar = RadarTap(source if source is not None else ())
         return self.radar if source is not None else None
@@ -143,7 +147,6 @@ class EdgeAgent:
     def _attach_models(self, session: zenoh.Session) -> None:
         from edge_agent.inference import Inference
         from edge_agent.model_client import ModelClient
-        from shared.models import TrustedKeys
 
         settings = self.settings
         if settings.model_name is None or self.model_slot is None or self.radar is None:
@@ -151,7 +154,7 @@ class EdgeAgent:
         self.model_client = ModelClient(
             session,
             settings.model_name,
-            TrustedKeys.parse(settings.model_keys),
+            self._trusted,
             self.spool.root / "models",
             self.model_slot,
             timeout_s=settings.request_timeout_s,

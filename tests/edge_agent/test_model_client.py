@@ -22,7 +22,7 @@ from edge_agent.sources import ReplaySource
 from shared.catalog import Catalog, open_catalog
 from shared.cli import main
 from shared.config import CatalogSettings
-from shared.errors import ConfigError
+from shared.errors import ConfigError, InvalidInputError
 from shared.ids import sha256_bytes, sha256_file
 from shared.models import ModelManifest, TrustedKeys, WeightsInfo, sign_manifest, utc_stamp
 from shared.protocol import Signer, generate_keypair
@@ -310,12 +310,15 @@ def test_the_agent_runs_the_model_on_live_radar_and_hot_swaps_an_announced_one(
     assert {"ego_speed_m_s", "mean_flow_m", "latency_ms", "points"} <= set(last)
 
 
-def test_model_name_without_trusted_keys_is_a_config_error(
+def test_model_name_without_usable_trusted_keys_fails_at_start(
     tmp_path: Path, edge_session: zenoh.Session, signer: Signer
 ) -> None:
     with pytest.raises(ConfigError, match="model_keys"):
         EdgeAgent(agent_settings(tmp_path, model_name=NAME), tmp_path / "spool", edge_session,
                   signer)  # fmt: skip
+    with pytest.raises(InvalidInputError, match="trusted model key"):  # at start, not online
+        EdgeAgent(agent_settings(tmp_path, model_name=NAME, model_keys=["nope"]),
+                  tmp_path / "spool", None, signer, connect=lambda: edge_session)  # fmt: skip
 
 
 def test_slot_rollback_returns_to_the_previous_model_only_for_the_running_version() -> None:

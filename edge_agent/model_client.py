@@ -12,9 +12,11 @@ One :meth:`ModelClient.step`:
    smoke-tests the network, swaps it in, and only then points ``models/{name}/current`` at it.
 
 A bad signature, a corrupted blob, or a model that will not load or fails its smoke test is
-refused: the running model keeps running, the version is remembered as refused (not fetched
-again) and the error shows in telemetry. On start the client loads ``current`` from disk,
-verifying it again, so a vehicle runs its model offline after a reboot.
+refused: the running model keeps running and the error shows in telemetry. A version that will
+not load or fails its smoke test is remembered and never fetched again; a bad signature or a
+corrupted transfer may be a passing fault, so the next poll tries again. On start the client
+loads ``current`` from disk, verifying it again, so a vehicle runs its model offline after a
+reboot.
 
 With ``poll_s`` set, a step asks at most every ``poll_s`` seconds (else it returns
 ``waiting``), unless :meth:`ModelClient.notify` was called since — the agent calls it when the
@@ -140,8 +142,10 @@ class ModelClient:
         try:
             weights = self.fetch_weights(manifest)
             self.install(manifest, weights)
-        except (ArtifactIntegrityError, ModelLoadError) as err:
+        except ModelLoadError as err:  # this version cannot run here: never fetched again
             return self._refused(version, err)
+        except ArtifactIntegrityError as err:  # corrupted on the way: refused, retried next poll
+            return self._refused(None, err, version)
         except (UnavailableError, NotFoundError, InvalidInputError, SpoolError) as err:
             self.status.last_error = str(err)
             return ModelUpdate("failed", version, str(err))
@@ -149,11 +153,14 @@ class ModelClient:
         self.status.last_error = ""
         return ModelUpdate("updated", version)
 
-    def _refused(self, version: str | None, err: Exception) -> ModelUpdate:
+    def _refused(
+        self, remember: str | None, err: Exception, version: str | None = None
+    ) -> ModelUpdate:
+        """Refuse (the running model stays); ``remember`` a version never to fetch again."""
         self.status.last_error = str(err)
-        if version is not None:
-            self.status.refused[version] = str(err)
-        return ModelUpdate("refused", version, str(err))
+        if remember is not None:
+            self.status.refused[remember] = str(err)
+        return ModelUpdate("refused", remember or version, str(err))
 
     # --- the pieces -------------------------------------------------------------------------
     def fetch_manifest(self) -> ModelManifest:

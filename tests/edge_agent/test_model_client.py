@@ -207,11 +207,17 @@ def test_a_corrupted_blob_is_refused_and_the_previous_model_keeps_running(
         with client_session(endpoint) as own_session:
             assert wait_until_served(own_session, manifest_topic(NAME))
             update = client(own_session, fleet, folder, slot).step()
-    assert update.outcome == "refused"
+    assert (update.outcome, update.version) == ("refused", "v2")
     assert "sha256" in update.error
     assert slot.current is not None
     assert slot.current.version == "v1"
     assert not (folder / NAME / "v2").exists()
+    # A transfer fault is not held against the version: from a sound server it installs.
+    for _session in _serve(endpoint, fleet, ModelServer):
+        with client_session(endpoint) as own_session:
+            assert wait_until_served(own_session, manifest_topic(NAME))
+            assert client(own_session, fleet, folder, slot).step().outcome == "updated"
+    assert slot.current.version == "v2"
 
 
 def test_hot_swap_while_inference_runs_never_mixes_models(

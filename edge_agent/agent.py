@@ -274,6 +274,7 @@ class EdgeAgent:
                 "swaps": self.model_slot.swaps,
                 "rollbacks": self.model_slot.rollbacks,
                 "refused": dict(status.refused) if status else {},
+                "release": status.sequence if status else 0,
                 "last_error": errors[-1] if errors else "",
                 "inferences": inference.runs if inference is not None else 0,
             }

@@ -2,14 +2,24 @@
 
 One :meth:`ModelClient.step`:
 
-1. asks ``visc/v1/models/{name}/manifest`` for the latest manifest and verifies its ed25519
-   signature against the trusted keys (``edge.model_keys``) — before anything else is fetched;
-2. if that version already runs, or was refused before, stops there;
-3. fetches ``.../{version}/blob/0, 1, ...`` until it holds the manifest's size, then checks size
+1. asks ``visc/v1/models/{name}/manifest`` for the offer (the latest signed release record and
+   the signed manifest it names) and verifies both signatures against the trusted keys
+   (``edge.model_keys``) and that the record names exactly that manifest — before anything else
+   is fetched;
+2. refuses a record that has expired, or whose sequence is lower than the one accepted before
+   (a replayed or downgraded answer: the running model keeps running);
+3. if that version already runs (the record is then accepted, raising the sequence), or was
+   refused before, stops there;
+4. fetches ``.../{version}/blob/0, 1, ...`` until it holds the manifest's size, then checks size
    and sha256;
-4. writes ``models/{name}/{version}/model.safetensors`` and ``manifest.json`` in the spool
+5. writes ``models/{name}/{version}/model.safetensors`` and ``manifest.json`` in the spool
    (temporary file, fsync, rename; the manifest last), loads the weights with safetensors,
-   smoke-tests the network, swaps it in, and only then points ``models/{name}/current`` at it.
+   smoke-tests the network, swaps it in, then writes the accepted record to
+   ``models/{name}/release.json`` and only then points ``models/{name}/current`` at it.
+
+The accepted sequence survives a restart in ``release.json`` (atomic writes): a crash between the
+two files leaves a record at least as new as ``current``, which is safe (the same record is
+accepted again, a lower one refused).
 
 A bad signature, a corrupted blob, or a model that will not load or fails its smoke test is
 refused: the running model keeps running and the error shows in telemetry. A version that will
@@ -43,12 +53,17 @@ from shared.errors import InvalidInputError, NotFoundError, RefusedError, Unavai
 from shared.ids import model_name
 from shared.models import (
     MANIFEST_FILE,
+    RELEASE_FILE,
     WEIGHTS_FILE,
     ArtifactIntegrityError,
     ModelManifest,
+    ModelOffer,
+    ModelRelease,
     TrustedKeys,
+    check_fresh,
     check_weights,
     verify_manifest,
+    verify_offer,
 )
 from shared.transport.keys import model_blob_key, model_manifest_key
 from shared.transport.rpc import request
@@ -73,6 +88,7 @@ class ModelStatus:
     refused: dict[str, str] = field(default_factory=dict)  # version -> why
     last_error: str = ""
     checks: int = 0
+    sequence: int = 0  # the highest release sequence accepted (0: none yet)
 
 
 class ModelClient:
@@ -89,6 +105,7 @@ class ModelClient:
         timeout_s: float = 10.0,
         poll_s: float | None = None,
         clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self.session = session
         self.name = model_name(name)
@@ -99,6 +116,8 @@ class ModelClient:
         self.status = ModelStatus()
         self.poll_s = poll_s
         self.clock = clock
+        self.wall_clock = wall_clock
+        self.accepted: ModelRelease | None = None
         self._booted = False
         self._last_check: float | None = None
         self._wake = threading.Event()
@@ -125,7 +144,7 @@ class ModelClient:
         self._last_check = now
         self.status.checks += 1
         try:
-            manifest = self.fetch_manifest()
+            offer = self.fetch_offer()
         except NotFoundError as err:
             return ModelUpdate("none", error=str(err))
         except RefusedError as err:  # a bad or untrusted signature: refuse, keep running
@@ -133,15 +152,25 @@ class ModelClient:
         except (UnavailableError, InvalidInputError) as err:
             self.status.last_error = str(err)
             return ModelUpdate("failed", error=str(err))
+        manifest, release = offer.manifest, offer.release
         version = manifest.version
+        try:  # a replay, a downgrade or an expired record: refused, asked again next poll
+            check_fresh(release, self.accepted, self.wall_clock())
+        except RefusedError as err:
+            return self._refused(None, err, version)
         running = self.slot.current
         if running is not None and running.version == version:
+            try:
+                self.accept(release)
+            except SpoolError as err:
+                self.status.last_error = str(err)
+                return ModelUpdate("failed", version, str(err))
             return ModelUpdate("current", version)
         if version in self.status.refused:
             return ModelUpdate("refused", version, self.status.refused[version])
         try:
             weights = self.fetch_weights(manifest)
-            self.install(manifest, weights)
+            self.install(manifest, weights, release)
         except ModelLoadError as err:  # this version cannot run here: never fetched again
             return self._refused(version, err)
         except ArtifactIntegrityError as err:  # corrupted on the way: refused, retried next poll
@@ -163,17 +192,29 @@ class ModelClient:
         return ModelUpdate("refused", remember or version, str(err))
 
     # --- the pieces -------------------------------------------------------------------------
-    def fetch_manifest(self) -> ModelManifest:
-        """The latest manifest, its signature verified (ManifestSignatureError if not)."""
+    def fetch_offer(self) -> ModelOffer:
+        """The latest release record and manifest, both verified (a RefusedError if not)."""
         if self.session is None:
             raise UnavailableError(f"model {self.name}: no Zenoh session")
         key = model_manifest_key(self.name)
         reply = request(self.session, key, timeout_s=self.timeout_s)
-        manifest = ModelManifest.from_json(reply.payload, f"manifest from {key}")
-        if manifest.name != self.name:
-            raise ArtifactIntegrityError(f"{key} answered a manifest of model {manifest.name}")
-        verify_manifest(manifest, self.trusted)
-        return manifest
+        offer = ModelOffer.from_json(reply.payload, f"offer from {key}")
+        if offer.release.name != self.name:
+            raise ArtifactIntegrityError(f"{key} answered a release of model {offer.release.name}")
+        verify_offer(offer, self.trusted)
+        return offer
+
+    def accept(self, release: ModelRelease) -> None:
+        """Keep ``release`` as the newest accepted (on disk first) if it raises the sequence."""
+        if self.accepted is not None and release.sequence <= self.accepted.sequence:
+            return
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise SpoolError(f"{self.folder}: cannot create the model folder: {err}") from err
+        write_atomic(self.folder / RELEASE_FILE, release.to_json())
+        self.accepted = release
+        self.status.sequence = release.sequence
 
     def fetch_weights(self, manifest: ModelManifest) -> bytes:
         """Every blob of the manifest's version, checked against its size and sha256."""
@@ -197,8 +238,11 @@ class ModelClient:
         check_weights(manifest, data)
         return data
 
-    def install(self, manifest: ModelManifest, weights: bytes) -> LoadedModel:
-        """Write the version to disk, load it, swap it in, then make it ``current`` on disk."""
+    def install(
+        self, manifest: ModelManifest, weights: bytes, release: ModelRelease | None = None
+    ) -> LoadedModel:
+        """Write the version to disk, load it, swap it in, keep ``release`` as accepted, then
+        make it ``current`` on disk."""
         loaded = load_network(manifest, weights)  # refuse before touching the disk
         where = self.folder / manifest.version
         try:
@@ -208,6 +252,8 @@ class ModelClient:
         write_atomic(where / WEIGHTS_FILE, weights)
         write_atomic(where / MANIFEST_FILE, manifest.to_json())
         self.slot.swap(loaded)
+        if release is not None:
+            self.accept(release)
         write_atomic(self.folder / "current", manifest.version.encode() + b"\n")
         self._prune(keep={manifest.version, *self._previous_version()})
         return loaded
@@ -222,8 +268,27 @@ class ModelClient:
             if path.is_dir() and path.name not in keep:
                 shutil.rmtree(path, ignore_errors=True)
 
+    def load_accepted(self) -> ModelRelease | None:
+        """The release record accepted before this start (``release.json``), or None.
+
+        Its signature is not checked again: it was verified before it was written, and a key
+        since withdrawn must not lower the sequence (which would reopen replays).
+        """
+        path = self.folder / RELEASE_FILE
+        try:
+            self.accepted = ModelRelease.from_json(path.read_bytes(), str(path))
+        except FileNotFoundError:
+            return None
+        except (OSError, InvalidInputError) as err:
+            self.status.last_error = f"accepted release record unusable: {err}"
+            return None
+        self.status.sequence = self.accepted.sequence
+        return self.accepted
+
     def load_local(self) -> LoadedModel | None:
-        """Load the version ``current`` names on disk (verified again), or None."""
+        """Load the accepted release record and the version ``current`` names on disk
+        (verified again); the model, or None."""
+        self.load_accepted()
         pointer = self.folder / "current"
         try:
             version = pointer.read_text().strip()

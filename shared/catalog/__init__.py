@@ -34,6 +34,7 @@ from shared.catalog.records import (
     LogState,
     ModelRecord,
     ModelState,
+    ReleaseRecord,
     RoundState,
     Vehicle,
 )
@@ -61,6 +62,7 @@ __all__ = [
     "ModelConflictError",
     "ModelRecord",
     "ModelState",
+    "ReleaseRecord",
     "RoundConflictError",
     "RoundState",
     "SchemaVersionError",

@@ -12,12 +12,13 @@ from shared.catalog.labels import LabelTable
 from shared.catalog.logs import LogTable
 from shared.catalog.models import ModelRegistry
 from shared.catalog.records import CatalogSummary, JobState, LogState, ModelState, RoundState
+from shared.catalog.releases import ReleaseLog
 from shared.catalog.rounds import FedRounds
 from shared.catalog.vehicles import VehicleTable
 
 
-class Catalog(VehicleTable, LogTable, JobQueue, LabelTable, ModelRegistry, FedRounds):
-    """Vehicles, logs, the labelling job queue, labels, models and federated rounds."""
+class Catalog(VehicleTable, LogTable, JobQueue, LabelTable, ModelRegistry, ReleaseLog, FedRounds):
+    """Vehicles, logs, the labelling job queue, labels, models, releases, federated rounds."""
 
     def summary(self) -> CatalogSummary:
         """Counts of everything, in one read transaction."""

@@ -132,6 +132,17 @@ class ModelRecord:
 
 
 @dataclass(frozen=True)
+class ReleaseRecord:
+    """Release ``sequence`` of model ``name``: the signed record naming ``version`` to run."""
+
+    name: str
+    sequence: int
+    version: str
+    record: Mapping[str, Any]
+    issued_at: float
+
+
+@dataclass(frozen=True)
 class FedRound:
     """A federated training round over one base model version."""
 

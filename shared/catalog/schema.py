@@ -116,8 +116,21 @@ _V1: Final = (
     )""",
 )
 
+_V2: Final = (
+    """CREATE TABLE model_releases (
+        name TEXT NOT NULL,
+        seq {bigint} NOT NULL CHECK (seq > 0),
+        version TEXT NOT NULL,
+        record TEXT NOT NULL,
+        issued_at {float} NOT NULL,
+        PRIMARY KEY (name, seq),
+        FOREIGN KEY (name, version) REFERENCES models (name, version)
+    )""",
+)
+
 MIGRATIONS: Final[tuple[Migration, ...]] = (
     Migration(1, "vehicles, logs, label jobs, labels, models, federated rounds", _V1),
+    Migration(2, "signed model release records with a per-model sequence", _V2),
 )
 
 _VERSION_TABLE: Final = """CREATE TABLE IF NOT EXISTS schema_version (

@@ -2,7 +2,9 @@
 
 The trainer builds and signs a :class:`ModelManifest` when it publishes a model; the edge agent
 verifies it against its trusted keys (:class:`TrustedKeys`) and checks the weights against it
-before it loads them (DESIGN §3, Models).
+before it loads them (DESIGN §3, Models). A signed :class:`ModelRelease` (sequence, issue time,
+optional expiry) says which manifest is the latest, so an edge refuses replays and downgrades;
+the model server answers both in one :class:`ModelOffer`.
 """
 
 from shared.models.errors import (
@@ -11,6 +13,9 @@ from shared.models.errors import (
     ManifestSignatureError,
     ModelPackError,
     PublicKeyError,
+    ReleaseError,
+    ReleaseRefusedError,
+    StaleReleaseError,
 )
 from shared.models.manifest import (
     KIND,
@@ -23,6 +28,18 @@ from shared.models.manifest import (
     canonical_json,
     finite_metrics,
     utc_stamp,
+)
+from shared.models.offer import OFFER_KIND, ModelOffer, verify_offer
+from shared.models.release import (
+    RELEASE_FILE,
+    RELEASE_KIND,
+    ModelRelease,
+    check_binding,
+    check_fresh,
+    manifest_digest,
+    parse_stamp,
+    sign_release,
+    verify_release,
 )
 from shared.models.signing import (
     PUBLIC_SUFFIX,
@@ -40,25 +57,40 @@ __all__ = [
     "KIND",
     "MANIFEST_FILE",
     "MAX_WEIGHTS_BYTES",
+    "OFFER_KIND",
     "PUBLIC_SUFFIX",
+    "RELEASE_FILE",
+    "RELEASE_KIND",
     "SCHEMA_VERSION",
     "WEIGHTS_FILE",
     "ArtifactIntegrityError",
     "ManifestError",
     "ManifestSignatureError",
     "ModelManifest",
+    "ModelOffer",
     "ModelPackError",
+    "ModelRelease",
     "PublicKeyError",
+    "ReleaseError",
+    "ReleaseRefusedError",
+    "StaleReleaseError",
     "TrustedKeys",
     "WeightsInfo",
     "canonical_json",
+    "check_binding",
+    "check_fresh",
     "check_weights",
     "finite_metrics",
     "key_id",
+    "manifest_digest",
     "parse_public_key",
+    "parse_stamp",
     "sign_manifest",
+    "sign_release",
     "signed_message",
     "utc_stamp",
     "verify_manifest",
+    "verify_offer",
+    "verify_release",
     "write_signing_key",
 ]

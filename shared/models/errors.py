@@ -23,3 +23,15 @@ class ArtifactIntegrityError(ModelPackError, InvalidInputError):
 
 class PublicKeyError(ModelPackError, InvalidInputError):
     """A public key that is not 32 bytes of ed25519 (64 hex digits)."""
+
+
+class ReleaseError(ModelPackError, InvalidInputError):
+    """A release record (or an offer carrying one) that is not well formed."""
+
+
+class ReleaseRefusedError(ModelPackError, RefusedError):
+    """A release record that is unsigned, untrusted, forged, or names another manifest."""
+
+
+class StaleReleaseError(ReleaseRefusedError):
+    """A release record older than one accepted already (a replay or downgrade), or expired."""

@@ -36,7 +36,7 @@ from tests.edge_agent.test_agent import FAST_RETRY, running, wait_until
 from tests.edge_agent.test_agent import settings as agent_settings
 from tests.trainer.publishing.checkpoints import make_run
 from trainer.model import FlowOutput, ModelConfig, RadarFlowNet, build_model
-from trainer.publishing import ModelServer, publish
+from trainer.publishing import ModelServer, issue_release, publish
 
 NAME = "radar-flow"
 BLOB = 1024  # small blobs: a model (~6 KiB) is several requests
@@ -78,6 +78,7 @@ class Fleet:
         self.catalog.add_model(NAME, version, sha256_bytes(weights), model_key(NAME, version),
                                {"epe_m": 0.0}, manifest.to_dict())  # fmt: skip
         self.catalog.promote_model(NAME, version)
+        issue_release(self.catalog, self.store, NAME, self.keys[0], version=version)
 
 
 @pytest.fixture

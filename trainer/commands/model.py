@@ -5,7 +5,9 @@ to give the vehicles, as ``edge.model_keys``). ``visc model publish RUN --name N
 --eval-data DIR`` scores the run's checkpoint on held-out drives (or reads ``--metrics FILE``),
 gates it against the latest promoted version, and stores, signs and registers it. ``visc model
 serve`` answers the vehicles' manifest and blob queries; ``visc model list`` and ``visc model
-rollback NAME`` read and change the registry.
+rollback NAME --key KEY`` read and change the registry. Each promotion or rollback issues a new
+signed release record (the next sequence number); ``visc model release NAME --key KEY``
+re-issues the latest one, e.g. before an ``--expires-in`` runs out.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     pub.add_argument(
         "--max-regression", type=float, default=0.0, help="allowed relative worsening (0.05 = 5%%)"
     )
+    _expiry(pub)
     pub.add_argument("--json", action="store_true")
     pub.set_defaults(func=publish_command)
 
@@ -73,7 +76,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     back = sub.add_parser("rollback", help="withdraw the latest promoted version (or VERSION)")
     back.add_argument("name")
     back.add_argument("--version")
+    back.add_argument("--key", type=Path, required=True, help="signing key of the new release")
+    _expiry(back)
     back.set_defaults(func=rollback_command)
+
+    rel = sub.add_parser("release", help="re-issue the latest release (a new sequence number)")
+    rel.add_argument("name")
+    rel.add_argument("--key", type=Path, required=True, help="signing key")
+    _expiry(rel)
+    rel.set_defaults(func=release_command)
+
+
+def _expiry(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--expires-in", type=float, metavar="S", help="the release record expires after S seconds"
+    )
 
 
 def keygen_command(args: argparse.Namespace) -> int:
@@ -113,6 +130,7 @@ def publish_command(args: argparse.Namespace) -> int:
             version=args.version,
             checkpoint=args.checkpoint,
             training=extra,
+            ttl_s=args.expires_in,
         )
     m, rec = result.manifest, result.record
     if args.json:
@@ -120,9 +138,10 @@ def publish_command(args: argparse.Namespace) -> int:
                           "created": result.created}, indent=1))  # fmt: skip
         return 0
     verdict = result.decision.reason if result.decision is not None else "already published"
+    release = f"; release {result.release.sequence}" if result.release is not None else ""
     print(
         f"model {m.name} {m.version}: {rec.state.value} ({verdict}); "
-        f"{m.weights.size} bytes sha256 {m.weights.sha256[:12]} signed by {m.signer}"
+        f"{m.weights.size} bytes sha256 {m.weights.sha256[:12]} signed by {m.signer}{release}"
     )
     return 0
 
@@ -198,9 +217,30 @@ def rollback_command(args: argparse.Namespace) -> int:
     from trainer.publishing.publisher import rollback
 
     settings = settings_from_args(args)
-    with contextlib.closing(open_catalog(settings.catalog)) as catalog:
-        record = rollback(catalog, args.name, args.version)
-        latest = catalog.latest_promoted(args.name)
-    now = latest.version if latest is not None else "nothing"
+    private_key = load_private_key(args.key)
+    with (
+        open_store(settings.store) as store,
+        contextlib.closing(open_catalog(settings.catalog)) as catalog,
+    ):
+        result = rollback(catalog, args.name, args.version, store=store,
+                          private_key=private_key, ttl_s=args.expires_in)  # fmt: skip
+    record, release = result.record, result.release
+    now = f"{release.version} (release {release.sequence})" if release is not None else "nothing"
     print(f"model {record.name} {record.version}: {record.state.value}; latest is now {now}")
+    return 0
+
+
+def release_command(args: argparse.Namespace) -> int:
+    """Re-issue the latest promoted version under the next release sequence."""
+    from trainer.publishing import issue_release
+
+    settings = settings_from_args(args)
+    private_key = load_private_key(args.key)
+    with (
+        open_store(settings.store) as store,
+        contextlib.closing(open_catalog(settings.catalog)) as catalog,
+    ):
+        release = issue_release(catalog, store, args.name, private_key, ttl_s=args.expires_in)
+    expires = release.record.get("expires_at") or "never"
+    print(f"model {release.name} {release.version}: release {release.sequence}, expires {expires}")
     return 0

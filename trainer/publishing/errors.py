@@ -19,3 +19,7 @@ class MetricsError(PublishError, InvalidInputError):
 
 class PublishConflictError(PublishError, RefusedError):
     """A version name already holds another model's objects in the store."""
+
+
+class ReleaseInputError(PublishError, InvalidInputError):
+    """A release request that makes no sense (e.g. an expiry under one second)."""

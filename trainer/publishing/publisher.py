@@ -2,8 +2,9 @@
 
 Order, so a crash at any point leaves nothing half-published that an edge could fetch: the
 weights are stored, then the signed manifest (``models/{name}/{version}/...``, DESIGN §3), then
-the version is registered as a ``candidate``; the gate then promotes it (the model servers
-answer with the latest promoted one) or rejects it. A rejected version's objects stay in the
+the version is registered as a ``candidate``; the gate then promotes it or rejects it, and a
+promotion issues a signed release record with the model's next sequence number (what the model
+servers hand out, :mod:`trainer.publishing.release`). A rejected version's objects stay in the
 store for inspection; nothing serves them.
 
 Publishing is idempotent: the same weights under the same name give back the version already
@@ -24,7 +25,7 @@ from typing import Any
 
 from safetensors.torch import save as save_tensors
 
-from shared.catalog import Catalog
+from shared.catalog import Catalog, ReleaseRecord
 from shared.catalog.errors import CatalogNotFoundError
 from shared.catalog.records import ModelRecord, ModelState
 from shared.ids import model_version, sha256_bytes
@@ -32,6 +33,7 @@ from shared.models import ModelManifest, WeightsInfo, sign_manifest, utc_stamp
 from shared.store import ObjectStore, model_key, model_manifest_key
 from trainer.publishing.errors import ModelGateError, PublishConflictError
 from trainer.publishing.gate import GateDecision, GateRule, decide
+from trainer.publishing.release import ensure_release
 from trainer.training import Checkpoint, load_model
 
 
@@ -40,13 +42,15 @@ class PublishResult:
     """What a publish did: the signed manifest, the catalog row, the gate's verdict.
 
     ``created`` is False when these weights were already published under this name (then
-    ``decision`` is None: the earlier verdict stands, see ``record.state``).
+    ``decision`` is None: the earlier verdict stands, see ``record.state``). ``release`` is the
+    latest release record of the name afterwards (None when nothing is promoted).
     """
 
     manifest: ModelManifest
     record: ModelRecord
     decision: GateDecision | None
     created: bool
+    release: ReleaseRecord | None = None
 
 
 def json_safe(value: Any) -> Any:
@@ -96,6 +100,7 @@ def publish(
     version: str | None = None,
     checkpoint: str = "best",
     training: Mapping[str, Any] | None = None,
+    ttl_s: float | None = None,
     now: Callable[[], float] = time.time,
 ) -> PublishResult:
     """Sign, store, register and gate checkpoint ``checkpoint`` of run folder ``run``.
@@ -111,6 +116,7 @@ def publish(
         version: the version name; default :func:`default_version`.
         checkpoint: which checkpoint of the run (``best`` or ``last``).
         training: more fields for the manifest's ``training`` record (e.g. ``eval_data``).
+        ttl_s: the release record expires this long after it is issued (default: never).
         now: the clock, epoch seconds.
 
     Raises:
@@ -124,7 +130,9 @@ def publish(
     sha = sha256_bytes(weights)
     earlier = [r for r in catalog.list_models(name) if r.sha256 == sha]
     if earlier and version in (None, earlier[-1].version):
-        return _already(store, earlier[-1])
+        done = _already(store, earlier[-1])  # a crash may have come before its release
+        release = ensure_release(catalog, store, name, private_key, ttl_s=ttl_s, now=now)
+        return PublishResult(done.manifest, done.record, None, False, release)
     version = model_version(version or default_version(now(), sha))
     key, manifest_key = model_key(name, version), model_manifest_key(name, version)
     manifest = _stored(store, manifest_key, sha)  # a publish that crashed before the catalog
@@ -150,7 +158,8 @@ def publish(
         catalog.set_model_state(name, version, ModelState.REJECTED)
         raise ModelGateError(f"model {name} {version} rejected by the gate: {decision.reason}")
     record = catalog.promote_model(name, version)
-    return PublishResult(manifest, record, decision, created=True)
+    release = ensure_release(catalog, store, name, private_key, ttl_s=ttl_s, now=now)
+    return PublishResult(manifest, record, decision, created=True, release=release)
 
 
 def _stored(store: ObjectStore, key: str, sha256: str) -> ModelManifest | None:
@@ -184,12 +193,33 @@ def _already(store: ObjectStore, record: ModelRecord) -> PublishResult:
     return PublishResult(manifest, record, None, created=False)
 
 
-def rollback(catalog: Catalog, name: str, version: str | None = None) -> ModelRecord:
+@dataclass(frozen=True)
+class RollbackResult:
+    """The rolled-back version and the release record that now tells vehicles what to run
+    (None when no promoted version is left)."""
+
+    record: ModelRecord
+    release: ReleaseRecord | None
+
+
+def rollback(
+    catalog: Catalog,
+    name: str,
+    version: str | None = None,
+    *,
+    store: ObjectStore,
+    private_key: bytes,
+    ttl_s: float | None = None,
+    now: Callable[[], float] = time.time,
+) -> RollbackResult:
     """Roll back ``version`` (default: the latest promoted); the one promoted before it is
-    served again. Returns the rolled-back record."""
+    served again, under a new release record (a higher sequence than the withdrawn one's, so
+    vehicles accept going back)."""
     if version is None:
         latest = catalog.latest_promoted(name)
         if latest is None:
             raise CatalogNotFoundError(f"model {name} has no promoted version to roll back")
         version = latest.version
-    return catalog.set_model_state(name, version, ModelState.ROLLED_BACK)
+    record = catalog.set_model_state(name, version, ModelState.ROLLED_BACK)
+    release = ensure_release(catalog, store, name, private_key, ttl_s=ttl_s, now=now)
+    return RollbackResult(record, release)

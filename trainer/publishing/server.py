@@ -1,12 +1,14 @@
 """The model server: Zenoh queryables that hand vehicles the latest promoted model.
 
-``visc/v1/models/{name}/manifest`` answers with the stored ``manifest.json`` of the latest
-promoted version of ``name`` (the signed bytes, unchanged: the edge verifies them);
+``visc/v1/models/{name}/manifest`` answers with an offer (:class:`shared.models.ModelOffer`):
+the latest signed release record of ``name`` (highest sequence, from the catalog) and the
+stored signed ``manifest.json`` of the version it names, which must still be promoted (the
+edge verifies both and checks the sequence);
 ``visc/v1/models/{name}/{version}/blob/{index}`` answers with bytes
 ``[index * blob_size, (index + 1) * blob_size)`` of that version's ``model.safetensors``, for a
 promoted version only. An index past the end is ``not_found``; the edge stops once it holds the
-manifest's size. :meth:`ModelServer.step` also *puts* a manifest on its key whenever the latest
-promoted version of a name changes (promotion or rollback), for subscribers.
+manifest's size. :meth:`ModelServer.step` also *puts* the offer on its key whenever the latest
+release of a name changes (promotion, rollback, refresh), for subscribers.
 
 Weights are small (a few MiB); the server keeps the last few versions it read in memory, so a
 blob request does not re-read the object.
@@ -25,6 +27,7 @@ from shared.catalog import Catalog
 from shared.catalog.errors import CatalogNotFoundError
 from shared.catalog.records import ModelState
 from shared.config import MiB
+from shared.models import ModelManifest, ModelOffer, ModelRelease
 from shared.store import ObjectStore, model_key, model_manifest_key
 from shared.transport.errors import InvalidKeyError
 from shared.transport.keys import (
@@ -70,7 +73,7 @@ class ModelServer:
         self._services: list[Service] = []
         self._weights: OrderedDict[tuple[str, str], bytes] = OrderedDict()
         self._lock = threading.Lock()
-        self._announced: dict[str, str] = {}
+        self._announced: dict[str, int] = {}  # name -> release sequence put
 
     def start(self) -> Self:
         """Declare both queryables."""
@@ -90,11 +93,25 @@ class ModelServer:
         return self.blob(parsed.name, parsed.version, parsed.index)
 
     def manifest_bytes(self, name: str) -> bytes:
-        """The stored signed manifest of the latest promoted version of ``name``."""
-        latest = self.catalog.latest_promoted(name)
+        """The offer of ``name``: its latest release record and the manifest it names."""
+        return self._offer(name)[1]
+
+    def _offer(self, name: str) -> tuple[int, bytes]:
+        """The latest release's sequence and the offer bytes."""
+        latest = self.catalog.latest_release(name)
         if latest is None:
-            raise CatalogNotFoundError(f"model {name} has no promoted version")
-        return self.store.get_bytes(model_manifest_key(name, latest.version))
+            raise CatalogNotFoundError(f"model {name} has no promoted version (no release record)")
+        record = self.catalog.get_model(name, latest.version)
+        if record is None or record.state != ModelState.PROMOTED:
+            state = "not registered" if record is None else record.state.value
+            raise CatalogNotFoundError(
+                f"model {name}: release {latest.sequence} names {latest.version}, which is "
+                f"{state}; issue a new release (visc model release)"
+            )
+        key = model_manifest_key(name, latest.version)
+        manifest = ModelManifest.from_json(self.store.get_bytes(key), f"stored manifest {key}")
+        release = ModelRelease.from_dict(latest.record, f"release {latest.sequence} of {name}")
+        return latest.sequence, ModelOffer(release, manifest).to_json()
 
     def blob(self, name: str, version: str, index: int) -> bytes:
         """Chunk ``index`` of a promoted version's weights."""
@@ -125,16 +142,19 @@ class ModelServer:
         return data
 
     def step(self) -> ServeStep:
-        """Put the manifest of every name whose latest promoted version changed since."""
+        """Put the offer of every name whose latest release changed since."""
         names = sorted({r.name for r in self.catalog.list_models(state=ModelState.PROMOTED)})
         announced = []
         for name in names:
-            latest = self.catalog.latest_promoted(name)
-            if latest is None or self._announced.get(name) == latest.version:
+            latest = self.catalog.latest_release(name)
+            if latest is None or self._announced.get(name) == latest.sequence:
                 continue
-            data = self.store.get_bytes(model_manifest_key(name, latest.version))
+            try:
+                sequence, data = self._offer(name)
+            except CatalogNotFoundError:
+                continue  # its release names a withdrawn version: nothing to announce
             self.session.put(manifest_topic(name), data, encoding=JSON_ENCODING)
-            self._announced[name] = latest.version
+            self._announced[name] = sequence
             announced.append(name)
         return ServeStep("announced" if announced else "idle", tuple(announced))
 

@@ -135,7 +135,8 @@ def test_rollback_serves_the_version_promoted_before(
     }
     publish(make_run(tmp_path / "a", seed=1), metrics={"epe_m": 0.3}, version="v1", **common)
     publish(make_run(tmp_path / "b", seed=2), metrics={"epe_m": 0.2}, version="v2", **common)
-    assert rollback(catalog, NAME).version == "v2"
+    back = rollback(catalog, NAME, store=store, private_key=keys[0])
+    assert back.record.version == "v2"
     assert catalog.latest_promoted(NAME).version == "v1"  # type: ignore[union-attr]
 
 
@@ -157,7 +158,7 @@ def test_model_commands_keygen_publish_list_rollback(tmp_path: Path) -> None:
     worse_args = [*publish_args[:2], str(worse), *publish_args[3:-1], "v2"]
     assert main([*data, *worse_args]) == GateError.exit_code
     assert main([*data, "model", "list", "--name", NAME]) == 0
-    assert main([*data, "model", "rollback", NAME]) == 0
+    assert main([*data, "model", "rollback", NAME, "--key", str(key)]) == 0
 
 
 def test_a_publish_that_crashed_before_the_catalog_finishes_with_its_stored_manifest(

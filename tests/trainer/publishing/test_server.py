@@ -13,7 +13,7 @@ import zenoh
 from shared.catalog import Catalog, open_catalog
 from shared.config import CatalogSettings, ZenohSettings
 from shared.errors import GateError
-from shared.models import ModelManifest
+from shared.models import ModelOffer
 from shared.protocol import generate_keypair
 from shared.store import FileStore, model_key, model_manifest_key
 from shared.transport.errors import InvalidKeyError, RemoteNotFoundError
@@ -77,7 +77,9 @@ def test_server_answers_latest_manifest_and_blobs_and_nothing_else(
         try:
             assert wait_until_served(asking, manifest_topic(NAME))
             reply = request(asking, manifest_topic(NAME), timeout_s=5)
-            assert reply.payload == store.get_bytes(model_manifest_key(NAME, "v2"))
+            offer = ModelOffer.from_json(reply.payload)
+            assert offer.manifest.to_json() == store.get_bytes(model_manifest_key(NAME, "v2"))
+            assert (offer.release.version, offer.release.sequence) == ("v2", 2)
             weights = store.get_bytes(model_key(NAME, "v2"))
             blobs = [
                 request(asking, model_blob_key(NAME, "v2", i), timeout_s=5).payload
@@ -95,15 +97,15 @@ def test_server_answers_latest_manifest_and_blobs_and_nothing_else(
             assert server.step().announced == (NAME,)
             assert got.wait(5)
             got.clear()
-            rollback(catalog, NAME)
+            rollback(catalog, NAME, store=store, private_key=private)
             assert server.step().announced == (NAME,)
             assert server.step().outcome == "idle"
             assert got.wait(5)
-            assert ModelManifest.from_json(announced[-1]).version == "v1"
+            assert ModelOffer.from_json(announced[-1]).release.version == "v1"
             with pytest.raises(RemoteNotFoundError, match="rolled_back"):
                 request(asking, model_blob_key(NAME, "v2", 0), timeout_s=5)
-            reply = request(asking, manifest_topic(NAME), timeout_s=5)
-            assert ModelManifest.from_json(reply.payload).version == "v1"
+            back = ModelOffer.from_json(request(asking, manifest_topic(NAME), timeout_s=5).payload)
+            assert (back.manifest.version, back.release.sequence) == ("v1", 3)
         finally:
             subscriber.undeclare()
             server.close()

@@ -70,6 +70,7 @@ class VisualInertialGraph:
         self.landmark_prior = gtsam.noiseModel.Isotropic.Sigma(3, _LANDMARK_PRIOR_SIGMA_M)
         self.tracks: dict[int, _Track] = {}
         self.landmark_factors: dict[int, list[int]] = {}  # landmark -> indices in all_factors
+        self.landmark_views: dict[int, list[tuple[int, np.ndarray]]] = {}  # -> (keyframe, xy)
         self.velocity_records: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         self.n_landmarks = 0
         self.n_projections = 0
@@ -122,6 +123,7 @@ class VisualInertialGraph:
 
     def _project(self, landmark: int, k: int, xy: np.ndarray, causal: bool) -> None:
         self.landmark_factors.setdefault(landmark, []).append(self.all_factors.size())
+        self.landmark_views.setdefault(landmark, []).append((k, np.asarray(xy, float)))
         self.add(
             gtsam.GenericProjectionFactorCal3_S2(
                 xy,
@@ -226,6 +228,24 @@ class VisualInertialGraph:
             graph.add(_velocity_prior(*record, values.atPose3(X(record[0])).rotation().matrix()))
         removed = sum(1 for idx in self.landmark_factors.values() if idx[0] in drop)
         return graph, removed
+
+    def retriangulated(self, values: gtsam.Values) -> gtsam.Values:
+        """``values`` with every landmark re-triangulated from the poses in ``values`` where it
+        is well conditioned there (else kept). The landmarks start where the causal sweep put
+        them; where the sweep went astray (a monocular scale run away), the whole-log solve
+        would otherwise stay near that start, and :meth:`pruned` would drop good tracks that
+        only reproject badly at the sweep's poses."""
+        out = gtsam.Values(values)
+        for j, views in self.landmark_views.items():
+            if not out.exists(L(j)):
+                continue
+            T_wb = np.array([values.atPose3(X(k)).matrix() for k, _ in views])
+            point = triangulate(
+                T_wb @ self.T_body_camera, np.array([xy for _, xy in views]), self.params
+            )
+            if point is not None:
+                out.update(L(j), point)
+        return out
 
     def _restart(self) -> None:
 

@@ -30,6 +30,22 @@ class VioParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     imu: ImuNoise = ImuNoise()
+    measured_imu_noise: bool = Field(
+        False,
+        description=(
+            "inflate the IMU noise to what the log shows (vibration; labeler.vio.noise); off: "
+            "mixed on the development drives (BENCHMARKS.md, VIO with a vibrating IMU)"
+        ),
+    )
+    noise_fit_window_s: float = Field(
+        0.25, gt=0, description="span of the local quadratic that smooth motion is fitted by"
+    )
+    noise_window_s: float = Field(
+        1.0, gt=0, description="span the residual's variance is averaged over"
+    )
+    noise_interval_s: float = Field(
+        0.0, ge=0, description="residual summed over this span (0: per sample; see noise.py)"
+    )
     feature_sigma: float = Field(
         2.0e-3, gt=0, description="feature noise in normalised coordinates (1 px at f=500)"
     )
@@ -74,6 +90,9 @@ class VioParams(BaseModel):
     update_every: int = Field(3, ge=1, description="keyframes per causal smoother step")
     final_batch_iterations: int = Field(
         20, ge=0, description="Levenberg–Marquardt iterations of the hindsight pass (0: none)"
+    )
+    retriangulation_passes: int = Field(
+        2, ge=0, description="hindsight re-solves with landmarks re-triangulated from the last"
     )
     final_relative_tolerance: float = Field(
         1e-3, gt=0, description="stop the hindsight solve when the error falls by less"

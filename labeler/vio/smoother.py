@@ -33,6 +33,7 @@ from labeler.vio.initialization import (
     static_state,
     velocity_state,
 )
+from labeler.vio.noise import ImuNoiseProfile
 from labeler.vio.params import VioParams
 from labeler.vio.records import (
     DegradedInterval,
@@ -110,6 +111,15 @@ def estimate_trajectory(
     if len(keyframes) < 2:
         raise VioInputError(f"{source}: {len(keyframes)} keyframe; at least 2 are needed")
     pim_params = preintegration_params(params.imu)
+    profile = None
+    if params.measured_imu_noise:
+        profile = ImuNoiseProfile.measure(
+            stream,
+            params.imu,
+            params.noise_fit_window_s,
+            params.noise_window_s,
+            params.noise_interval_s,
+        )
     vel = sorted(velocities, key=lambda m: m.t_ns)
     init = _initialise(stream, pim_params, keyframes, T_body_camera, params, vel, source)
 
@@ -129,7 +139,8 @@ def estimate_trajectory(
     blind[first] = len(keyframes[first]) < params.min_tracked_features
     for k in range(first + 1, len(keyframes)):
         a, b = keyframes[k - 1], keyframes[k]
-        pim = stream.preintegrate(pim_params, a.t_ns, b.t_ns, bias)
+        step_params = profile.params(a.t_ns, b.t_ns) if profile is not None else pim_params
+        pim = stream.preintegrate(step_params, a.t_ns, b.t_ns, bias)
         graph.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
         if k in window:
             w = window[k]
@@ -165,17 +176,16 @@ def estimate_trajectory(
     full, dropped = graph.pruned(estimate)
     result = estimate
     if params.final_batch_iterations > 0:
-        lm = gtsam.LevenbergMarquardtParams()
-        lm.setMaxIterations(params.final_batch_iterations)
-        lm.setRelativeErrorTol(params.final_relative_tolerance)
-        # start damped: from the swept estimate, undamped first steps overshoot and are undone
-        lm.setlambdaInitial(1e-2)
-        lm.setlambdaLowerBound(1e-3)
-        result = gtsam.LevenbergMarquardtOptimizer(full, estimate, lm).optimize()
+        result = _solve(full, estimate, params)
+        for _ in range(params.retriangulation_passes):
+            start = graph.retriangulated(result)
+            full, dropped = graph.pruned(start)
+            result = _solve(full, start, params)
     keys = range(first, len(keyframes))
     cov = np.full((len(keys), 6, 6), np.nan)
     if params.covariances:
         cov = _covariances(full, result, keys, params.covariance_stride)
+    accel_inflation, gyro_inflation = profile.inflation() if profile is not None else (1.0, 1.0)
     fallback = "imu+velocity" if vel else "imu"
     degraded += _blind_intervals(keyframes[first:], blind[first:], fallback)
     degraded.sort(key=lambda d: d.start_ns)
@@ -198,10 +208,25 @@ def estimate_trajectory(
             "init_delay_s": (keyframes[first].t_ns - keyframes[0].t_ns) / 1e9,
             "sweep_s": sweep_s,
             "total_s": time.perf_counter() - started,
+            "accel_noise_inflation": accel_inflation,
+            "gyro_noise_inflation": gyro_inflation,
             "error_sweep": float(full.error(estimate)),
             "error_final": float(full.error(result)),
         },
     )
+
+
+def _solve(
+    graph: gtsam.NonlinearFactorGraph, start: gtsam.Values, params: VioParams
+) -> gtsam.Values:
+    """The hindsight Levenberg–Marquardt solve of the whole log from ``start``."""
+    lm = gtsam.LevenbergMarquardtParams()
+    lm.setMaxIterations(params.final_batch_iterations)
+    lm.setRelativeErrorTol(params.final_relative_tolerance)
+    # start damped: from the swept estimate, undamped first steps overshoot and are undone
+    lm.setlambdaInitial(1e-2)
+    lm.setlambdaLowerBound(1e-3)
+    return gtsam.LevenbergMarquardtOptimizer(graph, start, lm).optimize()
 
 
 def _imu_gaps(stream: ImuStream, params: VioParams, source: str) -> list[DegradedInterval]:

@@ -213,3 +213,50 @@ def test_feature_frame_validates_its_arrays() -> None:
         FeatureFrame(0, np.array([1]), np.array([[np.nan, 0.0]]))
     with pytest.raises(VioInputError, match="integer nanoseconds"):
         FeatureFrame(1.5, np.array([1]), np.zeros((1, 2)))  # type: ignore[arg-type]
+
+
+def _vibrating(drive: SyntheticDrive, seed: int) -> ImuSeries:
+    """The drive's IMU with a road vehicle's speed-dependent vibration (as ``shared.sim.imu``):
+    band-limited 8–25 Hz, vertical RMS 0.02 m/s² per m/s of speed, half that laterally and
+    longitudinally, pitch/roll rate RMS 4e-4 rad/s per m/s."""
+    rng = np.random.default_rng(seed)
+    n = len(drive.imu)
+    rate = 1e9 / float(np.median(np.diff(drive.imu.t_ns)))
+    spectrum = np.fft.rfft(rng.normal(size=(n, 5)), axis=0)
+    f = np.fft.rfftfreq(n, 1.0 / rate)
+    spectrum[(f < 8.0) | (f > 25.0)] = 0.0
+    road = np.fft.irfft(spectrum, n, axis=0)
+    road /= np.sqrt(np.mean(road**2, axis=0))
+    t = (drive.imu.t_ns - drive.imu.t_ns[0]) / 1e9
+    speed = np.linalg.norm(drive.motion.state(t)["v"], axis=1)[:, None]
+    accel = drive.imu.accel + 0.02 * speed * road[:, :3] * [0.5, 0.5, 1.0]
+    gyro = drive.imu.gyro.copy()
+    gyro[:, :2] += 4e-4 * speed * road[:, 3:]
+    return ImuSeries(drive.imu.t_ns, accel, gyro)
+
+
+def test_vibrating_car_without_doppler_does_not_diverge_after_a_runaway_sweep() -> None:
+    # few, noisy tracks: the causal sweep runs away in scale (ATE tens of metres); landmarks
+    # triangulated there held the old hindsight solve near it (ATE 3 m, RTE 9 cm per frame)
+    noise = {**NOISE, "pixel_sigma": 1.0, "max_features": 30}
+    drive = make_drive(car_motion(3, static_s=1.5), seconds=20.0, imu_hz=100, **noise)
+    imu = _vibrating(drive, 7)
+
+    def errors(params: VioParams) -> tuple[float, float]:
+        traj = estimate_trajectory(imu, drive.frames, drive.T_body_camera, params)
+        truth = _truth_at(drive, traj.t_ns)
+        rel = np.linalg.norm(
+            [
+                relative_transform(truth[i], truth[i + 1])[:3, 3]
+                - relative_transform(traj.T_world_body[i], traj.T_world_body[i + 1])[:3, 3]
+                for i in range(len(truth) - 1)
+            ],
+            axis=1,
+        )
+        return ate(traj.positions, truth[:, :3, 3]), float(rel.mean())
+
+    old_ate, old_rte = errors(FAST.model_copy(update={"retriangulation_passes": 0}))
+    new_ate, new_rte = errors(FAST)
+    assert old_ate > 1.0  # the failure this guards against
+    assert new_ate < 0.2
+    assert new_rte < 0.1 * old_rte

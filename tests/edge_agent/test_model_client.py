@@ -310,6 +310,7 @@ def test_the_agent_runs_the_model_on_live_radar_and_hot_swaps_an_announced_one(
         subscriber.undeclare()
     assert report["version"] == "v2"
     assert report["previous"] == "v1"
+    assert report["release"] == 2  # the sequence of the release record accepted
     assert report["last_error"] == ""
     last = summaries[-1]
     assert last["vehicle"] == VEHICLE

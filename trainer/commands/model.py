@@ -184,7 +184,9 @@ def list_command(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     with contextlib.closing(open_catalog(settings.catalog)) as catalog:
         records = catalog.list_models(args.name)
-        latest = {r.name: catalog.latest_promoted(r.name) for r in records}
+        names = {r.name for r in records}
+        latest = {n: catalog.latest_promoted(n) for n in names}
+        releases = {n: catalog.list_releases(n) for n in names}
     rows = [
         {
             "name": r.name,
@@ -194,6 +196,7 @@ def list_command(args: argparse.Namespace) -> int:
             "sha256": r.sha256,
             "metrics": dict(r.metrics),
             "signer": r.manifest.get("signer", ""),
+            "releases": [x.sequence for x in releases[r.name] if x.version == r.version],
         }
         for r in records
     ]
@@ -204,7 +207,8 @@ def list_command(args: argparse.Namespace) -> int:
     for row in rows:
         epe = row["metrics"].get("epe_m")
         epe_text = f"{epe:.4f}" if isinstance(epe, int | float) else "-"
-        mark = " *" if row["latest"] else ""
+        mark = f" * (release {row['releases'][-1]})" if row["latest"] and row["releases"] else ""
+        mark = mark or (" *" if row["latest"] else "")
         print(
             f"{row['name']:<16} {row['version']:<28} {row['state']:<12} {epe_text:>8}  "
             f"{row['signer']}{mark}"

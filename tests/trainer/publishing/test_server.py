@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from shared.catalog import Catalog, open_catalog
+from shared.catalog import Catalog, ModelState, open_catalog
 from shared.config import CatalogSettings, ZenohSettings
 from shared.errors import GateError
 from shared.models import ModelOffer
@@ -24,7 +24,7 @@ from shared.transport.rpc import request, wait_until_served
 from shared.transport.session import open_session
 from tests.edge_agent.conftest import free_endpoint
 from tests.trainer.publishing.checkpoints import make_run
-from trainer.publishing import ModelServer, publish, rollback
+from trainer.publishing import ModelServer, issue_release, publish, rollback
 
 NAME = "radar-flow"
 BLOB = 2048
@@ -106,6 +106,16 @@ def test_server_answers_latest_manifest_and_blobs_and_nothing_else(
                 request(asking, model_blob_key(NAME, "v2", 0), timeout_s=5)
             back = ModelOffer.from_json(request(asking, manifest_topic(NAME), timeout_s=5).payload)
             assert (back.manifest.version, back.release.sequence) == ("v1", 3)
+            got.clear()
+            issue_release(catalog, store, NAME, private)  # a refresh: the same version, 4
+            assert server.step().announced == (NAME,)
+            assert got.wait(5)
+            assert ModelOffer.from_json(announced[-1]).release.sequence == 4
+            # Withdrawn in the catalog without a new release: the stale record is not served.
+            catalog.set_model_state(NAME, "v1", ModelState.ROLLED_BACK)
+            with pytest.raises(RemoteNotFoundError, match="issue a new release"):
+                request(asking, manifest_topic(NAME), timeout_s=5)
+            assert server.step().outcome == "idle"
         finally:
             subscriber.undeclare()
             server.close()

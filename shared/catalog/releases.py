@@ -39,6 +39,9 @@ class ReleaseLog(CatalogCore):
     def issue_release(self, name: str, version: str, make: RecordMaker) -> ReleaseRecord:
         """Store the next release of ``name``, naming ``version`` (which must be promoted).
 
+        ``make(sequence, issued_at)`` returns the signed record, a JSON object whose
+        ``sequence`` and ``version`` fields must be the ones given (checked before storing).
+
         Raises:
             CatalogNotFoundError: no such version.
             IllegalTransitionError: the version is not promoted (nothing would serve it).

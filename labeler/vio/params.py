@@ -74,6 +74,22 @@ class VioParams(BaseModel):
     static_min_tracks: int = Field(
         20, ge=1, description="tracks that must survive a still window (fewer: not still)"
     )
+    vibration_inflation: float = Field(
+        2.0,
+        gt=0,
+        description=(
+            "a log whose median measured accelerometer noise is this many times the datasheet "
+            "density has an IMU that vibrates with speed (labeler.vio.noise)"
+        ),
+    )
+    blind_still_speed: float = Field(
+        3.0,
+        ge=0,
+        description=(
+            "m/s; with such an IMU, a quiet window while the camera is blind is a standstill if "
+            "the propagated speed is below this (0: never)"
+        ),
+    )
     static_window_s: float = Field(0.5, gt=0, description="span a standstill is judged over")
     zero_velocity_sigma: float = Field(0.01, gt=0, description="m/s, stationary constraint")
     velocity_sigma_scale: float = Field(

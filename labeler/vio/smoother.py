@@ -111,15 +111,17 @@ def estimate_trajectory(
     if len(keyframes) < 2:
         raise VioInputError(f"{source}: {len(keyframes)} keyframe; at least 2 are needed")
     pim_params = preintegration_params(params.imu)
-    profile = None
-    if params.measured_imu_noise:
-        profile = ImuNoiseProfile.measure(
-            stream,
-            params.imu,
-            params.noise_fit_window_s,
-            params.noise_window_s,
-            params.noise_interval_s,
-        )
+    measured = ImuNoiseProfile.measure(
+        stream,
+        params.imu,
+        params.noise_fit_window_s,
+        params.noise_window_s,
+        params.noise_interval_s,
+    )
+    profile = measured if params.measured_imu_noise else None
+    # an IMU that is much noisier while driving than its datasheet feels the road: where it is
+    # quiet, the vehicle is (nearly) stopped, so a quiet IMU is a standstill even when blind
+    feels_motion = measured.inflation()[0] >= params.vibration_inflation
     vel = sorted(velocities, key=lambda m: m.t_ns)
     init = _initialise(stream, pim_params, keyframes, T_body_camera, params, vel, source)
 
@@ -153,7 +155,8 @@ def estimate_trajectory(
         graph.insert(V(k), v, t_s)
         graph.insert(B(k), bias, t_s)
         blind[k] = len(b) < params.min_tracked_features
-        if _stationary(stream, keyframes, k, blind, vel, vel_times, params):
+        blind_limit = params.blind_still_speed if feels_motion else 0.0
+        if _stationary(stream, keyframes, k, blind, vel, vel_times, params, v, blind_limit):
             _add_still(graph, k, params)
         for m in _velocities_in(vel, vel_times, a.t_ns, b.t_ns):
             rejected += not _add_velocity(graph, stream, pim_params, k - 1, state, m, bias, params)
@@ -185,7 +188,7 @@ def estimate_trajectory(
     cov = np.full((len(keys), 6, 6), np.nan)
     if params.covariances:
         cov = _covariances(full, result, keys, params.covariance_stride)
-    accel_inflation, gyro_inflation = profile.inflation() if profile is not None else (1.0, 1.0)
+    accel_inflation, gyro_inflation = measured.inflation()
     fallback = "imu+velocity" if vel else "imu"
     degraded += _blind_intervals(keyframes[first:], blind[first:], fallback)
     degraded.sort(key=lambda d: d.start_ns)
@@ -333,6 +336,8 @@ def _stationary(
     velocities: Sequence[VelocityMeasurement],
     vel_times: np.ndarray,
     params: VioParams,
+    velocity: np.ndarray | None = None,
+    blind_limit: float = 0.0,
 ) -> bool:
     """Still over the last ``static_window_s`` up to keyframe ``k``: a quiet IMU, and near-zero
     measured velocities if there are any, else features that have not moved over that span. A
@@ -352,7 +357,11 @@ def _stationary(
     if near:  # a measured velocity is the most direct evidence
         return all(np.linalg.norm(m.v_body) < 0.1 for m in near)
     if blind[j] or blind[k]:
-        return False
+        # blind: a quiet IMU is a standstill or a steady cruise. An IMU that vibrates with speed
+        # is quiet only when (nearly) stopped, so there (``blind_limit`` > 0) a quiet window
+        # whose propagated speed is below the limit is a stop in the dark
+        speed = np.inf if velocity is None else float(np.linalg.norm(velocity))
+        return speed < blind_limit
     motion = feature_motion(keyframes[j], keyframes[k], params.static_min_tracks)
     return motion < params.static_feature_motion
 

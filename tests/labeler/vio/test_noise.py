@@ -41,6 +41,14 @@ def test_white_noise_on_smooth_motion_is_measured_at_its_own_level() -> None:
     assert np.quantile(std[:, 0], 0.99) < 1.5 * sigma[0]  # a 1 s average of 100 samples
 
 
+def test_white_noise_summed_over_an_interval_is_measured_at_its_own_level() -> None:
+    rng = np.random.default_rng(3)
+    t = np.arange(20_000) / RATE
+    signal = (np.sin(2 * np.pi * 0.2 * t) + rng.normal(0, 0.03, len(t)))[:, None]
+    std = local_noise_std(signal, RATE, 1.0, 2.0, interval_s=0.1)
+    assert np.median(std) == pytest.approx(0.03, rel=0.1)
+
+
 def test_band_limited_vibration_counts_as_its_per_sample_variance() -> None:
     rng = np.random.default_rng(1)
     vibration = 0.3 * _band(20_000, 8.0, 25.0, rng, 1)

@@ -9,11 +9,13 @@ import pytest
 
 from labeler.vio import (
     FeatureFrame,
+    ImuStream,
     VelocityMeasurement,
     VioInputError,
     VioParams,
     estimate_trajectory,
 )
+from labeler.vio.smoother import _stationary
 from shared.geometry import relative_transform
 from shared.logs import ImuSeries
 from shared.metrics import ate
@@ -260,3 +262,22 @@ def test_vibrating_car_without_doppler_does_not_diverge_after_a_runaway_sweep() 
     assert old_ate > 1.0  # the failure this guards against
     assert new_ate < 0.2
     assert new_rte < 0.1 * old_rte
+
+
+def test_quiet_imu_while_blind_is_a_standstill_only_below_the_blind_limit() -> None:
+    rng = np.random.default_rng(0)
+    t_ns = np.arange(300) * 10_000_000
+    accel = np.tile([0.0, 0.0, 9.81], (300, 1)) + rng.normal(0, 0.017, (300, 3))
+    stream = ImuStream(ImuSeries(t_ns, accel, rng.normal(0, 2.4e-3, (300, 3))))
+    keyframes = [FeatureFrame.empty(int(t)) for t in t_ns[::10]]
+    blind = np.ones(len(keyframes), bool)
+    params = VioParams()
+    none = np.zeros(0, np.int64)
+
+    def still(speed: float, limit: float) -> bool:
+        v = np.array([speed, 0.0, 0.0])
+        return _stationary(stream, keyframes, 20, blind, [], none, params, v, limit)
+
+    assert not still(0.5, 0.0)  # an IMU that does not feel motion: a blind camera says nothing
+    assert still(0.5, params.blind_still_speed)
+    assert not still(5.0, params.blind_still_speed)  # propagated speed too high: a cruise

@@ -11,12 +11,15 @@ from labeler.supervision.config import SupervisionConfig
 from labeler.vio import VioParams
 from shared.config import Settings
 
-# Fitted by maximum likelihood against ground truth on the calibration drives only (vibrating
-# car seeds 13-16, drone seeds 23-26; VIO with and without Doppler pooled), never on the held-out
-# drives: `python bench/calibrate_vio_steps.py LOGS` (BENCHMARKS.md, odometry, fourth measurement).
+# Fitted against ground truth on the calibration drives only (vibrating car seeds 13-19, drone
+# seeds 23-29, six of them with camera blackouts; VIO with and without Doppler pooled), never on
+# the held-out drives: `python bench/calibrate_vio_steps.py LOGS --cache DIR` (BENCHMARKS.md,
+# odometry, "VIO with a vibrating IMU"). Refitted on the VIO with re-triangulation and the blind
+# standstill rule (commit a52a5a3): the fixed VIO needs no unmodelled acceleration walk (was 0.03
+# with scale 0.374 on the old VIO).
 CALIBRATED_SCALE_DRIFT = 1e-2
-CALIBRATED_ACCEL_WALK = 3e-2
-CALIBRATED_STEP_VARIANCE_SCALE = 0.374
+CALIBRATED_ACCEL_WALK = 0.0
+CALIBRATED_STEP_VARIANCE_SCALE = 0.635
 
 
 class OdometrySettings(BaseModel):

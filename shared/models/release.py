@@ -20,22 +20,17 @@ JSON form (``to_dict``)::
 
 from __future__ import annotations
 
-import base64
-import binascii
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from typing import Any, Final
 
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
-
 from shared.errors import InvalidInputError
 from shared.ids import model_name, model_version, sha256_bytes, validate_sha256
 from shared.models.errors import ReleaseError, ReleaseRefusedError, StaleReleaseError
 from shared.models.manifest import ModelManifest, canonical_json
-from shared.models.signing import TrustedKeys, key_id
+from shared.models.signing import TrustedKeys, key_id, sign_detached, verify_detached
 from shared.protocol.signing import public_key_of
 
 RELEASE_SCHEMA_VERSION: Final = 1
@@ -154,25 +149,20 @@ def release_message(release: ModelRelease) -> bytes:
 def sign_release(release: ModelRelease, private_key: bytes) -> ModelRelease:
     """``release`` signed with the 32-byte ed25519 ``private_key`` (its key id as signer)."""
     unsigned = replace(release, signer=key_id(public_key_of(private_key)), signature="")
-    signature = Ed25519PrivateKey.from_private_bytes(private_key).sign(release_message(unsigned))
-    return replace(unsigned, signature=base64.b64encode(signature).decode("ascii"))
+    signer, signature = sign_detached(release_message(unsigned), private_key)
+    return replace(unsigned, signer=signer, signature=signature)
 
 
 def verify_release(release: ModelRelease, trusted: TrustedKeys | Mapping[str, bytes]) -> None:
     """Check that a trusted key signed exactly this record, or raise ReleaseRefusedError."""
-    what = f"release {release.sequence} of model {release.name}"
-    if not release.signed:
-        raise ReleaseRefusedError(f"{what} is not signed")
-    public = trusted.get(release.signer)
-    if public is None:
-        raise ReleaseRefusedError(f"{what}: signed by key {release.signer}, not trusted")
-    try:
-        signature = base64.b64decode(release.signature, validate=True)
-        Ed25519PublicKey.from_public_bytes(public).verify(signature, release_message(release))
-    except (binascii.Error, InvalidSignature, ValueError) as err:
-        raise ReleaseRefusedError(
-            f"{what}: signature of key {release.signer} does not verify (altered or forged)"
-        ) from err
+    verify_detached(
+        release_message(release),
+        release.signer,
+        release.signature,
+        trusted,
+        ReleaseRefusedError,
+        f"release {release.sequence} of model {release.name}",
+    )
 
 
 def check_binding(release: ModelRelease, manifest: ModelManifest) -> None:

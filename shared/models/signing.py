@@ -97,32 +97,56 @@ def signed_message(manifest: ModelManifest) -> bytes:
     return DOMAIN + canonical_json(manifest.body(), f"manifest {manifest.name} {manifest.version}")
 
 
+def sign_detached(message: bytes, private_key: bytes) -> tuple[str, str]:
+    """Sign ``message`` with a 32-byte ed25519 key: (signer key id, base64 signature)."""
+    signature = Ed25519PrivateKey.from_private_bytes(private_key).sign(message)
+    return key_id(public_key_of(private_key)), base64.b64encode(signature).decode("ascii")
+
+
+def verify_detached(
+    message: bytes,
+    signer: str,
+    signature: str,
+    trusted: TrustedKeys | Mapping[str, bytes],
+    refused: type[Exception],
+    what: str,
+) -> None:
+    """Check that the trusted key ``signer`` made ``signature`` over ``message``.
+
+    Raises:
+        refused: unsigned, an untrusted signer, or a signature that does not verify.
+    """
+    if not (signer and signature):
+        raise refused(f"{what} is not signed")
+    public = trusted.get(signer)
+    if public is None:
+        raise refused(f"{what}: signed by key {signer}, not trusted")
+    try:
+        raw = base64.b64decode(signature, validate=True)
+        Ed25519PublicKey.from_public_bytes(public).verify(raw, message)
+    except (binascii.Error, InvalidSignature, ValueError) as err:
+        raise refused(
+            f"{what}: signature of key {signer} does not verify (altered, forged or not base64)"
+        ) from err
+
+
 def sign_manifest(manifest: ModelManifest, private_key: bytes) -> ModelManifest:
     """``manifest`` signed with the 32-byte ed25519 ``private_key`` (its key id as signer)."""
-    kid = key_id(public_key_of(private_key))
-    unsigned = manifest.with_signature(kid, "")
-    signature = Ed25519PrivateKey.from_private_bytes(private_key).sign(signed_message(unsigned))
-    return unsigned.with_signature(kid, base64.b64encode(signature).decode("ascii"))
+    unsigned = manifest.with_signature(key_id(public_key_of(private_key)), "")
+    signer, signature = sign_detached(signed_message(unsigned), private_key)
+    return unsigned.with_signature(signer, signature)
 
 
 def verify_manifest(manifest: ModelManifest, trusted: TrustedKeys | Mapping[str, bytes]) -> None:
     """Check that a trusted key signed exactly this manifest, or raise ManifestSignatureError."""
-    what = f"model manifest {manifest.name} {manifest.version}"
-    if not manifest.signed:
-        raise ManifestSignatureError(f"{what} is not signed")
-    public = trusted.get(manifest.signer)
-    if public is None:
-        raise ManifestSignatureError(f"{what}: signed by key {manifest.signer}, not trusted")
-    try:
-        signature = base64.b64decode(manifest.signature, validate=True)
-    except (binascii.Error, ValueError) as err:
-        raise ManifestSignatureError(f"{what}: signature is not base64") from err
-    try:
-        Ed25519PublicKey.from_public_bytes(public).verify(signature, signed_message(manifest))
-    except (InvalidSignature, ValueError) as err:
-        raise ManifestSignatureError(
-            f"{what}: signature of key {manifest.signer} does not verify (altered or forged)"
-        ) from err
+    verify_detached(
+        signed_message(manifest),
+        manifest.signer,
+        manifest.signature,
+        trusted,
+        ManifestSignatureError,
+        f"model manifest {manifest.name} {manifest.version}",
+    )
 
 
 def check_weights(manifest: ModelManifest, data: bytes | Path) -> None:

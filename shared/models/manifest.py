@@ -56,6 +56,36 @@ def canonical_json(value: Any, what: str = "manifest") -> bytes:
     return text.encode("ascii")
 
 
+def parse_json(data: bytes, error: type[Exception], what: str) -> Any:
+    """``data`` decoded as JSON, or ``error`` saying why not."""
+    try:
+        return json.loads(data)
+    except (UnicodeDecodeError, ValueError) as err:
+        raise error(f"{what}: not valid JSON: {err}") from err
+
+
+def check_record(
+    doc: Any,
+    kind: str,
+    schema_version: int,
+    fields: frozenset[str] | set[str],
+    error: type[Exception],
+    what: str,
+) -> Mapping[str, Any]:
+    """``doc`` as a record of this kind and schema with exactly ``fields``, or ``error``."""
+    if not isinstance(doc, Mapping):
+        raise error(f"{what}: expected a JSON object, got {type(doc).__name__}")
+    if doc.get("kind") != kind or doc.get("schema_version") != schema_version:
+        raise error(
+            f"{what}: not a version-{schema_version} {kind} "
+            f"(kind={doc.get('kind')!r}, schema_version={doc.get('schema_version')!r})"
+        )
+    unknown, missing = sorted(set(doc) - set(fields)), sorted(set(fields) - set(doc))
+    if unknown or missing:
+        raise error(f"{what}: unknown fields {unknown}, missing fields {missing}")
+    return doc
+
+
 def finite_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
     """``metrics`` with NaN and infinite floats left out (JSON cannot carry them)."""
     return {k: v for k, v in metrics.items() if not (isinstance(v, float) and not math.isfinite(v))}
@@ -140,16 +170,7 @@ class ModelManifest:
     @classmethod
     def from_dict(cls, doc: Any, what: str = "model manifest") -> ModelManifest:
         """Parse the JSON form; unknown or missing fields and other versions are refused."""
-        if not isinstance(doc, Mapping):
-            raise ManifestError(f"{what}: expected a JSON object, got {type(doc).__name__}")
-        if doc.get("kind") != KIND or doc.get("schema_version") != SCHEMA_VERSION:
-            raise ManifestError(
-                f"{what}: not a version-{SCHEMA_VERSION} {KIND} "
-                f"(kind={doc.get('kind')!r}, schema_version={doc.get('schema_version')!r})"
-            )
-        unknown, missing = sorted(set(doc) - _FIELDS), sorted(_FIELDS - set(doc))
-        if unknown or missing:
-            raise ManifestError(f"{what}: unknown fields {unknown}, missing fields {missing}")
+        doc = check_record(doc, KIND, SCHEMA_VERSION, _FIELDS, ManifestError, what)
         weights = doc["weights"]
         strings = ("name", "version", "created_at", "signer", "signature")
         objects = ("model_config", "training", "metrics")
@@ -177,8 +198,5 @@ class ModelManifest:
     @classmethod
     def from_json(cls, data: bytes, what: str = "model manifest") -> ModelManifest:
         """Parse ``manifest.json`` bytes."""
-        try:
-            doc = json.loads(data)
-        except (UnicodeDecodeError, ValueError) as err:
-            raise ManifestError(f"{what}: not valid JSON: {err}") from err
+        doc = parse_json(data, ManifestError, what)
         return cls.from_dict(doc, what)

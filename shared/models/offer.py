@@ -13,13 +13,12 @@ Freshness against what the vehicle accepted before is :func:`shared.models.check
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Final
 
 from shared.models.errors import ModelPackError, ReleaseError
-from shared.models.manifest import ModelManifest, canonical_json
+from shared.models.manifest import ModelManifest, canonical_json, parse_json
 from shared.models.release import ModelRelease, check_binding, verify_release
 from shared.models.signing import TrustedKeys, verify_manifest
 
@@ -46,10 +45,7 @@ class ModelOffer:
     @classmethod
     def from_json(cls, data: bytes, what: str = "model offer") -> ModelOffer:
         """Parse an offer; its parts are parsed (not verified) as well."""
-        try:
-            doc = json.loads(data)
-        except (UnicodeDecodeError, ValueError) as err:
-            raise ReleaseError(f"{what}: not valid JSON: {err}") from err
+        doc = parse_json(data, ReleaseError, what)
         if (
             not isinstance(doc, Mapping)
             or doc.get("kind") != OFFER_KIND

@@ -20,7 +20,6 @@ JSON form (``to_dict``)::
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
@@ -29,7 +28,7 @@ from typing import Any, Final
 from shared.errors import InvalidInputError
 from shared.ids import model_name, model_version, sha256_bytes, validate_sha256
 from shared.models.errors import ReleaseError, ReleaseRefusedError, StaleReleaseError
-from shared.models.manifest import ModelManifest, canonical_json
+from shared.models.manifest import ModelManifest, canonical_json, check_record, parse_json
 from shared.models.signing import TrustedKeys, key_id, sign_detached, verify_detached
 from shared.protocol.signing import public_key_of
 
@@ -116,16 +115,7 @@ class ModelRelease:
     @classmethod
     def from_dict(cls, doc: Any, what: str = "release record") -> ModelRelease:
         """Parse the JSON form; unknown or missing fields and other versions are refused."""
-        if not isinstance(doc, Mapping):
-            raise ReleaseError(f"{what}: expected a JSON object, got {type(doc).__name__}")
-        if doc.get("kind") != RELEASE_KIND or doc.get("schema_version") != RELEASE_SCHEMA_VERSION:
-            raise ReleaseError(
-                f"{what}: not a version-{RELEASE_SCHEMA_VERSION} {RELEASE_KIND} "
-                f"(kind={doc.get('kind')!r}, schema_version={doc.get('schema_version')!r})"
-            )
-        unknown, missing = sorted(set(doc) - _FIELDS), sorted(_FIELDS - set(doc))
-        if unknown or missing:
-            raise ReleaseError(f"{what}: unknown fields {unknown}, missing fields {missing}")
+        doc = check_record(doc, RELEASE_KIND, RELEASE_SCHEMA_VERSION, _FIELDS, ReleaseError, what)
         strings = ("name", "version", "manifest_sha256", "issued_at", "expires_at", "signer",
                    "signature")  # fmt: skip
         if not all(isinstance(doc[k], str) for k in strings):
@@ -134,10 +124,7 @@ class ModelRelease:
 
     @classmethod
     def from_json(cls, data: bytes, what: str = "release record") -> ModelRelease:
-        try:
-            doc = json.loads(data)
-        except (UnicodeDecodeError, ValueError) as err:
-            raise ReleaseError(f"{what}: not valid JSON: {err}") from err
+        doc = parse_json(data, ReleaseError, what)
         return cls.from_dict(doc, what)
 
 

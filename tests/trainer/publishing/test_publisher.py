@@ -52,6 +52,12 @@ def keys() -> tuple[bytes, bytes]:
     return generate_keypair()
 
 
+@pytest.fixture
+def common(store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]) -> dict[str, Any]:
+    """The publish arguments every test shares: name, signing key, store and catalog."""
+    return {"name": NAME, "private_key": keys[0], "store": store, "catalog": catalog}
+
+
 def test_first_publish_is_promoted_signed_and_stored(
     tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
 ) -> None:
@@ -70,14 +76,12 @@ def test_first_publish_is_promoted_signed_and_stored(
 
 
 def test_gate_refuses_a_regression_and_records_it_rejected(
-    tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
+    tmp_path: Path,
+    store: FileStore,
+    catalog: Catalog,
+    keys: tuple[bytes, bytes],
+    common: dict[str, Any],
 ) -> None:
-    common: dict[str, Any] = {
-        "name": NAME,
-        "private_key": keys[0],
-        "store": store,
-        "catalog": catalog,
-    }
     publish(make_run(tmp_path / "a", seed=1), metrics={"epe_m": 0.30}, version="v1", **common)
     with pytest.raises(GateError, match="beyond the allowed regression"):
         publish(make_run(tmp_path / "b", seed=2), metrics={"epe_m": 0.40}, version="v2", **common)
@@ -105,14 +109,12 @@ def test_gate_without_the_metric_is_an_input_error(
 
 
 def test_publish_is_idempotent_and_write_once(
-    tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
+    tmp_path: Path,
+    store: FileStore,
+    catalog: Catalog,
+    keys: tuple[bytes, bytes],
+    common: dict[str, Any],
 ) -> None:
-    common: dict[str, Any] = {
-        "name": NAME,
-        "private_key": keys[0],
-        "store": store,
-        "catalog": catalog,
-    }
     run = make_run(tmp_path / "run", seed=4)
     first = publish(run, metrics={"epe_m": 0.3}, **common)
     manifest_bytes = store.get_bytes(model_manifest_key(NAME, first.manifest.version))
@@ -134,14 +136,12 @@ def test_publish_is_idempotent_and_write_once(
 
 
 def test_rollback_serves_the_version_promoted_before(
-    tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
+    tmp_path: Path,
+    store: FileStore,
+    catalog: Catalog,
+    keys: tuple[bytes, bytes],
+    common: dict[str, Any],
 ) -> None:
-    common: dict[str, Any] = {
-        "name": NAME,
-        "private_key": keys[0],
-        "store": store,
-        "catalog": catalog,
-    }
     publish(make_run(tmp_path / "a", seed=1), metrics={"epe_m": 0.3}, version="v1", **common)
     publish(make_run(tmp_path / "b", seed=2), metrics={"epe_m": 0.2}, version="v2", **common)
     back = rollback(catalog, NAME, store=store, private_key=keys[0])
@@ -199,10 +199,12 @@ def sequences(catalog: Catalog) -> list[tuple[int, str]]:
 
 
 def test_every_change_of_the_latest_is_a_new_signed_release_with_the_next_sequence(
-    tmp_path: Path, store: FileStore, catalog: Catalog, keys: tuple[bytes, bytes]
+    tmp_path: Path,
+    store: FileStore,
+    catalog: Catalog,
+    keys: tuple[bytes, bytes],
+    common: dict[str, Any],
 ) -> None:
-    common: dict[str, Any] = {"name": NAME, "private_key": keys[0], "store": store,
-                              "catalog": catalog}  # fmt: skip
     run1 = make_run(tmp_path / "a", seed=1)
     first = publish(run1, metrics={"epe_m": 0.3}, version="v1", **common)
     assert first.release is not None

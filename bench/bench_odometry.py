@@ -38,6 +38,8 @@ def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> 
     """Time the stages on one log; metrics and a plot when the truth is there."""
     from labeler.pipeline import run_odometry
     from labeler.pipeline.evaluation import evaluate, load_ground_truth
+    from labeler.settings import LabelerSettings
+    from shared.config import load_settings
     from shared.geometry import interpolate_poses
     from shared.logs import read_log
 
@@ -45,7 +47,9 @@ def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> 
     log = read_log(path)
     read_s = time.perf_counter() - tic
     tic = time.perf_counter()
-    result = run_odometry(log, odometer=odometer)
+    # The same settings as `visc odometry`: VISC_CONFIG file and VISC_* environment variables.
+    settings = load_settings(LabelerSettings).labeler.odometry
+    result = run_odometry(log, settings, odometer=odometer)
     run_s = time.perf_counter() - tic
     row: dict[str, Any] = {
         "log": str(path),

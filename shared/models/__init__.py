@@ -26,7 +26,6 @@ from shared.models.manifest import (
     ModelManifest,
     WeightsInfo,
     canonical_json,
-    finite_metrics,
     utc_stamp,
 )
 from shared.models.offer import OFFER_KIND, ModelOffer, verify_offer
@@ -80,7 +79,6 @@ __all__ = [
     "check_binding",
     "check_fresh",
     "check_weights",
-    "finite_metrics",
     "key_id",
     "manifest_digest",
     "parse_public_key",

@@ -17,7 +17,6 @@ JSON form (``to_dict``)::
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
@@ -84,11 +83,6 @@ def check_record(
     if unknown or missing:
         raise error(f"{what}: unknown fields {unknown}, missing fields {missing}")
     return doc
-
-
-def finite_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
-    """``metrics`` with NaN and infinite floats left out (JSON cannot carry them)."""
-    return {k: v for k, v in metrics.items() if not (isinstance(v, float) and not math.isfinite(v))}
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ import zenoh
 
 from shared.catalog import Catalog
 from shared.catalog.errors import CatalogNotFoundError
-from shared.catalog.records import ModelState
+from shared.catalog.records import ModelState, ReleaseRecord
 from shared.config import MiB
 from shared.models import ModelManifest, ModelOffer, ModelRelease
 from shared.store import ObjectStore, model_key, model_manifest_key
@@ -96,9 +96,9 @@ class ModelServer:
         """The offer of ``name``: its latest release record and the manifest it names."""
         return self._offer(name)[1]
 
-    def _offer(self, name: str) -> tuple[int, bytes]:
-        """The latest release's sequence and the offer bytes."""
-        latest = self.catalog.latest_release(name)
+    def _offer(self, name: str, latest: ReleaseRecord | None = None) -> tuple[int, bytes]:
+        """The latest release's sequence and the offer bytes (``latest``: already looked up)."""
+        latest = latest or self.catalog.latest_release(name)
         if latest is None:
             raise CatalogNotFoundError(f"model {name} has no promoted version (no release record)")
         record = self.catalog.get_model(name, latest.version)
@@ -150,7 +150,7 @@ class ModelServer:
             if latest is None or self._announced.get(name) == latest.sequence:
                 continue
             try:
-                sequence, data = self._offer(name)
+                sequence, data = self._offer(name, latest)
             except CatalogNotFoundError:
                 continue  # its release names a withdrawn version: nothing to announce
             self.session.put(manifest_topic(name), data, encoding=JSON_ENCODING)

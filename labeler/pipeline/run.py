@@ -159,9 +159,7 @@ def vio_step_variances(
             settings.vio_accel_walk,
             settings.vio_step_variance_scale,
         )
-    blind = vio.degraded_mask(vio.t_ns)
-    step_blind = blind[:-1] | blind[1:]
-    sigma = np.where(step_blind, settings.vio_blind_step_sigma_m, settings.vio_step_sigma_m)
+    sigma = np.where(vio.blind_steps(), settings.vio_blind_step_sigma_m, settings.vio_step_sigma_m)
     return np.repeat(sigma[:, None] ** 2, 3, axis=1)
 
 
@@ -199,10 +197,7 @@ def fuse_with_odometer(
         steps = np.where(out.usable[:, None], out.translation, 0.0)
         inertial = vio.positions[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(steps, 0)])
         if settings.fusion_covariance_matching:
-            blind = vio.degraded_mask(vio.t_ns)
-            W, gamma, _ = match_covariances(
-                vio.positions, inertial, W, gamma, blind[:-1] | blind[1:]
-            )
+            W, gamma, _ = match_covariances(vio.positions, inertial, W, gamma, vio.blind_steps())
             step_var = np.einsum("kii->ki", W)
         R = np.concatenate([np.eye(3)[None], gamma])  # R[k]: the increment into k
     else:

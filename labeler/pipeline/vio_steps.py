@@ -36,8 +36,7 @@ _SCALE_PRIOR = 0.1  # the camera's scale before any acceleration or velocity fix
 def step_kinds(vio: VioTrajectory, velocities: Sequence[VelocityMeasurement]) -> np.ndarray:
     """(K - 1,) per increment: ``seen`` (camera at both ends), ``blind_velocity`` (an end is
     blind, a Doppler velocity is near) or ``blind_imu``."""
-    blind = vio.degraded_mask(vio.t_ns)
-    seen = ~(blind[:-1] | blind[1:])
+    seen = ~vio.blind_steps()
     near = _velocity_counts(vio.t_ns, velocities)
     has_v = (near[:-1] + near[1:]) > 0
     return np.where(seen, "seen", np.where(has_v, "blind_velocity", "blind_imu"))
@@ -69,8 +68,7 @@ def vio_step_variance(
     K = len(vio.t_ns)
     if K < 2:
         return np.zeros((0, 3))
-    blind = vio.degraded_mask(vio.t_ns)
-    seen = ~(blind[:-1] | blind[1:])
+    seen = ~vio.blind_steps()
     dt = np.diff(vio.t_ns) / 1e9
     steps = np.diff(vio.positions, axis=0)
     info = _velocity_information(vio, velocities)

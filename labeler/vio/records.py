@@ -172,3 +172,8 @@ class VioTrajectory:
             if iv.reason == reason:
                 out |= (t >= iv.start_ns) & (t <= iv.end_ns)
         return out
+
+    def blind_steps(self) -> np.ndarray:
+        """(K - 1,) True for each keyframe increment with a camera-blind keyframe at either end."""
+        blind = self.degraded_mask(self.t_ns)
+        return blind[:-1] | blind[1:]

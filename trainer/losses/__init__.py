@@ -1,11 +1,22 @@
 """Training losses of the radar scene-flow model (paper Eqs. 6-9 and RaFlow's L_self).
 
-Every loss ignores padded points and returns 0 (not NaN) when nothing is selected.
+RaFlow's L_self lives in :mod:`shared.flowloss` (vehicles fine-tune with it in federated rounds)
+and is re-exported here. Every loss ignores padded points and returns 0 (not NaN) when nothing is
+selected.
 """
 
-from trainer.losses.config import LossConfig, LossConfigError, SelfSupervisedConfig
+from shared.flowloss import (
+    LossConfigError,
+    LossInputError,
+    LossResult,
+    RadialDisplacementLoss,
+    SelfSupervisedConfig,
+    SelfSupervisedLoss,
+    SoftChamferLoss,
+    SpatialSmoothnessLoss,
+)
+from trainer.losses.config import LossConfig
 from trainer.losses.dynamic import DynamicFlowLoss
-from trainer.losses.errors import LossInputError
 from trainer.losses.flow import FlowLoss
 from trainer.losses.objective import SupervisionTargets, VISCObjective
 from trainer.losses.optical import (
@@ -14,14 +25,7 @@ from trainer.losses.optical import (
     OpticalNormalisation,
     project,
 )
-from trainer.losses.result import LossResult
 from trainer.losses.segmentation import StaticSegmentationLoss
-from trainer.losses.self_supervised import (
-    RadialDisplacementLoss,
-    SelfSupervisedLoss,
-    SoftChamferLoss,
-    SpatialSmoothnessLoss,
-)
 from trainer.losses.transform import TransformLoss
 
 __all__ = [

@@ -1,9 +1,7 @@
-"""The losses package's error type."""
+"""The losses package's error types (defined in :mod:`shared.flowloss`, which L_self moved to)."""
 
 from __future__ import annotations
 
-from shared.errors import InvalidInputError
+from shared.flowloss.errors import LossConfigError, LossInputError
 
-
-class LossInputError(InvalidInputError):
-    """Tensors of the wrong shape or type for a loss."""
+__all__ = ["LossConfigError", "LossInputError"]

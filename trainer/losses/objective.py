@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 from torch import Tensor, nn
 
+from shared.flowloss.result import LossResult
 from trainer.losses.config import LossConfig
 from trainer.losses.flow import FlowLoss
-from trainer.losses.result import LossResult
 from trainer.losses.segmentation import StaticSegmentationLoss
 from trainer.losses.transform import TransformLoss
 from trainer.model import FlowOutput

@@ -27,7 +27,7 @@ from typing import Literal, get_args
 
 from torch import Tensor, nn
 
-from trainer.losses._masks import as_weights, check_points, check_same, combine, weighted_mean
+from shared.flowloss.masks import as_weights, check_points, check_same, combine, weighted_mean
 from trainer.losses.errors import LossInputError
 
 OpticalNormalisation = Literal["metric", "focal", "pixels"]

@@ -6,7 +6,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional
 
-from trainer.losses._masks import as_weights, combine, weighted_mean
+from shared.flowloss.masks import as_weights, combine, weighted_mean
 from trainer.losses.errors import LossInputError
 
 

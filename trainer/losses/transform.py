@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from trainer.losses._masks import as_weights, check_points, safe_norm, weighted_mean
+from shared.flowloss.masks import as_weights, check_points, safe_norm, weighted_mean
 from trainer.losses.errors import LossInputError
 
 

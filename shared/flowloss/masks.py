@@ -1,4 +1,4 @@
-"""Masked reductions shared by the losses (private).
+"""Masked reductions shared by the losses.
 
 Masks are (B, N) and either bool (True for a real, selected point) or float weights >= 0; None
 means every point counts. Every reduction over an empty selection returns exactly 0 with zero
@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from trainer.losses.errors import LossInputError
+from shared.flowloss.errors import LossInputError
 
 
 def as_weights(mask: Tensor | None, like: Tensor, name: str) -> Tensor:

@@ -7,16 +7,16 @@ import math
 import pytest
 import torch
 
-from tests.trainer.model.scenes import make_scene, pad
-from trainer.losses import (
+from shared.flowloss import (
     LossInputError,
     RadialDisplacementLoss,
     SelfSupervisedConfig,
     SelfSupervisedLoss,
+    SmoothKernel,
     SoftChamferLoss,
     SpatialSmoothnessLoss,
 )
-from trainer.losses.config import SmoothKernel
+from tests.trainer.model.scenes import make_scene, pad
 
 
 def _finite_grad(x: torch.Tensor) -> bool:

@@ -10,6 +10,8 @@ key                                                    use
 ``visc/v1/ingest/{vehicle}/{log}/chunk/{index}``       upload one chunk of a log (queryable, acked)
 ``visc/v1/ingest/{vehicle}/{log}/commit``              finish an upload (queryable)
 ``visc/v1/ingest/{vehicle}/{log}/status``              what the ingest service has (queryable)
+``visc/v1/ingest/{vehicle}/fed/{round}/update``        a vehicle's weights for a federated round
+``visc/v1/fed/{model}/round``                          the open round's signed spec (queryable)
 ``visc/v1/models/{name}/manifest``                     latest promoted model (published, queryable)
 ``visc/v1/models/{name}/{version}/blob/{index}``       chunks of a model artifact (queryable)
 ``visc/v1/fleet/{vehicle}/...``                        liveliness, telemetry, inference output
@@ -30,17 +32,22 @@ KEY_PREFIX: Final = "visc/v1"
 INGEST_PREFIX: Final = f"{KEY_PREFIX}/ingest"
 MODELS_PREFIX: Final = f"{KEY_PREFIX}/models"
 FLEET_PREFIX: Final = f"{KEY_PREFIX}/fleet"
+FED_PREFIX: Final = f"{KEY_PREFIX}/fed"
 
 #: Largest chunk or blob index a key may carry (indexes are decimal, no sign, no leading zeros).
 MAX_INDEX: Final = 10**9 - 1
 
-IngestKind = Literal["chunk", "commit", "status"]
+IngestKind = Literal["chunk", "commit", "status", "fed_update"]
 
 #: Selectors for the ingest service's queryables: one per kind, any vehicle, any log.
 INGEST_CHUNK_SELECTOR: Final = f"{INGEST_PREFIX}/*/*/chunk/*"
 INGEST_COMMIT_SELECTOR: Final = f"{INGEST_PREFIX}/*/*/commit"
 INGEST_STATUS_SELECTOR: Final = f"{INGEST_PREFIX}/*/*/status"
+#: Federated updates: any vehicle, any round (the log slot of the key carries ``fed``).
+INGEST_FED_SELECTOR: Final = f"{INGEST_PREFIX}/*/fed/*/update"
 INGEST_SELECTOR: Final = f"{INGEST_PREFIX}/**"
+#: Every model's round spec queryable (for the production router ACL and tools).
+FED_ROUND_SELECTOR: Final = f"{FED_PREFIX}/*/round"
 #: Every manifest, every model (for the edge's subscriber).
 MODEL_MANIFEST_SELECTOR: Final = f"{MODELS_PREFIX}/*/manifest"
 #: Every blob chunk of every model version (for the model server).
@@ -51,7 +58,10 @@ FLEET_SELECTOR: Final = f"{FLEET_PREFIX}/**"
 
 @dataclass(frozen=True)
 class IngestKey:
-    """A parsed ingest key; ``index`` is set for chunks only. Unpacks as a 4-tuple."""
+    """A parsed ingest key; ``index`` is set for chunks only. Unpacks as a 4-tuple.
+
+    For a ``fed_update`` key, ``log`` holds the round id.
+    """
 
     vehicle: str
     log: str
@@ -85,6 +95,17 @@ def _model(value: str) -> str:
 
 def _version(value: str) -> str:
     return checked_id(value, "model version")
+
+
+def check_round_id(value: str) -> str:
+    """A round id that may become a key chunk; ``chunk`` is refused (it would read as a chunk)."""
+    checked_id(value, "round id")
+    if value == "chunk":
+        raise InvalidKeyError("invalid round id 'chunk': the update key would read as a chunk key")
+    return value
+
+
+_round = check_round_id
 
 
 def _index(value: int, what: str = "chunk index") -> str:
@@ -122,8 +143,21 @@ def ingest_status_key(vehicle: str, log: str) -> str:
     return f"{ingest_log_prefix(vehicle, log)}/status"
 
 
+def fed_update_key(vehicle: str, round_id: str) -> str:
+    """``visc/v1/ingest/{vehicle}/fed/{round_id}/update``."""
+    return f"{INGEST_PREFIX}/{_vehicle(vehicle)}/fed/{_round(round_id)}/update"
+
+
+def fed_round_key(model: str) -> str:
+    """``visc/v1/fed/{model}/round``."""
+    return f"{FED_PREFIX}/{_model(model)}/round"
+
+
 def parse_ingest_key(key: str) -> IngestKey:
-    """Split an ingest key into vehicle, log, kind and chunk index, or raise InvalidKeyError."""
+    """Split an ingest key into vehicle, log, kind and chunk index, or raise InvalidKeyError.
+
+    A federated update key parses as ``IngestKey(vehicle, round_id, "fed_update", None)``.
+    """
     if not isinstance(key, str):
         raise InvalidKeyError(f"invalid ingest key {key!r}: not a string")
     prefix = INGEST_PREFIX + "/"
@@ -131,6 +165,8 @@ def parse_ingest_key(key: str) -> IngestKey:
         raise InvalidKeyError(f"invalid ingest key {key!r}: does not start with {prefix!r}")
     parts = key[len(prefix) :].split("/")
     try:
+        if len(parts) == 4 and parts[1] == "fed" and parts[3] == "update":
+            return IngestKey(_vehicle(parts[0]), _round(parts[2]), "fed_update", None)
         if len(parts) == 4 and parts[2] == "chunk":
             vehicle, log = _vehicle(parts[0]), _log(parts[1])
             return IngestKey(vehicle, log, "chunk", _parse_index(parts[3], key))
@@ -143,7 +179,8 @@ def parse_ingest_key(key: str) -> IngestKey:
         raise InvalidKeyError(f"invalid ingest key {key!r}: {err}") from err
     raise InvalidKeyError(
         f"invalid ingest key {key!r}: expected {prefix}VEHICLE/LOG/chunk/INDEX, "
-        f"{prefix}VEHICLE/LOG/commit or {prefix}VEHICLE/LOG/status"
+        f"{prefix}VEHICLE/LOG/commit, {prefix}VEHICLE/LOG/status or "
+        f"{prefix}VEHICLE/fed/ROUND/update"
     )
 
 

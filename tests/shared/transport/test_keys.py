@@ -8,14 +8,20 @@ import zenoh
 from shared.errors import InvalidInputError
 from shared.transport.errors import InvalidKeyError
 from shared.transport.keys import (
+    FED_PREFIX,
+    FED_ROUND_SELECTOR,
     FLEET_SELECTOR,
     INGEST_CHUNK_SELECTOR,
     INGEST_COMMIT_SELECTOR,
+    INGEST_FED_SELECTOR,
+    INGEST_SELECTOR,
     INGEST_STATUS_SELECTOR,
     KEY_PREFIX,
     MAX_INDEX,
     MODEL_MANIFEST_SELECTOR,
     IngestKey,
+    fed_round_key,
+    fed_update_key,
     fleet_key,
     fleet_selector,
     ingest_chunk_key,
@@ -196,3 +202,49 @@ def test_indexes_must_be_small_non_negative_integers(index: object) -> None:
         ingest_chunk_key("v", "l", index)  # type: ignore[arg-type]
     with pytest.raises(InvalidKeyError, match="index"):
         model_blob_key("m", "v", index)  # type: ignore[arg-type]
+
+
+def test_federated_keys_follow_the_contract() -> None:
+    assert FED_PREFIX == "visc/v1/fed"
+    assert fed_round_key("sceneflow") == "visc/v1/fed/sceneflow/round"
+    assert fed_update_key("veh-1", "r1") == "visc/v1/ingest/veh-1/fed/r1/update"
+    assert zenoh.KeyExpr(INGEST_FED_SELECTOR).intersects(fed_update_key("veh-1", "r1"))
+    assert zenoh.KeyExpr(FED_ROUND_SELECTOR).intersects(fed_round_key("m"))
+    assert zenoh.KeyExpr(INGEST_SELECTOR).includes(INGEST_FED_SELECTOR)
+
+
+def test_parse_ingest_key_reads_a_federated_update_key() -> None:
+    parsed = parse_ingest_key(fed_update_key("veh-1", "r-7"))
+    assert parsed == IngestKey("veh-1", "r-7", "fed_update", None)
+
+
+def test_fed_update_keys_are_never_chunk_commit_or_status_keys() -> None:
+    update = fed_update_key("v", "r1")
+    for selector in (INGEST_CHUNK_SELECTOR, INGEST_COMMIT_SELECTOR, INGEST_STATUS_SELECTOR):
+        assert not zenoh.KeyExpr(selector).intersects(update)
+    # A log named "fed" still has ordinary chunk, commit and status keys.
+    assert parse_ingest_key(ingest_chunk_key("v", "fed", 3)).kind == "chunk"
+    assert parse_ingest_key(ingest_commit_key("v", "fed")).kind == "commit"
+    for chunk in (ingest_chunk_key("v", "l", 0), ingest_commit_key("v", "l")):
+        assert not zenoh.KeyExpr(INGEST_FED_SELECTOR).intersects(chunk)
+
+
+def test_round_id_chunk_is_refused_as_ambiguous() -> None:
+    with pytest.raises(InvalidKeyError, match="chunk"):
+        fed_update_key("v", "chunk")
+    with pytest.raises(InvalidKeyError):
+        parse_ingest_key("visc/v1/ingest/v/fed/chunk/update")
+
+
+@pytest.mark.parametrize("bad", BAD_IDS)
+def test_federated_keys_refuse_bad_ids(bad: str) -> None:
+    for build in (
+        lambda: fed_round_key(bad),
+        lambda: fed_update_key(bad, "r1"),
+        lambda: fed_update_key("v", bad),
+    ):
+        with pytest.raises(InvalidInputError):
+            build()
+    for key in (f"visc/v1/ingest/{bad}/fed/r1/update", f"visc/v1/ingest/v/fed/{bad}/update"):
+        with pytest.raises(InvalidKeyError):
+            parse_ingest_key(key)

@@ -67,18 +67,25 @@ class FedRounds(CatalogCore):
     """The ``fed_rounds`` and ``fed_updates`` tables."""
 
     def open_round(
-        self, model_name: str, base_version: str, round_id: str | None = None
+        self,
+        model_name: str,
+        base_version: str,
+        round_id: str | None = None,
+        summary: Mapping[str, Any] | None = None,
     ) -> FedRound:
         """Open a round on a registered base model; ``round_id`` defaults to a random hex id.
 
-        Opening an existing ``round_id`` again for the same model and base returns it.
+        ``summary`` is the round's summary from the start (the trainer keeps the signed round
+        spec there, so a round is never open without it). Opening an existing ``round_id`` again
+        for the same model and base returns it as it is (its summary unchanged).
 
         Raises:
             CatalogNotFoundError: the base model version is not registered.
             RoundConflictError: the round id exists for another model or base version.
         """
         rid = validate_id(round_id if round_id is not None else uuid.uuid4().hex, "round id")
-        values = (rid, model_name, base_version, RoundState.OPEN.value, self._now(), "{}")
+        start = dump_json(dict(summary or {}), f"round {rid} summary")
+        values = (rid, model_name, base_version, RoundState.OPEN.value, self._now(), start)
         with self._tx() as tx:
             base = tx.one(
                 "SELECT 1 AS x FROM models WHERE name = ? AND version = ?",

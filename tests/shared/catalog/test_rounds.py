@@ -108,3 +108,21 @@ def test_rounds_are_listed_by_model_and_state(base: Catalog, clock: FakeClock) -
     assert [r.round_id for r in base.list_rounds()] == ["r1", "r2"]
     assert [r.round_id for r in base.list_rounds("raflow", state="open")] == ["r2"]
     assert base.list_rounds(model_name="other") == []
+
+
+def test_a_round_opens_with_its_summary_and_keeps_it_to_the_end(base: Catalog) -> None:
+    spec = {"round_id": "r1", "min_pairs": 16, "closes_at": "2026-12-13T15:10:00Z"}
+    opened = base.open_round("raflow", "1", round_id="r1", summary={"spec": spec})
+    assert opened.summary == {"spec": spec}
+    assert base.get_round("r1") == opened
+    # Opening it again returns it unchanged, whatever summary comes with the second call.
+    assert base.open_round("raflow", "1", round_id="r1", summary={"spec": {}}) == opened
+    base.aggregate_round("r1", {"n_updates": 0})
+    closed = base.close_round("r1", {"outcome": "abandoned"})
+    assert closed.summary == {"spec": spec, "n_updates": 0, "outcome": "abandoned"}
+
+
+def test_a_summary_that_is_not_json_is_refused_and_opens_nothing(base: Catalog) -> None:
+    with pytest.raises(CatalogInputError, match="summary"):
+        base.open_round("raflow", "1", round_id="r1", summary={"x": float("nan")})
+    assert base.get_round("r1") is None

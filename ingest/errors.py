@@ -41,3 +41,19 @@ class IncompleteUploadError(IngestError, RefusedError):
 
 class StagingBusyError(IngestError, UnavailableError):
     """The staging directory is held by another ingest process."""
+
+
+class UpdateHashError(IngestError, InvalidInputError):
+    """A federated update's bytes do not hash to the ``sha256`` they were sent with."""
+
+
+class UnknownRoundError(IngestError, RefusedError):
+    """A federated update to a round the catalog does not have (or holds no spec for)."""
+
+
+class TooFewPairsError(IngestError, RefusedError):
+    """A federated update trained on fewer radar frame pairs than the round's ``min_pairs``."""
+
+
+class BaseModelError(IngestError, UnavailableError):
+    """The round's base weights cannot be read from the store, or are not the spec's."""

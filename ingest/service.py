@@ -1,4 +1,5 @@
-"""The ingest service: chunk, status and commit queryables over one store and one catalog.
+"""The ingest service: chunk, status, commit and federated update queryables over one store and
+one catalog.
 
 :class:`IngestService` holds the logic as three handlers ``(key, payload, attachment) -> bytes``
 (tests may call them directly); :meth:`IngestService.start` declares them as queryables on a
@@ -22,6 +23,7 @@ Zenoh session. The protocol is :mod:`shared.protocol`; what is checked and in wh
   the upload again).
   The log is registered in the catalog, and a labelling job is enqueued for a valid log only.
   Staging goes last.
+* **fed_update** -- a vehicle's weights for an open federated round: :mod:`ingest.fed_updates`.
 
 Crash safety: the store is write-once with idempotent same-hash puts and the catalog's
 registration and job enqueue are idempotent, so a commit interrupted anywhere is finished by the
@@ -52,6 +54,7 @@ from ingest.errors import (
     LogHashError,
     SizeLimitError,
 )
+from ingest.fed_updates import FedUpdates
 from ingest.metrics import IngestMetrics
 from ingest.settings import IngestSettings
 from ingest.staging import Staging
@@ -76,6 +79,7 @@ from shared.transport import IngestKey, decode_json, encode_json, parse_ingest_k
 from shared.transport.keys import (
     INGEST_CHUNK_SELECTOR,
     INGEST_COMMIT_SELECTOR,
+    INGEST_FED_SELECTOR,
     INGEST_STATUS_SELECTOR,
 )
 from shared.transport.rpc import Handler, Service, serve
@@ -100,6 +104,14 @@ _REASONS: Final = {
     "LogHashError": "log_hash",
     "InvalidKeyError": "invalid_key",
     "ProtocolInputError": "invalid_request",
+    "UpdateHashError": "update_hash",
+    "UpdateRejectedError": "update_rejected",
+    "UpdateConflictError": "conflict",
+    "UnknownRoundError": "unknown_round",
+    "RoundClosedError": "round_closed",
+    "TooFewPairsError": "too_few_pairs",
+    "FedRecordError": "invalid_request",
+    "BaseModelError": "base_model",
 }
 
 
@@ -140,6 +152,10 @@ class IngestService:
             Path(settings.staging_dir) / REPLAY_DB, settings.ingest.replay_window_s, clock_ns
         )
         self.auth = Authenticator(catalog, self.guard)
+        self.fed = FedUpdates(
+            store, catalog, self.auth, settings.ingest.fed_max_update_bytes,
+            clock_s=lambda: clock_ns() / 1e9,
+        )  # fmt: skip
         self._services: list[Service] = []
         # Commits of one log run one at a time: a bounded set of lock stripes, by log.
         self._locks = [threading.Lock() for _ in range(_LOCK_STRIPES)]
@@ -159,12 +175,13 @@ class IngestService:
     # -- queryables -------------------------------------------------------------------------
 
     def start(self, session: zenoh.Session) -> None:
-        """Declare the three queryables on ``session``."""
+        """Declare the four queryables on ``session``."""
         workers = self.limits.workers
         for selector, kind, handler, n in (
             (INGEST_CHUNK_SELECTOR, "chunk", self.handle_chunk, workers),
             (INGEST_STATUS_SELECTOR, "status", self.handle_status, 2),
             (INGEST_COMMIT_SELECTOR, "commit", self.handle_commit, self.limits.commit_workers),
+            (INGEST_FED_SELECTOR, "fed_update", self.fed.handle, 2),
         ):
             self._services.append(serve(session, selector, self._timed(kind, handler), workers=n))
         event(logger, "ingest_serving", workers=workers)

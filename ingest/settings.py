@@ -48,6 +48,9 @@ class IngestSection(Section):
         "during the upload, the CPU-bound phase, to spare the commit's whole-log hash, which "
         "already runs in a thread beside validation: on for hosts idle during uploads",
     )
+    fed_max_update_bytes: int = Field(
+        8 * MiB, ge=1, description="largest federated weight update (safetensors) accepted"
+    )
     metrics_port: int | None = Field(9464, ge=0, le=65535, description="None = no endpoint")
     metrics_host: str = "127.0.0.1"
     labeler_version: str = "v1"

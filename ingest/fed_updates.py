@@ -1,0 +1,206 @@
+"""The federated update queryable: one vehicle's weights for an open round, checked and kept.
+
+A request to ``visc/v1/ingest/{vehicle}/fed/{round}/update`` carries the vehicle's whole state
+dict as safetensors bytes and the fields of :class:`shared.federated.FedUpdateHeader` beside the
+auth fields. In this order: the payload size against ``ingest.fed_max_update_bytes``; the auth
+of :class:`ingest.auth.Authenticator` (signature over the *claimed* sha256, key path vehicle ==
+signer, registered and enabled vehicle, replay window and nonce); the claimed size and sha256
+against the bytes; the round: in the catalog, ``open``, with the trainer's spec in its summary,
+not past ``closes_at``; ``n_pairs >= min_pairs``; a different update already held from this
+vehicle (refused); the weights against the base model's (:func:`shared.federated.check_update`:
+names, shapes, dtypes, finite values, delta norm). Then the bytes are written once at
+``fed/{round}/{vehicle}.safetensors`` and registered with ``catalog.add_update``. The same
+update again is answered ``duplicate``: every step is idempotent, so a retry after a lost reply
+or a crash between the store and the catalog finishes the job.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import threading
+from collections.abc import Callable, Mapping
+from typing import Final
+
+import numpy as np
+
+from ingest.auth import Authenticator
+from ingest.errors import (
+    BaseModelError,
+    ConflictError,
+    SizeLimitError,
+    TooFewPairsError,
+    UnknownRoundError,
+    UpdateHashError,
+)
+from shared.catalog import Catalog, RoundState, UpdateConflictError
+from shared.errors import InvalidInputError, VISCError
+from shared.federated import (
+    FedRecordError,
+    FedUpdateHeader,
+    FedUpdateReply,
+    RoundClosedError,
+    RoundSpec,
+    check_open,
+    check_update,
+    load_update,
+)
+from shared.observability import event
+from shared.store import ObjectExistsError, ObjectStore, fed_key, model_key
+from shared.transport import encode_json, parse_ingest_key
+
+logger = logging.getLogger("visc.ingest")
+
+SAFETENSORS_CONTENT_TYPE: Final = "application/x-safetensors"
+#: Base models kept parsed in memory (each is small; a round uses one).
+_BASE_CACHE: Final = 4
+
+
+class FedUpdates:
+    """Checks and keeps vehicles' updates to open federated rounds."""
+
+    def __init__(
+        self,
+        store: ObjectStore,
+        catalog: Catalog,
+        auth: Authenticator,
+        max_update_bytes: int,
+        clock_s: Callable[[], float],
+    ) -> None:
+        self.store = store
+        self.catalog = catalog
+        self.auth = auth
+        self.max_update_bytes = max_update_bytes
+        self.clock_s = clock_s
+        self._bases: dict[tuple[str, str, str], Mapping[str, np.ndarray]] = {}
+        self._lock = threading.Lock()
+
+    def handle(self, key: str, payload: bytes, attachment: bytes | None) -> bytes:
+        """Check, store and register one update; the :class:`FedUpdateReply` as JSON."""
+        k = parse_ingest_key(key)
+        if k.kind != "fed_update":
+            raise ConflictError(f"{key}: not a federated update key")
+        if len(payload) > self.max_update_bytes:
+            raise SizeLimitError(
+                f"{key}: update of {len(payload)} bytes is over the limit of "
+                f"{self.max_update_bytes}"
+            )
+        fields = self.auth.fields(key, attachment)
+        header = FedUpdateHeader.from_fields(fields, key)
+        self.auth.authenticate(k, key, payload, fields, payload_sha256=header.sha256)
+        if header.round != k.log:
+            raise FedRecordError(f"{key}: field 'round' {header.round!r} is not the key's round")
+        if header.size != len(payload):
+            raise FedRecordError(f"{key}: size {header.size} but {len(payload)} bytes were sent")
+        actual = hashlib.sha256(payload).hexdigest()
+        if actual != header.sha256:
+            raise UpdateHashError(
+                f"{key}: the update hashes to {actual}, not the sha256 {header.sha256} it was "
+                "sent with; send it again"
+            )
+        spec = self.open_spec(header.round, key)
+        if header.n_pairs < spec.min_pairs:
+            raise TooFewPairsError(
+                f"{key}: trained on {header.n_pairs} radar frame pairs; round {spec.round_id} "
+                f"asks for at least {spec.min_pairs}"
+            )
+        self._no_other_update(k.vehicle, header, key)
+        stats = check_update(
+            self.base(spec, key), load_update(payload, key), spec.max_delta_norm, key
+        )
+        object_key = fed_key(spec.round_id, k.vehicle)
+        try:
+            self.store.put_bytes(
+                object_key,
+                payload,
+                sha256=header.sha256,
+                content_type=SAFETENSORS_CONTENT_TYPE,
+                metadata={
+                    "n-pairs": str(header.n_pairs),
+                    "loss-before": repr(header.loss_before),
+                    "loss-after": repr(header.loss_after),
+                },
+            )
+        except ObjectExistsError as err:
+            raise UpdateConflictError(
+                f"{key}: {object_key} already holds another update from {k.vehicle}"
+            ) from err
+        added = self.catalog.add_update(
+            spec.round_id, k.vehicle, object_key, header.sha256, header.n_pairs
+        )
+        event(
+            logger, "fed_update_stored" if added else "fed_update_duplicate",
+            round=spec.round_id, vehicle=k.vehicle, key=object_key, sha256=header.sha256,
+            n_pairs=header.n_pairs, delta_norm=round(stats.delta_norm, 6),
+            loss_before=header.loss_before, loss_after=header.loss_after,
+        )  # fmt: skip
+        reply = FedUpdateReply(
+            round=spec.round_id,
+            vehicle=k.vehicle,
+            sha256=header.sha256,
+            object_key=object_key,
+            duplicate=not added,
+            delta_norm=stats.delta_norm,
+        )
+        return encode_json(reply.to_json())
+
+    def open_spec(self, round_id: str, key: str) -> RoundSpec:
+        """The spec of an open round that still takes updates."""
+        fed_round = self.catalog.get_round(round_id)
+        if fed_round is None:
+            raise UnknownRoundError(f"{key}: no federated round {round_id}")
+        if fed_round.state != RoundState.OPEN:
+            raise RoundClosedError(
+                f"{key}: round {round_id} is {fed_round.state.value}; it takes no more updates"
+            )
+        doc = fed_round.summary.get("spec")
+        if doc is None:
+            raise UnknownRoundError(f"{key}: round {round_id} has no round spec in the catalog")
+        try:
+            spec = RoundSpec.from_json(doc, f"round {round_id} spec in the catalog")
+        except InvalidInputError as err:
+            raise UnknownRoundError(f"{key}: {err}") from err
+        if (spec.round_id, spec.model_name, spec.base_version) != (
+            fed_round.round_id, fed_round.model_name, fed_round.base_version,
+        ):  # fmt: skip
+            raise UnknownRoundError(f"{key}: round {round_id}'s spec names another round or base")
+        check_open(spec, self.clock_s())
+        return spec
+
+    def _no_other_update(self, vehicle: str, header: FedUpdateHeader, key: str) -> None:
+        for held in self.catalog.list_updates(header.round):
+            if held.vehicle_id == vehicle and held.sha256 != header.sha256:
+                raise UpdateConflictError(
+                    f"{key}: {vehicle} already sent round {header.round} the update with "
+                    f"sha256 {held.sha256}; one update per vehicle and round"
+                )
+
+    def base(self, spec: RoundSpec, key: str) -> Mapping[str, np.ndarray]:
+        """The round's base weights, read once from the store and checked against the spec."""
+        ident = (spec.model_name, spec.base_version, spec.base_sha256)
+        with self._lock:
+            cached = self._bases.get(ident)
+        if cached is not None:
+            return cached
+        object_key = model_key(spec.model_name, spec.base_version)
+        try:
+            data = self.store.get_bytes(object_key)
+        except VISCError as err:
+            raise BaseModelError(
+                f"{key}: cannot read the base weights {object_key}: {err}"
+            ) from err
+        digest = hashlib.sha256(data).hexdigest()
+        if digest != spec.base_sha256:
+            raise BaseModelError(
+                f"{key}: the base weights {object_key} hash to {digest}, not the round spec's "
+                f"base_sha256 {spec.base_sha256}"
+            )
+        try:
+            weights = load_update(data, object_key)
+        except InvalidInputError as err:
+            raise BaseModelError(f"{key}: the base weights {object_key}: {err}") from err
+        with self._lock:
+            if len(self._bases) >= _BASE_CACHE:
+                self._bases.pop(next(iter(self._bases)))
+            self._bases[ident] = weights
+        return weights

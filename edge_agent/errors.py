@@ -35,3 +35,15 @@ class EdgeConfigError(EdgeError, ConfigError):
 
 class ModelLoadError(EdgeError, InvalidInputError):
     """A verified model that cannot be loaded, or fails its smoke inference."""
+
+
+class LocalTrainingError(EdgeError, InvalidInputError):
+    """Local training cannot give a usable update (e.g. the loss went non-finite)."""
+
+
+class TooFewPairsError(LocalTrainingError):
+    """The spool holds fewer radar frame pairs than a federated round asks for."""
+
+
+class TrainingStoppedError(EdgeError):
+    """Local training was stopped (the agent is shutting down) before it finished."""

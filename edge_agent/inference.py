@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from edge_agent.model_runtime import ModelSlot
+from edge_agent.radar_frames import MIN_POINTS, RadarPair, clean_cloud, subsample
 from edge_agent.sources import SensorMessage
 from shared.observability import event
 from shared.transport.keys import fleet_key
@@ -31,22 +32,6 @@ logger = logging.getLogger("visc.edge.inference")
 
 INFERENCE_SCHEMA_VERSION = 1
 RADAR_ROLE = "radar"
-#: Clouds above this many points are subsampled (evenly) to bound the edge's latency.
-MAX_POINTS = 1024
-#: Frames with fewer points are skipped: too little to estimate motion from, and a failure on
-#: them must not count against the model (a failing inference rolls the model back).
-MIN_POINTS = 3
-
-
-@dataclass(frozen=True)
-class RadarPair:
-    """Two consecutive radar frames (N, 5) and their times; ``seq`` numbers the pair."""
-
-    seq: int
-    t1_ns: int
-    t2_ns: int
-    pc1: np.ndarray
-    pc2: np.ndarray
 
 
 class RadarTap:
@@ -67,7 +52,7 @@ class RadarTap:
 
     def add(self, t_ns: int, points: np.ndarray) -> None:
         """Take one radar frame (also for tests and other feeds)."""
-        cloud = np.nan_to_num(np.asarray(points, dtype=np.float32))
+        cloud = clean_cloud(points)
         with self._lock:
             if len(cloud) < MIN_POINTS:
                 return
@@ -86,12 +71,6 @@ class InferenceResult:
     outcome: Literal["ran", "idle", "failed"]
     summary: dict[str, Any] = field(default_factory=dict)
     error: str = ""
-
-
-def _subsample(cloud: np.ndarray) -> np.ndarray:
-    if len(cloud) <= MAX_POINTS:
-        return cloud
-    return cloud[np.linspace(0, len(cloud) - 1, MAX_POINTS).astype(int)]
 
 
 class Inference:
@@ -125,8 +104,8 @@ class Inference:
         started = time.perf_counter()
         try:
             with torch.no_grad():
-                pc1 = torch.from_numpy(_subsample(pair.pc1))[None]  # (1, N, 5)
-                pc2 = torch.from_numpy(_subsample(pair.pc2))[None]  # (1, M, 5)
+                pc1 = torch.from_numpy(subsample(pair.pc1))[None]  # (1, N, 5)
+                pc2 = torch.from_numpy(subsample(pair.pc2))[None]  # (1, M, 5)
                 out = loaded.network(pc1, pc2)
             flow, R, t = out.flow[0], out.R[0].double(), out.t[0].double()  # (N, 3), (3, 3), (3,)
             if not (torch.isfinite(flow).all() and torch.isfinite(R).all()):

@@ -1,0 +1,237 @@
+"""Federated rounds end to end on loopback Zenoh: the trainer's round runner, a real ingest
+service, and the test playing the vehicles (signed update requests, shared.protocol signing)."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+
+from shared.catalog import RoundState
+from shared.config import ZenohSettings
+from shared.federated import RoundSpec, dump_update, load_update, verify_round
+from shared.models import TrustedKeys
+from shared.protocol import Signer, generate_keypair
+from shared.store import model_key
+from shared.transport import open_session, request, wait_until_served
+from shared.transport.errors import RemoteInvalidError
+from shared.transport.keys import fed_round_key
+from tests.ingest.conftest import Fleet, make_fleet  # noqa: F401 (the fixture)
+from tests.ingest.fed import MODEL, send_update, wait_for_fed_queryable
+from tests.trainer.publishing.checkpoints import make_run
+from trainer.federated import NoBaseModelError, RoundResult, RoundRules, RoundRunner
+from trainer.publishing import publish
+
+OPERATOR = generate_keypair()
+
+
+@pytest.fixture
+def fleet(make_fleet: Callable[..., Fleet], tmp_path: Path) -> Fleet:  # noqa: F811
+    fleet = make_fleet()
+    fleet.add_vehicle("car-c")
+    wait_for_fed_queryable(fleet.session)
+    return fleet
+
+
+@pytest.fixture
+def trainer_session(fleet: Fleet) -> Iterator[zenoh.Session]:
+    session = open_session(ZenohSettings(mode="client", connect=[fleet.endpoint]))
+    yield session
+    session.close()
+
+
+def publish_base(fleet: Fleet, tmp_path: Path) -> None:
+    publish(
+        make_run(tmp_path / "base-run"), name=MODEL, private_key=OPERATOR[0],
+        store=fleet.store, catalog=fleet.catalog, metrics={"epe_m": 1.0}, version="v1",
+    )  # fmt: skip
+
+
+class Round:
+    """A round runner in a thread."""
+
+    def __init__(self, runner: RoundRunner) -> None:
+        self.runner = runner
+        self.result: RoundResult | None = None
+        self.error: BaseException | None = None
+        self.events: list[tuple[str, dict[str, Any]]] = []
+        runner.progress = lambda name, fields: self.events.append((name, dict(fields)))
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.result = self.runner.run()
+        except BaseException as err:  # the test reads it
+            self.error = err
+
+    def join(self) -> RoundResult:
+        self.thread.join(60)
+        assert not self.thread.is_alive()
+        if self.error is not None:
+            raise self.error
+        assert self.result is not None
+        return self.result
+
+
+def start_round(fleet: Fleet, session: zenoh.Session, tmp_path: Path, **rules: Any) -> Round:
+    values: dict[str, Any] = {"min_updates": 2, "duration_s": 60.0, "min_pairs": 4,
+                              "max_delta_norm": 100.0, "local_steps": 3, **rules}  # fmt: skip
+    runner = RoundRunner(
+        session, fleet.store, fleet.catalog, model=MODEL, private_key=OPERATOR[0],
+        rules=RoundRules(**values), evaluate=lambda _run: {"epe_m": 0.9},
+        work_dir=tmp_path / "rounds", eval_data="test", poll_s=0.05,
+    )  # fmt: skip
+    return Round(runner)
+
+
+def fetch_spec(session: zenoh.Session) -> RoundSpec:
+    """What a vehicle does first: ask for the open round and verify its signature."""
+    key = fed_round_key(MODEL)
+    assert wait_until_served(session, key, timeout_s=20)
+    spec = RoundSpec.from_json(request(session, key, timeout_s=10).payload)
+    verify_round(spec, TrustedKeys([OPERATOR[1]]))
+    return spec
+
+
+def local_weights(fleet: Fleet, spec: RoundSpec, by: float) -> dict[str, np.ndarray]:
+    base = load_update(fleet.store.get_bytes(model_key(spec.model_name, spec.base_version)))
+    rng = np.random.default_rng(abs(int(by * 1000)))
+    return {k: (v + by * rng.standard_normal(v.shape)).astype(v.dtype) for k, v in base.items()}
+
+
+def send(fleet: Fleet, spec: RoundSpec, vehicle: str, weights: dict[str, np.ndarray],
+         n_pairs: int) -> None:  # fmt: skip
+    send_update(fleet.session, Signer(vehicle, fleet.keys[vehicle]), spec.round_id,
+                dump_update(weights), n_pairs=n_pairs)  # fmt: skip
+
+
+def promoted_weights(fleet: Fleet) -> dict[str, np.ndarray]:
+    latest = fleet.catalog.latest_promoted(MODEL)
+    assert latest is not None
+    return load_update(fleet.store.get_bytes(latest.object_key))
+
+
+def test_a_round_ends_with_a_promoted_model_that_is_the_pair_weighted_mean(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    running = start_round(fleet, trainer_session, tmp_path)
+    spec = fetch_spec(fleet.session)
+    assert (spec.base_version, spec.min_pairs, spec.local_steps) == ("v1", 4, 3)
+    a, b = local_weights(fleet, spec, 0.01), local_weights(fleet, spec, -0.02)
+    send(fleet, spec, "car-a", a, 30)
+    send(fleet, spec, "car-b", b, 10)
+    result = running.join()
+    assert result.outcome == "promoted"
+    assert result.published is not None
+    assert result.published.record.state.value == "promoted"
+    latest = fleet.catalog.latest_promoted(MODEL)
+    assert latest is not None
+    assert latest.version == result.published.record.version != "v1"
+    merged = promoted_weights(fleet)
+    for name in a:
+        expected = 0.75 * a[name].astype(np.float64) + 0.25 * b[name].astype(np.float64)
+        np.testing.assert_allclose(merged[name], expected, rtol=0, atol=1e-6)
+    closed = fleet.catalog.get_round(spec.round_id)
+    assert closed is not None
+    assert closed.state == RoundState.CLOSED
+    assert closed.summary["outcome"] == "promoted"
+    assert closed.summary["candidate"] == latest.version
+    assert closed.summary["aggregate"]["weights"] == {"car-a": 0.75, "car-b": 0.25}
+    assert RoundSpec.from_json(closed.summary["spec"]) == spec
+    manifest = result.published.manifest
+    assert manifest.training["federated"]["vehicles"] == ["car-a", "car-b"]
+    assert [e[0] for e in running.events][:1] == ["fed_round_opened"]
+    assert "fed_round_closed" in [e[0] for e in running.events]
+    # The round is over: its spec is no longer served.
+    assert not wait_until_served(fleet.session, fed_round_key(MODEL), timeout_s=0.5)
+
+
+def test_a_bad_update_is_refused_at_ingest_and_the_round_completes_with_the_good_ones(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    running = start_round(fleet, trainer_session, tmp_path)
+    spec = fetch_spec(fleet.session)
+    a, c = local_weights(fleet, spec, 0.01), local_weights(fleet, spec, 0.03)
+    bad = dict(a)
+    bad[next(iter(bad))] = np.full_like(bad[next(iter(bad))], np.nan)
+    send(fleet, spec, "car-a", a, 20)
+    with pytest.raises(RemoteInvalidError, match="NaN"):
+        send(fleet, spec, "car-b", bad, 20)
+    send(fleet, spec, "car-c", c, 20)
+    result = running.join()
+    assert result.outcome == "promoted"
+    assert result.aggregate is not None
+    assert result.aggregate.vehicles == ("car-a", "car-c")
+    merged = promoted_weights(fleet)
+    for name in a:
+        expected = 0.5 * a[name].astype(np.float64) + 0.5 * c[name].astype(np.float64)
+        np.testing.assert_allclose(merged[name], expected, rtol=0, atol=1e-6)
+
+
+def test_too_few_updates_by_closes_at_abandon_the_round_and_publish_nothing(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    running = start_round(fleet, trainer_session, tmp_path, duration_s=2.0)
+    spec = fetch_spec(fleet.session)
+    send(fleet, spec, "car-a", local_weights(fleet, spec, 0.01), 20)
+    result = running.join()
+    assert result.outcome == "abandoned"
+    assert "with 1 of the 2 updates needed" in result.message
+    closed = fleet.catalog.get_round(spec.round_id)
+    assert closed is not None
+    assert closed.state == RoundState.CLOSED
+    assert closed.summary["outcome"] == "abandoned"
+    assert [m.version for m in fleet.catalog.list_models(MODEL)] == ["v1"]
+    assert not list(Path(tmp_path / "rounds").glob("*/best.json"))
+    # Late updates are refused: the round is closed.
+    with pytest.raises(Exception, match="closed"):
+        send(fleet, spec, "car-b", local_weights(fleet, spec, 0.01), 20)
+
+
+def test_a_stopped_runner_abandons_its_round(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    running = start_round(fleet, trainer_session, tmp_path)
+    spec = fetch_spec(fleet.session)
+    running.runner.stop.set()
+    result = running.join()
+    assert result.outcome == "abandoned"
+    assert result.message.startswith(f"round {spec.round_id} abandoned: stopped with 0")
+
+
+def test_a_round_needs_a_promoted_base_model(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    with pytest.raises(NoBaseModelError, match="no promoted version"):
+        start_round(fleet, trainer_session, tmp_path).join()
+    assert fleet.catalog.list_rounds() == []
+
+
+def test_a_round_whose_candidate_the_gate_rejects_is_closed_as_rejected(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    running = start_round(fleet, trainer_session, tmp_path)
+    running.runner.evaluate = lambda _run: {"epe_m": 2.0}
+    spec = fetch_spec(fleet.session)
+    send(fleet, spec, "car-a", local_weights(fleet, spec, 0.01), 20)
+    send(fleet, spec, "car-b", local_weights(fleet, spec, 0.02), 20)
+    result = running.join()
+    assert result.outcome == "rejected"
+    assert "rejected by the gate" in result.message
+    latest = fleet.catalog.latest_promoted(MODEL)
+    assert latest is not None
+    assert latest.version == "v1"
+    closed = fleet.catalog.get_round(spec.round_id)
+    assert closed is not None
+    assert closed.summary["outcome"] == "rejected"

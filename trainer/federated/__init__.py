@@ -1,0 +1,21 @@
+"""Federated rounds on the trainer's side: FedAvg of the vehicles' updates, and the round runner
+that opens a round, serves its signed spec, waits, aggregates and publishes (``visc train
+round``, :mod:`trainer.commands.train_round`)."""
+
+from trainer.federated.aggregate import AggregateSummary, VehicleUpdate, fedavg, load_updates
+from trainer.federated.errors import AggregationError, NoBaseModelError, RoundRunError
+from trainer.federated.rounds import RoundResult, RoundRules, RoundRunner, new_round_id
+
+__all__ = [
+    "AggregateSummary",
+    "AggregationError",
+    "NoBaseModelError",
+    "RoundResult",
+    "RoundRules",
+    "RoundRunError",
+    "RoundRunner",
+    "VehicleUpdate",
+    "fedavg",
+    "load_updates",
+    "new_round_id",
+]

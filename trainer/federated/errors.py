@@ -1,0 +1,17 @@
+"""Errors of the trainer's federated rounds."""
+
+from __future__ import annotations
+
+from shared.errors import InvalidInputError, NotFoundError, VISCError
+
+
+class RoundRunError(VISCError):
+    """Base class of the round runner's errors."""
+
+
+class NoBaseModelError(RoundRunError, NotFoundError):
+    """No promoted model to start a round on (publish one first)."""
+
+
+class AggregationError(RoundRunError, InvalidInputError):
+    """Nothing to aggregate, or updates that do not fit together."""

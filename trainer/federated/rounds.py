@@ -1,0 +1,293 @@
+"""One federated round, start to finish, on the latest promoted model.
+
+:meth:`RoundRunner.run` signs a :class:`shared.federated.RoundSpec` (the operator's model
+signing key, so vehicles verify it with the keys they trust for releases), opens the round in
+the catalog with the spec in its summary (ingest reads the rules there), serves the spec on
+``visc/v1/fed/{model}/round`` and waits until ``min_updates`` vehicles have sent an update or
+``closes_at`` comes. Then it stops serving and either
+
+* closes the round as **abandoned** (too few updates, or too few that pass the checks again,
+  or the runner was stopped), publishing nothing; or
+* marks it **aggregated** (from then on ingest refuses updates to it), averages the updates
+  (:func:`trainer.federated.aggregate.fedavg`), writes the result as a checkpoint of the base
+  model's architecture, scores it (``evaluate``), and hands it to
+  :func:`trainer.publishing.publish`: gate against the latest promoted, write-once store, signed
+  manifest, release record. The round is closed with the outcome: ``promoted``, ``rejected``
+  (the gate said no), ``unchanged`` (these weights were published already) or ``failed``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import secrets
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Final, Literal
+
+import numpy as np
+import torch
+import zenoh
+
+from shared.catalog import Catalog, RoundState
+from shared.federated import RoundSpec, load_update, sign_round
+from shared.models import ModelManifest, utc_stamp
+from shared.store import ObjectStore, model_key, model_manifest_key
+from shared.transport.keys import fed_round_key
+from shared.transport.rpc import serve
+from trainer.federated.aggregate import AggregateSummary, fedavg, load_updates
+from trainer.federated.errors import AggregationError, NoBaseModelError
+from trainer.model import ModelConfig, build_model
+from trainer.publishing import GateRule, ModelGateError, PublishResult, json_safe, publish
+from trainer.training import save_checkpoint
+
+Outcome = Literal["promoted", "rejected", "unchanged", "abandoned", "failed"]
+#: How often the runner looks at the catalog while a round is open.
+POLL_S: Final = 0.5
+
+Progress = Callable[[str, Mapping[str, Any]], None]
+Evaluate = Callable[[Path], Mapping[str, Any]]
+
+
+@dataclass(frozen=True)
+class RoundRules:
+    """What a round asks of the vehicles, and what it needs to be aggregated."""
+
+    min_updates: int = 2
+    duration_s: float = 600.0
+    local_steps: int = 50
+    learning_rate: float = 1e-4
+    batch_pairs: int = 4
+    min_pairs: int = 16
+    max_delta_norm: float = 10.0
+
+
+@dataclass(frozen=True)
+class RoundResult:
+    """How a round ended: its spec, outcome, message, aggregate and publish result."""
+
+    spec: RoundSpec
+    outcome: Outcome
+    message: str
+    aggregate: AggregateSummary | None = None
+    published: PublishResult | None = None
+    summary: Mapping[str, Any] = field(default_factory=dict)
+
+
+def new_round_id(now_s: float) -> str:
+    """``r-YYYYMMDDTHHMMSS-<8 random hex>``: sortable, unique across runners."""
+    stamp = datetime.fromtimestamp(now_s, UTC).strftime("%Y%m%dT%H%M%S")
+    return f"r-{stamp}-{secrets.token_hex(4)}"
+
+
+class RoundRunner:
+    """Runs federated rounds of one model: open, serve, wait, aggregate, publish, close."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        store: ObjectStore,
+        catalog: Catalog,
+        *,
+        model: str,
+        private_key: bytes,
+        rules: RoundRules,
+        evaluate: Evaluate,
+        work_dir: Path,
+        gate: GateRule | None = None,
+        eval_data: str = "",
+        ttl_s: float | None = None,
+        stop: threading.Event | None = None,
+        progress: Progress | None = None,
+        now: Callable[[], float] = time.time,
+        poll_s: float = POLL_S,
+    ) -> None:
+        self.session = session
+        self.store = store
+        self.catalog = catalog
+        self.model = model
+        self.private_key = private_key
+        self.rules = rules
+        self.evaluate = evaluate
+        self.work_dir = Path(work_dir)
+        self.gate = gate or GateRule()
+        self.eval_data = eval_data
+        self.ttl_s = ttl_s
+        self.stop = stop or threading.Event()
+        self.progress = progress or (lambda _name, _fields: None)
+        self.now = now
+        self.poll_s = poll_s
+
+    # -- the round ----------------------------------------------------------------------------
+
+    def open(self, round_id: str | None = None) -> tuple[RoundSpec, dict[str, np.ndarray]]:
+        """Sign the spec on the latest promoted model and open the round with it."""
+        base = self.catalog.latest_promoted(self.model)
+        if base is None:
+            raise NoBaseModelError(
+                f"model {self.model} has no promoted version to run a round on; publish one "
+                "first (visc model publish)"
+            )
+        weights = load_update(self.store.get_bytes(model_key(base.name, base.version)),
+                              f"base model {base.name} {base.version}")  # fmt: skip
+        now = self.now()
+        rules = self.rules
+        spec = sign_round(
+            RoundSpec(
+                round_id=round_id or new_round_id(now),
+                model_name=self.model,
+                base_version=base.version,
+                base_sha256=base.sha256,
+                created_at=utc_stamp(now),
+                closes_at=utc_stamp(now + max(rules.duration_s, 1.0)),
+                local_steps=rules.local_steps,
+                learning_rate=rules.learning_rate,
+                batch_pairs=rules.batch_pairs,
+                min_pairs=rules.min_pairs,
+                max_delta_norm=rules.max_delta_norm,
+            ),
+            self.private_key,
+        )
+        self.catalog.open_round(self.model, base.version, spec.round_id,
+                                summary={"spec": spec.to_dict()})  # fmt: skip
+        self.progress("fed_round_opened", {
+            "round": spec.round_id, "model": self.model, "base": base.version,
+            "closes_at": spec.closes_at, "min_updates": rules.min_updates,
+        })  # fmt: skip
+        return spec, weights
+
+    def run(self, round_id: str | None = None) -> RoundResult:
+        """Run one round to its end (see the module docstring); the result."""
+        spec, base = self.open(round_id)
+        reply = spec.to_json()
+        with serve(self.session, fed_round_key(self.model), lambda _k, _p, _a: reply):
+            n_updates = self._wait(spec)
+        rid = spec.round_id
+        if n_updates < self.rules.min_updates:
+            why = "stopped" if self.stop.is_set() else f"closes_at {spec.closes_at} came"
+            return self._abandon(
+                spec, f"{why} with {n_updates} of the {self.rules.min_updates} updates needed"
+            )
+        self.catalog.aggregate_round(rid, {"intake_closed_at": utc_stamp(self.now())})
+        updates, refused = load_updates(self.store, self.catalog, rid, base, spec.max_delta_norm)
+        if len(updates) < self.rules.min_updates:
+            return self._abandon(
+                spec,
+                f"{len(updates)} of {n_updates} updates passed the checks again; "
+                f"{self.rules.min_updates} needed",
+                {"refused": refused},
+            )
+        try:
+            merged, aggregate = fedavg(base, updates, spec.max_delta_norm)
+            aggregate = dataclasses.replace(aggregate, refused=refused)
+            self.progress("fed_round_aggregated", {
+                "round": rid, "vehicles": len(aggregate.vehicles), "pairs": aggregate.pairs,
+                "delta_norm": round(aggregate.delta_norm, 6), "refused": len(refused),
+            })  # fmt: skip
+            return self._publish(spec, merged, aggregate)
+        except Exception as err:
+            self.catalog.close_round(rid, {"outcome": "failed", "message": str(err)})
+            self.progress("fed_round_failed", {"round": rid, "error": str(err)})
+            raise
+
+    def _wait(self, spec: RoundSpec) -> int:
+        """Updates held when ``min_updates`` arrived, ``closes_at`` came, or the runner stopped."""
+        closes = spec.closes_at_s
+        seen = -1
+        while True:
+            n = len(self.catalog.list_updates(spec.round_id))
+            if n != seen:
+                seen = n
+                self.progress("fed_round_updates", {"round": spec.round_id, "updates": n})
+            if n >= self.rules.min_updates or self.now() >= closes or self.stop.is_set():
+                return n
+            self.stop.wait(min(self.poll_s, max(closes - self.now(), 0.0)))
+
+    def _abandon(
+        self, spec: RoundSpec, message: str, extra: Mapping[str, Any] | None = None
+    ) -> RoundResult:
+        summary: dict[str, Any] = {"outcome": "abandoned", "message": message, **(extra or {})}
+        fed_round = self.catalog.get_round(spec.round_id)
+        if fed_round is not None and fed_round.state != RoundState.CLOSED:
+            self.catalog.close_round(spec.round_id, summary)
+        self.progress("fed_round_abandoned", {"round": spec.round_id, "message": message})
+        return RoundResult(spec, "abandoned", f"round {spec.round_id} abandoned: {message}",
+                           summary=summary)  # fmt: skip
+
+    def _publish(
+        self, spec: RoundSpec, merged: Mapping[str, np.ndarray], aggregate: AggregateSummary
+    ) -> RoundResult:
+        rid = spec.round_id
+        run = self.write_candidate(spec, merged, aggregate)
+        metrics = dict(self.evaluate(run))
+        federated = {"round": rid, "base_version": spec.base_version,
+                     "vehicles": list(aggregate.vehicles), "pairs": aggregate.pairs}  # fmt: skip
+        try:
+            result = publish(
+                run, name=self.model, private_key=self.private_key, store=self.store,
+                catalog=self.catalog, metrics=metrics, rule=self.gate,
+                training={"eval_data": self.eval_data, "federated": federated},
+                ttl_s=self.ttl_s, now=self.now,
+            )  # fmt: skip
+        except ModelGateError as err:
+            summary: dict[str, Any] = {
+                "outcome": "rejected", "message": str(err), "metrics": _plain(metrics),
+                "aggregate": aggregate.to_dict(),
+            }  # fmt: skip
+            self.catalog.close_round(rid, summary)
+            self.progress("fed_round_rejected", {"round": rid, "message": str(err)})
+            return RoundResult(spec, "rejected", str(err), aggregate, None, summary)
+        record = result.record
+        outcome: Outcome = "promoted" if result.created else "unchanged"
+        message = (
+            f"round {rid}: {len(aggregate.vehicles)} vehicles, {aggregate.pairs} pairs -> "
+            f"model {record.name} {record.version} {record.state.value}"
+            + (f" (release {result.release.sequence})" if result.release is not None else "")
+            + ("" if result.created else " (these weights were published already)")
+        )
+        summary = {
+            "outcome": outcome, "message": message, "candidate": record.version,
+            "aggregate": aggregate.to_dict(),
+            "state": record.state.value, "metrics": _plain(metrics),
+            "release": result.release.sequence if result.release is not None else None,
+        }  # fmt: skip
+        self.catalog.close_round(rid, summary)
+        self.progress("fed_round_closed", {"round": rid, "outcome": outcome,
+                                           "candidate": record.version})  # fmt: skip
+        return RoundResult(spec, outcome, message, aggregate, result, summary)
+
+    def write_candidate(
+        self, spec: RoundSpec, merged: Mapping[str, np.ndarray], aggregate: AggregateSummary
+    ) -> Path:
+        """The aggregate as a ``best`` checkpoint of the base model's architecture."""
+        key = model_manifest_key(spec.model_name, spec.base_version)
+        manifest = ModelManifest.from_json(self.store.get_bytes(key), f"stored manifest {key}")
+        config = ModelConfig.from_dict(manifest.model_config)
+        model = build_model(config)
+        try:
+            model.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in merged.items()})
+        except RuntimeError as err:
+            raise AggregationError(
+                f"round {spec.round_id}: the aggregate does not fit model "
+                f"{spec.model_name} {spec.base_version}: {err}"
+            ) from err
+        run = self.work_dir / spec.round_id
+        save_checkpoint(
+            run, "best", model, torch.optim.Adam(model.parameters()),
+            {
+                "model_config": config.to_dict(),
+                "train_config": {"supervision": "federated"},
+                "step": 0,
+                "val_loss": None,
+                "data": {"federated_round": spec.round_id, "base_version": spec.base_version,
+                         "vehicles": len(aggregate.vehicles), "pairs": aggregate.pairs},
+            },
+        )  # fmt: skip
+        return run
+
+
+def _plain(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    return dict(json_safe(metrics))

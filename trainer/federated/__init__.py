@@ -3,7 +3,12 @@ that opens a round, serves its signed spec, waits, aggregates and publishes (``v
 round``, :mod:`trainer.commands.train_round`)."""
 
 from trainer.federated.aggregate import AggregateSummary, VehicleUpdate, fedavg, load_updates
-from trainer.federated.errors import AggregationError, NoBaseModelError, RoundRunError
+from trainer.federated.errors import (
+    AggregationError,
+    NoBaseModelError,
+    RoundRulesError,
+    RoundRunError,
+)
 from trainer.federated.rounds import RoundResult, RoundRules, RoundRunner, new_round_id
 
 __all__ = [
@@ -12,6 +17,7 @@ __all__ = [
     "NoBaseModelError",
     "RoundResult",
     "RoundRules",
+    "RoundRulesError",
     "RoundRunError",
     "RoundRunner",
     "VehicleUpdate",

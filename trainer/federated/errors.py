@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from shared.errors import InvalidInputError, NotFoundError, VISCError
+from shared.errors import ConfigError, InvalidInputError, NotFoundError, VISCError
 
 
 class RoundRunError(VISCError):
@@ -15,3 +15,7 @@ class NoBaseModelError(RoundRunError, NotFoundError):
 
 class AggregationError(RoundRunError, InvalidInputError):
     """Nothing to aggregate, or updates that do not fit together."""
+
+
+class RoundRulesError(RoundRunError, ConfigError):
+    """Round rules out of range (a bad command line or configuration)."""

@@ -33,13 +33,13 @@ import torch
 import zenoh
 
 from shared.catalog import Catalog, RoundState
-from shared.federated import RoundSpec, load_update, sign_round
+from shared.federated import RoundSpec, RoundSpecError, load_update, sign_round
 from shared.models import ModelManifest, utc_stamp
 from shared.store import ObjectStore, model_key, model_manifest_key
 from shared.transport.keys import fed_round_key
 from shared.transport.rpc import serve
 from trainer.federated.aggregate import AggregateSummary, fedavg, load_updates
-from trainer.federated.errors import AggregationError, NoBaseModelError
+from trainer.federated.errors import AggregationError, NoBaseModelError, RoundRulesError
 from trainer.model import ModelConfig, build_model
 from trainer.publishing import GateRule, ModelGateError, PublishResult, json_safe, publish
 from trainer.training import save_checkpoint
@@ -63,6 +63,19 @@ class RoundRules:
     batch_pairs: int = 4
     min_pairs: int = 16
     max_delta_norm: float = 10.0
+
+    def __post_init__(self) -> None:
+        n = self.min_updates
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise RoundRulesError(f"min_updates {n!r} must be an integer >= 1")
+        if not (isinstance(self.duration_s, int | float) and 1.0 <= self.duration_s < 1e8):
+            raise RoundRulesError(f"duration {self.duration_s!r} s must be at least 1 s")
+        try:  # the spec's own checks, so the rules and the spec never disagree
+            RoundSpec("check", "check", "v0", "0" * 64, utc_stamp(0), utc_stamp(60),
+                      self.local_steps, self.learning_rate, self.batch_pairs, self.min_pairs,
+                      self.max_delta_norm)  # fmt: skip
+        except RoundSpecError as err:
+            raise RoundRulesError(str(err).replace("round spec 'check': ", "")) from err
 
 
 @dataclass(frozen=True)

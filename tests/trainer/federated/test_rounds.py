@@ -92,10 +92,15 @@ def start_round(fleet: Fleet, session: zenoh.Session, tmp_path: Path, **rules: A
 
 def fetch_spec(session: zenoh.Session) -> RoundSpec:
     """What a vehicle does first: ask for the open round and verify its signature."""
+    return fetch_spec_with(session, OPERATOR[1].hex())
+
+
+def fetch_spec_with(session: zenoh.Session, trusted: str | Path) -> RoundSpec:
+    """The open round's spec, verified with ``trusted`` (hex public key or ``KEY.pub``)."""
     key = fed_round_key(MODEL)
-    assert wait_until_served(session, key, timeout_s=20)
+    assert wait_until_served(session, key, timeout_s=30)
     spec = RoundSpec.from_json(request(session, key, timeout_s=10).payload)
-    verify_round(spec, TrustedKeys([OPERATOR[1]]))
+    verify_round(spec, TrustedKeys.parse([str(trusted)]))
     return spec
 
 

@@ -1,0 +1,169 @@
+"""``visc train round``: one round through the command (vehicles played by a thread), exit codes
+of each outcome, clean errors for bad rules, and rounds on a schedule until SIGTERM."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from shared.cli import main
+from shared.models import write_signing_key
+from shared.protocol import load_private_key
+from tests.ingest.conftest import Fleet, make_fleet  # noqa: F401 (the fixture)
+from tests.ingest.fed import MODEL, wait_for_fed_queryable
+from tests.trainer.federated.test_rounds import fetch_spec_with, local_weights, send
+from tests.trainer.publishing.checkpoints import make_run
+from trainer.publishing import publish
+
+
+@pytest.fixture
+def fleet(make_fleet: Callable[..., Fleet]) -> Fleet:  # noqa: F811
+    fleet = make_fleet()
+    wait_for_fed_queryable(fleet.session)
+    return fleet
+
+
+@pytest.fixture
+def key(tmp_path: Path) -> Path:
+    return write_signing_key(tmp_path / "model.key")[0]
+
+
+def base_and_config(fleet: Fleet, key: Path, tmp_path: Path) -> Path:
+    publish(
+        make_run(tmp_path / "base-run"), name=MODEL, private_key=load_private_key(key),
+        store=fleet.store, catalog=fleet.catalog, metrics={"epe_m": 1.0}, version="v1",
+    )  # fmt: skip
+    config = tmp_path / "visc.toml"
+    config.write_text(
+        f'data_dir = "{tmp_path / "cli-data"}"\n'
+        f'[store]\nroot = "{fleet.settings.store.root}"\n'
+        f'[catalog]\nurl = "{fleet.settings.catalog.url}"\n'
+    )
+    return config
+
+
+def metrics_file(tmp_path: Path, epe: float) -> Path:
+    path = tmp_path / f"metrics-{epe}.json"
+    path.write_text(json.dumps({"epe_m": epe, "data": "held-out"}))
+    return path
+
+
+def args(config: Path, fleet: Fleet, key: Path, *extra: str) -> list[str]:
+    return ["--config", str(config), "train", "round", "--model", MODEL, "--key", str(key),
+            "--connect", fleet.endpoint, "--min-pairs", "4", "--max-delta-norm", "100",
+            *extra]  # fmt: skip
+
+
+def test_one_round_through_the_command_promotes_the_average(
+    fleet: Fleet, key: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = base_and_config(fleet, key, tmp_path)
+    pub = key.with_name(key.name + ".pub")
+
+    def vehicles() -> None:
+        spec = fetch_spec_with(fleet.session, pub)
+        send(fleet, spec, "car-a", local_weights(fleet, spec, 0.01), 10)
+        send(fleet, spec, "car-b", local_weights(fleet, spec, 0.02), 10)
+
+    thread = threading.Thread(target=vehicles, daemon=True)
+    thread.start()
+    code = main(args(config, fleet, key, "--metrics", str(metrics_file(tmp_path, 0.9)),
+                     "--duration", "60", "--json"))  # fmt: skip
+    thread.join(30)
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert out["outcome"] == "promoted"
+    latest = fleet.catalog.latest_promoted(MODEL)
+    assert latest is not None
+    assert out["summary"]["candidate"] == latest.version != "v1"
+    assert (tmp_path / "cli-data" / "fed" / out["round"] / "best.json").is_file()
+
+
+def test_an_abandoned_round_exits_4_and_a_rejected_one_7(
+    fleet: Fleet, key: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = base_and_config(fleet, key, tmp_path)
+    code = main(args(config, fleet, key, "--metrics", str(metrics_file(tmp_path, 0.9)),
+                     "--duration", "1"))  # fmt: skip
+    assert code == 4
+    assert "abandoned: closes_at" in capsys.readouterr().out
+    pub = key.with_name(key.name + ".pub")
+
+    def one_vehicle() -> None:
+        spec = fetch_spec_with(fleet.session, pub)
+        send(fleet, spec, "car-a", local_weights(fleet, spec, 0.01), 10)
+
+    thread = threading.Thread(target=one_vehicle, daemon=True)
+    thread.start()
+    code = main(args(config, fleet, key, "--metrics", str(metrics_file(tmp_path, 5.0)),
+                     "--min-updates", "1", "--duration", "60"))  # fmt: skip
+    thread.join(30)
+    assert code == 7
+    assert "rejected by the gate" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("extra", "text"),
+    [
+        (["--min-updates", "0"], "min_updates"),
+        (["--local-steps", "0"], "local_steps"),
+        (["--learning-rate", "2"], "learning_rate"),
+        (["--duration", "0"], "at least 1 s"),
+        (["--every", "0"], "--every"),
+    ],
+)
+def test_bad_rules_are_one_clean_line_and_exit_2(
+    tmp_path: Path, key: Path, extra: list[str], text: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    metrics = str(metrics_file(tmp_path, 1.0))
+    code = main(["--data-dir", str(tmp_path / "d"), "train", "round", "--model", MODEL,
+                 "--key", str(key), "--metrics", metrics, *extra])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1
+    assert text in err[0]
+
+
+def test_without_a_promoted_model_the_command_exits_4(
+    fleet: Fleet, key: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "visc.toml"
+    config.write_text(
+        f'[store]\nroot = "{fleet.settings.store.root}"\n'
+        f'[catalog]\nurl = "{fleet.settings.catalog.url}"\n'
+    )
+    code = main(args(config, fleet, key, "--metrics", str(metrics_file(tmp_path, 1.0))))
+    assert code == 4
+    assert "no promoted version" in capsys.readouterr().err
+
+
+def test_rounds_on_a_schedule_run_until_sigterm(fleet: Fleet, key: Path, tmp_path: Path) -> None:
+    config = base_and_config(fleet, key, tmp_path)
+    command = [sys.executable, "-m", "shared.cli",
+               *args(config, fleet, key, "--metrics", str(metrics_file(tmp_path, 0.9)),
+                     "--duration", "1", "--every", "1.5")]  # fmt: skip
+    env = {**os.environ, "VISC_LOG_FORMAT": "json"}
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and len(fleet.catalog.list_rounds(MODEL, "closed")) < 2:
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert out.count("abandoned") >= 2
+    assert "fed_rounds_stopped" in err
+    assert all(r.state.value == "closed" for r in fleet.catalog.list_rounds(MODEL))

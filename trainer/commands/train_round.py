@@ -1,0 +1,148 @@
+"""``visc train round``: run federated rounds on the latest promoted model.
+
+``visc train round --model NAME --key KEY (--eval-data DIR | --metrics FILE) [--min-updates N]
+[--duration S] [--local-steps N] [--learning-rate LR] [--batch-pairs B] [--min-pairs P]
+[--max-delta-norm D] [--every S]`` opens a round (the spec signed with the model signing
+``KEY``, so vehicles verify it with the ``KEY.pub`` they trust for releases), serves it until
+``N`` vehicles have sent updates or ``S`` seconds have passed, averages the updates and sends the
+candidate through evaluate → gate → publish (as ``visc model publish``). With ``--every S`` it
+starts a round every ``S`` seconds until SIGINT or SIGTERM (a stop abandons the open round).
+
+Exit codes (one round): 0 promoted or already published, 7 rejected by the gate, 4 abandoned
+(too few updates by the deadline), and the usual codes for bad arguments (2), bad input (3),
+an unreachable backend (5).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from shared.catalog import open_catalog
+from shared.cli import fail, settings_from_args
+from shared.errors import GateError, NotFoundError, VISCError
+from shared.observability import configure_logging, event
+from shared.protocol import load_private_key
+from shared.signals import stop_signals
+from shared.store import open_store
+from shared.transport.session import open_session
+
+if TYPE_CHECKING:
+    from trainer.federated import RoundResult
+
+logger = logging.getLogger("visc.train.round")
+
+EXIT_CODES = {"promoted": 0, "unchanged": 0, "rejected": GateError.exit_code,
+              "abandoned": NotFoundError.exit_code, "failed": 1}  # fmt: skip
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
+    """Add ``round`` under ``visc train``."""
+    p = subparsers.add_parser("round", help="run federated rounds (FedAvg of vehicle updates)")
+    p.add_argument("--model", required=True, help="model name, e.g. radar-flow")
+    p.add_argument("--key", type=Path, required=True, help="model signing key (visc model keygen)")
+    scores = p.add_mutually_exclusive_group(required=True)
+    scores.add_argument("--eval-data", type=Path, help="held-out drives with truth to score on")
+    scores.add_argument("--metrics", type=Path, help="JSON object of figures (tests, dry runs)")
+    p.add_argument("--min-updates", type=int, default=2, help="updates needed to aggregate")
+    p.add_argument("--duration", type=float, default=600.0, metavar="S", help="round length")
+    p.add_argument("--local-steps", type=int, default=50, help="training steps per vehicle")
+    p.add_argument("--learning-rate", type=float, default=1e-4, help="vehicles' Adam rate")
+    p.add_argument("--batch-pairs", type=int, default=4, help="radar frame pairs per step")
+    p.add_argument("--min-pairs", type=int, default=16, help="pairs a vehicle must train on")
+    p.add_argument(
+        "--max-delta-norm", type=float, default=10.0, help="largest L2 distance from the base"
+    )
+    p.add_argument("--every", type=float, metavar="S", help="start a round every S seconds")
+    p.add_argument("--gate-metric", default="epe_m", help="metric the gate compares")
+    p.add_argument(
+        "--max-regression", type=float, default=0.0, help="allowed relative worsening (0.05 = 5%%)"
+    )
+    p.add_argument("--expires-in", type=float, metavar="S", help="release record lifetime")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="router endpoint")
+    p.add_argument("--work-dir", type=Path, help="candidate checkpoints (default DATA_DIR/fed)")
+    p.add_argument("--json", action="store_true", help="print each round's result as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run one round, or rounds on a schedule until a stop signal."""
+    from trainer.federated import RoundRules, RoundRunner
+    from trainer.publishing import GateRule, evaluate_run, read_metrics
+
+    settings = settings_from_args(args)
+    if args.connect:
+        settings.zenoh.mode = "client"
+        settings.zenoh.connect = list(args.connect)
+    if args.every is not None and not args.every > 0:
+        raise fail(f"train round: --every {args.every} must be a positive number of seconds")
+    rules = RoundRules(
+        min_updates=args.min_updates, duration_s=args.duration, local_steps=args.local_steps,
+        learning_rate=args.learning_rate, batch_pairs=args.batch_pairs,
+        min_pairs=args.min_pairs, max_delta_norm=args.max_delta_norm,
+    )  # fmt: skip
+    private_key = load_private_key(args.key)
+    if args.eval_data is not None:
+        eval_data = args.eval_data
+
+        def evaluate(run: Path) -> Mapping[str, Any]:
+            return evaluate_run(run, eval_data)
+
+        eval_name = args.eval_data.name
+    else:
+        fixed = read_metrics(args.metrics)  # read once: a bad file fails before any round
+
+        def evaluate(run: Path) -> Mapping[str, Any]:
+            return fixed
+
+        eval_name = str(fixed.get("data", args.metrics.name))
+    configure_logging(settings.log_level, settings.log_format)
+    stop = threading.Event()
+
+    def progress(name: str, fields: Mapping[str, Any]) -> None:
+        event(logger, name, **fields)
+
+    code = 0
+    with stop_signals(stop, ignore_repeats=False), contextlib.ExitStack() as stack:
+        store = stack.enter_context(open_store(settings.store))
+        catalog = stack.enter_context(contextlib.closing(open_catalog(settings.catalog)))
+        session = stack.enter_context(open_session(settings.zenoh))
+        runner = RoundRunner(
+            session, store, catalog, model=args.model, private_key=private_key, rules=rules,
+            evaluate=evaluate, work_dir=args.work_dir or settings.data_dir.expanduser() / "fed",
+            gate=GateRule(args.gate_metric, args.max_regression), eval_data=eval_name,
+            ttl_s=args.expires_in, stop=stop, progress=progress,
+        )  # fmt: skip
+        while True:
+            started = time.monotonic()
+            if args.every is None:
+                return _report(runner.run(), args.json)
+            try:
+                code = _report(runner.run(), args.json)
+            except VISCError as err:  # a scheduled round failing does not end the schedule
+                event(logger, "fed_round_error", logging.ERROR, error=str(err))
+                code = err.exit_code
+            except Exception:
+                logger.exception("fed_round_internal_error")
+                code = 1
+            if stop.wait(max(args.every - (time.monotonic() - started), 0.0)):
+                break
+    event(logger, "fed_rounds_stopped", last_exit_code=code)
+    return 0
+
+
+def _report(result: RoundResult, as_json: bool) -> int:
+    if as_json:
+        doc = {"round": result.spec.round_id, "outcome": result.outcome,
+               "message": result.message, "summary": dict(result.summary)}  # fmt: skip
+        print(json.dumps(doc, indent=1, default=str))
+    else:
+        print(result.message)
+    return EXIT_CODES.get(result.outcome, 1)

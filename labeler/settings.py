@@ -7,6 +7,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from labeler.frontend import TrackerParams
+from labeler.fusion.loose import DEFAULT_MIN_SHARE
 from labeler.supervision.config import SupervisionConfig
 from labeler.vio import VioParams
 from shared.config import Settings
@@ -77,6 +78,15 @@ class OdometrySettings(BaseModel):
         description=(
             "random_walk: check W and Γ against the log's own VIO-vs-network increments and "
             "rescale them (labeler.fusion.match_covariances)"
+        ),
+    )
+    fusion_min_share: float = Field(
+        DEFAULT_MIN_SHARE,
+        ge=0,
+        le=1,
+        description=(
+            "covariance matching: a step's axis where the network would carry less than this "
+            "share of the weight keeps the VIO's increment alone"
         ),
     )
     fusion_errors: Literal["independent", "random_walk"] = Field(

@@ -27,7 +27,10 @@ import numpy as np
 from labeler.fusion.errors import FusionInputError
 
 _GATE = 3.0
-_MIN_SHARE = 0.01
+# Chosen on the 28 calibration rows of BENCHMARKS.md "Fifth measurement" (14 drives, with and
+# without Doppler): 0.01 made 5 of them (all without Doppler) worse than the VIO by 1–45 %;
+# 0.1 is the smallest value of the grid with none worse.
+DEFAULT_MIN_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -97,6 +100,7 @@ def match_covariances(
     R: np.ndarray,
     blind: np.ndarray,
     min_steps: int = 10,
+    min_share: float = DEFAULT_MIN_SHARE,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Check ``W`` and ``R`` against this log's own increments, without ground truth.
 
@@ -108,7 +112,7 @@ def match_covariances(
       axis by ``k = mean(d² / (W + R))`` (at least 1: a network worse here than on its
       calibration drives is down-weighted; bad VIO steps can only inflate it further), and
       a step whose ``d`` exceeds 3 σ of ``W + k R`` on an axis, or where the inertial
-      increment would carry under 1 % of the weight, is left out there;
+      increment would carry under ``min_share`` of the weight, is left out there;
     * in each blind stretch of at least ``min_steps`` steps, the inertial error is taken to be
       as large as where the camera saw (the network does not know the camera is blind), so the
       VIO's share, the lower 95 % bound of ``mean(d² − k R)``, rescales that stretch's ``W`` per
@@ -120,6 +124,9 @@ def match_covariances(
         W: (K - 1, 3, 3) VIO increment covariances; R: (K - 1, 3, 3) inertial ones (a trace
             of 1 m² or more marks an unusable step).
         blind: (K - 1,) steps where the VIO's camera was blind at either end.
+        min_steps: the fewest usable steps to estimate an inflation from.
+        min_share: the smallest weight the inertial increment may carry on an axis (below it
+            that axis of the step keeps the VIO's increment alone).
 
     Returns:
         ``W`` and ``R`` rescaled, and the (3,) inflation of ``R``.
@@ -134,9 +141,9 @@ def match_covariances(
     # a step whose inertial increment is off by more than 3 σ of W + kR (per axis) is left out:
     # the network's errors are heavy-tailed (a braking car misread for several steps)
     gate = d2 > _GATE**2 * (w + k * r)
-    # and so is one where it would carry under 1 % of the weight: its gain there is below 1 %
-    # of the step's variance, while its heavy tails cost more (dev car seed 14, smoke 0.5)
-    gate |= w < _MIN_SHARE * (w + k * r)
+    # and so is one where it would carry under min_share of the weight: its gain there is
+    # small, while its heavy tails cost more (dev car seed 14, smoke 0.5)
+    gate |= w < min_share * (w + k * r)
     inflate = np.sqrt(k) * np.where(gate, 1e3, 1.0)
     R_out = R * (inflate[:, :, None] * inflate[:, None, :])
     W_out = W.copy()

@@ -197,7 +197,14 @@ def fuse_with_odometer(
         steps = np.where(out.usable[:, None], out.translation, 0.0)
         inertial = vio.positions[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(steps, 0)])
         if settings.fusion_covariance_matching:
-            W, gamma, _ = match_covariances(vio.positions, inertial, W, gamma, vio.blind_steps())
+            W, gamma, _ = match_covariances(
+                vio.positions,
+                inertial,
+                W,
+                gamma,
+                vio.blind_steps(),
+                min_share=settings.fusion_min_share,
+            )
             step_var = np.einsum("kii->ki", W)
         R = np.concatenate([np.eye(3)[None], gamma])  # R[k]: the increment into k
     else:

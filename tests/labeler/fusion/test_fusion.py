@@ -213,3 +213,19 @@ def test_covariance_matching_rescales_the_vio_steps_of_a_blind_stretch() -> None
         return float(np.sqrt(np.mean(np.diff(p - truth, axis=0)[blind] ** 2)))
 
     assert blind_err(fused) < 0.8 * min(blind_err(vio), blind_err(inertial))
+
+
+def test_covariance_matching_leaves_steps_where_the_network_carries_under_min_share() -> None:
+    rng = np.random.default_rng(6)
+    vio_sigma = np.full(600, 0.01)  # a 1 cm VIO against an honest 4 cm network: share ≈ 6 %
+    blind = np.zeros(600, bool)
+    vio, inertial, W, R = _matched_inputs(rng, vio_sigma, 0.04, 0.04)
+    _, R_default, _ = match_covariances(vio, inertial, W, R, blind)
+    assert np.all(R_default[:, 0, 0] > 1.0)  # the default (10 %) leaves every step to the VIO
+    _, R_low, _ = match_covariances(vio, inertial, W, R, blind, min_share=0.01)
+    kept = R_low[:, 0, 0] < 1.0
+    assert kept.mean() > 0.9  # at 1 % the network is kept on the steps its 3 σ gate passes
+    fused = fuse_positions(
+        vio, inertial, W, np.concatenate([np.eye(3)[None], R_default]), errors="random_walk"
+    ).position
+    np.testing.assert_allclose(np.diff(fused, axis=0), np.diff(vio, axis=0), atol=1e-6)

@@ -11,11 +11,13 @@ who          may
 ===========  =======================================================================
 vehicle V    query (and get replies) under ``visc/v1/ingest/V/**``; anything (put,
              subscribe, query, serve, liveliness) under ``visc/v1/fleet/V/**``; query
-             and subscribe to ``visc/v1/models/**`` (read only); see that the ingest
-             and model queryables exist
+             and subscribe to ``visc/v1/models/**`` (read only); query the open
+             federated round's spec, ``visc/v1/fed/*/round`` (its weight update goes
+             under its own ingest keys); see that the ingest, model and round
+             queryables exist
 ingest       serve queryables on ``visc/v1/ingest/**``; subscribe to (and query the
              liveliness of) ``visc/v1/fleet/**``
-trainer      publish and serve ``visc/v1/models/**``
+trainer      publish and serve ``visc/v1/models/**``; serve ``visc/v1/fed/**``
 ===========  =======================================================================
 """
 
@@ -24,7 +26,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, Final
 
-from shared.transport.keys import FLEET_PREFIX, INGEST_PREFIX, MODELS_PREFIX, checked_id
+from shared.transport.keys import (
+    FED_PREFIX,
+    FED_ROUND_SELECTOR,
+    FLEET_PREFIX,
+    INGEST_PREFIX,
+    MODELS_PREFIX,
+    checked_id,
+)
 
 ALL_MESSAGES: Final = (
     "put",
@@ -38,7 +47,13 @@ ALL_MESSAGES: Final = (
     "declare_liveliness_subscriber",
 )
 BOTH: Final = ("ingress", "egress")
-VEHICLE_SHARED_RULES: Final = ("models-read-in", "models-read-out", "services-visible")
+VEHICLE_SHARED_RULES: Final = (
+    "models-read-in",
+    "models-read-out",
+    "rounds-read-in",
+    "rounds-read-out",
+    "services-visible",
+)
 
 
 def _rule(
@@ -55,13 +70,17 @@ def _rule(
 
 def _shared_rules() -> list[dict[str, Any]]:
     ingest, fleet, models = f"{INGEST_PREFIX}/**", f"{FLEET_PREFIX}/**", f"{MODELS_PREFIX}/**"
+    fed = f"{FED_PREFIX}/**"
     return [
         # Vehicles read models: their queries and subscriptions go in, samples and replies out.
         _rule("models-read-in", ["ingress"], ["query", "declare_subscriber"], [models]),
         _rule("models-read-out", ["egress"], ["put", "delete", "reply"], [models]),
-        # Vehicles may see that the ingest and model queryables exist (so a client can wait for
-        # the ingest service to be up), though they may query only their own keys.
-        _rule("services-visible", ["egress"], ["declare_queryable"], [ingest, models]),
+        # Vehicles ask for the open federated round's signed spec (query in, reply out).
+        _rule("rounds-read-in", ["ingress"], ["query"], [FED_ROUND_SELECTOR]),
+        _rule("rounds-read-out", ["egress"], ["reply"], [FED_ROUND_SELECTOR]),
+        # Vehicles may see that the ingest, model and round queryables exist (so a client can
+        # wait for the ingest service to be up), though they may query only their own keys.
+        _rule("services-visible", ["egress"], ["declare_queryable"], [ingest, models, fed]),
         _rule(
             "ingest-in",
             ["ingress"],
@@ -80,8 +99,14 @@ def _shared_rules() -> list[dict[str, Any]]:
             ["query", "put", "delete", "liveliness_token", "reply"],
             [ingest, fleet],
         ),
-        _rule("trainer-in", ["ingress"], ["put", "delete", "declare_queryable", "reply"], [models]),
-        _rule("trainer-out", ["egress"], ["query"], [models]),
+        # The trainer publishes and serves models, and serves the round specs.
+        _rule(
+            "trainer-in",
+            ["ingress"],
+            ["put", "delete", "declare_queryable", "reply"],
+            [models, fed],
+        ),
+        _rule("trainer-out", ["egress"], ["query"], [models, fed]),
     ]
 
 

@@ -37,6 +37,9 @@ from shared.transport.errors import (
 )
 from shared.transport.keys import (
     INGEST_CHUNK_SELECTOR,
+    INGEST_FED_SELECTOR,
+    fed_round_key,
+    fed_update_key,
     fleet_key,
     fleet_selector,
     ingest_chunk_key,
@@ -315,3 +318,31 @@ def test_vehicles_read_models_but_only_the_trainer_publishes_them(fleet: Fleet) 
             assert (manifest, b"forged by A") not in inbox.items
         finally:
             subscriber.undeclare()
+
+
+def test_vehicles_read_the_round_spec_but_only_the_trainer_serves_it(fleet: Fleet) -> None:
+    a, b, trainer = (
+        fleet.sessions["veh-0001"],
+        fleet.sessions["veh-0002"],
+        fleet.sessions["trainer"],
+    )
+    round_key = fed_round_key("sceneflow")
+    with serve(trainer, round_key, lambda _k, _p, _a: b"signed spec"):
+        assert wait_until_served(a, round_key)
+        assert request(a, round_key).payload == b"signed spec"
+        assert request(b, round_key).payload == b"signed spec"
+    spoofed = fed_round_key("other-model")
+    with serve(a, spoofed, lambda _k, _p, _a: b"forged spec"):
+        assert not wait_until_served(b, spoofed, timeout_s=1.0)
+        with pytest.raises(RequestTimeoutError):
+            request(b, spoofed, timeout_s=1.0)
+
+
+def test_a_vehicle_sends_federated_updates_only_under_its_own_id(fleet: Fleet) -> None:
+    a, ingest = fleet.sessions["veh-0001"], fleet.sessions["ingest"]
+    own, other = fed_update_key("veh-0001", "r1"), fed_update_key("veh-0002", "r1")
+    with serve(ingest, INGEST_FED_SELECTOR, lambda key, _p, _a: key.encode()):
+        assert wait_until_served(a, own)
+        assert request(a, own, b"weights").payload == own.encode()
+        with pytest.raises(RequestTimeoutError):
+            request(a, other, b"weights", timeout_s=1.0)

@@ -13,7 +13,10 @@ opens or the agent stops, and the agent closes that session when it stops.
 With ``edge.model_name`` set, two more online daemons run: ``model`` (the model client: check
 for a new signed version every ``model_poll_s``, verify, install, hot-swap; see
 :mod:`edge_agent.model_client`) and ``inference`` (radar-only inference on the latest radar pair
-of the source, tapped on its way to the recorder; see :mod:`edge_agent.inference`).
+of the source, tapped on its way to the recorder; see :mod:`edge_agent.inference`). With
+``edge.federated`` set too, a ``federated`` daemon answers the model's federated rounds every
+``fed_poll_s`` (:mod:`edge_agent.federated`): on its own thread at a lowered priority
+(``fed_nice``), training a copy of the running model, so recording, upload and inference go on.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from shared.transport.keys import model_manifest_key
 from shared.transport.messages import JSON_ENCODING
 
 if TYPE_CHECKING:  # torch loads only when a model runs
+    from edge_agent.federated import FederatedClient, FedResult
     from edge_agent.inference import Inference, RadarTap
     from edge_agent.model_client import ModelClient
     from edge_agent.model_runtime import ModelSlot
@@ -108,6 +112,11 @@ class EdgeAgent:
         self.radar: RadarTap | None = None
         self.model_client: ModelClient | None = None
         self.inference: Inference | None = None
+        self.federated: FederatedClient | None = None
+        self._fed_told: set[tuple[str, str | None]] = set()
+        self._fed_niced = False
+        if settings.federated and settings.model_name is None:
+            raise EdgeConfigError("edge.federated needs edge.model_name: rounds train that model")
         if settings.model_name is not None:
             source = self._model_parts(source)
         self.recorder = (
@@ -169,6 +178,35 @@ class EdgeAgent:
             session.put(key, data, encoding=JSON_ENCODING)
 
         self.inference = Inference(self.model_slot, self.radar, settings.vehicle, put)
+        if settings.federated:
+            from edge_agent.federated import FederatedClient
+
+            slot = self.model_slot
+            self.federated = FederatedClient(
+                session, self.signer, settings.model_name, self._trusted, self.spool,
+                lambda: slot.current, topics=settings.topics, retry=self.retry,
+                round_timeout_s=settings.fed_round_timeout_s,
+                request_timeout_s=settings.request_timeout_s, max_pairs=settings.fed_max_pairs,
+                threads=settings.fed_threads, stop=self.stop,
+            )  # fmt: skip
+
+    def federated_step(self) -> FedResult:
+        """One federated-round step (the first lowers this thread's priority); events for what
+        it sent, refused or skipped (each skip reason once per round)."""
+        from edge_agent.federated import lower_thread_priority
+
+        assert self.federated is not None  # only in the daemon table when it exists
+        if not self._fed_niced:
+            self._fed_niced = True
+            lower_thread_priority(self.settings.fed_nice)
+        result = self.federated.step()
+        told = (result.outcome, result.round)
+        if result.outcome in ("sent", "refused", "skipped") and told not in self._fed_told:
+            self._fed_told.add(told)
+            level = logging.WARNING if result.outcome == "refused" else logging.INFO
+            event(logger, f"fed_{result.outcome}", level, round=result.round or "",
+                  detail=result.describe())  # fmt: skip
+        return result
 
     def model_step(self) -> Any:
         """One model-client step, with an event when the model changes or is refused."""
@@ -231,6 +269,9 @@ class EdgeAgent:
                 Daemon("inference", self.inference_step, self.settings.inference_s,
                        idle=("idle", "ran")),
             ]  # fmt: skip
+        if self.federated is not None:
+            idle = ("none", "skipped", "sent", "refused", "stopped")
+            table.append(Daemon("federated", self.federated_step, self.settings.fed_poll_s, idle))
         return table
 
     def daemons(self) -> list[Daemon]:
@@ -277,8 +318,19 @@ class EdgeAgent:
                 "release": status.sequence if status else 0,
                 "last_error": errors[-1] if errors else "",
                 "inferences": inference.runs if inference is not None else 0,
-            }
+            },
+            **self._fed_report(),
         }
+
+    def _fed_report(self) -> dict[str, Any]:
+        """The federated part of telemetry: the last step's outcome, round and reason."""
+        if self.federated is None:
+            return {}
+        last = self.federated.last
+        if last is None:
+            return {"federated": {"outcome": None, "round": None, "detail": ""}}
+        return {"federated": {"outcome": last.outcome, "round": last.round,
+                              "detail": last.detail}}  # fmt: skip
 
     def run(self) -> None:
         """Recover the spool, run every daemon until ``stop`` is set, then shut down cleanly.

@@ -45,5 +45,5 @@ class TooFewPairsError(LocalTrainingError):
     """The spool holds fewer radar frame pairs than a federated round asks for."""
 
 
-class TrainingStoppedError(EdgeError):
-    """Local training was stopped (the agent is shutting down) before it finished."""
+class StoppedError(EdgeError):
+    """Work given up half-way because the agent is shutting down (e.g. local training)."""

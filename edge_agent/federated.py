@@ -34,7 +34,7 @@ from typing import Literal
 
 import zenoh
 
-from edge_agent.errors import LocalTrainingError, TooFewPairsError, TrainingStoppedError
+from edge_agent.errors import LocalTrainingError, StoppedError, TooFewPairsError
 from edge_agent.fed_answers import FedAnswer, FedAnswers
 from edge_agent.local_training import TrainingPlan, train_locally
 from edge_agent.model_runtime import LoadedModel
@@ -86,6 +86,8 @@ class FedResult:
                 f"{a.loss_before:.4f} -> {a.loss_after:.4f} in {a.train_s or 0:.1f}s; sent "
                 f"{a.size} bytes, stored at {a.reply.get('object_key')}{dup}"
             )
+        if self.outcome == "none":
+            return f"no open round ({self.detail})"
         return f"{where}{self.outcome}: {self.detail}".rstrip(": ")
 
 
@@ -214,7 +216,7 @@ class FederatedClient:
             update = train_locally(loaded.network, found.pairs, plan, stop=self.stop)
         except TooFewPairsError as err:  # the spool may hold enough at the next poll
             return FedResult("skipped", rid, f"{err} (from {len(found.logs)} logs)")
-        except TrainingStoppedError as err:
+        except StoppedError as err:
             return FedResult("stopped", rid, str(err))
         except LocalTrainingError as err:
             return self._abandon(spec, str(err))
@@ -251,13 +253,15 @@ class FederatedClient:
             reply = signed_request(
                 self.session, self.signer, key, payload, header.to_fields(),
                 timeout_s=self.request_timeout_s, policy=self.retry,
-                payload_sha256=answer.sha256,
+                payload_sha256=answer.sha256, sleep=self._sleep,
             )  # fmt: skip
             got = FedUpdateReply.from_json(reply.json(), f"reply from {key}")
         except (InvalidInputError, RefusedError, NotFoundError) as err:  # refused: final
             if isinstance(err, RemoteError):
                 return self._record(answer, "refused", f"ingest refused the update: {err}")
             return FedResult("failed", rid, f"unusable reply from {key}: {err}", answer)
+        except StoppedError as err:  # still pending: sent after the restart
+            return FedResult("stopped", rid, str(err), answer)
         except (UnavailableError, RemoteError) as err:  # still pending: sent again next step
             return FedResult("failed", rid, f"not delivered (kept to resend): {err}", answer)
         if (got.round, got.sha256, got.vehicle) != (rid, answer.sha256, self.vehicle):
@@ -266,6 +270,13 @@ class FederatedClient:
                                          "updated_at": utc_stamp(self.wall_clock())})  # fmt: skip
         self.answers.put(done)
         return FedResult("sent", rid, answer=done)
+
+    def _sleep(self, seconds: float) -> None:
+        """The retry policy's wait, cut short (by StoppedError) when the agent stops."""
+        if self.stop is None:
+            time.sleep(seconds)
+        elif self.stop.wait(seconds):
+            raise StoppedError("the agent is stopping: the update stays pending")
 
     def _record(self, answer: FedAnswer, status: Literal["refused"], error: str) -> FedResult:
         done = answer.model_copy(

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from edge_agent.errors import LocalTrainingError, TooFewPairsError, TrainingStoppedError
+from edge_agent.errors import LocalTrainingError, StoppedError, TooFewPairsError
 from edge_agent.radar_frames import RadarPair
 from shared.flowloss import SelfSupervisedConfig, SelfSupervisedLoss
 from trainer.model import ModelInputError, RadarFlowNet, build_model
@@ -142,7 +142,7 @@ def train_locally(
     Raises:
         TooFewPairsError: fewer than ``plan.min_pairs`` pairs.
         LocalTrainingError: the loss or a weight became non-finite.
-        TrainingStoppedError: ``stop`` was set (checked between steps).
+        StoppedError: ``stop`` was set (checked between steps).
     """
     if len(pairs) < plan.min_pairs:
         raise TooFewPairsError(
@@ -175,7 +175,7 @@ def _train(
     batches = _batches(len(pairs), plan.batch_pairs, np.random.default_rng(plan.seed))
     for step in range(plan.steps):
         if stop is not None and stop.is_set():
-            raise TrainingStoppedError(f"local training stopped at step {step}/{plan.steps}")
+            raise StoppedError(f"local training stopped at step {step}/{plan.steps}")
         value = pair_loss(model, loss, [pairs[i] for i in next(batches)])
         if not torch.isfinite(value):
             raise LocalTrainingError(f"L_self went non-finite ({float(value)}) at step {step}")

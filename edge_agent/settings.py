@@ -38,6 +38,16 @@ class EdgeSettings(Section):
     )
     model_poll_s: float = Field(30.0, gt=0, description="ask for a new model this often")
     inference_s: float = Field(0.5, gt=0, description="radar inference at most this often")
+    federated: bool = Field(
+        False, description="answer federated rounds of model_name in the background (opt-in)"
+    )
+    fed_poll_s: float = Field(300.0, gt=0, description="ask for an open federated round this often")
+    fed_round_timeout_s: float = Field(
+        2.0, gt=0, description="wait this long for a round spec; no reply means no round"
+    )
+    fed_max_pairs: int = Field(256, ge=1, description="radar frame pairs to train on at most")
+    fed_threads: int = Field(1, ge=1, description="torch threads for local training")
+    fed_nice: int = Field(10, ge=0, le=19, description="niceness added to the training thread")
 
     @field_validator("vehicle")
     @classmethod

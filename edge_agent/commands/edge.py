@@ -1,5 +1,5 @@
-"""``visc edge``: the vehicle daemon (``run``), its queue (``queue``), imports (``upload``), and a
-one-shot model update (``model-update``)."""
+"""``visc edge``: the vehicle daemon (``run``), its queue (``queue``), imports (``upload``), a
+one-shot model update (``model-update``) and a one-shot federated round answer (``fed-update``)."""
 
 from __future__ import annotations
 
@@ -51,6 +51,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     run.add_argument("--private-key", type=Path, help="ed25519 key (edge.private_key)")
     run.add_argument("--connect", action="append", metavar="ENDPOINT", help="router endpoint")
     _model_options(run)
+    run.add_argument(
+        "--federated",
+        action="store_true",
+        help="answer the model's federated rounds in the background (edge.federated)",
+    )
     run.set_defaults(func=run_command)
 
     update = sub.add_parser(
@@ -63,6 +68,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     _model_options(update)
     update.add_argument("--json", action="store_true")
     update.set_defaults(func=model_update_command)
+
+    fed = sub.add_parser(
+        "fed-update",
+        help="answer the open federated round once",
+        description="Ask for the model's open federated round; if it is ours to answer, "
+        "fine-tune the installed model on the spool's radar frames and send the weights.",
+    )
+    _common(fed)
+    fed.add_argument("--connect", action="append", metavar="ENDPOINT", help="router endpoint")
+    fed.add_argument("--private-key", type=Path, help="ed25519 key (edge.private_key)")
+    _model_options(fed)
+    fed.add_argument("--json", action="store_true")
+    fed.set_defaults(func=fed_update_command)
 
     queue = sub.add_parser("queue", help="show the spool: each log, its state and progress")
     _common(queue)
@@ -115,6 +133,8 @@ def _settings(args: argparse.Namespace) -> EdgeAgentSettings:
         settings.edge.model_name = model_name(args.model)
     if getattr(args, "model_key", None):
         settings.edge.model_keys = list(args.model_key)
+    if getattr(args, "federated", False):
+        settings.edge.federated = True
     return settings
 
 
@@ -294,4 +314,49 @@ def model_update_command(args: argparse.Namespace) -> int:
         raise UnavailableError(f"model {edge.model_name}: {result.error}")
     if result.outcome == "none":
         raise NotFoundError(f"model {edge.model_name}: {result.error}")
+    return 0
+
+
+def fed_update_command(args: argparse.Namespace) -> int:
+    """Answer the open federated round once with the installed model; exit 0 unless refused or
+    failed (no round, or a round this vehicle must skip, is not an error)."""
+    from edge_agent.federated import FederatedClient
+    from edge_agent.model_client import ModelClient
+    from edge_agent.model_runtime import ModelSlot
+    from shared.errors import RefusedError
+    from shared.models import TrustedKeys
+
+    settings = _settings(args)
+    edge = settings.edge
+    if edge.model_name is None or not edge.model_keys:
+        raise EdgeConfigError("fed-update needs --model NAME and --model-key KEY (or settings)")
+    if edge.private_key is None:
+        raise EdgeConfigError("no private key: set edge.private_key or pass --private-key")
+    signer = Signer(edge.vehicle, load_private_key(edge.private_key))
+    trusted = TrustedKeys.parse(edge.model_keys)
+    slot = ModelSlot()
+    installed = ModelClient(None, edge.model_name, trusted, settings.spool_dir / "models", slot)
+    if installed.load_local() is None:
+        why = installed.status.last_error or "none installed"
+        raise NotFoundError(f"model {edge.model_name}: no usable installed model ({why}); "
+                            "run `visc edge model-update` first")  # fmt: skip
+    with open_session(settings.zenoh) as session:
+        client = FederatedClient(
+            session, signer, edge.model_name, trusted, _spool(settings), lambda: slot.current,
+            topics=edge.topics, retry=RetryPolicy.from_settings(settings.retry),
+            round_timeout_s=edge.fed_round_timeout_s, request_timeout_s=edge.request_timeout_s,
+            max_pairs=edge.fed_max_pairs, threads=edge.fed_threads,
+        )  # fmt: skip
+        result = client.step()
+    answer = result.answer
+    if args.json:
+        doc = {"outcome": result.outcome, "round": result.round, "detail": result.detail,
+               "answer": answer.model_dump() if answer is not None else None}  # fmt: skip
+        print(json.dumps(doc))
+    else:
+        print(f"model {edge.model_name}: {result.describe()}")
+    if result.outcome == "refused":
+        raise RefusedError(f"model {edge.model_name}: {result.detail}")
+    if result.outcome == "failed":
+        raise UnavailableError(f"model {edge.model_name}: {result.detail}")
     return 0

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from edge_agent import local_training
-from edge_agent.errors import LocalTrainingError, TooFewPairsError, TrainingStoppedError
+from edge_agent.errors import LocalTrainingError, TooFewPairsError, StoppedError
 from edge_agent.local_training import TrainingPlan, mean_loss, pair_loss, train_locally
 from edge_agent.radar_frames import MAX_POINTS, RadarPair, log_pairs, pair_frames, spool_pairs
 from edge_agent.spool import Spool
@@ -113,7 +113,7 @@ def test_a_stop_ends_training_between_steps(pairs: list[RadarPair]) -> None:
     stop = threading.Event()
     stop.set()
     plan = TrainingPlan(steps=1000, learning_rate=1e-3, batch_pairs=2, min_pairs=2)
-    with pytest.raises(TrainingStoppedError, match="step 0/1000"):
+    with pytest.raises(StoppedError, match="step 0/1000"):
         train_locally(running_model().network, pairs[:4], plan, stop=stop)
 
 

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from edge_agent import local_training
-from edge_agent.errors import LocalTrainingError, TooFewPairsError, StoppedError
+from edge_agent.errors import LocalTrainingError, StoppedError, TooFewPairsError
 from edge_agent.local_training import TrainingPlan, mean_loss, pair_loss, train_locally
 from edge_agent.radar_frames import MAX_POINTS, RadarPair, log_pairs, pair_frames, spool_pairs
 from edge_agent.spool import Spool

@@ -10,8 +10,9 @@ not past ``closes_at``; ``n_pairs >= min_pairs``; a different update already hel
 vehicle (refused); the weights against the base model's (:func:`shared.federated.check_update`:
 names, shapes, dtypes, finite values, delta norm). Then the bytes are written once at
 ``fed/{round}/{vehicle}.safetensors`` and registered with ``catalog.add_update``. The same
-update again is answered ``duplicate``: every step is idempotent, so a retry after a lost reply
-or a crash between the store and the catalog finishes the job.
+update again is answered ``duplicate`` (even once the round has closed: the vehicle learns that
+it is held); every step is idempotent, so a retry after a lost reply or a crash between the
+store and the catalog finishes the job.
 """
 
 from __future__ import annotations
@@ -98,36 +99,24 @@ class FedUpdates:
                 f"{key}: the update hashes to {actual}, not the sha256 {header.sha256} it was "
                 "sent with; send it again"
             )
-        spec = self.open_spec(header.round, key)
-        if header.n_pairs < spec.min_pairs:
-            raise TooFewPairsError(
-                f"{key}: trained on {header.n_pairs} radar frame pairs; round {spec.round_id} "
-                f"asks for at least {spec.min_pairs}"
-            )
-        self._no_other_update(k.vehicle, header, key)
+        spec, state = self.round_spec(header.round, key)
+        held = self._held(k.vehicle, header, key)
+        if not held:
+            if state != RoundState.OPEN:
+                raise RoundClosedError(
+                    f"{key}: round {spec.round_id} is {state.value}; it takes no more updates"
+                )
+            check_open(spec, self.clock_s())
+            if header.n_pairs < spec.min_pairs:
+                raise TooFewPairsError(
+                    f"{key}: trained on {header.n_pairs} radar frame pairs; round "
+                    f"{spec.round_id} asks for at least {spec.min_pairs}"
+                )
         stats = check_update(
             self.base(spec, key), load_update(payload, key), spec.max_delta_norm, key
         )
         object_key = fed_key(spec.round_id, k.vehicle)
-        try:
-            self.store.put_bytes(
-                object_key,
-                payload,
-                sha256=header.sha256,
-                content_type=SAFETENSORS_CONTENT_TYPE,
-                metadata={
-                    "n-pairs": str(header.n_pairs),
-                    "loss-before": repr(header.loss_before),
-                    "loss-after": repr(header.loss_after),
-                },
-            )
-        except ObjectExistsError as err:
-            raise UpdateConflictError(
-                f"{key}: {object_key} already holds another update from {k.vehicle}"
-            ) from err
-        added = self.catalog.add_update(
-            spec.round_id, k.vehicle, object_key, header.sha256, header.n_pairs
-        )
+        added = False if held else self._keep(spec, k.vehicle, header, payload, object_key, key)
         event(
             logger, "fed_update_stored" if added else "fed_update_duplicate",
             round=spec.round_id, vehicle=k.vehicle, key=object_key, sha256=header.sha256,
@@ -144,15 +133,36 @@ class FedUpdates:
         )
         return encode_json(reply.to_json())
 
-    def open_spec(self, round_id: str, key: str) -> RoundSpec:
-        """The spec of an open round that still takes updates."""
+    def _keep(
+        self, spec: RoundSpec, vehicle: str, header: FedUpdateHeader, payload: bytes,
+        object_key: str, key: str,
+    ) -> bool:  # fmt: skip
+        """Write the update once and register it; False when the catalog had it already."""
+        try:
+            self.store.put_bytes(
+                object_key,
+                payload,
+                sha256=header.sha256,
+                content_type=SAFETENSORS_CONTENT_TYPE,
+                metadata={
+                    "n-pairs": str(header.n_pairs),
+                    "loss-before": repr(header.loss_before),
+                    "loss-after": repr(header.loss_after),
+                },
+            )
+        except ObjectExistsError as err:
+            raise UpdateConflictError(
+                f"{key}: {object_key} already holds another update from {vehicle}"
+            ) from err
+        return self.catalog.add_update(
+            spec.round_id, vehicle, object_key, header.sha256, header.n_pairs
+        )
+
+    def round_spec(self, round_id: str, key: str) -> tuple[RoundSpec, RoundState]:
+        """The round's spec from the catalog, and the round's state."""
         fed_round = self.catalog.get_round(round_id)
         if fed_round is None:
             raise UnknownRoundError(f"{key}: no federated round {round_id}")
-        if fed_round.state != RoundState.OPEN:
-            raise RoundClosedError(
-                f"{key}: round {round_id} is {fed_round.state.value}; it takes no more updates"
-            )
         doc = fed_round.summary.get("spec")
         if doc is None:
             raise UnknownRoundError(f"{key}: round {round_id} has no round spec in the catalog")
@@ -164,16 +174,20 @@ class FedUpdates:
             fed_round.round_id, fed_round.model_name, fed_round.base_version,
         ):  # fmt: skip
             raise UnknownRoundError(f"{key}: round {round_id}'s spec names another round or base")
-        check_open(spec, self.clock_s())
-        return spec
+        return spec, fed_round.state
 
-    def _no_other_update(self, vehicle: str, header: FedUpdateHeader, key: str) -> None:
+    def _held(self, vehicle: str, header: FedUpdateHeader, key: str) -> bool:
+        """Whether this very update is held already; another one from the vehicle is refused."""
         for held in self.catalog.list_updates(header.round):
-            if held.vehicle_id == vehicle and held.sha256 != header.sha256:
+            if held.vehicle_id != vehicle:
+                continue
+            if held.sha256 != header.sha256:
                 raise UpdateConflictError(
                     f"{key}: {vehicle} already sent round {header.round} the update with "
                     f"sha256 {held.sha256}; one update per vehicle and round"
                 )
+            return True
+        return False
 
     def base(self, spec: RoundSpec, key: str) -> Mapping[str, np.ndarray]:
         """The round's base weights, read once from the store and checked against the spec."""

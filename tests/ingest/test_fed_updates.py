@@ -248,3 +248,19 @@ def test_base_weights_that_are_not_the_specs_make_ingest_unavailable_not_accepti
     with pytest.raises(Exception, match="not the round spec's base_sha256"):
         send_update(fleet.session, signer(fleet), "r-badbase", dump_update(base_weights()))
     assert nothing_kept(fleet, "r-badbase")
+
+
+def test_a_held_update_sent_again_after_the_round_closed_is_a_duplicate(
+    fed: tuple[Fleet, RoundSpec],
+) -> None:
+    fleet, spec = fed
+    payload = dump_update(shifted(base_weights(), 0.1))
+    send_update(fleet.session, signer(fleet), spec.round_id, payload)
+    fleet.catalog.aggregate_round("r1")
+    again = send_update(fleet.session, signer(fleet), spec.round_id, payload)
+    assert again.duplicate
+    with pytest.raises(RemoteRefusedError, match="one update per vehicle"):
+        send_update(fleet.session, signer(fleet), spec.round_id, dump_update(base_weights()))
+    with pytest.raises(RemoteRefusedError, match="r1 is aggregated"):
+        send_update(fleet.session, signer(fleet, "car-b"), spec.round_id, payload)
+    assert len(fleet.catalog.list_updates("r1")) == 1

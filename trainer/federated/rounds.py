@@ -173,8 +173,23 @@ class RoundRunner:
         return spec, weights
 
     def run(self, round_id: str | None = None) -> RoundResult:
-        """Run one round to its end (see the module docstring); the result."""
+        """Run one round to its end (see the module docstring); the result.
+
+        Whatever goes wrong once the round is open (the network, the store, an interrupt), the
+        round is closed as ``failed`` with the error before it propagates: no round stays open.
+        """
         spec, base = self.open(round_id)
+        try:
+            return self._run(spec, base)
+        except BaseException as err:
+            fed_round = self.catalog.get_round(spec.round_id)
+            if fed_round is not None and fed_round.state != RoundState.CLOSED:
+                message = str(err) or type(err).__name__
+                self.catalog.close_round(spec.round_id, {"outcome": "failed", "message": message})
+                self.progress("fed_round_failed", {"round": spec.round_id, "error": message})
+            raise
+
+    def _run(self, spec: RoundSpec, base: Mapping[str, np.ndarray]) -> RoundResult:
         reply = spec.to_json()
         with serve(self.session, fed_round_key(self.model), lambda _k, _p, _a: reply):
             n_updates = self._wait(spec)
@@ -193,18 +208,13 @@ class RoundRunner:
                 f"{self.rules.min_updates} needed",
                 {"refused": refused},
             )
-        try:
-            merged, aggregate = fedavg(base, updates, spec.max_delta_norm)
-            aggregate = dataclasses.replace(aggregate, refused=refused)
-            self.progress("fed_round_aggregated", {
-                "round": rid, "vehicles": len(aggregate.vehicles), "pairs": aggregate.pairs,
-                "delta_norm": round(aggregate.delta_norm, 6), "refused": len(refused),
-            })  # fmt: skip
-            return self._publish(spec, merged, aggregate)
-        except Exception as err:
-            self.catalog.close_round(rid, {"outcome": "failed", "message": str(err)})
-            self.progress("fed_round_failed", {"round": rid, "error": str(err)})
-            raise
+        merged, aggregate = fedavg(base, updates, spec.max_delta_norm)
+        aggregate = dataclasses.replace(aggregate, refused=refused)
+        self.progress("fed_round_aggregated", {
+            "round": rid, "vehicles": len(aggregate.vehicles), "pairs": aggregate.pairs,
+            "delta_norm": round(aggregate.delta_norm, 6), "refused": len(refused),
+        })  # fmt: skip
+        return self._publish(spec, merged, aggregate)
 
     def _wait(self, spec: RoundSpec) -> int:
         """Updates held when ``min_updates`` arrived, ``closes_at`` came, or the runner stopped."""

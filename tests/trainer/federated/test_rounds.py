@@ -24,8 +24,14 @@ from shared.transport.keys import fed_round_key
 from tests.ingest.conftest import Fleet, make_fleet  # noqa: F401 (the fixture)
 from tests.ingest.fed import MODEL, send_update, wait_for_fed_queryable
 from tests.trainer.publishing.checkpoints import make_run
-from trainer.federated import NoBaseModelError, RoundResult, RoundRules, RoundRunner
-from trainer.publishing import publish
+from trainer.federated import (
+    NoBaseModelError,
+    RoundResult,
+    RoundRules,
+    RoundRunner,
+    load_updates,
+)
+from trainer.publishing import MetricsError, publish
 
 OPERATOR = generate_keypair()
 
@@ -240,3 +246,70 @@ def test_a_round_whose_candidate_the_gate_rejects_is_closed_as_rejected(
     closed = fleet.catalog.get_round(spec.round_id)
     assert closed is not None
     assert closed.summary["outcome"] == "rejected"
+
+
+@pytest.mark.postgres
+def test_a_round_on_a_postgresql_catalog(
+    make_fleet: Callable[..., Fleet],  # noqa: F811
+    postgres_url: str,
+    tmp_path: Path,
+) -> None:
+    fleet = make_fleet(catalog_url=postgres_url)
+    wait_for_fed_queryable(fleet.session)
+    session = open_session(ZenohSettings(mode="client", connect=[fleet.endpoint]))
+    try:
+        publish_base(fleet, tmp_path)
+        running = start_round(fleet, session, tmp_path)
+        spec = fetch_spec(fleet.session)
+        a, b = local_weights(fleet, spec, 0.01), local_weights(fleet, spec, 0.02)
+        send(fleet, spec, "car-a", a, 5)
+        send(fleet, spec, "car-b", b, 15)
+        result = running.join()
+    finally:
+        session.close()
+    assert result.outcome == "promoted"
+    merged = promoted_weights(fleet)
+    for name in a:
+        expected = 0.25 * a[name].astype(np.float64) + 0.75 * b[name].astype(np.float64)
+        np.testing.assert_allclose(merged[name], expected, rtol=0, atol=1e-6)
+
+
+def test_a_failure_after_opening_closes_the_round_as_failed(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    running = start_round(fleet, trainer_session, tmp_path)
+
+    def broken(_run: Path) -> dict[str, Any]:
+        raise MetricsError("held-out drives unreadable")
+
+    running.runner.evaluate = broken
+    spec = fetch_spec(fleet.session)
+    send(fleet, spec, "car-a", local_weights(fleet, spec, 0.01), 20)
+    send(fleet, spec, "car-b", local_weights(fleet, spec, 0.02), 20)
+    with pytest.raises(MetricsError, match="unreadable"):
+        running.join()
+    closed = fleet.catalog.get_round(spec.round_id)
+    assert closed is not None
+    assert closed.state == RoundState.CLOSED
+    assert closed.summary["outcome"] == "failed"
+    assert "unreadable" in closed.summary["message"]
+
+
+def test_an_update_whose_stored_object_is_not_the_catalogs_is_left_out(
+    fleet: Fleet, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    base_record = fleet.catalog.latest_promoted(MODEL)
+    assert base_record is not None
+    base = load_update(fleet.store.get_bytes(base_record.object_key))
+    fleet.catalog.open_round(MODEL, "v1", "r1")
+    good = {k: v + np.float32(0.01) for k, v in base.items()}
+    for vehicle, weights, claimed in (("car-a", good, None), ("car-b", good, "ab" * 32)):
+        data = dump_update(weights)
+        info = fleet.store.put_bytes(f"fed/r1/{vehicle}.safetensors", data)
+        fleet.catalog.add_update("r1", vehicle, info.key, claimed or info.sha256, 10)
+    kept, refused = load_updates(fleet.store, fleet.catalog, "r1", base, 100.0)
+    assert [u.vehicle for u in kept] == ["car-a"]
+    assert list(refused) == ["car-b"]
+    assert "not sha256" in refused["car-b"]

@@ -34,7 +34,7 @@ from typing import Literal
 
 import zenoh
 
-from edge_agent.errors import LocalTrainingError, StoppedError, TooFewPairsError
+from edge_agent.errors import LocalTrainingError, SpoolError, StoppedError, TooFewPairsError
 from edge_agent.fed_answers import FedAnswer, FedAnswers
 from edge_agent.local_training import TrainingPlan, train_locally
 from edge_agent.model_runtime import LoadedModel
@@ -152,7 +152,11 @@ class FederatedClient:
 
     def step(self) -> FedResult:
         """Look for an open round once and answer it if it is ours to answer."""
-        self.last = result = self._step()
+        try:
+            result = self._step()
+        except SpoolError as err:  # e.g. a damaged answer file, a full disk
+            result = FedResult("failed", detail=f"spool: {err}")
+        self.last = result
         return result
 
     # --- the step ---------------------------------------------------------------------------

@@ -183,3 +183,16 @@ def test_rounds_the_vehicle_must_not_answer_are_skipped_with_the_reason(
     assert result.round == "r7"
     assert reason in result.detail
     assert not (client.spool.root / "fed" / "r7.safetensors").exists()
+
+
+def test_a_damaged_answer_file_fails_the_step_naming_it(
+    vehicle: zenoh.Session, tmp_path: Path
+) -> None:
+    live = running_model("v1")
+    client = skip_client(vehicle, tmp_path, live)
+    client.answers.folder.mkdir(parents=True)
+    (client.answers.folder / "r7.json").write_text("{not json")
+    with serve_spec(vehicle, spec_for(live)):
+        result = client.step()
+    assert result.outcome == "failed"
+    assert "r7.json" in result.detail

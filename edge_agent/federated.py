@@ -63,7 +63,7 @@ from shared.transport.errors import RemoteError, RequestTimeoutError
 from shared.transport.keys import fed_round_key, fed_update_key
 from shared.transport.rpc import request
 
-Outcome = Literal["none", "skipped", "sent", "refused", "failed", "stopped", "waiting"]
+Outcome = Literal["none", "skipped", "sent", "refused", "failed", "stopped"]
 
 
 @dataclass(frozen=True)

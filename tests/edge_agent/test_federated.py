@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
@@ -13,7 +15,7 @@ import pytest
 import zenoh
 
 from edge_agent.fed_answers import FedAnswer, FedAnswers
-from edge_agent.federated import FederatedClient, FedResult
+from edge_agent.federated import FederatedClient, FedResult, lower_thread_priority
 from edge_agent.model_runtime import LoadedModel
 from edge_agent.spool import Spool
 from shared.federated import RoundSpec, check_update, load_update, sign_round
@@ -196,3 +198,20 @@ def test_a_damaged_answer_file_fails_the_step_naming_it(
         result = client.step()
     assert result.outcome == "failed"
     assert "r7.json" in result.detail
+
+
+def test_the_training_thread_lowers_only_its_own_priority() -> None:
+    seen: dict[str, int] = {}
+
+    def lowered() -> None:
+        tid = threading.get_native_id()
+        before = os.getpriority(os.PRIO_PROCESS, tid)
+        seen["ok"] = int(lower_thread_priority(3))
+        seen["delta"] = os.getpriority(os.PRIO_PROCESS, tid) - before
+
+    main_before = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    thread = threading.Thread(target=lowered)
+    thread.start()
+    thread.join()
+    assert seen == {"ok": 1, "delta": 3}
+    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == main_before

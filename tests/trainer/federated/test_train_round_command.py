@@ -20,9 +20,10 @@ from shared.models import write_signing_key
 from shared.protocol import load_private_key
 from tests.ingest.conftest import Fleet, make_fleet  # noqa: F401 (the fixture)
 from tests.ingest.fed import MODEL, wait_for_fed_queryable
+from tests.trainer.data.drives import shared_data
 from tests.trainer.federated.test_rounds import fetch_spec_with, local_weights, send
 from tests.trainer.publishing.checkpoints import make_run
-from trainer.publishing import publish
+from trainer.publishing import evaluate_run, publish
 
 
 @pytest.fixture
@@ -167,3 +168,51 @@ def test_rounds_on_a_schedule_run_until_sigterm(fleet: Fleet, key: Path, tmp_pat
     assert out.count("abandoned") >= 2
     assert "fed_rounds_stopped" in err
     assert all(r.state.value == "closed" for r in fleet.catalog.list_rounds(MODEL))
+
+
+@pytest.fixture(scope="session")
+def held_out(tmp_path_factory: pytest.TempPathFactory, request: pytest.FixtureRequest) -> Path:
+    """Held-out drives with truth: the trainer tests' shared tiny simulated data folder."""
+    try:  # xdist's worker id; "master" when the file runs without xdist
+        worker_id = str(request.getfixturevalue("worker_id"))
+    except pytest.FixtureLookupError:
+        worker_id = "master"
+    return shared_data(tmp_path_factory, worker_id)
+
+
+def test_a_round_scored_on_held_out_drives_is_gated_like_any_model(
+    fleet: Fleet, key: Path, tmp_path: Path, held_out: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    base_run = make_run(tmp_path / "base-run")
+    publish(
+        base_run, name=MODEL, private_key=load_private_key(key), store=fleet.store,
+        catalog=fleet.catalog, metrics=evaluate_run(base_run, held_out), version="v1",
+    )  # fmt: skip
+    config = tmp_path / "visc.toml"
+    config.write_text(
+        f'data_dir = "{tmp_path / "cli-data"}"\n'
+        f'[store]\nroot = "{fleet.settings.store.root}"\n'
+        f'[catalog]\nurl = "{fleet.settings.catalog.url}"\n'
+    )
+    pub = key.with_name(key.name + ".pub")
+
+    def vehicles() -> None:
+        spec = fetch_spec_with(fleet.session, pub)
+        send(fleet, spec, "car-a", local_weights(fleet, spec, 0.001), 10)
+        send(fleet, spec, "car-b", local_weights(fleet, spec, 0.002), 10)
+
+    thread = threading.Thread(target=vehicles, daemon=True)
+    thread.start()
+    code = main(args(config, fleet, key, "--eval-data", str(held_out), "--duration", "60",
+                     "--max-regression", "0.5", "--json"))  # fmt: skip
+    thread.join(30)
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0, out
+    assert out["outcome"] == "promoted"
+    metrics = out["summary"]["metrics"]
+    assert metrics["epe_m"] > 0
+    base_epe = evaluate_run(base_run, held_out)["epe_m"]
+    assert metrics["epe_m"] <= base_epe * 1.5
+    latest = fleet.catalog.latest_promoted(MODEL)
+    assert latest is not None
+    assert latest.manifest["training"]["eval_data"] == held_out.name

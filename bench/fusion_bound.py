@@ -74,7 +74,11 @@ def bound_log(
     inside = (result.t_ns >= gt_t[0]) & (result.t_ns <= gt_t[-1])
     t_ns = result.t_ns[inside]
     gt = interpolate_poses(gt_t, gt_T, t_ns)
-    key_gt = interpolate_poses(gt_t, gt_T, vio.t_ns)[:, :3, 3]
+    key_gt = interpolate_poses(gt_t, gt_T, vio.t_ns)
+    # the truth in the VIO's world frame (its origin and yaw are its first keyframe's), so
+    # that per-step increments compare; the RTE rows need no alignment (relative poses)
+    align = vio.T_world_body[0] @ np.linalg.inv(key_gt[0])
+    key_gt = np.einsum("ij,kjl->kil", align, key_gt)[:, :3, 3]
 
     def rte(positions: np.ndarray) -> float:
         return _rte(t_ns, gt, vio.t_ns, vio.T_world_body, positions)

@@ -9,8 +9,9 @@ candidate through evaluate → gate → publish (as ``visc model publish``). Wit
 starts a round every ``S`` seconds until SIGINT or SIGTERM (a stop abandons the open round).
 
 Exit codes (one round): 0 promoted or already published, 7 rejected by the gate, 4 abandoned
-(too few updates by the deadline), and the usual codes for bad arguments (2), bad input (3),
-an unreachable backend (5).
+(too few updates by the deadline) or no promoted model to start from, 6 another round of the
+model still running, and the usual codes for bad arguments (2), bad input (3), an unreachable
+backend (5).
 """
 
 from __future__ import annotations

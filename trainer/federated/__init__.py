@@ -6,6 +6,7 @@ from trainer.federated.aggregate import AggregateSummary, VehicleUpdate, fedavg,
 from trainer.federated.errors import (
     AggregationError,
     NoBaseModelError,
+    RoundBusyError,
     RoundRulesError,
     RoundRunError,
 )
@@ -15,6 +16,7 @@ __all__ = [
     "AggregateSummary",
     "AggregationError",
     "NoBaseModelError",
+    "RoundBusyError",
     "RoundResult",
     "RoundRules",
     "RoundRulesError",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from shared.errors import ConfigError, InvalidInputError, NotFoundError, VISCError
+from shared.errors import ConfigError, InvalidInputError, NotFoundError, RefusedError, VISCError
 
 
 class RoundRunError(VISCError):
@@ -19,3 +19,7 @@ class AggregationError(RoundRunError, InvalidInputError):
 
 class RoundRulesError(RoundRunError, ConfigError):
     """Round rules out of range (a bad command line or configuration)."""
+
+
+class RoundBusyError(RoundRunError, RefusedError):
+    """Another round of the same model is still running (one round per model at a time)."""

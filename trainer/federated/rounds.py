@@ -39,7 +39,12 @@ from shared.store import ObjectStore, model_key, model_manifest_key
 from shared.transport.keys import fed_round_key
 from shared.transport.rpc import serve
 from trainer.federated.aggregate import AggregateSummary, fedavg, load_updates
-from trainer.federated.errors import AggregationError, NoBaseModelError, RoundRulesError
+from trainer.federated.errors import (
+    AggregationError,
+    NoBaseModelError,
+    RoundBusyError,
+    RoundRulesError,
+)
 from trainer.model import ModelConfig, build_model
 from trainer.publishing import GateRule, ModelGateError, PublishResult, json_safe, publish
 from trainer.training import save_checkpoint
@@ -137,7 +142,14 @@ class RoundRunner:
     # -- the round ----------------------------------------------------------------------------
 
     def open(self, round_id: str | None = None) -> tuple[RoundSpec, dict[str, np.ndarray]]:
-        """Sign the spec on the latest promoted model and open the round with it."""
+        """Sign the spec on the latest promoted model and open the round with it.
+
+        Raises:
+            NoBaseModelError: nothing promoted yet.
+            RoundBusyError: another round of the model is open or aggregating and its
+                ``closes_at`` has not passed (one round per model: one spec on the round key).
+        """
+        self.sweep()
         base = self.catalog.latest_promoted(self.model)
         if base is None:
             raise NoBaseModelError(
@@ -171,6 +183,38 @@ class RoundRunner:
             "closes_at": spec.closes_at, "min_updates": rules.min_updates,
         })  # fmt: skip
         return spec, weights
+
+    def sweep(self) -> list[str]:
+        """Close the model's rounds that a stopped runner left open past their ``closes_at``.
+
+        Returns:
+            The ids of the rounds closed (as ``abandoned``).
+
+        Raises:
+            RoundBusyError: a round of the model is still running.
+        """
+        closed: list[str] = []
+        now = self.now()
+        for state in (RoundState.OPEN, RoundState.AGGREGATED):
+            for fed_round in self.catalog.list_rounds(self.model, state):
+                doc = fed_round.summary.get("spec")
+                closes = RoundSpec.from_json(doc).closes_at_s if doc is not None else 0.0
+                if now < closes:
+                    raise RoundBusyError(
+                        f"round {fed_round.round_id} of model {self.model} is still "
+                        f"{state.value} (closes at {utc_stamp(closes)}); one round per model "
+                        "at a time"
+                    )
+                message = (
+                    f"left {state.value} past its closes_at by a runner that stopped; closed "
+                    "before the next round"
+                )
+                self.catalog.close_round(
+                    fed_round.round_id, {"outcome": "abandoned", "message": message}
+                )
+                self.progress("fed_round_swept", {"round": fed_round.round_id, "was": state.value})
+                closed.append(fed_round.round_id)
+        return closed
 
     def run(self, round_id: str | None = None) -> RoundResult:
         """Run one round to its end (see the module docstring); the result.

@@ -4,6 +4,7 @@ service, and the test playing the vehicles (signed update requests, shared.proto
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -23,9 +24,11 @@ from shared.transport.errors import RemoteInvalidError
 from shared.transport.keys import fed_round_key
 from tests.ingest.conftest import Fleet, make_fleet  # noqa: F401 (the fixture)
 from tests.ingest.fed import MODEL, send_update, wait_for_fed_queryable
+from tests.ingest.fed import open_round as open_spec_round
 from tests.trainer.publishing.checkpoints import make_run
 from trainer.federated import (
     NoBaseModelError,
+    RoundBusyError,
     RoundResult,
     RoundRules,
     RoundRunner,
@@ -313,3 +316,24 @@ def test_an_update_whose_stored_object_is_not_the_catalogs_is_left_out(
     assert [u.vehicle for u in kept] == ["car-a"]
     assert list(refused) == ["car-b"]
     assert "not sha256" in refused["car-b"]
+
+
+def test_one_round_per_model_and_rounds_left_open_past_their_deadline_are_swept(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    base = fleet.catalog.latest_promoted(MODEL)
+    assert base is not None
+    open_spec_round(fleet.catalog, base.sha256, "r-running")
+    with pytest.raises(RoundBusyError, match="r-running of model radar-flow is still open"):
+        start_round(fleet, trainer_session, tmp_path).join()
+    fleet.catalog.close_round("r-running")
+    open_spec_round(fleet.catalog, base.sha256, "r-left", now_s=time.time() - 1000)
+    running = start_round(fleet, trainer_session, tmp_path, duration_s=1.0)
+    assert running.join().outcome == "abandoned"
+    left = fleet.catalog.get_round("r-left")
+    assert left is not None
+    assert left.state == RoundState.CLOSED
+    assert left.summary["outcome"] == "abandoned"
+    assert "runner that stopped" in left.summary["message"]
+    assert ("fed_round_swept", {"round": "r-left", "was": "open"}) in running.events

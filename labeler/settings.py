@@ -93,8 +93,9 @@ class OdometrySettings(BaseModel):
         "random_walk",
         description=(
             "stage (b)'s model of the learned-inertial error (labeler.fusion.loose); "
-            "random_walk with covariance matching never made a held-out drive worse than the "
-            "VIO (BENCHMARKS.md, odometry, fourth measurement)"
+            "random_walk with covariance matching and fusion_min_share 0.1 was never worse than "
+            "the VIO on 28 calibration and 24 held-out rows (BENCHMARKS.md, odometry, fifth "
+            "measurement)"
         ),
     )
     confidence_scale_m: float = Field(

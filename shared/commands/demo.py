@@ -5,6 +5,19 @@ labeler, trainer, model publishing and serving, a vehicle running the published 
 over Zenoh on loopback and sharing one data directory (SQLite catalog, file store), so the demo
 exercises exactly the entry points an operator deploys. A stage whose command is not installed
 yet is reported as missing, never faked.
+
+The last stage is a federated round. The deploy stage's router and model server stay up, an
+ingest service joins them, and every demo vehicle starts again as a daemon on the spool it drove
+into (``visc edge run --federated``, fast model and round polling), with no sensor source: it
+fetches and installs the published model like any vehicle, then answers the round that
+``visc train round`` opens with its own recorded radar segments (they stay in ``ready/`` after
+upload), so all ``--vehicles`` take part. Daemons rather than one-shot ``visc edge fed-update``
+calls, because they need no ordering (a vehicle that polls before its model is installed, or
+before the round is open, just asks again a second later), they are what a vehicle runs in
+production, and their model polling then shows the fleet picking up the promoted average. The
+deploy vehicle's spool is not used: it holds the held-out drive the round is scored on, which no
+vehicle may train on. A round rejected by the gate is a legitimate outcome (the fleet stays on
+the previous version); any other failure fails the demo.
 """
 
 from __future__ import annotations
@@ -16,14 +29,15 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import closing, contextmanager
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
+from shared.catalog import open_catalog
 from shared.cli import ENTRY_POINT_GROUP, settings_from_args
-from shared.config import child_environment, load_settings
+from shared.config import Settings, child_environment, load_settings
 from shared.errors import GateError, UnavailableError
 from shared.labels import SUFFIX as SHARD_SUFFIX
 from shared.store import open_store
@@ -31,6 +45,15 @@ from shared.store import open_store
 VISC = [sys.executable, "-m", "shared.cli"]
 STOP_GRACE_S = 15.0
 MODEL_NAME = "radar-flow"
+# A demo-sized round: the drives are short and the machine small. Each vehicle trains
+# FED_LOCAL_STEPS steps on at most FED_MAX_PAIRS of its radar frame pairs (edge.fed_max_pairs;
+# its L_self is measured over them before and after, so they set most of the cost).
+FED_LOCAL_STEPS = 10
+FED_MIN_PAIRS = 16
+FED_MAX_PAIRS = 64
+FED_DURATION_S = 120.0  # the round's deadline: fewer updates by then and it is abandoned
+FED_PUBLISH_S = 120.0  # after the deadline: aggregate, evaluate on the held-out drive, publish
+ROUND_PROMOTED, ROUND_REJECTED = 0, GateError.exit_code
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -79,11 +102,37 @@ class Demo:
         print(f"demo: {stage}: done in {time.monotonic() - started:.1f} s", flush=True)
         return result.stdout.decode()
 
-    def start(self, name: str, args: Sequence[str], env: dict[str, str] | None = None) -> None:
-        """Start a long-running ``visc`` process; it is stopped when the demo ends."""
+    def start(
+        self,
+        name: str,
+        args: Sequence[str],
+        env: dict[str, str] | None = None,
+        stdout: Path | None = None,
+    ) -> None:
+        """Start a long-running ``visc`` process; it is stopped when the demo ends.
+
+        Its stderr goes to logs/NAME.log, and so does its stdout unless ``stdout`` names a file.
+        """
         log = (self.work / "logs" / f"{name}.log").open("ab")
-        proc = subprocess.Popen([*self.base(), *args], stdout=log, stderr=log, env=env)
+        out = log if stdout is None else stdout.open("wb")
+        proc = subprocess.Popen([*self.base(), *args], stdout=out, stderr=log, env=env)
         self.background.append((name, proc))
+
+    def wait_exit(self, name: str, timeout_s: float) -> int:
+        """Wait until background process ``name`` exits (the others must stay up); its code."""
+        proc = next(p for n, p in self.background if n == name)
+        deadline = time.monotonic() + timeout_s
+        while proc.poll() is None:
+            self.check_alive(skip=name)
+            if time.monotonic() > deadline:
+                log = self.work / "logs" / f"{name}.log"
+                raise UnavailableError(
+                    f"demo: gave up waiting for {name} to finish after {timeout_s:.0f} s; "
+                    f"see {log}\n{_tail(log)}"
+                )
+            time.sleep(0.5)
+        self.background = [(n, p) for n, p in self.background if p is not proc]
+        return proc.returncode
 
     def wait_for_event(self, name: str, event_name: str, timeout_s: float = 120.0) -> None:
         """Wait until background process ``name`` has logged the event ``event_name``."""
@@ -94,9 +143,9 @@ class Demo:
 
         _wait(f"{name} to log {event_name}", logged, timeout_s, self)
 
-    def check_alive(self) -> None:
+    def check_alive(self, skip: str | None = None) -> None:
         for name, proc in self.background:
-            if proc.poll() is not None:
+            if name != skip and proc.poll() is not None:
                 log = self.work / "logs" / f"{name}.log"
                 raise GateError(f"{name} exited with {proc.returncode}; see {log}\n{_tail(log)}")
 
@@ -178,7 +227,7 @@ def run(args: argparse.Namespace) -> int:
         if uploaded and demo.has("train", "train"):
             trained = _train_and_evaluate(demo, args)
         if trained is not None and demo.has("model", "publish"):
-            _publish_and_deploy(demo, *trained, vehicles[0])
+            _publish_and_deploy(demo, *trained, vehicles)
         print(demo.run("status", ["status"]), end="")
     if demo.missing:
         print(f"demo: ran what exists; stages still to be built: {', '.join(demo.missing)}")
@@ -273,9 +322,9 @@ def _train_and_evaluate(demo: Demo, args: argparse.Namespace) -> tuple[Path, Pat
     return run_dir, held_out
 
 
-def _publish_and_deploy(demo: Demo, run_dir: Path, held_out: Path, vehicle: str) -> None:
+def _publish_and_deploy(demo: Demo, run_dir: Path, held_out: Path, vehicles: list[str]) -> None:
     """Gate, sign and publish the trained model; serve it; a vehicle fetches, verifies,
-    hot-swaps and runs it on the held-out drive's radar."""
+    hot-swaps and runs it on the held-out drive's radar; then the fleet runs a federated round."""
     key = demo.work / "keys" / "model-signing.key"
     demo.run("model-keygen", ["model", "keygen", "--out", str(key)])
     published = demo.run(
@@ -289,6 +338,7 @@ def _publish_and_deploy(demo: Demo, run_dir: Path, held_out: Path, vehicle: str)
     demo.wait_for_event("model-router", "router_started")
     demo.start("model-server", ["model", "serve", "--connect", endpoint])
     demo.wait_for_event("model-server", "model_server_started")
+    vehicle = vehicles[0]
     name = f"{vehicle}-model"
     drives = sorted(str(p) for p in held_out.rglob("*.mcap"))
     demo.start(
@@ -308,4 +358,140 @@ def _publish_and_deploy(demo: Demo, run_dir: Path, held_out: Path, vehicle: str)
         line = next(x for x in log if wanted in x)
         print(f"demo: vehicle {vehicle}:{line.split(':', 3)[-1]}")
     print(f"demo: deploy: fetched, verified, swapped and ran in {time.monotonic() - started:.1f} s")
-    demo.stop({name, "model-server", "model-router"})
+    demo.stop({name})
+    _federated_round(demo, endpoint, key, held_out, vehicles)
+    demo.stop({"model-server", "model-router"})
+
+
+def _federated_round(
+    demo: Demo, endpoint: str, key: Path, held_out: Path, vehicles: list[str]
+) -> None:
+    """Every vehicle answers one round on its own spool; FedAvg; gate; the fleet updates."""
+    print("demo: federated round: each vehicle fine-tunes the model on its own radar", flush=True)
+    started = time.monotonic()
+    with closing(open_catalog(_settings(demo).catalog)) as catalog:
+        base = catalog.latest_promoted(MODEL_NAME)
+    if base is None:
+        raise GateError(f"demo: federated round: no promoted {MODEL_NAME} to start from")
+    ingest = ["ingest", "--mode", "client", "--connect", endpoint, "--no-metrics"]
+    demo.start("round-ingest", [*ingest, "--staging-dir", str(demo.work / "staging")])
+    demo.wait_for_event("round-ingest", "ingest_started")
+    env = child_environment({"VISC_EDGE__MODEL_POLL_S": "1", "VISC_EDGE__FED_POLL_S": "1",
+                             "VISC_EDGE__FED_MAX_PAIRS": str(FED_MAX_PAIRS)})  # fmt: skip
+    daemons = [f"{vehicle}-fed" for vehicle in vehicles]
+    for vehicle, name in zip(vehicles, daemons, strict=True):
+        demo.start(
+            name,
+            [
+                "edge", "run", "--vehicle", vehicle, "--spool", str(demo.work / "spool" / vehicle),
+                "--private-key", str(demo.work / "keys" / f"{vehicle}.key"),
+                "--connect", endpoint, "--model", MODEL_NAME, "--model-key", f"{key}.pub",
+                "--federated",
+            ],
+            env=env,
+        )  # fmt: skip
+    result = demo.work / "logs" / "round.json"
+    demo.start(
+        "round",
+        [
+            "train", "round", "--model", MODEL_NAME, "--key", str(key),
+            "--eval-data", str(held_out), "--min-updates", str(len(vehicles)),
+            "--duration", f"{FED_DURATION_S:g}", "--local-steps", str(FED_LOCAL_STEPS),
+            "--min-pairs", str(FED_MIN_PAIRS), "--connect", endpoint, "--json",
+        ],
+        stdout=result,
+    )  # fmt: skip
+    code = demo.wait_exit("round", FED_DURATION_S + FED_PUBLISH_S)
+    log = demo.work / "logs" / "round.log"
+    if code not in (ROUND_PROMOTED, ROUND_REJECTED):
+        last = "".join(f"\n{name}: {_last_fed_event(demo, name)}" for name in daemons)
+        raise GateError(
+            f"federated round failed (exit {code}); see {log}\n{_tail(log)}"
+            f"\nvehicles' last round events:{last}"
+        )
+    doc: dict[str, Any] = json.loads(result.read_text())
+    for vehicle in vehicles:
+        answer = demo.work / "spool" / vehicle / "fed" / f"{doc['round']}.json"
+        print(f"demo: vehicle {vehicle}: {_answer_line(answer)}")
+    print(f"demo: round {doc['round']}: {_round_line(doc, base.version, base.metrics)}")
+    summary = doc["summary"]
+    if code == ROUND_REJECTED:
+        print(f"demo: federated round: rejected by the gate; the fleet stays on {base.version}")
+    elif doc["outcome"] == "promoted":
+        line = _wait_model_updated(demo, daemons, str(summary["candidate"]))
+        print(f"demo: vehicle {line}")
+    else:  # "unchanged": these averaged weights were published before
+        print(f"demo: federated round: {doc['message']}")
+    elapsed = time.monotonic() - started
+    print(f"demo: federated round: {doc['outcome']} in {elapsed:.1f} s", flush=True)
+    demo.stop({*daemons, "round-ingest"})
+
+
+def _settings(demo: Demo) -> Settings:
+    return load_settings(overrides={"data_dir": demo.work})
+
+
+def _answer_line(path: Path) -> str:
+    """What one vehicle did in the round, from its answer file (``SPOOL/fed/{round}.json``)."""
+    try:
+        answer: dict[str, Any] = json.loads(path.read_bytes())
+    except FileNotFoundError:
+        return "did not answer the round"
+    except (OSError, ValueError) as err:
+        return f"unreadable answer {path}: {err}"
+    if answer.get("status") != "sent":
+        return f"{answer.get('status')}: {answer.get('error', '')}".rstrip(": ")
+    reply = answer.get("reply") or {}
+    return (
+        f"trained {answer['steps']} steps on {answer['n_pairs']} pairs in "
+        f"{answer.get('train_s') or 0:.1f} s, L_self {answer['loss_before']:.4f} -> "
+        f"{answer['loss_after']:.4f}, delta norm {answer.get('delta_norm') or 0:.4f}; sent "
+        f"{answer['size']} bytes, stored at {reply.get('object_key', '?')}"
+    )
+
+
+def _round_line(doc: Mapping[str, Any], base_version: str, base_metrics: Mapping[str, Any]) -> str:
+    """The round's aggregate and outcome, from ``visc train round --json``."""
+    summary = doc.get("summary") or {}
+    agg = summary.get("aggregate") or {}
+    norms = ", ".join(f"{v} {n:.4f}" for v, n in sorted((agg.get("delta_norms") or {}).items()))
+    parts = [f"{len(agg.get('vehicles') or [])} vehicles, {agg.get('pairs', 0)} pairs"]
+    if norms:
+        parts.append(f"delta norms {norms} (the average's {agg.get('delta_norm', 0.0):.4f})")
+    metric = (summary.get("metrics") or {}).get("epe_m")
+    if isinstance(metric, int | float) and isinstance(base_metrics.get("epe_m"), int | float):
+        parts.append(f"EPE {metric:.4f} m vs {base_metrics['epe_m']:.4f} m of {base_version}")
+    outcome = str(doc.get("outcome"))
+    if outcome == "promoted":
+        release = summary.get("release")
+        parts.append(f"promoted {summary.get('candidate')} (release {release})")
+    elif outcome == "rejected":
+        parts.append(f"rejected: {doc.get('message')}")
+    else:
+        parts.append(outcome)
+    return "; ".join(parts)
+
+
+def _last_fed_event(demo: Demo, name: str) -> str:
+    log = demo.work / "logs" / f"{name}.log"
+    lines = [x for x in _tail(log, 10_000).splitlines() if " fed_" in x]
+    return lines[-1].split(": ", 1)[-1] if lines else "no round event logged"
+
+
+def _wait_model_updated(demo: Demo, daemons: list[str], version: str) -> str:
+    """Wait until one of the ``daemons`` swaps to ``version``; ``NAME: the event``."""
+    wanted = f" model_updated model={MODEL_NAME} version={version}"
+    found: list[str] = []
+
+    def updated() -> bool:
+        for name in daemons:
+            log = demo.work / "logs" / f"{name}.log"
+            text = log.read_text(errors="replace") if log.exists() else ""
+            line = next((x for x in text.splitlines() if wanted in x), None)
+            if line is not None:
+                found.append(f"{name.removesuffix('-fed')}:{line.split(':', 3)[-1]}")
+                return True
+        return False
+
+    _wait(f"a vehicle to swap to {version}", updated, 60.0, demo)
+    return found[0]

@@ -60,6 +60,10 @@ class RoundConflictError(CatalogError, RefusedError):
     """A round id is already open for another model or base version."""
 
 
+class RoundBusyError(RoundConflictError):
+    """Another round of the same model is open (one open round per model at a time)."""
+
+
 class IllegalTransitionError(CatalogError, RefusedError):
     """A state change that the record's state machine does not allow."""
 

@@ -2,7 +2,8 @@
 
 A round is ``open`` while it takes updates (one per vehicle; sending the same one again is a
 no-op), ``aggregated`` once the trainer has combined them, and ``closed`` at the end (an open
-round may be closed directly when it is abandoned). Closing a closed round changes nothing.
+round may be closed directly when it is abandoned). Closing a closed round changes nothing. A
+model has at most one ``open`` round at a time (:meth:`FedRounds.open_round`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from shared.catalog.dialect import insert_sql
 from shared.catalog.errors import (
     CatalogNotFoundError,
     IllegalTransitionError,
+    RoundBusyError,
     RoundConflictError,
     UpdateConflictError,
 )
@@ -77,27 +79,44 @@ class FedRounds(CatalogCore):
 
         ``summary`` is the round's summary from the start (the trainer keeps the signed round
         spec there, so a round is never open without it). Opening an existing ``round_id`` again
-        for the same model and base returns it as it is (its summary unchanged).
+        for the same model and base returns it as it is (its summary unchanged). A model has at
+        most one open round: the check and the insert are one transaction that holds the
+        model's rows (``FOR UPDATE`` on PostgreSQL, SQLite's write lock), and a partial unique
+        index (migration 3) refuses a second open round whatever writes it.
 
         Raises:
             CatalogNotFoundError: the base model version is not registered.
             RoundConflictError: the round id exists for another model or base version.
+            RoundBusyError: another round of the model is open.
         """
         rid = validate_id(round_id if round_id is not None else uuid.uuid4().hex, "round id")
         start = dump_json(dict(summary or {}), f"round {rid} summary")
         values = (rid, model_name, base_version, RoundState.OPEN.value, self._now(), start)
         with self._tx() as tx:
-            base = tx.one(
-                "SELECT 1 AS x FROM models WHERE name = ? AND version = ?",
-                (model_name, base_version),
+            # Every version of the model, locked: concurrent opens of the model are ordered.
+            versions = tx.all(
+                f"SELECT version FROM models WHERE name = ?{self.backend.dialect.for_update}",
+                (model_name,),
             )
-            if base is None:
+            if base_version not in {r["version"] for r in versions}:
                 raise CatalogNotFoundError(
                     f"cannot open round {rid}: no model {model_name} {base_version} "
                     f"in catalog {self.url}"
                 )
-            tx.execute(insert_sql("fed_rounds", _ROUND_COLUMNS, conflict=("round_id",)), values)
             row = self._round(tx, rid)
+            if row is None:
+                busy = tx.one(
+                    "SELECT round_id, created_at FROM fed_rounds "
+                    "WHERE model_name = ? AND state = 'open'",
+                    (model_name,),
+                )
+                if busy is not None:
+                    raise RoundBusyError(
+                        f"cannot open round {rid}: round {busy['round_id']} of model "
+                        f"{model_name} is open (one open round per model) in catalog {self.url}"
+                    )
+                tx.execute(insert_sql("fed_rounds", _ROUND_COLUMNS, conflict=("round_id",)), values)
+                row = self._round(tx, rid)
         found = self._round_found(row, rid)
         if (found.model_name, found.base_version) != (model_name, base_version):
             raise RoundConflictError(

@@ -128,9 +128,32 @@ _V2: Final = (
     )""",
 )
 
+# One open federated round per model, enforced by the database: a partial unique index (both
+# databases have them). Rounds a catalog may already hold in breach of it (two runners that
+# opened at once) are closed first, all but the newest open round of each model, with an
+# ``abandoned`` outcome merged into their JSON summary (an object, so its text ends in "}").
+_V3: Final = (
+    """UPDATE fed_rounds SET
+        state = 'closed',
+        closed_at = (SELECT MAX(n.created_at) FROM fed_rounds n
+                     WHERE n.model_name = fed_rounds.model_name AND n.state = 'open'),
+        summary = CASE WHEN summary = '{{}}' THEN '{{' ELSE
+                      substr(summary, 1, length(summary) - 1) || ', ' END
+                  || '"message": "closed by catalog migration 3: another round of the model '
+                  || 'was open", "outcome": "abandoned"}}'
+    WHERE state = 'open' AND EXISTS (
+        SELECT 1 FROM fed_rounds n
+        WHERE n.model_name = fed_rounds.model_name AND n.state = 'open'
+          AND (n.created_at > fed_rounds.created_at
+               OR (n.created_at = fed_rounds.created_at AND n.round_id > fed_rounds.round_id))
+    )""",
+    "CREATE UNIQUE INDEX fed_rounds_one_open ON fed_rounds (model_name) WHERE state = 'open'",
+)
+
 MIGRATIONS: Final[tuple[Migration, ...]] = (
     Migration(1, "vehicles, logs, label jobs, labels, models, federated rounds", _V1),
     Migration(2, "signed model release records with a per-model sequence", _V2),
+    Migration(3, "at most one open federated round per model", _V3),
 )
 
 _VERSION_TABLE: Final = """CREATE TABLE IF NOT EXISTS schema_version (

@@ -33,6 +33,7 @@ import torch
 import zenoh
 
 from shared.catalog import Catalog, RoundState
+from shared.catalog import RoundBusyError as CatalogRoundBusyError
 from shared.federated import RoundSpec, RoundSpecError, load_update, sign_round
 from shared.models import ModelManifest, utc_stamp
 from shared.store import ObjectStore, model_key, model_manifest_key
@@ -147,7 +148,9 @@ class RoundRunner:
         Raises:
             NoBaseModelError: nothing promoted yet.
             RoundBusyError: another round of the model is open or aggregating and its
-                ``closes_at`` has not passed (one round per model: one spec on the round key).
+                ``closes_at`` has not passed (one round per model: one spec on the round key),
+                or another runner opened one between this runner's check and its open (the
+                catalog allows one open round per model).
         """
         self.sweep()
         base = self.catalog.latest_promoted(self.model)
@@ -176,8 +179,11 @@ class RoundRunner:
             ),
             self.private_key,
         )
-        self.catalog.open_round(self.model, base.version, spec.round_id,
-                                summary={"spec": spec.to_dict()})  # fmt: skip
+        try:
+            self.catalog.open_round(self.model, base.version, spec.round_id,
+                                    summary={"spec": spec.to_dict()})  # fmt: skip
+        except CatalogRoundBusyError as err:  # another runner opened one since the sweep
+            raise RoundBusyError(f"model {self.model}: {err}") from err
         self.progress("fed_round_opened", {
             "round": spec.round_id, "model": self.model, "base": base.version,
             "closes_at": spec.closes_at, "min_updates": rules.min_updates,

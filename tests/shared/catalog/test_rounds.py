@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import sqlite3
+import threading
+
+import psycopg
 import pytest
 
 from shared.catalog import (
@@ -10,10 +14,13 @@ from shared.catalog import (
     CatalogNotFoundError,
     FedUpdate,
     IllegalTransitionError,
+    RoundBusyError,
     RoundConflictError,
     RoundState,
     UpdateConflictError,
+    open_catalog,
 )
+from shared.config import CatalogSettings
 from tests.shared.catalog.builders import KEY_HEX, digest
 from tests.shared.catalog.conftest import FakeClock
 
@@ -38,6 +45,7 @@ def test_a_round_opens_on_a_registered_base_model(base: Catalog, clock: FakeCloc
     assert (opened.state, opened.created_at, opened.closed_at) == (RoundState.OPEN, clock.now, None)
     assert base.get_round("r0001") == opened
     assert base.open_round("raflow", "1", round_id="r0001") == opened
+    base.close_round("r0001")
     generated = base.open_round("raflow", "1")
     assert len(generated.round_id) == 32
     base.add_model("raflow", "2", digest("raflow 2"), "models/raflow/2/model.safetensors")
@@ -102,9 +110,9 @@ def test_an_open_round_can_be_closed_directly(base: Catalog) -> None:
 
 def test_rounds_are_listed_by_model_and_state(base: Catalog, clock: FakeClock) -> None:
     base.open_round("raflow", "1", round_id="r1")
+    base.close_round("r1")
     clock.advance(1)
     base.open_round("raflow", "1", round_id="r2")
-    base.close_round("r1")
     assert [r.round_id for r in base.list_rounds()] == ["r1", "r2"]
     assert [r.round_id for r in base.list_rounds("raflow", state="open")] == ["r2"]
     assert base.list_rounds(model_name="other") == []
@@ -126,3 +134,66 @@ def test_a_summary_that_is_not_json_is_refused_and_opens_nothing(base: Catalog) 
     with pytest.raises(CatalogInputError, match="summary"):
         base.open_round("raflow", "1", round_id="r1", summary={"x": float("nan")})
     assert base.get_round("r1") is None
+
+
+def test_a_model_has_one_open_round_at_a_time(base: Catalog) -> None:
+    base.open_round("raflow", "1", round_id="r1")
+    with pytest.raises(RoundBusyError, match="round r1 of model raflow is open") as busy:
+        base.open_round("raflow", "1", round_id="r2")
+    assert isinstance(busy.value, RoundConflictError)
+    assert busy.value.exit_code == 6
+    base.add_model("raflow", "2", digest("raflow 2"), "models/raflow/2/model.safetensors")
+    with pytest.raises(RoundBusyError):  # a newer base of the same model is the same model
+        base.open_round("raflow", "2", round_id="r2")
+    assert base.open_round("raflow", "1", round_id="r1").state == RoundState.OPEN  # idempotent
+    base.add_model("other", "1", digest("other 1"), "models/other/1/model.safetensors")
+    assert base.open_round("other", "1", round_id="o1").state == RoundState.OPEN
+    # Only an open round blocks: once r1 is aggregated (intake closed) the next one may open.
+    base.aggregate_round("r1")
+    assert base.open_round("raflow", "2", round_id="r2").state == RoundState.OPEN
+    assert base.get_round("r2") is not None
+    assert [r.round_id for r in base.list_rounds(state="open")] == ["o1", "r2"]
+
+
+def test_the_database_refuses_a_second_open_round_written_around_open_round(
+    base: Catalog,
+) -> None:
+    base.open_round("raflow", "1", round_id="r1")
+    refused = pytest.raises((sqlite3.IntegrityError, psycopg.IntegrityError))
+    with refused, base.backend.transaction() as tx:
+        tx.execute(
+            "INSERT INTO fed_rounds (round_id, model_name, base_version, state, created_at, "
+            "summary) VALUES ('r2', 'raflow', '1', 'open', 0, '{}')"
+        )
+    assert [r.round_id for r in base.list_rounds()] == ["r1"]
+
+
+def test_runners_opening_rounds_of_a_model_at_once_open_exactly_one(
+    base: Catalog, catalog_url: str
+) -> None:
+    racers = 6
+    start = threading.Barrier(racers)
+    opened: list[str] = []
+    busy: list[str] = []
+    errors: list[BaseException] = []
+
+    def runner(i: int) -> None:
+        # Each its own connection, as separate trainer hosts would be.
+        with open_catalog(CatalogSettings(url=catalog_url)) as mine:
+            start.wait(timeout=30)
+            try:
+                opened.append(mine.open_round("raflow", "1", round_id=f"r{i}").round_id)
+            except RoundBusyError:
+                busy.append(f"r{i}")
+            except BaseException as err:  # reported below
+                errors.append(err)
+
+    threads = [threading.Thread(target=runner, args=(i,)) for i in range(racers)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=60)
+    assert errors == []
+    assert len(opened) == 1
+    assert len(busy) == racers - 1
+    assert [r.round_id for r in base.list_rounds("raflow")] == opened

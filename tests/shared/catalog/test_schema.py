@@ -6,11 +6,11 @@ import threading
 
 import pytest
 
-from shared.catalog import Catalog, SchemaVersionError, open_catalog
+from shared.catalog import Catalog, RoundBusyError, RoundState, SchemaVersionError, open_catalog
 from shared.catalog.factory import open_backend
 from shared.catalog.schema import MIGRATIONS, Migration, migrate, schema_version
 from shared.config import CatalogSettings
-from tests.shared.catalog.builders import KEY_HEX
+from tests.shared.catalog.builders import KEY_HEX, digest
 
 LATEST = MIGRATIONS[-1].version
 EXTRA = Migration(LATEST + 1, "test-only table", ("CREATE TABLE extra (x {bigint} NOT NULL)",))
@@ -73,3 +73,40 @@ def test_concurrent_first_opens_migrate_exactly_once(catalog_url: str) -> None:
         thread.join()
     assert errors == []
     assert applied_versions(catalog_url) == [m.version for m in MIGRATIONS]
+
+
+def test_a_v2_catalog_upgrades_to_one_open_round_per_model(catalog_url: str) -> None:
+    backend = open_backend(CatalogSettings(url=catalog_url))
+    assert migrate(backend, now=0.0, migrations=MIGRATIONS[:2]) == (1, 2)
+    old = Catalog(backend, clock=lambda: 100.0)
+    for model in ("raflow", "other"):
+        old.add_model(model, "1", digest(model), f"models/{model}/1/model.safetensors")
+    old.open_round("raflow", "1", round_id="r-old", summary={"spec": {"min_pairs": 16}})
+    # Two runners that opened at once under v2: a second open round of the same model.
+    with backend.transaction() as tx:
+        for rid, model, at, summary in (
+            ("r-new", "raflow", 200.0, "{}"), ("r-empty", "raflow", 150.0, "{}"),
+            ("o-1", "other", 50.0, '{"spec": {}}'),
+        ):  # fmt: skip
+            tx.execute(
+                "INSERT INTO fed_rounds (round_id, model_name, base_version, state, created_at, "
+                "summary) VALUES (?, ?, '1', 'open', ?, ?)",
+                (rid, model, at, summary),
+            )
+    old.close()
+    with open_catalog(CatalogSettings(url=catalog_url)) as upgraded:
+        assert schema_version(upgraded.backend) == LATEST
+        rounds = {r.round_id: r for r in upgraded.list_rounds()}
+        assert {rid: r.state for rid, r in rounds.items()} == {
+            "r-old": RoundState.CLOSED, "r-empty": RoundState.CLOSED,
+            "r-new": RoundState.OPEN, "o-1": RoundState.OPEN,
+        }  # fmt: skip
+        assert rounds["r-old"].closed_at == rounds["r-empty"].closed_at == 200.0
+        assert rounds["r-old"].summary["spec"] == {"min_pairs": 16}
+        for rid in ("r-old", "r-empty"):
+            assert rounds[rid].summary["outcome"] == "abandoned"
+            assert "migration 3" in rounds[rid].summary["message"]
+        assert rounds["r-new"].summary == {}
+        assert rounds["o-1"].summary == {"spec": {}}
+        with pytest.raises(RoundBusyError, match="r-new"):
+            upgraded.open_round("raflow", "1", round_id="r-next")

@@ -88,15 +88,18 @@ class Round:
         return self.result
 
 
-def start_round(fleet: Fleet, session: zenoh.Session, tmp_path: Path, **rules: Any) -> Round:
+def make_runner(fleet: Fleet, session: zenoh.Session, tmp_path: Path, **rules: Any) -> RoundRunner:
     values: dict[str, Any] = {"min_updates": 2, "duration_s": 60.0, "min_pairs": 4,
                               "max_delta_norm": 100.0, "local_steps": 3, **rules}  # fmt: skip
-    runner = RoundRunner(
+    return RoundRunner(
         session, fleet.store, fleet.catalog, model=MODEL, private_key=OPERATOR[0],
         rules=RoundRules(**values), evaluate=lambda _run: {"epe_m": 0.9},
         work_dir=tmp_path / "rounds", eval_data="test", poll_s=0.05,
     )  # fmt: skip
-    return Round(runner)
+
+
+def start_round(fleet: Fleet, session: zenoh.Session, tmp_path: Path, **rules: Any) -> Round:
+    return Round(make_runner(fleet, session, tmp_path, **rules))
 
 
 def fetch_spec(session: zenoh.Session) -> RoundSpec:
@@ -337,3 +340,25 @@ def test_one_round_per_model_and_rounds_left_open_past_their_deadline_are_swept(
     assert left.summary["outcome"] == "abandoned"
     assert "runner that stopped" in left.summary["message"]
     assert ("fed_round_swept", {"round": "r-left", "was": "open"}) in running.events
+
+
+def test_a_round_another_runner_opened_after_the_check_is_refused_by_the_catalog(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    base = fleet.catalog.latest_promoted(MODEL)
+    assert base is not None
+    runner = make_runner(fleet, trainer_session, tmp_path)
+    checked = runner.sweep
+
+    def sweep_then_lose_the_race() -> list[str]:
+        swept = checked()
+        open_spec_round(fleet.catalog, base.sha256, "r-other-host")
+        return swept
+
+    runner.sweep = sweep_then_lose_the_race  # type: ignore[method-assign]
+    with pytest.raises(RoundBusyError, match="r-other-host of model radar-flow is open") as busy:
+        runner.open("r-mine")
+    assert busy.value.exit_code == 6
+    assert fleet.catalog.get_round("r-mine") is None
+    assert [r.round_id for r in fleet.catalog.list_rounds(MODEL, "open")] == ["r-other-host"]

@@ -55,5 +55,9 @@ class TooFewPairsError(IngestError, RefusedError):
     """A federated update trained on fewer radar frame pairs than the round's ``min_pairs``."""
 
 
+class TooManyPairsError(IngestError, RefusedError):
+    """A federated update claims more radar frame pairs than the round's ``max_pairs``."""
+
+
 class BaseModelError(IngestError, UnavailableError):
     """The round's base weights cannot be read from the store, or are not the spec's."""

@@ -6,7 +6,8 @@ auth fields. In this order: the payload size against ``ingest.fed_max_update_byt
 of :class:`ingest.auth.Authenticator` (signature over the *claimed* sha256, key path vehicle ==
 signer, registered and enabled vehicle, replay window and nonce); the claimed size and sha256
 against the bytes; the round: in the catalog, ``open``, with the trainer's spec in its summary,
-not past ``closes_at``; ``n_pairs >= min_pairs``; a different update already held from this
+not past ``closes_at``; ``min_pairs <= n_pairs <= max_pairs`` (the claim weights the
+average, so it is capped); a different update already held from this
 vehicle (refused); the weights against the base model's (:func:`shared.federated.check_update`:
 names, shapes, dtypes, finite values, delta norm). Then the bytes are written once at
 ``fed/{round}/{vehicle}.safetensors`` and registered with ``catalog.add_update``. The same
@@ -31,6 +32,7 @@ from ingest.errors import (
     ConflictError,
     SizeLimitError,
     TooFewPairsError,
+    TooManyPairsError,
     UnknownRoundError,
     UpdateHashError,
 )
@@ -111,6 +113,11 @@ class FedUpdates:
                 raise TooFewPairsError(
                     f"{key}: trained on {header.n_pairs} radar frame pairs; round "
                     f"{spec.round_id} asks for at least {spec.min_pairs}"
+                )
+            if header.n_pairs > spec.max_pairs:  # the claim weights the average: capped
+                raise TooManyPairsError(
+                    f"{key}: claims {header.n_pairs} radar frame pairs; round {spec.round_id} "
+                    f"takes at most {spec.max_pairs}"
                 )
         stats = check_update(
             self.base(spec, key), load_update(payload, key), spec.max_delta_norm, key

@@ -15,6 +15,7 @@ from shared.federated.errors import (
 )
 from shared.federated.records import FED_REPLY_VERSION, FedUpdateHeader, FedUpdateReply
 from shared.federated.round import (
+    DEFAULT_MAX_PAIRS,
     ROUND_KIND,
     ROUND_SCHEMA_VERSION,
     RoundSpec,
@@ -26,6 +27,7 @@ from shared.federated.round import (
 from shared.federated.update import UpdateStats, check_update, dump_update, load_update
 
 __all__ = [
+    "DEFAULT_MAX_PAIRS",
     "FED_REPLY_VERSION",
     "ROUND_KIND",
     "ROUND_SCHEMA_VERSION",

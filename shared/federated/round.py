@@ -3,8 +3,10 @@
 The trainer opens a round on its latest promoted model, signs a :class:`RoundSpec` and serves it
 on ``visc/v1/fed/{model}/round`` (:func:`shared.transport.keys.fed_round_key`). A vehicle
 verifies it against the keys it trusts for model releases, checks that the base is the model it
-runs, trains ``local_steps`` steps on at least ``min_pairs`` radar frame pairs and sends its
-weights before ``closes_at``; ingest refuses updates that break the spec's rules.
+runs, trains ``local_steps`` steps on at least ``min_pairs`` and at most ``max_pairs`` radar
+frame pairs and sends its weights before ``closes_at``; ingest refuses updates that break the
+spec's rules. ``max_pairs`` also caps a vehicle's weight in the average (FedAvg weights by the
+pair count a vehicle claims).
 
 The signature is ed25519 over ``visc-fed-round\\n`` followed by the canonical JSON of the spec
 without ``signature`` (its own domain, so neither a manifest nor a release signature can pass for
@@ -13,7 +15,8 @@ one). JSON form (``to_dict``)::
     {"schema_version": 1, "kind": "visc-fed-round", "round_id": ..., "model_name": ...,
      "base_version": ..., "base_sha256": ..., "created_at": "2026-12-13T15:00:00Z",
      "closes_at": "2026-12-13T15:10:00Z", "local_steps": 50, "learning_rate": 0.0001,
-     "batch_pairs": 4, "min_pairs": 16, "max_delta_norm": 5.0, "key_id": ..., "signature": ...}
+     "batch_pairs": 4, "min_pairs": 16, "max_pairs": 256, "max_delta_norm": 5.0,
+     "key_id": ..., "signature": ...}
 """
 
 from __future__ import annotations
@@ -36,10 +39,12 @@ ROUND_SCHEMA_VERSION: Final = 1
 ROUND_KIND: Final = "visc-fed-round"
 ROUND_DOMAIN: Final = b"visc-fed-round\n"
 MAX_LOCAL_STEPS: Final = 100_000
+#: A round's default cap on the pairs a vehicle trains on (the edge's own default too).
+DEFAULT_MAX_PAIRS: Final = 256
 _FIELDS: Final = frozenset(
     {"schema_version", "kind", "round_id", "model_name", "base_version", "base_sha256",
      "created_at", "closes_at", "local_steps", "learning_rate", "batch_pairs", "min_pairs",
-     "max_delta_norm", "key_id", "signature"}
+     "max_pairs", "max_delta_norm", "key_id", "signature"}
 )  # fmt: skip
 _STRINGS: Final = ("round_id", "model_name", "base_version", "base_sha256", "created_at",
                    "closes_at", "key_id", "signature")  # fmt: skip
@@ -82,6 +87,7 @@ class RoundSpec:
     batch_pairs: int
     min_pairs: int
     max_delta_norm: float
+    max_pairs: int = DEFAULT_MAX_PAIRS
     key_id: str = ""
     signature: str = ""
 
@@ -102,6 +108,7 @@ class RoundSpec:
         _int(self.local_steps, 1, MAX_LOCAL_STEPS, f"{what}: local_steps")
         _int(self.batch_pairs, 1, 1 << 31, f"{what}: batch_pairs")
         _int(self.min_pairs, 1, 1 << 31, f"{what}: min_pairs")
+        _int(self.max_pairs, self.min_pairs, 1 << 31, f"{what}: max_pairs (>= min_pairs)")
         # Stored as floats so the canonical JSON of a spec read back is the one that was signed.
         object.__setattr__(
             self, "learning_rate", _positive(self.learning_rate, f"{what}: learning_rate", 1.0)
@@ -139,6 +146,7 @@ class RoundSpec:
             "learning_rate": self.learning_rate,
             "batch_pairs": self.batch_pairs,
             "min_pairs": self.min_pairs,
+            "max_pairs": self.max_pairs,
             "max_delta_norm": self.max_delta_norm,
             "key_id": self.key_id,
         }

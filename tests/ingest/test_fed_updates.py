@@ -182,6 +182,17 @@ def test_too_few_training_pairs_are_refused(fed: tuple[Fleet, RoundSpec]) -> Non
     assert rejections(fleet, "too_few_pairs") == 1
 
 
+def test_a_pair_count_over_the_rounds_max_pairs_is_refused(fed: tuple[Fleet, RoundSpec]) -> None:
+    fleet, spec = fed
+    assert spec.max_pairs == 256
+    payload = dump_update(shifted(base_weights(), 0.1))
+    with pytest.raises(RemoteRefusedError, match=r"claims 257 .* at most 256"):
+        send_update(fleet.session, signer(fleet), spec.round_id, payload, n_pairs=257)
+    assert nothing_kept(fleet)
+    assert send_update(fleet.session, signer(fleet), spec.round_id, payload, n_pairs=256)
+    assert [u.n_samples for u in fleet.catalog.list_updates(spec.round_id)] == [256]
+
+
 def test_unknown_closed_and_expired_rounds_are_refused(fed: tuple[Fleet, RoundSpec]) -> None:
     fleet, spec = fed
     payload = dump_update(shifted(base_weights(), 0.1))
@@ -193,6 +204,7 @@ def test_unknown_closed_and_expired_rounds_are_refused(fed: tuple[Fleet, RoundSp
     open_round(fleet.catalog, spec.base_sha256, "r-old", now_s=time.time() - 1000)
     with pytest.raises(RemoteRefusedError, match="closed at"):
         send_update(fleet.session, signer(fleet), "r-old", payload)
+    fleet.catalog.close_round("r-old")  # one open round per model
     fleet.catalog.open_round("radar-flow", "v1", "r-nospec")
     with pytest.raises(RemoteRefusedError, match="no round spec"):
         send_update(fleet.session, signer(fleet), "r-nospec", payload)
@@ -244,6 +256,7 @@ def test_base_weights_that_are_not_the_specs_make_ingest_unavailable_not_accepti
     fed: tuple[Fleet, RoundSpec],
 ) -> None:
     fleet, _ = fed
+    fleet.catalog.close_round("r1")  # one open round per model
     open_round(fleet.catalog, "cd" * 32, "r-badbase")
     with pytest.raises(Exception, match="not the round spec's base_sha256"):
         send_update(fleet.session, signer(fleet), "r-badbase", dump_update(base_weights()))

@@ -56,6 +56,17 @@ def test_a_signed_spec_verifies_and_round_trips_through_json() -> None:
     assert json.loads(signed.to_json())["kind"] == "visc-fed-round"
 
 
+def test_the_pair_cap_is_signed_and_defaults_to_the_edges_default() -> None:
+    assert spec().max_pairs == 256
+    signed = sign_round(spec(max_pairs=16), KEYS[0])
+    doc = json.loads(signed.to_json())
+    assert doc["max_pairs"] == 16
+    assert RoundSpec.from_json(signed.to_json()).max_pairs == 16
+    doc["max_pairs"] = 4096  # a vehicle or relay raising the cap breaks the signature
+    with pytest.raises(RoundSignatureError, match="does not verify"):
+        verify_round(RoundSpec.from_json(json.dumps(doc)), TRUSTED)
+
+
 def test_integer_rates_are_kept_as_floats_so_the_signature_survives_json() -> None:
     signed = sign_round(spec(learning_rate=1, max_delta_norm=3), KEYS[0])
     back = RoundSpec.from_json(signed.to_json())
@@ -74,6 +85,7 @@ def test_integer_rates_are_kept_as_floats_so_the_signature_survives_json() -> No
         ("local_steps", 51),
         ("learning_rate", 1e-3),
         ("min_pairs", 1),
+        ("max_pairs", 100_000),
         ("max_delta_norm", 500.0),
     ],
 )
@@ -133,6 +145,10 @@ def test_check_open_refuses_at_and_after_closes_at() -> None:
         ({"learning_rate": "0.1"}, "learning_rate"),
         ({"batch_pairs": 0}, "batch_pairs"),
         ({"min_pairs": -1}, "min_pairs"),
+        ({"max_pairs": 15}, "max_pairs"),
+        ({"max_pairs": 0}, "max_pairs"),
+        ({"max_pairs": 1.5}, "max_pairs"),
+        ({"max_pairs": True}, "max_pairs"),
         ({"max_delta_norm": 0.0}, "max_delta_norm"),
         ({"max_delta_norm": float("inf")}, "max_delta_norm"),
     ],
@@ -147,6 +163,8 @@ def test_malformed_specs_are_refused(changes: dict[str, Any], match: str) -> Non
     "mutate",
     [
         lambda d: d.pop("min_pairs"),
+        lambda d: d.pop("max_pairs"),
+        lambda d: d.update(max_pairs="256"),
         lambda d: d.update(extra=1),
         lambda d: d.update(kind="visc-model-release"),
         lambda d: d.update(schema_version=2),

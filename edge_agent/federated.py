@@ -9,8 +9,9 @@ One :meth:`FederatedClient.step`:
 3. skips a round answered before (``SPOOL/fed/{round}.json``, :mod:`edge_agent.fed_answers`);
 4. checks that the round's base (version and sha256) is the model the vehicle runs, and that the
    round is still open;
-5. reads up to ``max_pairs`` consecutive radar frame pairs from the spool's segments and
-   fine-tunes a copy of the running network on them (:func:`edge_agent.local_training.
+5. reads up to :meth:`FederatedClient.pair_limit` consecutive radar frame pairs (its own
+   ``max_pairs`` or the spec's, whichever is smaller) from the spool's segments and fine-tunes
+   a copy of the running network on them (:func:`edge_agent.local_training.
    train_locally`: the spec's steps, learning rate and batch, at least ``min_pairs`` pairs);
 6. checks the update as ingest will (:func:`shared.federated.check_update`: finite, same
    tensors, within ``max_delta_norm``), keeps it on disk with a ``pending`` answer, and sends it
@@ -208,10 +209,19 @@ class FederatedClient:
             raise RoundSpecError(f"{key} answered a round of model {spec.model_name}")
         return spec
 
+    def pair_limit(self, spec: RoundSpec) -> int:
+        """The most pairs to train on: ``min(spec.max_pairs, max_pairs)``, at least ``min_pairs``.
+
+        The spec's cap is the round's (ingest refuses a larger ``n_pairs``); the vehicle's own
+        bounds its training time. Below ``min_pairs`` the vehicle could not take part, so the
+        round's minimum wins over the vehicle's setting (``min_pairs <= spec.max_pairs``).
+        """
+        return max(min(self.max_pairs, spec.max_pairs), spec.min_pairs)
+
     def train_and_send(self, spec: RoundSpec, loaded: LoadedModel) -> FedResult:
         """Train on the spool's pairs, check the update, keep it as pending, send it."""
         rid = spec.round_id
-        found = spool_pairs(self.spool, self.topics, max(self.max_pairs, spec.min_pairs))
+        found = spool_pairs(self.spool, self.topics, self.pair_limit(spec))
         plan = TrainingPlan(
             spec.local_steps, spec.learning_rate, spec.batch_pairs, spec.min_pairs,
             seed=round_seed(rid, self.vehicle), threads=self.threads,

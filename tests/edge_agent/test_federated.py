@@ -76,6 +76,21 @@ def test_an_update_lands_in_the_store_and_catalog_and_a_second_attempt_is_a_no_o
     assert all((after[k] == before[k]).all() for k in before)  # the live model never changed
 
 
+def test_a_vehicle_trains_on_at_most_the_rounds_max_pairs(
+    fed_round: Callable[..., Round],
+) -> None:
+    r = fed_round(max_pairs=10)  # the vehicle would take 12
+    client = r.client()
+    assert client.pair_limit(r.spec) == 10
+    assert client.pair_limit(replace(r.spec, max_pairs=256)) == 12  # its own bound
+    assert r.client(max_pairs=4).pair_limit(r.spec) == 8  # never below the round's min_pairs
+    result = client.step()
+    assert result.outcome == "sent", result.detail
+    assert result.answer is not None
+    assert result.answer.n_pairs == 10
+    assert [u.n_samples for u in r.fleet.catalog.list_updates("r1")] == [10]
+
+
 class LosesTheReply(FederatedClient):
     """A vehicle killed after ingest stored its update but before the reply was recorded."""
 

@@ -2,10 +2,12 @@
 
 ``visc train round --model NAME --key KEY (--eval-data DIR | --metrics FILE) [--min-updates N]
 [--duration S] [--local-steps N] [--learning-rate LR] [--batch-pairs B] [--min-pairs P]
-[--max-delta-norm D] [--every S]`` opens a round (the spec signed with the model signing
-``KEY``, so vehicles verify it with the ``KEY.pub`` they trust for releases), serves it until
-``N`` vehicles have sent updates or ``S`` seconds have passed, averages the updates and sends the
-candidate through evaluate → gate → publish (as ``visc model publish``). With ``--every S`` it
+[--max-delta-norm D] [--max-pairs M] [--outlier-factor K] [--every S]`` opens a round (the
+spec signed with the model signing ``KEY``, so vehicles verify it with the ``KEY.pub`` they
+trust for releases), serves it until ``N`` vehicles have sent updates or ``S`` seconds have
+passed, averages the updates (each vehicle weighted by at most ``M`` pairs; with 3 or more,
+updates whose delta norm is over ``K`` times the median are left out) and sends the candidate
+through evaluate → gate → publish (as ``visc model publish``). With ``--every S`` it
 starts a round every ``S`` seconds until SIGINT or SIGTERM (a stop abandons the open round).
 
 Exit codes (one round): 0 promoted or already published, 7 rejected by the gate, 4 abandoned
@@ -61,6 +63,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument(
         "--max-delta-norm", type=float, default=10.0, help="largest L2 distance from the base"
     )
+    p.add_argument(
+        # shared.federated.DEFAULT_MAX_PAIRS, not imported here (it would pull numpy into
+        # every visc start); a test checks that the two agree
+        "--max-pairs", type=int, default=256,
+        help="most pairs a vehicle trains on and is weighted by (the edge's default too)",
+    )  # fmt: skip
+    p.add_argument(
+        "--outlier-factor", type=float, default=3.0, metavar="K",
+        help="leave out updates whose delta norm is over K x the median (3+ updates; 0 = off)",
+    )  # fmt: skip
     p.add_argument("--every", type=float, metavar="S", help="start a round every S seconds")
     p.add_argument("--gate-metric", default="epe_m", help="metric the gate compares")
     p.add_argument(
@@ -87,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
     rules = RoundRules(
         min_updates=args.min_updates, duration_s=args.duration, local_steps=args.local_steps,
         learning_rate=args.learning_rate, batch_pairs=args.batch_pairs,
-        min_pairs=args.min_pairs, max_delta_norm=args.max_delta_norm,
+        min_pairs=args.min_pairs, max_delta_norm=args.max_delta_norm, max_pairs=args.max_pairs,
+        outlier_factor=args.outlier_factor,
     )  # fmt: skip
     private_key = load_private_key(args.key)
     if args.eval_data is not None:

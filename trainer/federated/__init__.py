@@ -2,7 +2,14 @@
 that opens a round, serves its signed spec, waits, aggregates and publishes (``visc train
 round``, :mod:`trainer.commands.train_round`)."""
 
-from trainer.federated.aggregate import AggregateSummary, VehicleUpdate, fedavg, load_updates
+from trainer.federated.aggregate import (
+    MIN_FOR_OUTLIERS,
+    AggregateSummary,
+    VehicleUpdate,
+    fedavg,
+    load_updates,
+    outliers,
+)
 from trainer.federated.errors import (
     AggregationError,
     NoBaseModelError,
@@ -13,6 +20,7 @@ from trainer.federated.errors import (
 from trainer.federated.rounds import RoundResult, RoundRules, RoundRunner, new_round_id
 
 __all__ = [
+    "MIN_FOR_OUTLIERS",
     "AggregateSummary",
     "AggregationError",
     "NoBaseModelError",
@@ -26,4 +34,5 @@ __all__ = [
     "fedavg",
     "load_updates",
     "new_round_id",
+    "outliers",
 ]

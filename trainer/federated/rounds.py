@@ -9,8 +9,9 @@ the catalog with the spec in its summary (ingest reads the rules there), serves 
 * closes the round as **abandoned** (too few updates, or too few that pass the checks again,
   or the runner was stopped), publishing nothing; or
 * marks it **aggregated** (from then on ingest refuses updates to it), averages the updates
-  (:func:`trainer.federated.aggregate.fedavg`), writes the result as a checkpoint of the base
-  model's architecture, scores it (``evaluate``), and hands it to
+  (:func:`trainer.federated.aggregate.fedavg`: pairs capped at the spec's ``max_pairs``,
+  outliers by delta norm left out with ``outlier_factor``), writes the result as a checkpoint
+  of the base model's architecture, scores it (``evaluate``), and hands it to
   :func:`trainer.publishing.publish`: gate against the latest promoted, write-once store, signed
   manifest, release record. The round is closed with the outcome: ``promoted``, ``rejected``
   (the gate said no), ``unchanged`` (these weights were published already) or ``failed``.
@@ -34,12 +35,23 @@ import zenoh
 
 from shared.catalog import Catalog, RoundState
 from shared.catalog import RoundBusyError as CatalogRoundBusyError
-from shared.federated import RoundSpec, RoundSpecError, load_update, sign_round
+from shared.federated import (
+    DEFAULT_MAX_PAIRS,
+    RoundSpec,
+    RoundSpecError,
+    load_update,
+    sign_round,
+)
 from shared.models import ModelManifest, utc_stamp
 from shared.store import ObjectStore, model_key, model_manifest_key
 from shared.transport.keys import fed_round_key
 from shared.transport.rpc import serve
-from trainer.federated.aggregate import AggregateSummary, fedavg, load_updates
+from trainer.federated.aggregate import (
+    AggregateSummary,
+    check_outlier_factor,
+    fedavg,
+    load_updates,
+)
 from trainer.federated.errors import (
     AggregationError,
     NoBaseModelError,
@@ -69,6 +81,8 @@ class RoundRules:
     batch_pairs: int = 4
     min_pairs: int = 16
     max_delta_norm: float = 10.0
+    max_pairs: int = DEFAULT_MAX_PAIRS
+    outlier_factor: float = 3.0
 
     def __post_init__(self) -> None:
         n = self.min_updates
@@ -79,9 +93,13 @@ class RoundRules:
         try:  # the spec's own checks, so the rules and the spec never disagree
             RoundSpec("check", "check", "v0", "0" * 64, utc_stamp(0), utc_stamp(60),
                       self.local_steps, self.learning_rate, self.batch_pairs, self.min_pairs,
-                      self.max_delta_norm)  # fmt: skip
+                      self.max_delta_norm, self.max_pairs)  # fmt: skip
         except RoundSpecError as err:
             raise RoundRulesError(str(err).replace("round spec 'check': ", "")) from err
+        try:
+            check_outlier_factor(self.outlier_factor)
+        except AggregationError as err:
+            raise RoundRulesError(str(err)) from err
 
 
 @dataclass(frozen=True)
@@ -176,6 +194,7 @@ class RoundRunner:
                 batch_pairs=rules.batch_pairs,
                 min_pairs=rules.min_pairs,
                 max_delta_norm=rules.max_delta_norm,
+                max_pairs=rules.max_pairs,
             ),
             self.private_key,
         )
@@ -258,8 +277,17 @@ class RoundRunner:
                 f"{self.rules.min_updates} needed",
                 {"refused": refused},
             )
-        merged, aggregate = fedavg(base, updates, spec.max_delta_norm)
+        merged, aggregate = fedavg(base, updates, spec.max_delta_norm, max_pairs=spec.max_pairs,
+                                   outlier_factor=self.rules.outlier_factor)  # fmt: skip
+        refused = {**refused, **aggregate.refused}  # outliers join the ones refused on reading
         aggregate = dataclasses.replace(aggregate, refused=refused)
+        if len(aggregate.vehicles) < self.rules.min_updates:
+            return self._abandon(
+                spec,
+                f"{len(aggregate.vehicles)} of {n_updates} updates are not outliers; "
+                f"{self.rules.min_updates} needed",
+                {"refused": refused},
+            )
         self.progress("fed_round_aggregated", {
             "round": rid, "vehicles": len(aggregate.vehicles), "pairs": aggregate.pairs,
             "delta_norm": round(aggregate.delta_norm, 6), "refused": len(refused),

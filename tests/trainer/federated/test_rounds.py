@@ -362,3 +362,58 @@ def test_a_round_another_runner_opened_after_the_check_is_refused_by_the_catalog
     assert busy.value.exit_code == 6
     assert fleet.catalog.get_round("r-mine") is None
     assert [r.round_id for r in fleet.catalog.list_rounds(MODEL, "open")] == ["r-other-host"]
+
+
+def test_a_poisoned_update_is_left_out_of_the_round_and_named_in_its_summary(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    fleet.add_vehicle("car-d")
+    runner = make_runner(fleet, trainer_session, tmp_path, min_updates=3, max_pairs=40)
+    sent: dict[str, dict[str, np.ndarray]] = {}
+    opens = runner.open
+
+    def open_and_collect_four(round_id: str | None = None) -> Any:
+        # All four are held before the runner first counts, so it aggregates all four.
+        spec, base = opens(round_id)
+        for vehicle, by in (("car-a", 0.01), ("car-b", 0.012), ("car-c", -0.011), ("car-d", 0.3)):
+            sent[vehicle] = local_weights(fleet, spec, by)
+            send(fleet, spec, vehicle, sent[vehicle], 40 if vehicle == "car-b" else 20)
+        return spec, base
+
+    runner.open = open_and_collect_four  # type: ignore[method-assign]
+    result = Round(runner).join()
+    assert result.outcome == "promoted", result.message
+    assert result.spec.max_pairs == 40
+    assert result.aggregate is not None
+    assert result.aggregate.vehicles == ("car-a", "car-b", "car-c")
+    merged = promoted_weights(fleet)
+    for name in sent["car-a"]:
+        shares = {"car-a": 0.25, "car-b": 0.5, "car-c": 0.25}
+        expected = sum(share * sent[v][name].astype(np.float64) for v, share in shares.items())
+        np.testing.assert_allclose(merged[name], expected, rtol=0, atol=1e-6)
+    closed = fleet.catalog.get_round(result.spec.round_id)
+    assert closed is not None
+    assert list(closed.summary["aggregate"]["refused"]) == ["car-d"]
+    assert "outlier" in closed.summary["aggregate"]["refused"]["car-d"]
+
+
+def test_a_round_left_with_too_few_updates_once_outliers_are_out_is_abandoned(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    runner = make_runner(fleet, trainer_session, tmp_path, min_updates=3)
+    opens = runner.open
+
+    def open_and_collect_three(round_id: str | None = None) -> Any:
+        spec, base = opens(round_id)
+        for vehicle, by in (("car-a", 0.01), ("car-b", 0.012), ("car-c", 0.3)):
+            send(fleet, spec, vehicle, local_weights(fleet, spec, by), 20)
+        return spec, base
+
+    runner.open = open_and_collect_three  # type: ignore[method-assign]
+    result = Round(runner).join()
+    assert result.outcome == "abandoned"
+    assert "2 of 3 updates are not outliers; 3 needed" in result.message
+    assert list(result.summary["refused"]) == ["car-c"]
+    assert fleet.catalog.latest_promoted(MODEL).version == "v1"  # type: ignore[union-attr]

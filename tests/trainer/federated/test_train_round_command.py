@@ -3,6 +3,7 @@ of each outcome, clean errors for bad rules, and rounds on a schedule until SIGT
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import signal
@@ -15,7 +16,9 @@ from pathlib import Path
 
 import pytest
 
+from edge_agent.settings import EdgeSettings
 from shared.cli import main
+from shared.federated import DEFAULT_MAX_PAIRS
 from shared.models import write_signing_key
 from shared.protocol import load_private_key
 from tests.ingest.conftest import Fleet, make_fleet  # noqa: F401 (the fixture)
@@ -23,6 +26,8 @@ from tests.ingest.fed import MODEL, wait_for_fed_queryable
 from tests.trainer.data.drives import shared_data
 from tests.trainer.federated.test_rounds import fetch_spec_with, local_weights, send
 from tests.trainer.publishing.checkpoints import make_run
+from trainer.commands.train_round import register
+from trainer.federated import RoundRules
 from trainer.publishing import evaluate_run, publish
 
 
@@ -70,18 +75,22 @@ def test_one_round_through_the_command_promotes_the_average(
     config = base_and_config(fleet, key, tmp_path)
     pub = key.with_name(key.name + ".pub")
 
+    specs = []
+
     def vehicles() -> None:
         spec = fetch_spec_with(fleet.session, pub)
+        specs.append(spec)
         send(fleet, spec, "car-a", local_weights(fleet, spec, 0.01), 10)
         send(fleet, spec, "car-b", local_weights(fleet, spec, 0.02), 10)
 
     thread = threading.Thread(target=vehicles, daemon=True)
     thread.start()
     code = main(args(config, fleet, key, "--metrics", str(metrics_file(tmp_path, 0.9)),
-                     "--duration", "60", "--json"))  # fmt: skip
+                     "--duration", "60", "--max-pairs", "32", "--json"))  # fmt: skip
     thread.join(30)
     out = json.loads(capsys.readouterr().out)
     assert code == 0
+    assert specs[0].max_pairs == 32
     assert out["outcome"] == "promoted"
     latest = fleet.catalog.latest_promoted(MODEL)
     assert latest is not None
@@ -120,6 +129,8 @@ def test_an_abandoned_round_exits_4_and_a_rejected_one_7(
         (["--learning-rate", "2"], "learning_rate"),
         (["--duration", "0"], "at least 1 s"),
         (["--every", "0"], "--every"),
+        (["--max-pairs", "8"], "max_pairs"),  # below the default --min-pairs 16
+        (["--outlier-factor", "0.5"], "outlier factor"),
     ],
 )
 def test_bad_rules_are_one_clean_line_and_exit_2(
@@ -216,3 +227,11 @@ def test_a_round_scored_on_held_out_drives_is_gated_like_any_model(
     latest = fleet.catalog.latest_promoted(MODEL)
     assert latest is not None
     assert latest.manifest["training"]["eval_data"] == held_out.name
+
+
+def test_the_commands_pair_cap_default_is_the_specs_and_the_edges() -> None:
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    parsed = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m"])
+    assert parsed.max_pairs == DEFAULT_MAX_PAIRS == EdgeSettings().fed_max_pairs
+    assert parsed.outlier_factor == RoundRules().outlier_factor

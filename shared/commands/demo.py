@@ -51,7 +51,10 @@ MODEL_NAME = "radar-flow"
 FED_LOCAL_STEPS = 10
 FED_MIN_PAIRS = 16
 FED_MAX_PAIRS = 64
-FED_DURATION_S = 120.0  # the round's deadline: fewer updates by then and it is abandoned
+# The round's deadline (fewer updates by then and it is abandoned): vehicles start, fetch the
+# model and train at once, ~10 s each on an idle 2-core machine; a wide margin for load.
+FED_DURATION_S = 60.0
+FED_PER_VEHICLE_S = 20.0
 FED_PUBLISH_S = 120.0  # after the deadline: aggregate, evaluate on the held-out drive, publish
 ROUND_PROMOTED, ROUND_REJECTED = 0, GateError.exit_code
 
@@ -391,23 +394,27 @@ def _federated_round(
             env=env,
         )  # fmt: skip
     result = demo.work / "logs" / "round.json"
+    duration = FED_DURATION_S + FED_PER_VEHICLE_S * len(vehicles)
     demo.start(
         "round",
         [
             "train", "round", "--model", MODEL_NAME, "--key", str(key),
             "--eval-data", str(held_out), "--min-updates", str(len(vehicles)),
-            "--duration", f"{FED_DURATION_S:g}", "--local-steps", str(FED_LOCAL_STEPS),
+            "--duration", f"{duration:g}", "--local-steps", str(FED_LOCAL_STEPS),
             "--min-pairs", str(FED_MIN_PAIRS), "--connect", endpoint, "--json",
         ],
         stdout=result,
     )  # fmt: skip
-    code = demo.wait_exit("round", FED_DURATION_S + FED_PUBLISH_S)
+    code = demo.wait_exit("round", duration + FED_PUBLISH_S)
     log = demo.work / "logs" / "round.log"
     if code not in (ROUND_PROMOTED, ROUND_REJECTED):
-        last = "".join(f"\n{name}: {_last_fed_event(demo, name)}" for name in daemons)
+        answers = "".join(
+            f"\n{vehicle}: {_answer_line(_latest_answer(demo, vehicle))}; last round event: "
+            f"{_last_fed_event(demo, name)}"
+            for vehicle, name in zip(vehicles, daemons, strict=True)
+        )
         raise GateError(
-            f"federated round failed (exit {code}); see {log}\n{_tail(log)}"
-            f"\nvehicles' last round events:{last}"
+            f"federated round failed (exit {code}); see {log}\n{_tail(log)}\nvehicles:{answers}"
         )
     doc: dict[str, Any] = json.loads(result.read_text())
     for vehicle in vehicles:
@@ -470,6 +477,12 @@ def _round_line(doc: Mapping[str, Any], base_version: str, base_metrics: Mapping
     else:
         parts.append(outcome)
     return "; ".join(parts)
+
+
+def _latest_answer(demo: Demo, vehicle: str) -> Path:
+    """The vehicle's newest round answer file (round ids sort by time), or a missing path."""
+    found = sorted((demo.work / "spool" / vehicle / "fed").glob("r-*.json"))
+    return found[-1] if found else demo.work / "spool" / vehicle / "fed" / "none.json"
 
 
 def _last_fed_event(demo: Demo, name: str) -> str:

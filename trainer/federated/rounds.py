@@ -42,7 +42,7 @@ from shared.federated import (
     load_update,
     sign_round,
 )
-from shared.models import ModelManifest, utc_stamp
+from shared.models import ModelManifest, parse_stamp, utc_stamp
 from shared.store import ObjectStore, model_key, model_manifest_key
 from shared.transport.keys import fed_round_key
 from shared.transport.rpc import serve
@@ -65,6 +65,12 @@ from trainer.training import save_checkpoint
 Outcome = Literal["promoted", "rejected", "unchanged", "abandoned", "failed"]
 #: How often the runner looks at the catalog while a round is open.
 POLL_S: Final = 0.5
+#: How long past ``closes_at`` an open round counts as its runner's (it is about to aggregate
+#: or abandon it) before another runner may close it as left behind.
+OPEN_GRACE_S: Final = 60.0
+#: How long after its intake closed an aggregated round counts as being evaluated and published
+#: by its runner before another runner may close it as left behind.
+AGGREGATED_GRACE_S: Final = 3600.0
 
 Progress = Callable[[str, Mapping[str, Any]], None]
 Evaluate = Callable[[Path], Mapping[str, Any]]
@@ -141,6 +147,8 @@ class RoundRunner:
         progress: Progress | None = None,
         now: Callable[[], float] = time.time,
         poll_s: float = POLL_S,
+        open_grace_s: float = OPEN_GRACE_S,
+        aggregated_grace_s: float = AGGREGATED_GRACE_S,
     ) -> None:
         self.session = session
         self.store = store
@@ -157,6 +165,7 @@ class RoundRunner:
         self.progress = progress or (lambda _name, _fields: None)
         self.now = now
         self.poll_s = poll_s
+        self.grace_s = {RoundState.OPEN: open_grace_s, RoundState.AGGREGATED: aggregated_grace_s}
 
     # -- the round ----------------------------------------------------------------------------
 
@@ -210,7 +219,11 @@ class RoundRunner:
         return spec, weights
 
     def sweep(self) -> list[str]:
-        """Close the model's rounds that a stopped runner left open past their ``closes_at``.
+        """Close the model's rounds that a stopped runner left behind.
+
+        An open round is left behind ``open_grace_s`` after its ``closes_at``; an aggregated
+        one ``aggregated_grace_s`` after its intake closed (its runner may still be evaluating
+        and publishing: closing it then would lose the outcome it is about to record).
 
         Returns:
             The ids of the rounds closed (as ``abandoned``).
@@ -223,15 +236,19 @@ class RoundRunner:
         for state in (RoundState.OPEN, RoundState.AGGREGATED):
             for fed_round in self.catalog.list_rounds(self.model, state):
                 doc = fed_round.summary.get("spec")
-                closes = RoundSpec.from_json(doc).closes_at_s if doc is not None else 0.0
-                if now < closes:
+                since = RoundSpec.from_json(doc).closes_at_s if doc is not None else 0.0
+                intake = fed_round.summary.get("intake_closed_at")
+                if state == RoundState.AGGREGATED and isinstance(intake, str):
+                    since = max(since, parse_stamp(intake, "intake_closed_at"))
+                until = since + self.grace_s[state]
+                if now < until:
                     raise RoundBusyError(
                         f"round {fed_round.round_id} of model {self.model} is still "
-                        f"{state.value} (closes at {utc_stamp(closes)}); one round per model "
-                        "at a time"
+                        f"{state.value} (its runner's until {utc_stamp(until)}); one round per "
+                        "model at a time"
                     )
                 message = (
-                    f"left {state.value} past its closes_at by a runner that stopped; closed "
+                    f"left {state.value} past its deadline by a runner that stopped; closed "
                     "before the next round"
                 )
                 self.catalog.close_round(

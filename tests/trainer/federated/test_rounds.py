@@ -16,7 +16,7 @@ import zenoh
 from shared.catalog import RoundState
 from shared.config import ZenohSettings
 from shared.federated import RoundSpec, dump_update, load_update, verify_round
-from shared.models import TrustedKeys
+from shared.models import TrustedKeys, utc_stamp
 from shared.protocol import Signer, generate_keypair
 from shared.store import model_key
 from shared.transport import open_session, request, wait_until_served
@@ -417,3 +417,29 @@ def test_a_round_left_with_too_few_updates_once_outliers_are_out_is_abandoned(
     assert "2 of 3 updates are not outliers; 3 needed" in result.message
     assert list(result.summary["refused"]) == ["car-c"]
     assert fleet.catalog.latest_promoted(MODEL).version == "v1"  # type: ignore[union-attr]
+
+
+def test_a_round_just_past_its_deadline_is_its_runners_and_is_not_swept(
+    fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
+) -> None:
+    publish_base(fleet, tmp_path)
+    base = fleet.catalog.latest_promoted(MODEL)
+    assert base is not None
+    now = time.time()
+    # closes_at 20 s ago: its runner is about to aggregate or abandon it.
+    open_spec_round(fleet.catalog, base.sha256, "r-closing", now_s=now - 620)
+    with pytest.raises(RoundBusyError, match="r-closing of model radar-flow is still open"):
+        make_runner(fleet, trainer_session, tmp_path).sweep()
+    # Aggregated 10 s ago, long past closes_at: its runner is evaluating and publishing.
+    fleet.catalog.aggregate_round("r-closing", {"intake_closed_at": utc_stamp(now - 10)})
+    with pytest.raises(RoundBusyError, match="still aggregated"):
+        make_runner(fleet, trainer_session, tmp_path).sweep()
+    held = fleet.catalog.get_round("r-closing")
+    assert held is not None
+    assert held.state == RoundState.AGGREGATED
+    runner = make_runner(fleet, trainer_session, tmp_path)
+    runner.grace_s[RoundState.AGGREGATED] = 5.0  # a runner that stopped while publishing
+    assert runner.sweep() == ["r-closing"]
+    swept = fleet.catalog.get_round("r-closing")
+    assert swept is not None
+    assert swept.summary["outcome"] == "abandoned"

@@ -110,6 +110,7 @@ _REASONS: Final = {
     "UnknownRoundError": "unknown_round",
     "RoundClosedError": "round_closed",
     "TooFewPairsError": "too_few_pairs",
+    "TooManyPairsError": "too_many_pairs",
     "FedRecordError": "invalid_request",
     "BaseModelError": "base_model",
 }

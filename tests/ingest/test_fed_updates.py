@@ -189,6 +189,7 @@ def test_a_pair_count_over_the_rounds_max_pairs_is_refused(fed: tuple[Fleet, Rou
     with pytest.raises(RemoteRefusedError, match=r"claims 257 .* at most 256"):
         send_update(fleet.session, signer(fleet), spec.round_id, payload, n_pairs=257)
     assert nothing_kept(fleet)
+    assert rejections(fleet, "too_many_pairs") == 1
     assert send_update(fleet.session, signer(fleet), spec.round_id, payload, n_pairs=256)
     assert [u.n_samples for u in fleet.catalog.list_updates(spec.round_id)] == [256]
 

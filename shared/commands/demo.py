@@ -377,8 +377,9 @@ def _federated_round(
     if base is None:
         raise GateError(f"demo: federated round: no promoted {MODEL_NAME} to start from")
     ingest = ["ingest", "--mode", "client", "--connect", endpoint, "--no-metrics"]
+    # Ingest, the vehicles and the round start together: a vehicle sends only after it has
+    # fetched the model and trained, and a request before ingest is up is retried.
     demo.start("round-ingest", [*ingest, "--staging-dir", str(demo.work / "staging")])
-    demo.wait_for_event("round-ingest", "ingest_started")
     env = child_environment({"VISC_EDGE__MODEL_POLL_S": "1", "VISC_EDGE__FED_POLL_S": "1",
                              "VISC_EDGE__FED_MAX_PAIRS": str(FED_MAX_PAIRS)})  # fmt: skip
     daemons = [f"{vehicle}-fed" for vehicle in vehicles]
@@ -405,6 +406,7 @@ def _federated_round(
         ],
         stdout=result,
     )  # fmt: skip
+    demo.wait_for_event("round-ingest", "ingest_started")
     code = demo.wait_exit("round", duration + FED_PUBLISH_S)
     log = demo.work / "logs" / "round.log"
     if code not in (ROUND_PROMOTED, ROUND_REJECTED):

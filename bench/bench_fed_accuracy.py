@@ -1,0 +1,301 @@
+"""Does a federated round help or hurt the fleet model on held-out drives? Resumable.
+
+``OMP_NUM_THREADS=1 nice -n 5 .venv/bin/python bench/bench_fed_accuracy.py
+--base /tmp/flowh/work/runs/clear/visc --self /tmp/flowh/work/runs/clear/self
+--eval-data /tmp/flowh/work/clear/eval --work /tmp/fedacc``
+
+1. simulates one drive per vehicle (``visc sim --scenario urban-car --seconds S --seed SEED``,
+   seeds 401-404 by default), disjoint from the training (101-106) and evaluation (201-203)
+   seeds of the flow tables;
+2. for every arm (``NAME:LR_FACTOR:ROUNDS``; default ``default:1:3`` and ``lr10:10:1``) runs
+   ROUNDS successive rounds, each from the previous aggregate: every vehicle fine-tunes the
+   round's base on the radar pairs of its own drive (:func:`edge_agent.radar_frames.log_pairs`,
+   at most ``max_pairs``) with :func:`edge_agent.local_training.train_locally` under
+   :class:`trainer.federated.RoundRules`' defaults (the learning rate times LR_FACTOR) and the
+   edge's seed (:func:`edge_agent.federated.round_seed`), then
+   :func:`trainer.federated.fedavg` averages them (``max_pairs`` cap, outlier factor) and the
+   aggregate is written as a ``best`` checkpoint (``trainer.training.save_checkpoint``, the
+   writer the round runner uses) that ``visc eval flow --model`` loads;
+3. scores the base, every aggregate and the ``self`` model in ONE
+   ``visc eval flow --compare ... --out WORK/eval`` run on the held-out drives;
+4. adds the mean L_self on the held-out pairs (:func:`edge_agent.local_training.mean_loss`, the
+   figure the vehicles minimise) and the gate's verdict
+   (:func:`trainer.publishing.decide`, the default rule: ``epe_m``, no regression) against the
+   base as the latest promoted model, and writes ``WORK/results.md``.
+
+Every step is skipped when its output exists (drives, each vehicle's update, each aggregate,
+the comparison), so a stopped run resumes. Training runs in this process on one thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from edge_agent.federated import round_seed
+from edge_agent.local_training import TrainingPlan, mean_loss, train_locally
+from edge_agent.radar_frames import RadarPair, log_pairs
+from shared.catalog import ModelRecord, ModelState
+from shared.federated import dump_update, load_update
+from shared.flowloss import SelfSupervisedLoss
+from shared.logs import TopicNames
+from trainer.data import find_logs
+from trainer.federated import RoundRules, VehicleUpdate, fedavg
+from trainer.model import RadarFlowNet, build_model
+from trainer.publishing import GateRule, decide
+from trainer.training import load_model, save_checkpoint
+
+VISC = str(Path(sys.executable).with_name("visc"))
+SIM_VEHICLE = "sim-car-000"  # the folder visc sim writes one drive into
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One sequence of rounds: its name, learning-rate factor and number of rounds."""
+
+    name: str
+    lr_factor: float
+    rounds: int
+
+    @classmethod
+    def parse(cls, text: str) -> Arm:
+        name, factor, rounds = text.split(":")
+        return cls(name, float(factor), int(rounds))
+
+
+def say(line: str) -> None:
+    print(f"{time.strftime('%H:%M:%S')} {line}", flush=True)
+
+
+def drive(work: Path, seed: int, seconds: float) -> Path:
+    """Simulate vehicle drive ``seed`` unless it exists; its MCAP path."""
+    folder = work / "drives" / f"s{seed}"
+    mcap = folder / f"urban-car-s{seed}-000.mcap"
+    if mcap.is_file():
+        return mcap
+    tmp = work / "drives" / f".s{seed}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    cmd = [VISC, "sim", "--scenario", "urban-car", "--seconds", str(seconds), "--seed",
+           str(seed), "--no-depth", "--out", str(tmp)]  # fmt: skip
+    say(" ".join(cmd))
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in (tmp / SIM_VEHICLE).iterdir():
+        f.rename(folder / f.name)  # the MCAP last: its presence marks the drive as done
+    shutil.rmtree(tmp)
+    return mcap
+
+
+def network_with(config_from: RadarFlowNet, weights: dict[str, np.ndarray]) -> RadarFlowNet:
+    """A network of ``config_from``'s architecture holding ``weights``."""
+    net = build_model(config_from.config)
+    net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in weights.items()})
+    return net.eval()
+
+
+def vehicle_update(
+    folder: Path,
+    round_id: str,
+    vehicle: str,
+    network: RadarFlowNet,
+    pairs: list[RadarPair],
+    rules: RoundRules,
+    lr: float,
+) -> tuple[VehicleUpdate, dict[str, Any]]:
+    """One vehicle's update to ``round_id`` (trained, or read back if it exists) and its facts."""
+    weights_path = folder / f"{vehicle}.safetensors"
+    facts_path = folder / f"{vehicle}.json"
+    if weights_path.is_file() and facts_path.is_file():
+        facts = json.loads(facts_path.read_text())
+        weights = load_update(weights_path.read_bytes(), str(weights_path))
+        return VehicleUpdate(vehicle, int(facts["n_pairs"]), weights), facts
+    plan = TrainingPlan(rules.local_steps, lr, rules.batch_pairs, rules.min_pairs,
+                        seed=round_seed(round_id, vehicle), threads=1)  # fmt: skip
+    update = train_locally(network, pairs, plan)
+    weights = {k: v.numpy() for k, v in update.state.items()}
+    facts = {"vehicle": vehicle, "round": round_id, "n_pairs": update.n_pairs,
+             "steps": update.steps, "learning_rate": lr, "loss_before": update.loss_before,
+             "loss_after": update.loss_after, "seconds": round(update.seconds, 2)}  # fmt: skip
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = weights_path.with_suffix(".tmp")
+    tmp.write_bytes(dump_update(weights))
+    tmp.rename(weights_path)
+    facts_path.write_text(json.dumps(facts, indent=2) + "\n")
+    say(f"{round_id} {vehicle}: {update.n_pairs} pairs, L_self {update.loss_before:.4f} -> "
+        f"{update.loss_after:.4f} in {update.seconds:.1f}s")  # fmt: skip
+    return VehicleUpdate(vehicle, update.n_pairs, weights), facts
+
+
+def write_aggregate(
+    run: Path, like: RadarFlowNet, merged: dict[str, np.ndarray], data: dict[str, Any]
+) -> None:
+    """The aggregate as a ``best`` checkpoint, as the round runner writes its candidate."""
+    model = network_with(like, merged)
+    save_checkpoint(
+        run, "best", model, torch.optim.Adam(model.parameters()),
+        {"model_config": like.config.to_dict(), "train_config": {"supervision": "federated"},
+         "step": 0, "val_loss": None, "data": data},
+    )  # fmt: skip
+
+
+def run_arm(
+    work: Path,
+    arm: Arm,
+    base: RadarFlowNet,
+    vehicles: dict[str, list[RadarPair]],
+    rules: RoundRules,
+) -> list[tuple[str, Path, dict[str, Any]]]:
+    """The arm's rounds; for each its row name, checkpoint folder and summary."""
+    out = []
+    current = {k: v.detach().numpy().copy() for k, v in base.state_dict().items()}
+    lr = rules.learning_rate * arm.lr_factor
+    for k in range(1, arm.rounds + 1):
+        round_id = f"fedacc-{arm.name}-r{k}"
+        run = work / "runs" / round_id
+        summary_path = run / "round.json"
+        if (run / "best.json").is_file() and summary_path.is_file():
+            summary = json.loads(summary_path.read_text())
+        else:
+            network = network_with(base, current)
+            updates, facts = [], []
+            for vehicle, pairs in vehicles.items():
+                u, f = vehicle_update(work / "updates" / round_id, round_id, vehicle, network,
+                                      pairs, rules, lr)  # fmt: skip
+                updates.append(u)
+                facts.append(f)
+            merged, agg = fedavg(current, updates, rules.max_delta_norm,
+                                 max_pairs=rules.max_pairs,
+                                 outlier_factor=rules.outlier_factor)  # fmt: skip
+            summary = {"round": round_id, "learning_rate": lr, "aggregate": agg.to_dict(),
+                       "vehicles": facts}  # fmt: skip
+            write_aggregate(run, base, merged,
+                            {"federated_round": round_id, "pairs": agg.pairs})  # fmt: skip
+            summary_path.write_text(json.dumps(summary, indent=2) + "\n")
+            say(f"{round_id}: {len(agg.vehicles)} vehicles, {agg.pairs} pairs, delta norm "
+                f"{agg.delta_norm:.4f}, refused {sorted(agg.refused)}")  # fmt: skip
+        model, _ = load_model(run)
+        current = {k2: v.detach().numpy().copy() for k2, v in model.state_dict().items()}
+        out.append((f"fed {arm.name} r{k}", run, summary))
+    return out
+
+
+def compare(work: Path, rows: list[tuple[str, Path]], eval_data: Path) -> dict[str, Any]:
+    """One ``visc eval flow --compare`` of every row (skipped when its report matches)."""
+    out = work / "eval"
+    report = out / "eval.json"
+    names = [name for name, _ in rows]
+    if report.is_file():
+        doc: dict[str, Any] = json.loads(report.read_text())
+        if doc.get("order") == names:
+            return doc
+    cmd = [VISC, "eval", "flow", "--data", str(eval_data), "--no-baseline", "--out", str(out),
+           "--compare", *(f"{name}={path}" for name, path in rows)]  # fmt: skip
+    say(" ".join(cmd))
+    subprocess.run(cmd, check=True)
+    result: dict[str, Any] = json.loads(report.read_text())
+    return result
+
+
+def eval_radar_pairs(eval_data: Path) -> list[RadarPair]:
+    """The held-out drives' radar pairs as the vehicles' loss sees them."""
+    radar = TopicNames().radar
+    return [p for files in find_logs(eval_data) for p in log_pairs(files.mcap, radar)]
+
+
+def table(
+    doc: dict[str, Any],
+    l_self: dict[str, float],
+    rounds: dict[str, dict[str, Any]],
+    base_name: str,
+) -> str:
+    """The Markdown table: harness figures, held-out L_self, delta norm, gate verdict."""
+    methods = doc["methods"]
+    base_metrics = methods[base_name]
+    latest = ModelRecord("radar-flow", "base", ModelState.PROMOTED, "0" * 64, "", base_metrics,
+                         {}, 0.0, 0.0)  # fmt: skip
+    head = (
+        "| model | EPE m | EPE static | EPE dyn | AccS | AccR | RTE m | RAE ° | mIoU "
+        "| L_self held-out | vehicles' L_self before → after | Δ norm | gate vs base |"
+    )
+    lines = [head, "|" + " --- |" + " ---: |" * 12]
+    keys = ("epe_m", "epe_static_m", "epe_dynamic_m", "acc_s", "acc_r", "rte_m", "rae_deg",
+            "miou")  # fmt: skip
+    for name in doc["order"]:
+        m = methods[name]
+        cells = [f"{m[k]:.3f}" for k in keys] + [f"{l_self[name]:.4f}"]
+        summary = rounds.get(name)
+        if summary is None:
+            cells += ["–", "–", "–" if name != base_name else "(latest promoted)"]
+        else:
+            v = summary["vehicles"]
+            before = float(np.mean([f["loss_before"] for f in v]))
+            after = float(np.mean([f["loss_after"] for f in v]))
+            verdict = decide(GateRule(), m, latest)
+            cells += [f"{before:.4f} → {after:.4f}", f"{summary['aggregate']['delta_norm']:.3f}",
+                      "pass" if verdict.passed else "reject"]  # fmt: skip
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument("--base", type=Path, required=True, help="run folder of the base model")
+    parser.add_argument("--self", dest="self_run", type=Path, help="the `self` run (reference)")
+    parser.add_argument("--eval-data", type=Path, required=True, help="held-out drives, .gt.npz")
+    parser.add_argument("--work", type=Path, default=Path("/tmp/fedacc"))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[401, 402, 403, 404])
+    parser.add_argument("--seconds", type=float, default=12.0, help="each vehicle's drive")
+    parser.add_argument("--arms", nargs="+", default=["default:1:3", "lr10:10:1"],
+                        help="NAME:LR_FACTOR:ROUNDS")  # fmt: skip
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    work: Path = args.work
+    work.mkdir(parents=True, exist_ok=True)
+    rules = RoundRules()
+    say(f"round rules: {rules}")
+    vehicles: dict[str, list[RadarPair]] = {}
+    radar = TopicNames().radar
+    for seed in args.seeds:
+        pairs = log_pairs(drive(work, seed, args.seconds), radar)[: rules.max_pairs]
+        if len(pairs) < rules.min_pairs:
+            raise SystemExit(f"drive s{seed}: {len(pairs)} pairs < min_pairs {rules.min_pairs}")
+        vehicles[f"car-{seed}"] = pairs
+    say("pairs per vehicle: " + ", ".join(f"{v} {len(p)}" for v, p in vehicles.items()))
+    base, _ = load_model(args.base)
+    base_name = "VISC base"
+    rows: list[tuple[str, Path]] = [(base_name, args.base)]
+    rounds: dict[str, dict[str, Any]] = {}
+    for arm in map(Arm.parse, args.arms):
+        for name, run, summary in run_arm(work, arm, base, vehicles, rules):
+            rows.append((name, run))
+            rounds[name] = summary
+    if args.self_run is not None:
+        rows.append(("self (RaFlow L_self)", args.self_run))
+    doc = compare(work, rows, args.eval_data)
+    held_out = eval_radar_pairs(args.eval_data)
+    loss = SelfSupervisedLoss()
+    l_self = {name: mean_loss(load_model(path)[0], loss, held_out) for name, path in rows}
+    text = table(doc, l_self, rounds, base_name)
+    text += (f"\n{doc['methods'][base_name]['pairs']} evaluation pairs ({args.eval_data}); "
+             f"L_self over {len(held_out)} held-out radar pairs; vehicles "
+             + ", ".join(f"{v} ({len(p)} pairs)" for v, p in vehicles.items())
+             + f"; rules {rules}\n")  # fmt: skip
+    (work / "results.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    raise SystemExit(main())

@@ -38,7 +38,7 @@ from typing import Any
 from shared.catalog import open_catalog
 from shared.cli import ENTRY_POINT_GROUP, settings_from_args
 from shared.config import Settings, child_environment, load_settings
-from shared.errors import GateError, UnavailableError
+from shared.errors import GateError, NotFoundError, UnavailableError
 from shared.labels import SUFFIX as SHARD_SUFFIX
 from shared.store import open_store
 
@@ -46,8 +46,8 @@ VISC = [sys.executable, "-m", "shared.cli"]
 STOP_GRACE_S = 15.0
 MODEL_NAME = "radar-flow"
 # A demo-sized round: the drives are short and the machine small. Each vehicle trains
-# FED_LOCAL_STEPS steps on at most FED_MAX_PAIRS of its radar frame pairs (edge.fed_max_pairs;
-# its L_self is measured over them before and after, so they set most of the cost).
+# FED_LOCAL_STEPS steps on at most FED_MAX_PAIRS of its radar frame pairs (the round's signed
+# max_pairs; its L_self is measured over them before and after, so they set most of the cost).
 FED_LOCAL_STEPS = 10
 FED_MIN_PAIRS = 16
 FED_MAX_PAIRS = 64
@@ -56,7 +56,7 @@ FED_MAX_PAIRS = 64
 FED_DURATION_S = 60.0
 FED_PER_VEHICLE_S = 20.0
 FED_PUBLISH_S = 120.0  # after the deadline: aggregate, evaluate on the held-out drive, publish
-ROUND_PROMOTED, ROUND_REJECTED = 0, GateError.exit_code
+ROUND_PROMOTED, ROUND_REJECTED, ROUND_ABANDONED = 0, GateError.exit_code, NotFoundError.exit_code
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -380,8 +380,7 @@ def _federated_round(
     # Ingest, the vehicles and the round start together: a vehicle sends only after it has
     # fetched the model and trained, and a request before ingest is up is retried.
     demo.start("round-ingest", [*ingest, "--staging-dir", str(demo.work / "staging")])
-    env = child_environment({"VISC_EDGE__MODEL_POLL_S": "1", "VISC_EDGE__FED_POLL_S": "1",
-                             "VISC_EDGE__FED_MAX_PAIRS": str(FED_MAX_PAIRS)})  # fmt: skip
+    env = child_environment({"VISC_EDGE__MODEL_POLL_S": "1", "VISC_EDGE__FED_POLL_S": "1"})
     daemons = [f"{vehicle}-fed" for vehicle in vehicles]
     for vehicle, name in zip(vehicles, daemons, strict=True):
         demo.start(
@@ -402,14 +401,16 @@ def _federated_round(
             "train", "round", "--model", MODEL_NAME, "--key", str(key),
             "--eval-data", str(held_out), "--min-updates", str(len(vehicles)),
             "--duration", f"{duration:g}", "--local-steps", str(FED_LOCAL_STEPS),
-            "--min-pairs", str(FED_MIN_PAIRS), "--connect", endpoint, "--json",
+            "--min-pairs", str(FED_MIN_PAIRS), "--max-pairs", str(FED_MAX_PAIRS),
+            "--connect", endpoint, "--json",
         ],
         stdout=result,
     )  # fmt: skip
     demo.wait_for_event("round-ingest", "ingest_started")
     code = demo.wait_exit("round", duration + FED_PUBLISH_S)
     log = demo.work / "logs" / "round.log"
-    if code not in (ROUND_PROMOTED, ROUND_REJECTED):
+    doc = _round_result(result)
+    if code not in (ROUND_PROMOTED, ROUND_REJECTED) and not _left_out(code, doc):
         answers = "".join(
             f"\n{vehicle}: {_answer_line(_latest_answer(demo, vehicle))}; last round event: "
             f"{_last_fed_event(demo, name)}"
@@ -418,7 +419,8 @@ def _federated_round(
         raise GateError(
             f"federated round failed (exit {code}); see {log}\n{_tail(log)}\nvehicles:{answers}"
         )
-    doc: dict[str, Any] = json.loads(result.read_text())
+    if doc is None:
+        raise GateError(f"federated round: no result in {result}; see {log}\n{_tail(log)}")
     for vehicle in vehicles:
         answer = demo.work / "spool" / vehicle / "fed" / f"{doc['round']}.json"
         print(f"demo: vehicle {vehicle}: {_answer_line(answer)}")
@@ -426,6 +428,9 @@ def _federated_round(
     summary = doc["summary"]
     if code == ROUND_REJECTED:
         print(f"demo: federated round: rejected by the gate; the fleet stays on {base.version}")
+    elif code == ROUND_ABANDONED:
+        print(f"demo: federated round: updates left out at aggregation "
+              f"({summary['refused']}); the fleet stays on {base.version}")  # fmt: skip
     elif doc["outcome"] == "promoted":
         line = _wait_model_updated(demo, daemons, str(summary["candidate"]))
         print(f"demo: vehicle {line}")
@@ -434,6 +439,21 @@ def _federated_round(
     elapsed = time.monotonic() - started
     print(f"demo: federated round: {doc['outcome']} in {elapsed:.1f} s", flush=True)
     demo.stop({*daemons, "round-ingest"})
+
+
+def _round_result(path: Path) -> dict[str, Any] | None:
+    """What ``visc train round --json`` printed, None if nothing usable."""
+    try:
+        doc = json.loads(path.read_bytes())
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and isinstance(doc.get("summary"), dict) else None
+
+
+def _left_out(code: int, doc: Mapping[str, Any] | None) -> bool:
+    """A round abandoned because updates that arrived were left out when it aggregated them
+    (failed the checks again, or outliers): the round's own safety rules, not a demo failure."""
+    return code == ROUND_ABANDONED and doc is not None and bool(doc["summary"].get("refused"))
 
 
 def _settings(demo: Demo) -> Settings:
@@ -464,7 +484,7 @@ def _round_line(doc: Mapping[str, Any], base_version: str, base_metrics: Mapping
     summary = doc.get("summary") or {}
     agg = summary.get("aggregate") or {}
     norms = ", ".join(f"{v} {n:.4f}" for v, n in sorted((agg.get("delta_norms") or {}).items()))
-    parts = [f"{len(agg.get('vehicles') or [])} vehicles, {agg.get('pairs', 0)} pairs"]
+    parts = [f"{len(agg['vehicles'])} vehicles, {agg.get('pairs', 0)} pairs"] if agg else []
     if norms:
         parts.append(f"delta norms {norms} (the average's {agg.get('delta_norm', 0.0):.4f})")
     metric = (summary.get("metrics") or {}).get("epe_m")
@@ -477,7 +497,7 @@ def _round_line(doc: Mapping[str, Any], base_version: str, base_metrics: Mapping
     elif outcome == "rejected":
         parts.append(f"rejected: {doc.get('message')}")
     else:
-        parts.append(outcome)
+        parts.append(f"{outcome}: {doc.get('message')}")
     return "; ".join(parts)
 
 

@@ -13,10 +13,12 @@ from shared.catalog import open_catalog
 from shared.commands.demo import (
     FED_LOCAL_STEPS,
     MODEL_NAME,
+    ROUND_ABANDONED,
     Demo,
     _answer_line,
     _fleet,
     _free_port,
+    _left_out,
     _round_line,
 )
 from shared.config import load_settings
@@ -78,6 +80,21 @@ def test_the_round_line_of_a_rejected_round_gives_the_gates_reason() -> None:
     line = _round_line(_doc("rejected"), "v1", {"epe_m": 0.382})
 
     assert line.endswith("EPE 0.3804 m vs 0.3820 m of v1; rejected: rejected because")
+
+
+def test_a_round_that_left_updates_out_is_an_outcome_one_past_its_deadline_a_failure() -> None:
+    why = "1 of 3 updates are not outliers"
+    left_out = {"round": ROUND, "outcome": "abandoned", "message": why,
+                "summary": {"outcome": "abandoned", "refused": {"car-c": "outlier"}}}  # fmt: skip
+    late = "closes_at came with 1 of 2"
+    too_few = {"round": ROUND, "outcome": "abandoned", "message": late,
+               "summary": {"outcome": "abandoned", "message": late}}  # fmt: skip
+
+    assert _left_out(ROUND_ABANDONED, left_out)
+    assert not _left_out(ROUND_ABANDONED, too_few)
+    assert not _left_out(ROUND_ABANDONED, None)
+    assert not _left_out(1, left_out)
+    assert _round_line(left_out, "v1", {}) == f"abandoned: {why}"
 
 
 def test_waiting_for_a_process_to_exit_gives_its_code_and_keeps_watching_the_others(

@@ -1,8 +1,9 @@
 """Does a federated round help or hurt the fleet model on held-out drives? Resumable.
 
 ``OMP_NUM_THREADS=1 nice -n 5 .venv/bin/python bench/bench_fed_accuracy.py
---base /tmp/flowh/work/runs/clear/visc --self /tmp/flowh/work/runs/clear/self
---eval-data /tmp/flowh/work/clear/eval --work /tmp/fedacc``
+--base /tmp/flowh/work/runs/clear/visc --eval-data /tmp/flowh/work/clear/eval --work /tmp/fedacc
+--arms default:1:3 lr10:10:1 lr0.1:0.1:3 --control
+--reference "self (RaFlow L_self)=/tmp/flowh/work/runs/clear/self"``
 
 1. simulates one drive per vehicle (``visc sim --scenario urban-car --seconds S --seed SEED``,
    seeds 401-404 by default), disjoint from the training (101-106) and evaluation (201-203)
@@ -16,9 +17,11 @@
    :func:`trainer.federated.fedavg` averages them (``max_pairs`` cap, outlier factor) and the
    aggregate is written as a ``best`` checkpoint (``trainer.training.save_checkpoint``, the
    writer the round runner uses) that ``visc eval flow --model`` loads;
-3. scores the base, every aggregate and the ``self`` model in ONE
+3. with ``--control``, adds the base moved in a random direction by as much as the first
+   aggregate moved it, tensor by tensor (is it the direction or the size of the step?);
+4. scores the base, every aggregate, the control and the ``--reference`` models in ONE
    ``visc eval flow --compare ... --out WORK/eval`` run on the held-out drives;
-4. adds the mean L_self on the held-out pairs (:func:`edge_agent.local_training.mean_loss`, the
+5. adds the mean L_self on the held-out pairs (:func:`edge_agent.local_training.mean_loss`, the
    figure the vehicles minimise) and the gate's verdict
    (:func:`trainer.publishing.decide`, the default rule: ``epe_m``, no regression) against the
    base as the latest promoted model, and writes ``WORK/results.md``.
@@ -78,13 +81,13 @@ def say(line: str) -> None:
     print(f"{time.strftime('%H:%M:%S')} {line}", flush=True)
 
 
-def drive(work: Path, seed: int, seconds: float) -> Path:
-    """Simulate vehicle drive ``seed`` unless it exists; its MCAP path."""
-    folder = work / "drives" / f"s{seed}"
+def drive(drives: Path, seed: int, seconds: float) -> Path:
+    """Simulate vehicle drive ``seed`` into ``drives`` unless it exists; its MCAP path."""
+    folder = drives / f"s{seed}"
     mcap = folder / f"urban-car-s{seed}-000.mcap"
     if mcap.is_file():
         return mcap
-    tmp = work / "drives" / f".s{seed}.tmp"
+    tmp = drives / f".s{seed}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     cmd = [VISC, "sim", "--scenario", "urban-car", "--seconds", str(seconds), "--seed",
            str(seed), "--no-depth", "--out", str(tmp)]  # fmt: skip
@@ -190,6 +193,30 @@ def run_arm(
     return out
 
 
+def random_control(work: Path, base: RadarFlowNet, like: Path, seed: int = 0) -> Path:
+    """The base moved in a random direction, tensor by tensor as far as ``like`` moved it.
+
+    Tells the direction L_self pushes the weights apart from the size of the step: each tensor
+    gets seeded Gaussian noise scaled to the L2 norm of that tensor's delta in ``like``.
+    """
+    run = work / "runs" / "random-control"
+    if (run / "best.json").is_file():
+        return run
+    rng = np.random.default_rng(seed)
+    moved, _ = load_model(like)
+    theirs = moved.state_dict()
+    merged = {}
+    for k, v in base.state_dict().items():
+        ref = v.detach().numpy().astype(np.float64)
+        size = float(np.linalg.norm(theirs[k].detach().numpy().astype(np.float64) - ref))
+        noise = rng.standard_normal(ref.shape)
+        norm = float(np.linalg.norm(noise))
+        merged[k] = (ref + noise * (size / norm if norm > 0 else 0.0)).astype(np.float32)
+    write_aggregate(run, base, merged, {"random_control_of": str(like), "seed": seed})
+    say(f"random control of {like}: {run}")
+    return run
+
+
 def compare(work: Path, rows: list[tuple[str, Path]], eval_data: Path) -> dict[str, Any]:
     """One ``visc eval flow --compare`` of every row (skipped when its report matches)."""
     out = work / "eval"
@@ -251,9 +278,15 @@ def table(
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--base", type=Path, required=True, help="run folder of the base model")
-    parser.add_argument("--self", dest="self_run", type=Path, help="the `self` run (reference)")
+    parser.add_argument("--base-name", default="VISC base", help="the base's row name")
+    parser.add_argument("--reference", nargs="*", default=[], metavar="NAME=RUN",
+                        help="other models to score beside them, e.g. the `self` run")  # fmt: skip
+    parser.add_argument("--control", action="store_true",
+                        help="add a random-direction row: the base moved by Gaussian noise "
+                        "with the first aggregate's per-tensor delta norms")  # fmt: skip
     parser.add_argument("--eval-data", type=Path, required=True, help="held-out drives, .gt.npz")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fedacc"))
+    parser.add_argument("--drives", type=Path, help="vehicle drives (default WORK/drives)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[401, 402, 403, 404])
     parser.add_argument("--seconds", type=float, default=12.0, help="each vehicle's drive")
     parser.add_argument("--arms", nargs="+", default=["default:1:3", "lr10:10:1"],
@@ -266,22 +299,27 @@ def main() -> int:
     say(f"round rules: {rules}")
     vehicles: dict[str, list[RadarPair]] = {}
     radar = TopicNames().radar
+    drives: Path = args.drives or work / "drives"
     for seed in args.seeds:
-        pairs = log_pairs(drive(work, seed, args.seconds), radar)[: rules.max_pairs]
+        pairs = log_pairs(drive(drives, seed, args.seconds), radar)[: rules.max_pairs]
         if len(pairs) < rules.min_pairs:
             raise SystemExit(f"drive s{seed}: {len(pairs)} pairs < min_pairs {rules.min_pairs}")
         vehicles[f"car-{seed}"] = pairs
     say("pairs per vehicle: " + ", ".join(f"{v} {len(p)}" for v, p in vehicles.items()))
     base, _ = load_model(args.base)
-    base_name = "VISC base"
+    base_name: str = args.base_name
     rows: list[tuple[str, Path]] = [(base_name, args.base)]
     rounds: dict[str, dict[str, Any]] = {}
     for arm in map(Arm.parse, args.arms):
         for name, run, summary in run_arm(work, arm, base, vehicles, rules):
             rows.append((name, run))
             rounds[name] = summary
-    if args.self_run is not None:
-        rows.append(("self (RaFlow L_self)", args.self_run))
+    if args.control:
+        first = rows[1]
+        rows.append((f"random, as {first[0]}", random_control(work, base, first[1])))
+    for item in args.reference:
+        name, _, path = item.partition("=")
+        rows.append((name, Path(path)))
     doc = compare(work, rows, args.eval_data)
     held_out = eval_radar_pairs(args.eval_data)
     loss = SelfSupervisedLoss()

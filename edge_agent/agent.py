@@ -113,7 +113,7 @@ class EdgeAgent:
         self.model_client: ModelClient | None = None
         self.inference: Inference | None = None
         self.federated: FederatedClient | None = None
-        self._fed_told: set[tuple[str, str | None]] = set()
+        self._fed_told: set[tuple[str, str | None, str]] = set()
         self._fed_niced = False
         if settings.federated and settings.model_name is None:
             raise EdgeConfigError("edge.federated needs edge.model_name: rounds train that model")
@@ -200,7 +200,7 @@ class EdgeAgent:
             self._fed_niced = True
             lower_thread_priority(self.settings.fed_nice)
         result = self.federated.step()
-        told = (result.outcome, result.round)
+        told = (result.outcome, result.round, result.detail)  # each reason, not only the first
         if result.outcome in ("sent", "refused", "skipped") and told not in self._fed_told:
             self._fed_told.add(told)
             level = logging.WARNING if result.outcome == "refused" else logging.INFO

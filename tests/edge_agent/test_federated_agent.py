@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -128,3 +129,22 @@ def test_federated_without_a_model_is_a_configuration_error(tmp_path: Path) -> N
     with pytest.raises(EdgeConfigError, match=r"needs edge\.model_name"):
         EdgeAgent(edge, tmp_path / "spool", None, Signer("car-1", generate_keypair()[0]), None,
                   connect=lambda: None)  # type: ignore[arg-type,return-value]  # fmt: skip
+
+
+def test_the_daemon_logs_each_new_skip_reason_of_a_round(
+    fed_round: Callable[..., Round], caplog: pytest.LogCaptureFixture
+) -> None:
+    r = fed_round(min_pairs=10_000, max_pairs=10_000)  # more than the drive holds
+    agent = agent_for(r)
+    caplog.set_level(logging.INFO, logger="visc.edge")
+    assert agent.federated_step().detail == "no model is running"
+    assert agent.federated_step().detail == "no model is running"  # told once
+    install_model(r)
+    assert agent.model_client is not None
+    assert agent.model_client.load_local() is not None
+    assert "radar frame pairs" in agent.federated_step().detail
+    skips = [getattr(rec, "fields", {}).get("detail", "") for rec in caplog.records
+             if rec.getMessage() == "fed_skipped"]  # fmt: skip
+    assert len(skips) == 2, skips
+    assert "no model is running" in skips[0]
+    assert "radar frame pairs" in skips[1]

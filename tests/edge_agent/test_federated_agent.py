@@ -93,7 +93,9 @@ def test_the_daemon_answers_an_open_round_in_the_background(
     with running(agent):
         wait_until("the update sent", lambda: (a := answers.get("r1")) is not None
                    and a.status == "sent", timeout_s=60)  # fmt: skip
-        assert agent.report()["federated"]["round"] == "r1"
+        # later polls say "already answered" for r1, or "none" when a fetch times out under load
+        wait_until("the report to name the round",
+                   lambda: agent.report()["federated"]["round"] == "r1", timeout_s=30)  # fmt: skip
     assert r.fleet.store.exists(fed_key("r1", "car-a"))
     assert len(r.fleet.catalog.list_updates("r1")) == 1
 

@@ -26,10 +26,11 @@ def test_sigterm_raises_stop_requested_in_the_main_thread() -> None:
 
 
 def test_with_an_event_a_signal_sets_it_and_later_signals_are_ignored() -> None:
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN when run in a shell's background job
     stop = threading.Event()
     with stop_signals(stop) as state:
         os.kill(os.getpid(), signal.SIGINT)
         assert stop.wait(5)
         os.kill(os.getpid(), signal.SIGTERM)  # ignored: shutdown is under way
     assert state.signal_name == "SIGINT"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before

@@ -26,7 +26,7 @@ import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
 from shared.catalog import open_catalog
 from shared.cli import fail, settings_from_args
@@ -44,6 +44,11 @@ logger = logging.getLogger("visc.train.round")
 
 EXIT_CODES = {"promoted": 0, "unchanged": 0, "rejected": GateError.exit_code,
               "abandoned": NotFoundError.exit_code, "failed": 1}  # fmt: skip
+
+
+#: trainer.federated.rounds.ROUND_GATE's ``max_regression`` (a literal so that `visc` starts
+#: without numpy; a test keeps them equal).
+ROUND_MAX_REGRESSION: Final = -0.01
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -76,8 +81,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--every", type=float, metavar="S", help="start a round every S seconds")
     p.add_argument("--gate-metric", default="epe_m", help="metric the gate compares")
     p.add_argument(
-        "--max-regression", type=float, default=0.0, help="allowed relative worsening (0.05 = 5%%)"
-    )
+        "--max-regression", type=float, default=ROUND_MAX_REGRESSION,
+        help=(
+            "allowed relative worsening of the gate metric against the promoted model; negative: "
+            "a required improvement (default %(default)g: a round must improve it by 1 %%, since "
+            "a radar-only round's changes under about 0.3 %% are noise; BENCHMARKS.md, "
+            "'Federated rounds: effect on held-out accuracy')"
+        ),
+    )  # fmt: skip
     p.add_argument("--expires-in", type=float, metavar="S", help="release record lifetime")
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help="router endpoint")
     p.add_argument("--work-dir", type=Path, help="candidate checkpoints (default DATA_DIR/fed)")

@@ -65,6 +65,12 @@ from trainer.training import save_checkpoint
 Outcome = Literal["promoted", "rejected", "unchanged", "abandoned", "failed"]
 #: How often the runner looks at the catalog while a round is open.
 POLL_S: Final = 0.5
+#: The gate a round's candidate must pass unless told otherwise: 1 % better EPE than the promoted
+#: model. A radar-only round moves a pseudo-label-trained model by about 0.3 % when it does not
+#: help (a random step of the same size does as much), while hurting other metrics
+#: (BENCHMARKS.md, "Federated rounds: effect on held-out accuracy").
+ROUND_GATE: Final = GateRule("epe_m", -0.01)
+
 #: How long past ``closes_at`` an open round counts as its runner's (it is about to aggregate
 #: or abandon it) before another runner may close it as left behind.
 OPEN_GRACE_S: Final = 60.0
@@ -158,7 +164,7 @@ class RoundRunner:
         self.rules = rules
         self.evaluate = evaluate
         self.work_dir = Path(work_dir)
-        self.gate = gate or GateRule()
+        self.gate = gate or ROUND_GATE
         self.eval_data = eval_data
         self.ttl_s = ttl_s
         self.stop = stop or threading.Event()

@@ -2,7 +2,8 @@
 
 The gate compares one metric of the candidate with the same metric of the latest promoted
 version of the same name. ``max_regression`` is relative: 0.05 lets the candidate be up to 5 %
-worse (an EPE of at most 1.05 times the latest's). With no promoted version yet, the candidate
+worse (an EPE of at most 1.05 times the latest's); a negative value asks for an improvement
+(-0.01: an EPE of at most 0.99 times the latest's). With no promoted version yet, the candidate
 passes. The comparison is only meaningful when both were scored on the same held-out data; the
 manifest's ``training.eval_data`` says which data that was.
 """
@@ -65,9 +66,14 @@ def decide(rule: GateRule, metrics: Mapping[str, Any], latest: ModelRecord | Non
     else:
         limit = baseline * (1.0 + rule.max_regression)
         passed = candidate <= limit
-    relation = "within" if passed else "beyond"
+    if rule.max_regression < 0:
+        relation = "meets" if passed else "short of"
+        allowed = f"the required improvement {-rule.max_regression:g}"
+    else:
+        relation = "within" if passed else "beyond"
+        allowed = f"the allowed regression {rule.max_regression:g}"
     reason = (
         f"{rule.metric} {candidate:.6g} against {baseline:.6g} of {latest.version}: {relation} "
-        f"the allowed regression {rule.max_regression:g} (limit {limit:.6g})"
+        f"{allowed} (limit {limit:.6g})"
     )
     return GateDecision(passed, reason, rule.metric, candidate, baseline, latest.version)

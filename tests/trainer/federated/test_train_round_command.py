@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from edge_agent.settings import EdgeSettings
+from shared.catalog.records import ModelRecord, ModelState
 from shared.cli import main
 from shared.federated import DEFAULT_MAX_PAIRS
 from shared.models import write_signing_key
@@ -28,7 +29,9 @@ from tests.trainer.federated.test_rounds import fetch_spec_with, local_weights, 
 from tests.trainer.publishing.checkpoints import make_run
 from trainer.commands.train_round import register
 from trainer.federated import RoundRules
+from trainer.federated.rounds import ROUND_GATE
 from trainer.publishing import evaluate_run, publish
+from trainer.publishing.gate import decide
 
 
 @pytest.fixture
@@ -235,3 +238,13 @@ def test_the_commands_pair_cap_default_is_the_specs_and_the_edges() -> None:
     parsed = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m"])
     assert parsed.max_pairs == DEFAULT_MAX_PAIRS == EdgeSettings().fed_max_pairs
     assert parsed.outlier_factor == RoundRules().outlier_factor
+    assert parsed.max_regression == ROUND_GATE.max_regression < 0  # a round must improve
+
+
+def test_a_round_candidate_must_improve_by_the_required_margin() -> None:
+    latest = ModelRecord(MODEL, "v1", ModelState.PROMOTED, "0" * 64, "models/x", {"epe_m": 0.1},
+                         {}, 0.0)  # fmt: skip
+    assert decide(ROUND_GATE, {"epe_m": 0.0995}, latest).passed is False  # 0.5 %: noise
+    passed = decide(ROUND_GATE, {"epe_m": 0.098}, latest)
+    assert passed.passed
+    assert "meets the required improvement 0.01" in passed.reason

@@ -10,16 +10,13 @@ import pytest
 
 from edge_agent.fed_answers import FedAnswer, FedAnswers
 from shared.catalog import open_catalog
-from shared.commands.demo import (
+from shared.commands.demo_processes import MODEL_NAME, Demo, free_port, stopping_all
+from shared.commands.demo_round import (
     FED_LOCAL_STEPS,
-    MODEL_NAME,
     ROUND_ABANDONED,
-    Demo,
-    _answer_line,
-    _fleet,
-    _free_port,
-    _left_out,
-    _round_line,
+    answer_line,
+    left_out,
+    round_line,
 )
 from shared.config import load_settings
 from shared.errors import GateError, UnavailableError
@@ -38,7 +35,7 @@ def test_a_sent_answer_reads_as_steps_pairs_losses_and_where_it_is_stored(tmp_pa
         )
     )  # fmt: skip
 
-    line = _answer_line(tmp_path / "fed" / f"{ROUND}.json")
+    line = answer_line(tmp_path / "fed" / f"{ROUND}.json")
 
     assert line == (
         "trained 10 steps on 64 pairs in 5.1 s, L_self 0.4068 -> 0.4028, delta norm 0.0886; "
@@ -55,8 +52,8 @@ def test_an_abandoned_or_missing_answer_says_so(tmp_path: Path) -> None:
         )
     )  # fmt: skip
 
-    assert _answer_line(tmp_path / "fed" / f"{ROUND}.json") == "abandoned: non-finite loss"
-    assert _answer_line(tmp_path / "fed" / "r-other.json") == "did not answer the round"
+    assert answer_line(tmp_path / "fed" / f"{ROUND}.json") == "abandoned: non-finite loss"
+    assert answer_line(tmp_path / "fed" / "r-other.json") == "did not answer the round"
 
 
 def _doc(outcome: str, **summary: object) -> dict[str, object]:
@@ -68,7 +65,7 @@ def _doc(outcome: str, **summary: object) -> dict[str, object]:
 
 
 def test_the_round_line_gives_vehicles_pairs_delta_norms_scores_and_the_promotion() -> None:
-    line = _round_line(_doc("promoted", candidate="v2", release=2), "v1", {"epe_m": 0.382})
+    line = round_line(_doc("promoted", candidate="v2", release=2), "v1", {"epe_m": 0.382})
 
     assert line == (
         "2 vehicles, 128 pairs; delta norms car-a 0.0886, car-b 0.0727 (the average's 0.0711); "
@@ -77,31 +74,31 @@ def test_the_round_line_gives_vehicles_pairs_delta_norms_scores_and_the_promotio
 
 
 def test_the_round_line_of_a_rejected_round_gives_the_gates_reason() -> None:
-    line = _round_line(_doc("rejected"), "v1", {"epe_m": 0.382})
+    line = round_line(_doc("rejected"), "v1", {"epe_m": 0.382})
 
     assert line.endswith("EPE 0.3804 m vs 0.3820 m of v1; rejected: rejected because")
 
 
 def test_a_round_that_left_updates_out_is_an_outcome_one_past_its_deadline_a_failure() -> None:
     why = "1 of 3 updates are not outliers"
-    left_out = {"round": ROUND, "outcome": "abandoned", "message": why,
-                "summary": {"outcome": "abandoned", "refused": {"car-c": "outlier"}}}  # fmt: skip
+    dropped = {"round": ROUND, "outcome": "abandoned", "message": why,
+               "summary": {"outcome": "abandoned", "refused": {"car-c": "outlier"}}}  # fmt: skip
     late = "closes_at came with 1 of 2"
     too_few = {"round": ROUND, "outcome": "abandoned", "message": late,
                "summary": {"outcome": "abandoned", "message": late}}  # fmt: skip
 
-    assert _left_out(ROUND_ABANDONED, left_out)
-    assert not _left_out(ROUND_ABANDONED, too_few)
-    assert not _left_out(ROUND_ABANDONED, None)
-    assert not _left_out(1, left_out)
-    assert _round_line(left_out, "v1", {}) == f"abandoned: {why}"
+    assert left_out(ROUND_ABANDONED, dropped)
+    assert not left_out(ROUND_ABANDONED, too_few)
+    assert not left_out(ROUND_ABANDONED, None)
+    assert not left_out(1, dropped)
+    assert round_line(dropped, "v1", {}) == f"abandoned: {why}"
 
 
 def test_waiting_for_a_process_to_exit_gives_its_code_and_keeps_watching_the_others(
     tmp_path: Path,
 ) -> None:
-    with _fleet(Demo(tmp_path, set())) as demo:
-        demo.start("router", ["router", "--listen", f"tcp/127.0.0.1:{_free_port()}"])
+    with stopping_all(Demo(tmp_path, set())) as demo:
+        demo.start("router", ["router", "--listen", f"tcp/127.0.0.1:{free_port()}"])
         demo.wait_for_event("router", "router_started")
         demo.start("bad-round", ["train", "round", "--model", MODEL_NAME])  # missing --key: 2
         assert demo.wait_exit("bad-round", 120.0) == 2

@@ -134,6 +134,14 @@ def promoted_weights(fleet: Fleet) -> dict[str, np.ndarray]:
     return load_update(fleet.store.get_bytes(latest.object_key))
 
 
+def assert_promoted_mean(fleet: Fleet, parts: list[tuple[float, dict[str, np.ndarray]]]) -> None:
+    """The promoted weights are ``sum(share * weights)`` over ``parts``, tensor by tensor."""
+    merged = promoted_weights(fleet)
+    for name in parts[0][1]:
+        expected = sum(share * w[name].astype(np.float64) for share, w in parts)
+        np.testing.assert_allclose(merged[name], expected, rtol=0, atol=1e-6)
+
+
 def test_a_round_ends_with_a_promoted_model_that_is_the_pair_weighted_mean(
     fleet: Fleet, trainer_session: zenoh.Session, tmp_path: Path
 ) -> None:
@@ -151,10 +159,7 @@ def test_a_round_ends_with_a_promoted_model_that_is_the_pair_weighted_mean(
     latest = fleet.catalog.latest_promoted(MODEL)
     assert latest is not None
     assert latest.version == result.published.record.version != "v1"
-    merged = promoted_weights(fleet)
-    for name in a:
-        expected = 0.75 * a[name].astype(np.float64) + 0.25 * b[name].astype(np.float64)
-        np.testing.assert_allclose(merged[name], expected, rtol=0, atol=1e-6)
+    assert_promoted_mean(fleet, [(0.75, a), (0.25, b)])
     closed = fleet.catalog.get_round(spec.round_id)
     assert closed is not None
     assert closed.state == RoundState.CLOSED
@@ -187,10 +192,7 @@ def test_a_bad_update_is_refused_at_ingest_and_the_round_completes_with_the_good
     assert result.outcome == "promoted"
     assert result.aggregate is not None
     assert result.aggregate.vehicles == ("car-a", "car-c")
-    merged = promoted_weights(fleet)
-    for name in a:
-        expected = 0.5 * a[name].astype(np.float64) + 0.5 * c[name].astype(np.float64)
-        np.testing.assert_allclose(merged[name], expected, rtol=0, atol=1e-6)
+    assert_promoted_mean(fleet, [(0.5, a), (0.5, c)])
 
 
 def test_too_few_updates_by_closes_at_abandon_the_round_and_publish_nothing(
@@ -274,10 +276,7 @@ def test_a_round_on_a_postgresql_catalog(
     finally:
         session.close()
     assert result.outcome == "promoted"
-    merged = promoted_weights(fleet)
-    for name in a:
-        expected = 0.25 * a[name].astype(np.float64) + 0.75 * b[name].astype(np.float64)
-        np.testing.assert_allclose(merged[name], expected, rtol=0, atol=1e-6)
+    assert_promoted_mean(fleet, [(0.25, a), (0.75, b)])
 
 
 def test_a_failure_after_opening_closes_the_round_as_failed(
@@ -387,11 +386,8 @@ def test_a_poisoned_update_is_left_out_of_the_round_and_named_in_its_summary(
     assert result.spec.max_pairs == 40
     assert result.aggregate is not None
     assert result.aggregate.vehicles == ("car-a", "car-b", "car-c")
-    merged = promoted_weights(fleet)
-    for name in sent["car-a"]:
-        shares = {"car-a": 0.25, "car-b": 0.5, "car-c": 0.25}
-        expected = sum(share * sent[v][name].astype(np.float64) for v, share in shares.items())
-        np.testing.assert_allclose(merged[name], expected, rtol=0, atol=1e-6)
+    shares = {"car-a": 0.25, "car-b": 0.5, "car-c": 0.25}
+    assert_promoted_mean(fleet, [(share, sent[v]) for v, share in shares.items()])
     closed = fleet.catalog.get_round(result.spec.round_id)
     assert closed is not None
     assert list(closed.summary["aggregate"]["refused"]) == ["car-d"]

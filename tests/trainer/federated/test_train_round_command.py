@@ -34,6 +34,17 @@ from trainer.publishing import evaluate_run, publish
 from trainer.publishing.gate import decide
 
 
+def cli_config(fleet: Fleet, tmp_path: Path) -> Path:
+    """A settings file pointing the command at the fleet's store and catalog."""
+    config = tmp_path / "visc.toml"
+    config.write_text(
+        f'data_dir = "{tmp_path / "cli-data"}"\n'
+        f'[store]\nroot = "{fleet.settings.store.root}"\n'
+        f'[catalog]\nurl = "{fleet.settings.catalog.url}"\n'
+    )
+    return config
+
+
 @pytest.fixture
 def fleet(make_fleet: Callable[..., Fleet]) -> Fleet:  # noqa: F811
     fleet = make_fleet()
@@ -51,13 +62,7 @@ def base_and_config(fleet: Fleet, key: Path, tmp_path: Path) -> Path:
         make_run(tmp_path / "base-run"), name=MODEL, private_key=load_private_key(key),
         store=fleet.store, catalog=fleet.catalog, metrics={"epe_m": 1.0}, version="v1",
     )  # fmt: skip
-    config = tmp_path / "visc.toml"
-    config.write_text(
-        f'data_dir = "{tmp_path / "cli-data"}"\n'
-        f'[store]\nroot = "{fleet.settings.store.root}"\n'
-        f'[catalog]\nurl = "{fleet.settings.catalog.url}"\n'
-    )
-    return config
+    return cli_config(fleet, tmp_path)
 
 
 def metrics_file(tmp_path: Path, epe: float) -> Path:
@@ -202,12 +207,7 @@ def test_a_round_scored_on_held_out_drives_is_gated_like_any_model(
         base_run, name=MODEL, private_key=load_private_key(key), store=fleet.store,
         catalog=fleet.catalog, metrics=evaluate_run(base_run, held_out), version="v1",
     )  # fmt: skip
-    config = tmp_path / "visc.toml"
-    config.write_text(
-        f'data_dir = "{tmp_path / "cli-data"}"\n'
-        f'[store]\nroot = "{fleet.settings.store.root}"\n'
-        f'[catalog]\nurl = "{fleet.settings.catalog.url}"\n'
-    )
+    config = cli_config(fleet, tmp_path)
     pub = key.with_name(key.name + ".pub")
 
     def vehicles() -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import sqlite3
 import threading
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -74,7 +75,7 @@ class SqliteBackend(Backend):
             connection.execute(f"PRAGMA busy_timeout = {int(busy_timeout_s * 1000)}")
             connection.execute("PRAGMA foreign_keys = ON")
             if path != ":memory:":
-                connection.execute("PRAGMA journal_mode = WAL")
+                _enable_wal(connection, busy_timeout_s)
         except sqlite3.Error as err:
             connection.close()
             raise CatalogUnavailableError(f"cannot open catalog {url}: {err}") from err
@@ -106,3 +107,20 @@ class SqliteBackend(Backend):
             if self._connection is not None:
                 self._connection.close()
                 self._connection = None
+
+
+def _enable_wal(connection: sqlite3.Connection, timeout_s: float) -> None:
+    """Switch the file to WAL, retrying while another connection holds it: the switch needs the
+    file to itself and SQLite answers "locked" at once instead of waiting its busy timeout
+    (six processes opening a new catalog together, one of them migrating it)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            connection.execute("PRAGMA journal_mode = WAL")
+            return
+        except sqlite3.OperationalError as err:
+            if "locked" not in str(err) and "busy" not in str(err):
+                raise
+            if time.monotonic() >= deadline:
+                raise
+            time.sleep(0.02)

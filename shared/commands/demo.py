@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         if uploaded and demo.has("train", "train"):
             trained = _train_and_evaluate(demo, args)
         if trained is not None and demo.has("model", "publish"):
-            _publish_and_deploy(demo, *trained, vehicles)
+            _publish_and_deploy(demo, *trained, vehicles, args.seed)
         print(demo.run("status", ["status"]), end="")
     if demo.missing:
         print(f"demo: ran what exists; stages still to be built: {', '.join(demo.missing)}")
@@ -168,7 +168,9 @@ def _train_and_evaluate(demo: Demo, args: argparse.Namespace) -> tuple[Path, Pat
     return run_dir, held_out
 
 
-def _publish_and_deploy(demo: Demo, run_dir: Path, held_out: Path, vehicles: list[str]) -> None:
+def _publish_and_deploy(
+    demo: Demo, run_dir: Path, held_out: Path, vehicles: list[str], seed: int
+) -> None:
     """Gate, sign and publish the trained model; serve it; a vehicle fetches, verifies,
     hot-swaps and runs it on the held-out drive's radar; then the fleet runs a federated round."""
     key = demo.work / "keys" / "model-signing.key"
@@ -205,5 +207,5 @@ def _publish_and_deploy(demo: Demo, run_dir: Path, held_out: Path, vehicles: lis
         print(f"demo: vehicle {vehicle}:{line.split(':', 3)[-1]}")
     print(f"demo: deploy: fetched, verified, swapped and ran in {time.monotonic() - started:.1f} s")
     demo.stop({name})
-    federated_round(demo, endpoint, key, held_out, vehicles)
+    federated_round(demo, endpoint, key, held_out, vehicles, seed)
     demo.stop({"model-server", "model-router"})

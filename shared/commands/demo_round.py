@@ -43,9 +43,13 @@ ROUND_PROMOTED, ROUND_REJECTED, ROUND_ABANDONED = 0, GateError.exit_code, NotFou
 
 
 def federated_round(
-    demo: Demo, endpoint: str, key: Path, held_out: Path, vehicles: list[str]
+    demo: Demo, endpoint: str, key: Path, held_out: Path, vehicles: list[str], seed: int
 ) -> None:
-    """Every vehicle answers one round on its own spool; FedAvg; gate; the fleet updates."""
+    """Every vehicle answers one round on its own spool; FedAvg; gate; the fleet updates.
+
+    The round id comes from the demo's ``--seed`` (it seeds each vehicle's local training), so
+    the same demo command gives the same round and the same outcome.
+    """
     print("demo: federated round: each vehicle fine-tunes the model on its own radar", flush=True)
     started = time.monotonic()
     with closing(open_catalog(demo_settings(demo).catalog)) as catalog:
@@ -78,7 +82,7 @@ def federated_round(
             "--eval-data", str(held_out), "--min-updates", str(len(vehicles)),
             "--duration", f"{duration:g}", "--local-steps", str(FED_LOCAL_STEPS),
             "--min-pairs", str(FED_MIN_PAIRS), "--max-pairs", str(FED_MAX_PAIRS),
-            "--connect", endpoint, "--json",
+            "--round-id", f"demo-s{seed}", "--connect", endpoint, "--json",
         ],
         stdout=result,
     )  # fmt: skip

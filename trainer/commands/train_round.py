@@ -79,6 +79,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help="leave out updates whose delta norm is over K x the median (3+ updates; 0 = off)",
     )  # fmt: skip
     p.add_argument("--every", type=float, metavar="S", help="start a round every S seconds")
+    p.add_argument(
+        "--round-id", metavar="ID",
+        help=(
+            "the round's id (one round only; default: a new time-stamped id). The id seeds each "
+            "vehicle's local training, so a fixed id makes a round reproducible"
+        ),
+    )  # fmt: skip
     p.add_argument("--gate-metric", default="epe_m", help="metric the gate compares")
     p.add_argument(
         "--max-regression", type=float, default=ROUND_MAX_REGRESSION,
@@ -107,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
         settings.zenoh.connect = list(args.connect)
     if args.every is not None and not args.every > 0:
         raise fail(f"train round: --every {args.every} must be a positive number of seconds")
+    if args.round_id is not None and args.every is not None:
+        raise fail("train round: --round-id names one round; it cannot go with --every")
     rules = RoundRules(
         min_updates=args.min_updates, duration_s=args.duration, local_steps=args.local_steps,
         learning_rate=args.learning_rate, batch_pairs=args.batch_pairs,
@@ -148,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
         while True:
             started = time.monotonic()
             if args.every is None:
-                return _report(runner.run(), args.json)
+                return _report(runner.run(args.round_id), args.json)
             try:
                 code = _report(runner.run(), args.json)
             except VISCError as err:  # a scheduled round failing does not end the schedule

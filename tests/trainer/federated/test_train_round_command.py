@@ -94,11 +94,13 @@ def test_one_round_through_the_command_promotes_the_average(
     thread = threading.Thread(target=vehicles, daemon=True)
     thread.start()
     code = main(args(config, fleet, key, "--metrics", str(metrics_file(tmp_path, 0.9)),
-                     "--duration", "60", "--max-pairs", "32", "--json"))  # fmt: skip
+                     "--duration", "60", "--max-pairs", "32", "--round-id", "r-fixed",
+                     "--json"))  # fmt: skip
     thread.join(30)
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     assert specs[0].max_pairs == 32
+    assert specs[0].round_id == out["round"] == "r-fixed"
     assert out["outcome"] == "promoted"
     latest = fleet.catalog.latest_promoted(MODEL)
     assert latest is not None
@@ -139,6 +141,7 @@ def test_an_abandoned_round_exits_4_and_a_rejected_one_7(
         (["--every", "0"], "--every"),
         (["--max-pairs", "8"], "max_pairs"),  # below the default --min-pairs 16
         (["--outlier-factor", "0.5"], "outlier factor"),
+        (["--round-id", "r1", "--every", "60"], "--round-id"),
     ],
 )
 def test_bad_rules_are_one_clean_line_and_exit_2(

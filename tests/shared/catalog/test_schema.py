@@ -56,46 +56,39 @@ def test_a_catalog_written_by_newer_code_is_refused(catalog_url: str) -> None:
         open_catalog(CatalogSettings(url=catalog_url))
 
 
-def test_concurrent_first_opens_migrate_exactly_once(catalog_url: str) -> None:
-    start = threading.Barrier(6)
+def open_at_once(url: str, openers: int = 6) -> list[BaseException]:
+    """Open (and close) the catalog at ``url`` from ``openers`` threads at once; their errors."""
+    start = threading.Barrier(openers)
     errors: list[BaseException] = []
 
     def opener() -> None:
         try:
             start.wait()
-            open_catalog(CatalogSettings(url=catalog_url)).close()
-        except BaseException as err:  # reported below
+            open_catalog(CatalogSettings(url=url)).close()
+        except BaseException as err:  # reported by the caller
             errors.append(err)
 
-    threads = [threading.Thread(target=opener) for _ in range(6)]
+    threads = [threading.Thread(target=opener) for _ in range(openers)]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join()
-    assert errors == []
+    return errors
+
+
+def test_concurrent_first_opens_migrate_exactly_once(catalog_url: str) -> None:
+    assert open_at_once(catalog_url) == []
     assert applied_versions(catalog_url) == [m.version for m in MIGRATIONS]
 
 
 def test_new_sqlite_catalogs_opened_by_six_threads_at_once_all_open(tmp_path: Path) -> None:
     # the switch to WAL answered "database is locked" at once while another opener migrated
     # (about 1 trial in 30 failed before the retry); 40 fresh files make that a near-certain catch
-    failures: list[BaseException] = []
-    for trial in range(40):
-        url = f"sqlite:///{tmp_path / f'catalog-{trial}.sqlite'}"
-        start = threading.Barrier(6)
-
-        def opener(url: str = url, start: threading.Barrier = start) -> None:
-            try:
-                start.wait()
-                open_catalog(CatalogSettings(url=url)).close()
-            except BaseException as err:  # reported below
-                failures.append(err)
-
-        threads = [threading.Thread(target=opener) for _ in range(6)]
-        for thread in threads:
-            thread.start()
-        for thread in threads:
-            thread.join()
+    failures = [
+        err
+        for trial in range(40)
+        for err in open_at_once(f"sqlite:///{tmp_path / f'catalog-{trial}.sqlite'}")
+    ]
     assert failures == []
 
 

@@ -168,6 +168,11 @@ def test_a_handler_crash_is_replied_as_internal_and_the_queryable_keeps_serving(
         assert "secret detail" not in info.value.message  # details go to on_error only
         for i in range(3):
             assert request(client, f"{key}/{i}", b"ok").payload == b"fine"
+        # the server counts a request once its reply is out, so the last count can trail the
+        # client's answer by a moment
+        deadline = time.monotonic() + 5.0
+        while svc.served < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert (svc.served, svc.failed) == (3, 1)
     assert [(k, type(e)) for k, e in failures] == [(f"{key}/a", ZeroDivisionError)]
 

@@ -8,6 +8,7 @@ import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import pytest
@@ -90,7 +91,11 @@ def fleet(tmp_path: Path) -> Iterator[Fleet]:
         catalog.close()
 
 
-def _serve(endpoint: str, fleet: Fleet, cls: type[ModelServer]) -> Iterator[ModelServer]:
+ServerT = TypeVar("ServerT", bound=ModelServer)
+
+
+def serve_models(endpoint: str, fleet: Fleet, cls: type[ServerT]) -> Iterator[ServerT]:
+    """A started ``cls`` model server on its own session, closed afterwards."""
     with client_session(endpoint) as session:
         server = cls(session, fleet.store, fleet.catalog, blob_size=BLOB).start()
         try:
@@ -101,7 +106,7 @@ def _serve(endpoint: str, fleet: Fleet, cls: type[ModelServer]) -> Iterator[Mode
 
 @pytest.fixture
 def server(endpoint: str, fleet: Fleet) -> Iterator[ModelServer]:
-    yield from _serve(endpoint, fleet, ModelServer)
+    yield from serve_models(endpoint, fleet, ModelServer)
 
 
 @pytest.fixture
@@ -204,7 +209,7 @@ def test_a_corrupted_blob_is_refused_and_the_previous_model_keeps_running(
             assert client(own_session, fleet, folder, slot).step().outcome == "updated"
         server.close()
     fleet.publish("v2", seed=2, epe=0.2)
-    for _session in _serve(endpoint, fleet, CorruptingServer):
+    for _corrupting in serve_models(endpoint, fleet, CorruptingServer):
         with client_session(endpoint) as own_session:
             assert wait_until_served(own_session, manifest_topic(NAME))
             update = client(own_session, fleet, folder, slot).step()
@@ -214,7 +219,7 @@ def test_a_corrupted_blob_is_refused_and_the_previous_model_keeps_running(
     assert slot.current.version == "v1"
     assert not (folder / NAME / "v2").exists()
     # A transfer fault is not held against the version: from a sound server it installs.
-    for _session in _serve(endpoint, fleet, ModelServer):
+    for _sound in serve_models(endpoint, fleet, ModelServer):
         with client_session(endpoint) as own_session:
             assert wait_until_served(own_session, manifest_topic(NAME))
             assert client(own_session, fleet, folder, slot).step().outcome == "updated"

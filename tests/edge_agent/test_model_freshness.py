@@ -31,7 +31,7 @@ from shared.store import FileStore
 from shared.transport.keys import model_manifest_key as manifest_topic
 from shared.transport.rpc import request, wait_until_served
 from tests.edge_agent.conftest import client_session
-from tests.edge_agent.test_model_client import BLOB, NAME, Fleet
+from tests.edge_agent.test_model_client import NAME, Fleet, serve_models
 from trainer.publishing import ModelServer, issue_release, rollback
 
 T0 = 1_900_000_000.0
@@ -57,12 +57,7 @@ def fleet(tmp_path: Path) -> Iterator[Fleet]:
 
 @pytest.fixture
 def server(endpoint: str, fleet: Fleet) -> Iterator[ReplayingServer]:
-    with client_session(endpoint) as session:
-        server = ReplayingServer(session, fleet.store, fleet.catalog, blob_size=BLOB).start()
-        try:
-            yield server
-        finally:
-            server.close()
+    yield from serve_models(endpoint, fleet, ReplayingServer)
 
 
 @pytest.fixture

@@ -7,17 +7,44 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: demo test lint typecheck pytest sysdeps venv clean
+LOCK   := requirements.lock
+# pip-compile's options: one place, so `make lock` and the README agree. Hashes for every file of
+# every pin; pip, setuptools and wheel and the build system's needs pinned too; no index or
+# find-links lines (where packages come from is the machine's pip configuration, not the lock's).
+LOCK_OPTIONS := --quiet --strip-extras --allow-unsafe --all-build-deps --extra dev \
+	--generate-hashes --no-emit-index-url --no-emit-find-links
+LOCK_ARGS ?=
+
+.PHONY: demo test lint typecheck pytest sysdeps venv sync lock lockcheck clean
 
 venv: $(STAMP)
 
-# torch comes first, pinned by constraints.txt to the CPU build, so nothing resolves a newer one.
-$(STAMP): pyproject.toml constraints.txt
+# Everything comes from the lock, hashes checked, nothing resolved: the packages it names at its
+# versions (torch is its CPU build 2.13.0+cpu), then pip-sync removes whatever it does not name,
+# then the project itself, editable and without dependencies.
+$(STAMP): pyproject.toml $(LOCK)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -c constraints.txt torch==2.13.0
-	$(BIN)/pip install -q -c constraints.txt -e '.[dev]'
+	$(BIN)/pip install -q --no-deps --require-hashes -r $(LOCK)
+	$(BIN)/pip-sync -q $(LOCK)
+	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
+	$(BIN)/pip check
 	@touch $(STAMP)
+
+# Re-applies the lock to an existing venv (after a stray `pip install`, say).
+sync:
+	@rm -f $(STAMP)
+	@$(MAKE) --no-print-directory venv
+
+# The only way versions change. Keeps every current pin that still fits pyproject.toml;
+# `make lock LOCK_ARGS=--upgrade` moves everything to the newest releases,
+# `make lock LOCK_ARGS="--upgrade-package NAME"` one package.
+lock: $(STAMP)
+	$(BIN)/pip-compile $(LOCK_OPTIONS) $(LOCK_ARGS) --output-file $(LOCK) pyproject.toml
+	$(BIN)/python deploy/dev/lock.py stamp
+
+# Fails when pyproject.toml changed without `make lock`, or the venv differs from the lock.
+lockcheck:
+	$(BIN)/python deploy/dev/lock.py check
 
 # Debian packages the tests and the simulator need: PostgreSQL (catalog tests) and Mesa's EGL
 # software renderer (simulator camera). Installed only when missing; needs root or sudo.
@@ -37,9 +64,10 @@ typecheck: venv
 pytest: venv sysdeps
 	$(BIN)/python -m pytest -n 2 $(PYTEST_ARGS)
 
-# Runs all three even when one fails, so one run shows every problem; fails if any failed.
+# Runs all four even when one fails, so one run shows every problem; fails if any failed.
 test: venv sysdeps
 	@status=0; \
+	$(MAKE) --no-print-directory lockcheck || status=1; \
 	$(MAKE) --no-print-directory lint || status=1; \
 	$(MAKE) --no-print-directory typecheck || status=1; \
 	$(MAKE) --no-print-directory pytest || status=1; \

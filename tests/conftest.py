@@ -29,6 +29,7 @@ from tests.servers.postgres import (
     start_postgres,
 )
 from tests.servers.s3 import S3Server, running_s3_server
+from tests.system_parts import part_missing
 
 # Small enough that a 12 MiB object is a 3-part multipart upload.
 TEST_PART_SIZE = 5 * MiB
@@ -38,7 +39,7 @@ TEST_PART_SIZE = 5 * MiB
 def postgres_server() -> Iterator[PostgresServer]:
     """One PostgreSQL server per test process (per xdist worker), started on first use."""
     if skip_requested():
-        pytest.skip("VISC_TEST_SKIP_POSTGRES=1: PostgreSQL tests skipped on request")
+        part_missing("VISC_TEST_SKIP_POSTGRES=1: PostgreSQL tests skipped on request")
     try:
         server = start_postgres()
     except PostgresUnavailableError as err:

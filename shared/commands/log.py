@@ -37,8 +37,10 @@ def run_inspect(args: argparse.Namespace) -> int:
     """Print a log's summary; a malformed file is an InvalidInputError (exit 3)."""
     summary = inspect_log(args.path)
     if args.json:
-        doc = _jsonable(summary) | {"duration_s": summary.duration_s}
-        for topic, entry in zip(summary.topics, doc["topics"], strict=True):
+        doc = _jsonable(summary)
+        doc["duration_s"] = summary.duration_s
+        topics: list[dict[str, Any]] = doc["topics"]
+        for topic, entry in zip(summary.topics, topics, strict=True):
             entry["rate_hz"] = round(topic.rate_hz, 3)
         print(json.dumps(doc, indent=2))
         return 0

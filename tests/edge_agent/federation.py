@@ -26,6 +26,7 @@ from shared.transport.keys import fed_round_key
 from shared.transport.rpc import Service, serve, wait_until_served
 from tests.ingest.conftest import Fleet
 from tests.ingest.fed import TRAINER_KEY, install_base, open_round, wait_for_fed_queryable
+from tests.system_parts import part_missing
 from tests.trainer.publishing.checkpoints import SMALL
 from trainer.model import RadarFlowNet, build_model
 
@@ -39,7 +40,7 @@ def simulated_log(folder: Path, seconds: float = 3.0, seed: int = 5) -> Path:
             make_config(scenario="urban-car", seconds=seconds, seed=seed), folder
         )
     except RenderUnavailableError as err:  # no OpenGL (EGL) on this machine
-        pytest.skip(str(err))
+        part_missing(str(err))
     return result.mcap
 
 

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 from edge_agent.recorder import Recorder
 from edge_agent.sources import SimSource
 from edge_agent.spool import Spool
 from shared.logs import read_log
 from shared.sim import RenderUnavailableError
+from tests.system_parts import part_missing
 
 
 def test_a_simulated_drive_is_recorded_as_segments_without_its_ground_truth(
@@ -22,7 +21,7 @@ def test_a_simulated_drive_is_recorded_as_segments_without_its_ground_truth(
         while recorder.step().outcome != "end":
             pass
     except RenderUnavailableError as err:  # no OpenGL (EGL) on this machine
-        pytest.skip(str(err))
+        part_missing(str(err))
     states = spool.entries()
     assert len(states) >= 2
     logs = [read_log(spool.mcap_path(s.log)) for s in states]

@@ -9,7 +9,7 @@ root the directory is given to the ``postgres`` system user and the binaries run
 
 When no server can be found or started, :class:`PostgresUnavailableError` says why and what to do:
 the suite must really test PostgreSQL, so the fixtures fail rather than skip, unless
-``VISC_TEST_SKIP_POSTGRES=1`` asks to skip.
+``VISC_TEST_SKIP_POSTGRES=1`` asks to skip (never under ``CI=true``: tests/system_parts.py).
 """
 
 from __future__ import annotations

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from shared.geometry import se3
+from tests.system_parts import part_missing
 from tests.trainer.realradar.scenes import scene, write_pairs
 from trainer.realradar import (
     RealPairError,
@@ -158,9 +159,10 @@ def test_a_folder_reads_in_sample_order(tmp_path: Path) -> None:
     assert names == [f"radar_seqs-9_samples-{s}" for s in (1, 4, 7, 10)]
 
 
-@pytest.mark.skipif(not (DEMO / "train").is_dir(), reason="raflow-demo data not present")
 def test_the_demo_data_measures_v_r_with_the_simulators_sign() -> None:
     """On the real pairs that move, v_r fits +radial(trans flow)/dt better than its negative."""
+    if not (DEMO / "train").is_dir():
+        part_missing(f"the real raflow-demo pairs are not at {DEMO}")
     agree = []
     for pair in read_pairs(DEMO / "train"):
         if np.linalg.norm(pair.T_12[:3, 3]) < 0.5:

@@ -1,0 +1,1 @@
+"""Tests of the development tooling (deploy/dev): the dependency lock."""

@@ -1,9 +1,11 @@
 """Replay protection: a time window and a persistent set of seen nonces.
 
-A request is fresh when its ``ts_ns`` is within ``window_s`` of the server clock and its
-``(vehicle, nonce)`` pair has not been seen. Seen nonces are kept in a small SQLite file, so a
-replay is refused across a server restart too; entries older than the window are pruned (their
-requests would be refused by the time check anyway).
+A request is fresh when its ``ts_ns`` (int64 nanoseconds, range-checked before any arithmetic)
+is within ``window_s`` of the server clock and its ``(vehicle, nonce)`` pair has not been seen.
+The refusal says how far ahead of (``+``) or behind (``-``) the server clock it was. Seen
+nonces are kept in a small SQLite file, so a replay is refused across a server restart too;
+entries older than the window are pruned (their requests would be refused by the time check
+anyway).
 """
 
 from __future__ import annotations
@@ -17,9 +19,11 @@ from types import TracebackType
 from typing import Final, Self
 
 from shared.errors import UnavailableError
-from shared.protocol.errors import ReplayError
+from shared.protocol.errors import ProtocolInputError, ReplayError
 
 DEFAULT_WINDOW_S: Final = 300.0
+#: Largest timestamp a request may carry: int64 nanoseconds (what SQLite and the logs store).
+MAX_TS_NS: Final = 2**63 - 1
 _PRUNE_EVERY: Final = 1000
 
 _SCHEMA = """
@@ -59,12 +63,18 @@ class ReplayGuard:
 
     def check(self, vehicle: str, nonce: str, ts_ns: int) -> None:
         """Record the request, or raise :class:`ReplayError` if it is stale or seen before."""
+        if isinstance(ts_ns, bool) or not isinstance(ts_ns, int) or not 0 <= ts_ns <= MAX_TS_NS:
+            raise ProtocolInputError(
+                f"request of vehicle {vehicle!r}: ts_ns must be an integer in 0..{MAX_TS_NS} "
+                "(int64 nanoseconds since the epoch)"
+            )
         now = self._clock_ns()
-        skew_s = (now - ts_ns) / 1e9
-        if abs(now - ts_ns) > self.window_ns:
+        ahead_ns = ts_ns - now  # > 0: stamped in the server's future
+        if abs(ahead_ns) > self.window_ns:
             raise ReplayError(
-                f"request of vehicle {vehicle!r} is {skew_s:+.1f}s off the server clock, outside "
-                f"the replay window of {self.window_ns / 1e9:g}s (check the vehicle's clock)"
+                f"request of vehicle {vehicle!r} is {ahead_ns / 1e9:+.1f}s "
+                f"{'ahead of' if ahead_ns > 0 else 'behind'} the server clock, outside the "
+                f"replay window of {self.window_ns / 1e9:g}s (check the vehicle's clock)"
             )
         with self._lock:
             try:

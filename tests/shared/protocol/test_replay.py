@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.protocol import ReplayError, ReplayGuard, new_nonce
+from shared.protocol import ProtocolInputError, ReplayError, ReplayGuard, new_nonce
 
 NOW = 1_700_000_000_000_000_000
 
@@ -50,3 +50,23 @@ def test_pruning_forgets_only_what_the_window_refuses_anyway(tmp_path: Path) -> 
             g.check("car-a", old, NOW - 290 * 10**9)
     with guard(tmp_path, NOW + 200 * 10**9) as g, pytest.raises(ReplayError, match="replayed"):
         g.check("car-a", recent, NOW)
+
+
+@pytest.mark.parametrize(
+    ("offset_s", "said"), [(301, r"\+301\.0s ahead of"), (-301, r"-301\.0s behind")]
+)
+def test_the_window_message_says_how_far_ahead_or_behind_the_request_is(
+    tmp_path: Path, offset_s: int, said: str
+) -> None:
+    with guard(tmp_path) as g, pytest.raises(ReplayError, match=said):
+        g.check("car-a", new_nonce(), NOW + offset_s * 10**9)
+
+
+@pytest.mark.parametrize(
+    "ts_ns", [10**400, -(10**400), 2**63, -1], ids=["1e400", "-1e400", "2^63", "-1"]
+)
+def test_a_timestamp_outside_int64_nanoseconds_is_invalid_not_an_overflow(
+    tmp_path: Path, ts_ns: int
+) -> None:
+    with guard(tmp_path) as g, pytest.raises(ProtocolInputError, match="ts_ns"):
+        g.check("car-a", new_nonce(), ts_ns)

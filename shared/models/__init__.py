@@ -15,11 +15,14 @@ from shared.models.errors import (
     PublicKeyError,
     ReleaseError,
     ReleaseRefusedError,
+    ReleaseStateError,
     StaleReleaseError,
 )
 from shared.models.manifest import (
     KIND,
     MANIFEST_FILE,
+    MAX_RECORD_BYTES,
+    MAX_RECORD_DEPTH,
     MAX_WEIGHTS_BYTES,
     SCHEMA_VERSION,
     WEIGHTS_FILE,
@@ -55,6 +58,8 @@ from shared.models.signing import (
 __all__ = [
     "KIND",
     "MANIFEST_FILE",
+    "MAX_RECORD_BYTES",
+    "MAX_RECORD_DEPTH",
     "MAX_WEIGHTS_BYTES",
     "OFFER_KIND",
     "PUBLIC_SUFFIX",
@@ -72,6 +77,7 @@ __all__ = [
     "PublicKeyError",
     "ReleaseError",
     "ReleaseRefusedError",
+    "ReleaseStateError",
     "StaleReleaseError",
     "TrustedKeys",
     "WeightsInfo",

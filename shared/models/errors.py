@@ -35,3 +35,8 @@ class ReleaseRefusedError(ModelPackError, RefusedError):
 
 class StaleReleaseError(ReleaseRefusedError):
     """A release record older than one accepted already (a replay or downgrade), or expired."""
+
+
+class ReleaseStateError(ModelPackError, RefusedError):
+    """A vehicle's accepted-release state that cannot be read: every release is refused until
+    it is repaired or an operator clears it (a lost state would accept older records)."""

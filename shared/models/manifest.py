@@ -32,6 +32,10 @@ WEIGHTS_FILE: Final = "model.safetensors"
 MANIFEST_FILE: Final = "manifest.json"
 #: Largest weights file a manifest may name (a guard against a forged size exhausting a disk).
 MAX_WEIGHTS_BYTES: Final = 1 << 30
+#: Largest JSON record (manifest, release, offer, round spec) parsed: a few KiB in practice.
+MAX_RECORD_BYTES: Final = 1 << 20
+#: Deepest nesting of arrays and objects in such a record (an offer nests about 4 levels).
+MAX_RECORD_DEPTH: Final = 32
 
 _FIELDS: Final = frozenset(
     {"schema_version", "kind", "name", "version", "weights", "model_config", "training",
@@ -55,12 +59,41 @@ def canonical_json(value: Any, what: str = "manifest") -> bytes:
     return text.encode("ascii")
 
 
+def json_depth(value: Any) -> int:
+    """How deeply ``value`` (decoded JSON) nests arrays and objects (a scalar is 0); iterative."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        children = (
+            item.values() if isinstance(item, dict) else item if isinstance(item, list) else None
+        )
+        if children is None:
+            continue
+        deepest = max(deepest, depth)
+        stack.extend((child, depth + 1) for child in children)
+    return deepest
+
+
 def parse_json(data: bytes, error: type[Exception], what: str) -> Any:
-    """``data`` decoded as JSON, or ``error`` saying why not."""
+    """``data`` decoded as JSON, or ``error`` saying why not.
+
+    The bytes may come from anyone (an offer off the network, a file on a vehicle's disk), so
+    they are bounded before they are decoded (:data:`MAX_RECORD_BYTES`) and the nesting after
+    (:data:`MAX_RECORD_DEPTH`; a nesting too deep for the decoder itself is the same error).
+    """
+    if len(data) > MAX_RECORD_BYTES:
+        raise error(
+            f"{what}: {len(data)} bytes, larger than the {MAX_RECORD_BYTES} a record may be"
+        )
     try:
-        return json.loads(data)
+        doc = json.loads(data)
+    except RecursionError as err:
+        raise error(f"{what}: JSON nested deeper than {MAX_RECORD_DEPTH} levels") from err
     except (UnicodeDecodeError, ValueError) as err:
         raise error(f"{what}: not valid JSON: {err}") from err
+    if json_depth(doc) > MAX_RECORD_DEPTH:
+        raise error(f"{what}: JSON nested deeper than {MAX_RECORD_DEPTH} levels")
+    return doc
 
 
 def check_record(

@@ -167,16 +167,25 @@ def check_binding(release: ModelRelease, manifest: ModelManifest) -> None:
         )
 
 
-def check_fresh(release: ModelRelease, accepted: ModelRelease | None, now_s: float) -> None:
-    """Refuse an expired record, or one older than (or conflicting with) the one accepted.
+def check_fresh(
+    release: ModelRelease, accepted: ModelRelease | None, now_s: float, minimum: int = 0
+) -> None:
+    """Refuse an expired record, one below ``minimum`` (the sequence a vehicle was provisioned
+    with, so a first boot does not trust any old signed record), or one older than (or
+    conflicting with) the one accepted.
 
     Raises:
-        StaleReleaseError: expired, a lower sequence (replay or downgrade), or the accepted
-            sequence naming something else.
+        StaleReleaseError: expired, below the minimum, a lower sequence (replay or downgrade),
+            or the accepted sequence naming something else.
     """
     what = f"release {release.sequence} of model {release.name} ({release.version})"
     if release.expired(now_s):
         raise StaleReleaseError(f"{what} expired at {release.expires_at}")
+    if release.sequence < minimum:
+        raise StaleReleaseError(
+            f"{what} is below the minimum release {minimum} this vehicle was provisioned with: "
+            "a replayed or downgraded record"
+        )
     if accepted is None:
         return
     if release.sequence < accepted.sequence:

@@ -137,3 +137,25 @@ def test_a_bare_manifest_or_broken_offer_is_not_an_offer() -> None:
     doc["release"]["sequence"] = "x"
     with pytest.raises(InvalidInputError):
         ModelOffer.from_json(json.dumps(doc).encode())
+
+
+@pytest.mark.parametrize(
+    ("data", "why"),
+    [(b"[" * 100_000 + b"]" * 100_000, "nested deeper than"),
+     (b'{"a":' * 50_000 + b"1" + b"}" * 50_000, "nested deeper than"),
+     (b"[" * 40 + b"]" * 40, "nested deeper than"),
+     (b'"' + b"x" * (2 << 20) + b'"', "larger than")],
+    ids=["arrays-100k", "objects-50k", "arrays-40", "oversize"],
+)  # fmt: skip
+def test_deep_or_oversize_records_are_input_errors_not_crashes(data: bytes, why: str) -> None:
+    for parse in (ModelOffer.from_json, ModelRelease.from_json, ModelManifest.from_json):
+        with pytest.raises(InvalidInputError, match=why):  # RecursionError before
+            parse(data)
+
+
+def test_a_record_below_the_provisioned_minimum_is_refused_even_with_nothing_accepted() -> None:
+    check_fresh(release(4), None, T0, minimum=4)
+    with pytest.raises(StaleReleaseError, match="below the minimum release 5"):
+        check_fresh(release(4), None, T0, minimum=5)
+    with pytest.raises(StaleReleaseError, match="below the minimum release 9"):
+        check_fresh(release(8), release(7), T0, minimum=9)

@@ -3,9 +3,12 @@
 Write with :class:`LogWriter`, read with :func:`read_log` (everything, decoded), stream with
 :func:`iter_messages`, look with :func:`inspect_log`, and rescue a cut file with :func:`salvage`.
 Foxglove, rosbags and ``ros2 bag`` read the files this package writes, and it reads theirs.
+Every reader bounds what it decompresses (:class:`DecompressionLimits`); a decompression bomb
+raises :class:`DecompressionLimitError` before it is inflated.
 """
 
-from shared.logs.errors import LogError, LogNotFoundError
+from shared.logs.errors import DecompressionLimitError, LogError, LogNotFoundError
+from shared.logs.limits import DecompressionLimits
 from shared.logs.reader import DriveLog, LogMessage, TopicStats, iter_messages, read_log
 from shared.logs.records import (
     RADAR_COLUMNS,
@@ -38,6 +41,8 @@ __all__ = [
     "RADAR_FRAME",
     "Calibration",
     "CameraInfo",
+    "DecompressionLimitError",
+    "DecompressionLimits",
     "DriveLog",
     "GnssFix",
     "ImageFrame",

@@ -2,7 +2,9 @@
 
 Every MCAP record is an opcode byte, a uint64 length and that many bytes. A chunk record holds
 its own records, compressed (zstd, lz4 or not at all); a chunk cut short still yields what its
-compressed stream decodes to, record by complete record.
+compressed stream decodes to, record by complete record. Decompression is bounded
+(:mod:`shared.logs.limits`): a chunk's claimed size is checked before it is decompressed, and
+its stream is never decoded past that size.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
+
+from shared.logs.limits import ChunkLimitError, DecompressionBudget
 
 MAGIC = b"\x89MCAP0\r\n"
 FOOTER_SIZE = 9 + 20  # opcode, length, summary_start, summary_offset_start, summary_crc
@@ -63,16 +67,28 @@ def iter_records(data: memoryview, *, partial: bool = False) -> Iterator[tuple[i
 
 
 def chunk_contents(
-    body: memoryview, zstd: zstandard.ZstdDecompressor, *, partial: bool
-) -> tuple[str, bytes]:
-    """(compression, decompressed records) of a chunk body, its size and CRC checked if whole."""
+    body: memoryview,
+    zstd: zstandard.ZstdDecompressor,
+    budget: DecompressionBudget,
+    *,
+    partial: bool,
+) -> tuple[str, memoryview]:
+    """(compression, decompressed records) of a chunk body, its size and CRC checked if whole.
+
+    The size the chunk claims is taken from ``budget`` before anything is decompressed
+    (ChunkLimitError past a bound); the stream is then decoded into a buffer of that size, and a
+    stream that would decode past it raises ChunkLimitError as well.
+    """
     _, _, size, crc, name_len = struct.unpack_from("<QQQII", body, 0)
     compression = bytes(body[32 : 32 + name_len]).decode()
     (records_len,) = struct.unpack_from("<Q", body, 32 + name_len)
     compressed = body[40 + name_len : 40 + name_len + records_len]
     if not partial and len(compressed) != records_len:
         raise ValueError("chunk records run past the chunk")
-    data = _decompress(compression, compressed, size, zstd, partial)
+    if compression not in ("", "zstd", "lz4"):
+        raise UnsupportedCompressionError(f"unsupported chunk compression {compression!r}")
+    budget.claim(size)
+    data = _decompress(compression, compressed, size, zstd, budget.limits.zstd_window_bytes)
     if not partial:
         if len(data) != size:
             raise ValueError(f"chunk holds {len(data)} bytes, its header says {size}")
@@ -82,16 +98,38 @@ def chunk_contents(
 
 
 def _decompress(
-    compression: str, data: memoryview, size: int, zstd: zstandard.ZstdDecompressor, partial: bool
-) -> bytes:
+    compression: str, data: memoryview, size: int, zstd: zstandard.ZstdDecompressor, window: int
+) -> memoryview:
+    """At most ``size`` bytes of the stream: fewer if it ends first, ChunkLimitError if longer."""
     if compression == "":
-        return bytes(data)
-    if compression == "zstd":
-        if partial:
-            return zstd.decompressobj().decompress(data)
-        return zstd.decompress(data, max_output_size=size)
-    if compression == "lz4":
-        if partial:
-            return lz4.frame.LZ4FrameDecompressor().decompress(data)
-        return bytes(lz4.frame.decompress(data))
-    raise UnsupportedCompressionError(f"unsupported chunk compression {compression!r}")
+        return data
+    most = size + 1  # one byte more than claimed: room to see a stream run on past it
+    out = _zstd(data, most, zstd, window) if compression == "zstd" else _lz4(data, most)
+    if len(out) > size:
+        raise ChunkLimitError(f"decompresses past the {size} bytes its header claims")
+    return out
+
+
+def _zstd(data: memoryview, most: int, zstd: zstandard.ZstdDecompressor, window: int) -> memoryview:
+    try:
+        asked = zstandard.get_frame_parameters(data).window_size
+    except zstandard.ZstdError:
+        asked = 0  # a short or odd first frame: the stream itself says what is wrong
+    if asked > window:
+        raise ChunkLimitError(f"asks for a zstd window of {asked} bytes, over {window}")
+    out = bytearray(most)
+    view, filled = memoryview(out), 0
+    with zstd.stream_reader(data, read_across_frames=True) as reader:
+        while filled < most:
+            got = reader.readinto(view[filled:])
+            if not got:
+                break
+            filled += got
+    return view[:filled].toreadonly()
+
+
+def _lz4(data: memoryview, most: int) -> memoryview:
+    try:
+        return memoryview(lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=most))
+    except RuntimeError as err:  # what the lz4 binding raises for a malformed frame
+        raise ValueError(f"lz4: {err}") from err

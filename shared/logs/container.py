@@ -4,6 +4,10 @@ A complete file is read through its summary (schemas, channels, statistics, chun
 file without a footer, as a crashed recorder leaves it, is scanned from the start: every complete
 record is returned, and so are the complete messages of a chunk the cut went through (a zstd or
 lz4 stream decodes up to its last complete block); the scan then stops and says why.
+
+Reading is bounded (:class:`~shared.logs.limits.DecompressionLimits`): no record larger than a
+full chunk is read into memory, and a chunk, or a pass over the file, that would decompress past
+its bound raises :class:`~shared.logs.errors.DecompressionLimitError` before it is inflated.
 """
 
 from __future__ import annotations
@@ -38,7 +42,13 @@ from shared.logs.chunks import (
     op_name,
     read_record,
 )
-from shared.logs.errors import LogError, LogNotFoundError
+from shared.logs.errors import DecompressionLimitError, LogError, LogNotFoundError
+from shared.logs.limits import (
+    DEFAULT_LIMITS,
+    ChunkLimitError,
+    DecompressionBudget,
+    DecompressionLimits,
+)
 
 
 @dataclass(frozen=True)
@@ -87,10 +97,14 @@ class ScanReport:
 
 
 class McapFile:
-    """An open MCAP file; use as a context manager. Raises LogError if it is not an MCAP."""
+    """An open MCAP file; use as a context manager. Raises LogError if it is not an MCAP.
 
-    def __init__(self, path: Path | str) -> None:
+    ``limits`` bounds what each pass over its messages may decompress.
+    """
+
+    def __init__(self, path: Path | str, limits: DecompressionLimits = DEFAULT_LIMITS) -> None:
         self.path = Path(path)
+        self.limits = limits
         try:
             self._f: IO[bytes] = open(self.path, "rb")  # noqa: SIM115 (closed by close())
         except FileNotFoundError as err:
@@ -115,11 +129,11 @@ class McapFile:
         self.profile = ""
         self.library = ""
         self.report = ScanReport()
-        self._zstd = zstandard.ZstdDecompressor()
+        self._zstd = zstandard.ZstdDecompressor(max_window_size=self.limits.zstd_window_bytes)
         head = self._f.read(9)
         if len(head) == 9 and head[0] == Opcode.HEADER:
             (length,) = struct.unpack_from("<Q", head, 1)
-            body = self._f.read(length)
+            body = self._f.read(min(length, self.limits.record_bytes))
             if len(body) == length:
                 with contextlib.suppress(*PARSE_ERRORS):
                     header = read_record(Header, body)
@@ -151,6 +165,8 @@ class McapFile:
         footer_start = self.size - FOOTER_SIZE - 8
         if summary_start == 0 or not 8 < summary_start <= footer_start:
             return None
+        if footer_start - summary_start > self.limits.record_bytes:
+            return None  # far larger than any real summary: the scan does without it
         self._f.seek(summary_start)
         section = self._f.read(footer_start - summary_start)
         if summary_crc and zlib.crc32(tail[:25], zlib.crc32(section)) != summary_crc:
@@ -199,17 +215,19 @@ class McapFile:
     def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
         """Every message in file order (by chunk offset when indexed)."""
         summary = self.summary
+        budget = self._budget()
         if summary is None or not summary.chunk_indexes:
-            yield from self._scan(topics)
+            yield from self._scan(topics, budget=budget)
             return
         for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-            yield from self._indexed_chunk(index, topics)
+            yield from self._indexed_chunk(index, topics, budget)
 
     def ordered_messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
         """Every message in log-time order (file order among equal times)."""
         summary = self.summary
+        budget = self._budget()
         if summary is None or not summary.chunk_indexes:
-            yield from sorted(self._scan(topics), key=lambda m: m.log_time)
+            yield from sorted(self._scan(topics, budget=budget), key=lambda m: m.log_time)
             return
         chunks = sorted(
             summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset)
@@ -219,42 +237,65 @@ class McapFile:
         i = 0
         while i < len(chunks) or heap:
             while i < len(chunks) and (not heap or chunks[i].message_start_time <= heap[0][0]):
-                for message in self._indexed_chunk(chunks[i], topics):
+                for message in self._indexed_chunk(chunks[i], topics, budget):
                     heapq.heappush(heap, (message.log_time, order, message))
                     order += 1
                 i += 1
             if heap:
                 yield heapq.heappop(heap)[2]
 
-    def _indexed_chunk(self, index: ChunkIndex, topics: Collection[str] | None) -> list[RawMessage]:
+    def _budget(self) -> DecompressionBudget:
+        return DecompressionBudget(self.limits, self.size)
+
+    def _indexed_chunk(
+        self, index: ChunkIndex, topics: Collection[str] | None, budget: DecompressionBudget
+    ) -> list[RawMessage]:
         offsets = index.message_index_offsets
         if topics is not None and offsets and not any(self._topic(c) in topics for c in offsets):
             return []
-        self._f.seek(index.chunk_start_offset)
+        offset = index.chunk_start_offset
+        self._f.seek(offset)
         head = self._f.read(9)
-        where = f"{self.path}: chunk at offset {index.chunk_start_offset}"
+        where = f"{self.path}: chunk at offset {offset}"
         if len(head) < 9 or head[0] != Opcode.CHUNK:
             raise LogError(f"{where} is missing (the chunk index points elsewhere)")
         (length,) = struct.unpack_from("<Q", head, 1)
+        self._check_record(length, offset)
         body = self._f.read(length)
         if len(body) != length:
             raise LogError(f"{where} is cut short")
         try:
-            return self._chunk(memoryview(body), topics, partial=False)
+            return self._chunk(memoryview(body), topics, budget, offset, partial=False)
         except PARSE_ERRORS as err:
             raise LogError(f"{where}: {err}") from err
+
+    def _check_record(self, length: int, offset: int, name: str = "chunk") -> None:
+        """DecompressionLimitError for a record too large to read into memory."""
+        if length > self.limits.record_bytes:
+            raise DecompressionLimitError(
+                f"{self.path}: {name} at offset {offset} is {length} bytes long, over the "
+                f"{self.limits.record_bytes}-byte bound of one record"
+            )
 
     def _topic(self, channel_id: int) -> str | None:
         channel = self.channels.get(channel_id)
         return channel.topic if channel else None
 
     def _chunk(
-        self, body: memoryview, topics: Collection[str] | None, *, partial: bool
+        self,
+        body: memoryview,
+        topics: Collection[str] | None,
+        budget: DecompressionBudget,
+        offset: int,
+        *,
+        partial: bool,
     ) -> list[RawMessage]:
         try:
-            compression, data = chunk_contents(body, self._zstd, partial=partial)
+            compression, data = chunk_contents(body, self._zstd, budget, partial=partial)
         except UnsupportedCompressionError as err:
             raise LogError(f"{self.path}: {err}") from err
+        except ChunkLimitError as err:
+            raise DecompressionLimitError(f"{self.path}: chunk at offset {offset} {err}") from err
         self.report.compressions.add(compression or "none")
         out = []
         for op, record in iter_records(memoryview(data), partial=partial):
@@ -274,9 +315,18 @@ class McapFile:
 
     # --- the tolerant scan ------------------------------------------------------------------
     def _scan(
-        self, topics: Collection[str] | None = None, *, chunks: bool = True
+        self,
+        topics: Collection[str] | None = None,
+        *,
+        chunks: bool = True,
+        budget: DecompressionBudget | None = None,
     ) -> Iterator[RawMessage]:
-        """Read records from the start to the footer or to the first incomplete record."""
+        """Read records from the start to the footer or to the first incomplete record.
+
+        Records it does not use are skipped unread; one it must read that is larger than the
+        one-record bound raises DecompressionLimitError.
+        """
+        budget = budget if budget is not None else self._budget()
         report = self.report = ScanReport()
         f = self._f
         f.seek(8)
@@ -301,8 +351,10 @@ class McapFile:
                 report.truncated = True
                 report.reason = f"the file ends inside a {name} record at offset {pos}"
                 if op == Opcode.CHUNK and chunks:
+                    self._check_record(self.size - pos - 9, pos)
                     try:
-                        partial = self._chunk(memoryview(f.read()), topics, partial=True)
+                        rest = memoryview(f.read())
+                        partial = self._chunk(rest, topics, budget, pos, partial=True)
                     except PARSE_ERRORS:
                         partial = []
                     report.partial_chunk_messages = len(partial)
@@ -310,12 +362,15 @@ class McapFile:
                 return
             found: list[RawMessage] = []
             try:
-                if op == Opcode.CHUNK and not chunks:
+                if (op == Opcode.CHUNK and not chunks) or (
+                    op not in handlers and op not in (Opcode.CHUNK, Opcode.MESSAGE)
+                ):
                     f.seek(length, io.SEEK_CUR)
                 else:
+                    self._check_record(length, pos, name)
                     body = memoryview(f.read(length))
                     if op == Opcode.CHUNK:
-                        found = self._chunk(body, topics, partial=False)
+                        found = self._chunk(body, topics, budget, pos, partial=False)
                         report.chunks += 1
                     elif op == Opcode.MESSAGE:
                         found = self._loose_message(body, topics)
@@ -353,6 +408,7 @@ class McapFile:
             if not index.message_index_length:
                 return None
             self._f.seek(index.chunk_start_offset + index.chunk_length)
+            self._check_record(index.message_index_length, index.chunk_start_offset, "index")
             section = memoryview(self._f.read(index.message_index_length))
             try:
                 for op, body in iter_records(section):
@@ -379,6 +435,7 @@ class McapFile:
             out = {}
             for index in self.summary.metadata_indexes:
                 self._f.seek(index.offset + 9)
+                self._check_record(index.length, index.offset, "metadata")
                 try:
                     record = read_record(Metadata, self._f.read(index.length - 9))
                 except PARSE_ERRORS as err:

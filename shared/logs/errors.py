@@ -15,3 +15,9 @@ class LogError(InvalidInputError):
 
 class LogNotFoundError(NotFoundError):
     """The log file to read does not exist."""
+
+
+class DecompressionLimitError(LogError):
+    """A log that would take more to read than the bounds allow: a chunk that claims or inflates
+    to more than :class:`~shared.logs.limits.DecompressionLimits` accept (a decompression bomb),
+    chunks past the log's total, or a record too large to read into memory."""

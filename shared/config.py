@@ -93,6 +93,25 @@ class ZenohSettings(Section):
     tls_root_ca: Path | None = Field(None, description="CA that signed the router's certificate")
     tls_client_cert: Path | None = Field(None, description="mTLS: this node's certificate")
     tls_client_key: Path | None = None
+    # Bounds on what the network can make a process hold (shared/transport/session.py). Each
+    # applies to every session; set explicitly it wins over the Zenoh file (config_file), left
+    # unset it yields to a value the file sets.
+    accept_timeout_ms: int = Field(
+        5000,
+        ge=100,
+        description="a new link must finish Zenoh's handshake within this or it is closed "
+        "(so a silent connection holds a slot this long at most)",
+    )
+    accept_pending: int = Field(
+        2048, ge=1, description="links in their handshake at once; any more are closed at once"
+    )
+    max_sessions: int = Field(1000, ge=1, description="Zenoh sessions (transports) at once")
+    max_message_bytes: int = Field(
+        9 * MiB,
+        ge=64 * 1024,
+        description="largest message a session reassembles; bigger ones are dropped unread "
+        "(room for a federated update at ingest.fed_max_update_bytes, 8 MiB, plus headers)",
+    )
 
 
 class Settings(BaseSettings):

@@ -10,7 +10,7 @@ from pathlib import Path
 from shared.cli import settings_from_args
 from shared.observability import configure_logging, event
 from shared.signals import StopRequested, stop_signals
-from shared.transport.router import DEFAULT_LISTEN, run_router
+from shared.transport.router import DEFAULT_LISTEN, Router, run_router
 
 logger = logging.getLogger("visc.router")
 
@@ -59,10 +59,25 @@ def run(args: argparse.Namespace) -> int:
             run_router(
                 zenoh_settings,
                 threading.Event(),  # never set: a signal ends the wait by raising StopRequested
-                on_ready=lambda endpoints: event(
-                    logger, "router_started", endpoints=",".join(endpoints)
-                ),
+                on_ready=_started,
             )
     except StopRequested as stop:
         event(logger, "router_stopped", signal=stop.signal_name)
     return 0
+
+
+def _started(router: Router) -> None:
+    """Log ``router_started``, and warn when the open-file limit cannot cover the bounds."""
+    event(
+        logger, "router_started", endpoints=",".join(router.endpoints), open_files=router.open_files
+    )
+    if router.open_files < router.open_files_wanted:
+        event(
+            logger,
+            "router_open_files_low",
+            level=logging.WARNING,
+            open_files=router.open_files,
+            wanted=router.open_files_wanted,
+            hint="raise the hard limit (ulimit -Hn, systemd LimitNOFILE) or lower "
+            "zenoh.accept_pending / zenoh.max_sessions; at the limit new connections fail",
+        )

@@ -5,6 +5,11 @@ settings do not (TLS, user/password, ACL, tuning); the settings' mode, endpoints
 switch are then written over it. With ``scouting`` off (the default) neither multicast nor
 gossip scouting runs, so a process only joins the network it was pointed at.
 
+Every session is bounded against hostile peers (:data:`BOUNDS`): how long and how many links may
+sit in Zenoh's handshake before authentication, how many sessions a node keeps, and the largest
+message it reassembles (Zenoh's own 1 GiB would let one peer make it buffer 1 GiB per channel).
+A bound set in the settings wins; one left at its default yields to a value the file sets.
+
 A :class:`zenoh.Session` is its own context manager (``with open_session(s) as session:``
 closes it). Close every session you open: an open one keeps the interpreter from exiting.
 """
@@ -14,7 +19,7 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Final
 
 import zenoh
 
@@ -22,6 +27,17 @@ from shared.config import ZenohSettings
 from shared.transport.errors import TransportConfigError, TransportUnavailableError
 
 _RUST_LOCATION = re.compile(r"\s+at /\S+\.rs:\d+\.?")
+
+#: The endpoint parameter of a TLS listener's handshake timeout (zenoh-link-tls).
+TLS_HANDSHAKE_TIMEOUT: Final = "tls_handshake_timeout_ms"
+
+#: Zenoh config path of each bound, and the :class:`ZenohSettings` field that sets it.
+BOUNDS: Final = {
+    "transport/unicast/accept_timeout": "accept_timeout_ms",
+    "transport/unicast/accept_pending": "accept_pending",
+    "transport/unicast/max_sessions": "max_sessions",
+    "transport/link/rx/max_message_size": "max_message_bytes",
+}
 
 
 def zenoh_message(err: BaseException) -> str:
@@ -71,15 +87,50 @@ def build_config(
     if not settings.scouting:
         insert(config, "scouting/multicast/enabled", False)
         insert(config, "scouting/gossip/enabled", False)
+    _insert_bounds(config, settings)
     for key, value in _credentials(settings).items():
         insert(config, key, value)
     for key, value in (overrides or {}).items():
         insert(config, key, value)
+    _bound_tls_handshakes(config, settings.accept_timeout_ms)
     if mode == "client" and not settings.scouting and not _endpoints(config, "connect"):
         raise TransportConfigError(
             "a zenoh client with scouting off needs connect endpoints (zenoh.connect)"
         )
     return config
+
+
+def _insert_bounds(config: zenoh.Config, settings: ZenohSettings) -> None:
+    """Write each bound unless the settings left it at its default and the file sets it."""
+    builtin = zenoh.Config()
+    for key, field in BOUNDS.items():
+        from_file = config.get_json(key) != builtin.get_json(key)
+        if field in settings.model_fields_set or not from_file:
+            insert(config, key, getattr(settings, field))
+
+
+def _bound_tls_handshakes(config: zenoh.Config, timeout_ms: int) -> None:
+    """Give each TLS listener a handshake timeout unless its endpoint names one.
+
+    The TLS handshake comes before Zenoh's own (which ``accept_timeout`` bounds) and has its
+    own 10 s default, set per endpoint (``tls/host:port#tls_handshake_timeout_ms=N``).
+    """
+    listen = json.loads(config.get_json("listen/endpoints"))
+    groups = listen if isinstance(listen, dict) else {"": listen}
+    changed = False
+    for mode, endpoints in groups.items():
+        bounded = [_with_tls_timeout(str(e), timeout_ms) for e in endpoints or []]
+        changed = changed or bounded != endpoints
+        groups[mode] = bounded
+    if changed:
+        insert(config, "listen/endpoints", groups if isinstance(listen, dict) else groups[""])
+
+
+def _with_tls_timeout(endpoint: str, timeout_ms: int) -> str:
+    if not endpoint.startswith("tls/") or f"{TLS_HANDSHAKE_TIMEOUT}=" in endpoint:
+        return endpoint
+    separator = ";" if "#" in endpoint else "#"
+    return f"{endpoint}{separator}{TLS_HANDSHAKE_TIMEOUT}={timeout_ms}"
 
 
 def _credentials(settings: ZenohSettings) -> dict[str, Any]:

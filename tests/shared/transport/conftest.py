@@ -6,6 +6,7 @@ Ports are picked free for each router (the suite runs under xdist), never fixed.
 from __future__ import annotations
 
 import os
+import resource
 import selectors
 import signal
 import socket
@@ -43,8 +44,11 @@ def client_settings(endpoint: str, **kwargs: object) -> ZenohSettings:
 class RouterProcess:
     """``visc router`` in a subprocess; ``start()`` returns once it logged ``router_started``."""
 
-    def __init__(self, endpoint: str, tmp_path: Path, *extra: str) -> None:
+    def __init__(
+        self, endpoint: str, tmp_path: Path, *extra: str, open_files: int | None = None
+    ) -> None:
         self.endpoint = endpoint
+        self.open_files = open_files  # the soft descriptor limit it starts with, if given
         self.args = [sys.executable, "-m", "shared.cli", "router", "--listen", endpoint, *extra]
         self.env = {**os.environ, "VISC_DATA_DIR": str(tmp_path / "data"), "VISC_LOG_LEVEL": "info"}
         self.env.pop("VISC_CONFIG", None)
@@ -55,9 +59,21 @@ class RouterProcess:
         """Start it and return its ``router_started`` line."""
         self.lines = []
         self.proc = subprocess.Popen(
-            self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=self.env
+            self.args,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=self.env,
+            preexec_fn=self._limit_open_files if self.open_files is not None else None,
         )
         return self.wait_for("router_started")
+
+    def _limit_open_files(self) -> None:
+        assert self.open_files is not None
+        resource.setrlimit(
+            resource.RLIMIT_NOFILE,
+            (self.open_files, resource.getrlimit(resource.RLIMIT_NOFILE)[1]),
+        )
 
     def wait_for(self, text: str, timeout_s: float = START_TIMEOUT_S) -> str:
         assert self.proc is not None

@@ -14,6 +14,7 @@ from __future__ import annotations
 import datetime
 import ipaddress
 import json
+import ssl
 import threading
 import uuid
 from collections.abc import Iterator
@@ -27,7 +28,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
-from shared.config import ZenohSettings
+from shared.config import MiB, ZenohSettings
 from shared.errors import InvalidInputError
 from shared.transport.acl import fleet_access_control
 from shared.transport.errors import (
@@ -51,6 +52,7 @@ from shared.transport.router import open_router
 from shared.transport.rpc import request, serve, wait_until_served
 from shared.transport.session import open_session
 from tests.shared.transport.conftest import free_port
+from tests.shared.transport.flood import Flood, ensure_open_files, port_of
 
 DEPLOY = Path(__file__).parents[3] / "deploy" / "zenoh"
 ROUTER_JSON5 = DEPLOY / "router.json5"
@@ -207,6 +209,11 @@ def test_the_shipped_config_is_valid_and_its_acl_is_the_generated_one() -> None:
     assert shipped == fleet_access_control(VEHICLES)
     assert json.loads(config.get_json("transport/link/protocols")) == ["tls"]
     assert json.loads(config.get_json("scouting/multicast/enabled")) is False
+    unicast = json.loads(config.get_json("transport/unicast"))
+    assert (unicast["accept_timeout"], unicast["accept_pending"]) == (5000, 2048)
+    assert json.loads(config.get_json("transport/link/rx/max_message_size")) == 9 * MiB
+    listen = json.loads(config.get_json("listen/endpoints"))
+    assert listen == ["tls/0.0.0.0:7447#tls_handshake_timeout_ms=5000"]
 
 
 def test_generated_acl_refuses_ids_that_are_not_valid_ids() -> None:
@@ -346,3 +353,27 @@ def test_a_vehicle_sends_federated_updates_only_under_its_own_id(fleet: Fleet) -
         assert request(a, own, b"weights").payload == own.encode()
         with pytest.raises(RequestTimeoutError):
             request(a, other, b"weights", timeout_s=1.0)
+
+
+def test_the_shipped_router_admits_a_vehicle_while_a_thousand_idle_connections_are_open(
+    fleet: Fleet, log: str
+) -> None:
+    """Idle connections of both kinds: mute ones in the TLS handshake, and ones that finished
+    TLS and then wait in Zenoh's handshake (more than Zenoh's default 100 pending)."""
+    ensure_open_files(2 * 1000 + 512)
+    tls = ssl.create_default_context(cafile=str(fleet.tls["ca"]))
+    port = port_of(fleet.endpoint)
+    own = ingest_chunk_key("veh-0001", log, 0)
+    with (
+        serve(fleet.sessions["ingest"], INGEST_CHUNK_SELECTOR, lambda _k, p, _a: p),
+        Flood(port, 700) as mute,
+        Flood(port, 300, tls=tls) as after_tls,
+    ):
+        mute.refill()
+        after_tls.refill()
+        vehicle = fleet.connect("veh-0001", PASSWORDS["veh-0001"])
+        try:
+            assert wait_until_served(vehicle, own)
+            assert request(vehicle, own, b"chunk").payload == b"chunk"
+        finally:
+            vehicle.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import resource
 import signal
 import threading
 from pathlib import Path
@@ -12,10 +13,19 @@ import pytest
 from shared.config import ZenohSettings
 from shared.retry import RetryPolicy
 from shared.transport.errors import RequestTimeoutError, TransportUnavailableError
-from shared.transport.router import DEFAULT_LISTEN, open_router, router_config, run_router
+from shared.transport.router import (
+    DEFAULT_LISTEN,
+    Router,
+    open_files_wanted,
+    open_router,
+    raise_open_files,
+    router_config,
+    run_router,
+)
 from shared.transport.rpc import request, serve, wait_until_served
 from shared.transport.session import open_session
 from tests.shared.transport.conftest import RouterProcess, client_settings, free_endpoint
+from tests.system_parts import part_missing
 
 
 def test_router_listens_on_loopback_7447_by_default() -> None:
@@ -40,8 +50,8 @@ def test_run_router_serves_until_its_stop_event_is_set() -> None:
     ready: list[list[str]] = []
     started = threading.Event()
 
-    def on_ready(endpoints: list[str]) -> None:
-        ready.append(endpoints)
+    def on_ready(router: Router) -> None:
+        ready.append(router.endpoints)
         started.set()
 
     settings = ZenohSettings(listen=[endpoint])
@@ -107,3 +117,25 @@ def test_requests_succeed_again_after_the_router_is_killed_and_restarted(
             policy=policy,
         )
         assert reply.payload == b"after"
+
+
+def test_visc_router_raises_a_low_open_file_limit_to_cover_its_bounds(tmp_path: Path) -> None:
+    """At a soft limit of 1024, 1000 idle connections would leave the router no descriptors."""
+    hard = resource.getrlimit(resource.RLIMIT_NOFILE)[1]
+    wanted = open_files_wanted(router_config(ZenohSettings())[0])
+    if hard != resource.RLIM_INFINITY and hard < wanted:
+        part_missing(f"the hard open-file limit ({hard}) is below what the router wants")
+    router = RouterProcess(free_endpoint(), tmp_path, open_files=1024)
+    try:
+        line = router.start()
+        assert f"open_files={wanted}" in line
+        assert "router_open_files_low" not in router.output()
+    finally:
+        router.stop()
+
+
+def test_raise_open_files_never_lowers_the_limit_nor_passes_the_hard_one() -> None:
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    assert raise_open_files(16) == soft
+    if hard != resource.RLIM_INFINITY:
+        assert raise_open_files(hard + 1000) == hard

@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from shared.config import ZenohSettings
+from shared.config import MiB, ZenohSettings
 from shared.errors import UnavailableError
 from shared.transport.errors import TransportConfigError, TransportUnavailableError
-from shared.transport.session import build_config, open_session, zenoh_message
+from shared.transport.session import BOUNDS, build_config, open_session, zenoh_message
 from tests.shared.transport.conftest import client_settings, free_endpoint
 
 
@@ -134,3 +134,46 @@ def test_credentials_and_tls_files_from_settings_reach_the_zenoh_config(tmp_path
     assert json.loads(config.get_json("transport/auth/usrpwd/password")) == "s3cret"
     ca = json.loads(config.get_json("transport/link/tls/root_ca_certificate"))
     assert ca == str(tmp_path / "ca.crt")
+
+
+def test_every_session_is_bounded_by_default() -> None:
+    config = build_config(client_settings("tcp/127.0.0.1:1"))
+    assert value(config, "transport/unicast/accept_timeout") == 5000
+    assert value(config, "transport/unicast/accept_pending") == 2048
+    assert value(config, "transport/unicast/max_sessions") == 1000
+    assert value(config, "transport/link/rx/max_message_size") == 9 * MiB
+    assert set(BOUNDS.values()) <= set(ZenohSettings.model_fields)
+
+
+def test_a_bound_the_file_sets_is_kept_unless_the_settings_set_it(tmp_path: Path) -> None:
+    path = tmp_path / "zenoh.json5"
+    path.write_text(
+        "{ transport: { unicast: { accept_pending: 300 }, link: { rx: { max_message_size: 4096"
+        "000 } } } }"
+    )
+    from_file = build_config(ZenohSettings(config_file=path))
+    assert value(from_file, "transport/unicast/accept_pending") == 300
+    assert value(from_file, "transport/link/rx/max_message_size") == 4_096_000
+    assert value(from_file, "transport/unicast/accept_timeout") == 5000  # the file is silent
+    explicit = build_config(ZenohSettings(config_file=path, accept_pending=50))
+    assert value(explicit, "transport/unicast/accept_pending") == 50
+    assert value(explicit, "transport/link/rx/max_message_size") == 4_096_000
+
+
+def test_tls_listeners_get_a_handshake_timeout_unless_their_endpoint_names_one() -> None:
+    settings = ZenohSettings(
+        mode="router",
+        listen=[
+            "tls/0.0.0.0:7447",
+            "tls/0.0.0.0:7448#tls_handshake_timeout_ms=900",
+            "tls/0.0.0.0:7449#so_rcvbuf=65536",
+            "tcp/127.0.0.1:7450",
+        ],
+        accept_timeout_ms=3000,
+    )
+    assert value(build_config(settings), "listen/endpoints") == [
+        "tls/0.0.0.0:7447#tls_handshake_timeout_ms=3000",
+        "tls/0.0.0.0:7448#tls_handshake_timeout_ms=900",
+        "tls/0.0.0.0:7449#so_rcvbuf=65536;tls_handshake_timeout_ms=3000",
+        "tcp/127.0.0.1:7450",
+    ]

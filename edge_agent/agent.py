@@ -168,6 +168,7 @@ class EdgeAgent:
             self.model_slot,
             timeout_s=settings.request_timeout_s,
             poll_s=settings.model_poll_s,
+            min_sequence=settings.model_min_release,
         )
         client = self.model_client
         self._announcements = session.declare_subscriber(
@@ -212,6 +213,8 @@ class EdgeAgent:
         """One model-client step, with an event when the model changes or is refused."""
         assert self.model_client is not None  # only in the daemon table when it exists
         result = self.model_client.step()
+        for name, level, fields in self.model_client.take_events():  # a fallback at start, ...
+            event(logger, name, level, **fields)
         if result.outcome == "updated":
             event(logger, "model_updated", model=self.model_client.name, version=result.version)
         elif result.outcome == "refused" and result.version not in self._told_refused:
@@ -318,6 +321,7 @@ class EdgeAgent:
                 "release": status.sequence if status else 0,
                 "last_error": errors[-1] if errors else "",
                 "inferences": inference.runs if inference is not None else 0,
+                **(status.report() if status else {}),  # state, fallback, boot_failed, ...
             },
             **self._fed_report(),
         }

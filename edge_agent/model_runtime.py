@@ -102,11 +102,12 @@ class ModelSlot:
     def previous(self) -> LoadedModel | None:
         return self._previous
 
-    def swap(self, new: LoadedModel) -> LoadedModel | None:
-        """Run ``new`` from now on; returns the model it replaced (kept as ``previous``)."""
+    def swap(self, new: LoadedModel, *, keep_previous: bool = True) -> LoadedModel | None:
+        """Run ``new`` from now on; returns the model it replaced, kept as ``previous`` unless
+        ``keep_previous`` is false (a release withdrew it: it must not come back by rollback)."""
         with self._lock:
             old = self._current
-            self._previous, self._current = old, new
+            self._previous, self._current = (old if keep_previous else None), new
             self.swaps += 1
             return old
 

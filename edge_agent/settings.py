@@ -37,6 +37,12 @@ class EdgeSettings(Section):
         description="trusted model-signing public keys: 64 hex digits or KEY.pub files",
     )
     model_poll_s: float = Field(30.0, gt=0, description="ask for a new model this often")
+    model_min_release: int = Field(
+        0,
+        ge=0,
+        lt=1 << 63,
+        description="refuse model release records below this sequence (from provisioning)",
+    )
     inference_s: float = Field(0.5, gt=0, description="radar inference at most this often")
     federated: bool = Field(
         False, description="answer federated rounds of model_name in the background (opt-in)"

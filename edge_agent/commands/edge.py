@@ -1,5 +1,6 @@
 """``visc edge``: the vehicle daemon (``run``), its queue (``queue``), imports (``upload``), a
-one-shot model update (``model-update``) and a one-shot federated round answer (``fed-update``)."""
+one-shot model update (``model-update``), the model's release state (``model-release``) and a
+one-shot federated round answer (``fed-update``)."""
 
 from __future__ import annotations
 
@@ -68,6 +69,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     _model_options(update)
     update.add_argument("--json", action="store_true")
     update.set_defaults(func=model_update_command)
+
+    release = sub.add_parser(
+        "model-release",
+        help="show the model's accepted release state; --clear a corrupt one",
+        description="Print the release record this vehicle accepted last. While that state is "
+        "corrupt every release is refused; --clear moves it aside, so the next validly signed "
+        "record at or above edge.model_min_release is accepted.",
+    )
+    _common(release)
+    release.add_argument("--model", metavar="NAME", help="the model (edge.model_name)")
+    release.add_argument("--clear", action="store_true", help="move a corrupt state aside")
+    release.add_argument("--json", action="store_true")
+    release.set_defaults(func=model_release_command)
 
     fed = sub.add_parser(
         "fed-update",
@@ -300,6 +314,7 @@ def model_update_command(args: argparse.Namespace) -> int:
             settings.spool_dir / "models",
             slot,
             timeout_s=edge.request_timeout_s,
+            min_sequence=edge.model_min_release,
         )
         result = client.step()
     running = slot.current.version if slot.current is not None else None
@@ -309,7 +324,9 @@ def model_update_command(args: argparse.Namespace) -> int:
           f"model {edge.model_name}: {result.outcome} {result.version or ''} "
           f"(running {running or 'nothing'}) {result.error}".rstrip())  # fmt: skip
     if result.outcome == "refused":
-        raise ManifestSignatureError(f"model {edge.model_name}: refused: {result.error}")
+        invalid = result.cause is not None and issubclass(result.cause, InvalidInputError)
+        refused = InvalidInputError if invalid else ManifestSignatureError  # a malformed offer: 3
+        raise refused(f"model {edge.model_name}: refused: {result.error}")
     if result.outcome == "failed":
         raise UnavailableError(f"model {edge.model_name}: {result.error}")
     if result.outcome == "none":
@@ -335,7 +352,8 @@ def fed_update_command(args: argparse.Namespace) -> int:
     signer = Signer(edge.vehicle, load_private_key(edge.private_key))
     trusted = TrustedKeys.parse(edge.model_keys)
     slot = ModelSlot()
-    installed = ModelClient(None, edge.model_name, trusted, settings.spool_dir / "models", slot)
+    installed = ModelClient(None, edge.model_name, trusted, settings.spool_dir / "models", slot,
+                            min_sequence=edge.model_min_release)  # fmt: skip
     if installed.load_local() is None:
         why = installed.status.last_error or "none installed"
         raise NotFoundError(f"model {edge.model_name}: no usable installed model ({why}); "
@@ -359,4 +377,34 @@ def fed_update_command(args: argparse.Namespace) -> int:
         raise RefusedError(f"model {edge.model_name}: {result.detail}")
     if result.outcome == "failed":
         raise UnavailableError(f"model {edge.model_name}: {result.detail}")
+    return 0
+
+
+def model_release_command(args: argparse.Namespace) -> int:
+    """Print the accepted release state of the model; with ``--clear`` move a corrupt one
+    aside (exit 6 when it is not corrupt)."""
+    from edge_agent.release_state import clear_release_state, read_release_state
+
+    settings = _settings(args)
+    name = settings.edge.model_name
+    if name is None:
+        raise EdgeConfigError("model-release needs --model NAME (or edge.model_name)")
+    folder = settings.spool_dir / "models" / name
+    moved = clear_release_state(folder, name) if args.clear else None
+    state = read_release_state(folder, name)
+    accepted = state.accepted
+    doc = {"model": name, "sequence": state.sequence, "corrupt": state.corrupt,
+           "version": accepted.version if accepted is not None else None,
+           "cleared": str(moved) if moved is not None else None}  # fmt: skip
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    if moved is not None:
+        print(f"model {name}: moved the corrupt release state aside to {moved}")
+    if state.corrupt:
+        print(f"model {name}: release state corrupt, every release is refused: {state.corrupt}")
+    elif accepted is None:
+        print(f"model {name}: no release accepted yet (minimum {settings.edge.model_min_release})")
+    else:
+        print(f"model {name}: release {accepted.sequence} accepted ({accepted.version})")
     return 0

@@ -24,6 +24,20 @@ class ValidationSettings(Section):
     min_image_hz: float = Field(8.0, ge=0)
     min_radar_hz: float = Field(8.0, ge=0)
     min_duration_s: float = Field(0.5, ge=0)
+    max_chunk_decompressed_bytes: int = Field(
+        32 * MiB,
+        ge=1,
+        description="a chunk claiming more is refused unread (decompression_bomb); real chunks "
+        "are ~1 MiB (the recorder), 4 MiB (MCAP tools), one raw 4K image is 24 MiB",
+    )
+    max_log_decompressed_bytes: int = Field(
+        16 * GiB, ge=1, description="all chunks of a log together (4 x max_log_bytes)"
+    )
+    max_decompression_ratio: float = Field(
+        100.0,
+        gt=0,
+        description="decompressed bytes per byte of the log past the first chunk (real: 1.05)",
+    )
 
 
 class IngestSection(Section):

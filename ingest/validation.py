@@ -8,6 +8,8 @@ code                    meaning
 ======================  ======================================================================
 ``too_large``           the log is over the size limit (``too_large:SIZE>LIMIT``)
 ``not_mcap``            not an MCAP file at all (bad magic, empty)
+``decompression_bomb``  a chunk claims or inflates past the decompression bounds (the settings
+                        ``max_chunk_decompressed_bytes`` and the like), refused unread
 ``truncated``           no footer or summary: the recording was cut (``truncated:WHY``)
 ``missing_topic``       a required topic has no message (``missing_topic:/imu``)
 ``wrong_type``          a required topic carries another type (``wrong_type:/imu:TYPE``)
@@ -38,6 +40,8 @@ from ingest.settings import ValidationSettings
 from shared.logs import (
     Calibration,
     CameraInfo,
+    DecompressionLimitError,
+    DecompressionLimits,
     ImuSample,
     LogError,
     RadarFrame,
@@ -110,18 +114,21 @@ class LogFacts:
         }
 
 
-def scan_log(path: Path, topics: TopicNames) -> LogFacts:
-    """Read the log once, checking each message; LogError when it is not an MCAP at all."""
+def scan_log(path: Path, topics: TopicNames, limits: DecompressionLimits | None = None) -> LogFacts:
+    """Read the log once, checking each message; LogError when it is not an MCAP at all,
+    DecompressionLimitError when it would decompress past ``limits``."""
     roles = {name: role for role, name in topics.by_role().items()}
     facts = LogFacts(size=path.stat().st_size)
     first = True
-    with McapFile(path) as f:
+    with McapFile(path, limits or DecompressionLimits()) as f:
         messages = f.messages()
         while True:
             try:
                 m = next(messages)
             except StopIteration:
                 break
+            except DecompressionLimitError:
+                raise
             except LogError as err:  # an index that points nowhere, a chunk cut short
                 facts.truncated, facts.truncated_why = True, str(err).split(": ", 1)[-1]
                 break
@@ -179,8 +186,15 @@ def validate_log(
     size = path.stat().st_size
     if size > max_bytes:
         return [f"too_large:{size}>{max_bytes}"], None
+    bounds = DecompressionLimits(
+        limits.max_chunk_decompressed_bytes,
+        limits.max_log_decompressed_bytes,
+        limits.max_decompression_ratio,
+    )
     try:
-        facts = scan_log(path, topics)
+        facts = scan_log(path, topics, bounds)
+    except DecompressionLimitError as err:
+        return [f"decompression_bomb:{str(err).split(': ', 1)[-1]}"], None
     except LogError as err:
         return [f"not_mcap:{str(err).split(': ', 1)[-1]}"], None
     reasons: list[str] = []

@@ -1,4 +1,12 @@
-"""``visc vehicle``: provision vehicles (key pairs, catalog registration), list, disable."""
+"""``visc vehicle``: provision vehicles (key pairs, catalog registration, edge settings), list,
+disable.
+
+With ``--model NAME`` (``add``, or ``provision`` for a registered vehicle) the vehicle is also
+given an edge settings file (TOML, ``--settings-out``) naming it, the model and, as
+``model_min_release``, the fleet's current release sequence of that model from the catalog: the
+vehicle refuses any release record below it, so its first boot does not trust whatever old,
+validly signed record it is offered first.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +17,8 @@ from pathlib import Path
 from ingest.settings import IngestSettings
 from shared.catalog import Catalog, open_catalog
 from shared.cli import fail, settings_from_args
+from shared.errors import NotFoundError
+from shared.ids import model_name
 from shared.protocol import generate_keypair, save_private_key
 
 
@@ -29,7 +39,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     add.add_argument("--key-out", type=Path, help="private key file (default VEHICLE.key)")
     add.add_argument("--public-key", metavar="HEX", help="register this public key instead")
     add.add_argument("--description", default="")
+    _model_options(add)
     add.set_defaults(func=run_add)
+    provision = commands.add_parser(
+        "provision",
+        help="write a registered vehicle's edge settings with its model's minimum release",
+    )
+    provision.add_argument("vehicle_id")
+    _model_options(provision, required=True)
+    provision.set_defaults(func=run_provision)
     listing = commands.add_parser("list", help="list the registered vehicles")
     listing.add_argument("--json", action="store_true", help="one JSON object per line")
     listing.set_defaults(func=run_list)
@@ -39,8 +57,52 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         sub.set_defaults(func=run_disable, disabled=flag)
 
 
+def _model_options(parser: argparse.ArgumentParser, required: bool = False) -> None:
+    parser.add_argument(
+        "--model", required=required, metavar="NAME",
+        help="write edge settings for this model, with the fleet's current release as minimum",
+    )  # fmt: skip
+    parser.add_argument(
+        "--settings-out", type=Path, metavar="FILE", help="edge settings file (VEHICLE.edge.toml)"
+    )
+
+
 def _catalog(args: argparse.Namespace) -> Catalog:
     return open_catalog(settings_from_args(args, IngestSettings).catalog)
+
+
+def _settings_out(args: argparse.Namespace) -> Path:
+    """Where the edge settings go; an existing file is never overwritten."""
+    out: Path = args.settings_out or Path(f"{args.vehicle_id}.edge.toml")
+    if out.exists():
+        raise fail(f"{out} exists; remove it or choose another --settings-out")
+    return out
+
+
+def edge_settings(vehicle_id: str, model: str, minimum: int) -> str:
+    """The edge settings (TOML) of a provisioned vehicle; JSON strings are TOML strings."""
+    return (
+        f"# edge settings of vehicle {vehicle_id}, from `visc vehicle provision`\n"
+        "[edge]\n"
+        f"vehicle = {json.dumps(vehicle_id)}\n"
+        f"model_name = {json.dumps(model)}\n"
+        f"model_min_release = {minimum}  # refuse model releases below this sequence\n"
+    )
+
+
+def write_edge_settings(catalog: Catalog, vehicle_id: str, model: str, out: Path) -> int:
+    """Write the vehicle's edge settings with ``model``'s latest release sequence (0 before any
+    release) as its minimum; returns that minimum."""
+    latest = catalog.latest_release(model)
+    minimum = latest.sequence if latest is not None else 0
+    try:
+        with open(out, "x") as f:
+            f.write(edge_settings(vehicle_id, model, minimum))
+    except FileExistsError as err:
+        raise fail(f"{out} exists; remove it or choose another --settings-out") from err
+    where = f"release {minimum}" if latest is not None else "0: no release yet"
+    print(f"wrote {out}: model {model}, minimum {where}")
+    return minimum
 
 
 def run_add(args: argparse.Namespace) -> int:
@@ -56,9 +118,13 @@ def run_add(args: argparse.Namespace) -> int:
         key_out = args.key_out or Path(f"{args.vehicle_id}.key")
         if key_out.exists():
             raise fail(f"{key_out} exists; remove it or choose another --key-out")
+    model = model_name(args.model) if args.model else None
+    settings_out = _settings_out(args) if model is not None else None
     catalog = _catalog(args)
     try:
         vehicle = catalog.add_vehicle(args.vehicle_id, public, args.description)
+        if model is not None and settings_out is not None:
+            write_edge_settings(catalog, vehicle.vehicle_id, model, settings_out)
     finally:
         catalog.close()
     if private is not None and key_out is not None:
@@ -67,6 +133,21 @@ def run_add(args: argparse.Namespace) -> int:
         print(f"wrote its private key to {key_out} (mode 0600): install it on the vehicle")
     else:
         print(f"registered vehicle {vehicle.vehicle_id} (public key {vehicle.public_key})")
+    return 0
+
+
+def run_provision(args: argparse.Namespace) -> int:
+    """Write a registered vehicle's edge settings (its model's minimum release)."""
+    model = model_name(args.model)
+    out = _settings_out(args)
+    catalog = _catalog(args)
+    try:
+        vehicle = catalog.get_vehicle(args.vehicle_id)
+        if vehicle is None:
+            raise NotFoundError(f"vehicle {args.vehicle_id} is not registered (visc vehicle add)")
+        write_edge_settings(catalog, vehicle.vehicle_id, model, out)
+    finally:
+        catalog.close()
     return 0
 
 

@@ -271,5 +271,13 @@ def test_a_first_boot_refuses_releases_below_the_provisioned_minimum(
     assert (update.outcome, update.version, running(fresh)) == ("refused", "v1", None)
     assert "below the minimum release 2" in update.error
     assert not (tmp_path / "models" / NAME / "v1").exists()
+    # The agent takes the minimum from its settings (what `visc vehicle provision` writes).
+    agent = EdgeAgent(
+        agent_settings(tmp_path, model_name=NAME, model_keys=[fleet.keys[1].hex()],
+                       model_min_release=2),
+        tmp_path / "spool", vehicle, Signer(VEHICLE, generate_keypair()[0]),
+    )  # fmt: skip
+    assert agent.model_step().outcome == "refused"
+    assert agent.report()["model"]["version"] is None
     server.offer = None
     assert (fresh.step().outcome, running(fresh), fresh.status.sequence) == ("updated", "v2", 2)

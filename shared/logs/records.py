@@ -6,6 +6,7 @@ NaN equal to NaN, so two records are ``==`` when they hold the same numbers.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -13,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from shared.logs.errors import LogError
+from shared.logs.pixels import MAX_IMAGE_PIXELS, image_size
 from shared.logs.topics import BODY_FRAME, CAMERA_FRAME, GNSS_FRAME, RADAR_FRAME
 
 NS_PER_S = 1_000_000_000
@@ -210,10 +212,23 @@ class ImageFrame(_Record):
         if not isinstance(self.data, bytes):
             self._set("data", bytes(self.data))
 
-    def decode(self, grayscale: bool = False) -> np.ndarray:
-        """The image as an (H, W, 3) BGR or (H, W) uint8 array; LogError when undecodable."""
+    def decode(self, grayscale: bool = False, max_pixels: int = MAX_IMAGE_PIXELS) -> np.ndarray:
+        """The image as an (H, W, 3) BGR or (H, W) uint8 array; LogError when undecodable.
+
+        Only JPEG and PNG are decoded, and only once their header says the picture has at most
+        ``max_pixels`` pixels (nothing is allocated for a larger claim).
+        """
         import cv2  # only the consumers of pixels pay for importing OpenCV
 
+        try:
+            width, height = image_size(self.data)
+        except (ValueError, struct.error) as err:
+            raise LogError(f"image at t_ns={self.t_ns} ({self.format}): {err}") from err
+        if width * height > max_pixels:
+            raise LogError(
+                f"image at t_ns={self.t_ns} ({self.format}, {len(self.data)} bytes) claims "
+                f"{width} x {height} pixels, over the bound of {max_pixels}"
+            )
         flag = cv2.IMREAD_GRAYSCALE if grayscale else cv2.IMREAD_COLOR
         try:
             image = cv2.imdecode(np.frombuffer(self.data, np.uint8), flag)

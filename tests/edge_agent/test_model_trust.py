@@ -112,6 +112,16 @@ def test_a_hostile_offer_is_refused_as_invalid_and_the_running_model_keeps_runni
     assert (own.step().outcome, own.status.last_error) == ("current", "")
 
 
+def test_edge_model_update_exits_with_the_input_error_code_for_a_malformed_offer(
+    endpoint: str, fleet: Fleet, server: ReplayingServer, tmp_path: Path
+) -> None:
+    server.offer = b"[" * 100_000 + b"]" * 100_000
+    args = ["--data-dir", str(tmp_path / "data"), "edge", "model-update", "--spool",
+            str(tmp_path / "spool"), "--connect", endpoint, "--model", NAME, "--model-key",
+            fleet.keys[1].hex()]  # fmt: skip
+    assert main(args) == InvalidInputError.exit_code
+
+
 # --- defect 8: tampered weights at start -----------------------------------------------------
 def test_tampered_current_weights_fall_back_to_the_intact_previous_version_at_start(
     fleet: Fleet, vehicle: zenoh.Session, tmp_path: Path

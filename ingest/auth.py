@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from shared.bounded_json import JsonLimitError
 from shared.catalog import Catalog
 from shared.errors import InvalidInputError
 from shared.protocol import (
@@ -33,9 +34,15 @@ class Authenticator:
 
     @staticmethod
     def fields(key_expr: str, attachment: bytes | None) -> dict[str, Any]:
-        """The attachment's fields, refused (SignatureError) when it carries no auth fields."""
+        """The attachment's fields, refused (SignatureError) when it carries no auth fields.
+
+        An attachment over a bound of the JSON decoder (size, depth, a number's length) is
+        invalid (:class:`~shared.bounded_json.JsonLimitError`), not merely unsigned.
+        """
         try:
             auth = decode_attachment(attachment)
+        except JsonLimitError:
+            raise  # over a bound of the JSON decoder: invalid, signed or not
         except InvalidInputError as err:
             raise SignatureError(f"{key_expr}: request is not signed: {err}") from err
         check_auth_fields(auth, key_expr)

@@ -40,6 +40,12 @@ Replies are JSON documents (errors are ``{"code", "message"}`` replies of
 The commit payload (:class:`CommitRequest`) is ``{"v": 1, "log_sha256", "log_size",
 "chunk_size", "n_chunks", "metadata": {str: str}}``.
 
+Every integer field has an explicit range, checked when a record is read: ``log_size`` in
+``1..``:data:`MAX_LOG_SIZE`, ``chunk_size`` in ``1..``:data:`MAX_CHUNK_SIZE`, at most
+:data:`MAX_CHUNKS` chunks (so ``n_chunks``, an ack's ``index`` and a status's ``have`` ranges
+are bounded too; ``have`` must be sorted, disjoint and inside the upload). The JSON itself is
+bounded before it is parsed (:mod:`shared.bounded_json`).
+
 Error replies (``{"code", "message"}``), and what an agent does about them:
 
 * ``refused``: authentication (bad or missing signature, replay, stale timestamp, unknown or
@@ -58,7 +64,6 @@ reasons, and a repeated commit says so again (``duplicate``).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Final, Literal
@@ -74,13 +79,29 @@ UPLOAD_STATES: Final = ("unknown", "partial", "committed", "quarantined")
 
 #: Largest metadata document a commit may carry (keys and values together, in characters).
 MAX_METADATA_CHARS: Final = 16_384
+#: Largest log the protocol can describe (1 TiB); the ingest service's own limit is lower.
+MAX_LOG_SIZE: Final = 1 << 40
+#: Largest nominal chunk the protocol can describe (1 GiB); the service's own limit is lower.
+MAX_CHUNK_SIZE: Final = 1 << 30
+#: Most chunks one upload may have: bounds every per-chunk list either side builds (1 MiB
+#: chunks, the edge's default, make 4,096 of a 4 GiB log).
+MAX_CHUNKS: Final = 1 << 20
 
 
-def _int(fields: Mapping[str, Any], name: str, minimum: int, what: str) -> int:
+def _int(fields: Mapping[str, Any], name: str, minimum: int, maximum: int, what: str) -> int:
     value = fields.get(name)
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ProtocolInputError(f"{what}: field {name!r} must be an integer >= {minimum}")
+    if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= maximum:
+        raise ProtocolInputError(
+            f"{what}: field {name!r} must be an integer in {minimum}..{maximum}"
+        )
     return value
+
+
+def _strings(doc: Mapping[str, Any], name: str, what: str) -> tuple[str, ...]:
+    value = doc.get(name, [])
+    if not isinstance(value, list) or not all(isinstance(item, str) for item in value):
+        raise ProtocolInputError(f"{what}: {name!r} must be a list of strings")
+    return tuple(value)
 
 
 def _sha(fields: Mapping[str, Any], name: str, what: str) -> str:
@@ -95,7 +116,7 @@ def _sha(fields: Mapping[str, Any], name: str, what: str) -> str:
 
 def chunk_count(log_size: int, chunk_size: int) -> int:
     """How many chunks a log of ``log_size`` bytes has at nominal ``chunk_size``."""
-    return math.ceil(log_size / chunk_size)
+    return -(-log_size // chunk_size)  # in integers: exact at any size, never a float overflow
 
 
 def expected_chunk_size(log_size: int, chunk_size: int, index: int) -> int:
@@ -130,11 +151,17 @@ class UploadRef:
 
     @classmethod
     def from_fields(cls, fields: Mapping[str, Any], what: str = "request") -> UploadRef:
-        return cls(
+        ref = cls(
             _sha(fields, "log_sha256", what),
-            _int(fields, "log_size", 1, what),
-            _int(fields, "chunk_size", 1, what),
+            _int(fields, "log_size", 1, MAX_LOG_SIZE, what),
+            _int(fields, "chunk_size", 1, MAX_CHUNK_SIZE, what),
         )
+        if ref.n_chunks > MAX_CHUNKS:
+            raise ProtocolInputError(
+                f"{what}: log_size {ref.log_size} in chunks of {ref.chunk_size} makes "
+                f"{ref.n_chunks} chunks, over the limit of {MAX_CHUNKS}; use larger chunks"
+            )
+        return ref
 
 
 @dataclass(frozen=True)
@@ -177,7 +204,7 @@ class CommitRequest:
         if version != PROTOCOL_VERSION:
             raise ProtocolInputError(f"{what}: protocol version {version!r} is not supported")
         ref = UploadRef.from_fields(doc, what)
-        n = _int(doc, "n_chunks", 1, what)
+        n = _int(doc, "n_chunks", 1, MAX_CHUNKS, what)
         if n != ref.n_chunks:
             raise ProtocolInputError(
                 f"{what}: n_chunks {n} does not match log_size {ref.log_size} in chunks of "
@@ -208,7 +235,10 @@ class ChunkAck:
     def from_json(cls, doc: Any) -> ChunkAck:
         if not isinstance(doc, dict) or doc.get("ok") is not True:
             raise ProtocolInputError(f"chunk reply: expected {{'ok': true, ...}}, got {doc!r:.200}")
-        return cls(_int(doc, "index", 0, "chunk reply"), bool(doc.get("stored")))
+        stored = doc.get("stored")
+        if not isinstance(stored, bool):
+            raise ProtocolInputError("chunk reply: 'stored' must be true or false")
+        return cls(_int(doc, "index", 0, MAX_CHUNKS - 1, "chunk reply"), stored)
 
 
 def ranges(indexes: Iterable[int]) -> list[list[int]]:
@@ -268,17 +298,31 @@ class StatusReply:
     def from_json(cls, doc: Any) -> StatusReply:
         if not isinstance(doc, dict) or doc.get("state") not in UPLOAD_STATES:
             raise ProtocolInputError(f"status reply: unexpected document {doc!r:.200}")
+        n = _int(doc, "n_chunks", 0, MAX_CHUNKS, "status reply")
         have = doc.get("have", [])
         if not isinstance(have, list) or not all(
-            isinstance(r, list) and len(r) == 2 and all(isinstance(x, int) for x in r) for r in have
+            isinstance(r, list)
+            and len(r) == 2
+            and all(isinstance(x, int) and not isinstance(x, bool) for x in r)
+            for r in have
         ):
             raise ProtocolInputError("status reply: 'have' must be a list of [start, end) pairs")
+        end = 0
+        for start, stop in have:  # sorted, disjoint, inside the upload: at most n indexes
+            if not end <= start < stop <= n:
+                raise ProtocolInputError(
+                    f"status reply: 'have' must hold sorted, disjoint ranges inside 0..{n}"
+                )
+            end = stop
+        key = doc.get("object_key")
+        if key is not None and not isinstance(key, str):
+            raise ProtocolInputError("status reply: 'object_key' must be a string")
         return cls(
             doc["state"],
-            _int(doc, "n_chunks", 0, "status reply"),
+            n,
             tuple((r[0], r[1]) for r in have),
-            doc.get("object_key"),
-            tuple(doc.get("reasons", ())),
+            key,
+            _strings(doc, "reasons", "status reply"),
         )
 
 
@@ -306,6 +350,7 @@ class CommitReply:
         key = doc.get("object_key")
         if not isinstance(key, str):
             raise ProtocolInputError("commit reply: 'object_key' must be a string")
-        return cls(
-            doc["state"], key, tuple(doc.get("reasons", ())), bool(doc.get("duplicate", False))
-        )
+        duplicate = doc.get("duplicate", False)
+        if not isinstance(duplicate, bool):
+            raise ProtocolInputError("commit reply: 'duplicate' must be true or false")
+        return cls(doc["state"], key, _strings(doc, "reasons", "commit reply"), duplicate)

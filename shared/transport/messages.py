@@ -1,8 +1,10 @@
 """Small control messages as JSON bytes, and attachments (bytes, or a JSON object).
 
 Payloads stay bytes end to end; these helpers are for the small JSON documents beside them
-(acks, status, error bodies, attachment fields). Decoding failures raise InvalidInputError, so a
-request handler that decodes a bad message replies ``invalid`` without extra code.
+(acks, status, error bodies, attachment fields). Every message comes off the network, so it is
+decoded by the bounded decoder (:mod:`shared.bounded_json`: size, depth and number length
+checked before anything is built). Decoding failures raise InvalidInputError, so a request
+handler that decodes a bad message replies ``invalid`` without extra code.
 """
 
 from __future__ import annotations
@@ -11,9 +13,12 @@ import json
 from collections.abc import Mapping
 from typing import Any, Final
 
+from shared.bounded_json import DEFAULT_LIMITS, JsonLimits, KiB, decode
 from shared.errors import InvalidInputError
 
 JSON_ENCODING: Final = "application/json"
+#: An attachment carries a request's auth and header fields (a few hundred bytes).
+ATTACHMENT_LIMITS: Final = JsonLimits(max_bytes=64 * KiB)
 
 Attachment = bytes | Mapping[str, Any] | None
 
@@ -23,14 +28,16 @@ def encode_json(value: Any) -> bytes:
     return json.dumps(value, separators=(",", ":"), sort_keys=True, allow_nan=False).encode()
 
 
-def decode_json(data: bytes | None, what: str = "payload") -> Any:
-    """Parse JSON bytes, or raise InvalidInputError naming ``what``."""
-    if not data:
-        raise InvalidInputError(f"{what}: empty, expected JSON")
-    try:
-        return json.loads(data)
-    except (UnicodeDecodeError, ValueError) as err:
-        raise InvalidInputError(f"{what}: not valid JSON: {err}") from err
+def decode_json(
+    data: bytes | None, what: str = "payload", limits: JsonLimits = DEFAULT_LIMITS
+) -> Any:
+    """Parse untrusted JSON bytes within ``limits``, or raise InvalidInputError naming ``what``.
+
+    Raises:
+        JsonLimitError: over a bound of ``limits`` (an InvalidInputError).
+        JsonSyntaxError: empty, or not JSON (an InvalidInputError).
+    """
+    return decode(data or b"", what, limits=limits)
 
 
 def encode_attachment(attachment: Attachment) -> bytes | None:
@@ -44,7 +51,7 @@ def decode_attachment(attachment: bytes | None) -> dict[str, Any]:
     """The JSON object a client sent as attachment ({} when there was none)."""
     if attachment is None:
         return {}
-    value = decode_json(attachment, "attachment")
+    value = decode_json(attachment, "attachment", ATTACHMENT_LIMITS)
     if not isinstance(value, dict):
         raise InvalidInputError("attachment: expected a JSON object")
     return value

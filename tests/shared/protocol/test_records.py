@@ -71,3 +71,57 @@ def test_a_commit_with_a_wrong_chunk_count_or_version_is_refused() -> None:
         CommitRequest.from_json(good | {"v": 2})
     with pytest.raises(ProtocolInputError, match="metadata"):
         CommitRequest.from_json(good | {"metadata": {"a": 1}})
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [
+        {"log_size": 10**400},
+        {"log_size": -1},
+        {"log_size": 2**40 + 1},
+        {"chunk_size": 0},
+        {"chunk_size": 2**30 + 1},
+        {"log_size": 2**21, "chunk_size": 1},
+    ],
+    ids=["log 10**400", "log -1", "log 1TiB+1", "chunk 0", "chunk 1GiB+1", "2^21 chunks"],
+)
+def test_sizes_out_of_the_protocols_range_are_refused_without_overflow(
+    fields: dict[str, int],
+) -> None:
+    with pytest.raises(ProtocolInputError, match=r"log_size|chunk_size"):
+        UploadRef.from_fields(REF.to_fields() | fields)
+    with pytest.raises(ProtocolInputError):
+        CommitRequest.from_json(CommitRequest(REF, 3).to_json() | fields)
+
+
+def test_chunk_counts_are_exact_integers_at_any_size() -> None:
+    assert UploadRef("ab" * 32, 2**40, 1).n_chunks == 2**40
+    assert UploadRef("ab" * 32, 10**400, 3).n_chunks == -(-(10**400) // 3)
+    assert UploadRef.from_fields(REF.to_fields() | {"log_size": 2**20, "chunk_size": 1}).n_chunks
+
+
+@pytest.mark.parametrize(
+    "doc",
+    [
+        {"state": "partial", "n_chunks": 2**21, "have": []},
+        {"state": "partial", "n_chunks": 3, "have": [[0, 10**12]]},
+        {"state": "partial", "n_chunks": 3, "have": [[-5, 1]]},
+        {"state": "partial", "n_chunks": 3, "have": [[2, 3], [0, 1]]},
+        {"state": "partial", "n_chunks": 3, "have": [[0, 2], [1, 3]]},
+        {"state": "partial", "n_chunks": 3, "have": [[1, 1]]},
+        {"state": "partial", "n_chunks": 3, "have": [[True, 2]]},
+        {"state": "partial", "n_chunks": 3, "reasons": "x"},
+        {"state": "committed", "n_chunks": 3, "object_key": 5},
+    ],
+)
+def test_a_status_reply_with_out_of_range_or_malformed_fields_is_refused(
+    doc: dict[str, object],
+) -> None:
+    with pytest.raises(ProtocolInputError):
+        StatusReply.from_json(doc)
+
+
+@pytest.mark.parametrize("index", [-1, 2**20, 10**400], ids=["-1", "2^20", "10^400"])
+def test_a_chunk_ack_with_an_out_of_range_index_is_refused(index: int) -> None:
+    with pytest.raises(ProtocolInputError, match="index"):
+        ChunkAck.from_json({"ok": True, "index": index, "stored": True})

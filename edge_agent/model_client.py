@@ -75,6 +75,7 @@ from shared.models import (
     ModelManifest,
     ModelOffer,
     ModelRelease,
+    ReleaseError,
     ReleaseStateError,
     TrustedKeys,
     check_fresh,
@@ -292,12 +293,20 @@ class ModelClient:
         if self.session is None:
             raise UnavailableError(f"model {self.name}: no Zenoh session")
         key = model_manifest_key(self.name)
-        reply = request(self.session, key, timeout_s=self.timeout_s)
-        offer = ModelOffer.from_json(reply.payload, f"offer from {key}")
+        offer = ModelOffer.from_json(self._ask(key), f"offer from {key}")
         if offer.release.name != self.name:
             raise ArtifactIntegrityError(f"{key} answered a release of model {offer.release.name}")
         verify_offer(offer, self.trusted)
         return offer
+
+    def _ask(self, key: str) -> bytes:
+        """One request's reply payload; a reply that cannot even be decoded is an input error."""
+        if self.session is None:
+            raise UnavailableError(f"model {self.name}: no Zenoh session")
+        try:
+            return request(self.session, key, timeout_s=self.timeout_s).payload
+        except RecursionError as err:  # an error reply nested too deep for the JSON decoder
+            raise ReleaseError(f"{key}: a reply nested too deep to decode") from err
 
     def accept(self, release: ModelRelease) -> None:
         """Keep ``release`` as the newest accepted (on disk first) if it raises the sequence."""
@@ -319,7 +328,7 @@ class ModelClient:
         index = 0
         while have < size:
             key = model_blob_key(manifest.name, manifest.version, index)
-            blob = request(self.session, key, timeout_s=self.timeout_s).payload
+            blob = self._ask(key)
             if not blob:
                 raise ArtifactIntegrityError(f"{key}: empty blob before the end of the weights")
             parts.append(blob)

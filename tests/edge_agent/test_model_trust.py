@@ -24,6 +24,7 @@ from shared.models import RELEASE_FILE, WEIGHTS_FILE, ModelRelease, TrustedKeys
 from shared.protocol import Signer, generate_keypair
 from shared.store import FileStore
 from shared.transport.keys import model_manifest_key as manifest_topic
+from shared.transport.messages import JSON_ENCODING
 from shared.transport.rpc import request, wait_until_served
 from tests.edge_agent.conftest import VEHICLE, client_session
 from tests.edge_agent.test_agent import settings as agent_settings
@@ -110,6 +111,32 @@ def test_a_hostile_offer_is_refused_as_invalid_and_the_running_model_keeps_runni
     assert why in own.status.last_error
     server.offer = None
     assert (own.step().outcome, own.status.last_error) == ("current", "")
+
+
+def test_a_hostile_error_reply_100k_levels_deep_is_refused_and_the_model_keeps_running(
+    endpoint: str, fleet: Fleet, tmp_path: Path
+) -> None:
+    release(fleet, "v1", 0, 0.3)
+    folder = tmp_path / "models"
+    for _server in serve_models(endpoint, fleet, ReplayingServer):
+        with client_session(endpoint) as session:
+            assert wait_until_served(session, manifest_topic(NAME))
+            assert client(session, fleet, folder).step().outcome == "updated"
+    deep = b'{"code":' * 100_000 + b'"x"' + b"}" * 100_000
+    with client_session(endpoint) as hostile, client_session(endpoint) as session:
+        queryable = hostile.declare_queryable(
+            manifest_topic(NAME), lambda query: query.reply_err(deep, encoding=JSON_ENCODING)
+        )
+        try:
+            assert wait_until_served(session, manifest_topic(NAME))
+            own = client(session, fleet, folder)
+            update = own.step()  # raised RecursionError from the error reply's decoding before
+        finally:
+            queryable.undeclare()
+    assert (update.outcome, running(own)) == ("refused", "v1")
+    assert update.cause is not None
+    assert issubclass(update.cause, InvalidInputError)
+    assert own.status.last_error == update.error != ""
 
 
 def test_edge_model_update_exits_with_the_input_error_code_for_a_malformed_offer(

@@ -28,6 +28,7 @@ FOOTER_SIZE = 9 + 20  # opcode, length, summary_start, summary_offset_start, sum
 RECORD_HEAD = struct.Struct("<BQ")
 MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
 MESSAGE_HEAD_SIZE = MESSAGE_HEAD.size
+_LZ4_PIECE = 1 << 20
 #: What malformed bytes raise while they are parsed.
 PARSE_ERRORS = (McapError, struct.error, ValueError, UnicodeDecodeError, zstandard.ZstdError)
 
@@ -129,7 +130,19 @@ def _zstd(data: memoryview, most: int, zstd: zstandard.ZstdDecompressor, window:
 
 
 def _lz4(data: memoryview, most: int) -> memoryview:
+    # In pieces into one buffer: the binding's own output for a large max_length is a second
+    # full-size copy.
+    decompressor = lz4.frame.LZ4FrameDecompressor()
+    out = bytearray(most)
+    filled, source = 0, data
     try:
-        return memoryview(lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=most))
+        while filled < most and not decompressor.eof:
+            piece = decompressor.decompress(source, max_length=min(_LZ4_PIECE, most - filled))
+            source = memoryview(b"")
+            if not piece:
+                break  # the input ends before the frame does (a cut chunk)
+            out[filled : filled + len(piece)] = piece
+            filled += len(piece)
     except RuntimeError as err:  # what the lz4 binding raises for a malformed frame
         raise ValueError(f"lz4: {err}") from err
+    return memoryview(out)[:filled].toreadonly()

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from typing import Any, Final
 
+from shared import bounded_json
 from shared.errors import InvalidInputError
 from shared.ids import model_name, model_version, validate_sha256
 from shared.models.errors import ManifestError
@@ -36,6 +37,7 @@ MAX_WEIGHTS_BYTES: Final = 1 << 30
 MAX_RECORD_BYTES: Final = 1 << 20
 #: Deepest nesting of arrays and objects in such a record (an offer nests about 4 levels).
 MAX_RECORD_DEPTH: Final = 32
+_RECORD_LIMITS: Final = bounded_json.JsonLimits(MAX_RECORD_BYTES, MAX_RECORD_DEPTH)
 
 _FIELDS: Final = frozenset(
     {"schema_version", "kind", "name", "version", "weights", "model_config", "training",
@@ -85,12 +87,10 @@ def parse_json(data: bytes, error: type[Exception], what: str) -> Any:
         raise error(
             f"{what}: {len(data)} bytes, larger than the {MAX_RECORD_BYTES} a record may be"
         )
-    try:
-        doc = json.loads(data)
-    except RecursionError as err:
-        raise error(f"{what}: JSON nested deeper than {MAX_RECORD_DEPTH} levels") from err
-    except (UnicodeDecodeError, ValueError) as err:
-        raise error(f"{what}: not valid JSON: {err}") from err
+    try:  # the one bounded decoder: depth scanned before parsing, numbers bounded
+        doc = bounded_json.decode(data, what, limits=_RECORD_LIMITS)
+    except InvalidInputError as err:
+        raise error(str(err)) from err
     if json_depth(doc) > MAX_RECORD_DEPTH:
         raise error(f"{what}: JSON nested deeper than {MAX_RECORD_DEPTH} levels")
     return doc

@@ -43,6 +43,8 @@ def test_a_100k_level_model_offer_is_a_release_error_not_a_recursion_error() -> 
     offer = b'{"kind":"visc-model-offer","release":' + b"[" * 100_000 + b"]" * 100_000 + b"}"
     with pytest.raises(ReleaseError, match="nested deeper than"):
         ModelOffer.from_json(offer, "offer from test")
+    with pytest.raises(ReleaseError, match="digits"):
+        ModelOffer.from_json(b'{"release": {"sequence": 1' + b"0" * 400 + b"}}", "offer")
 
 
 @pytest.mark.parametrize(

@@ -59,7 +59,7 @@ from typing import Any, Literal
 import zenoh
 
 from edge_agent.errors import ModelLoadError, SpoolError
-from edge_agent.installed import InstalledModels
+from edge_agent.installed import CURRENT_FILE, InstalledModels
 from edge_agent.model_runtime import LoadedModel, ModelSlot, load_network
 from edge_agent.release_state import ReleaseState, read_release_state, write_release_state
 from shared.errors import (
@@ -379,8 +379,8 @@ class ModelClient:
         except (OSError, VISCError) as err:
             current, failed["current"] = None, str(err)
         candidates = ([current] if current is not None else []) + self.installed.fallbacks(current)
-        if current is None and not failed:  # nothing was ever made current: a first boot
-            candidates = []
+        if current is None and candidates and not failed:  # versions, but none made current
+            failed["current"] = f"{self.folder / CURRENT_FILE}: missing"
         for version in candidates:
             try:
                 loaded = self.installed.load(version, self.trusted, fallback=version != current,

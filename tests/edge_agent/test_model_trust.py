@@ -202,6 +202,27 @@ def test_nothing_runs_when_every_installed_version_fails_and_the_telemetry_says_
     assert "no model" in again.status.last_error
 
 
+def test_a_lost_current_pointer_runs_the_newest_installed_version_and_a_first_boot_nothing(
+    fleet: Fleet, vehicle: zenoh.Session, tmp_path: Path
+) -> None:
+    folder = tmp_path / "models"
+    empty = client(None, fleet, folder)
+    empty.step()
+    assert (running(empty), empty.status.report()["boot_failed"], empty.status.last_error) == (
+        None, {}, ""
+    )  # fmt: skip
+    release(fleet, "v1", 0, 0.3)
+    own = client(vehicle, fleet, folder)
+    own.step()
+    release(fleet, "v2", 1, 0.2)
+    own.step()
+    (folder / NAME / "current").unlink()
+    rebooted = client(None, fleet, folder)
+    rebooted.step()
+    assert (running(rebooted), rebooted.status.report()["state"]) == ("v2", "fallback")
+    assert "missing" in rebooted.status.report()["boot_failed"]["current"]
+
+
 def test_a_version_a_rollback_withdrew_is_removed_and_never_a_fallback(
     fleet: Fleet, vehicle: zenoh.Session, tmp_path: Path
 ) -> None:

@@ -22,8 +22,16 @@ Zenoh session. The protocol is :mod:`shared.protocol`; what is checked and in wh
   commit and **drops the upload's chunks** (they cannot make the claimed log; the agent starts
   the upload again).
   The log is registered in the catalog, and a labelling job is enqueued for a valid log only.
-  Staging goes last.
+  Staging goes last. Each commit is counted before it runs (:mod:`ingest.attempts`); once
+  ``ingest.max_commit_attempts`` commits of an upload failed internally or never finished (a
+  poison log: a decoder bug, a memory bomb), the next one quarantines it unread, with the
+  failure's exception class as its reason, so no log is retried forever.
 * **fed_update** -- a vehicle's weights for an open federated round: :mod:`ingest.fed_updates`.
+
+Every reply, ok or error, is signed with the ingest's reply key (``ingest.reply_key``), bound to
+the request it answers, and every error says whether the request may succeed later
+(:mod:`ingest.replies`), so a vehicle takes no answer from a forger and stops retrying a log
+that cannot succeed.
 
 Crash safety: the store is write-once with idempotent same-hash puts and the catalog's
 registration and job enqueue are idempotent, so a commit interrupted anywhere is finished by the
@@ -45,6 +53,7 @@ from typing import Any, Final
 
 import zenoh
 
+from ingest.attempts import CommitAttempts, PoisonUploadError
 from ingest.auth import Authenticator
 from ingest.errors import (
     ChunkCorruptError,
@@ -56,11 +65,12 @@ from ingest.errors import (
 )
 from ingest.fed_updates import FedUpdates
 from ingest.metrics import IngestMetrics
+from ingest.replies import IngestReplies, load_reply_signer
 from ingest.settings import IngestSettings
 from ingest.staging import Staging
 from ingest.validation import reason_code, validate_log
 from shared.catalog import Catalog, LogRecord, LogState
-from shared.errors import VISCError
+from shared.errors import UnavailableError, VISCError
 from shared.observability import event
 from shared.protocol import (
     ChunkAck,
@@ -88,6 +98,9 @@ logger = logging.getLogger("visc.ingest")
 
 MCAP_CONTENT_TYPE: Final = "application/x-mcap"
 REPLAY_DB: Final = ".replay.sqlite"
+ATTEMPTS_DB: Final = ".commit_attempts.sqlite"
+#: The reply key when ``ingest.reply_key`` is unset, under the data directory (made if missing).
+DEFAULT_REPLY_KEY: Final = Path("keys") / "ingest.key"
 _LOCK_STRIPES: Final = 64
 
 #: Reason label of each refusal class in the rejections metric and the logs.
@@ -113,6 +126,7 @@ _REASONS: Final = {
     "TooManyPairsError": "too_many_pairs",
     "FedRecordError": "invalid_request",
     "BaseModelError": "base_model",
+    "PoisonUploadError": "poison",
 }
 
 
@@ -153,6 +167,12 @@ class IngestService:
             Path(settings.staging_dir) / REPLAY_DB, settings.ingest.replay_window_s, clock_ns
         )
         self.auth = Authenticator(catalog, self.guard)
+        signer, key_created = load_reply_signer(
+            settings.ingest.reply_key, settings.data_dir.expanduser() / DEFAULT_REPLY_KEY
+        )
+        self.replies = IngestReplies(signer)
+        self.attempts = CommitAttempts(Path(settings.staging_dir) / ATTEMPTS_DB)
+        self.attempts.prune(settings.ingest.abandoned_after_s)
         self.fed = FedUpdates(
             store, catalog, self.auth, settings.ingest.fed_max_update_bytes,
             clock_s=lambda: clock_ns() / 1e9,
@@ -167,6 +187,7 @@ class IngestService:
         event(
             logger, "ingest_ready",
             staging=str(settings.staging_dir), swept=swept, abandoned=abandoned,
+            reply_key=signer.kid, reply_key_created=key_created,
         )  # fmt: skip
 
     def _fdatasync(self, fd: int) -> None:
@@ -184,7 +205,9 @@ class IngestService:
             (INGEST_COMMIT_SELECTOR, "commit", self.handle_commit, self.limits.commit_workers),
             (INGEST_FED_SELECTOR, "fed_update", self.fed.handle, 2),
         ):
-            self._services.append(serve(session, selector, self._timed(kind, handler), workers=n))
+            self._services.append(
+                serve(session, selector, self._timed(kind, handler), workers=n, sealer=self.replies)
+            )
         event(logger, "ingest_serving", workers=workers)
 
     def close(self) -> None:
@@ -194,6 +217,7 @@ class IngestService:
             service.close()
         self._hasher.shutdown(wait=True)
         self.guard.close()
+        self.attempts.close()
         self.staging.close()
 
     def _timed(self, kind: str, handler: Handler) -> Handler:
@@ -340,6 +364,37 @@ class IngestService:
                 f"{key}: {len(missing)} of {ref.n_chunks} chunks missing "
                 f"(ranges {ranges(missing)[:8]}); send them, then commit again"
             )
+        before = self.attempts.begin(k.vehicle, k.log, ref.log_sha256)
+        poison = None
+        if before.failures >= self.limits.max_commit_attempts:
+            poison = f"internal:{before.last_error}:{before.failures} commits failed"
+        try:
+            if before.failures >= 2 * self.limits.max_commit_attempts:  # quarantining fails too
+                self.staging.remove_upload(k.vehicle, k.log, ref.log_sha256)
+                raise PoisonUploadError(
+                    f"{key}: {before.failures} commits failed ({before.last_error}), the last "
+                    f"{self.limits.max_commit_attempts} of them quarantining it; its chunks were "
+                    "dropped"
+                )
+            record = self._store(k, request, key, poison)
+        except (UnavailableError, OSError):  # the host's trouble, not the log's: try again
+            self.attempts.forgive(k.vehicle, k.log, ref.log_sha256, before)
+            raise
+        except VISCError:  # an answer (refused, invalid), not a failure
+            self.attempts.clear(k.vehicle, k.log, ref.log_sha256)
+            raise
+        except Exception as err:
+            self.attempts.failed(k.vehicle, k.log, ref.log_sha256, type(err).__name__)
+            raise
+        self.attempts.clear(k.vehicle, k.log, ref.log_sha256)
+        return self._finish(record, duplicate=False)
+
+    def _store(
+        self, k: IngestKey, request: CommitRequest, key: str, poison: str | None
+    ) -> LogRecord:
+        """Seal, hash, validate (unless ``poison`` is the reason to quarantine it), store and
+        register a complete upload."""
+        ref = request.ref
         started = time.perf_counter()
         # The data file already is the log (chunks were written at their offsets): seal it
         # against further chunk writes, then hash it (in another thread: hashlib releases the
@@ -358,11 +413,15 @@ class IngestService:
             hashing = self._hasher.submit(
                 self.staging.log_sha256, k.vehicle, k.log, ref.log_sha256, sealed.size
             )
-            reasons, facts = validate_log(
-                sealed.path,
-                self.settings.topics,
-                self.limits.validation,
-                self.limits.max_log_bytes,
+            reasons, facts = (
+                validate_log(
+                    sealed.path,
+                    self.settings.topics,
+                    self.limits.validation,
+                    self.limits.max_log_bytes,
+                )
+                if poison is None
+                else ([poison], None)
             )
             steps["validate_s"] = time.perf_counter() - started - sum(steps.values())
             digest, hashing = hashing.result(), None
@@ -420,7 +479,7 @@ class IngestService:
             sha256=ref.log_sha256, reasons=";".join(reasons),
             **{name: round(seconds, 3) for name, seconds in steps.items()},
         )  # fmt: skip
-        return self._finish(record, duplicate=False)
+        return record
 
     def _drop_mismatch(self, k: IngestKey, key: str, ref: UploadRef, found: str) -> LogHashError:
         """Drop an upload whose chunks cannot make the claimed log; the error to raise."""

@@ -65,6 +65,17 @@ class IngestSection(Section):
     fed_max_update_bytes: int = Field(
         8 * MiB, ge=1, description="largest federated weight update (safetensors) accepted"
     )
+    reply_key: Path | None = Field(
+        None,
+        description="private key signing every reply (visc ingest keygen; vehicles trust "
+        "KEY.pub as edge.ingest_keys); None = DATA_DIR/keys/ingest.key, made on first start",
+    )
+    max_commit_attempts: int = Field(
+        3,
+        ge=1,
+        description="commits of one upload that may fail internally or never finish (a poison "
+        "log) before the next one quarantines it unread",
+    )
     metrics_port: int | None = Field(9464, ge=0, le=65535, description="None = no endpoint")
     metrics_host: str = "127.0.0.1"
     labeler_version: str = "v1"

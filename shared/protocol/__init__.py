@@ -3,10 +3,17 @@
 Records and their JSON fields: :mod:`shared.protocol.records`. Signing and verification of
 requests (ed25519, a canonical byte string): :mod:`shared.protocol.signing`. Replay protection
 (a time window and persisted nonces): :mod:`shared.protocol.replay`. Sending a signed request,
-re-signed on each retry: :mod:`shared.protocol.client`. Keys: :mod:`shared.transport.keys`.
+re-signed on each retry: :mod:`shared.protocol.client`. Replies signed by the ingest and bound to
+their request: :mod:`shared.protocol.replies`. Keys: :mod:`shared.transport.keys`.
 """
 
-from shared.protocol.client import Signer, chunk_fields, signed_request
+from shared.protocol.client import (
+    Signer,
+    UnverifiedReplyError,
+    chunk_fields,
+    signed_request,
+    verified_request,
+)
 from shared.protocol.errors import (
     AuthError,
     KeyFileError,
@@ -31,6 +38,7 @@ from shared.protocol.records import (
     ranges,
 )
 from shared.protocol.replay import DEFAULT_WINDOW_S, ReplayGuard
+from shared.protocol.replies import ReplySignatureError, ReplySigner, trusted_reply_keys
 from shared.protocol.signing import (
     AUTH_FIELDS,
     canonical_message,
@@ -58,10 +66,13 @@ __all__ = [
     "ProtocolInputError",
     "ReplayError",
     "ReplayGuard",
+    "ReplySignatureError",
+    "ReplySigner",
     "SignatureError",
     "Signer",
     "StatusReply",
     "UnknownVehicleError",
+    "UnverifiedReplyError",
     "UploadRef",
     "VehicleMismatchError",
     "canonical_message",
@@ -78,5 +89,7 @@ __all__ = [
     "save_private_key",
     "sign_request",
     "signed_request",
+    "trusted_reply_keys",
+    "verified_request",
     "verify_request",
 ]

@@ -47,13 +47,16 @@ class RemoteError(VISCError):
         code: the remote's error code (see :data:`ERROR_CODES`).
         message: the remote's message.
         key: the key the request was sent to.
+        retryable: the remote's word on whether the same request may succeed later (the
+            ingest says so in every error reply); None when it did not say.
     """
 
-    def __init__(self, code: str, message: str, key: str) -> None:
+    def __init__(self, code: str, message: str, key: str, retryable: bool | None = None) -> None:
         super().__init__(f"{key}: remote error [{code}] {message}")
         self.code = code
         self.message = message
         self.key = key
+        self.retryable = retryable
 
 
 class RemoteInvalidError(RemoteError, InvalidInputError):
@@ -89,9 +92,9 @@ ERROR_CODES: Final[dict[str, type[RemoteError]]] = {
 }
 
 
-def remote_error(code: str, message: str, key: str) -> RemoteError:
+def remote_error(code: str, message: str, key: str, retryable: bool | None = None) -> RemoteError:
     """The :class:`RemoteError` subclass for ``code`` (unknown codes give the base class)."""
-    return ERROR_CODES.get(code, RemoteError)(code, message, key)
+    return ERROR_CODES.get(code, RemoteError)(code, message, key, retryable)
 
 
 def error_code(err: BaseException) -> str:

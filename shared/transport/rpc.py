@@ -13,7 +13,8 @@ A server calls :func:`serve` with a handler ``(key, payload, attachment) -> byte
 the handler raises is replied as an error and passed to ``on_error``, and the queryable goes on
 serving. Library errors keep their class's code (an ``InvalidInputError`` is ``invalid``, a
 ``RefusedError`` is ``refused``); any other exception is ``internal``, without its message,
-which only ``on_error`` sees.
+which only ``on_error`` sees. A server may pass a :class:`Sealer` to add fields to every reply
+(the ingest signs its replies: :mod:`shared.protocol.replies`).
 """
 
 from __future__ import annotations
@@ -23,10 +24,10 @@ import json
 import random
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Final, Self
+from typing import Any, Final, Protocol, Self
 
 import zenoh
 
@@ -54,6 +55,27 @@ _EARLY_END_S: Final = 0.05
 
 Handler = Callable[[str, bytes, bytes | None], bytes]
 OnError = Callable[[str, BaseException], None]
+
+
+class Sealer(Protocol):
+    """Adds fields to each reply of :func:`serve`, given the request it answers."""
+
+    def seal_reply(
+        self, key: str, payload: bytes, attachment: bytes | None, reply: bytes
+    ) -> Mapping[str, Any]:
+        """The attachment (a JSON object) of the ok reply ``reply``."""
+        ...
+
+    def seal_error(
+        self,
+        key: str,
+        payload: bytes,
+        attachment: bytes | None,
+        document: Mapping[str, Any],
+        error: BaseException,
+    ) -> Mapping[str, Any]:
+        """Fields added to the error reply's ``document`` (``{"code", "message"}``)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -188,7 +210,13 @@ def _remote_error(error: zenoh.ReplyError, key: str) -> RemoteError:
     try:
         doc = json.loads(body)
         if isinstance(doc, dict) and isinstance(doc.get("code"), str):
-            return remote_error(doc["code"], str(doc.get("message", "")), key)
+            retryable = doc.get("retryable")
+            return remote_error(
+                doc["code"],
+                str(doc.get("message", "")),
+                key,
+                retryable if isinstance(retryable, bool) else None,
+            )
     except (UnicodeDecodeError, ValueError):
         pass
     return remote_error("error", body.decode("utf-8", "replace"), key)
@@ -235,6 +263,7 @@ def serve(
     *,
     on_error: OnError | None = None,
     workers: int = 1,
+    sealer: Sealer | None = None,
 ) -> Service:
     """Answer every request on ``selector`` with ``handler``.
 
@@ -246,6 +275,8 @@ def serve(
             not raise.
         workers: requests handled at the same time (1 = one by one, in Zenoh's callback
             thread; more = a thread pool).
+        sealer: adds fields to every reply (e.g. a signature bound to the request); a sealer
+            that fails on an error reply leaves that reply unsealed.
 
     Returns:
         The :class:`Service`; keep it, and close it before the session.
@@ -258,13 +289,18 @@ def serve(
     def answer(query: zenoh.Query) -> None:
         with query:  # leaving drops the query, which ends it at once on the querier's side
             key = str(query.key_expr)
+            body, attached = b"", None
             try:
                 body = query.payload.to_bytes() if query.payload is not None else b""
                 attached = query.attachment.to_bytes() if query.attachment is not None else None
                 result = handler(key, body, attached)
                 if not isinstance(result, bytes | bytearray | memoryview):
                     raise TypeError(f"handler returned {type(result).__name__}, not bytes")
-                query.reply(query.key_expr, bytes(result))
+                reply = bytes(result)
+                seal = None
+                if sealer is not None:
+                    seal = encode_json(dict(sealer.seal_reply(key, body, attached, reply)))
+                query.reply(query.key_expr, reply, attachment=seal)
                 service._count(ok=True)
             except Exception as err:
                 service._count(ok=False)
@@ -272,7 +308,7 @@ def serve(
                     if on_error is not None:
                         on_error(key, err)  # first, so it is reported by the time the client hears
                 finally:
-                    _reply_error(query, err)
+                    _reply_error(query, err, key, body, attached, sealer)
 
     def dispatch(query: zenoh.Query) -> None:
         if executor is None:
@@ -289,9 +325,21 @@ def serve(
     return service
 
 
-def _reply_error(query: zenoh.Query, err: BaseException) -> None:
+def _reply_error(
+    query: zenoh.Query,
+    err: BaseException,
+    key: str,
+    payload: bytes,
+    attachment: bytes | None,
+    sealer: Sealer | None,
+) -> None:
     code = error_code(err)
     message = str(err) if code != "internal" else f"internal error ({type(err).__name__})"
+    document: dict[str, Any] = {"code": code, "message": message}
+    if sealer is not None:
+        # An unsealed error reply is ignored by a client that checks seals: it waits on.
+        with contextlib.suppress(Exception):
+            document = {**document, **sealer.seal_error(key, payload, attachment, document, err)}
     # If the querier is gone or the query already timed out, there is nobody left to tell.
     with contextlib.suppress(zenoh.ZError):
-        query.reply_err(encode_json({"code": code, "message": message}), encoding=JSON_ENCODING)
+        query.reply_err(encode_json(document), encoding=JSON_ENCODING)

@@ -1,5 +1,6 @@
 """Fixtures for the ingest tests: a router on a free loopback port, client sessions, a real
-catalog (SQLite file) and store (files), an ingest service, registered vehicles."""
+catalog (SQLite file) and store (files), an ingest service, registered vehicles that trust the
+service's reply key (every reply a test gets is verified)."""
 
 from __future__ import annotations
 
@@ -41,8 +42,18 @@ class Fleet:
     session: zenoh.Session  # the vehicles' client session
     keys: dict[str, bytes]
 
+    @property
+    def ingest_keys(self) -> dict[str, bytes]:
+        """The reply keys the vehicles trust: the service's own."""
+        signer = self.service.replies.signer
+        return {signer.kid: signer.public_key}
+
+    def signer(self, vehicle: str) -> Signer:
+        """``vehicle``'s signer, trusting the service's replies only."""
+        return Signer(vehicle, self.keys[vehicle], ingest_keys=self.ingest_keys)
+
     def uploader(self, vehicle: str, **kwargs: Any) -> Uploader:
-        return Uploader(self.session, Signer(vehicle, self.keys[vehicle]), **kwargs)
+        return Uploader(self.session, self.signer(vehicle), **kwargs)
 
     def add_vehicle(self, vehicle: str) -> bytes:
         private, public = generate_keypair()

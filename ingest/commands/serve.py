@@ -1,5 +1,8 @@
-"""``visc ingest``: serve the upload protocol until SIGINT or SIGTERM.
+"""``visc ingest``: serve the upload protocol until SIGINT or SIGTERM; ``visc ingest keygen``.
 
+Every reply is signed with the ingest's reply key (``ingest.reply_key`` or ``--reply-key``;
+unset: ``DATA_DIR/keys/ingest.key``, made on first start). ``visc ingest keygen --out KEY`` makes
+one (``KEY`` mode 0600, and ``KEY.pub`` to give the vehicles, as ``edge.ingest_keys``).
 Exit codes are those of :mod:`shared.errors` (2 configuration, 5 a backend unreachable).
 """
 
@@ -16,7 +19,8 @@ from ingest.metrics import IngestMetrics
 from ingest.service import IngestService
 from ingest.settings import IngestSettings
 from shared.catalog import open_catalog
-from shared.cli import settings_from_args
+from shared.cli import fail, settings_from_args
+from shared.models import write_signing_key
 from shared.observability import configure_logging, event
 from shared.signals import stop_signals, wait_in_main_thread
 from shared.store import open_store
@@ -50,7 +54,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--metrics-port", type=int, help="Prometheus port (0 = any free port)")
     parser.add_argument("--no-metrics", action="store_true", help="no Prometheus endpoint")
     parser.add_argument("--workers", type=int, help="chunk requests handled at once")
+    parser.add_argument(
+        "--reply-key", type=Path, metavar="KEY", help="reply-signing key (ingest.reply_key)"
+    )
     parser.set_defaults(func=run)
+    sub = parser.add_subparsers(dest="ingest_command", metavar="SUBCOMMAND")
+    keygen = sub.add_parser(
+        "keygen",
+        help="make the ingest's reply-signing key (and KEY.pub for the vehicles)",
+        description="Write an ed25519 key to KEY (mode 0600) and its public key to KEY.pub: "
+        "run the ingest with --reply-key KEY, give the vehicles KEY.pub (edge.ingest_keys).",
+    )
+    keygen.add_argument("--out", type=Path, required=True, metavar="KEY")
+    keygen.set_defaults(func=keygen_command)
 
 
 def _settings(args: argparse.Namespace) -> IngestSettings:
@@ -74,6 +90,8 @@ def _settings(args: argparse.Namespace) -> IngestSettings:
         section.workers = args.workers
     if args.router:
         section.router = True
+    if args.reply_key is not None:
+        section.reply_key = args.reply_key
     settings.ingest = section
     return settings
 
@@ -108,4 +126,14 @@ def run(args: argparse.Namespace) -> int:
         wait_in_main_thread(stop)
         event(logger, "ingest_stopping", signal=stopped.signal_name or "")
     event(logger, "ingest_stopped")
+    return 0
+
+
+def keygen_command(args: argparse.Namespace) -> int:
+    """Write a fresh reply-signing key and its ``.pub``."""
+    if args.out.exists():
+        raise fail(f"{args.out} exists; remove it or choose another --out")
+    key, pub, kid = write_signing_key(args.out)
+    print(f"wrote the ingest reply key {key} (mode 0600, key id {kid})")
+    print(f"give the vehicles {pub} (edge.ingest_keys); run the ingest with --reply-key {key}")
     return 0

@@ -10,7 +10,14 @@ from pathlib import Path
 
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings, ZenohSettings
-from shared.protocol import Signer, generate_keypair, load_private_key, public_key_of
+from shared.models import parse_public_key
+from shared.protocol import (
+    Signer,
+    generate_keypair,
+    load_private_key,
+    public_key_of,
+    trusted_reply_keys,
+)
 from shared.transport import ingest_commit_key, open_session, wait_until_served
 from tests.ingest.client import Uploader
 from tests.ingest.conftest import free_endpoint
@@ -57,6 +64,26 @@ def test_vehicle_add_registers_an_existing_public_key_and_list_and_disable_work(
     assert visc(data, "vehicle", "disable", "car-zz").returncode == 4
 
 
+def test_ingest_keygen_writes_a_private_key_and_its_public_half(tmp_path: Path) -> None:
+    key = tmp_path / "keys" / "ingest.key"
+    done = visc(tmp_path / "data", "ingest", "keygen", "--out", str(key))
+    assert done.returncode == 0, done.stderr
+    assert stat.S_IMODE(key.stat().st_mode) == 0o600
+    public = parse_public_key(str(key.with_name("ingest.key.pub")))
+    assert public == public_key_of(load_private_key(key))
+    again = visc(tmp_path / "data", "ingest", "keygen", "--out", str(key))
+    assert again.returncode == 2
+    assert "exists" in again.stderr
+
+
+def test_visc_ingest_refuses_to_start_without_the_configured_reply_key(tmp_path: Path) -> None:
+    missing = tmp_path / "nowhere" / "ingest.key"
+    done = visc(tmp_path / "data", "ingest", "--reply-key", str(missing), "--no-metrics")
+    assert done.returncode == 2
+    assert "ingest.reply_key" in done.stderr
+    assert "visc ingest keygen" in done.stderr
+
+
 def test_visc_ingest_with_an_embedded_router_serves_uploads_metrics_and_stops_on_sigterm(
     tmp_path: Path, good_log: Path
 ) -> None:
@@ -64,8 +91,11 @@ def test_visc_ingest_with_an_embedded_router_serves_uploads_metrics_and_stops_on
     data.mkdir()
     key = tmp_path / "car-a.key"
     assert visc(data, "vehicle", "add", "car-a", "--key-out", str(key)).returncode == 0
+    reply_key = tmp_path / "ingest.key"
+    assert visc(data, "ingest", "keygen", "--out", str(reply_key)).returncode == 0
+    trusted = trusted_reply_keys([parse_public_key(f"{reply_key}.pub")])
     endpoint = free_endpoint()
-    ingest = IngestProcess(data, endpoint)
+    ingest = IngestProcess(data, endpoint, "--reply-key", str(reply_key))
     ingest.args = [a for a in ingest.args if a != "--no-metrics"]
     ingest.args[ingest.args.index("--mode") : ingest.args.index("--mode") + 4] = []
     ingest.args += ["--router", "--listen", endpoint, "--metrics-port", "0"]
@@ -74,8 +104,8 @@ def test_visc_ingest_with_an_embedded_router_serves_uploads_metrics_and_stops_on
         port = int(re.findall(r"metrics_serving port=(\d+)", ingest.output())[0])
         with open_session(ZenohSettings(mode="client", connect=[endpoint])) as session:
             assert wait_until_served(session, ingest_commit_key("car-a", "probe"), 20)
-            up = Uploader(session, Signer("car-a", load_private_key(key)))
-            assert up.upload("log-1", good_log).state == "committed"
+            signer = Signer("car-a", load_private_key(key), ingest_keys=trusted)
+            assert Uploader(session, signer).upload("log-1", good_log).state == "committed"
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10) as page:
             text = page.read().decode()
         assert 'visc_ingest_logs_total{state="stored"} 1.0' in text

@@ -10,6 +10,10 @@ Each runs sequentially (one request in flight, the uploader's pattern) and with 
 requests in flight (threads; the queryable answers with as many workers).
 
     .venv/bin/python bench/bench_zenoh_rpc.py [--size 1048576] [--count 200] [--concurrency 4]
+        [--shared-memory]
+
+``--shared-memory`` turns on Zenoh's shared-memory transport (off by default: a message passed
+in it skips ``zenoh.max_message_bytes``; see deploy/zenoh/README.md).
 """
 
 from __future__ import annotations
@@ -61,15 +65,20 @@ def main() -> None:
     parser.add_argument("--size", type=int, default=1 << 20, help="payload bytes (1 MiB)")
     parser.add_argument("--count", type=int, default=200, help="requests per measurement")
     parser.add_argument("--concurrency", type=int, default=4, help="requests in flight")
+    parser.add_argument("--shared-memory", action="store_true", help="zenoh.shared_memory on")
     args = parser.parse_args()
 
     endpoint = free_endpoint()
-    client_settings = ZenohSettings(mode="client", connect=[endpoint])
+    shm = args.shared_memory
+    client_settings = ZenohSettings(mode="client", connect=[endpoint], shared_memory=shm)
     payload = os.urandom(args.size)
     digest = sha256_bytes(payload)
-    print(f"zenoh rpc on loopback via router {endpoint}: {args.size} B payloads, {args.count} each")
+    print(
+        f"zenoh rpc on loopback via router {endpoint}: {args.size} B payloads, "
+        f"{args.count} each, shared memory {'on' if shm else 'off'}"
+    )
     with (
-        open_router(ZenohSettings(listen=[endpoint])),
+        open_router(ZenohSettings(listen=[endpoint], shared_memory=shm)),
         open_session(client_settings) as server,
         open_session(client_settings) as client,
     ):

@@ -112,6 +112,11 @@ class ZenohSettings(Section):
         description="largest message a session reassembles; bigger ones are dropped unread "
         "(room for a federated update at ingest.fed_max_update_bytes, 8 MiB, plus headers)",
     )
+    shared_memory: bool = Field(
+        False,
+        description="Zenoh's shared-memory transport between processes of one host; off, "
+        "since a message it carries skips max_message_bytes",
+    )
 
 
 class Settings(BaseSettings):

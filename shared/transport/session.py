@@ -7,7 +7,8 @@ gossip scouting runs, so a process only joins the network it was pointed at.
 
 Every session is bounded against hostile peers (:data:`BOUNDS`): how long and how many links may
 sit in Zenoh's handshake before authentication, how many sessions a node keeps, and the largest
-message it reassembles (Zenoh's own 1 GiB would let one peer make it buffer 1 GiB per channel).
+message it reassembles (Zenoh's own 1 GiB would let one peer make it buffer 1 GiB per channel),
+and shared memory is off (a message passed in it skips that size bound).
 A bound set in the settings wins; one left at its default yields to a value the file sets.
 
 A :class:`zenoh.Session` is its own context manager (``with open_session(s) as session:``
@@ -37,6 +38,8 @@ BOUNDS: Final = {
     "transport/unicast/accept_pending": "accept_pending",
     "transport/unicast/max_sessions": "max_sessions",
     "transport/link/rx/max_message_size": "max_message_bytes",
+    # A message in shared memory arrives as a reference, unbounded by max_message_size.
+    "transport/shared_memory/enabled": "shared_memory",
 }
 
 

@@ -212,6 +212,7 @@ def test_the_shipped_config_is_valid_and_its_acl_is_the_generated_one() -> None:
     unicast = json.loads(config.get_json("transport/unicast"))
     assert (unicast["accept_timeout"], unicast["accept_pending"]) == (5000, 2048)
     assert json.loads(config.get_json("transport/link/rx/max_message_size")) == 9 * MiB
+    assert json.loads(config.get_json("transport/shared_memory/enabled")) is False
     listen = json.loads(config.get_json("listen/endpoints"))
     assert listen == ["tls/0.0.0.0:7447#tls_handshake_timeout_ms=5000"]
 

@@ -119,18 +119,22 @@ def _one_chunk_request(client: zenoh.Session) -> bytes:
 def test_a_request_over_the_bound_never_reaches_the_handler_and_a_chunk_still_passes(
     path3: Path3,
 ) -> None:
+    # A chunk first: with shared memory on, its pool would now be set up, and a message put in
+    # it would skip the bound (it arrives as a reference); shared memory is off by default.
+    assert len(_one_chunk_request(path3.client)) == MiB
     with pytest.raises(RequestTimeoutError):
         request(path3.client, KEY, b"x" * (BOUND + 1), timeout_s=3.0)
-    assert path3.seen == []
-    assert len(_one_chunk_request(path3.client)) == MiB  # the link is still fine afterwards
     assert path3.seen == [MiB]
+    assert len(_one_chunk_request(path3.client)) == MiB  # the link is still fine afterwards
+    assert path3.seen == [MiB, MiB]
 
 
 @pytest.mark.parametrize("path3", ["client"], indirect=True)
 def test_a_reply_over_the_bound_never_reaches_the_querier(path3: Path3) -> None:
+    assert len(_one_chunk_request(path3.client)) == MiB  # as above: a chunk first
     path3.reply_size[0] = BOUND + 1  # a forged 'model blob' far over any real one
     with pytest.raises(RequestTimeoutError):
         request(path3.client, KEY, b"blob 0", timeout_s=3.0)
     path3.reply_size[0] = 0
     assert len(_one_chunk_request(path3.client)) == MiB
-    assert path3.seen == [len(b"blob 0"), MiB]
+    assert path3.seen == [MiB, len(b"blob 0"), MiB]

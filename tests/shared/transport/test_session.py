@@ -142,6 +142,7 @@ def test_every_session_is_bounded_by_default() -> None:
     assert value(config, "transport/unicast/accept_pending") == 2048
     assert value(config, "transport/unicast/max_sessions") == 1000
     assert value(config, "transport/link/rx/max_message_size") == 9 * MiB
+    assert value(config, "transport/shared_memory/enabled") is False
     assert set(BOUNDS.values()) <= set(ZenohSettings.model_fields)
 
 

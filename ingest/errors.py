@@ -3,7 +3,8 @@
 ``invalid``: the request's content is wrong (a chunk that does not hash to its claim, a whole
 log that does not hash to its claim, a chunk of the wrong size); ``refused``: the request is
 understood but not allowed (over a size limit, a chunk or log conflicting with what is held,
-a commit before all chunks arrived).
+a commit before all chunks arrived); ``unavailable``: try again later (staging full, another
+process holds the staging directory, the round's base weights unreadable).
 """
 
 from __future__ import annotations
@@ -41,6 +42,23 @@ class IncompleteUploadError(IngestError, RefusedError):
 
 class StagingBusyError(IngestError, UnavailableError):
     """The staging directory is held by another ingest process."""
+
+
+class StagingQuotaError(IngestError, UnavailableError):
+    """A new upload over a staging quota (:mod:`ingest.quota`): busy, the vehicle retries later.
+
+    Attributes:
+        bound: which bound refused it (``vehicle_uploads``, ``vehicle_bytes``, ``total_bytes``,
+            ``disk``).
+    """
+
+    def __init__(self, bound: str, message: str) -> None:
+        super().__init__(message)
+        self.bound = bound
+
+
+class UploadSweptError(IngestError, UnavailableError):
+    """A chunk of an upload swept as abandoned while the chunk arrived: ask status, resend."""
 
 
 class UpdateHashError(IngestError, InvalidInputError):

@@ -11,6 +11,12 @@ metric                                      meaning
 ``visc_ingest_commit_bytes_total``          bytes of logs assembled and stored
 ``visc_ingest_fdatasync_total``             fdatasync calls of staging (group commit:
                                             chunks / calls = chunks per flush)
+``visc_ingest_quota_refusals_total{bound}``  new uploads refused by a staging quota:
+                                            vehicle_uploads / vehicle_bytes /
+                                            total_bytes / disk
+``visc_ingest_swept_uploads_total``         abandoned uploads swept (at start or running)
+``visc_ingest_open_uploads``                uploads in staging, not yet committed
+``visc_ingest_staged_claimed_bytes``        log sizes the open uploads claim together
 ==========================================  ==========================================
 """
 
@@ -18,7 +24,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from prometheus_client import CollectorRegistry, Counter, Histogram, start_http_server
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, start_http_server
+
+from ingest.quota import StagingQuota
 
 _LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30)
 
@@ -43,6 +51,17 @@ class IngestMetrics:
         self.rejections = Counter(
             "visc_ingest_rejections", "Refused requests", ["kind", "reason"], registry=r
         )
+        self.quota_refusals = Counter(
+            "visc_ingest_quota_refusals",
+            "New uploads refused by a staging quota",
+            ["bound"],
+            registry=r,
+        )
+        self.swept = Counter("visc_ingest_swept_uploads", "Abandoned uploads swept", registry=r)
+        self.open_uploads = Gauge("visc_ingest_open_uploads", "Uploads in staging", registry=r)
+        self.claimed_bytes = Gauge(
+            "visc_ingest_staged_claimed_bytes", "Log sizes open uploads claim", registry=r
+        )
         self.latency = Histogram(
             "visc_ingest_request_seconds",
             "Request latency",
@@ -51,6 +70,15 @@ class IngestMetrics:
             registry=r,
         )
         self._server: Any = None
+
+    def quota_refused(self, bound: str) -> None:
+        """Count a new upload refused by ``bound`` (a :class:`StagingQuota` callback)."""
+        self.quota_refusals.labels(bound).inc()
+
+    def watch(self, quota: StagingQuota) -> None:
+        """Report ``quota``'s open uploads and claimed bytes as gauges, read when scraped."""
+        self.open_uploads.set_function(lambda: quota.usage().uploads)
+        self.claimed_bytes.set_function(lambda: quota.usage().claimed)
 
     def serve(self, port: int, host: str = "127.0.0.1") -> int:
         """Expose ``/metrics`` on ``host:port`` (0 = a free port); the port bound."""

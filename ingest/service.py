@@ -65,9 +65,11 @@ from ingest.errors import (
 )
 from ingest.fed_updates import FedUpdates
 from ingest.metrics import IngestMetrics
+from ingest.quota import QuotaLimits, StagingQuota, free_bytes_of
 from ingest.replies import IngestReplies, load_reply_signer
 from ingest.settings import IngestSettings
 from ingest.staging import Staging
+from ingest.sweeper import Sweeper
 from ingest.validation import reason_code, validate_log
 from shared.catalog import Catalog, LogRecord, LogState
 from shared.errors import UnavailableError, VISCError
@@ -127,6 +129,8 @@ _REASONS: Final = {
     "FedRecordError": "invalid_request",
     "BaseModelError": "base_model",
     "PoisonUploadError": "poison",
+    "StagingQuotaError": "quota",
+    "UploadSweptError": "swept",
 }
 
 
@@ -155,14 +159,24 @@ class IngestService:
         self.store = store
         self.catalog = catalog
         self.metrics = metrics or IngestMetrics()
+        quota = StagingQuota(  # staged bytes per vehicle and in all, open uploads per vehicle
+            QuotaLimits.of(settings.ingest), free_bytes_of(settings.staging_dir),
+            self.metrics.quota_refused,
+        )  # fmt: skip
+        self.metrics.watch(quota)
         self.staging = Staging(
             settings.staging_dir,
             fsync=self._fdatasync,
             group_commit=settings.ingest.group_commit,
             prefix_hash=settings.ingest.prefix_hash,
+            quota=quota,
         )
         swept = self.staging.sweep_temporary()
         abandoned = self.staging.sweep_abandoned(settings.ingest.abandoned_after_s)
+        self.sweeper = Sweeper(  # and again every sweep_interval_s while serving
+            self.staging, settings.ingest.abandoned_after_s, settings.ingest.sweep_interval_s,
+            self.metrics.swept.inc,
+        )  # fmt: skip
         self.guard = ReplayGuard(
             Path(settings.staging_dir) / REPLAY_DB, settings.ingest.replay_window_s, clock_ns
         )
@@ -208,6 +222,7 @@ class IngestService:
             self._services.append(
                 serve(session, selector, self._timed(kind, handler), workers=n, sealer=self.replies)
             )
+        self.sweeper.start()
         event(logger, "ingest_serving", workers=workers)
 
     def close(self) -> None:
@@ -215,6 +230,7 @@ class IngestService:
         services, self._services = self._services, []
         for service in services:
             service.close()
+        self.sweeper.close()
         self._hasher.shutdown(wait=True)
         self.guard.close()
         self.attempts.close()
@@ -300,7 +316,7 @@ class IngestService:
         try:
             stored = self.staging.write_chunk(
                 k.vehicle, k.log, ref.log_sha256, k.index, payload, actual,
-                chunk_size=ref.chunk_size,
+                chunk_size=ref.chunk_size, log_size=ref.log_size,
             )  # fmt: skip
         except FileExistsError as err:
             raise ConflictError(

@@ -48,7 +48,38 @@ class IngestSection(Section):
     max_log_bytes: int = Field(4 * GiB, ge=1)
     replay_window_s: float = Field(DEFAULT_WINDOW_S, gt=0)
     abandoned_after_s: float = Field(
-        7 * 86400.0, gt=0, description="drop, at start, uploads idle this long (no commit)"
+        86400.0,
+        gt=0,
+        description="drop uploads no chunk arrived for this long (at start and every "
+        "sweep_interval_s): a vehicle parked overnight resumes its upload, while an abandoned "
+        "one holds its quota a day, not a week",
+    )
+    sweep_interval_s: float = Field(
+        600.0, gt=0, description="how often the running service sweeps abandoned uploads"
+    )
+    max_uploads_per_vehicle: int = Field(
+        4,
+        ge=1,
+        description="open (uncommitted) uploads of one vehicle at once: its uploader sends one "
+        "log at a time, so a few cover logs it set aside part-sent",
+    )
+    max_vehicle_staged_bytes: int = Field(
+        8 * GiB,
+        ge=1,
+        description="log sizes one vehicle's open uploads may claim together (two logs of "
+        "max_log_bytes); at least max_log_bytes",
+    )
+    max_staged_bytes: int = Field(
+        128 * GiB,
+        ge=1,
+        description="log sizes all open uploads may claim together (16 vehicles at their "
+        "quota); at least max_vehicle_staged_bytes",
+    )
+    staging_min_free_bytes: int = Field(
+        2 * GiB,
+        ge=0,
+        description="free space kept on the staging file system beyond what open uploads may "
+        "still write (the catalog, the replay guard and the logs of the host go on)",
     )
     workers: int = Field(8, ge=1, description="chunk requests handled at once (I/O bound)")
     commit_workers: int = Field(2, ge=1)
@@ -81,6 +112,20 @@ class IngestSection(Section):
     labeler_version: str = "v1"
     router: bool = Field(False, description="embed a Zenoh router listening on zenoh.listen")
     validation: ValidationSettings = Field(default_factory=ValidationSettings)
+
+    @model_validator(mode="after")
+    def _quotas_hold_a_log(self) -> IngestSection:
+        if self.max_vehicle_staged_bytes < self.max_log_bytes:
+            raise ValueError(
+                f"max_vehicle_staged_bytes {self.max_vehicle_staged_bytes} is below "
+                f"max_log_bytes {self.max_log_bytes}: a log at the limit could never upload"
+            )
+        if self.max_staged_bytes < self.max_vehicle_staged_bytes:
+            raise ValueError(
+                f"max_staged_bytes {self.max_staged_bytes} is below max_vehicle_staged_bytes "
+                f"{self.max_vehicle_staged_bytes}"
+            )
+        return self
 
 
 class IngestSettings(Settings):

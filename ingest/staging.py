@@ -5,7 +5,9 @@ Layout under the staging directory, for one upload ``{vehicle}/{log}/{log_sha256
 * ``data`` -- the log itself: each chunk is written at its offset (a sparse file until every
   chunk is in), so a complete upload *is* the log and nothing is assembled at commit;
 * ``journal`` -- one fixed-size record per durable chunk (offset, length, sha256, CRC32),
-  appended only after the chunk's bytes were ``fdatasync``-ed, then ``fdatasync``-ed itself.
+  appended only after the chunk's bytes were ``fdatasync``-ed, then ``fdatasync``-ed itself;
+* ``claim`` -- the log size the upload claims (8 bytes, little-endian), written once when the
+  upload is admitted: every later chunk must claim the same size.
 
 A chunk is acknowledged only when its record is durable, and a record exists only for bytes that
 are durable, so a crash (process or machine) anywhere loses no acknowledged chunk: bytes without
@@ -26,6 +28,14 @@ A duplicate chunk (same range and sha256 as a record) is a no-op; another sha256
 is refused. With ``prefix_hash``, a background thread hashes the data file's gap-free prefix as
 chunks become durable (:mod:`ingest.prefix_hash`), so :meth:`Staging.log_sha256` at commit only
 hashes the tail.
+
+Quotas: with a :class:`~ingest.quota.StagingQuota`, the first chunk of a new upload is
+admitted against the per-vehicle and total bounds (on its claimed ``log_size``) before anything
+is created, and every upload is counted until it is removed or swept; at start the open uploads
+are counted again from their ``claim`` files. :meth:`Staging.sweep_abandoned` runs while the
+service runs too (:mod:`ingest.sweeper`): it skips an upload a chunk or a commit is at work on,
+and moves the others out of the way (renamed to a dot name) before deleting them, so a chunk
+that arrives meanwhile starts a new upload instead of writing into a half-deleted one.
 
 Once the store has taken the data file by hard link (its link count is above one, or the commit
 sealed it in this process), no chunk writes into it again. One process holds the
@@ -52,14 +62,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final
 
-from ingest.errors import StagingBusyError
+from ingest.errors import ConflictError, StagingBusyError, UploadSweptError
 from ingest.group_commit import GroupCommit, GroupCommitStats
 from ingest.prefix_hash import PrefixHash, hash_file
+from ingest.quota import StagingQuota
 from shared.ids import log_id, validate_sha256, vehicle_id
 
 BLOCK: Final = 1 << 20
 DATA: Final = "data"
 JOURNAL: Final = "journal"
+CLAIM: Final = "claim"
+_CLAIM: Final = struct.Struct("<Q")
+_SWEPT: Final = ".swept"
 LOCK: Final = ".staging.lock"
 _RECORD: Final = struct.Struct("<QI32s")
 _RECORD_SIZE: Final = _RECORD.size + 4
@@ -106,6 +120,8 @@ class _Upload:
     durable: dict[Span, bytes] = field(default_factory=dict)
     pending: dict[Span, bytes] = field(default_factory=dict)
     sealed: bool = False
+    gone: bool = False  # swept while this object was in use: no chunk may go into it
+    claim: int | None = None  # the claimed log size (None: an upload from an older layout)
     # One chunk of an upload copied into the page cache at a time: concurrent writers of one
     # file queue on its inode lock anyway, and spinning there cost CPU (measured: ~10 % of the
     # ingest's CPU per chunk with 8 workers); waiting on a Python lock sleeps instead.
@@ -156,6 +172,15 @@ def _read_journal(path: Path) -> dict[tuple[int, int], bytes]:
     return records
 
 
+def _read_claim(directory: Path) -> int | None:
+    """The log size an upload claims, from its ``claim`` file (None: none, or torn)."""
+    try:
+        raw = (directory / CLAIM).read_bytes()
+    except OSError:
+        return None
+    return _CLAIM.unpack(raw)[0] if len(raw) == _CLAIM.size else None
+
+
 def _append_all(fd: int, data: bytes) -> None:
     view = memoryview(data)
     while view:
@@ -180,6 +205,7 @@ class Staging:
         group_commit: bool = True,
         flushers: int = 1,
         prefix_hash: bool = False,
+        quota: StagingQuota | None = None,
     ) -> None:
         """Hold ``root`` (exclusively); ``fsync`` makes a file descriptor's data durable.
 
@@ -187,7 +213,8 @@ class Staging:
         as soon as it is written; same durability, more ``fsync`` calls. ``flushers``: batches
         of one upload that may flush at once, at each barrier. ``prefix_hash``: hash each
         upload's gap-free prefix in a background thread while chunks arrive (else
-        :meth:`log_sha256` hashes the whole file at commit).
+        :meth:`log_sha256` hashes the whole file at commit). ``quota``: admit new uploads
+        against it (the uploads already on disk are counted now); None = no bounds.
         """
         self.root = Path(root)
         self._fsync = fsync
@@ -208,6 +235,9 @@ class Staging:
             ) from err
         self._lock = threading.Lock()
         self._uploads: OrderedDict[Path, _Upload] = OrderedDict()
+        self.quota = quota
+        if quota is not None:
+            self._count_open(quota)
         self._hash_queue: queue.SimpleQueue[PrefixHash | None] = queue.SimpleQueue()
         self._hasher: threading.Thread | None = None
         if prefix_hash:
@@ -215,6 +245,24 @@ class Staging:
                 target=self._hash_forever, name="staging-prefix-hash", daemon=True
             )
             self._hasher.start()
+
+    def _uploads_on_disk(self) -> Iterator[Path]:
+        for directory in self.root.glob("*/*/*"):
+            if directory.is_dir() and not directory.name.startswith("."):
+                yield directory
+
+    def _count_open(self, quota: StagingQuota) -> None:
+        """Count every upload on disk against ``quota`` (at start)."""
+        for directory in self._uploads_on_disk():
+            try:
+                data = (directory / DATA).stat()
+            except OSError:
+                data = None
+            written = data.st_blocks * 512 if data is not None else 0
+            claim = _read_claim(directory)
+            if claim is None:  # an older layout: what is there is all it is known to claim
+                claim = data.st_size if data is not None else 0
+            quota.restore(directory, directory.parent.parent.name, claim, written)
 
     def _hash_forever(self) -> None:
         while (prefix := self._hash_queue.get()) is not None:
@@ -250,6 +298,7 @@ class Staging:
                 GroupCommit(functools.partial(self._flush_journal, directory), self._flushers),
                 PrefixHash(directory / DATA, durable),
                 durable=durable,
+                claim=_read_claim(directory),
             )
             self._uploads[directory] = upload
             if durable and self._hasher is not None:  # e.g. after a restart: from the file
@@ -270,12 +319,20 @@ class Staging:
         sha256: str,
         *,
         chunk_size: int,
+        log_size: int | None = None,
     ) -> bool:
         """Store a chunk durably at ``index * chunk_size``; False when already held.
+
+        ``log_size`` is the size the upload claims: the first chunk of an upload is admitted
+        against the quota for it, later chunks must claim the same (None: not checked, and
+        the first chunk's end is counted against the quota, and no ``claim`` file is kept).
 
         Raises:
             FileExistsError: a different chunk (another sha256) is held for this range, or the
                 upload is being or was committed (its data file is sealed).
+            ConflictError: the upload was started with another ``log_size``.
+            StagingQuotaError: a new upload over a quota (busy: retry later).
+            UploadSweptError: the upload was swept as abandoned while this chunk arrived.
         """
         directory = self.upload_dir(vehicle, log, log_sha256)
         span = (int(index) * int(chunk_size), len(data))
@@ -285,6 +342,15 @@ class Staging:
         with upload.done:
             while span in upload.pending:
                 upload.done.wait()
+            if upload.gone:
+                raise UploadSweptError(
+                    f"{directory}: the upload was swept as abandoned; ask status and resend"
+                )
+            if log_size is not None and upload.claim is not None and upload.claim != log_size:
+                raise ConflictError(
+                    f"{directory}: the upload was started with log_size {upload.claim}, "
+                    f"not {log_size}"
+                )
             held = upload.durable.get(span)
             if held is not None:
                 if held != digest:
@@ -295,6 +361,9 @@ class Staging:
             upload.pending[span] = digest
         try:
             with upload.writing:
+                if not (directory / JOURNAL).exists():
+                    self._create(directory, vehicle, log_size, span[0] + span[1])
+                    upload.claim = log_size
                 self._write(directory, span[0], data)
             if self.group_commit:
                 upload.data_barrier.commit(span)  # the bytes are durable: the record may go
@@ -311,22 +380,40 @@ class Staging:
             del upload.pending[span]
             upload.durable[span] = digest
             upload.done.notify_all()
+        if self.quota is not None:
+            self.quota.wrote(directory, span[1])
         if self._hasher is not None and upload.prefix.add(*span, data):
             self._hash_queue.put(upload.prefix)
         return True
 
-    def _write(self, directory: Path, offset: int, data: bytes) -> None:
-        """Put a chunk's bytes at ``offset`` in the data file (not yet durable)."""
-        data_path, journal = directory / DATA, directory / JOURNAL
-        if not journal.exists():
+    def _create(self, directory: Path, vehicle: str, log_size: int | None, end: int) -> None:
+        """Admit a new upload (quota) and create its files: claim, data, journal (last)."""
+        if self.quota is not None:
+            self.quota.admit(directory, vehicle, log_size if log_size is not None else end)
+        try:
             directory.mkdir(parents=True, exist_ok=True)
-            for path in (data_path, journal):
+            if log_size is not None:
+                fd = os.open(directory / CLAIM, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+                try:
+                    _append_all(fd, _CLAIM.pack(log_size))
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+            for path in (directory / DATA, directory / JOURNAL):
                 os.close(os.open(path, os.O_WRONLY | os.O_CREAT, 0o644))
             here = directory
             while here != self.root:  # the new names, up to the root, survive a power cut
                 _fsync_dir(here)
                 here = here.parent
             _fsync_dir(self.root)
+        except BaseException:
+            if self.quota is not None:
+                self.quota.release(directory)
+            raise
+
+    def _write(self, directory: Path, offset: int, data: bytes) -> None:
+        """Put a chunk's bytes at ``offset`` in the data file (not yet durable)."""
+        data_path = directory / DATA
         try:
             fd = os.open(data_path, os.O_WRONLY)
         except PermissionError as err:  # made read-only by the store: it is an object now
@@ -445,6 +532,8 @@ class Staging:
             upload = self._uploads.pop(directory, None)
             if upload is not None:
                 self._retire(upload)
+        if self.quota is not None:
+            self.quota.release(directory)
 
     def remove_upload(self, vehicle: str, log: str, log_sha256: str) -> None:
         """Drop one upload, and the log's directory when nothing else is in it."""
@@ -455,31 +544,56 @@ class Staging:
             directory.parent.rmdir()  # only when empty: another upload of the log may be there
 
     def sweep_abandoned(self, older_than_s: float, now: float | None = None) -> int:
-        """Drop uploads no chunk arrived for in ``older_than_s`` seconds; how many."""
+        """Drop uploads no chunk arrived for in ``older_than_s`` seconds; how many.
+
+        Safe while chunks and commits run: an upload with a chunk in flight or a commit at
+        work is left alone.
+        """
         cutoff = (time.time() if now is None else now) - older_than_s
         dropped = 0
-        for directory in self.root.glob("*/*/*"):
-            if not directory.is_dir() or directory.name.startswith("."):
-                continue
+        for directory in self._uploads_on_disk():
             try:
                 newest = max(
                     [directory.stat().st_mtime, *(p.stat().st_mtime for p in directory.iterdir())]
                 )
             except OSError:
                 continue
-            if newest < cutoff:
-                shutil.rmtree(directory, ignore_errors=True)
-                self._forget(directory)
-                with contextlib.suppress(OSError):
-                    directory.parent.rmdir()
+            if newest < cutoff and self._drop_idle(directory):
                 dropped += 1
         return dropped
 
+    def _drop_idle(self, directory: Path) -> bool:
+        """Remove an idle upload unless a chunk or a commit is at work on it; False if left."""
+        tomb = directory.with_name(f".{directory.name}{_SWEPT}")
+        with self._lock:  # no chunk can start on it meanwhile: the cache and the name change
+            upload = self._uploads.get(directory)
+            if upload is not None:
+                with upload.done:
+                    if upload.pending or upload.sealed:
+                        return False
+                    upload.gone = True  # a writer already holding it refuses its chunk
+                    upload.durable.clear()
+                self._retire(self._uploads.pop(directory))
+            try:
+                os.rename(directory, tomb)
+            except OSError:
+                return False
+        shutil.rmtree(tomb, ignore_errors=True)
+        if self.quota is not None:
+            self.quota.release(directory)
+        with contextlib.suppress(OSError):
+            directory.parent.rmdir()
+        return True
+
     def sweep_temporary(self) -> int:
-        """Remove temporary files that a crash left behind (older layouts' too); how many."""
+        """Remove temporary files that a crash left behind (older layouts' too), and uploads
+        a sweep had moved aside but not deleted yet; how many."""
         removed = 0
         for path in self.root.glob("*/*/*/.*"):
             with contextlib.suppress(OSError):
                 path.unlink()
                 removed += 1
+        for path in self.root.glob(f"*/*/.*{_SWEPT}"):
+            shutil.rmtree(path, ignore_errors=True)
+            removed += 1
         return removed

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
-from ingest.errors import StagingBusyError
+from ingest.errors import ConflictError, StagingBusyError
 from ingest.staging import JOURNAL, Staging
 from shared.errors import InvalidInputError
 from shared.store import FileStore
@@ -141,3 +142,50 @@ def test_a_second_process_on_the_same_directory_is_refused(tmp_path: Path) -> No
         Staging(tmp_path)
     staging.close()
     Staging(tmp_path).close()
+
+
+def test_a_chunk_claiming_another_log_size_than_its_upload_is_refused(tmp_path: Path) -> None:
+    staging = Staging(tmp_path)
+    staging.write_chunk(*UP, 0, b"a" * 10, sha(b"a" * 10), chunk_size=10, log_size=20)
+    with pytest.raises(ConflictError, match="log_size 20, not 4096"):
+        staging.write_chunk(*UP, 1, b"b" * 10, sha(b"b" * 10), chunk_size=10, log_size=4096)
+    assert restart(staging).held(*UP, 10) == [0]
+
+
+def test_a_sweep_leaves_an_upload_with_a_chunk_in_flight_alone(tmp_path: Path) -> None:
+    gate, flushing = threading.Event(), threading.Event()
+
+    def fsync(fd: int) -> None:
+        flushing.set()
+        assert gate.wait(10)
+        os.fdatasync(fd)
+
+    staging = Staging(tmp_path, fsync=fsync)
+    writer = threading.Thread(target=put, args=(staging, 0, b"a" * 10))
+    writer.start()
+    assert flushing.wait(10)  # the chunk is written and waits for its flush
+    age(staging.upload_dir(*UP), 2 * 86400)
+    assert staging.sweep_abandoned(86400) == 0
+    gate.set()
+    writer.join(10)
+    assert staging.held(*UP, 10) == [0]
+    age(staging.upload_dir(*UP), 2 * 86400)
+    assert staging.sweep_abandoned(86400) == 1
+    assert staging.held(*UP, 10) == []
+    assert put(staging, 0, b"a" * 10)  # a chunk after the sweep starts the upload again
+
+
+def test_an_upload_a_crash_left_half_swept_is_removed_at_start(tmp_path: Path) -> None:
+    staging = Staging(tmp_path)
+    put(staging, 0, b"a" * 10)
+    directory = staging.upload_dir(*UP)
+    tomb = directory.with_name(f".{directory.name}.swept")
+    directory.rename(tomb)  # where a sweep puts it before deleting it
+    assert restart(staging).sweep_temporary() == 1
+    assert not tomb.exists()
+
+
+def age(directory: Path, seconds: float) -> None:
+    then = time.time() - seconds
+    for path in (*directory.iterdir(), directory):
+        os.utime(path, (then, then))

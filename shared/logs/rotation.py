@@ -8,7 +8,8 @@ import numpy as np
 def quaternion_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
     """The rotation matrix of a quaternion, normalised first; ValueError for a zero quaternion."""
     q = np.asarray(q_xyzw, dtype=np.float64)
-    norm = float(np.linalg.norm(q))
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused just below
+        norm = float(np.linalg.norm(q))
     if not np.isfinite(norm) or norm < 1e-12:
         raise ValueError(f"quaternion {q.tolist()} has no rotation (norm {norm})")
     x, y, z, w = q / norm

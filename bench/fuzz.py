@@ -5,7 +5,8 @@ request records, JSON, model offers, safetensors) gets its share of N minutes: h
 generates mutations of real inputs in batches, each batch from a fresh seed drawn from --seed,
 until the share is spent. Printed per target: examples tried, batches, seconds, and any finding
 (an exception the decoder does not document, or a numpy RuntimeWarning), whose minimal input
-hypothesis shrank to is written to --out. Exit status 1 when anything was found.
+hypothesis shrank to is written to --out (default TMP/visc-fuzz-findings). Exit status 1 when
+anything was found.
 
     .venv/bin/python bench/fuzz.py --minutes 10 [--target mcap ...] [--seed 0] [--out DIR]
 """
@@ -16,6 +17,7 @@ import argparse
 import os
 import random
 import sys
+import tempfile
 import time
 import traceback
 import warnings
@@ -103,7 +105,10 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, required=True, help="total, shared by targets")
     parser.add_argument("--target", nargs="+", choices=sorted(TARGETS), help="default: all")
     parser.add_argument("--seed", type=int, default=0, help="seeds every batch's seed")
-    parser.add_argument("--out", type=Path, default=Path("fuzz-findings"), help="findings dir")
+    parser.add_argument(
+        "--out", type=Path, default=Path(tempfile.gettempdir()) / "visc-fuzz-findings",
+        help="where the minimal input of each finding is written",
+    )  # fmt: skip
     args = parser.parse_args()
     names = args.target or list(TARGETS)
     share = args.minutes * 60 / len(names)

@@ -20,7 +20,6 @@ which only ``on_error`` sees. A server may pass a :class:`Sealer` to add fields 
 from __future__ import annotations
 
 import contextlib
-import json
 import random
 import threading
 import time
@@ -31,6 +30,7 @@ from typing import Any, Final, Protocol, Self
 
 import zenoh
 
+from shared.bounded_json import JsonSyntaxError
 from shared.errors import UnavailableError
 from shared.retry import Clock, OnRetry, RetryPolicy, Sleep
 from shared.transport.errors import (
@@ -52,6 +52,8 @@ from shared.transport.session import zenoh_message
 #: How much earlier than its timeout a query may end for its failure still to count as a
 #: timeout rather than "nothing answered" (Zenoh ends a query at once when no queryable matches).
 _EARLY_END_S: Final = 0.05
+#: How much of an error reply that is not JSON becomes the error's message.
+_TEXT_ERROR_BYTES: Final = 1024
 
 Handler = Callable[[str, bytes, bytes | None], bytes]
 OnError = Callable[[str, BaseException], None]
@@ -118,6 +120,8 @@ def request(
     Raises:
         RequestTimeoutError: no reply (after the retries, if any).
         RemoteError: the queryable replied with an error (its subclass follows the code).
+        JsonLimitError: its error reply is over a bound of the JSON decoder (an input error:
+            :mod:`shared.bounded_json`).
         TransportError: the session could not send the query.
     """
     attached = encode_attachment(attachment)
@@ -207,19 +211,19 @@ def _is_local_timeout(error: zenoh.ReplyError) -> bool:
 
 def _remote_error(error: zenoh.ReplyError, key: str) -> RemoteError:
     body = error.payload.to_bytes()
-    try:
-        doc = json.loads(body)
-        if isinstance(doc, dict) and isinstance(doc.get("code"), str):
-            retryable = doc.get("retryable")
-            return remote_error(
-                doc["code"],
-                str(doc.get("message", "")),
-                key,
-                retryable if isinstance(retryable, bool) else None,
-            )
-    except (UnicodeDecodeError, ValueError):
-        pass
-    return remote_error("error", body.decode("utf-8", "replace"), key)
+    try:  # over a bound of the decoder (JsonLimitError, an input error) it raises from here
+        doc = decode_json(body, f"error reply from {key}")
+    except JsonSyntaxError:
+        doc = None  # not JSON: its text (cut short) is the message
+    if isinstance(doc, dict) and isinstance(doc.get("code"), str):
+        retryable = doc.get("retryable")
+        return remote_error(
+            doc["code"],
+            str(doc.get("message", "")),
+            key,
+            retryable if isinstance(retryable, bool) else None,
+        )
+    return remote_error("error", body[:_TEXT_ERROR_BYTES].decode("utf-8", "replace"), key)
 
 
 class Service:

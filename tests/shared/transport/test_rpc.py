@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 import zenoh
 
+from shared.bounded_json import JsonLimitError
 from shared.errors import (
     ConfigError,
     GateError,
@@ -32,7 +33,7 @@ from shared.transport.errors import (
     RemoteUnavailableError,
     RequestTimeoutError,
 )
-from shared.transport.messages import decode_attachment, decode_json, encode_json
+from shared.transport.messages import JSON_ENCODING, decode_attachment, decode_json, encode_json
 from shared.transport.rpc import (
     Handler,
     Reply,
@@ -346,3 +347,39 @@ def test_an_on_error_callback_that_raises_does_not_stop_the_service(
         with pytest.raises(RemoteInvalidError):
             request(client, f"{key}/1", b"bad")
         assert request(client, f"{key}/2", b"ok").payload == b"good"
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        b"[" * 100_000 + b"]" * 100_000,
+        b'{"code": "invalid", "message": "x", "n": 1' + b"0" * 400 + b"}",
+    ],
+    ids=["100k levels", "400 digits"],
+)
+def test_a_hostile_error_reply_is_an_input_error_not_a_recursion_or_overflow(
+    client: zenoh.Session, server: zenoh.Session, key: str, body: bytes
+) -> None:
+    queryable = server.declare_queryable(
+        key, lambda query: query.reply_err(body, encoding=JSON_ENCODING)
+    )
+    try:
+        assert wait_until_served(client, key, timeout_s=10)
+        with pytest.raises(JsonLimitError, match=f"error reply from {key}"):
+            request(client, key, b"x", timeout_s=10)
+    finally:
+        queryable.undeclare()
+
+
+def test_an_error_reply_that_is_not_json_keeps_its_text_cut_short(
+    client: zenoh.Session, server: zenoh.Session, key: str
+) -> None:
+    queryable = server.declare_queryable(key, lambda query: query.reply_err(b"oops " * 10_000))
+    try:
+        assert wait_until_served(client, key, timeout_s=10)
+        with pytest.raises(RemoteError, match="oops") as info:
+            request(client, key, b"x", timeout_s=10)
+        assert info.value.code == "error"
+        assert len(info.value.message) <= 1024
+    finally:
+        queryable.undeclare()

@@ -9,7 +9,10 @@ Zenoh session. The protocol is :mod:`shared.protocol`; what is checked and in wh
   payload against that hash (a mismatch is a corrupt chunk, ``invalid``), limits on
   ``chunk_size`` and ``log_size``, the chunk's exact size for its index, a log already
   registered under this id (same hash: acknowledged again; another hash: refused), then a
-  durable write to staging. The ack is sent only once the chunk is fsynced.
+  durable write to staging; the first chunk of a new upload is admitted against the staging
+  quotas first (:mod:`ingest.quota`: over one, ``unavailable``, retry later). The ack is sent
+  only once the chunk is fsynced. Abandoned uploads are swept while serving
+  (:mod:`ingest.sweeper`).
 * **status** -- auth, then what the catalog and staging hold.
 * **commit** -- auth, limits, then under a per-log lock: an already registered log is finished
   (job enqueued, staging dropped: each step idempotent) and answered ``duplicate``; otherwise

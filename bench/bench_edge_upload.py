@@ -31,7 +31,8 @@ from edge_agent.spool import Spool
 from edge_agent.uploader import Uploader
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings, ZenohSettings
-from shared.protocol import Signer, generate_keypair
+from shared.models import parse_public_key
+from shared.protocol import Signer, generate_keypair, trusted_reply_keys
 from shared.transport import ingest_commit_key, open_session, wait_until_served
 
 MB = 1e6
@@ -108,7 +109,10 @@ def main() -> None:
             probe = ingest_commit_key(VEHICLE, "probe")
             if not wait_until_served(session, probe, timeout_s=60):
                 raise RuntimeError((work / "ingest.log").read_text())
-            client = IngestClient(session, Signer(VEHICLE, private), timeout_s=120.0)
+            # the ingest made its reply key on start (DATA_DIR/keys/ingest.key): trust it
+            trusted = trusted_reply_keys([parse_public_key(str(data / "keys" / "ingest.key.pub"))])
+            signer = Signer(VEHICLE, private, ingest_keys=trusted)
+            client = IngestClient(session, signer, timeout_s=120.0)
             for window in args.windows:
                 added = spool.add_file(log, log=f"drive-w{window}")
                 with Uploader(spool, client, in_flight=window) as uploader:

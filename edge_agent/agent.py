@@ -296,6 +296,11 @@ class EdgeAgent:
             "chunks_uploaded": stats.chunks_sent,
             "logs_committed": stats.logs_committed,
             "upload_failures": stats.failures,
+            # refused for good by ingest (reasons in the spool state), set aside by it, and
+            # replies ignored as not sealed for this vehicle's request by a trusted ingest key
+            "rejected": sum(1 for s in states if s.state == "rejected"),
+            "quarantined": sum(1 for s in states if s.state == "quarantined"),
+            "ignored_replies": self.uploader.client.ignored_replies if self.uploader else 0,
             "recording": self.recorder is not None and not self.deleter.full.is_set(),
             "dropped_messages": self.recorder.dropped if self.recorder is not None else 0,
             **self._model_report(),

@@ -28,6 +28,11 @@ class EdgeSettings(Section):
     )
     telemetry_s: float = Field(5.0, gt=0, description="telemetry put period")
     request_timeout_s: float = Field(10.0, gt=0, description="one chunk/status/commit request")
+    ingest_keys: list[str] = Field(
+        default_factory=list,
+        description="trusted ingest reply keys (64 hex digits or KEY.pub files from `visc ingest "
+        "keygen`): a reply signed by no other key is ignored; required to upload",
+    )
     topics: TopicNames = Field(default_factory=TopicNames)
     model_name: str | None = Field(
         None, description="model to fetch, verify, hot-swap and run; None = no model client"

@@ -11,8 +11,15 @@ bucket caps the bandwidth. Acks are written to the log's sidecar (its progress) 
 fsyncs and a rename: ~0.5 ms of CPU, ~1 ms in the loop's thread); the sidecar's ``acked`` is
 progress to show, never what a restart trusts: that is the server's status.
 
-A log the server refuses as invalid becomes ``rejected`` and is skipped; a log whose file
-cannot be read is set aside under ``broken/``; neither stops the uploader.
+A log the server refuses for good becomes ``rejected``, with the refusal as its reason, and is
+never sent again on its own (``visc edge requeue`` does; the deleter may evict it by its rules):
+the ingest says in each (signed) error reply whether the same request may succeed later
+(:mod:`ingest.replies`): a log over the size limit, a log id taken by other content, chunks
+that do not make the log are not; the store or catalog down, an upload not complete yet, a
+corrupted chunk or an unexpected error are, and are retried after the loop's backoff (a log
+whose commit keeps failing is quarantined by the ingest itself). A server that does not say is
+taken at its error code (``invalid`` is for good). A log whose file cannot be read is set aside
+under ``broken/``; none of these stops the uploader.
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from typing import Literal, cast
 
 from edge_agent import ranges
 from edge_agent.bandwidth import TokenBucket
-from edge_agent.errors import LogMissingError, LogUnreadableError, SpoolError
+from edge_agent.errors import EdgeConfigError, LogMissingError, LogUnreadableError, SpoolError
 from edge_agent.ingest_client import IngestClient
 from edge_agent.spool import Spool
 from edge_agent.state import LogState
@@ -59,6 +66,14 @@ class UploadStats:
     chunks_stored: int = 0
     logs_committed: int = 0
     failures: int = 0
+    logs_rejected: int = 0
+
+
+def permanent(err: RemoteError) -> bool:
+    """Whether the ingest's error says the log cannot be uploaded as it is, whatever the retries."""
+    if err.retryable is not None:
+        return not err.retryable
+    return isinstance(err, RemoteInvalidError)
 
 
 def queue_order(state: LogState) -> tuple[bool, int, int, str]:
@@ -153,9 +168,13 @@ class Uploader:
                 sent=len(todo), sent_s=sent_s,
             )  # fmt: skip
             return StepResult("done", log, result.state)
-        except RemoteInvalidError as err:
+        except RemoteError as err:
+            if not permanent(err):
+                return self._failed(log, err)
             self.spool.update(log, state="rejected", reasons=(str(err),))
-            event(logger, "upload_rejected", logging.ERROR, log=log, error=str(err))
+            self.stats.logs_rejected += 1
+            event(logger, "upload_rejected", logging.ERROR, log=log, error=str(err),
+                  code=err.code)  # fmt: skip
             return StepResult("skipped", log, str(err))
         except LogUnreadableError as err:
             moved = self.spool.mcap_path(log)
@@ -166,18 +185,23 @@ class Uploader:
             return StepResult("skipped", log, str(err))
         except LogMissingError as err:  # evicted or set aside by the operator meanwhile
             return StepResult("skipped", log, str(err))
-        except (UnavailableError, RemoteError, InvalidInputError, SpoolError, OSError) as err:
-            # the network, the server, or the spool's own writes (e.g. a full disk): try later
-            self.stats.failures += 1
-            event(
-                logger,
-                "upload_failed",
-                logging.WARNING,
-                log=log,
-                error=str(err),
-                window=int(self.window),
-            )
-            return StepResult("failed", log, str(err))
+        except (UnavailableError, InvalidInputError, SpoolError, OSError, EdgeConfigError) as err:
+            # the network, the server, the spool's own writes (e.g. a full disk), or no trusted
+            # ingest key to check replies with: the log waits
+            return self._failed(log, err)
+
+    def _failed(self, log: str, err: Exception) -> StepResult:
+        """A step that failed for now: counted and logged; the loop backs off and tries again."""
+        self.stats.failures += 1
+        event(
+            logger,
+            "upload_failed",
+            logging.WARNING,
+            log=log,
+            error=str(err),
+            window=int(self.window),
+        )
+        return StepResult("failed", log, str(err))
 
     def _send(self, state: LogState, todo: list[int]) -> bool:
         """Send chunks ``todo`` through the window; False when told to stop first."""

@@ -15,6 +15,7 @@ from typing import Any
 
 from edge_agent.agent import EdgeAgent
 from edge_agent.errors import EdgeConfigError, SpoolError
+from edge_agent.ingest_client import vehicle_signer
 from edge_agent.settings import EdgeAgentSettings
 from edge_agent.sources import ReplaySource, SensorMessage, SimSource
 from edge_agent.spool import Spool
@@ -24,7 +25,6 @@ from shared.errors import InvalidInputError, NotFoundError, UnavailableError
 from shared.ids import model_name
 from shared.logs import LogError, inspect_log
 from shared.observability import configure_logging, event
-from shared.protocol import Signer, load_private_key
 from shared.retry import RetryPolicy
 from shared.signals import StopRequested, stop_signals
 from shared.transport.session import open_session
@@ -50,6 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     run.add_argument("--keep-time", action="store_true", help="replay with the logs' own stamps")
     run.add_argument("--fast", action="store_true", help="replay as fast as possible")
     run.add_argument("--private-key", type=Path, help="ed25519 key (edge.private_key)")
+    _ingest_key(run)
     run.add_argument("--connect", action="append", metavar="ENDPOINT", help="router endpoint")
     _model_options(run)
     run.add_argument(
@@ -92,6 +93,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     _common(fed)
     fed.add_argument("--connect", action="append", metavar="ENDPOINT", help="router endpoint")
     fed.add_argument("--private-key", type=Path, help="ed25519 key (edge.private_key)")
+    _ingest_key(fed)
     _model_options(fed)
     fed.add_argument("--json", action="store_true")
     fed.set_defaults(func=fed_update_command)
@@ -127,6 +129,13 @@ def _model_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _ingest_key(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--ingest-key", action="append", metavar="KEY",
+        help="trusted ingest reply key, KEY.pub or 64 hex digits (edge.ingest_keys)",
+    )  # fmt: skip
+
+
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicle", help="vehicle id (edge.vehicle)")
     parser.add_argument("--spool", type=Path, help="spool folder (edge.spool_dir)")
@@ -147,6 +156,8 @@ def _settings(args: argparse.Namespace) -> EdgeAgentSettings:
         settings.edge.model_name = model_name(args.model)
     if getattr(args, "model_key", None):
         settings.edge.model_keys = list(args.model_key)
+    if getattr(args, "ingest_key", None):
+        settings.edge.ingest_keys = list(args.ingest_key)
     if getattr(args, "federated", False):
         settings.edge.federated = True
     return settings
@@ -160,9 +171,7 @@ def run_command(args: argparse.Namespace) -> int:
     """Run the edge agent until SIGINT or SIGTERM."""
     settings = _settings(args)
     edge = settings.edge
-    if edge.private_key is None:
-        raise EdgeConfigError("no private key: set edge.private_key or pass --private-key")
-    signer = Signer(edge.vehicle, load_private_key(edge.private_key))
+    signer = vehicle_signer(edge)  # its key, and the ingest keys whose replies it trusts
     configure_logging(settings.log_level, settings.log_format)
     stop = threading.Event()
     source: Iterable[SensorMessage] | None = None
@@ -347,9 +356,7 @@ def fed_update_command(args: argparse.Namespace) -> int:
     edge = settings.edge
     if edge.model_name is None or not edge.model_keys:
         raise EdgeConfigError("fed-update needs --model NAME and --model-key KEY (or settings)")
-    if edge.private_key is None:
-        raise EdgeConfigError("no private key: set edge.private_key or pass --private-key")
-    signer = Signer(edge.vehicle, load_private_key(edge.private_key))
+    signer = vehicle_signer(edge)
     trusted = TrustedKeys.parse(edge.model_keys)
     slot = ModelSlot()
     installed = ModelClient(None, edge.model_name, trusted, settings.spool_dir / "models", slot,

@@ -22,7 +22,14 @@ from pathlib import Path
 from typing import Any
 
 from shared.cli import ENTRY_POINT_GROUP, settings_from_args
-from shared.commands.demo_processes import MODEL_NAME, Demo, free_port, stopping_all, wait_for
+from shared.commands.demo_processes import (
+    INGEST_KEY,
+    MODEL_NAME,
+    Demo,
+    free_port,
+    stopping_all,
+    wait_for,
+)
 from shared.commands.demo_round import federated_round
 from shared.config import child_environment, load_settings
 from shared.labels import SUFFIX as SHARD_SUFFIX
@@ -58,9 +65,12 @@ def run(args: argparse.Namespace) -> int:
                 demo.run("provision", ["vehicle", "add", vehicle, "--key-out", str(key)])
         uploaded = False
         if demo.has("router", "router") and demo.has("ingest", "ingest"):
+            # the ingest signs its replies; the vehicles trust its public key only
+            demo.run("ingest-keygen", ["ingest", "keygen", "--out", str(work / INGEST_KEY)])
             demo.start("router", ["router", "--listen", endpoint])
             demo.wait_for_event("router", "router_started")
-            ingest = ["ingest", "--mode", "client", "--connect", endpoint, "--no-metrics"]
+            ingest = ["ingest", "--mode", "client", "--connect", endpoint, "--no-metrics",
+                      "--reply-key", str(work / INGEST_KEY)]  # fmt: skip
             demo.start("ingest", [*ingest, "--staging-dir", str(work / "staging")])
             demo.wait_for_event("ingest", "ingest_started")
             if demo.has("edge", "vehicles"):
@@ -96,7 +106,7 @@ def _drive_and_upload(
                 "edge", "run", "--vehicle", vehicle, "--spool", str(spool),
                 "--sim", f"{args.seconds:g}", "--sim-seed", str(args.seed + index), "--fast",
                 "--private-key", str(demo.work / "keys" / f"{vehicle}.key"),
-                "--connect", endpoint,
+                "--ingest-key", f"{demo.work / INGEST_KEY}.pub", "--connect", endpoint,
             ],
             env=env,
         )  # fmt: skip
@@ -194,6 +204,7 @@ def _publish_and_deploy(
         [
             "edge", "run", "--vehicle", vehicle, "--spool", str(demo.work / "spool-model"),
             "--replay", *drives, "--private-key", str(demo.work / "keys" / f"{vehicle}.key"),
+            "--ingest-key", f"{demo.work / INGEST_KEY}.pub",
             "--connect", endpoint, "--model", MODEL_NAME, "--model-key", f"{key}.pub",
         ],
         env=child_environment({"VISC_EDGE__MODEL_POLL_S": "1"}),

@@ -16,6 +16,9 @@ from shared.errors import GateError, UnavailableError
 VISC = [sys.executable, "-m", "shared.cli"]
 STOP_GRACE_S = 15.0
 MODEL_NAME = "radar-flow"
+#: The ingest's reply-signing key under the demo's folder (``visc ingest keygen``); every vehicle
+#: trusts its ``.pub`` (``--ingest-key``).
+INGEST_KEY = Path("keys") / "ingest.key"
 
 
 class Demo:

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from shared.catalog import open_catalog
-from shared.commands.demo_processes import MODEL_NAME, Demo, tail, wait_for
+from shared.commands.demo_processes import INGEST_KEY, MODEL_NAME, Demo, tail, wait_for
 from shared.config import Settings, child_environment, load_settings
 from shared.errors import GateError, NotFoundError
 
@@ -56,7 +56,8 @@ def federated_round(
         base = catalog.latest_promoted(MODEL_NAME)
     if base is None:
         raise GateError(f"demo: federated round: no promoted {MODEL_NAME} to start from")
-    ingest = ["ingest", "--mode", "client", "--connect", endpoint, "--no-metrics"]
+    ingest = ["ingest", "--mode", "client", "--connect", endpoint, "--no-metrics",
+              "--reply-key", str(demo.work / INGEST_KEY)]  # fmt: skip
     # Ingest, the vehicles and the round start together: a vehicle sends only after it has
     # fetched the model and trained, and a request before ingest is up is retried.
     demo.start("round-ingest", [*ingest, "--staging-dir", str(demo.work / "staging")])
@@ -68,6 +69,7 @@ def federated_round(
             [
                 "edge", "run", "--vehicle", vehicle, "--spool", str(demo.work / "spool" / vehicle),
                 "--private-key", str(demo.work / "keys" / f"{vehicle}.key"),
+                "--ingest-key", f"{demo.work / INGEST_KEY}.pub",
                 "--connect", endpoint, "--model", MODEL_NAME, "--model-key", f"{key}.pub",
                 "--federated",
             ],

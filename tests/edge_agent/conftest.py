@@ -11,7 +11,7 @@ import zenoh
 
 from edge_agent.spool import Spool
 from shared.config import ZenohSettings
-from shared.protocol import Signer, generate_keypair
+from shared.protocol import ReplySigner, Signer, generate_keypair, trusted_reply_keys
 from shared.transport.router import open_router
 from shared.transport.rpc import wait_until_served
 from shared.transport.session import open_session
@@ -64,15 +64,24 @@ def keys() -> tuple[bytes, bytes]:
     return generate_keypair()
 
 
-@pytest.fixture
-def signer(keys: tuple[bytes, bytes]) -> Signer:
-    return Signer(VEHICLE, keys[0])
+@pytest.fixture(scope="module")
+def reply_signer() -> ReplySigner:
+    """The fake ingest's reply key."""
+    return ReplySigner(generate_keypair()[0])
 
 
 @pytest.fixture
-def ingest(endpoint: str, keys: tuple[bytes, bytes]) -> Iterator[FakeIngest]:
+def signer(keys: tuple[bytes, bytes], reply_signer: ReplySigner) -> Signer:
+    """The vehicle's signer, trusting the fake ingest's replies."""
+    return Signer(VEHICLE, keys[0], ingest_keys=trusted_reply_keys([reply_signer.public_key]))
+
+
+@pytest.fixture
+def ingest(
+    endpoint: str, keys: tuple[bytes, bytes], reply_signer: ReplySigner
+) -> Iterator[FakeIngest]:
     with client_session(endpoint) as session:
-        server = FakeIngest(session, {VEHICLE: keys[1]}).start()
+        server = FakeIngest(session, {VEHICLE: keys[1]}, reply_signer).start()
         try:
             yield server
         finally:

@@ -1,8 +1,10 @@
 """A tiny ingest service speaking upload protocol v1 over real Zenoh, for the uploader tests.
 
 It verifies each request's signature with the vehicle's public key, checks chunk sizes and
-hashes, keeps chunks in memory and, on commit, assembles the object and checks its sha256.
-Knobs let a test hold requests (to see the window), drop replies (timeouts) or refuse logs.
+hashes, keeps chunks in memory and, on commit, assembles the object and checks its sha256. Its
+replies are sealed as the real ingest's are (:class:`ingest.replies.IngestReplies`, with
+``reply_signer``). Knobs let a test hold requests (to see the window), drop replies (timeouts)
+or refuse logs.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 
 import zenoh
 
+from ingest.replies import IngestReplies
 from shared.errors import InvalidInputError, RefusedError
 from shared.protocol import (
     ChunkAck,
@@ -27,6 +30,7 @@ from shared.protocol import (
     ranges,
     verify_request,
 )
+from shared.protocol.replies import ReplySigner
 from shared.transport.keys import (
     INGEST_CHUNK_SELECTOR,
     INGEST_COMMIT_SELECTOR,
@@ -47,6 +51,7 @@ class Upload:
 class FakeIngest:
     session: zenoh.Session
     public_keys: dict[str, bytes]
+    reply_signer: ReplySigner
     chunk_delay_s: float = 0.0
     drop_chunks: set[int] = field(default_factory=set)  # indexes whose replies are never sent
     invalid_logs: set[str] = field(default_factory=set)
@@ -66,7 +71,8 @@ class FakeIngest:
             (INGEST_STATUS_SELECTOR, self._status),
             (INGEST_COMMIT_SELECTOR, self._commit),
         ):
-            self._services.append(serve(self.session, selector, handler, workers=16))
+            sealer = IngestReplies(self.reply_signer)
+            self._services.append(serve(self.session, selector, handler, workers=16, sealer=sealer))
         return self
 
     def close(self) -> None:

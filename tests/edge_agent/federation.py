@@ -19,7 +19,6 @@ from edge_agent.spool import Spool
 from shared.federated import RoundSpec, dump_update
 from shared.ids import sha256_bytes
 from shared.models import ModelManifest, TrustedKeys, WeightsInfo, utc_stamp
-from shared.protocol import Signer
 from shared.retry import RetryPolicy
 from shared.sim import RenderUnavailableError, make_config, simulate_drive
 from shared.transport.keys import fed_round_key
@@ -86,7 +85,7 @@ class Round:
         }  # fmt: skip
         trusted = options.pop("trusted", TrustedKeys([TRAINER_KEY[1]]))
         live = options.pop("live", self.live)
-        signer = Signer("car-a", self.fleet.keys["car-a"])
+        signer = self.fleet.signer("car-a")  # it trusts the ingest's replies only
         return FederatedClient(self.fleet.session, signer, MODEL, trusted, self.spool,
                                lambda: live, **options)  # fmt: skip
 

@@ -1,5 +1,8 @@
 """Real ``visc`` processes for the edge end-to-end tests: router, ingest, vehicles, edges.
 
+The ingest signs its replies with a key made here (``ingest.key``, as ``visc ingest keygen``
+makes it); every edge trusts its ``ingest.key.pub`` (``--ingest-key``).
+
 Each process writes its output to a file (never a pipe that could fill); tests wait on the
 files' contents and on the spool's state sidecars, never on fixed sleeps.
 """
@@ -14,6 +17,7 @@ from typing import Any
 from edge_agent.spool import Spool
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings
+from shared.models import write_signing_key
 from shared.protocol import generate_keypair, save_private_key
 from tests.servers.visc import Process, free_endpoint, visc
 
@@ -25,12 +29,14 @@ class Fleet:
         self.root = root
         self.endpoint = free_endpoint()
         self.backend = root / "fleet"
+        self.reply_key, self.reply_pub, _ = write_signing_key(root / "ingest.key")
         self.router = Process("router", root / "router", ["router", "--listen", self.endpoint])
         self.ingest = Process(
             "ingest",
             self.backend,
-            ["ingest", "--mode", "client", "--connect", self.endpoint, "--no-metrics"],
-        )
+            ["ingest", "--mode", "client", "--connect", self.endpoint, "--no-metrics",
+             "--reply-key", str(self.reply_key)],
+        )  # fmt: skip
         self.edges: dict[str, Process] = {}
 
     def start(self) -> Fleet:
@@ -61,6 +67,7 @@ class Fleet:
         key = self.add_vehicle(vehicle, cli=cli)
         args = ["edge", "run", "--vehicle", vehicle, "--spool", str(self.spool(vehicle))]
         args += ["--private-key", str(key), "--connect", self.endpoint]
+        args += ["--ingest-key", str(self.reply_pub)]
         defaults: dict[str, object] = {
             "edge__chunk_size": 16384,
             "edge__request_timeout_s": 2,

@@ -50,7 +50,8 @@ def test_fed_update_command_answers_the_round_once(
     pub.write_text(TRAINER_KEY[1].hex() + "\n")
     args = ["--data-dir", str(tmp_path / "data"), "edge", "fed-update", "--vehicle", "car-a",
             "--spool", str(r.spool.root), "--connect", r.fleet.endpoint, "--private-key",
-            str(key), "--model", MODEL, "--model-key", str(pub)]  # fmt: skip
+            str(key), "--model", MODEL, "--model-key", str(pub),
+            "--ingest-key", r.fleet.service.replies.signer.public_key.hex()]  # fmt: skip
     assert main([*args, "--json"]) == 0
     doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert doc["outcome"] == "sent", doc
@@ -68,7 +69,8 @@ def test_fed_update_command_without_an_installed_model_says_so(
     key = save_private_key(tmp_path / "car-a.key", r.fleet.keys["car-a"])
     args = ["--data-dir", str(tmp_path / "data"), "edge", "fed-update", "--vehicle", "car-a",
             "--spool", str(r.spool.root), "--connect", r.fleet.endpoint, "--private-key",
-            str(key), "--model", MODEL, "--model-key", TRAINER_KEY[1].hex()]  # fmt: skip
+            str(key), "--model", MODEL, "--model-key", TRAINER_KEY[1].hex(),
+            "--ingest-key", r.fleet.service.replies.signer.public_key.hex()]  # fmt: skip
     assert main(args) == 4  # NotFoundError: run `visc edge model-update` first
 
 
@@ -78,8 +80,8 @@ def agent_for(r: Round, **settings: Any) -> EdgeAgent:
         model_keys=[TRAINER_KEY[1].hex()], federated=True, fed_poll_s=0.2, fed_max_pairs=12,
         chunk_size=1 << 20, **settings,
     )  # fmt: skip
-    signer = Signer("car-a", r.fleet.keys["car-a"])
-    return EdgeAgent(edge, r.spool.root, r.fleet.session, signer, None, retry=FAST_RETRY)
+    return EdgeAgent(edge, r.spool.root, r.fleet.session, r.fleet.signer("car-a"), None,
+                     retry=FAST_RETRY)  # fmt: skip
 
 
 def test_the_daemon_answers_an_open_round_in_the_background(

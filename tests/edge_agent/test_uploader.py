@@ -118,14 +118,27 @@ def test_a_log_refused_as_invalid_is_rejected_and_skipped(
 
 
 def test_an_unknown_key_is_refused_and_backs_off_without_losing_the_log(
-    spool: Spool, tmp_path: Path, edge_session: zenoh.Session, ingest: FakeIngest
+    spool: Spool, tmp_path: Path, edge_session: zenoh.Session, signer: Signer, ingest: FakeIngest
 ) -> None:
     state = spool.add_file(write_log(tmp_path / "a.mcap", seconds=0.2))
-    stranger = Signer(VEHICLE, generate_keypair()[0])
+    stranger = Signer(VEHICLE, generate_keypair()[0], ingest_keys=signer.ingest_keys)
     with uploader(spool, edge_session, stranger) as up:
         result = up.step()
     assert result.outcome == "failed"
     assert spool.state(state.log).state == "recorded"
+
+
+def test_without_a_trusted_ingest_key_nothing_is_sent_and_the_log_waits(
+    spool: Spool, tmp_path: Path, edge_session: zenoh.Session, signer: Signer, ingest: FakeIngest
+) -> None:
+    state = spool.add_file(write_log(tmp_path / "a.mcap", seconds=0.2))
+    unchecked = Signer(VEHICLE, signer.private_key)  # would take any peer's reply
+    with uploader(spool, edge_session, unchecked) as up:
+        result = up.step()
+    assert result.outcome == "failed"
+    assert "edge.ingest_keys" in result.detail
+    assert spool.state(state.log).state == "recorded"
+    assert not ingest.chunk_requests
 
 
 def test_an_unreadable_log_is_set_aside_and_the_next_goes_on(

@@ -41,6 +41,7 @@ class Fleet:
     service: IngestService
     session: zenoh.Session  # the vehicles' client session
     keys: dict[str, bytes]
+    service_session: zenoh.Session | None = None  # the session the service serves on
 
     @property
     def ingest_keys(self) -> dict[str, bytes]:
@@ -103,7 +104,7 @@ def make_fleet(tmp_path: Path) -> Iterator[Callable[..., Fleet]]:
         opened.append(service)
         session = open_session(client)
         opened.append(session)
-        fleet = Fleet(endpoint, settings, catalog, store, service, session, {})
+        fleet = Fleet(endpoint, settings, catalog, store, service, session, {}, server_session)
         for vehicle in ("car-a", "car-b"):
             fleet.add_vehicle(vehicle)
         for kind in ("status", "commit"):

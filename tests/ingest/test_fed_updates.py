@@ -49,7 +49,7 @@ def fed(fed_fleet: Callable[..., tuple[Fleet, RoundSpec]]) -> tuple[Fleet, Round
 
 
 def signer(fleet: Fleet, vehicle: str = "car-a") -> Signer:
-    return Signer(vehicle, fleet.keys[vehicle])
+    return fleet.signer(vehicle)  # every reply is checked against the ingest's reply key
 
 
 def nothing_kept(fleet: Fleet, round_id: str = "r1") -> bool:

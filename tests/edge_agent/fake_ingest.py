@@ -55,6 +55,7 @@ class FakeIngest:
     chunk_delay_s: float = 0.0
     drop_chunks: set[int] = field(default_factory=set)  # indexes whose replies are never sent
     invalid_logs: set[str] = field(default_factory=set)
+    busy_logs: set[str] = field(default_factory=set)  # commits refused for now (retryable)
     uploads: dict[tuple[str, str, str], Upload] = field(default_factory=dict)
     objects: dict[str, bytes] = field(default_factory=dict)
     chunk_requests: list[tuple[str, int]] = field(default_factory=list)
@@ -144,6 +145,8 @@ class FakeIngest:
         vehicle, log, upload = self._upload(key, body.ref)
         if log in self.invalid_logs:
             raise InvalidInputError(f"{key}: refused by the test")
+        if log in self.busy_logs:
+            raise RefusedError(f"{key}: over a quota for now, by the test")
         okey = self.object_key(vehicle, log)
         with self._lock:
             self.commits += 1

@@ -95,6 +95,7 @@ def test_recorded_segments_are_uploaded_and_committed_ones_evicted_to_fit_the_qu
     last = reports[-1]
     assert last["vehicle"] == VEHICLE
     assert last["bytes_uploaded"] == sum(len(b) for b in ingest.objects.values())
+    assert (last["rejected"], last["quarantined"], last["ignored_replies"]) == (0, 0, 0)
     assert agent.recorder.dropped == 0
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from edge_agent.spool import Spool
 from shared.cli import main
+from shared.protocol import generate_keypair, save_private_key
 from tests.edge_agent.logs import write_log
 
 
@@ -58,6 +59,16 @@ def test_run_without_a_private_key_is_a_configuration_error(
 ) -> None:
     assert visc_edge(tmp_path, "run") == 2
     assert "private key" in capsys.readouterr().err
+
+
+def test_run_without_a_trusted_ingest_key_is_a_configuration_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    key = save_private_key(tmp_path / "car-9.key", generate_keypair()[0])
+    assert visc_edge(tmp_path, "run", "--private-key", str(key)) == 2
+    assert "edge.ingest_keys is empty" in capsys.readouterr().err
+    assert visc_edge(tmp_path, "run", "--private-key", str(key), "--ingest-key", "nope") == 3
+    assert "trusted ingest key" in capsys.readouterr().err
 
 
 def test_requeue_reorders_and_gives_a_rejected_log_another_try(

@@ -117,6 +117,22 @@ def test_a_log_refused_as_invalid_is_rejected_and_skipped(
     assert "refused by the test" in rejected.reasons[0]
 
 
+def test_a_refusal_the_ingest_calls_retryable_keeps_the_log_for_the_next_try(
+    spool: Spool, tmp_path: Path, edge_session: zenoh.Session, signer: Signer, ingest: FakeIngest
+) -> None:
+    state = spool.add_file(write_log(tmp_path / "a.mcap", seconds=0.2))
+    ingest.busy_logs = {state.log}
+    with uploader(spool, edge_session, signer) as up:
+        result = up.step()
+        assert result.outcome == "failed"
+        assert "over a quota" in result.detail
+        assert spool.state(state.log).pending
+        ingest.busy_logs = set()
+        assert up.step().outcome == "done"
+    assert spool.state(state.log).state == "committed"
+    assert up.stats.logs_rejected == 0
+
+
 def test_an_unknown_key_is_refused_and_backs_off_without_losing_the_log(
     spool: Spool, tmp_path: Path, edge_session: zenoh.Session, signer: Signer, ingest: FakeIngest
 ) -> None:

@@ -269,6 +269,11 @@ class IngestService:
         return parsed
 
     def _check_limits(self, ref: UploadRef, key: str) -> None:
+        if ref.chunk_size < min(self.limits.min_chunk_bytes, ref.log_size):
+            raise SizeLimitError(
+                f"{key}: chunk_size {ref.chunk_size} is under the minimum of "
+                f"{self.limits.min_chunk_bytes} bytes (for a log of more than one chunk)"
+            )
         if ref.chunk_size > self.limits.max_chunk_bytes:
             raise SizeLimitError(
                 f"{key}: chunk_size {ref.chunk_size} is over the limit of "

@@ -45,6 +45,12 @@ class IngestSection(Section):
 
     staging_dir: Path | None = Field(None, description="default DATA_DIR/ingest")
     max_chunk_bytes: int = Field(2 * MiB, ge=1)
+    min_chunk_bytes: int = Field(
+        4096,
+        ge=1,
+        description="smallest chunk_size of a log longer than one chunk (the edge's own "
+        "minimum): each chunk costs a journal record and an entry in memory",
+    )
     max_log_bytes: int = Field(4 * GiB, ge=1)
     replay_window_s: float = Field(DEFAULT_WINDOW_S, gt=0)
     abandoned_after_s: float = Field(

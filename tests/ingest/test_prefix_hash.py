@@ -144,7 +144,7 @@ def test_adds_racing_an_advance_hash_every_byte_once(tmp_path: Path) -> None:
 def test_a_log_sent_out_of_order_commits_with_prefix_hashing_on(
     make_fleet: Callable[..., Fleet], good_log: Path
 ) -> None:
-    fleet = make_fleet(prefix_hash=True)
+    fleet = make_fleet(prefix_hash=True, min_chunk_bytes=1024)  # many chunks
     up = fleet.uploader("car-a")
     ref = upload_ref(good_log, 1024)
     parts = list(read_chunks(good_log, 1024))

@@ -21,7 +21,7 @@ from ingest.quota import QuotaLimits, StagingQuota, free_bytes_of
 from ingest.settings import GiB
 from ingest.staging import Staging
 from shared.protocol import UploadRef
-from shared.transport.errors import RemoteUnavailableError
+from shared.transport.errors import RemoteRefusedError, RemoteUnavailableError
 from tests.ingest.client import Uploader, read_chunks, upload_ref
 from tests.ingest.conftest import Fleet
 
@@ -190,3 +190,20 @@ def test_open_uploads_are_counted_again_after_a_restart(tmp_path: Path) -> None:
     restarted.remove_upload("car-a", "log-0", claim(0, GiB).log_sha256)
     assert restarted.quota.usage("car-a").uploads == 1
     restarted.close()
+
+
+def test_chunks_under_the_minimum_size_are_refused_unless_the_log_is_one_chunk(
+    fleet: Fleet,
+) -> None:
+    # 1-byte chunks would cost a journal record and an in-memory entry per byte sent.
+    up = fleet.uploader("car-a")
+    with pytest.raises(RemoteRefusedError, match="under the minimum of 4096"):
+        up.chunk("log-1", UploadRef(claim(0, 0).log_sha256, 10_000, 1), 0, b"x")
+    with pytest.raises(RemoteRefusedError, match="under the minimum of 4096"):
+        up.commit("log-1", UploadRef(claim(0, 0).log_sha256, 10_000, 100))
+    small = b"tiny log"
+    ref = UploadRef(hashlib.sha256(small).hexdigest(), len(small), len(small))
+    assert up.chunk("log-2", ref, 0, small).stored  # a log smaller than one chunk is fine
+    assert staged(fleet, "car-a") == [
+        fleet.settings.staging_dir / "car-a/log-2" / ref.log_sha256 / "data"
+    ]

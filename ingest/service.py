@@ -176,6 +176,7 @@ class IngestService:
         )
         swept = self.staging.sweep_temporary()
         abandoned = self.staging.sweep_abandoned(settings.ingest.abandoned_after_s)
+        self.metrics.swept.inc(abandoned)
         self.sweeper = Sweeper(  # and again every sweep_interval_s while serving
             self.staging, settings.ingest.abandoned_after_s, settings.ingest.sweep_interval_s,
             self.metrics.swept.inc,

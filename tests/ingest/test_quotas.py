@@ -18,6 +18,7 @@ import pytest
 
 from ingest.errors import StagingQuotaError
 from ingest.quota import QuotaLimits, StagingQuota, free_bytes_of
+from ingest.service import IngestService
 from ingest.settings import GiB
 from ingest.staging import Staging
 from shared.protocol import UploadRef
@@ -207,3 +208,21 @@ def test_chunks_under_the_minimum_size_are_refused_unless_the_log_is_one_chunk(
     assert staged(fleet, "car-a") == [
         fleet.settings.staging_dir / "car-a/log-2" / ref.log_sha256 / "data"
     ]
+
+
+def test_an_upload_abandoned_before_a_restart_is_swept_at_start_and_counted(
+    make_fleet: Callable[..., Fleet], tmp_path: Path
+) -> None:
+    fleet = make_fleet()
+    assert fleet.uploader("car-a").chunk("log-1", claim(0, 4 * CHUNK), 0, DATA).stored
+    fleet.service.close()
+    (abandoned,) = [p.parent for p in staged(fleet, "car-a")]
+    age(abandoned, 2 * 86400)
+    restarted = IngestService(fleet.settings, fleet.store, fleet.catalog)
+    try:
+        assert not abandoned.exists()
+        assert restarted.metrics.value("visc_ingest_swept_uploads_total") == 1
+        assert restarted.staging.quota is not None
+        assert restarted.staging.quota.usage().uploads == 0
+    finally:
+        restarted.close()

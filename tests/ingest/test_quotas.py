@@ -16,6 +16,9 @@ from pathlib import Path
 
 import pytest
 
+from edge_agent.ingest_client import IngestClient
+from edge_agent.spool import Spool
+from edge_agent.uploader import Uploader as EdgeUploader
 from ingest.errors import StagingQuotaError
 from ingest.quota import QuotaLimits, StagingQuota, free_bytes_of
 from ingest.service import IngestService
@@ -226,3 +229,23 @@ def test_an_upload_abandoned_before_a_restart_is_swept_at_start_and_counted(
         assert restarted.staging.quota.usage().uploads == 0
     finally:
         restarted.close()
+
+
+def test_a_vehicle_refused_by_its_quota_backs_off_keeps_its_log_and_uploads_it_later(
+    make_fleet: Callable[..., Fleet], good_log: Path, tmp_path: Path
+) -> None:
+    fleet = make_fleet(max_uploads_per_vehicle=1)
+    blocker = fleet.uploader("car-a")
+    blocker.chunk("blocker", claim(0, 4 * CHUNK), 0, DATA)  # car-a's one open upload
+    spool = Spool(tmp_path / "edge", "car-a", CHUNK)
+    state = spool.add_file(good_log)
+    client = IngestClient(fleet.session, fleet.signer("car-a"), 10.0)
+    with EdgeUploader(spool, client) as edge:
+        refused = edge.step()
+        assert refused.outcome == "failed"  # try later: not rejected, not skipped
+        assert "staging quota exceeded" in refused.detail
+        assert spool.state(state.log).pending
+        fleet.service.staging.remove_upload("car-a", "blocker", claim(0, 4 * CHUNK).log_sha256)
+        done = edge.step()
+    assert (done.outcome, done.detail) == ("done", "committed")
+    assert spool.state(state.log).state == "committed"

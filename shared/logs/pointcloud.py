@@ -89,13 +89,22 @@ def _find(fields: list[tuple[str, int, int, int]], column: str) -> tuple[int, in
     return None
 
 
-def _packed_rows(raw: memoryview, height: int, width: int, point_step: int, row_step: int) -> bytes:
-    """The point bytes without any padding at the end of each row."""
+def _check_rows(size: int, height: int, width: int, point_step: int, row_step: int) -> None:
+    """CdrError unless ``size`` bytes of data hold ``height`` rows of ``width`` points: checked
+    before anything is allocated for them (a header may claim billions of points)."""
     used = width * point_step
+    if height and width and not point_step:
+        raise CdrError(f"{height * width} points of point_step 0")
     if row_step < used:
         raise CdrError(f"row_step {row_step} is smaller than width x point_step {used}")
-    if height and len(raw) < (height - 1) * row_step + used:
-        raise CdrError(f"data has {len(raw)} bytes, fewer than {height} rows of {row_step}")
+    if height and size < (height - 1) * row_step + used:
+        raise CdrError(f"data has {size} bytes, fewer than {height} rows of {row_step}")
+
+
+def _packed_rows(raw: memoryview, height: int, width: int, point_step: int, row_step: int) -> bytes:
+    """The point bytes without any padding at the end of each row."""
+    _check_rows(len(raw), height, width, point_step, row_step)
+    used = width * point_step
     if row_step == used:
         return bytes(raw[: height * used])
     return b"".join(bytes(raw[i * row_step : i * row_step + used]) for i in range(height))
@@ -153,6 +162,7 @@ def decode_pointcloud(data: bytes | memoryview) -> RadarFrame:
         names.append(column)
         formats.append(order + base)
         offsets.append(offset)
+    _check_rows(len(raw), height, width, point_step, row_step)
     points = np.full((n, 5), np.nan, np.float32)
     if n and names:
         dtype = np.dtype(

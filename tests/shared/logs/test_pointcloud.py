@@ -187,3 +187,21 @@ def test_a_users_bag_with_an_intensity_cloud_reads_through_read_log(tmp_path: Pa
     ) as err:
         read_log(path, TopicNames(radar="/broken/points"))
     assert err.value.__cause__ is not None
+
+
+@pytest.mark.parametrize(
+    ("fields", "step", "message"),
+    [
+        ([("x", 0, FLOAT32)], 16, "fewer than"),  # a known field: the data is too short
+        ([("intensity", 0, FLOAT32)], 16, "fewer than"),  # no radar column: still checked
+        ([("intensity", 0, FLOAT32)], 0, "point_step 0"),  # points of no bytes
+    ],
+)
+def test_a_cloud_claiming_billions_of_points_is_refused_before_allocating_them(
+    fields: list, step: int, message: str
+) -> None:
+    msg = _cloud(fields, _xyzi(2))
+    msg.height, msg.width = 1 << 16, 1 << 20  # 2^36 points: 1.3 TiB as (N, 5) float32
+    msg.point_step, msg.row_step = step, step * msg.width
+    with pytest.raises(ValueError, match=message):
+        _decode(msg)

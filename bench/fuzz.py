@@ -14,6 +14,7 @@ anything was found.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import random
 import sys
@@ -21,6 +22,7 @@ import tempfile
 import time
 import traceback
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -43,6 +45,24 @@ class Finding:
 
     def __str__(self) -> str:
         return f"{type(self.error).__name__}: {self.error}"
+
+
+@contextlib.contextmanager
+def quiet_stderr(quiet: bool) -> Iterator[None]:
+    """Send file descriptor 2 to /dev/null (libjpeg, libpng and OpenCV print a line for each
+    corrupt image they are given)."""
+    if not quiet:
+        yield
+        return
+    sys.stderr.flush()
+    saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
+    os.close(devnull)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def save(out: Path, name: str, value: Any) -> Path:
@@ -109,6 +129,7 @@ def main() -> None:
         "--out", type=Path, default=Path(tempfile.gettempdir()) / "visc-fuzz-findings",
         help="where the minimal input of each finding is written",
     )  # fmt: skip
+    parser.add_argument("--verbose", action="store_true", help="keep the decoders' stderr")
     args = parser.parse_args()
     names = args.target or list(TARGETS)
     share = args.minutes * 60 / len(names)
@@ -121,7 +142,8 @@ def main() -> None:
     for name in names:
         target = TARGETS[name]
         started = time.monotonic()
-        tried, batches, finding = fuzz(target, share, rng)
+        with quiet_stderr(not args.verbose):
+            tried, batches, finding = fuzz(target, share, rng)
         spent = time.monotonic() - started
         print(f"[{name}] {tried} examples in {batches} batches, {spent:.0f} s "
               f"({tried / max(spent, 1e-3):.0f}/s); documented: {target.documented}: "

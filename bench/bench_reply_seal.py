@@ -5,9 +5,9 @@ Two measurements, side by side in one run:
 * per reply, in this process: :meth:`ReplySigner.seal_ok` (the ingest's work per ok reply) and
   :func:`verify_ok_reply` (the vehicle's), on a real chunk request's attachment and ack;
 * end to end over Zenoh on loopback: one queryable answering SIZE-byte requests with a small
-  ack, the requests sent one at a time, the reply taken unchecked (:func:`rpc.request`, the
-  router's one pick) or sealed and checked (:func:`verified_request`, every match, the first
-  reply that verifies).
+  sealed ack, the requests sent one at a time, alternately taken unchecked
+  (:func:`rpc.request`, the router's one pick) and checked (:func:`verified_request`, every
+  match, the first reply that verifies); the time of a request excludes signing it.
 
     .venv/bin/python bench/bench_reply_seal.py [--size 1048576] [--count 200]
 """
@@ -89,23 +89,27 @@ def main() -> None:
     with open_router(ZenohSettings(listen=[endpoint])):
         client = ZenohSettings(mode="client", connect=[endpoint])
         with open_session(client) as server, open_session(client) as vehicle:
-            timings: dict[str, float] = {}
-            for name, sealer in (("unchecked", None), ("sealed+checked", IngestReplies(signer))):
-                with serve(server, KEY, lambda _k, _p, _a: ack, sealer=sealer):
-                    if not wait_until_served(vehicle, KEY):
-                        raise RuntimeError("the queryable is not served")
+            # One queryable, sealing every reply; the two clients alternate request by request,
+            # so drift in the machine's load falls on both alike.
+            timings = {"unchecked": 0.0, "sealed+checked": 0.0}
+            with serve(server, KEY, lambda _k, _p, _a: ack, sealer=IngestReplies(signer)):
+                if not wait_until_served(vehicle, KEY):
+                    raise RuntimeError("the queryable is not served")
+                for i in range(2 * args.count):
+                    attached = attachment()
                     started = time.perf_counter()
-                    for _ in range(args.count):
-                        attached = attachment()
-                        if sealer is None:
-                            request(vehicle, KEY, payload, attachment=attached, timeout_s=30)
-                        else:
-                            verified_request(vehicle, KEY, payload, attached, trusted,
-                                             payload_sha256=digest, timeout_s=30)  # fmt: skip
-                    timings[name] = (time.perf_counter() - started) / args.count * 1e3
+                    if i % 2 == 0:
+                        request(vehicle, KEY, payload, attachment=attached, timeout_s=30)
+                        name = "unchecked"
+                    else:
+                        verified_request(vehicle, KEY, payload, attached, trusted,
+                                         payload_sha256=digest, timeout_s=30)  # fmt: skip
+                        name = "sealed+checked"
+                    timings[name] += time.perf_counter() - started
             base = timings["unchecked"]
-            for name, ms in timings.items():
-                print(f"{name:>15}: {ms:.2f} ms per {args.size}-byte request ({ms / base:.2f}x)")
+            for name, total in timings.items():
+                ms = total / args.count * 1e3
+                print(f"{name:>15}: {ms:.2f} ms per {args.size}-byte request ({total / base:.2f}x)")
     print(f"load average: {os.getloadavg()[0]:.2f} (2 cores shared)")
 
 

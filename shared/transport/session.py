@@ -3,7 +3,8 @@
 The optional Zenoh JSON5 file (``config_file``) is loaded first, so it can carry what the
 settings do not (TLS, user/password, ACL, tuning); the settings' mode, endpoints and scouting
 switch are then written over it. With ``scouting`` off (the default) neither multicast nor
-gossip scouting runs, so a process only joins the network it was pointed at.
+gossip scouting runs, so a process only joins the network it was pointed at, and a peer listens
+only where it is told to (Zenoh's peer default is every interface).
 
 Every session is bounded against hostile peers (:data:`BOUNDS`): how long and how many links may
 sit in Zenoh's handshake before authentication, how many sessions a node keeps, and the largest
@@ -28,6 +29,9 @@ from shared.config import ZenohSettings
 from shared.transport.errors import TransportConfigError, TransportUnavailableError
 
 _RUST_LOCATION = re.compile(r"\s+at /\S+\.rs:\d+\.?")
+
+#: Zenoh's built-in config, to tell the values a file or the settings set from its defaults.
+_BUILTIN: Final = zenoh.Config()
 
 #: The endpoint parameter of a TLS listener's handshake timeout (zenoh-link-tls).
 TLS_HANDSHAKE_TIMEOUT: Final = "tls_handshake_timeout_ms"
@@ -90,6 +94,10 @@ def build_config(
     if not settings.scouting:
         insert(config, "scouting/multicast/enabled", False)
         insert(config, "scouting/gossip/enabled", False)
+        if mode == "peer" and _is_zenoh_default(config, "listen/endpoints"):
+            # Zenoh's peer default listens on every interface (tcp/[::]:0): reachable by anyone
+            # who scans for it, past the router's TLS and ACL, and of no use without scouting.
+            insert(config, "listen/endpoints", [])
     _insert_bounds(config, settings)
     for key, value in _credentials(settings).items():
         insert(config, key, value)
@@ -103,12 +111,15 @@ def build_config(
     return config
 
 
+def _is_zenoh_default(config: zenoh.Config, key: str) -> bool:
+    """Whether ``key`` still has Zenoh's built-in value (neither file nor settings set it)."""
+    return config.get_json(key) == _BUILTIN.get_json(key)
+
+
 def _insert_bounds(config: zenoh.Config, settings: ZenohSettings) -> None:
     """Write each bound unless the settings left it at its default and the file sets it."""
-    builtin = zenoh.Config()
     for key, field in BOUNDS.items():
-        from_file = config.get_json(key) != builtin.get_json(key)
-        if field in settings.model_fields_set or not from_file:
+        if field in settings.model_fields_set or _is_zenoh_default(config, key):
             insert(config, key, getattr(settings, field))
 
 

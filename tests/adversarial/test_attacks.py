@@ -278,7 +278,7 @@ def hostile_json(site: Site) -> Allowed:
         with pytest.raises(RemoteError) as info:
             send(site, key, data, attachment)
         codes.append(info.value.code)
-    assert codes == ["invalid"] * 3 or set(codes) <= {"invalid", "refused"}, codes
+    assert codes == ["invalid"] * 3
     return Allowed.nothing()
 
 

@@ -178,3 +178,15 @@ def test_tls_listeners_get_a_handshake_timeout_unless_their_endpoint_names_one()
         "tls/0.0.0.0:7449#so_rcvbuf=65536;tls_handshake_timeout_ms=3000",
         "tcp/127.0.0.1:7450",
     ]
+
+
+def test_a_peer_listens_only_where_it_is_told_to_unless_scouting_is_on(tmp_path: Path) -> None:
+    assert value(build_config(ZenohSettings(mode="peer")), "listen/endpoints") == []
+    told = ZenohSettings(mode="peer", listen=["tcp/127.0.0.1:7001"])
+    assert value(build_config(told), "listen/endpoints") == ["tcp/127.0.0.1:7001"]
+    path = tmp_path / "zenoh.json5"
+    path.write_text("{ listen: { endpoints: ['tcp/127.0.0.1:7002'] } }")
+    from_file = build_config(ZenohSettings(mode="peer", config_file=path))
+    assert value(from_file, "listen/endpoints") == ["tcp/127.0.0.1:7002"]
+    scouting = value(build_config(ZenohSettings(mode="peer", scouting=True)), "listen/endpoints")
+    assert scouting == value(zenoh.Config(), "listen/endpoints")  # zenoh's default: found, joined

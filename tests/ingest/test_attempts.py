@@ -5,11 +5,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from ingest.attempts import UNFINISHED, Attempts, CommitAttempts
 from ingest.service import IngestService
 from shared.catalog import LogState
 from shared.retry import RetryPolicy
 from shared.store import quarantine_key
+from shared.transport.errors import RemoteRefusedError
 from tests.ingest.client import upload_ref
 from tests.ingest.conftest import Fleet
 
@@ -83,3 +86,17 @@ def test_a_good_commit_after_failures_clears_the_count(fleet: Fleet, good_log: P
     attempts.begin("car-a", "log-1", ref.log_sha256)  # one commit died before
     assert up.commit("log-1", ref).state == "committed"
     assert attempts.get("car-a", "log-1", upload_ref(good_log, 32 * 1024).log_sha256) == Attempts()
+
+
+def test_when_quarantining_fails_as_often_again_the_upload_is_refused_for_good(
+    fleet: Fleet, good_log: Path
+) -> None:
+    up = fleet.uploader("car-a")
+    ref = up.send_missing("log-1", good_log, 32 * 1024)
+    for _ in range(2 * fleet.settings.ingest.max_commit_attempts):
+        fleet.service.attempts.begin("car-a", "log-1", ref.log_sha256)
+    with pytest.raises(RemoteRefusedError, match="chunks were dropped") as refused:
+        up.commit("log-1", ref)
+    assert refused.value.retryable is False  # the vehicle stops, and keeps its copy
+    assert up.status("log-1", ref).state == "unknown"  # nothing left in staging
+    assert fleet.catalog.get_log("car-a", "log-1") is None

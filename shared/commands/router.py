@@ -67,10 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _started(router: Router) -> None:
-    """Log ``router_started``, and warn when the open-file limit cannot cover the bounds."""
-    event(
-        logger, "router_started", endpoints=",".join(router.endpoints), open_files=router.open_files
-    )
+    """Warn when the open-file limit cannot cover the bounds, then log ``router_started``."""
     if router.open_files < router.open_files_wanted:
         event(
             logger,
@@ -81,3 +78,6 @@ def _started(router: Router) -> None:
             hint="raise the hard limit (ulimit -Hn, systemd LimitNOFILE) or lower "
             "zenoh.accept_pending / zenoh.max_sessions; at the limit new connections fail",
         )
+    event(
+        logger, "router_started", endpoints=",".join(router.endpoints), open_files=router.open_files
+    )

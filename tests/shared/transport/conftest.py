@@ -45,10 +45,16 @@ class RouterProcess:
     """``visc router`` in a subprocess; ``start()`` returns once it logged ``router_started``."""
 
     def __init__(
-        self, endpoint: str, tmp_path: Path, *extra: str, open_files: int | None = None
+        self,
+        endpoint: str,
+        tmp_path: Path,
+        *extra: str,
+        open_files: int | None = None,
+        hard_open_files: int | None = None,
     ) -> None:
         self.endpoint = endpoint
         self.open_files = open_files  # the soft descriptor limit it starts with, if given
+        self.hard_open_files = hard_open_files  # and the hard one
         self.args = [sys.executable, "-m", "shared.cli", "router", "--listen", endpoint, *extra]
         self.env = {**os.environ, "VISC_DATA_DIR": str(tmp_path / "data"), "VISC_LOG_LEVEL": "info"}
         self.env.pop("VISC_CONFIG", None)
@@ -70,10 +76,8 @@ class RouterProcess:
 
     def _limit_open_files(self) -> None:
         assert self.open_files is not None
-        resource.setrlimit(
-            resource.RLIMIT_NOFILE,
-            (self.open_files, resource.getrlimit(resource.RLIMIT_NOFILE)[1]),
-        )
+        hard = self.hard_open_files or resource.getrlimit(resource.RLIMIT_NOFILE)[1]
+        resource.setrlimit(resource.RLIMIT_NOFILE, (self.open_files, hard))
 
     def wait_for(self, text: str, timeout_s: float = START_TIMEOUT_S) -> str:
         assert self.proc is not None

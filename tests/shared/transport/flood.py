@@ -18,6 +18,11 @@ from tests.system_parts import part_missing
 
 CONNECT_TIMEOUT_S = 5.0
 
+#: A vehicle session that must be admitted while the whole flood is held: it gives up opening
+#: after 3 s, before the router's accept_timeout (5 s) could close any of the idle links and so
+#: make room. Pass it as ``open_session(..., overrides=ADMITTED_WITHIN_MS)``.
+ADMITTED_WITHIN_MS = {"transport/unicast/open_timeout": 3000}
+
 
 def port_of(endpoint: str) -> int:
     """The port of a ``tcp/host:port`` endpoint."""

@@ -52,7 +52,7 @@ from shared.transport.router import open_router
 from shared.transport.rpc import request, serve, wait_until_served
 from shared.transport.session import open_session
 from tests.shared.transport.conftest import free_port
-from tests.shared.transport.flood import Flood, ensure_open_files, port_of
+from tests.shared.transport.flood import ADMITTED_WITHIN_MS, Flood, ensure_open_files, port_of
 
 DEPLOY = Path(__file__).parents[3] / "deploy" / "zenoh"
 ROUTER_JSON5 = DEPLOY / "router.json5"
@@ -145,12 +145,19 @@ class Fleet:
             self.close()
             raise
 
-    def connect(self, user: str | None, password: str | None, endpoint: str = "") -> zenoh.Session:
+    def connect(
+        self,
+        user: str | None,
+        password: str | None,
+        endpoint: str = "",
+        overrides: dict[str, Any] | None = None,
+    ) -> zenoh.Session:
         """A client session from the shipped client.json5, with this user's credentials."""
-        overrides: dict[str, Any] = {
+        overrides = {
             "transport/link/tls/root_ca_certificate": str(self.tls["ca"]),
             "transport/auth/usrpwd/user": user,
             "transport/auth/usrpwd/password": password,
+            **(overrides or {}),
         }
         settings = ZenohSettings(
             mode="client", connect=[endpoint or self.endpoint], config_file=CLIENT_JSON5
@@ -372,7 +379,7 @@ def test_the_shipped_router_admits_a_vehicle_while_a_thousand_idle_connections_a
     ):
         mute.refill()
         after_tls.refill()
-        vehicle = fleet.connect("veh-0001", PASSWORDS["veh-0001"])
+        vehicle = fleet.connect("veh-0001", PASSWORDS["veh-0001"], overrides=ADMITTED_WITHIN_MS)
         try:
             assert wait_until_served(vehicle, own)
             assert request(vehicle, own, b"chunk").payload == b"chunk"

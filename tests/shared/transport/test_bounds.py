@@ -23,7 +23,7 @@ from shared.transport.router import open_router
 from shared.transport.rpc import request, serve, wait_until_served
 from shared.transport.session import open_session
 from tests.shared.transport.conftest import client_settings, free_endpoint
-from tests.shared.transport.flood import Flood, ensure_open_files, port_of
+from tests.shared.transport.flood import ADMITTED_WITHIN_MS, Flood, ensure_open_files, port_of
 
 FLOOD = 1000
 KEY = "test/bounds/echo"
@@ -47,7 +47,7 @@ def test_a_vehicle_is_admitted_while_a_thousand_idle_connections_are_open() -> N
         received = threading.Event()
         subscriber = ingest.declare_subscriber(f"{KEY}/put", lambda _s: received.set())
         try:
-            with open_session(client_settings(endpoint)) as vehicle:
+            with open_session(client_settings(endpoint), overrides=ADMITTED_WITHIN_MS) as vehicle:
                 assert wait_until_served(vehicle, KEY)
                 assert request(vehicle, KEY, b"ping").payload == b"ping"
                 for _ in range(50):  # the subscription may still be on its way to the router
@@ -68,7 +68,7 @@ def test_zenohs_own_accept_limits_lock_a_vehicle_out_under_the_same_flood() -> N
     with open_router(zenoh_defaults), Flood(port_of(endpoint), FLOOD) as flood:
         flood.refill()
         with pytest.raises(TransportUnavailableError):
-            open_session(client_settings(endpoint)).close()
+            open_session(client_settings(endpoint), overrides=ADMITTED_WITHIN_MS).close()
 
 
 @dataclass

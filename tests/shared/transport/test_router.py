@@ -25,6 +25,7 @@ from shared.transport.router import (
 from shared.transport.rpc import request, serve, wait_until_served
 from shared.transport.session import open_session
 from tests.shared.transport.conftest import RouterProcess, client_settings, free_endpoint
+from tests.shared.transport.flood import ADMITTED_WITHIN_MS, Flood, ensure_open_files, port_of
 from tests.system_parts import part_missing
 
 
@@ -119,17 +120,42 @@ def test_requests_succeed_again_after_the_router_is_killed_and_restarted(
         assert reply.payload == b"after"
 
 
-def test_visc_router_raises_a_low_open_file_limit_to_cover_its_bounds(tmp_path: Path) -> None:
-    """At a soft limit of 1024, 1000 idle connections would leave the router no descriptors."""
+def test_visc_router_started_at_1024_open_files_admits_a_vehicle_under_1100_idle_connections(
+    tmp_path: Path,
+) -> None:
+    """At a common soft limit of 1024, 1100 idle connections leave the router no descriptor to
+    accept the vehicle with until the first of them time out; it raises the limit to cover its
+    bounds. The vehicle gives up before any could time out (ADMITTED_WITHIN_MS)."""
     hard = resource.getrlimit(resource.RLIMIT_NOFILE)[1]
     wanted = open_files_wanted(router_config(ZenohSettings())[0])
     if hard != resource.RLIM_INFINITY and hard < wanted:
         part_missing(f"the hard open-file limit ({hard}) is below what the router wants")
+    ensure_open_files(1100 + 512)  # this process's end of the flood
     router = RouterProcess(free_endpoint(), tmp_path, open_files=1024)
     try:
-        line = router.start()
-        assert f"open_files={wanted}" in line
-        assert "router_open_files_low" not in router.output()
+        assert f"open_files={wanted}" in router.start()
+        settings = client_settings(router.endpoint)
+        key = "test/fd/echo"
+        with (
+            open_session(settings) as server,
+            serve(server, key, lambda _k, payload, _a: payload),
+            Flood(port_of(router.endpoint), 1100) as flood,
+        ):
+            flood.refill()
+            with open_session(settings, overrides=ADMITTED_WITHIN_MS) as vehicle:
+                assert wait_until_served(vehicle, key)
+                assert request(vehicle, key, b"ping").payload == b"ping"
+    finally:
+        router.stop()
+
+
+def test_visc_router_warns_when_the_hard_open_file_limit_is_below_its_bounds(
+    tmp_path: Path,
+) -> None:
+    router = RouterProcess(free_endpoint(), tmp_path, open_files=512, hard_open_files=512)
+    try:
+        assert "open_files=512" in router.start()
+        assert "router_open_files_low open_files=512 wanted=3304" in "".join(router.lines)
     finally:
         router.stop()
 

@@ -12,30 +12,26 @@ kept beside it as ``KEY.pub``, 64 hex digits. A verifier holds a set of trusted 
 
 from __future__ import annotations
 
-import base64
-import binascii
-import hashlib
 import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Final
 
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
-
 from shared.ids import sha256_bytes, sha256_file
 from shared.models.errors import ArtifactIntegrityError, ManifestSignatureError, PublicKeyError
 from shared.models.manifest import ModelManifest, canonical_json
-from shared.protocol.signing import generate_keypair, public_key_of, save_private_key
+from shared.protocol.signing import (
+    generate_keypair,
+    key_id,
+    public_key_of,
+    save_private_key,
+    sign_detached,
+    verify_detached,
+)
 
 DOMAIN: Final = b"visc-model-manifest\n"
 PUBLIC_SUFFIX: Final = ".pub"
 _HEX_KEY: Final = re.compile(r"[0-9a-fA-F]{64}")
-
-
-def key_id(public_key: bytes) -> str:
-    """The id of a 32-byte public key: 16 hex digits of its sha256."""
-    return hashlib.sha256(public_key).hexdigest()[:16]
 
 
 def parse_public_key(text: str, what: str = "public key") -> bytes:
@@ -95,39 +91,6 @@ class TrustedKeys:
 def signed_message(manifest: ModelManifest) -> bytes:
     """The bytes a manifest's signature covers."""
     return DOMAIN + canonical_json(manifest.body(), f"manifest {manifest.name} {manifest.version}")
-
-
-def sign_detached(message: bytes, private_key: bytes) -> tuple[str, str]:
-    """Sign ``message`` with a 32-byte ed25519 key: (signer key id, base64 signature)."""
-    signature = Ed25519PrivateKey.from_private_bytes(private_key).sign(message)
-    return key_id(public_key_of(private_key)), base64.b64encode(signature).decode("ascii")
-
-
-def verify_detached(
-    message: bytes,
-    signer: str,
-    signature: str,
-    trusted: TrustedKeys | Mapping[str, bytes],
-    refused: type[Exception],
-    what: str,
-) -> None:
-    """Check that the trusted key ``signer`` made ``signature`` over ``message``.
-
-    Raises:
-        refused: unsigned, an untrusted signer, or a signature that does not verify.
-    """
-    if not (signer and signature):
-        raise refused(f"{what} is not signed")
-    public = trusted.get(signer)
-    if public is None:
-        raise refused(f"{what}: signed by key {signer}, not trusted")
-    try:
-        raw = base64.b64decode(signature, validate=True)
-        Ed25519PublicKey.from_public_bytes(public).verify(raw, message)
-    except (binascii.Error, InvalidSignature, ValueError) as err:
-        raise refused(
-            f"{what}: signature of key {signer} does not verify (altered, forged or not base64)"
-        ) from err
 
 
 def sign_manifest(manifest: ModelManifest, private_key: bytes) -> ModelManifest:

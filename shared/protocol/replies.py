@@ -32,19 +32,14 @@ hash too. The reply body is an ok reply's payload bytes, or an error reply's doc
 
 from __future__ import annotations
 
-import base64
-import binascii
 import hashlib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Final, Literal
 
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
-
 from shared.errors import InvalidInputError
 from shared.protocol.errors import ProtocolError
-from shared.protocol.signing import public_key_of
+from shared.protocol.signing import key_id, public_key_of, sign_detached, verify_detached
 from shared.transport.messages import decode_json, encode_json
 
 REPLY_DOMAIN: Final = "visc-ingest-reply"
@@ -60,11 +55,6 @@ ReplyKind = Literal["ok", "error"]
 
 class ReplySignatureError(ProtocolError):
     """A reply that is unsigned, signed by an untrusted key, altered, or answers another request."""
-
-
-def key_id(public_key: bytes) -> str:
-    """The id of a 32-byte public key: 16 hex digits of its sha256."""
-    return hashlib.sha256(public_key).hexdigest()[:16]
 
 
 def trusted_reply_keys(public_keys: Iterable[bytes]) -> dict[str, bytes]:
@@ -117,8 +107,8 @@ class ReplySigner:
         object.__setattr__(self, "kid", key_id(public))
 
     def _seal(self, message: bytes) -> dict[str, Any]:
-        signature = Ed25519PrivateKey.from_private_bytes(self.private_key).sign(message)
-        return {"v": SEAL_VERSION, "kid": self.kid, "sig": base64.b64encode(signature).decode()}
+        kid, signature = sign_detached(message, self.private_key)
+        return {"v": SEAL_VERSION, "kid": kid, "sig": signature}
 
     def seal_ok(self, key: str, attachment: bytes | None, body: bytes) -> dict[str, Any]:
         """The seal of an ok reply ``body`` to the request with ``attachment`` on ``key``."""
@@ -141,17 +131,10 @@ def _verify(trusted: ReplyKeys, seal: Any, message_of: Any, what: str) -> None:
     kid, signature = seal.get("kid"), seal.get("sig")
     if seal.get("v") != SEAL_VERSION or not isinstance(kid, str) or not isinstance(signature, str):
         raise ReplySignatureError(f"{what}: its seal is malformed")
-    public = trusted.get(kid)
-    if public is None:
-        raise ReplySignatureError(f"{what}: signed by key {kid!r}, not a trusted ingest key")
-    try:
-        raw = base64.b64decode(signature, validate=True)
-        Ed25519PublicKey.from_public_bytes(public).verify(raw, message_of(kid))
-    except (binascii.Error, InvalidSignature, ValueError) as err:
-        raise ReplySignatureError(
-            f"{what}: the signature of key {kid} does not verify (forged, altered, or the "
-            "answer to another request)"
-        ) from err
+    verify_detached(
+        message_of(kid), kid, signature, trusted, ReplySignatureError, what,
+        untrusted="not a trusted ingest key (forged, or the answer to another request)",
+    )  # fmt: skip
 
 
 def verify_ok_reply(

@@ -47,7 +47,7 @@ import secrets
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, Protocol
 
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import serialization
@@ -89,6 +89,54 @@ def public_key_of(private_key: bytes) -> bytes:
         .public_key()
         .public_bytes(serialization.Encoding.Raw, serialization.PublicFormat.Raw)
     )
+
+
+class PublicKeys(Protocol):
+    """Trusted public keys by key id: a dict, or :class:`shared.models.TrustedKeys`."""
+
+    def get(self, key: str, /) -> bytes | None:
+        """The raw 32-byte public key with this id, or None when it is not trusted."""
+        ...
+
+
+def key_id(public_key: bytes) -> str:
+    """The id of a 32-byte public key: 16 hex digits of its sha256 (model, round and reply keys)."""
+    return hashlib.sha256(public_key).hexdigest()[:16]
+
+
+def sign_detached(message: bytes, private_key: bytes) -> tuple[str, str]:
+    """Sign ``message`` with a 32-byte ed25519 key: (signer key id, base64 signature)."""
+    signature = _private(private_key).sign(message)
+    return key_id(public_key_of(private_key)), base64.b64encode(signature).decode("ascii")
+
+
+def verify_detached(
+    message: bytes,
+    signer: str,
+    signature: str,
+    trusted: PublicKeys,
+    refused: type[Exception],
+    what: str,
+    *,
+    untrusted: str = "not trusted",
+) -> None:
+    """Check that the trusted key ``signer`` (a key id) made ``signature`` over ``message``.
+
+    Raises:
+        refused: unsigned, an untrusted signer, or a signature that does not verify.
+    """
+    if not (signer and signature):
+        raise refused(f"{what} is not signed")
+    public = trusted.get(signer)
+    if public is None:
+        raise refused(f"{what}: signed by key {signer}, {untrusted}")
+    try:
+        raw = base64.b64decode(signature, validate=True)
+        Ed25519PublicKey.from_public_bytes(public).verify(raw, message)
+    except (binascii.Error, InvalidSignature, ValueError) as err:
+        raise refused(
+            f"{what}: signature of key {signer} does not verify (altered, forged or not base64)"
+        ) from err
 
 
 def save_private_key(path: Path | str, private_key: bytes) -> Path:

@@ -82,13 +82,25 @@ class Fleet:
         issue_release(self.catalog, self.store, NAME, self.keys[0], version=version)
 
 
-@pytest.fixture
-def fleet(tmp_path: Path) -> Iterator[Fleet]:
+def open_fleet(tmp_path: Path) -> Iterator[Fleet]:
+    """A fleet on a SQLite catalog and a file store in ``tmp_path``, closed afterwards."""
     catalog = open_catalog(CatalogSettings(url=f"sqlite:///{tmp_path / 'catalog.sqlite'}"))
     try:
         yield Fleet(FileStore(tmp_path / "store"), catalog, generate_keypair(), tmp_path / "runs")
     finally:
         catalog.close()
+
+
+def served_vehicle(endpoint: str) -> Iterator[zenoh.Session]:
+    """A vehicle's session that sees the model server answering, closed afterwards."""
+    with client_session(endpoint) as session:
+        assert wait_until_served(session, manifest_topic(NAME))
+        yield session
+
+
+@pytest.fixture
+def fleet(tmp_path: Path) -> Iterator[Fleet]:
+    yield from open_fleet(tmp_path)
 
 
 ServerT = TypeVar("ServerT", bound=ModelServer)
@@ -111,9 +123,7 @@ def server(endpoint: str, fleet: Fleet) -> Iterator[ModelServer]:
 
 @pytest.fixture
 def vehicle(endpoint: str, server: ModelServer) -> Iterator[zenoh.Session]:
-    with client_session(endpoint) as session:
-        assert wait_until_served(session, manifest_topic(NAME))
-        yield session
+    yield from served_vehicle(endpoint)
 
 
 def client(

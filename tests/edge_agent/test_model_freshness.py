@@ -15,8 +15,6 @@ import zenoh
 
 from edge_agent.model_client import ModelClient
 from edge_agent.model_runtime import ModelSlot
-from shared.catalog import open_catalog
-from shared.config import CatalogSettings
 from shared.models import (
     RELEASE_FILE,
     ModelOffer,
@@ -27,11 +25,15 @@ from shared.models import (
     utc_stamp,
 )
 from shared.protocol import generate_keypair
-from shared.store import FileStore
 from shared.transport.keys import model_manifest_key as manifest_topic
-from shared.transport.rpc import request, wait_until_served
-from tests.edge_agent.conftest import client_session
-from tests.edge_agent.test_model_client import NAME, Fleet, serve_models
+from shared.transport.rpc import request
+from tests.edge_agent.test_model_client import (
+    NAME,
+    Fleet,
+    open_fleet,
+    serve_models,
+    served_vehicle,
+)
 from trainer.publishing import ModelServer, issue_release, rollback
 
 T0 = 1_900_000_000.0
@@ -48,11 +50,7 @@ class ReplayingServer(ModelServer):
 
 @pytest.fixture
 def fleet(tmp_path: Path) -> Iterator[Fleet]:
-    catalog = open_catalog(CatalogSettings(url=f"sqlite:///{tmp_path / 'catalog.sqlite'}"))
-    try:
-        yield Fleet(FileStore(tmp_path / "store"), catalog, generate_keypair(), tmp_path / "runs")
-    finally:
-        catalog.close()
+    yield from open_fleet(tmp_path)
 
 
 @pytest.fixture
@@ -62,9 +60,7 @@ def server(endpoint: str, fleet: Fleet) -> Iterator[ReplayingServer]:
 
 @pytest.fixture
 def vehicle(endpoint: str, server: ReplayingServer) -> Iterator[zenoh.Session]:
-    with client_session(endpoint) as session:
-        assert wait_until_served(session, manifest_topic(NAME))
-        yield session
+    yield from served_vehicle(endpoint)
 
 
 def client(

@@ -16,19 +16,22 @@ import zenoh
 from edge_agent.agent import EdgeAgent
 from edge_agent.model_client import ModelClient
 from edge_agent.model_runtime import ModelSlot
-from shared.catalog import open_catalog
 from shared.cli import main
-from shared.config import CatalogSettings
 from shared.errors import InvalidInputError
 from shared.models import RELEASE_FILE, WEIGHTS_FILE, ModelRelease, TrustedKeys
 from shared.protocol import Signer, generate_keypair
-from shared.store import FileStore
 from shared.transport.keys import model_manifest_key as manifest_topic
 from shared.transport.messages import JSON_ENCODING
 from shared.transport.rpc import request, wait_until_served
 from tests.edge_agent.conftest import VEHICLE, client_session
 from tests.edge_agent.test_agent import settings as agent_settings
-from tests.edge_agent.test_model_client import NAME, Fleet, serve_models
+from tests.edge_agent.test_model_client import (
+    NAME,
+    Fleet,
+    open_fleet,
+    serve_models,
+    served_vehicle,
+)
 from tests.edge_agent.test_model_freshness import ReplayingServer
 from tests.trainer.publishing.checkpoints import make_run
 from trainer.publishing import publish, rollback
@@ -38,11 +41,7 @@ T0 = 1_900_000_000.0
 
 @pytest.fixture
 def fleet(tmp_path: Path) -> Iterator[Fleet]:
-    catalog = open_catalog(CatalogSettings(url=f"sqlite:///{tmp_path / 'catalog.sqlite'}"))
-    try:
-        yield Fleet(FileStore(tmp_path / "store"), catalog, generate_keypair(), tmp_path / "runs")
-    finally:
-        catalog.close()
+    yield from open_fleet(tmp_path)
 
 
 @pytest.fixture
@@ -52,9 +51,7 @@ def server(endpoint: str, fleet: Fleet) -> Iterator[ReplayingServer]:
 
 @pytest.fixture
 def vehicle(endpoint: str, server: ReplayingServer) -> Iterator[zenoh.Session]:
-    with client_session(endpoint) as session:
-        assert wait_until_served(session, manifest_topic(NAME))
-        yield session
+    yield from served_vehicle(endpoint)
 
 
 def release(fleet: Fleet, version: str, minute: int, epe: float) -> None:

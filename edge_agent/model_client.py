@@ -75,7 +75,6 @@ from shared.models import (
     ModelManifest,
     ModelOffer,
     ModelRelease,
-    ReleaseError,
     ReleaseStateError,
     TrustedKeys,
     check_fresh,
@@ -303,10 +302,9 @@ class ModelClient:
         """One request's reply payload; a reply that cannot even be decoded is an input error."""
         if self.session is None:
             raise UnavailableError(f"model {self.name}: no Zenoh session")
-        try:
-            return request(self.session, key, timeout_s=self.timeout_s).payload
-        except RecursionError as err:  # an error reply nested too deep for the JSON decoder
-            raise ReleaseError(f"{key}: a reply nested too deep to decode") from err
+        # An error reply is decoded by the bounded decoder: one too deep or too large is an
+        # input error (shared.transport.rpc), never a RecursionError.
+        return request(self.session, key, timeout_s=self.timeout_s).payload
 
     def accept(self, release: ModelRelease) -> None:
         """Keep ``release`` as the newest accepted (on disk first) if it raises the sequence."""

@@ -61,39 +61,18 @@ def canonical_json(value: Any, what: str = "manifest") -> bytes:
     return text.encode("ascii")
 
 
-def json_depth(value: Any) -> int:
-    """How deeply ``value`` (decoded JSON) nests arrays and objects (a scalar is 0); iterative."""
-    deepest, stack = 0, [(value, 1)]
-    while stack:
-        item, depth = stack.pop()
-        children = (
-            item.values() if isinstance(item, dict) else item if isinstance(item, list) else None
-        )
-        if children is None:
-            continue
-        deepest = max(deepest, depth)
-        stack.extend((child, depth + 1) for child in children)
-    return deepest
-
-
 def parse_json(data: bytes, error: type[Exception], what: str) -> Any:
     """``data`` decoded as JSON, or ``error`` saying why not.
 
     The bytes may come from anyone (an offer off the network, a file on a vehicle's disk), so
-    they are bounded before they are decoded (:data:`MAX_RECORD_BYTES`) and the nesting after
-    (:data:`MAX_RECORD_DEPTH`; a nesting too deep for the decoder itself is the same error).
+    they go through the one bounded decoder (:mod:`shared.bounded_json`): at most
+    :data:`MAX_RECORD_BYTES`, nested at most :data:`MAX_RECORD_DEPTH` levels (scanned before
+    parsing), numbers bounded.
     """
-    if len(data) > MAX_RECORD_BYTES:
-        raise error(
-            f"{what}: {len(data)} bytes, larger than the {MAX_RECORD_BYTES} a record may be"
-        )
-    try:  # the one bounded decoder: depth scanned before parsing, numbers bounded
-        doc = bounded_json.decode(data, what, limits=_RECORD_LIMITS)
+    try:
+        return bounded_json.decode(data, what, limits=_RECORD_LIMITS)
     except InvalidInputError as err:
         raise error(str(err)) from err
-    if json_depth(doc) > MAX_RECORD_DEPTH:
-        raise error(f"{what}: JSON nested deeper than {MAX_RECORD_DEPTH} levels")
-    return doc
 
 
 def check_record(

@@ -88,7 +88,7 @@ def tamper(folder: Path, version: str) -> None:
     ("offer", "why"),
     [(b"[" * 100_000 + b"]" * 100_000, "nested"),
      (b'{"a":' * 100_000 + b"1" + b"}" * 100_000, "nested"),
-     (b" " * (2 << 20), "larger than"),
+     (b" " * (2 << 20), "over the limit of"),
      (b"\xff\xfe not json", "not valid JSON")],
     ids=["arrays-100k-deep", "objects-100k-deep", "oversize", "not-json"],
 )  # fmt: skip

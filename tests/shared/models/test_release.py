@@ -144,7 +144,7 @@ def test_a_bare_manifest_or_broken_offer_is_not_an_offer() -> None:
     [(b"[" * 100_000 + b"]" * 100_000, "nested deeper than"),
      (b'{"a":' * 50_000 + b"1" + b"}" * 50_000, "nested deeper than"),
      (b"[" * 40 + b"]" * 40, "nested deeper than"),
-     (b'"' + b"x" * (2 << 20) + b'"', "larger than")],
+     (b'"' + b"x" * (2 << 20) + b'"', "over the limit of")],
     ids=["arrays-100k", "objects-50k", "arrays-40", "oversize"],
 )  # fmt: skip
 def test_deep_or_oversize_records_are_input_errors_not_crashes(data: bytes, why: str) -> None:

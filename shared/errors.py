@@ -10,8 +10,8 @@ exit code of its class. Exit codes (documented in README.md):
 2     bad command line or configuration
 3     bad input data (invalid id, malformed log, wrong hash, NaNs)
 4     a thing that should exist does not (object, log, model, job)
-5     a backend is unreachable (database, object store, Zenoh)
-6     refused: authentication, authorisation, replay, quota
+5     a backend is unreachable or busy (database, object store, Zenoh; an ingest staging quota)
+6     refused: authentication, authorisation, replay
 7     a quality gate failed (model not promoted, validation failed)
 ====  ==============================================================
 """

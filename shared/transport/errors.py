@@ -72,7 +72,7 @@ class RemoteUnavailableError(RemoteError, UnavailableError):
 
 
 class RemoteRefusedError(RemoteError, RefusedError):
-    """The remote refused the request (authentication, authorisation, replay, quota)."""
+    """The remote refused the request (authentication, authorisation, replay)."""
 
 
 class RemoteGateError(RemoteError, GateError):

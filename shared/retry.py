@@ -112,6 +112,7 @@ class RetryPolicy:
         fn: Callable[[], T],
         *,
         retry_on: tuple[type[BaseException], ...] = (UnavailableError,),
+        retry_if: Callable[[BaseException], bool] | None = None,
         clock: Clock = time.monotonic,
         sleep: Sleep = time.sleep,
         rng: random.Random | None = None,
@@ -126,6 +127,8 @@ class RetryPolicy:
         Args:
             fn: the operation; it must be safe to repeat.
             retry_on: exception types that mean "try again later".
+            retry_if: when given, an error of ``retry_on`` is retried only if this says so
+                (e.g. one SQLite error message among the type's many); else it propagates.
             clock: monotonic seconds.
             sleep: waits the given seconds.
             rng: source of jitter (default: a fresh ``random.Random``).
@@ -139,6 +142,8 @@ class RetryPolicy:
             try:
                 return fn()
             except retry_on as err:
+                if retry_if is not None and not retry_if(err):
+                    raise
                 delay = next(delays, None)
                 elapsed = clock() - start
                 if delay is None or elapsed + delay > self.max_time_s:

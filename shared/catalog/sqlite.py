@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import sqlite3
 import threading
-import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -18,9 +17,12 @@ from typing import Any, Final
 from shared.catalog.backend import Backend, Row, Tx
 from shared.catalog.dialect import SQLITE
 from shared.catalog.errors import CatalogUnavailableError
+from shared.retry import RetryPolicy
 
 BUSY_TIMEOUT_S: Final = 30.0
 """How long a statement waits for another process's write lock before giving up."""
+_WAL_RETRY_S: Final = 0.02
+"""The delay between tries of the switch to WAL (jittered by half: 10 to 20 ms)."""
 
 # Error codes that mean "cannot use the database now", not "the SQL is wrong".
 _UNAVAILABLE: Final = ("SQLITE_BUSY", "SQLITE_LOCKED", "SQLITE_CANTOPEN", "SQLITE_IOERR",
@@ -113,14 +115,14 @@ def _enable_wal(connection: sqlite3.Connection, timeout_s: float) -> None:
     """Switch the file to WAL, retrying while another connection holds it: the switch needs the
     file to itself and SQLite answers "locked" at once instead of waiting its busy timeout
     (six processes opening a new catalog together, one of them migrating it)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            connection.execute("PRAGMA journal_mode = WAL")
-            return
-        except sqlite3.OperationalError as err:
-            if "locked" not in str(err) and "busy" not in str(err):
-                raise
-            if time.monotonic() >= deadline:
-                raise
-            time.sleep(0.02)
+    policy = RetryPolicy(
+        initial_s=_WAL_RETRY_S,
+        multiplier=1.0,
+        max_delay_s=_WAL_RETRY_S,
+        max_time_s=max(timeout_s, _WAL_RETRY_S),  # a policy needs a positive deadline
+    )
+    policy.call(
+        lambda: connection.execute("PRAGMA journal_mode = WAL"),
+        retry_on=(sqlite3.OperationalError,),
+        retry_if=lambda err: "locked" in str(err) or "busy" in str(err),
+    )

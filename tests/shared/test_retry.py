@@ -159,6 +159,26 @@ def test_retry_on_chooses_which_errors_are_transient() -> None:
     assert flaky.calls == 3
 
 
+def test_retry_if_retries_only_the_errors_it_accepts() -> None:
+    fake = FakeTime()
+    locked = Flaky(failures=2, error=OSError("database is locked"))
+    only_locked = lambda err: "locked" in str(err)  # noqa: E731
+    result = no_jitter().call(
+        locked, retry_on=(OSError,), retry_if=only_locked, clock=fake.clock, sleep=fake.sleep
+    )
+    assert result == "ok"
+    assert locked.calls == 3
+    assert fake.sleeps == [0.2, 0.4]
+    broken = Flaky(failures=2, error=OSError("disk I/O error"))
+    with pytest.raises(OSError, match="disk I/O error") as caught:
+        no_jitter().call(
+            broken, retry_on=(OSError,), retry_if=only_locked, clock=fake.clock, sleep=fake.sleep
+        )
+    assert broken.calls == 1
+    assert fake.sleeps == [0.2, 0.4]  # no sleep for the refused error
+    assert not getattr(caught.value, "__notes__", [])  # not a give-up: no note
+
+
 def test_on_retry_is_told_each_attempt_error_and_delay() -> None:
     fake = FakeTime()
     seen: list[tuple[int, str, float]] = []

@@ -1,9 +1,10 @@
 """The import rule of ``docs/architecture.md``: which layer may import which, read from the code.
 
-Every import of every module of the five packages is read with :mod:`ast` (top-level and lazy
-ones inside functions, ``import x`` and ``from x import y``, relative ones resolved), each module
-is given its layer by :data:`LAYER_OF`, and an import that :data:`MAY_IMPORT` does not allow
-fails, naming the file, line and imported module. Imports made by name at run time
+Every import of every module of the installed packages (pyproject's ``packages.find``: the five
+today) is read with :mod:`ast` (top-level and lazy ones inside functions, ``import x`` and
+``from x import y``, relative ones resolved), each module is given its layer by
+:data:`LAYER_OF`, and an import that :data:`MAY_IMPORT` does not allow fails, naming the file,
+line and imported module. Imports made by name at run time
 (``importlib.import_module``, entry points) are not seen.
 
 This file is the source of truth; the table in ``docs/architecture.md`` must say the same
@@ -16,11 +17,11 @@ from __future__ import annotations
 
 import ast
 import re
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("shared", "edge_agent", "ingest", "labeler", "trainer")
 ARCHITECTURE_DOC = ROOT / "docs" / "architecture.md"
 
 #: Module prefix -> layer. The longest prefix that matches (at a dot) names a module's layer.
@@ -122,6 +123,17 @@ class Import:
     line: int
     importer: str
     imported: str
+
+
+def installed_packages(root: Path = ROOT) -> tuple[str, ...]:
+    """The top-level packages the distribution installs (pyproject's ``packages.find``), so a
+    package added there is under the rule at once."""
+    config = tomllib.loads((root / "pyproject.toml").read_text(encoding="utf-8"))
+    patterns = config["tool"]["setuptools"]["packages"]["find"]["include"]
+    return tuple(sorted({pattern.rstrip("*").rstrip(".") for pattern in patterns}))
+
+
+PACKAGES = installed_packages()
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -228,7 +240,13 @@ def test_every_layer_table_prefix_names_a_module() -> None:
     modules = set(modules_of(ROOT, PACKAGES))
     stale = sorted(prefix for prefix in LAYER_OF if prefix not in modules)
     assert not stale, f"LAYER_OF prefixes that name no module (update the table): {stale}"
-    assert all(layer_of(name) is not None for name in modules)
+    unmapped = sorted(name for name in modules if layer_of(name) is None)
+    assert not unmapped, f"modules in no layer (add their package to LAYER_OF): {unmapped}"
+
+
+def test_no_module_imports_the_tests_or_the_benchmarks() -> None:
+    found = [i for i in _project_imports() if i.imported.split(".")[0] in {"tests", "bench"}]
+    assert not found, "\n".join(_describe(item) for item in found)
 
 
 def test_the_checker_sees_lazy_relative_and_from_imports(tmp_path: Path) -> None:

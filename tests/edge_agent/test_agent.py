@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import json
 import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -21,15 +20,7 @@ from shared.transport.keys import fleet_key, fleet_selector
 from tests.edge_agent.conftest import CHUNK, VEHICLE, client_session
 from tests.edge_agent.fake_ingest import FakeIngest
 from tests.edge_agent.logs import write_log
-
-
-def wait_until(what: str, check: Callable[[], bool], timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if check():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
+from tests.waiting import wait_until
 
 
 @contextmanager
@@ -80,14 +71,14 @@ def test_recorded_segments_are_uploaded_and_committed_ones_evicted_to_fit_the_qu
     )
     try:
         with running(agent):
-            wait_until("the liveliness token", lambda: alive(edge_session) == {ALIVE})
+            wait_until(lambda: alive(edge_session) == {ALIVE}, message="the liveliness token")
             assert agent.recorder is not None
-            wait_until("the drive recorded", lambda: agent.recorder.segments >= 6)  # type: ignore[union-attr]
+            wait_until(lambda: agent.recorder.segments >= 6, message="the drive recorded")  # type: ignore[union-attr]
             uploader = agent.uploader
             assert uploader is not None  # a session was given: online from the start
-            wait_until("every segment uploaded", lambda: not uploader.queue())
-            wait_until("the quota met", lambda: agent.spool.usage_bytes() <= quota)
-            wait_until("telemetry", lambda: any(r["logs_committed"] == 6 for r in reports))
+            wait_until(lambda: not uploader.queue(), message="every segment uploaded")
+            wait_until(lambda: agent.spool.usage_bytes() <= quota, message="the quota met")
+            wait_until(lambda: any(r["logs_committed"] == 6 for r in reports), message="telemetry")
     finally:
         subscriber.undeclare()
     assert len(ingest.objects) == agent.recorder.segments
@@ -115,9 +106,11 @@ def test_a_full_spool_of_unuploaded_logs_pauses_recording_and_evicts_nothing(
         )
         with running(agent):
             assert agent.recorder is not None
-            wait_until("recording paused", lambda: agent.recorder.dropped > 0)  # type: ignore[union-attr]
+            wait_until(lambda: agent.recorder.dropped > 0, message="recording paused")  # type: ignore[union-attr]
             recorded = {s.log for s in agent.spool.entries()}
-        wait_until("the token gone with the clean stop", lambda: ALIVE not in alive(session))
+        wait_until(
+            lambda: ALIVE not in alive(session), message="the token gone with the clean stop"
+        )
         assert agent.deleter.full.is_set()
         kept = {s.log for s in agent.spool.entries()}
         assert recorded <= kept  # nothing recorded was evicted
@@ -143,8 +136,8 @@ def test_with_evicting_allowed_a_full_spool_drops_the_oldest_unuploaded_log(
         )
         with running(agent):
             assert agent.recorder is not None
-            wait_until("the drive recorded", lambda: agent.recorder.segments >= 6)  # type: ignore[union-attr]
-            wait_until("the quota met", lambda: agent.spool.usage_bytes() <= quota)
+            wait_until(lambda: agent.recorder.segments >= 6, message="the drive recorded")  # type: ignore[union-attr]
+            wait_until(lambda: agent.spool.usage_bytes() <= quota, message="the quota met")
         assert len(agent.spool.entries()) < agent.recorder.segments
         assert agent.recorder.dropped == 0
 
@@ -176,16 +169,16 @@ def test_offline_the_recorder_runs_at_once_and_the_uploader_starts_when_the_sess
     with running(agent):
         recorder = agent.recorder
         assert recorder is not None
-        wait_until("the drive recorded offline", lambda: recorder.segments >= 6)
+        wait_until(lambda: recorder.segments >= 6, message="the drive recorded offline")
         assert agent.uploader is None
         assert not agent.online.is_set()
         assert len(attempts) >= 2  # it kept trying, backing off
         assert all(s.state == "recorded" for s in agent.spool.entries())
         network_up.set()
-        wait_until("online", agent.online.is_set)
+        wait_until(agent.online.is_set, message="online")
         uploader = agent.uploader
         assert uploader is not None
-        wait_until("every segment uploaded", lambda: not uploader.queue())
+        wait_until(lambda: not uploader.queue(), message="every segment uploaded")
     assert len(ingest.objects) == recorder.segments
     assert all(s.state == "committed" for s in agent.spool.entries())
     assert attempts[-1] is True
@@ -204,6 +197,6 @@ def test_an_agent_stopped_while_offline_stops_cleanly(tmp_path: Path, signer: Si
         settings(tmp_path), tmp_path / "spool", None, signer, connect=connect, retry=FAST_RETRY
     )
     with running(agent):  # joins the agent's thread: the stop ends the connector's backoff
-        wait_until("a few connection attempts", lambda: len(attempts) >= 3)
+        wait_until(lambda: len(attempts) >= 3, message="a few connection attempts")
     assert agent.uploader is None
     assert agent.telemetry is None

@@ -23,10 +23,11 @@ from shared.models import TrustedKeys, sign_manifest
 from shared.protocol import Signer, save_private_key
 from shared.store import fed_key
 from tests.edge_agent.federation import MODEL, Round, drive, fed_round, weights_of
-from tests.edge_agent.test_agent import FAST_RETRY, running, wait_until
+from tests.edge_agent.test_agent import FAST_RETRY, running
 from tests.edge_agent.test_agent import settings as agent_settings
 from tests.ingest.conftest import make_fleet
 from tests.ingest.fed import TRAINER_KEY
+from tests.waiting import wait_until
 
 # Fixtures: the ingest tests' fleet (router, catalog, store, ingest service), a drive, a round.
 __all__ = ["drive", "fed_round", "make_fleet"]
@@ -93,11 +94,11 @@ def test_the_daemon_answers_an_open_round_in_the_background(
     agent = agent_for(r)
     assert [d.name for d in agent.online_daemons()][-1] == "federated"
     with running(agent):
-        wait_until("the update sent", lambda: (a := answers.get("r1")) is not None
-                   and a.status == "sent", timeout_s=60)  # fmt: skip
+        wait_until(lambda: (a := answers.get("r1")) is not None and a.status == "sent",
+                   timeout_s=60, message="the update sent")  # fmt: skip
         # later polls say "already answered" for r1, or "none" when a fetch times out under load
-        wait_until("the report to name the round",
-                   lambda: agent.report()["federated"]["round"] == "r1", timeout_s=30)  # fmt: skip
+        wait_until(lambda: agent.report()["federated"]["round"] == "r1",
+                   timeout_s=30, message="the report to name the round")  # fmt: skip
     assert r.fleet.store.exists(fed_key("r1", "car-a"))
     assert len(r.fleet.catalog.list_updates("r1")) == 1
 

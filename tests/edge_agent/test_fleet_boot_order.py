@@ -6,7 +6,7 @@ from pathlib import Path
 
 from tests.edge_agent.logs import write_log
 from tests.edge_agent.processes import Fleet, sha256_of
-from tests.servers.visc import wait_until
+from tests.waiting import wait_until
 
 
 def test_an_edge_started_before_the_router_connects_once_it_is_up(tmp_path: Path) -> None:
@@ -19,7 +19,9 @@ def test_an_edge_started_before_the_router_connects_once_it_is_up(tmp_path: Path
         assert edge.proc is not None
         assert edge.proc.poll() is None
         fleet.start()
-        wait_until("the log committed", lambda: fleet.all_on_server(vehicle, [log]))
+        wait_until(
+            lambda: fleet.all_on_server(vehicle, [log]), timeout_s=90.0, message="the log committed"
+        )
         stored = fleet.stored(vehicle)
         assert stored[log] == sha256_of(fleet.spool(vehicle) / "ready" / f"{log}.mcap")
         assert edge.terminate() == 0
@@ -36,14 +38,24 @@ def test_an_edge_with_no_router_records_at_once_and_uploads_the_segments_once_it
         drive = write_log(tmp_path / "drive.mcap", seconds=4, seed=3)
         edge = fleet.edge(vehicle, edge__segment_s=1.0, edge__flush_s=0.2)
         edge.start("edge_connect_failed", "--replay", str(drive))  # no router, no ingest
-        wait_until("the drive recorded offline", lambda: "segment_closed" in edge.output())
-        wait_until("every segment closed", lambda: _recorded(fleet, vehicle) >= 3, timeout_s=30)
+        wait_until(
+            lambda: "segment_closed" in edge.output(),
+            timeout_s=90.0,
+            message="the drive recorded offline",
+        )
+        wait_until(
+            lambda: _recorded(fleet, vehicle) >= 3, timeout_s=30, message="every segment closed"
+        )
         recorded = fleet.states(vehicle)
         assert all(doc["state"] == "recorded" for doc in recorded.values())  # nothing sent yet
         assert "edge_online" not in edge.output()
         fleet.start()  # the router and the ingest come up later
         logs = sorted(recorded)
-        wait_until("the segments committed", lambda: fleet.all_on_server(vehicle, logs))
+        wait_until(
+            lambda: fleet.all_on_server(vehicle, logs),
+            timeout_s=90.0,
+            message="the segments committed",
+        )
         assert "edge_online" in edge.output()
         stored = fleet.stored(vehicle)
         ready = fleet.spool(vehicle) / "ready"
@@ -69,7 +81,9 @@ def test_an_edge_stopped_while_it_cannot_reach_a_router_closes_its_segment_and_e
         drive = write_log(tmp_path / "drive.mcap", seconds=6, seed=5)
         edge = fleet.edge(vehicle, edge__segment_s=1.0, edge__flush_s=0.2)
         edge.start("edge_connect_failed", "--replay", str(drive))
-        wait_until("a segment recorded", lambda: "segment_closed" in edge.output())
+        wait_until(
+            lambda: "segment_closed" in edge.output(), timeout_s=90.0, message="a segment recorded"
+        )
         assert edge.terminate() == 0
         assert "edge_stopped" in edge.output()
         assert list((fleet.spool(vehicle) / "recording").glob("*.part")) == []

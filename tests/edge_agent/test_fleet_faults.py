@@ -11,7 +11,7 @@ import pytest
 
 from tests.edge_agent.logs import write_log
 from tests.edge_agent.processes import Fleet, sha256_of
-from tests.servers.visc import wait_until
+from tests.waiting import wait_until
 
 
 @pytest.fixture(scope="module")
@@ -46,11 +46,13 @@ def test_router_restart_mid_upload_then_the_upload_completes(fleet: Fleet, tmp_p
         acked = fleet.states(vehicle).get(ids[0], {}).get("acked", [])
         return sum(b - a for a, b in acked) >= 2
 
-    wait_until("the upload under way", started)
+    wait_until(started, timeout_s=90.0, message="the upload under way")
     fleet.router.kill()
     assert not fleet.all_on_server(vehicle, ids)
     fleet.router.start("router_started")
-    wait_until("every log uploaded", lambda: fleet.all_on_server(vehicle, ids))
+    wait_until(
+        lambda: fleet.all_on_server(vehicle, ids), timeout_s=90.0, message="every log uploaded"
+    )
     states = check_stored(fleet, vehicle)
     assert all(states[log]["state"] == "committed" for log in ids)
     assert "upload_failed" in edge.output()  # it noticed, backed off, and went on
@@ -71,7 +73,7 @@ def test_kill9_mid_recording_salvages_the_cut_segment_and_uploads_it(
         parts = list(recording.glob("*.mcap.part"))
         return len(ready) >= 1 and any(p.stat().st_size > 60_000 for p in parts)  # ~1 s
 
-    wait_until("a segment half written", cut_worth_salvaging)
+    wait_until(cut_worth_salvaging, timeout_s=90.0, message="a segment half written")
     edge.kill()
     (part,) = recording.glob("*.mcap.part")
     cut_log = part.name.removesuffix(".mcap.part")
@@ -86,7 +88,7 @@ def test_kill9_mid_recording_salvages_the_cut_segment_and_uploads_it(
             s["state"] in ("committed", "quarantined") for s in states.values()
         )
 
-    wait_until("every segment on the server", settled)
+    wait_until(settled, timeout_s=90.0, message="every segment on the server")
     states = check_stored(fleet, vehicle)
     assert states[cut_log]["source"] == "salvage"
     assert states[cut_log]["state"] == "committed"

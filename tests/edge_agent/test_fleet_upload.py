@@ -14,7 +14,7 @@ import pytest
 
 from tests.edge_agent.logs import write_log
 from tests.edge_agent.processes import Fleet, sha256_of
-from tests.servers.visc import wait_until
+from tests.waiting import wait_until
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,9 @@ def test_several_vehicles_upload_at_once_and_every_object_matches(
     for edge in edges:
         edge.wait_for("edge_started")
     wait_until(
-        "every vehicle uploaded", lambda: all(fleet.all_on_server(v, i) for v, i in logs.items())
+        lambda: all(fleet.all_on_server(v, i) for v, i in logs.items()),
+        timeout_s=90.0,
+        message="every vehicle uploaded",
     )
     for vehicle, ids in logs.items():
         states = fleet.states(vehicle)
@@ -77,7 +79,7 @@ def test_kill9_mid_upload_then_restart_completes_without_loss_or_duplicate(
         acked = sum(b - a for a, b in first.get("acked", []))
         return first.get("state") == "uploading" and acked >= 2
 
-    wait_until("the first log half uploaded", mid_upload)
+    wait_until(mid_upload, timeout_s=90.0, message="the first log half uploaded")
     edge.kill()
     before = fleet.states(vehicle)
     assert before[ids[0]]["state"] == "uploading"
@@ -85,7 +87,9 @@ def test_kill9_mid_upload_then_restart_completes_without_loss_or_duplicate(
 
     edge.settings["edge__bandwidth_bytes_s"] = 10_000_000
     edge.start("edge_started")
-    wait_until("every log uploaded", lambda: fleet.all_on_server(vehicle, ids))
+    wait_until(
+        lambda: fleet.all_on_server(vehicle, ids), timeout_s=90.0, message="every log uploaded"
+    )
     stored = fleet.stored(vehicle)
     assert sorted(stored) == sorted(ids)
     for log in ids:

@@ -33,9 +33,10 @@ from shared.transport.keys import model_manifest_key as manifest_topic
 from shared.transport.rpc import wait_until_served
 from tests.edge_agent.conftest import VEHICLE, client_session
 from tests.edge_agent.logs import write_log
-from tests.edge_agent.test_agent import FAST_RETRY, running, wait_until
+from tests.edge_agent.test_agent import FAST_RETRY, running
 from tests.edge_agent.test_agent import settings as agent_settings
 from tests.trainer.publishing.checkpoints import make_run
+from tests.waiting import wait_until
 from trainer.model import FlowOutput, ModelConfig, RadarFlowNet, build_model
 from trainer.publishing import ModelServer, issue_release, publish
 
@@ -315,11 +316,15 @@ def test_the_agent_runs_the_model_on_live_radar_and_hot_swaps_an_announced_one(
     )
     try:
         with running(agent):
-            wait_until("an inference with v1", lambda: any(s["version"] == "v1" for s in summaries))
+            wait_until(
+                lambda: any(s["version"] == "v1" for s in summaries), message="an inference with v1"
+            )
             fleet.publish("v2", seed=2, epe=0.2)
             # Polling is 10 minutes away: the server's announcement is what brings v2.
             assert server.step().announced == (NAME,)
-            wait_until("an inference with v2", lambda: any(s["version"] == "v2" for s in summaries))
+            wait_until(
+                lambda: any(s["version"] == "v2" for s in summaries), message="an inference with v2"
+            )
             report = agent.report()["model"]
     finally:
         subscriber.undeclare()

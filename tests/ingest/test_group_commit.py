@@ -12,13 +12,13 @@ import hashlib
 import os
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from ingest.group_commit import GroupCommit
 from ingest.staging import _RECORD, DATA, JOURNAL, Staging
+from tests.waiting import wait_until
 
 SHA = "cd" * 32
 UP = ("car-a", "log-1", SHA)
@@ -90,14 +90,6 @@ def write(staging: Staging, index: int) -> bool:
     return staging.write_chunk(*UP, index, data, sha(data), chunk_size=SIZE)
 
 
-def wait_until(condition: Callable[[], bool], timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not reached")
-        time.sleep(0.005)
-
-
 def test_chunks_written_while_a_flush_runs_share_the_next_flush(tmp_path: Path) -> None:
     gate = threading.Event()
     fsync = DurableModel(gate)
@@ -108,7 +100,7 @@ def test_chunks_written_while_a_flush_runs_share_the_next_flush(tmp_path: Path) 
     others = [threading.Thread(target=write, args=(staging, i)) for i in range(1, 8)]
     for t in others:
         t.start()
-    wait_until(lambda: staging.queued(*UP) == 7)
+    wait_until(lambda: staging.queued(*UP) == 7, timeout_s=10.0)
     assert staging.held(*UP, SIZE) == []  # nothing durable yet, so nothing held or acked
     assert all(t.is_alive() for t in [first, *others])
     gate.set()
@@ -252,7 +244,7 @@ def test_a_failed_flush_fails_every_chunk_of_its_batch_and_the_next_batch_starts
     batch = [threading.Thread(target=commit, args=(i,)) for i in (1, 2, 3)]
     for t in batch:
         t.start()
-    wait_until(lambda: barrier.queued == 3)
+    wait_until(lambda: barrier.queued == 3, timeout_s=10.0)
     gate.set()
     for t in [first, *batch]:
         t.join(10)
@@ -287,13 +279,13 @@ def test_with_two_flushers_a_second_batch_flushes_while_the_first_runs() -> None
     barrier: GroupCommit[int] = GroupCommit(flush, max_flushers=2)
     threads = [threading.Thread(target=barrier.commit, args=(0,))]
     threads[0].start()
-    wait_until(lambda: len(running) == 1)
+    wait_until(lambda: len(running) == 1, timeout_s=10.0)
     threads.append(threading.Thread(target=barrier.commit, args=(1,)))
     threads[1].start()
-    wait_until(lambda: len(running) == 2)  # not held back by the first flush
+    wait_until(lambda: len(running) == 2, timeout_s=10.0)  # not held back by the first flush
     threads.append(threading.Thread(target=barrier.commit, args=(2,)))
     threads[2].start()
-    wait_until(lambda: barrier.queued == 1)  # a third waits: two flushes at most
+    wait_until(lambda: barrier.queued == 1, timeout_s=10.0)  # a third waits: two flushes at most
     gate.set()
     for t in threads:
         t.join(10)

@@ -28,6 +28,7 @@ from shared.protocol import UploadRef
 from shared.transport.errors import RemoteRefusedError, RemoteUnavailableError
 from tests.ingest.client import Uploader, read_chunks, upload_ref
 from tests.ingest.conftest import Fleet
+from tests.waiting import wait_until
 
 CHUNK = 64 * 1024
 DATA = bytes(range(256)) * (CHUNK // 256)
@@ -138,14 +139,6 @@ def age(directory: Path, seconds: float) -> None:
         os.utime(path, (then, then))
 
 
-def wait_until(condition: Callable[[], bool], timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not reached")
-        time.sleep(0.01)
-
-
 def test_an_abandoned_upload_is_swept_while_the_service_runs_and_frees_its_quota(
     make_fleet: Callable[..., Fleet], good_log: Path
 ) -> None:
@@ -159,7 +152,9 @@ def test_an_abandoned_upload_is_swept_while_the_service_runs_and_frees_its_quota
         up.chunk("log-2", ref, 0, first)
     (abandoned,) = [p.parent for p in staged(fleet, "car-a")]
     age(abandoned, 2 * 3600)
-    wait_until(lambda: fleet.service.metrics.value("visc_ingest_swept_uploads_total") == 1)
+    wait_until(
+        lambda: fleet.service.metrics.value("visc_ingest_swept_uploads_total") == 1, timeout_s=20.0
+    )
     assert not abandoned.exists()
     assert up.status("log-1", ref).state == "unknown"
     assert fleet.uploader("car-b").status("log-1", ref).state == "partial"

@@ -11,9 +11,9 @@ import signal
 import socket
 import subprocess
 import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
+
+from tests.waiting import wait_until
 
 START_TIMEOUT_S = 120.0  # a loaded 2-core machine starts a visc command slowly
 
@@ -41,15 +41,6 @@ def visc(data_dir: Path, *args: str, **settings: object) -> subprocess.Completed
         timeout=180,
         check=False,
     )
-
-
-def wait_until(what: str, check: Callable[[], bool], timeout_s: float = 90.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if check():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 class Process:
@@ -92,7 +83,7 @@ class Process:
                 raise AssertionError(f"{self.name} exited: {self.output()}")
             return False
 
-        wait_until(f"{text!r} from {self.name}", seen, timeout_s)
+        wait_until(seen, timeout_s=timeout_s, message=f"{text!r} from {self.name}")
 
     def kill(self) -> None:
         """SIGKILL: no cleanup of any kind runs."""

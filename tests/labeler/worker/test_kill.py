@@ -17,7 +17,8 @@ from shared.catalog import Catalog, Job, JobState, LogRecord, open_catalog
 from shared.config import CatalogSettings
 from shared.store import FileStore, label_key, log_key
 from tests.labeler.supervision.drives import Drive
-from tests.servers.visc import Process, wait_until
+from tests.servers.visc import Process
+from tests.waiting import wait_until
 
 KEY_HEX = "22" * 32
 VEHICLE = "sim-drone-000"
@@ -56,7 +57,11 @@ def test_a_killed_workers_job_is_finished_once_by_another_after_its_lease_expire
     first = _worker("w-killed", data, catalog_url).start()
     second = _worker("w-second", data, catalog_url)
     try:
-        wait_until("w-killed to hold the job", lambda: _job(catalog).lease_owner == "w-killed")
+        wait_until(
+            lambda: _job(catalog).lease_owner == "w-killed",
+            timeout_s=90.0,
+            message="w-killed to hold the job",
+        )
         first.kill()  # SIGKILL while labelling: no cleanup, the lease is simply left to run out
         held = _job(catalog)
         assert (held.state, held.attempts, held.lease_owner) == (JobState.RUNNING, 1, "w-killed")
@@ -64,7 +69,11 @@ def test_a_killed_workers_job_is_finished_once_by_another_after_its_lease_expire
         assert list(store.list_keys("labels/")) == []
 
         second.start()
-        wait_until("the job to be done", lambda: _job(catalog).state == JobState.DONE, 180.0)
+        wait_until(
+            lambda: _job(catalog).state == JobState.DONE,
+            timeout_s=180.0,
+            message="the job to be done",
+        )
         assert second.terminate() == 0
     finally:
         first.kill()

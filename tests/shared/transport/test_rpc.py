@@ -42,6 +42,7 @@ from shared.transport.rpc import (
     serve,
     wait_until_served,
 )
+from tests.waiting import wait_until
 
 MiB = 1 << 20
 FAST = RetryPolicy(initial_s=0.01, multiplier=2.0, max_delay_s=0.05, jitter=0.0, max_time_s=30.0)
@@ -171,9 +172,7 @@ def test_a_handler_crash_is_replied_as_internal_and_the_queryable_keeps_serving(
             assert request(client, f"{key}/{i}", b"ok").payload == b"fine"
         # the server counts a request once its reply is out, so the last count can trail the
         # client's answer by a moment
-        deadline = time.monotonic() + 5.0
-        while svc.served < 3 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_until(lambda: svc.served >= 3, timeout_s=5.0, message="the third reply counted")
         assert (svc.served, svc.failed) == (3, 1)
     assert [(k, type(e)) for k, e in failures] == [(f"{key}/a", ZeroDivisionError)]
 

@@ -10,7 +10,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -27,6 +26,7 @@ from tests.ingest.fed import MODEL, wait_for_fed_queryable
 from tests.trainer.data.drives import shared_data
 from tests.trainer.federated.test_rounds import fetch_spec_with, local_weights, send
 from tests.trainer.publishing.checkpoints import make_run
+from tests.waiting import wait_until
 from trainer.commands.train_round import register
 from trainer.federated import RoundRules
 from trainer.federated.rounds import ROUND_GATE
@@ -178,9 +178,8 @@ def test_rounds_on_a_schedule_run_until_sigterm(fleet: Fleet, key: Path, tmp_pat
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env)  # fmt: skip
     try:
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline and len(fleet.catalog.list_rounds(MODEL, "closed")) < 2:
-            time.sleep(0.2)
+        wait_until(lambda: len(fleet.catalog.list_rounds(MODEL, "closed")) >= 2, timeout_s=90,
+                   interval_s=0.2, message="two rounds closed")  # fmt: skip
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=30)
     finally:

@@ -13,7 +13,7 @@ from trainer.federated.aggregate import (
 from trainer.federated.errors import (
     AggregationError,
     NoBaseModelError,
-    RoundBusyError,
+    RoundInProgressError,
     RoundRulesError,
     RoundRunError,
 )
@@ -24,7 +24,7 @@ __all__ = [
     "AggregateSummary",
     "AggregationError",
     "NoBaseModelError",
-    "RoundBusyError",
+    "RoundInProgressError",
     "RoundResult",
     "RoundRules",
     "RoundRulesError",

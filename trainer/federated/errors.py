@@ -21,5 +21,5 @@ class RoundRulesError(RoundRunError, ConfigError):
     """Round rules out of range (a bad command line or configuration)."""
 
 
-class RoundBusyError(RoundRunError, RefusedError):
+class RoundInProgressError(RoundRunError, RefusedError):
     """Another round of the same model is still running (one round per model at a time)."""

@@ -33,8 +33,7 @@ import numpy as np
 import torch
 import zenoh
 
-from shared.catalog import Catalog, RoundState
-from shared.catalog import RoundBusyError as CatalogRoundBusyError
+from shared.catalog import Catalog, RoundBusyError, RoundState
 from shared.federated import (
     DEFAULT_MAX_PAIRS,
     RoundSpec,
@@ -55,7 +54,7 @@ from trainer.federated.aggregate import (
 from trainer.federated.errors import (
     AggregationError,
     NoBaseModelError,
-    RoundBusyError,
+    RoundInProgressError,
     RoundRulesError,
 )
 from trainer.model import ModelConfig, build_model
@@ -180,7 +179,7 @@ class RoundRunner:
 
         Raises:
             NoBaseModelError: nothing promoted yet.
-            RoundBusyError: another round of the model is open or aggregating and its
+            RoundInProgressError: another round of the model is open or aggregating and its
                 ``closes_at`` has not passed (one round per model: one spec on the round key),
                 or another runner opened one between this runner's check and its open (the
                 catalog allows one open round per model).
@@ -216,8 +215,8 @@ class RoundRunner:
         try:
             self.catalog.open_round(self.model, base.version, spec.round_id,
                                     summary={"spec": spec.to_dict()})  # fmt: skip
-        except CatalogRoundBusyError as err:  # another runner opened one since the sweep
-            raise RoundBusyError(f"model {self.model}: {err}") from err
+        except RoundBusyError as err:  # another runner opened one since the sweep
+            raise RoundInProgressError(f"model {self.model}: {err}") from err
         self.progress("fed_round_opened", {
             "round": spec.round_id, "model": self.model, "base": base.version,
             "closes_at": spec.closes_at, "min_updates": rules.min_updates,
@@ -235,7 +234,7 @@ class RoundRunner:
             The ids of the rounds closed (as ``abandoned``).
 
         Raises:
-            RoundBusyError: a round of the model is still running.
+            RoundInProgressError: a round of the model is still running.
         """
         closed: list[str] = []
         now = self.now()
@@ -248,7 +247,7 @@ class RoundRunner:
                     since = max(since, parse_stamp(intake, "intake_closed_at"))
                 until = since + self.grace_s[state]
                 if now < until:
-                    raise RoundBusyError(
+                    raise RoundInProgressError(
                         f"round {fed_round.round_id} of model {self.model} is still "
                         f"{state.value} (its runner's until {utc_stamp(until)}); one round per "
                         "model at a time"

@@ -8,7 +8,7 @@ the latest version; each change of the latest is a new signed release record
 """
 
 from trainer.publishing.errors import (
-    MetricsError,
+    CandidateMetricsError,
     ModelGateError,
     PublishConflictError,
     PublishError,
@@ -31,9 +31,9 @@ from trainer.publishing.server import DEFAULT_BLOB_SIZE, ModelServer, ServeStep
 __all__ = [
     "DEFAULT_BLOB_SIZE",
     "HIGHER_IS_BETTER",
+    "CandidateMetricsError",
     "GateDecision",
     "GateRule",
-    "MetricsError",
     "ModelGateError",
     "ModelServer",
     "PublishConflictError",

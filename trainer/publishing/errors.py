@@ -13,7 +13,7 @@ class ModelGateError(PublishError, GateError):
     """The candidate did not pass the quality gate: it is recorded as rejected, not promoted."""
 
 
-class MetricsError(PublishError, InvalidInputError):
+class CandidateMetricsError(PublishError, InvalidInputError):
     """Candidate metrics that cannot be read or lack the gate's metric."""
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any, Final
 
 from shared.catalog.records import ModelRecord
-from trainer.publishing.errors import MetricsError
+from trainer.publishing.errors import CandidateMetricsError
 
 #: Metrics where larger is better (every other metric: smaller is better).
 HIGHER_IS_BETTER: Final = frozenset({"acc_s", "acc_r", "miou"})
@@ -47,10 +47,12 @@ class GateDecision:
 
 
 def metric_value(metrics: Mapping[str, Any], metric: str, what: str) -> float:
-    """One finite metric from ``metrics``, or MetricsError."""
+    """One finite metric from ``metrics``, or CandidateMetricsError."""
     value = metrics.get(metric)
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise MetricsError(f"{what} has no finite metric {metric!r} (has {sorted(metrics)})")
+        raise CandidateMetricsError(
+            f"{what} has no finite metric {metric!r} (has {sorted(metrics)})"
+        )
     return float(value)
 
 

@@ -8,7 +8,7 @@ from typing import Any
 
 from trainer.data import find_logs
 from trainer.evaluation import eval_pairs, evaluate, model_predictor
-from trainer.publishing.errors import MetricsError
+from trainer.publishing.errors import CandidateMetricsError
 from trainer.training import load_model
 
 
@@ -24,7 +24,7 @@ def read_metrics(path: Path) -> dict[str, Any]:
     try:
         doc = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, ValueError) as err:
-        raise MetricsError(f"{path}: cannot read metrics JSON: {err}") from err
+        raise CandidateMetricsError(f"{path}: cannot read metrics JSON: {err}") from err
     if not isinstance(doc, dict):
-        raise MetricsError(f"{path}: metrics must be a JSON object")
+        raise CandidateMetricsError(f"{path}: metrics must be a JSON object")
     return doc

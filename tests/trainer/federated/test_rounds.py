@@ -28,13 +28,13 @@ from tests.ingest.fed import open_round as open_spec_round
 from tests.trainer.publishing.checkpoints import make_run
 from trainer.federated import (
     NoBaseModelError,
-    RoundBusyError,
+    RoundInProgressError,
     RoundResult,
     RoundRules,
     RoundRunner,
     load_updates,
 )
-from trainer.publishing import MetricsError, publish
+from trainer.publishing import CandidateMetricsError, publish
 
 OPERATOR = generate_keypair()
 
@@ -286,13 +286,13 @@ def test_a_failure_after_opening_closes_the_round_as_failed(
     running = start_round(fleet, trainer_session, tmp_path)
 
     def broken(_run: Path) -> dict[str, Any]:
-        raise MetricsError("held-out drives unreadable")
+        raise CandidateMetricsError("held-out drives unreadable")
 
     running.runner.evaluate = broken
     spec = fetch_spec(fleet.session)
     send(fleet, spec, "car-a", local_weights(fleet, spec, 0.01), 20)
     send(fleet, spec, "car-b", local_weights(fleet, spec, 0.02), 20)
-    with pytest.raises(MetricsError, match="unreadable"):
+    with pytest.raises(CandidateMetricsError, match="unreadable"):
         running.join()
     closed = fleet.catalog.get_round(spec.round_id)
     assert closed is not None
@@ -327,7 +327,7 @@ def test_one_round_per_model_and_rounds_left_open_past_their_deadline_are_swept(
     base = fleet.catalog.latest_promoted(MODEL)
     assert base is not None
     open_spec_round(fleet.catalog, base.sha256, "r-running")
-    with pytest.raises(RoundBusyError, match="r-running of model radar-flow is still open"):
+    with pytest.raises(RoundInProgressError, match="r-running of model radar-flow is still open"):
         start_round(fleet, trainer_session, tmp_path).join()
     fleet.catalog.close_round("r-running")
     open_spec_round(fleet.catalog, base.sha256, "r-left", now_s=time.time() - 1000)
@@ -356,7 +356,9 @@ def test_a_round_another_runner_opened_after_the_check_is_refused_by_the_catalog
         return swept
 
     runner.sweep = sweep_then_lose_the_race  # type: ignore[method-assign]
-    with pytest.raises(RoundBusyError, match="r-other-host of model radar-flow is open") as busy:
+    with pytest.raises(
+        RoundInProgressError, match="r-other-host of model radar-flow is open"
+    ) as busy:
         runner.open("r-mine")
     assert busy.value.exit_code == 6
     assert fleet.catalog.get_round("r-mine") is None
@@ -424,11 +426,11 @@ def test_a_round_just_past_its_deadline_is_its_runners_and_is_not_swept(
     now = time.time()
     # closes_at 20 s ago: its runner is about to aggregate or abandon it.
     open_spec_round(fleet.catalog, base.sha256, "r-closing", now_s=now - 620)
-    with pytest.raises(RoundBusyError, match="r-closing of model radar-flow is still open"):
+    with pytest.raises(RoundInProgressError, match="r-closing of model radar-flow is still open"):
         make_runner(fleet, trainer_session, tmp_path).sweep()
     # Aggregated 10 s ago, long past closes_at: its runner is evaluating and publishing.
     fleet.catalog.aggregate_round("r-closing", {"intake_closed_at": utc_stamp(now - 10)})
-    with pytest.raises(RoundBusyError, match="still aggregated"):
+    with pytest.raises(RoundInProgressError, match="still aggregated"):
         make_runner(fleet, trainer_session, tmp_path).sweep()
     held = fleet.catalog.get_round("r-closing")
     assert held is not None

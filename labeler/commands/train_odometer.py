@@ -20,7 +20,7 @@ from labeler.odometer import (
     EpochReport,
     OdometerConfig,
     OdometerError,
-    TrainConfig,
+    OdometerTrainConfig,
     calibrate,
     load_checkpoint,
     train,
@@ -45,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help="training logs (none: only --calibrate the checkpoint in --out)",
     )
     parser.add_argument("--out", type=Path, required=True, help="checkpoint directory")
-    d = TrainConfig()
+    d = OdometerTrainConfig()
     parser.add_argument("--epochs", type=int, default=d.epochs)
     parser.add_argument("--mse-epochs", type=int, default=d.mse_epochs, help="MSE before NLL")
     parser.add_argument("--batch-size", type=int, default=d.batch_size)
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     if args.epochs < 1 or args.mse_epochs < 0 or args.batch_size < 1:
         raise fail("--epochs and --batch-size must be positive, --mse-epochs not negative")
     model_config = OdometerConfig(history_s=args.history_s)
-    config = TrainConfig(
+    config = OdometerTrainConfig(
         epochs=args.epochs,
         mse_epochs=args.mse_epochs,
         batch_size=args.batch_size,

@@ -4,17 +4,16 @@ Self-supervised: trained on the VIO's own translations (:func:`train`, ``visc tr
 run with :func:`load_odometer` and :meth:`Odometer.predict`.
 """
 
-from labeler.odometer.calibration import Calibration, calibrate, fit_variance_scale
+from labeler.odometer.calibration import VarianceCalibration, calibrate, fit_variance_scale
 from labeler.odometer.checkpoint import load_checkpoint, load_optimizer_state, save_checkpoint
 from labeler.odometer.errors import CheckpointError, OdometerError
 from labeler.odometer.inputs import Segments, build_segments, yaw_rotation
 from labeler.odometer.losses import gaussian_nll, mse_loss
 from labeler.odometer.model import InertialOdometer, OdometerConfig
 from labeler.odometer.predict import Odometer, OdometerOutput, load_odometer
-from labeler.odometer.train import EpochReport, TrainConfig, TrainResult, train
+from labeler.odometer.train import EpochReport, OdometerTrainConfig, OdometerTrainResult, train
 
 __all__ = [
-    "Calibration",
     "CheckpointError",
     "EpochReport",
     "InertialOdometer",
@@ -22,9 +21,10 @@ __all__ = [
     "OdometerConfig",
     "OdometerError",
     "OdometerOutput",
+    "OdometerTrainConfig",
+    "OdometerTrainResult",
     "Segments",
-    "TrainConfig",
-    "TrainResult",
+    "VarianceCalibration",
     "build_segments",
     "calibrate",
     "fit_variance_scale",

@@ -30,7 +30,7 @@ MIN_SEGMENTS = 30
 
 
 @dataclass(frozen=True)
-class Calibration:
+class VarianceCalibration:
     """Variance inflation of the odometer's covariance, per heading-frame axis (x, y, z).
 
     Attributes:
@@ -60,7 +60,7 @@ class Calibration:
         }
 
     @classmethod
-    def from_meta(cls, meta: dict[str, Any]) -> Calibration:
+    def from_meta(cls, meta: dict[str, Any]) -> VarianceCalibration:
         """The calibration stored in a checkpoint's metadata; none (factor 1) for old ones."""
         doc = meta.get("calibration")
         if not doc:
@@ -109,7 +109,7 @@ def predict_segments(model: InertialOdometer, seg: Segments) -> tuple[np.ndarray
 
 def calibrate(
     model: InertialOdometer, sets: Sequence[Segments], logs: Sequence[str] = ()
-) -> Calibration:
+) -> VarianceCalibration:
     """Fit the variance inflation on calibration segments (targets: their VIO translations).
 
     Raises:
@@ -128,7 +128,7 @@ def calibrate(
     e, v = np.concatenate(residuals), np.concatenate(variances)
     scale = fit_variance_scale(e, v)
     nis = e**2 / v
-    return Calibration(
+    return VarianceCalibration(
         (float(scale[0]), float(scale[1]), float(scale[2])),
         len(e),
         float(nis.sum(axis=1).mean()),

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from labeler.odometer.calibration import Calibration
+from labeler.odometer.calibration import VarianceCalibration
 from labeler.odometer.checkpoint import load_checkpoint
 from labeler.odometer.inputs import build_segments
 from labeler.odometer.model import InertialOdometer, OdometerConfig
@@ -40,11 +40,11 @@ class Odometer:
         self,
         model: InertialOdometer,
         meta: dict[str, Any] | None = None,
-        calibration: Calibration | None = None,
+        calibration: VarianceCalibration | None = None,
     ) -> None:
         self.model = model.eval()
         self.meta = meta or {}
-        self.calibration = calibration or Calibration.from_meta(self.meta)
+        self.calibration = calibration or VarianceCalibration.from_meta(self.meta)
 
     @property
     def config(self) -> OdometerConfig:

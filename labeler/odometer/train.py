@@ -24,7 +24,7 @@ from labeler.odometer.model import InertialOdometer, OdometerConfig
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class OdometerTrainConfig:
     """Optimisation settings; stored in the checkpoint."""
 
     epochs: int = 30
@@ -55,7 +55,7 @@ class EpochReport:
 
 
 @dataclass
-class TrainResult:
+class OdometerTrainResult:
     """What training did."""
 
     epochs: list[EpochReport] = field(default_factory=list)
@@ -98,16 +98,16 @@ def train(
     sets: Sequence[Segments],
     out_dir: Path,
     model_config: OdometerConfig | None = None,
-    config: TrainConfig | None = None,
+    config: OdometerTrainConfig | None = None,
     data_summary: dict[str, Any] | None = None,
     progress: Callable[[EpochReport], None] | None = None,
-) -> TrainResult:
+) -> OdometerTrainResult:
     """Train a new odometer on ``sets`` and write its checkpoint to ``out_dir`` each epoch.
 
     Raises:
         OdometerError: fewer than 8 valid segments.
     """
-    config = config or TrainConfig()
+    config = config or OdometerTrainConfig()
     model_config = model_config or OdometerConfig()
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
@@ -125,7 +125,7 @@ def train(
         model_config = replace(model_config, input_scale=input_scale(x[tr]))
     model = InertialOdometer(model_config).to(dev)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    result = TrainResult(samples=len(tr), validation_samples=len(val))
+    result = OdometerTrainResult(samples=len(tr), validation_samples=len(val))
     step = 0
     for epoch in range(config.epochs):
         tic = time.perf_counter()

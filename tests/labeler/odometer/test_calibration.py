@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from labeler.odometer import (
-    Calibration,
     InertialOdometer,
     OdometerConfig,
     OdometerError,
     Segments,
+    VarianceCalibration,
     calibrate,
     fit_variance_scale,
     load_odometer,
@@ -102,4 +102,6 @@ def test_calibrating_an_overconfident_odometer_finds_its_factor_and_the_checkpoi
 
 def test_a_calibration_of_unknown_layout_is_an_error() -> None:
     with pytest.raises(OdometerError, match="unknown layout"):
-        Calibration.from_meta({"calibration": {"schema_version": 9, "variance_scale": [1, 1]}})
+        VarianceCalibration.from_meta(
+            {"calibration": {"schema_version": 9, "variance_scale": [1, 1]}}
+        )

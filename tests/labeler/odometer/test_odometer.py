@@ -15,7 +15,7 @@ from labeler.odometer import (
     InertialOdometer,
     OdometerConfig,
     OdometerError,
-    TrainConfig,
+    OdometerTrainConfig,
     build_segments,
     gaussian_nll,
     load_checkpoint,
@@ -75,7 +75,7 @@ def test_yaw_perturbation_rotates_about_z_only() -> None:
 def test_training_reduces_the_loss_and_round_trips_its_checkpoint(tmp_path: Path) -> None:
     sets = [_segments(s)[0] for s in (3, 4)]
     seen: list[float] = []
-    config = TrainConfig(epochs=6, mse_epochs=4, batch_size=32, lr=3e-3, seed=1)
+    config = OdometerTrainConfig(epochs=6, mse_epochs=4, batch_size=32, lr=3e-3, seed=1)
     result = train(
         sets, tmp_path / "ckpt", SMALL, config, {"logs": ["a", "b"]}, lambda r: seen.append(r.train)
     )
@@ -110,7 +110,7 @@ def test_training_scales_the_inputs_to_their_spread_and_the_checkpoint_keeps_it(
     tmp_path: Path,
 ) -> None:
     seg, _ = _segments(6, seconds=6.0)
-    train([seg], tmp_path, SMALL, TrainConfig(epochs=1, mse_epochs=1, batch_size=16))
+    train([seg], tmp_path, SMALL, OdometerTrainConfig(epochs=1, mse_epochs=1, batch_size=16))
     model, meta = load_checkpoint(tmp_path)
     scale = np.array(meta["model_config"]["input_scale"])
     flat = seg.imu[seg.valid].reshape(-1, 6)
@@ -129,7 +129,7 @@ def test_training_scales_the_inputs_to_their_spread_and_the_checkpoint_keeps_it(
 
 def test_prediction_gives_world_translations_with_covariances(tmp_path: Path) -> None:
     seg, drive = _segments(5, seconds=6.0)
-    train([seg], tmp_path, SMALL, TrainConfig(epochs=1, mse_epochs=1, batch_size=16))
+    train([seg], tmp_path, SMALL, OdometerTrainConfig(epochs=1, mse_epochs=1, batch_size=16))
     out = load_odometer(tmp_path).predict(drive.imu, drive.gt_t_ns, drive.gt_poses)
     assert out.translation.shape == (len(drive.gt_t_ns) - 1, 3)
     assert np.all(np.linalg.eigvalsh(out.covariance) > 0)
@@ -153,4 +153,4 @@ def test_missing_or_foreign_checkpoints_are_clear_errors(tmp_path: Path) -> None
 def test_too_few_segments_is_an_error(tmp_path: Path) -> None:
     seg, _ = _segments(6, seconds=1.0)
     with pytest.raises(OdometerError):
-        train([seg], tmp_path, SMALL, TrainConfig(epochs=1))
+        train([seg], tmp_path, SMALL, OdometerTrainConfig(epochs=1))

@@ -13,7 +13,7 @@ from shared.geometry import se3_inv
 from shared.sim.config import SimConfig
 from shared.sim.radar import ActorState, RadarModel
 from shared.sim.scene import Scene
-from shared.sim.trajectory import Trajectory
+from shared.sim.trajectory import SplineTrajectory
 
 FloatArray = np.ndarray  # float64
 MOVING_SPEED = 0.05  # m/s: an actor slower than this (and turning slower than below) is still
@@ -58,7 +58,7 @@ class ActorTimeline:
 
 
 def sensor_track(
-    ego: Trajectory, T_body_sensor: FloatArray, t: FloatArray
+    ego: SplineTrajectory, T_body_sensor: FloatArray, t: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """``T_world_sensor`` (N, 4, 4) and the world velocity of the sensor's origin (N, 3)."""
     state = ego.state(t)

@@ -14,7 +14,7 @@ import numpy as np
 
 from shared.sim.path import Path
 from shared.sim.profile import SpeedProfile
-from shared.sim.trajectory import Trajectory, numeric_derivatives
+from shared.sim.trajectory import SplineTrajectory, numeric_derivatives
 
 FloatArray = np.ndarray  # dtype noted in the name; numpy dtype generics trip mypy
 KNOT_STEP = 0.01  # s
@@ -44,7 +44,7 @@ def car_trajectory(
     height: float = 0.6,
     pitch_gain: float = 0.006,
     roll_gain: float = 0.008,
-) -> Trajectory:
+) -> SplineTrajectory:
     """A car's body frame ``height`` m above the road; gains in rad per m/s²."""
     t = _knots(t_end)
     xy, vel, acc, _, _, _, _ = _planar(path, profile, t)
@@ -59,7 +59,7 @@ def car_trajectory(
         _, _, _, th, kappa, v, a = _planar(path, profile, tt)
         return np.stack([th, -pitch_gain * a, roll_gain * kappa * v * v], -1)
 
-    return Trajectory.from_knots(t, pva, numeric_derivatives(angles, t))
+    return SplineTrajectory.from_knots(t, pva, numeric_derivatives(angles, t))
 
 
 def drone_trajectory(
@@ -69,7 +69,7 @@ def drone_trajectory(
     altitude: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]],
     yaw_offset: Callable[[FloatArray], FloatArray],
     gravity: float = 9.81,
-) -> Trajectory:
+) -> SplineTrajectory:
     """A quadrotor: ``altitude(t)`` gives z, dz/dt, d²z/dt²; yaw is the path heading + offset."""
     t = _knots(t_end)
 
@@ -93,4 +93,4 @@ def drone_trajectory(
         return np.stack([yaw, pitch, roll], -1)
 
     p, v, a, _ = state(t)
-    return Trajectory.from_knots(t, (p, v, a), numeric_derivatives(angles, t))
+    return SplineTrajectory.from_knots(t, (p, v, a), numeric_derivatives(angles, t))

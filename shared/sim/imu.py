@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.sim.config import ImuConfig, ImuVibrationConfig
-from shared.sim.trajectory import Trajectory
+from shared.sim.trajectory import SplineTrajectory
 
 FloatArray = np.ndarray  # dtype noted in the name; numpy dtype generics trip mypy
 
@@ -47,7 +47,7 @@ class ImuSamples:
 
 
 def exact_imu(
-    trajectory: Trajectory, t: FloatArray, gravity: float
+    trajectory: SplineTrajectory, t: FloatArray, gravity: float
 ) -> tuple[FloatArray, FloatArray]:
     """Noise-free specific force and angular rate (body frame) at times ``t``."""
     state = trajectory.state(t)
@@ -56,7 +56,7 @@ def exact_imu(
 
 
 def sample_imu(
-    trajectory: Trajectory, t: FloatArray, config: ImuConfig, rng: np.random.Generator
+    trajectory: SplineTrajectory, t: FloatArray, config: ImuConfig, rng: np.random.Generator
 ) -> ImuSamples:
     """IMU readings at times ``t`` with the configured errors."""
     accel, gyro = exact_imu(trajectory, t, config.gravity)
@@ -84,7 +84,7 @@ def sample_imu(
 
 
 def vibration(
-    trajectory: Trajectory,
+    trajectory: SplineTrajectory,
     t: FloatArray,
     rate_hz: float,
     config: ImuVibrationConfig,

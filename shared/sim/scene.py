@@ -15,7 +15,7 @@ import numpy as np
 from shared.geometry import se3_inv
 from shared.sim.mesh import Mesh
 from shared.sim.motion import Motion
-from shared.sim.trajectory import Trajectory
+from shared.sim.trajectory import SplineTrajectory
 
 FloatArray = np.ndarray  # dtype noted in the name; numpy dtype generics trip mypy
 TARGET_KINDS = frozenset({"car", "cyclist", "pedestrian", "cart"})
@@ -88,7 +88,7 @@ class Scene:
 
     scenario: str
     bodies: tuple[Body, ...]
-    ego: Trajectory
+    ego: SplineTrajectory
     reflectors: FloatArray  # (P, 4) planes n . x = d, unit n: multipath mirrors
     lighting: Lighting = field(default_factory=Lighting)
 
@@ -113,7 +113,7 @@ class Scene:
 
 def visibility(
     candidates: list[Body],
-    ego: Trajectory,
+    ego: SplineTrajectory,
     T_body_cam: FloatArray,
     K: FloatArray,
     size: tuple[int, int],

@@ -91,7 +91,7 @@ def body_rate(euler: FloatArray, euler_rate: FloatArray) -> FloatArray:
     )
 
 
-class Trajectory:
+class SplineTrajectory:
     """A C² ego trajectory over ``[t_start, t_end]`` seconds (held linear outside)."""
 
     def __init__(self, position: QuinticSeries, euler: QuinticSeries) -> None:
@@ -113,7 +113,7 @@ class Trajectory:
         t: FloatArray,
         pva: tuple[FloatArray, FloatArray, FloatArray],
         euler: tuple[FloatArray, FloatArray, FloatArray],
-    ) -> Trajectory:
+    ) -> SplineTrajectory:
         """Build from uniform knots ``t`` (K,), position/velocity/acceleration and angle series."""
         step = float(t[1] - t[0])
         return cls(QuinticSeries(t[0], step, *pva), QuinticSeries(t[0], step, *euler))

@@ -20,7 +20,7 @@ from shared.sim.mesh import box, quad
 from shared.sim.motion import AlongPath, ConstantSpeed, Following, Still
 from shared.sim.path import Path, PathBuilder, turn_displacement
 from shared.sim.scene import Body, Scene, select_targets, visibility
-from shared.sim.trajectory import Trajectory
+from shared.sim.trajectory import SplineTrajectory
 from shared.sim.urban_route import BLOCK, LANE, Route, plan_route
 
 KERB, FACADE, PARKING = 7.0, 11.0, 6.0
@@ -245,7 +245,7 @@ def _ring(cell: Cell, d: float) -> Path:
 
 
 def _movers(
-    rng: np.random.Generator, route: Route, ego: Trajectory, seconds: float, cells: list[Cell]
+    rng: np.random.Generator, route: Route, ego: SplineTrajectory, seconds: float, cells: list[Cell]
 ) -> list[Body]:
     path, prof = route.path, route.profile
     s_at = lambda t: float(prof.evaluate(np.array([t]))[0][0])  # noqa: E731

@@ -11,15 +11,15 @@ from shared.sim.mesh import box
 from shared.sim.radar import RadarPose, RadarScan
 from shared.sim.renderer import Renderer
 from shared.sim.scene import Body, Scene
-from shared.sim.trajectory import Trajectory
+from shared.sim.trajectory import SplineTrajectory
 
 
-def still_ego(height: float = 1.5) -> Trajectory:
+def still_ego(height: float = 1.5) -> SplineTrajectory:
     """An ego standing at the origin, facing +x."""
     t = np.arange(-1.0, 30.0, 0.01)
     zero = np.zeros((len(t), 3))
     p = zero + np.array([0.0, 0.0, height])
-    return Trajectory.from_knots(t, (p, zero, zero), (zero, zero, zero))
+    return SplineTrajectory.from_knots(t, (p, zero, zero), (zero, zero, zero))
 
 
 def box_body(

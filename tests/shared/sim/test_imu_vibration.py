@@ -11,13 +11,13 @@ from shared.ids import sha256_file
 from shared.sim import ImuVibrationConfig, make_config, simulate_drive
 from shared.sim.config import ImuConfig
 from shared.sim.imu import sample_imu, vibration
-from shared.sim.trajectory import Trajectory
+from shared.sim.trajectory import SplineTrajectory
 from shared.sim.world import build_scene
 
 from .conftest import short_config
 
 
-def _car(seconds: float = 25.0, seed: int = 2) -> Trajectory:
+def _car(seconds: float = 25.0, seed: int = 2) -> SplineTrajectory:
     return build_scene(short_config("urban-car", seconds, seed), np.random.default_rng(seed)).ego
 
 

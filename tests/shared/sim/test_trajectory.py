@@ -8,7 +8,7 @@ import pytest
 from shared.geometry import rotation_angle, so3_exp
 from shared.sim.config import ImuConfig
 from shared.sim.imu import exact_imu, sample_imu
-from shared.sim.trajectory import KinematicState, Trajectory
+from shared.sim.trajectory import KinematicState, SplineTrajectory
 from shared.sim.world import build_scene
 
 from .conftest import short_config
@@ -16,12 +16,12 @@ from .conftest import short_config
 G = 9.81
 
 
-def _trajectory(scenario: str, seconds: float = 25.0, seed: int = 2) -> Trajectory:
+def _trajectory(scenario: str, seconds: float = 25.0, seed: int = 2) -> SplineTrajectory:
     return build_scene(short_config(scenario, seconds, seed), np.random.default_rng(seed)).ego
 
 
 def _integrate(
-    traj: Trajectory, rate: float, seconds: float
+    traj: SplineTrajectory, rate: float, seconds: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, KinematicState]:
     """Strapdown integration of the noise-free IMU from the true initial state."""
     t = np.arange(0.0, seconds + 1e-9, 1.0 / rate)

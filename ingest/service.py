@@ -121,6 +121,7 @@ _REASONS: Final = {
     "IncompleteUploadError": "incomplete",
     "LogHashError": "log_hash",
     "InvalidKeyError": "invalid_key",
+    "KeySpaceError": "invalid_key",
     "ProtocolInputError": "invalid_request",
     "UpdateHashError": "update_hash",
     "UpdateRejectedError": "update_rejected",

@@ -5,7 +5,7 @@ Named ``transport`` rather than ``zenoh`` so it never shadows the ``zenoh`` pack
 
 from shared.transport.acl import fleet_access_control
 from shared.transport.errors import (
-    InvalidKeyError,
+    KeySpaceError,
     RemoteError,
     RequestTimeoutError,
     TransportConfigError,
@@ -32,7 +32,7 @@ __all__ = [
     "DEFAULT_LISTEN",
     "KEY_PREFIX",
     "IngestKey",
-    "InvalidKeyError",
+    "KeySpaceError",
     "RemoteError",
     "Reply",
     "RequestTimeoutError",

@@ -36,7 +36,7 @@ class TransportConfigError(ConfigError):
     """A Zenoh configuration value or file that Zenoh refuses."""
 
 
-class InvalidKeyError(InvalidInputError):
+class KeySpaceError(InvalidInputError):
     """A key that is not in the VISC key space."""
 
 

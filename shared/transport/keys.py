@@ -26,7 +26,7 @@ from typing import Final, Literal
 
 from shared.errors import InvalidInputError
 from shared.ids import ID_PATTERN, InvalidIdError, validate_id
-from shared.transport.errors import InvalidKeyError
+from shared.transport.errors import KeySpaceError
 
 KEY_PREFIX: Final = "visc/v1"
 INGEST_PREFIX: Final = f"{KEY_PREFIX}/ingest"
@@ -101,7 +101,7 @@ def check_round_id(value: str) -> str:
     """A round id that may become a key chunk; ``chunk`` is refused (it would read as a chunk)."""
     checked_id(value, "round id")
     if value == "chunk":
-        raise InvalidKeyError("invalid round id 'chunk': the update key would read as a chunk key")
+        raise KeySpaceError("invalid round id 'chunk': the update key would read as a chunk key")
     return value
 
 
@@ -110,16 +110,16 @@ _round = check_round_id
 
 def _index(value: int, what: str = "chunk index") -> str:
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_INDEX:
-        raise InvalidKeyError(f"invalid {what} {value!r}: expected an integer in 0..{MAX_INDEX}")
+        raise KeySpaceError(f"invalid {what} {value!r}: expected an integer in 0..{MAX_INDEX}")
     return str(value)
 
 
 def _parse_index(text: str, key: str) -> int:
     if not text.isascii() or not text.isdigit() or (len(text) > 1 and text[0] == "0"):
-        raise InvalidKeyError(f"invalid key {key!r}: index {text!r} is not a decimal integer")
+        raise KeySpaceError(f"invalid key {key!r}: index {text!r} is not a decimal integer")
     value = int(text)
     if value > MAX_INDEX:
-        raise InvalidKeyError(f"invalid key {key!r}: index {value} is above {MAX_INDEX}")
+        raise KeySpaceError(f"invalid key {key!r}: index {value} is above {MAX_INDEX}")
     return value
 
 
@@ -154,15 +154,15 @@ def fed_round_key(model: str) -> str:
 
 
 def parse_ingest_key(key: str) -> IngestKey:
-    """Split an ingest key into vehicle, log, kind and chunk index, or raise InvalidKeyError.
+    """Split an ingest key into vehicle, log, kind and chunk index, or raise KeySpaceError.
 
     A federated update key parses as ``IngestKey(vehicle, round_id, "fed_update", None)``.
     """
     if not isinstance(key, str):
-        raise InvalidKeyError(f"invalid ingest key {key!r}: not a string")
+        raise KeySpaceError(f"invalid ingest key {key!r}: not a string")
     prefix = INGEST_PREFIX + "/"
     if not key.startswith(prefix):
-        raise InvalidKeyError(f"invalid ingest key {key!r}: does not start with {prefix!r}")
+        raise KeySpaceError(f"invalid ingest key {key!r}: does not start with {prefix!r}")
     parts = key[len(prefix) :].split("/")
     try:
         if len(parts) == 4 and parts[1] == "fed" and parts[3] == "update":
@@ -173,11 +173,11 @@ def parse_ingest_key(key: str) -> IngestKey:
         if len(parts) == 3 and parts[2] in ("commit", "status"):
             kind: IngestKind = "commit" if parts[2] == "commit" else "status"
             return IngestKey(_vehicle(parts[0]), _log(parts[1]), kind, None)
-    except InvalidKeyError:
+    except KeySpaceError:
         raise
     except InvalidInputError as err:
-        raise InvalidKeyError(f"invalid ingest key {key!r}: {err}") from err
-    raise InvalidKeyError(
+        raise KeySpaceError(f"invalid ingest key {key!r}: {err}") from err
+    raise KeySpaceError(
         f"invalid ingest key {key!r}: expected {prefix}VEHICLE/LOG/chunk/INDEX, "
         f"{prefix}VEHICLE/LOG/commit, {prefix}VEHICLE/LOG/status or "
         f"{prefix}VEHICLE/fed/ROUND/update"
@@ -210,10 +210,10 @@ class ModelKey:
 
 
 def parse_model_key(key: str) -> ModelKey:
-    """Split a manifest or blob key into its parts, or raise InvalidKeyError."""
+    """Split a manifest or blob key into its parts, or raise KeySpaceError."""
     prefix = MODELS_PREFIX + "/"
     if not isinstance(key, str) or not key.startswith(prefix):
-        raise InvalidKeyError(f"invalid model key {key!r}: does not start with {prefix!r}")
+        raise KeySpaceError(f"invalid model key {key!r}: does not start with {prefix!r}")
     parts = key[len(prefix) :].split("/")
     try:
         if len(parts) == 2 and parts[1] == "manifest":
@@ -221,11 +221,11 @@ def parse_model_key(key: str) -> ModelKey:
         if len(parts) == 4 and parts[2] == "blob":
             version = _version(parts[1])
             return ModelKey(_model(parts[0]), "blob", version, _parse_index(parts[3], key))
-    except InvalidKeyError:
+    except KeySpaceError:
         raise
     except InvalidInputError as err:
-        raise InvalidKeyError(f"invalid model key {key!r}: {err}") from err
-    raise InvalidKeyError(
+        raise KeySpaceError(f"invalid model key {key!r}: {err}") from err
+    raise KeySpaceError(
         f"invalid model key {key!r}: expected {prefix}NAME/manifest or "
         f"{prefix}NAME/VERSION/blob/INDEX"
     )

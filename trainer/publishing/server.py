@@ -29,7 +29,7 @@ from shared.catalog.records import ModelState, ReleaseRecord
 from shared.config import MiB
 from shared.models import ModelManifest, ModelOffer, ModelRelease
 from shared.store import ObjectStore, model_key, model_manifest_key
-from shared.transport.errors import InvalidKeyError
+from shared.transport.errors import KeySpaceError
 from shared.transport.keys import (
     MODEL_BLOB_SELECTOR,
     MODEL_MANIFEST_SELECTOR,
@@ -89,7 +89,7 @@ class ModelServer:
         if parsed.kind == "manifest":
             return self.manifest_bytes(parsed.name)
         if parsed.version is None or parsed.index is None:  # pragma: no cover - set for blobs
-            raise InvalidKeyError(f"{key}: a blob key names a version and an index")
+            raise KeySpaceError(f"{key}: a blob key names a version and an index")
         return self.blob(parsed.name, parsed.version, parsed.index)
 
     def manifest_bytes(self, name: str) -> bytes:

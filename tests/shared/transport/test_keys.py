@@ -6,7 +6,7 @@ import pytest
 import zenoh
 
 from shared.errors import InvalidInputError
-from shared.transport.errors import InvalidKeyError
+from shared.transport.errors import KeySpaceError
 from shared.transport.keys import (
     FED_PREFIX,
     FED_ROUND_SELECTOR,
@@ -162,7 +162,7 @@ def test_parse_ingest_key_reads_back_every_kind(key: str, expected: IngestKey) -
     ],
 )
 def test_parse_ingest_key_refuses_malformed_keys(key: str) -> None:
-    with pytest.raises(InvalidKeyError, match="invalid"):
+    with pytest.raises(KeySpaceError, match="invalid"):
         parse_ingest_key(key)
 
 
@@ -192,15 +192,15 @@ def test_parse_ingest_key_refuses_bad_ids_inside_keys(bad: str) -> None:
         f"visc/v1/ingest/veh/{bad}/commit",
         f"visc/v1/ingest/veh/{bad}/status",
     ):
-        with pytest.raises(InvalidKeyError):
+        with pytest.raises(KeySpaceError):
             parse_ingest_key(key)
 
 
 @pytest.mark.parametrize("index", [-1, MAX_INDEX + 1, True, 1.0, "1", None])
 def test_indexes_must_be_small_non_negative_integers(index: object) -> None:
-    with pytest.raises(InvalidKeyError, match="index"):
+    with pytest.raises(KeySpaceError, match="index"):
         ingest_chunk_key("v", "l", index)  # type: ignore[arg-type]
-    with pytest.raises(InvalidKeyError, match="index"):
+    with pytest.raises(KeySpaceError, match="index"):
         model_blob_key("m", "v", index)  # type: ignore[arg-type]
 
 
@@ -230,9 +230,9 @@ def test_fed_update_keys_are_never_chunk_commit_or_status_keys() -> None:
 
 
 def test_round_id_chunk_is_refused_as_ambiguous() -> None:
-    with pytest.raises(InvalidKeyError, match="chunk"):
+    with pytest.raises(KeySpaceError, match="chunk"):
         fed_update_key("v", "chunk")
-    with pytest.raises(InvalidKeyError):
+    with pytest.raises(KeySpaceError):
         parse_ingest_key("visc/v1/ingest/v/fed/chunk/update")
 
 
@@ -246,5 +246,5 @@ def test_federated_keys_refuse_bad_ids(bad: str) -> None:
         with pytest.raises(InvalidInputError):
             build()
     for key in (f"visc/v1/ingest/{bad}/fed/r1/update", f"visc/v1/ingest/v/fed/{bad}/update"):
-        with pytest.raises(InvalidKeyError):
+        with pytest.raises(KeySpaceError):
             parse_ingest_key(key)

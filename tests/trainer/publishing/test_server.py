@@ -16,7 +16,7 @@ from shared.errors import GateError
 from shared.models import ModelOffer
 from shared.protocol import generate_keypair
 from shared.store import FileStore, model_key, model_manifest_key
-from shared.transport.errors import InvalidKeyError, RemoteNotFoundError
+from shared.transport.errors import KeySpaceError, RemoteNotFoundError
 from shared.transport.keys import model_blob_key, parse_model_key
 from shared.transport.keys import model_manifest_key as manifest_topic
 from shared.transport.router import open_router
@@ -128,5 +128,5 @@ def test_model_keys_parse_back_and_bad_ones_are_refused() -> None:
     assert (manifest.name, manifest.kind, manifest.version) == (NAME, "manifest", None)
     for bad in ("visc/v1/models/x", "visc/v1/models/x/v1/blob/01", "visc/v1/ingest/a/b/commit",
                 "visc/v1/models/x/v1/blob/-1", "visc/v1/models/x/../blob/1"):  # fmt: skip
-        with pytest.raises(InvalidKeyError):
+        with pytest.raises(KeySpaceError):
             parse_model_key(bad)

@@ -41,7 +41,7 @@ class LocalTrainingError(EdgeError, InvalidInputError):
     """Local training cannot give a usable update (e.g. the loss went non-finite)."""
 
 
-class TooFewPairsError(LocalTrainingError):
+class TooFewLocalPairsError(LocalTrainingError):
     """The spool holds fewer radar frame pairs than a federated round asks for."""
 
 

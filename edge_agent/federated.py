@@ -35,7 +35,7 @@ from typing import Literal
 
 import zenoh
 
-from edge_agent.errors import LocalTrainingError, SpoolError, StoppedError, TooFewPairsError
+from edge_agent.errors import LocalTrainingError, SpoolError, StoppedError, TooFewLocalPairsError
 from edge_agent.fed_answers import FedAnswer, FedAnswers
 from edge_agent.local_training import TrainingPlan, train_locally
 from edge_agent.model_runtime import LoadedModel
@@ -228,7 +228,7 @@ class FederatedClient:
         )  # fmt: skip
         try:
             update = train_locally(loaded.network, found.pairs, plan, stop=self.stop)
-        except TooFewPairsError as err:  # the spool may hold enough at the next poll
+        except TooFewLocalPairsError as err:  # the spool may hold enough at the next poll
             return FedResult("skipped", rid, f"{err} (from {len(found.logs)} logs)")
         except StoppedError as err:
             return FedResult("stopped", rid, str(err))

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from edge_agent.errors import LocalTrainingError, StoppedError, TooFewPairsError
+from edge_agent.errors import LocalTrainingError, StoppedError, TooFewLocalPairsError
 from edge_agent.radar_frames import RadarPair
 from shared.flowloss import SelfSupervisedConfig, SelfSupervisedLoss
 from trainer.model import ModelInputError, RadarFlowNet, build_model
@@ -140,12 +140,12 @@ def train_locally(
     """Fine-tune a copy of ``network`` on ``pairs`` with L_self; ``network`` is never modified.
 
     Raises:
-        TooFewPairsError: fewer than ``plan.min_pairs`` pairs.
+        TooFewLocalPairsError: fewer than ``plan.min_pairs`` pairs.
         LocalTrainingError: the loss or a weight became non-finite.
         StoppedError: ``stop`` was set (checked between steps).
     """
     if len(pairs) < plan.min_pairs:
-        raise TooFewPairsError(
+        raise TooFewLocalPairsError(
             f"{len(pairs)} radar frame pairs to train on, fewer than the {plan.min_pairs} needed"
         )
     started = time.perf_counter()

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from edge_agent import local_training
-from edge_agent.errors import LocalTrainingError, StoppedError, TooFewPairsError
+from edge_agent.errors import LocalTrainingError, StoppedError, TooFewLocalPairsError
 from edge_agent.local_training import TrainingPlan, mean_loss, pair_loss, train_locally
 from edge_agent.radar_frames import MAX_POINTS, RadarPair, log_pairs, pair_frames, spool_pairs
 from edge_agent.spool import Spool
@@ -96,7 +96,7 @@ def test_the_same_plan_and_pairs_give_the_same_weights(pairs: list[RadarPair]) -
 
 def test_too_few_pairs_is_a_clear_refusal(pairs: list[RadarPair]) -> None:
     plan = TrainingPlan(steps=5, learning_rate=1e-3, batch_pairs=4, min_pairs=16)
-    with pytest.raises(TooFewPairsError, match=r"3 radar frame pairs.*16 needed"):
+    with pytest.raises(TooFewLocalPairsError, match=r"3 radar frame pairs.*16 needed"):
         train_locally(running_model().network, pairs[:3], plan)
 
 

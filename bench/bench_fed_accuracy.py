@@ -51,6 +51,7 @@ from edge_agent.local_training import TrainingPlan, mean_loss, train_locally
 from edge_agent.radar_frames import RadarPair, log_pairs
 from shared.catalog import ModelRecord, ModelState
 from shared.federated import dump_update, load_update
+from shared.files import write_atomic, write_text_atomic
 from shared.flowloss import SelfSupervisedLoss
 from shared.logs import TopicNames
 from trainer.data import find_logs
@@ -94,6 +95,7 @@ def drive(drives: Path, seed: int, seconds: float) -> Path:
     say(" ".join(cmd))
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     folder.mkdir(parents=True, exist_ok=True)
+    # Benchmark scratch, no fsync: a drive a power cut tears is simulated again after deleting it.
     for f in (tmp / SIM_VEHICLE).iterdir():
         f.rename(folder / f.name)  # the MCAP last: its presence marks the drive as done
     shutil.rmtree(tmp)
@@ -131,10 +133,8 @@ def vehicle_update(
              "steps": update.steps, "learning_rate": lr, "loss_before": update.loss_before,
              "loss_after": update.loss_after, "seconds": round(update.seconds, 2)}  # fmt: skip
     folder.mkdir(parents=True, exist_ok=True)
-    tmp = weights_path.with_suffix(".tmp")
-    tmp.write_bytes(dump_update(weights))
-    tmp.rename(weights_path)
-    facts_path.write_text(json.dumps(facts, indent=2) + "\n")
+    write_atomic(weights_path, dump_update(weights))
+    write_text_atomic(facts_path, json.dumps(facts, indent=2) + "\n")  # last: marks it done
     say(f"{round_id} {vehicle}: {update.n_pairs} pairs, L_self {update.loss_before:.4f} -> "
         f"{update.loss_after:.4f} in {update.seconds:.1f}s")  # fmt: skip
     return VehicleUpdate(vehicle, update.n_pairs, weights), facts

@@ -87,6 +87,7 @@ def drive(work: Path, condition: str, split: str, seed: int, plan: Plan) -> Path
          str(seed), "--smoke", str(SMOKE[condition]), "--out", str(tmp)]
     )  # fmt: skip
     folder.mkdir(parents=True, exist_ok=True)
+    # Benchmark scratch, no fsync: a drive a power cut tears is simulated again after deleting it.
     for f in (tmp / VEHICLE).iterdir():
         f.rename(folder / f.name)  # the MCAP last: its presence marks the drive as done
     shutil.rmtree(tmp)
@@ -100,7 +101,7 @@ def label(mcap: Path) -> None:
         return
     tmp = shard.with_name(".tmp." + shard.name)
     heavy([VISC, "label", str(mcap), "--out", str(tmp), "--json"])
-    tmp.rename(shard)
+    tmp.rename(shard)  # `visc label` wrote it durably; the rename only marks it done (scratch)
 
 
 def trained(run: Path, steps: int) -> bool:

@@ -33,8 +33,9 @@ from pathlib import Path
 
 from edge_agent.errors import SpoolError
 from edge_agent.model_runtime import LoadedModel, load_network
-from edge_agent.state import fsync_dir, write_atomic
+from edge_agent.state import write_atomic
 from shared.errors import VISCError
+from shared.files import fsync_dir
 from shared.ids import model_version
 from shared.models import (
     MANIFEST_FILE,

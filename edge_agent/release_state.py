@@ -20,8 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from edge_agent.errors import SpoolError
-from edge_agent.state import fsync_dir, write_atomic
+from edge_agent.state import write_atomic
 from shared.errors import InvalidInputError
+from shared.files import fsync_dir
 from shared.models import MAX_RECORD_BYTES, RELEASE_FILE, ModelRelease, ReleaseStateError
 
 CORRUPT_SUFFIX = ".corrupt-"

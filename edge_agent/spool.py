@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from edge_agent.errors import LogMissingError, SpoolError, SpoolStateError
-from edge_agent.state import LogState, fsync_dir, read_state, write_atomic, write_state
+from edge_agent.state import LogState, read_state, write_atomic, write_state
+from shared.files import atomic_writer, fsync_dir
 from shared.ids import log_id, sha256_file, vehicle_id
 from shared.transport.messages import encode_json
 
@@ -188,32 +189,28 @@ class Spool:
         """
         log = log_id(log) if log is not None else self.new_log_id()
         target = self.mcap_path(log)
-        tmp = self.ready / f".{log}.mcap.tmp"
         with self._lock:
             if target.exists():
                 raise SpoolError(f"{target}: a log with this id is already in the spool")
             try:
-                with open(path, "rb") as src, open(tmp, "wb") as dst:
+                with open(path, "rb") as src, atomic_writer(target) as dst:
                     shutil.copyfileobj(src, dst, 1 << 20)
                     dst.flush()
-                    os.fsync(dst.fileno())
-                state = LogState(
-                    log=log,
-                    vehicle=self.vehicle,
-                    sha256=sha256_file(tmp),
-                    size=tmp.stat().st_size,
-                    chunk_size=self.chunk_size,
-                    created_ns=self.clock_ns(),
-                    source="import",
-                    origin=Path(path).name,
-                    priority=priority,
-                    pinned=pinned,
-                )
-                self.save(state)
-                os.replace(tmp, target)
-                fsync_dir(self.ready)
+                    tmp = Path(dst.name)
+                    state = LogState(
+                        log=log,
+                        vehicle=self.vehicle,
+                        sha256=sha256_file(tmp),
+                        size=tmp.stat().st_size,
+                        chunk_size=self.chunk_size,
+                        created_ns=self.clock_ns(),
+                        source="import",
+                        origin=Path(path).name,
+                        priority=priority,
+                        pinned=pinned,
+                    )
+                    self.save(state)  # before the log is in place (the docstring says why)
             except (OSError, ValueError) as err:
-                tmp.unlink(missing_ok=True)
                 self.state_path(log).unlink(missing_ok=True)
                 raise SpoolError(f"{path}: cannot copy into the spool: {err}") from err
             return state

@@ -13,7 +13,6 @@ server stored the object) or ``quarantined`` (the server set it aside, ``reasons
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Literal
 
@@ -21,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from edge_agent import ranges
 from edge_agent.errors import SpoolError, SpoolStateError
+from shared import files
 
 STATE_SCHEMA_VERSION = 1
 
@@ -88,24 +88,9 @@ def write_state(path: Path, state: LogState) -> None:
 
 
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` by temp file, fsync, rename and directory fsync."""
-    tmp = path.with_name(f".{path.name}.tmp")
+    """Replace ``path`` with ``data`` atomically and durably (:mod:`shared.files`), or raise
+    SpoolError naming it."""
     try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        fsync_dir(path.parent)
+        files.write_atomic(path, data)
     except OSError as err:
-        tmp.unlink(missing_ok=True)
         raise SpoolError(f"{path}: cannot write: {err}") from err
-
-
-def fsync_dir(path: Path) -> None:
-    """Make a rename or unlink in ``path`` durable."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

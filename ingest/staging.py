@@ -66,6 +66,7 @@ from ingest.errors import ConflictError, StagingBusyError, UploadSweptError
 from ingest.group_commit import GroupCommit, GroupCommitStats
 from ingest.prefix_hash import PrefixHash, hash_file
 from ingest.quota import StagingQuota
+from shared.files import fsync_dir
 from shared.ids import log_id, validate_sha256, vehicle_id
 
 BLOCK: Final = 1 << 20
@@ -78,14 +79,6 @@ LOCK: Final = ".staging.lock"
 _RECORD: Final = struct.Struct("<QI32s")
 _RECORD_SIZE: Final = _RECORD.size + 4
 _CACHED_IDLE: Final = 256
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def file_sha256(path: Path) -> str:
@@ -403,9 +396,9 @@ class Staging:
                 os.close(os.open(path, os.O_WRONLY | os.O_CREAT, 0o644))
             here = directory
             while here != self.root:  # the new names, up to the root, survive a power cut
-                _fsync_dir(here)
+                fsync_dir(here)
                 here = here.parent
-            _fsync_dir(self.root)
+            fsync_dir(self.root)
         except BaseException:
             if self.quota is not None:
                 self.quota.release(directory)

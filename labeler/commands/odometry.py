@@ -12,6 +12,7 @@ from typing import Any
 from labeler.pipeline import OdometryResult, run_odometry, write_tum
 from labeler.settings import LabelerSettings
 from shared.cli import settings_from_args
+from shared.files import write_text_atomic
 from shared.logs import read_log
 from shared.observability import configure_logging, event
 
@@ -82,9 +83,7 @@ def write_outputs(result: OdometryResult, out: Path) -> dict[str, str]:
         "degraded": [d.to_dict() for d in result.degraded],
         "init_mode": result.vio.init_mode,
     }
-    tmp = meta.with_name(meta.name + ".tmp")
-    tmp.write_text(json.dumps(doc))
-    tmp.replace(meta)
+    write_text_atomic(meta, json.dumps(doc))
     paths["meta"] = str(meta)
     return paths
 

@@ -1,15 +1,14 @@
 """Odometer checkpoints: a directory with ``model.safetensors``, ``optimizer.safetensors`` and
 ``checkpoint.json`` (model config, training config, step, losses, data summary, code version).
 
-Every file is written to a temporary name and moved into place, the JSON last, so a directory
-whose ``checkpoint.json`` parses is complete. No pickle anywhere: the optimizer state is
-flattened into tensors.
+Every file is written atomically and durably (:mod:`shared.files`), the JSON last, so a
+directory whose ``checkpoint.json`` parses is complete. No pickle anywhere: the optimizer state
+is flattened into tensors.
 """
 
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from safetensors.torch import load_file, save_file
 from labeler.odometer.errors import CheckpointError
 from labeler.odometer.model import InertialOdometer, OdometerConfig
 from shared import __version__
+from shared.files import atomic_path, write_text_atomic
 
 CHECKPOINT_SCHEMA = 1
 MODEL_FILE, OPTIMIZER_FILE, META_FILE = (
@@ -27,12 +27,6 @@ MODEL_FILE, OPTIMIZER_FILE, META_FILE = (
     "optimizer.safetensors",
     "checkpoint.json",
 )
-
-
-def _replace(path: Path, write: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
 
 
 def save_checkpoint(
@@ -44,11 +38,13 @@ def save_checkpoint(
     """Write the checkpoint into ``out_dir`` (created if needed)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     weights = {k: v.detach().contiguous() for k, v in model.state_dict().items()}
-    _replace(out_dir / MODEL_FILE, lambda p: save_file(weights, str(p)))
+    with atomic_path(out_dir / MODEL_FILE) as tmp:
+        save_file(weights, str(tmp))
     opt_meta: dict[str, Any] = {}
     if optimizer is not None:
         tensors, opt_meta = _flatten_optimizer(optimizer)
-        _replace(out_dir / OPTIMIZER_FILE, lambda p: save_file(tensors, str(p)))
+        with atomic_path(out_dir / OPTIMIZER_FILE) as tmp:
+            save_file(tensors, str(tmp))
     doc = {
         "schema_version": CHECKPOINT_SCHEMA,
         "kind": "labeler.odometer",
@@ -57,7 +53,7 @@ def save_checkpoint(
         "optimizer": opt_meta,
         **meta,
     }
-    _replace(out_dir / META_FILE, lambda p: p.write_text(json.dumps(doc, indent=2, sort_keys=True)))
+    write_text_atomic(out_dir / META_FILE, json.dumps(doc, indent=2, sort_keys=True))
 
 
 def load_checkpoint(path: Path) -> tuple[InertialOdometer, dict[str, Any]]:
@@ -132,4 +128,4 @@ def save_calibration(path: Path, calibration: dict[str, Any]) -> None:
     """
     _model, meta = load_checkpoint(path)
     meta["calibration"] = calibration
-    _replace(path / META_FILE, lambda p: p.write_text(json.dumps(meta, indent=2, sort_keys=True)))
+    write_text_atomic(path / META_FILE, json.dumps(meta, indent=2, sort_keys=True))

@@ -13,6 +13,7 @@ import numpy as np
 
 from labeler.odometer.inputs import Segments, build_segments
 from labeler.odometer.model import OdometerConfig
+from shared.files import atomic_writer
 from shared.logs import DriveLog, read_log
 
 
@@ -44,9 +45,8 @@ def vio_targets(
     valid = ~(bad[:-1] | bad[1:])
     if cache is not None:
         cache.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cache.with_name(cache.stem + ".tmp.npz")
-        np.savez(tmp, t_ns=vio.t_ns, T=vio.T_world_body, valid=valid)
-        tmp.replace(cache)
+        with atomic_writer(cache) as f:  # a torn cache file would fail every later run
+            np.savez(f, t_ns=vio.t_ns, T=vio.T_world_body, valid=valid)
     return vio.t_ns, vio.T_world_body, valid
 
 

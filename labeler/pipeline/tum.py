@@ -2,23 +2,22 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from labeler.pipeline.errors import OdometryInputError
+from shared.files import atomic_writer
 from shared.geometry import quat_to_rot, rot_to_quat
 
 
 def write_tum(path: Path, t_ns: np.ndarray, T_world_body: np.ndarray) -> None:
-    """Write poses (N, 4, 4) at ``t_ns`` (N,); written to a temp file, then moved in place."""
+    """Write poses (N, 4, 4) at ``t_ns`` (N,), atomically and durably (:mod:`shared.files`)."""
     q = rot_to_quat(T_world_body[:, :3, :3])
     rows = np.column_stack([np.asarray(t_ns) / 1e9, T_world_body[:, :3, 3], q])
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    np.savetxt(tmp, rows, fmt=["%.9f"] + ["%.6f"] * 3 + ["%.9f"] * 4)
-    os.replace(tmp, path)
+    with atomic_writer(path) as f:
+        np.savetxt(f, rows, fmt=["%.9f"] + ["%.6f"] * 3 + ["%.9f"] * 4)
 
 
 def read_tum(path: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -11,6 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shared.files import atomic_writer
 from shared.labels.errors import LabelShardError
 from shared.labels.shard import HEADER_KEYS, REQUIRED_KEYS, SCHEMA_VERSION, LabelShard
 
@@ -24,19 +23,11 @@ def shard_path(log_path: Path | str) -> Path:
 
 
 def write_shard(path: Path | str, shard: LabelShard) -> Path:
-    """Write ``shard`` to ``path`` via a temporary file in the same folder, then rename."""
+    """Write ``shard`` to ``path`` atomically and durably (:mod:`shared.files`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, allow_pickle=False, **shard.to_arrays())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_writer(path) as f:
+        np.savez_compressed(f, allow_pickle=False, **shard.to_arrays())
     return path
 
 

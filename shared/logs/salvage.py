@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
+from shared.files import atomic_writer
 from shared.logs.container import McapFile
 from shared.logs.errors import LogError
 from shared.logs.schemas import PROFILE
@@ -36,14 +36,13 @@ def salvage(path_in: Path | str, path_out: Path | str) -> SalvageReport:
 
     The bytes of each message are copied as they are, with their channels, schemas, times and
     sequence numbers. A ``visc_salvage`` metadata record says what was cut. The output is
-    written beside ``path_out`` and renamed onto it once complete and fsynced.
+    written to ``path_out`` atomically and durably (:mod:`shared.files`).
     """
     path_in, path_out = Path(path_in), Path(path_out)
-    tmp = path_out.with_name(path_out.name + ".salvage-tmp")
     counts: dict[str, int] = {}
     with McapFile(path_in) as f:
         try:
-            with open(tmp, "wb") as out:
+            with atomic_writer(path_out) as out:
                 writer = Writer(out, chunk_size=MiB, compression=CompressionType.ZSTD)
                 writer.start(
                     profile=f.profile or PROFILE, library=f"{f.library}; salvaged by {LIBRARY}"
@@ -86,13 +85,8 @@ def salvage(path_in: Path | str, path_out: Path | str) -> SalvageReport:
                     },
                 )
                 writer.finish()
-                out.flush()
-                os.fsync(out.fileno())
-            os.replace(tmp, path_out)
         except OSError as err:
-            tmp.unlink(missing_ok=True)
             raise LogError(f"{path_out}: cannot write the salvaged log: {err}") from err
-        _fsync_dir(path_out.parent)
         return SalvageReport(
             path_in=path_in,
             path_out=path_out,
@@ -104,11 +98,3 @@ def salvage(path_in: Path | str, path_out: Path | str) -> SalvageReport:
             bytes_valid=scan.valid_end if truncated else f.size,
             topics=counts,
         )
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

@@ -17,6 +17,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Final
 
+from shared.files import write_text_atomic
 from shared.ids import sha256_bytes, sha256_file
 from shared.models.errors import ArtifactIntegrityError, ManifestSignatureError, PublicKeyError
 from shared.models.manifest import ModelManifest, canonical_json
@@ -59,7 +60,7 @@ def write_signing_key(path: Path | str) -> tuple[Path, Path, str]:
     private, public = generate_keypair()
     key_path = save_private_key(path, private)
     pub_path = key_path.with_name(key_path.name + PUBLIC_SUFFIX)
-    pub_path.write_text(public.hex() + "\n")
+    write_text_atomic(pub_path, public.hex() + "\n")
     return key_path, pub_path, key_id(public)
 
 

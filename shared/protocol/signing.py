@@ -41,10 +41,8 @@ import base64
 import binascii
 import hashlib
 import json
-import os
 import re
 import secrets
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Final, Protocol
@@ -53,6 +51,7 @@ from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
+from shared.files import write_atomic
 from shared.protocol.errors import KeyFileError, ProtocolInputError, SignatureError
 from shared.protocol.records import PROTOCOL_VERSION
 
@@ -140,29 +139,14 @@ def verify_detached(
 
 
 def save_private_key(path: Path | str, private_key: bytes) -> Path:
-    """Write the key as PKCS#8 PEM, mode 0600, atomically (temp file, fsync, rename)."""
+    """Write the key as PKCS#8 PEM, mode 0600, atomically and durably (:mod:`shared.files`)."""
     path = Path(path)
     pem = _private(private_key).private_bytes(
         serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
     )
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            os.fchmod(fd, 0o600)
-            with os.fdopen(fd, "wb") as f:
-                f.write(pem)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+        write_atomic(path, pem, mode=0o600)
     except OSError as err:
         raise KeyFileError(f"cannot write private key {path}: {err}") from err
     return path

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shared.files import atomic_writer
 from shared.sim.errors import TruthError, TruthNotFoundError
 
 SCHEMA_VERSION = 1
@@ -56,9 +57,12 @@ REQUIRED = (
 
 
 def write_npz(path: Path, arrays: dict[str, Any]) -> None:
-    """A deflated ``.npz`` whose bytes depend on the arrays only (written via a temp file)."""
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
+    """A deflated ``.npz`` whose bytes depend on the arrays only (written atomically and
+    durably, :mod:`shared.files`)."""
+    with (
+        atomic_writer(path) as f,
+        zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED, compresslevel=6) as zf,
+    ):
         for name in sorted(arrays):
             buf = io.BytesIO()
             np.lib.format.write_array(buf, np.asarray(arrays[name]), allow_pickle=False)
@@ -66,7 +70,6 @@ def write_npz(path: Path, arrays: dict[str, Any]) -> None:
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
             zf.writestr(info, buf.getvalue())
-    tmp.replace(path)
 
 
 @dataclass(frozen=True)

@@ -22,10 +22,8 @@ Contract, the same on every backend:
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import os
-import secrets
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
@@ -33,6 +31,7 @@ from types import TracebackType
 from typing import Final, Self
 
 from shared.errors import InvalidInputError
+from shared.files import atomic_writer
 from shared.ids import validate_sha256
 from shared.store.chunks import Chunk, check_digest, file_chunks, slices, verified
 from shared.store.errors import LocalFileError, ObjectExistsError, StoreError
@@ -315,7 +314,7 @@ class ObjectStore(ABC):
         return b"".join(self.iter_chunks(key, DEFAULT_CHUNK_SIZE * 8, verify=verify))
 
     def get_file(self, key: str, path: Path, *, verify: bool = True) -> ObjectInfo:
-        """Write an object to the local file ``path`` atomically (temporary file, then replace).
+        """Write an object to the local file ``path`` atomically and durably (:mod:`shared.files`).
 
         On any failure ``path`` is left as it was.
 
@@ -326,22 +325,16 @@ class ObjectStore(ABC):
         """
         path = Path(path)
         info, chunks = self.open_chunks(key, verify=verify)
-        tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}.tmp")
         try:
-            with tmp.open("xb") as out:
+            with atomic_writer(path) as out:
                 for chunk in chunks:
                     out.write(chunk)
-                out.flush()
-                os.fsync(out.fileno())
-            os.replace(tmp, path)
         except OSError as err:
             raise LocalFileError(f"cannot write object {key} to {path}: {err}") from err
         finally:
             close = getattr(chunks, "close", None)
             if close is not None:
                 close()
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
         return info
 
     @abstractmethod

@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import BinaryIO, Final
 
 from shared.errors import InvalidInputError
+from shared.files import fsync_dir, temp_name
 from shared.store.base import ObjectStore
 from shared.store.chunks import Chunk, Tally, check_digest, file_chunks
 from shared.store.errors import (
@@ -98,7 +99,7 @@ class FileStore(ObjectStore):
                 except FileExistsError:
                     if not path.is_dir():
                         raise self._conflict(key, path) from None
-                _fsync_dir(path.parent)
+                fsync_dir(path.parent)
         except NotADirectoryError as err:
             raise self._conflict(key, directory) from err
         except OSError as err:
@@ -181,7 +182,7 @@ class FileStore(ObjectStore):
         if not stat.S_ISREG(source.st_mode):
             return copy()
         self._ensure_dir(key, data_path.parent)
-        tmp = data_path.with_name(f".{data_path.name}.{secrets.token_hex(8)}.tmp")
+        tmp = temp_name(data_path)
         try:
             os.link(path, tmp, follow_symlinks=False)
         except FileNotFoundError as err:
@@ -246,12 +247,12 @@ class FileStore(ObjectStore):
             except OSError as err:
                 raise StoreError(f"cannot publish object {info.key} in {self}: {err}") from err
             try:
-                _fsync_dir(data_path.parent)
+                fsync_dir(data_path.parent)
                 try:
                     os.link(meta_tmp, meta_path)
                 except FileExistsError:
                     self._settle_metadata(info, meta_tmp, meta_path)
-                _fsync_dir(data_path.parent)
+                fsync_dir(data_path.parent)
             except OSError as err:
                 raise StoreError(f"cannot publish metadata of {info.key}: {err}") from err
         finally:
@@ -313,7 +314,7 @@ class FileStore(ObjectStore):
         try:
             with contextlib.suppress(FileExistsError):  # the writer itself got there first
                 os.link(meta_tmp, meta_path)
-            _fsync_dir(data_path.parent)
+            fsync_dir(data_path.parent)
         except OSError as err:
             raise StoreError(f"cannot write metadata of {key}: {err}") from err
         finally:
@@ -344,7 +345,7 @@ class FileStore(ObjectStore):
                 data_path.unlink()
             with contextlib.suppress(FileNotFoundError):
                 meta_path.unlink()
-            _fsync_dir(data_path.parent)
+            fsync_dir(data_path.parent)
         except OSError as err:
             raise StoreError(f"cannot delete object {key} in {self}: {err}") from err
 
@@ -477,14 +478,6 @@ def _make_read_only(path: Path, key: str) -> None:
         os.chmod(path, _READ_ONLY)
     except OSError as err:
         raise StoreError(f"cannot write {path} for object {key}: {err}") from err
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _read(stream: BinaryIO, chunk_size: int, key: str) -> Iterator[bytes]:

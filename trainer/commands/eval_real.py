@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from shared.files import write_text_atomic
 from trainer.evaluation import BASELINE
 from trainer.evaluation.report import Column, render_table
 from trainer.realradar import (
@@ -110,10 +109,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".eval_real.", dir=args.out)
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps(body(True), indent=2, sort_keys=True) + "\n")
-        os.replace(tmp, args.out / "eval_real.json")
+        text = json.dumps(body(True), indent=2, sort_keys=True) + "\n"
+        write_text_atomic(args.out / "eval_real.json", text)
     if args.json:
         print(json.dumps(body(args.per_pair), indent=2, sort_keys=True))
     else:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
@@ -12,6 +10,7 @@ from typing import Any, TextIO
 from rich.console import Console
 from rich.table import Table
 
+from shared.files import write_text_atomic
 from trainer.evaluation.harness import EvalMetrics
 
 COLUMNS = (
@@ -75,17 +74,10 @@ def markdown(rows: Sequence[Row], title: str = "Scene flow") -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def write_report(folder: Path, rows: Sequence[Row], meta: dict[str, Any]) -> list[Path]:
     """``eval.json`` and ``eval.md`` in ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
     js, md = folder / "eval.json", folder / "eval.md"
-    _write(js, json.dumps(report_dict(rows, meta), indent=2, sort_keys=True) + "\n")
-    _write(md, markdown(rows))
+    write_text_atomic(js, json.dumps(report_dict(rows, meta), indent=2, sort_keys=True) + "\n")
+    write_text_atomic(md, markdown(rows))
     return [js, md]

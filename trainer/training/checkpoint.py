@@ -4,16 +4,13 @@ A checkpoint ``NAME`` in a run folder is three files: ``NAME.safetensors`` (mode
 ``NAME.optim.safetensors`` (optimizer tensors) and ``NAME.json`` (the manifest: model config,
 loss config, training config, step, the optimizer's non-tensor state, data summary, code
 version, validation loss and the sha256 of both tensor files). No pickle anywhere. Each file is
-written to a temporary name and renamed; the manifest goes last, and a reader checks the
-checksums, so a crash mid-write never passes for a good checkpoint.
+written atomically and durably (:mod:`shared.files`); the manifest goes last, and a reader
+checks the checksums, so a crash mid-write never passes for a good checkpoint.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +21,7 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor, nn
 
 from shared import __version__
+from shared.files import atomic_path, write_text_atomic
 from shared.ids import sha256_file
 from trainer.model import ModelConfig, RadarFlowNet, build_model
 from trainer.model.errors import ModelConfigError
@@ -31,17 +29,6 @@ from trainer.training.errors import CheckpointError, CheckpointNotFoundError
 
 SCHEMA_VERSION = 1
 KIND = "visc-radar-flow-checkpoint"
-
-
-def _atomic(path: Path, write: Callable[[Path], object]) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def flatten_optimizer(state: dict[str, Any]) -> tuple[dict[str, Tensor], dict[str, Any]]:
@@ -80,9 +67,11 @@ def save_checkpoint(
     weights = folder / f"{name}.safetensors"
     optim = folder / f"{name}.optim.safetensors"
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    _atomic(weights, lambda p: save_file(state, str(p)))
+    with atomic_path(weights) as tmp:
+        save_file(state, str(tmp))
     opt_tensors, opt_rest = flatten_optimizer(optimizer.state_dict())
-    _atomic(optim, lambda p: save_file(opt_tensors, str(p)))
+    with atomic_path(optim) as tmp:
+        save_file(opt_tensors, str(tmp))
     full = {
         "schema_version": SCHEMA_VERSION,
         "kind": KIND,
@@ -96,7 +85,7 @@ def save_checkpoint(
     }
     path = folder / f"{name}.json"
     text = json.dumps(full, indent=2, sort_keys=True)
-    _atomic(path, lambda p: p.write_text(text + "\n"))
+    write_text_atomic(path, text + "\n")
     return path
 
 

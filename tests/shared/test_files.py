@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import stat
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -86,33 +87,33 @@ def test_fsync_dir_syncs_the_directory_itself(tmp_path: Path) -> None:
     assert sync.inodes == [tmp_path.stat().st_ino]
 
 
-def test_a_failing_streamed_write_keeps_the_old_file_and_leaves_no_temp(tmp_path: Path) -> None:
+def write_half_streamed(target: Path) -> None:
+    with atomic_writer(target) as f:
+        f.write(b"half of the new")
+        raise WriterFailedError
+
+
+def write_half_by_name(target: Path) -> None:
+    with atomic_path(target) as tmp:
+        tmp.write_bytes(b"half")
+        raise WriterFailedError
+
+
+@pytest.mark.parametrize("write_half", [write_half_streamed, write_half_by_name])
+def test_a_write_failing_midway_keeps_the_old_file_and_leaves_no_temp(
+    tmp_path: Path, write_half: Callable[[Path], None]
+) -> None:
     target = tmp_path / "weights.safetensors"
     target.write_bytes(b"old")
-
-    def fail_midway() -> None:
-        with atomic_writer(target) as f:
-            f.write(b"half of the new")
-            raise WriterFailedError
-
     with pytest.raises(WriterFailedError):
-        fail_midway()
+        write_half(target)
     assert target.read_bytes() == b"old"
     assert leftovers(tmp_path) == []
 
 
-def test_a_failing_write_by_name_keeps_the_old_file_and_leaves_no_temp(tmp_path: Path) -> None:
+def test_a_write_by_name_that_wrote_nothing_keeps_the_old_file(tmp_path: Path) -> None:
     target = tmp_path / "table.tum"
     target.write_bytes(b"old")
-
-    def fail_midway() -> None:
-        with atomic_path(target) as tmp:
-            tmp.write_bytes(b"half")
-            raise WriterFailedError
-
-    with pytest.raises(WriterFailedError):
-        fail_midway()
-    assert target.read_bytes() == b"old"
     with pytest.raises(FileNotFoundError), atomic_path(target):
         pass  # nothing was written there: nothing replaces the old file
     assert target.read_bytes() == b"old"

@@ -29,6 +29,7 @@ from shared.errors import InvalidInputError, VISCError
 from shared.labels import LabelShard, write_shard
 from shared.logs import read_log
 from shared.observability import event
+from shared.retry import Backoff, RetryPolicy
 from shared.store import ObjectExistsError, ObjectStore, label_key, log_key
 
 LOG = logging.getLogger("visc.labeler.worker")
@@ -160,17 +161,20 @@ def run_worker(
     idle_s: float = 5.0,
     max_idle_s: float = 60.0,
 ) -> dict[str, int]:
-    """Step until ``exit_event`` (or, with ``until_empty``, the queue is empty); counts."""
+    """Step until ``exit_event`` (or, with ``until_empty``, the queue is empty); counts.
+
+    An empty queue is polled again after ``idle_s``, doubling to ``max_idle_s`` while it stays
+    empty (the retry policy's schedule, without jitter); any job resets the wait.
+    """
     counts = {s.value: 0 for s in Status}
-    wait = idle_s
+    idle = Backoff(RetryPolicy(initial_s=idle_s, multiplier=2.0, max_delay_s=max_idle_s, jitter=0))
     while not exit_event.is_set():
         outcome = worker.step()
         counts[outcome.status.value] += 1
         if outcome.status != Status.IDLE:
-            wait = idle_s
+            idle.reset()
             continue
         if until_empty:
             break
-        exit_event.wait(wait)
-        wait = min(wait * 2, max_idle_s)
+        exit_event.wait(idle.next_delay())
     return counts

@@ -8,7 +8,7 @@ stop, and :class:`edge_agent.agent.EdgeAgent` lists every daemon in one table.
   or not), :class:`~edge_agent.sources.SimSource` (a ``shared.sim`` drive played as live).
 * :mod:`edge_agent.recorder` — segments rotated by duration, crash-safe; :func:`recover`.
 * :mod:`edge_agent.spool` / :mod:`edge_agent.state` — the spool layout and each log's JSON
-  state sidecar (:class:`~edge_agent.state.LogState`, schema version 1).
+  state sidecar (:class:`~edge_agent.state.SpoolLogState`, schema version 1).
 * :mod:`edge_agent.deleter` — the disk quota and the eviction policy.
 * :mod:`edge_agent.uploader` — chunks in a window, resume from the server's status, commit;
   :mod:`edge_agent.ingest_client` speaks ``shared.protocol``; :mod:`edge_agent.bandwidth` caps.

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Literal
 
 from edge_agent.spool import Spool
-from edge_agent.state import LogState
+from edge_agent.state import SpoolLogState
 from shared.observability import event
 
 logger = logging.getLogger("visc.edge.deleter")
@@ -48,10 +48,10 @@ class Deleter:
         self.allow_evict_unuploaded = allow_evict_unuploaded
         self.full = threading.Event()
 
-    def candidates(self) -> list[LogState | Path]:
+    def candidates(self) -> list[SpoolLogState | Path]:
         """What may be evicted now, in eviction order."""
         states = [s for s in self.spool.entries() if not self.spool.busy(s.log)]
-        chosen: list[LogState | Path] = [s for s in states if s.state == "committed"]
+        chosen: list[SpoolLogState | Path] = [s for s in states if s.state == "committed"]
         chosen += [s for s in states if s.state == "quarantined"]
         if self.allow_evict_unuploaded:
             others = sorted(

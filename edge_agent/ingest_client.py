@@ -25,7 +25,7 @@ import zenoh
 
 from edge_agent.errors import EdgeConfigError
 from edge_agent.settings import EdgeSettings
-from edge_agent.state import LogState
+from edge_agent.state import SpoolLogState
 from shared.errors import InvalidInputError
 from shared.models import parse_public_key
 from shared.observability import event
@@ -99,16 +99,16 @@ class IngestClient:
         return reply.json()
 
     @staticmethod
-    def ref(state: LogState) -> UploadRef:
+    def ref(state: SpoolLogState) -> UploadRef:
         """The upload a log's state describes."""
         return UploadRef(state.sha256, state.size, state.chunk_size)
 
-    def status(self, state: LogState) -> StatusReply:
+    def status(self, state: SpoolLogState) -> StatusReply:
         """What the server holds of this log."""
         key = ingest_status_key(self.vehicle, state.log)
         return StatusReply.from_json(self._request(key, b"", self.ref(state).to_fields()))
 
-    def chunk(self, state: LogState, index: int, data: bytes) -> bool:
+    def chunk(self, state: SpoolLogState, index: int, data: bytes) -> bool:
         """Send chunk ``index``; True when the server stored it now (False: it had it)."""
         key = ingest_chunk_key(self.vehicle, state.log, index)
         # One hash per chunk: it is both the claimed chunk_sha256 and what the signature covers.
@@ -119,7 +119,7 @@ class IngestClient:
             raise InvalidInputError(f"{key}: the server acked chunk {ack.index}, not {index}")
         return ack.stored
 
-    def commit(self, state: LogState, metadata: Mapping[str, str]) -> CommitReply:
+    def commit(self, state: SpoolLogState, metadata: Mapping[str, str]) -> CommitReply:
         """Ask the server to assemble, validate and store the log (safe to repeat)."""
         key = ingest_commit_key(self.vehicle, state.log)
         ref = self.ref(state)

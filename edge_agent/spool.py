@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from edge_agent.errors import LogMissingError, SpoolError, SpoolStateError
-from edge_agent.state import LogState, read_state, write_atomic, write_state
-from shared.files import atomic_writer, fsync_dir
+from edge_agent.state import SpoolLogState, read_state, write_atomic, write_state
+from shared.files import atomic_writer, fsync_dir, sweep_temporaries
 from shared.ids import log_id, sha256_file, vehicle_id
 from shared.transport.messages import encode_json
 
@@ -86,7 +86,7 @@ class Spool:
                 seq += 1
 
     # --- states -----------------------------------------------------------------------------
-    def entries(self, problems: list[tuple[str, SpoolError]] | None = None) -> list[LogState]:
+    def entries(self, problems: list[tuple[str, SpoolError]] | None = None) -> list[SpoolLogState]:
         """Every log in ``ready/`` with its state (adopting files that have none), oldest first.
 
         A log whose state cannot be read or written is left out, and added to ``problems``
@@ -106,7 +106,7 @@ class Spool:
             self._drop_orphan(sidecar)
         return sorted(states, key=lambda s: (s.created_ns, s.log))
 
-    def state(self, log: str) -> LogState:
+    def state(self, log: str) -> SpoolLogState:
         """The state of ``log`` (adopting the file if it has no valid sidecar)."""
         with self._lock:
             mcap = self.mcap_path(log)
@@ -117,18 +117,20 @@ class Spool:
             except (FileNotFoundError, SpoolStateError):
                 return self._adopt(log, source="adopted")
 
-    def save(self, state: LogState) -> LogState:
+    def save(self, state: SpoolLogState) -> SpoolLogState:
         """Write ``state`` as its log's sidecar."""
         with self._lock:
             write_state(self.state_path(state.log), state)
         return state
 
-    def update(self, log: str, **changes: Any) -> LogState:
+    def update(self, log: str, **changes: Any) -> SpoolLogState:
         """Read, change and write back ``log``'s state (one lock, so threads never interleave)."""
         with self._lock:
             return self.save(self.state(log).model_copy(update=changes))
 
-    def _adopt(self, log: str, source: str, priority: int = 0, pinned: bool = False) -> LogState:
+    def _adopt(
+        self, log: str, source: str, priority: int = 0, pinned: bool = False
+    ) -> SpoolLogState:
         mcap = self.mcap_path(log)
         try:
             digest, size = sha256_file(mcap), mcap.stat().st_size
@@ -136,7 +138,7 @@ class Spool:
             raise LogMissingError(f"{mcap}: no such log in the spool") from err
         except OSError as err:
             raise SpoolError(f"{mcap}: cannot read: {err}") from err
-        state = LogState(
+        state = SpoolLogState(
             log=log,
             vehicle=self.vehicle,
             sha256=digest,
@@ -168,7 +170,7 @@ class Spool:
                 sidecar.unlink(missing_ok=True)
 
     # --- adding and removing ----------------------------------------------------------------
-    def publish(self, part: Path, log: str, source: str = "recorder") -> LogState:
+    def publish(self, part: Path, log: str, source: str = "recorder") -> SpoolLogState:
         """Move a finished, fsynced segment into ``ready/`` and give it its state."""
         with self._lock:
             try:
@@ -181,7 +183,7 @@ class Spool:
 
     def add_file(
         self, path: Path, *, log: str | None = None, priority: int = 0, pinned: bool = False
-    ) -> LogState:
+    ) -> SpoolLogState:
         """Copy an existing log (e.g. a user's bag) into the spool for upload.
 
         The sidecar is written before the log is renamed into ``ready/``, so a running agent
@@ -197,7 +199,7 @@ class Spool:
                     shutil.copyfileobj(src, dst, 1 << 20)
                     dst.flush()
                     tmp = Path(dst.name)
-                    state = LogState(
+                    state = SpoolLogState(
                         log=log,
                         vehicle=self.vehicle,
                         sha256=sha256_file(tmp),
@@ -264,6 +266,14 @@ class Spool:
     def busy(self, log: str) -> bool:
         with self._lock:
             return log in self._busy
+
+    def sweep_temporaries(self) -> int:
+        """Remove the temporary files of writes a crash cut short (each has a unique name, so
+        none is reused), once older than an import may take; how many."""
+        now = lambda: self.clock_ns() / 1e9  # noqa: E731
+        age_s = ORPHAN_AGE_NS / 1e9
+        folders = (self.recording, self.ready, self.broken)
+        return sum(sweep_temporaries(d, older_than_s=age_s, now=now) for d in folders)
 
     # --- usage ------------------------------------------------------------------------------
     def usage_bytes(self) -> int:

@@ -31,7 +31,7 @@ ON_SERVER: frozenset[str] = frozenset({"committed", "quarantined"})
 PENDING: frozenset[str] = frozenset({"recorded", "uploading"})
 
 
-class LogState(BaseModel):
+class SpoolLogState(BaseModel):
     """One log's sidecar (schema version 1)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -71,18 +71,18 @@ class LogState(BaseModel):
         return self.state in PENDING
 
 
-def read_state(path: Path) -> LogState:
+def read_state(path: Path) -> SpoolLogState:
     """Parse a sidecar, or raise SpoolStateError naming it."""
     try:
         data = json.loads(path.read_bytes())
-        return LogState.model_validate(data)
+        return SpoolLogState.model_validate(data)
     except FileNotFoundError:
         raise
     except (OSError, ValueError, ValidationError) as err:
         raise SpoolStateError(f"{path}: not a valid log state sidecar: {err}") from err
 
 
-def write_state(path: Path, state: LogState) -> None:
+def write_state(path: Path, state: SpoolLogState) -> None:
     """Replace the sidecar at ``path`` atomically and durably."""
     write_atomic(path, (state.model_dump_json(indent=1) + "\n").encode())
 

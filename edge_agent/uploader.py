@@ -38,7 +38,7 @@ from edge_agent.bandwidth import TokenBucket
 from edge_agent.errors import EdgeConfigError, LogMissingError, LogUnreadableError, SpoolError
 from edge_agent.ingest_client import IngestClient
 from edge_agent.spool import Spool
-from edge_agent.state import LogState
+from edge_agent.state import SpoolLogState
 from shared.errors import InvalidInputError, UnavailableError
 from shared.observability import event
 from shared.transport.errors import RemoteError, RemoteInvalidError
@@ -76,7 +76,7 @@ def permanent(err: RemoteError) -> bool:
     return isinstance(err, RemoteInvalidError)
 
 
-def queue_order(state: LogState) -> tuple[bool, int, int, str]:
+def queue_order(state: SpoolLogState) -> tuple[bool, int, int, str]:
     """Sort key of the upload queue: pinned first, then higher priority, then oldest."""
     return (not state.pinned, -state.priority, state.created_ns, state.log)
 
@@ -115,7 +115,7 @@ class Uploader:
     def __exit__(self, *_exc: object) -> None:
         self.close()
 
-    def queue(self, problems: list[tuple[str, SpoolError]] | None = None) -> list[LogState]:
+    def queue(self, problems: list[tuple[str, SpoolError]] | None = None) -> list[SpoolLogState]:
         """The logs still to upload, in the order they will go."""
         return sorted((s for s in self.spool.entries(problems) if s.pending), key=queue_order)
 
@@ -203,7 +203,7 @@ class Uploader:
         )
         return StepResult("failed", log, str(err))
 
-    def _send(self, state: LogState, todo: list[int]) -> bool:
+    def _send(self, state: SpoolLogState, todo: list[int]) -> bool:
         """Send chunks ``todo`` through the window; False when told to stop first."""
         pending = deque(todo)
         in_flight: dict[Future[bool], tuple[int, int, bytearray | None]] = {}
@@ -265,13 +265,15 @@ class Uploader:
             raise error
         return not pending
 
-    def _progress(self, state: LogState, acked: tuple[tuple[int, int], ...], sent: int) -> None:
+    def _progress(
+        self, state: SpoolLogState, acked: tuple[tuple[int, int], ...], sent: int
+    ) -> None:
         """Write the acks so far to the log's sidecar."""
         self.spool.update(state.log, acked=acked, state="uploading", bytes_sent=sent)
 
     def _finish(
         self,
-        state: LogState,
+        state: SpoolLogState,
         outcome: str,
         object_key: str | None,
         reasons: tuple[str, ...],
@@ -303,7 +305,7 @@ class Uploader:
 
 
 def _read_chunk(
-    fd: int, state: LogState, index: int, buffer: bytearray | None
+    fd: int, state: SpoolLogState, index: int, buffer: bytearray | None
 ) -> tuple[bytes, bytearray | None]:
     """Chunk ``index``, and the reusable buffer holding it (None: a shorter, last chunk).
 
@@ -331,7 +333,7 @@ def _read_chunk(
     return data, buffer
 
 
-def _metadata(state: LogState) -> dict[str, str]:
+def _metadata(state: SpoolLogState) -> dict[str, str]:
     doc = {
         "log": state.log,
         "source": state.source,

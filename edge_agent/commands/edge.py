@@ -19,7 +19,7 @@ from edge_agent.ingest_client import vehicle_signer
 from edge_agent.settings import EdgeAgentSettings
 from edge_agent.sources import ReplaySource, SensorMessage, SimSource
 from edge_agent.spool import Spool
-from edge_agent.state import LogState
+from edge_agent.state import SpoolLogState
 from shared.cli import settings_from_args
 from shared.errors import InvalidInputError, NotFoundError, UnavailableError
 from shared.ids import model_name
@@ -207,7 +207,7 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def queue_row(state: LogState) -> dict[str, Any]:
+def queue_row(state: SpoolLogState) -> dict[str, Any]:
     """One log of the queue as a JSON-ready row."""
     return {
         "log": state.log,

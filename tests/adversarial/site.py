@@ -26,7 +26,7 @@ import zenoh
 
 from edge_agent.ingest_client import IngestClient
 from edge_agent.spool import Spool
-from edge_agent.state import LogState
+from edge_agent.state import SpoolLogState
 from edge_agent.uploader import StepResult, Uploader
 from ingest.service import IngestService
 from shared.catalog import Catalog, open_catalog
@@ -80,7 +80,7 @@ class Vehicle:
     client: IngestClient
     uploader: Uploader
 
-    def upload(self, path: Path, log: str) -> tuple[StepResult, LogState]:
+    def upload(self, path: Path, log: str) -> tuple[StepResult, SpoolLogState]:
         """Spool ``path`` as ``log`` and run one uploader step on it."""
         self.spool.add_file(path, log=log)
         result = self.uploader.step()

@@ -6,11 +6,11 @@ from pathlib import Path
 
 from edge_agent.deleter import Deleter
 from edge_agent.spool import Spool
-from edge_agent.state import LogState
+from edge_agent.state import SpoolLogState
 from tests.edge_agent.logs import write_log
 
 
-def fill(spool: Spool, tmp_path: Path, states: list[str]) -> list[LogState]:
+def fill(spool: Spool, tmp_path: Path, states: list[str]) -> list[SpoolLogState]:
     out = []
     for i, state in enumerate(states):
         added = spool.add_file(write_log(tmp_path / f"{i}.mcap", seconds=0.2, seed=i))

@@ -10,7 +10,7 @@ import pytest
 from edge_agent import ranges
 from edge_agent.errors import LogMissingError, SpoolError
 from edge_agent.spool import ORPHAN_AGE_NS, Spool
-from edge_agent.state import LogState, read_state
+from edge_agent.state import SpoolLogState, read_state
 from shared.ids import sha256_file, validate_id
 from tests.edge_agent.conftest import CHUNK, VEHICLE, Clock
 from tests.edge_agent.logs import write_log
@@ -117,7 +117,7 @@ def test_usage_counts_every_file(spool: Spool, tmp_path: Path) -> None:
 
 def test_state_rejects_unknown_fields() -> None:
     with pytest.raises(ValueError, match="extra"):
-        LogState.model_validate(
+        SpoolLogState.model_validate(
             {
                 "log": "a",
                 "vehicle": "v",

@@ -202,8 +202,10 @@ _WRITERS: dict[str, Any] = {
 def recover(spool: Spool) -> list[Recovered]:
     """Salvage or set aside every segment a crash left in ``spool``'s ``recording/``.
 
-    Run it before a recorder starts (the agent does, with or without a source).
+    Run it before a recorder starts (the agent does, with or without a source). Temporary
+    files that crashed writes left in the spool go too (:meth:`Spool.sweep_temporaries`).
     """
+    spool.sweep_temporaries()
     return [_recover(spool, part) for part in spool.parts()]
 
 

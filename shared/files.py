@@ -22,17 +22,42 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import secrets
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
 Fsync = Callable[[int], None]
+_TEMP = re.compile(r"\..+\.[0-9a-f]{16}\.tmp")
 
 
 def temp_name(path: Path) -> Path:
     """A fresh temporary name beside ``path``: ``.<name>.<16 hex>.tmp`` (hidden, unique)."""
     return path.with_name(f".{path.name}.{secrets.token_hex(8)}.tmp")
+
+
+def sweep_temporaries(
+    folder: Path | str, *, older_than_s: float, now: Callable[[], float] = time.time
+) -> int:
+    """Remove the temporary files of writes a crash cut short (names :func:`temp_name` makes)
+    that were last modified more than ``older_than_s`` ago; how many. A younger one may be a
+    write in progress in another process. A missing folder has none."""
+    cutoff = now() - older_than_s
+    removed = 0
+    try:
+        entries = list(os.scandir(folder))
+    except FileNotFoundError:
+        return 0
+    for entry in entries:
+        if not _TEMP.fullmatch(entry.name):
+            continue
+        with contextlib.suppress(FileNotFoundError):
+            if entry.stat(follow_symlinks=False).st_mtime < cutoff:
+                os.unlink(entry.path)
+                removed += 1
+    return removed
 
 
 def fsync_dir(path: Path | str, *, fsync: Fsync = os.fsync) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -10,7 +11,8 @@ import pytest
 from edge_agent.errors import SourceError
 from edge_agent.recorder import Recorder
 from edge_agent.sources import ReplaySource
-from edge_agent.spool import Spool
+from edge_agent.spool import ORPHAN_AGE_NS, Spool
+from shared.files import temp_name
 from shared.logs import TopicNames, inspect_log, read_log
 from tests.edge_agent.conftest import Clock
 from tests.edge_agent.logs import START_NS, write_log
@@ -110,6 +112,20 @@ def test_a_segment_with_nothing_to_salvage_is_set_aside_with_a_reason(spool: Spo
     assert reason["log"] == "car-1-20250101T000000-0001"
     assert reason["reason"]
     assert spool.entries() == []
+
+
+def test_recover_sweeps_temporaries_of_cut_writes_once_older_than_an_import(
+    spool: Spool, clock: Clock
+) -> None:
+    cut = [temp_name(d / "x.mcap") for d in (spool.recording, spool.ready, spool.broken)]
+    for path in cut:
+        path.write_bytes(b"half a write")
+        os.utime(path, ns=(clock.ns, clock.ns))  # written now, by the spool's clock
+    Recorder(spool, []).recover()
+    assert all(p.exists() for p in cut)  # young: maybe an import under way in another process
+    clock.ns += ORPHAN_AGE_NS + 10**9
+    Recorder(spool, []).recover()
+    assert not any(p.exists() for p in cut)
 
 
 def test_a_full_spool_pauses_recording_dropping_messages_loudly(

@@ -14,6 +14,7 @@ from shared.files import (
     atomic_path,
     atomic_writer,
     fsync_dir,
+    sweep_temporaries,
     temp_name,
     write_atomic,
     write_text_atomic,
@@ -187,3 +188,15 @@ def test_concurrent_writers_each_use_their_own_temp_and_one_whole_content_wins(
     assert len(set(temps)) == len(contents)
     assert target.read_bytes() in contents
     assert leftovers(tmp_path) == []
+
+
+def test_sweep_removes_only_old_temporaries_of_cut_writes(tmp_path: Path) -> None:
+    old, young = temp_name(tmp_path / "a.mcap"), temp_name(tmp_path / "b.json")
+    others = [tmp_path / "a.mcap", tmp_path / ".a.mcap.meta", tmp_path / ".x.tmp"]
+    for path in (old, young, *others):
+        path.write_bytes(b"x")
+    os.utime(old, (1000.0, 1000.0))
+    os.utime(young, (1900.0, 1900.0))
+    assert sweep_temporaries(tmp_path, older_than_s=600, now=lambda: 2000.0) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in (young, *others))
+    assert sweep_temporaries(tmp_path / "absent", older_than_s=0) == 0

@@ -16,8 +16,8 @@ import logging
 from pathlib import Path
 
 from labeler.odometer import (
-    CheckpointError,
     EpochReport,
+    OdometerCheckpointError,
     OdometerConfig,
     OdometerError,
     OdometerTrainConfig,
@@ -130,7 +130,7 @@ def run_calibration(args: argparse.Namespace) -> int:
     """Fit the checkpoint's variance inflation on the ``--calibrate`` drives and store it."""
     try:
         model, meta = load_checkpoint(args.out)
-    except CheckpointError as err:
+    except OdometerCheckpointError as err:
         raise fail(str(err)) from err
     trained = {Path(p).resolve() for p in meta.get("data", {}).get("logs", [])}
     overlap = [str(p) for p in args.calibrate if p.resolve() in trained]

@@ -6,7 +6,7 @@ run with :func:`load_odometer` and :meth:`Odometer.predict`.
 
 from labeler.odometer.calibration import VarianceCalibration, calibrate, fit_variance_scale
 from labeler.odometer.checkpoint import load_checkpoint, load_optimizer_state, save_checkpoint
-from labeler.odometer.errors import CheckpointError, OdometerError
+from labeler.odometer.errors import OdometerCheckpointError, OdometerError
 from labeler.odometer.inputs import Segments, build_segments, yaw_rotation
 from labeler.odometer.losses import gaussian_nll, mse_loss
 from labeler.odometer.model import InertialOdometer, OdometerConfig
@@ -14,10 +14,10 @@ from labeler.odometer.predict import Odometer, OdometerOutput, load_odometer
 from labeler.odometer.train import EpochReport, OdometerTrainConfig, OdometerTrainResult, train
 
 __all__ = [
-    "CheckpointError",
     "EpochReport",
     "InertialOdometer",
     "Odometer",
+    "OdometerCheckpointError",
     "OdometerConfig",
     "OdometerError",
     "OdometerOutput",

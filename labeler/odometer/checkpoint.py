@@ -16,7 +16,7 @@ from typing import Any
 import torch
 from safetensors.torch import load_file, save_file
 
-from labeler.odometer.errors import CheckpointError
+from labeler.odometer.errors import OdometerCheckpointError
 from labeler.odometer.model import InertialOdometer, OdometerConfig
 from shared import __version__
 from shared.files import atomic_path, write_text_atomic
@@ -60,26 +60,31 @@ def load_checkpoint(path: Path) -> tuple[InertialOdometer, dict[str, Any]]:
     """The model (eval mode) and the checkpoint's metadata.
 
     Raises:
-        CheckpointError: missing files, unknown schema or weights that do not fit the config.
+        OdometerCheckpointError: missing files, unknown schema or weights that do not fit the
+            config.
     """
     meta_path, model_path = path / META_FILE, path / MODEL_FILE
     if not meta_path.is_file() or not model_path.is_file():
-        raise CheckpointError(
+        raise OdometerCheckpointError(
             f"{path}: not an odometer checkpoint (need {META_FILE}, {MODEL_FILE})"
         )
     try:
         meta = json.loads(meta_path.read_text())
     except (OSError, ValueError) as err:
-        raise CheckpointError(f"{meta_path}: unreadable: {err}") from err
+        raise OdometerCheckpointError(f"{meta_path}: unreadable: {err}") from err
     if meta.get("schema_version") != CHECKPOINT_SCHEMA or meta.get("kind") != "labeler.odometer":
-        raise CheckpointError(f"{meta_path}: not a schema-{CHECKPOINT_SCHEMA} odometer checkpoint")
+        raise OdometerCheckpointError(
+            f"{meta_path}: not a schema-{CHECKPOINT_SCHEMA} odometer checkpoint"
+        )
     names = {f.name for f in fields(OdometerConfig)}
     config = OdometerConfig(**{k: v for k, v in meta["model_config"].items() if k in names})
     model = InertialOdometer(config)
     try:
         model.load_state_dict(load_file(str(model_path)))
     except (RuntimeError, OSError) as err:
-        raise CheckpointError(f"{model_path}: weights do not fit the config: {err}") from err
+        raise OdometerCheckpointError(
+            f"{model_path}: weights do not fit the config: {err}"
+        ) from err
     model.eval()
     return model, meta
 
@@ -90,7 +95,7 @@ def load_optimizer_state(
     """Restore ``optimizer`` from a checkpoint (to resume training)."""
     file = path / OPTIMIZER_FILE
     if not file.is_file():
-        raise CheckpointError(f"{file}: no optimizer state to resume from")
+        raise OdometerCheckpointError(f"{file}: no optimizer state to resume from")
     tensors = load_file(str(file))
     state: dict[int, dict[str, Any]] = {}
     for key, value in tensors.items():
@@ -124,7 +129,7 @@ def save_calibration(path: Path, calibration: dict[str, Any]) -> None:
     """Store ``calibration`` in the checkpoint at ``path`` (its JSON rewritten atomically).
 
     Raises:
-        CheckpointError: ``path`` is not an odometer checkpoint.
+        OdometerCheckpointError: ``path`` is not an odometer checkpoint.
     """
     _model, meta = load_checkpoint(path)
     meta["calibration"] = calibration

@@ -9,5 +9,5 @@ class OdometerError(InvalidInputError):
     """Inputs the odometer cannot use, or a training set too small to learn from."""
 
 
-class CheckpointError(NotFoundError):
+class OdometerCheckpointError(NotFoundError):
     """A checkpoint directory that is missing, incomplete or of another schema."""

@@ -71,7 +71,7 @@ def load_odometer(path: Path) -> Odometer:
     """Load a checkpoint directory written by ``visc train odometer``.
 
     Raises:
-        CheckpointError: not a complete odometer checkpoint.
+        OdometerCheckpointError: not a complete odometer checkpoint.
     """
     model, meta = load_checkpoint(Path(path))
     return Odometer(model, meta)

@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from labeler.odometer import (
-    CheckpointError,
     InertialOdometer,
+    OdometerCheckpointError,
     OdometerConfig,
     OdometerError,
     OdometerTrainConfig,
@@ -137,7 +137,7 @@ def test_prediction_gives_world_translations_with_covariances(tmp_path: Path) ->
 
 
 def test_missing_or_foreign_checkpoints_are_clear_errors(tmp_path: Path) -> None:
-    with pytest.raises(CheckpointError, match="not an odometer checkpoint"):
+    with pytest.raises(OdometerCheckpointError, match="not an odometer checkpoint"):
         load_checkpoint(tmp_path)
     model = InertialOdometer(SMALL)
     from labeler.odometer import save_checkpoint
@@ -146,7 +146,7 @@ def test_missing_or_foreign_checkpoints_are_clear_errors(tmp_path: Path) -> None
     doc = json.loads((tmp_path / "checkpoint.json").read_text())
     doc["kind"] = "trainer.flow"
     (tmp_path / "checkpoint.json").write_text(json.dumps(doc))
-    with pytest.raises(CheckpointError, match="schema"):
+    with pytest.raises(OdometerCheckpointError, match="schema"):
         load_checkpoint(tmp_path)
 
 

@@ -25,7 +25,7 @@ from edge_agent.local_training import TrainingPlan, mean_loss, train_locally
 from edge_agent.radar_frames import log_pairs
 from shared.flowloss import SelfSupervisedLoss
 from shared.logs import TopicNames
-from shared.sim import make_config, simulate_drive
+from sim import make_config, simulate_drive
 from trainer.model import build_model, count_parameters
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from labeler.supervision import SupervisionConfig, Trajectory, evaluate_shard, label_log
 from shared.geometry import quat_to_rot, se3
 from shared.logs import read_log
-from shared.sim import load_truth
+from shared.truth import load_truth
 
 KEYS = ("dynamic_epe_m", "mask_precision", "mask_recall", "labelled_share", "optical_epe_px")
 

@@ -31,8 +31,8 @@ from typing import Any
 from shared.catalog import LogRecord, open_catalog
 from shared.config import CatalogSettings
 from shared.logs import read_log
-from shared.sim import make_config, simulate_drive
 from shared.store import FileStore, log_key
+from sim import make_config, simulate_drive
 
 KEY_HEX = "33" * 32
 THREAD_ENV = (

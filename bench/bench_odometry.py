@@ -88,7 +88,7 @@ def simulate(
 ) -> Path:
     """Write one drive under ``out`` (vibrating IMU with ``vib``, black camera frames inside
     ``blackouts``); its MCAP path."""
-    from shared.sim import ImuVibrationConfig, make_config, simulate_drive
+    from sim import ImuVibrationConfig, make_config, simulate_drive
 
     fields: dict[str, Any] = {"scenario": scenario, "seconds": seconds, "seed": seed}
     fields["smoke"] = {"density": smoke}
@@ -149,7 +149,7 @@ def main() -> None:
     logs = list(args.logs)
     tmp = None
     if not logs:
-        from shared.sim import make_config, simulate_drive
+        from sim import make_config, simulate_drive
 
         tmp = tempfile.TemporaryDirectory()
         config = make_config(scenario="urban-car", seconds=60.0, seed=101, depth={"enabled": False})

@@ -15,8 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from shared.sim import make_config, simulate_drive
-from shared.sim.textures import texture_stack
+from sim import make_config, simulate_drive
+from sim.textures import texture_stack
 
 
 def _run(

@@ -5,7 +5,7 @@ happened; :func:`edge_agent.loop.run_loop` runs steps, sleeping and backing off,
 stop, and :class:`edge_agent.agent.EdgeAgent` lists every daemon in one table.
 
 * :mod:`edge_agent.sources` — :class:`~edge_agent.sources.ReplaySource` (MCAP files, re-timed
-  or not), :class:`~edge_agent.sources.SimSource` (a ``shared.sim`` drive played as live).
+  or not), :class:`~edge_agent.sources.SimSource` (a ``sim`` drive played as live).
 * :mod:`edge_agent.recorder` — segments rotated by duration, crash-safe; :func:`recover`.
 * :mod:`edge_agent.spool` / :mod:`edge_agent.state` — the spool layout and each log's JSON
   state sidecar (:class:`~edge_agent.state.SpoolLogState`, schema version 1).

@@ -2,7 +2,7 @@
 
 A source is an iterator of :class:`SensorMessage` in time order. :class:`ReplaySource` plays
 existing ROS 2 MCAP files (real users' bags, or earlier drives), re-timed so the first message
-is "now" or with their own stamps; :class:`SimSource` simulates a drive with :mod:`shared.sim`
+is "now" or with their own stamps; :class:`SimSource` simulates a drive with :mod:`sim`
 into a scratch folder (its ground-truth side files stay there, never in the spool) and plays
 it back as if live. With ``realtime`` on, playback sleeps to keep the recorded pace.
 """
@@ -105,7 +105,7 @@ class ReplaySource:
 class SimSource:
     """A simulated drive of ``seconds`` played back as a live sensor stream.
 
-    The drive is rendered first (``shared.sim.simulate_drive``, which needs OpenGL through EGL)
+    The drive is rendered first (``sim.simulate_drive``, which needs OpenGL through EGL)
     into ``work_dir`` or a temporary folder, then replayed re-timed to now.
     """
 
@@ -127,7 +127,7 @@ class SimSource:
         self.stop = stop or threading.Event()
 
     def __iter__(self) -> Iterator[SensorMessage]:
-        from shared.sim import make_config, simulate_drive  # heavy (OpenGL); only when used
+        from sim import make_config, simulate_drive  # heavy (OpenGL); only when used
 
         with tempfile.TemporaryDirectory(prefix="visc-edge-sim-") as tmp:
             out = self.work_dir or Path(tmp)

@@ -1,8 +1,8 @@
 """The import rule of ``docs/architecture.md``: which layer may import which, read from the code.
 
-Every import of every module of the installed packages (pyproject's ``packages.find``: the five
-today) is read with :mod:`ast` (top-level and lazy ones inside functions, ``import x`` and
-``from x import y``, relative ones resolved), each module is given its layer by
+Every import of every module of the installed packages (pyproject's ``packages.find``) is read
+with :mod:`ast` (top-level and lazy ones inside functions, ``import x`` and ``from x import y``,
+relative ones resolved), each module is given its layer by
 :data:`LAYER_OF`, and an import that :data:`MAY_IMPORT` does not allow fails, naming the file,
 line and imported module. Imports made by name at run time
 (``importlib.import_module``, entry points) are not seen.
@@ -30,9 +30,8 @@ LAYER_OF: dict[str, str] = {
     "shared.catalog": "plumbing",
     "shared.store": "plumbing",
     "shared.transport": "plumbing",
+    "sim": "simulator",
     # In shared today, elsewhere in the target layering (issue 14: to move):
-    "shared.sim": "simulator",
-    "shared.sim.truth": "contracts",
     "shared.flowloss": "radar-model",
     "shared.radar": "ego-velocity",
     "shared.commands": "application",
@@ -77,36 +76,6 @@ KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
     ("shared.cli", "shared.commands.groups"): (
         "the visc entry (main, build_parser) lives beside the subcommand contract "
         "(settings_from_args, fail); issue 14: to move (the entry goes to the application)"
-    ),
-    ("shared.sim.truth", "shared.sim.errors"): (
-        "the truth format's errors live with the simulator's; issue 14: to move "
-        "(TruthError, TruthNotFoundError go with the truth format into shared)"
-    ),
-    ("labeler.pipeline.evaluation", "shared.sim"): (
-        "reads truth through the simulator package; issue 14: to move (the truth format "
-        "gets its own home in shared)"
-    ),
-    ("labeler.supervision.segmenter", "shared.sim"): (
-        "reads truth through the simulator package; issue 14: to move (the truth format "
-        "gets its own home in shared)"
-    ),
-    ("labeler.supervision.truth", "shared.sim"): (
-        "reads truth through the simulator package; issue 14: to move (the truth format "
-        "gets its own home in shared)"
-    ),
-    ("trainer.data.oracle", "shared.sim"): (
-        "reads truth through the simulator package; issue 14: to move (the truth format "
-        "gets its own home in shared)"
-    ),
-    ("trainer.data.oracle", "shared.sim.errors"): (
-        "TruthError lives with the simulator's errors; issue 14: to move (with the truth format)"
-    ),
-    ("trainer.data.depth", "shared.sim"): (
-        "reads depth truth through the simulator package; issue 14: to move (the truth format "
-        "gets its own home in shared)"
-    ),
-    ("trainer.data.depth", "shared.sim.errors"): (
-        "TruthError lives with the simulator's errors; issue 14: to move (with the truth format)"
     ),
     ("labeler.pipeline.run", "labeler.settings"): (
         "OdometrySettings (the odometry's own parameters) lives in the labeler service's "

@@ -1,4 +1,4 @@
-"""Names that explain themselves: no two public classes of the five packages share a name.
+"""Names that explain themselves: no two public classes of the packages share a name.
 
 Two classes with one name read as one concept where there are two, and code that maps errors
 by class name (``ingest.service.refusal_reason``) cannot tell them apart. The modules are
@@ -12,7 +12,7 @@ from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("shared", "edge_agent", "ingest", "labeler", "trainer")
+PACKAGES = ("shared", "edge_agent", "ingest", "labeler", "trainer", "sim")
 
 
 def public_classes(source: str) -> list[tuple[str, int]]:

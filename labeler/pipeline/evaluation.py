@@ -48,7 +48,7 @@ def load_ground_truth(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if not path.is_file():
         raise OdometryInputError(f"{path}: no such ground-truth file")
     if path.name.endswith(".npz"):
-        from shared.sim import load_truth  # only evaluation reads simulator truth
+        from shared.truth import load_truth  # only evaluation reads simulator truth
 
         try:
             truth = load_truth(path)

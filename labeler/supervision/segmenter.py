@@ -30,7 +30,7 @@ class OracleSegmenter:
     name = "oracle"
 
     def __init__(self, truth_path: Path | str, max_gap_ns: int = 5_000_000) -> None:
-        from shared.sim import load_truth  # truth is read only for this flagged oracle
+        from shared.truth import load_truth  # truth is read only for this flagged oracle
 
         self._truth = load_truth(truth_path)
         self._t = np.asarray(self._truth["camera_t_ns"], np.int64)

@@ -26,7 +26,7 @@ from shared.metrics import epe, flow_metrics, transform_metrics
 
 def truth_flows(shard: LabelShard, truth_path: Path | str) -> dict[str, np.ndarray]:
     """True flow, dynamic mask and T_21 aligned with the shard's rows (by radar stamp)."""
-    from shared.sim import load_truth
+    from shared.truth import load_truth
 
     truth = load_truth(truth_path)
     stamps = {int(t): k for k, t in enumerate(truth["radar_t_ns"])}

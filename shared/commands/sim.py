@@ -18,10 +18,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from shared.cli import settings_from_args
-from shared.sim.config import SCENARIOS, SimConfig, make_config
+from sim.config import SCENARIOS, SimConfig, make_config
 
 if TYPE_CHECKING:
-    from shared.sim.drive import DriveResult
+    from sim.drive import DriveResult
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -83,7 +83,7 @@ def _config(args: argparse.Namespace, index: int) -> SimConfig:
 def imu_fields(rate_hz: int, vibration: bool) -> dict[str, Any]:
     """The ``imu`` block of :func:`make_config` for ``--imu-rate`` / ``--imu-vibration``.
 
-    Vibration on takes :class:`~shared.sim.config.ImuVibrationConfig`'s defaults; off leaves the
+    Vibration on takes :class:`~sim.config.ImuVibrationConfig`'s defaults; off leaves the
     field at its default (None), so such a drive is the one made before the option existed.
     """
     fields: dict[str, Any] = {"rate_hz": rate_hz}
@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     configs = [_config(args, i) for i in range(args.vehicles)]  # validates before any work
     if args.pictures is not None:
         return _pictures(args, configs[0])
-    from shared.sim.drive import simulate_drive  # imported here: `visc --help` stays fast
+    from sim.drive import simulate_drive  # imported here: `visc --help` stays fast
 
     out = args.out if args.out is not None else settings_from_args(args).data_dir / "sim"
     results: list[DriveResult] = []
@@ -152,9 +152,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _pictures(args: argparse.Namespace, config: SimConfig) -> int:
-    from shared.sim.drive import simulate_drive
-    from shared.sim.pictures import busiest_frame, write_pictures
-    from shared.sim.truth import load_truth
+    from shared.truth import load_truth
+    from sim.drive import simulate_drive
+    from sim.pictures import busiest_frame, write_pictures
 
     written: list[Any] = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -20,9 +20,9 @@ from shared.federated import RoundSpec, dump_update
 from shared.ids import sha256_bytes
 from shared.models import ModelManifest, TrustedKeys, WeightsInfo, utc_stamp
 from shared.retry import RetryPolicy
-from shared.sim import RenderUnavailableError, make_config, simulate_drive
 from shared.transport.keys import fed_round_key
 from shared.transport.rpc import Service, serve, wait_until_served
+from sim import RenderUnavailableError, make_config, simulate_drive
 from tests.ingest.conftest import Fleet
 from tests.ingest.fed import TRAINER_KEY, install_base, open_round, wait_for_fed_queryable
 from tests.system_parts import part_missing

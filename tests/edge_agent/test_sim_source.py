@@ -8,7 +8,7 @@ from edge_agent.recorder import Recorder
 from edge_agent.sources import SimSource
 from edge_agent.spool import Spool
 from shared.logs import read_log
-from shared.sim import RenderUnavailableError
+from sim import RenderUnavailableError
 from tests.system_parts import part_missing
 
 

@@ -23,8 +23,7 @@ from numpy.typing import NDArray
 
 from shared.geometry import kabsch, se3, se3_inv, static_flow, transform_points
 from shared.labels import CAMERA_BLIND, NO_DYNAMIC, LabelPair, LabelShard, read_shard
-from shared.sim import load_depth
-from shared.sim.errors import TruthError
+from shared.truth import TruthError, load_depth
 from trainer.data.errors import DataError, DataNotFoundError
 from trainer.data.logs import RadarLog
 

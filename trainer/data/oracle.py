@@ -13,8 +13,7 @@ import numpy as np
 
 from shared.geometry import se3_inv, static_flow, transform_points
 from shared.labels import NO_DYNAMIC, LabelPair, LabelShard
-from shared.sim import DriveTruth, load_truth
-from shared.sim.errors import TruthError
+from shared.truth import DriveTruth, TruthError, load_truth
 from trainer.data.errors import DataError, DataNotFoundError
 from trainer.data.logs import RadarLog
 

@@ -14,7 +14,7 @@ from labeler.vio import VioInputError
 from shared.cli import main
 from shared.logs import DriveLog, ImuSeries, read_log
 from shared.metrics import ate
-from shared.sim import make_config, simulate_drive
+from sim import make_config, simulate_drive
 from tests.labeler.logs import no_images, rewritten_log
 
 

@@ -16,7 +16,8 @@ import pytest
 from labeler.supervision import Trajectory
 from shared.geometry import quat_to_rot, se3
 from shared.logs import DriveLog, ImageFrame
-from shared.sim import load_truth, make_config, simulate_drive
+from shared.truth import load_truth
+from sim import make_config, simulate_drive
 from tests.labeler.logs import rewritten_log
 from tests.session_cache import built_once
 

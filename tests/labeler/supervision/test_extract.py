@@ -24,7 +24,7 @@ from shared.labels import (
     write_shard,
 )
 from shared.logs import DriveLog, LogWriter, read_log
-from shared.sim import load_truth
+from shared.truth import load_truth
 from tests.labeler.logs import no_images, rewritten_log
 from tests.labeler.supervision.drives import Drive, with_blinded_images, without_movers
 

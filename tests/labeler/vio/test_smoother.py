@@ -218,7 +218,7 @@ def test_feature_frame_validates_its_arrays() -> None:
 
 
 def _vibrating(drive: SyntheticDrive, seed: int) -> ImuSeries:
-    """The drive's IMU with a road vehicle's speed-dependent vibration (as ``shared.sim.imu``):
+    """The drive's IMU with a road vehicle's speed-dependent vibration (as ``sim.imu``):
     band-limited 8–25 Hz, vertical RMS 0.02 m/s² per m/s of speed, half that laterally and
     longitudinally, pitch/roll rate RMS 4e-4 rad/s per m/s."""
     rng = np.random.default_rng(seed)

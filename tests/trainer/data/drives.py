@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from shared.labels import write_shard
-from shared.sim import make_config, simulate_drive
+from sim import make_config, simulate_drive
 from tests.session_cache import built_once
 from trainer.data import find_logs, oracle_shard, read_radar
 

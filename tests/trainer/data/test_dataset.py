@@ -10,7 +10,7 @@ import torch
 
 from shared.geometry import se3_inv
 from shared.labels import write_shard
-from shared.sim import load_truth
+from shared.truth import load_truth
 from tests.shared.labels.builders import synthetic_shard
 from trainer.data import (
     SUPERVISIONS,

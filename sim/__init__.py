@@ -1,0 +1,66 @@
+"""The drive simulator (DESIGN §5): seeded worlds, exact ego trajectories, IMU, camera, depth
+sensor and 4D radar models, written as a ROS 2 MCAP log plus ground-truth side files.
+
+Start with :func:`simulate_drive` (or ``visc sim``). The truth side files are a contract, read
+without the simulator: :func:`shared.truth.load_truth`. The simulation itself (OpenCV, the
+renderer, the log writer) is imported on first use, so that importing the configuration stays
+cheap.
+"""
+
+from __future__ import annotations
+
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
+from sim.config import (
+    CameraConfig,
+    DepthConfig,
+    ImuConfig,
+    ImuVibrationConfig,
+    Mount,
+    RadarConfig,
+    RigConfig,
+    SimConfig,
+    SmokeConfig,
+    TimingConfig,
+    make_config,
+)
+from sim.errors import RenderUnavailableError, SimConfigError
+
+if TYPE_CHECKING:
+    from sim.drive import DriveResult, names, simulate_drive
+    from sim.world import build_scene
+
+_LAZY = {
+    "DriveResult": "drive",
+    "names": "drive",
+    "simulate_drive": "drive",
+    "build_scene": "world",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(import_module(f"sim.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'sim' has no attribute {name!r}")
+
+
+__all__ = [
+    "CameraConfig",
+    "DepthConfig",
+    "DriveResult",
+    "ImuConfig",
+    "ImuVibrationConfig",
+    "Mount",
+    "RadarConfig",
+    "RenderUnavailableError",
+    "RigConfig",
+    "SimConfig",
+    "SimConfigError",
+    "SmokeConfig",
+    "TimingConfig",
+    "build_scene",
+    "make_config",
+    "names",
+    "simulate_drive",
+]

@@ -1,0 +1,255 @@
+"""Typed parameters of the simulator: scenario, sensor models, timing (defaults = DESIGN §5).
+
+Everything is a frozen pydantic model, validated once; :func:`make_config` builds a checked
+:class:`SimConfig` from a few CLI-style arguments and turns validation failures into
+:class:`~sim.errors.SimConfigError`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from shared.geometry import euler_zyx_to_rot, se3
+from sim.errors import SimConfigError
+
+Scenario = Literal["urban-car", "campus-drone"]
+SCENARIOS: tuple[str, ...] = ("urban-car", "campus-drone")
+#: Rotation taking camera-optical coordinates (z forward, x right, y down) into a REP-103 mount.
+R_MOUNT_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+class Params(BaseModel):
+    """Base of every parameter block: immutable, unknown keys are errors."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ImuVibrationConfig(Params):
+    """Speed-dependent wheel and road vibration of a road vehicle's IMU (see :mod:`sim.imu`).
+
+    Defaults: a passenger car's wheels (0.31 m) and a stiff IMU mount, ~0.2 m/s² RMS vertical
+    road vibration at 10 m/s.
+    """
+
+    wheel_radius_m: float = Field(0.31, gt=0, description="m")
+    wheel_accel_per_mps: float = Field(
+        0.01, ge=0, description="wheel-order amplitude, m/s² per m/s of speed"
+    )
+    road_accel_per_mps: float = Field(
+        0.02, ge=0, description="vertical road-vibration RMS, m/s² per m/s of speed"
+    )
+    road_gyro_per_mps: float = Field(
+        4e-4, ge=0, description="pitch/roll road-vibration RMS, rad/s per m/s of speed"
+    )
+    road_band_hz: tuple[float, float] = Field((8.0, 25.0), description="road-vibration band")
+
+
+class ImuConfig(Params):
+    """MEMS-grade IMU (Bosch BMI088-class noise densities, continuous time)."""
+
+    rate_hz: Literal[100, 200, 400] = 100
+    gravity: float = Field(9.81, gt=0, description="m/s²")
+    accel_noise_density: float = Field(1.7e-3, ge=0, description="m/s²/√Hz (175 µg/√Hz)")
+    gyro_noise_density: float = Field(2.4e-4, ge=0, description="rad/s/√Hz (0.014 °/s/√Hz)")
+    accel_bias_random_walk: float = Field(5.0e-4, ge=0, description="m/s³/√Hz")
+    gyro_bias_random_walk: float = Field(2.0e-5, ge=0, description="rad/s²/√Hz")
+    accel_bias_initial_std: float = Field(0.03, ge=0, description="m/s², per axis")
+    gyro_bias_initial_std: float = Field(2.0e-3, ge=0, description="rad/s, per axis")
+    scale_error_std: float = Field(0.0, ge=0, le=0.1, description="per-axis scale factor error")
+    noise_free: bool = Field(False, description="exact specific force and rate, zero biases")
+    vibration: ImuVibrationConfig | None = Field(
+        None, description="speed-dependent wheel and road vibration (None: off)"
+    )
+
+
+class CameraConfig(Params):
+    """Pinhole camera, no distortion, JPEG output."""
+
+    rate_hz: float = Field(20.0, gt=0, le=60)
+    width: int = Field(640, ge=64, le=4096)
+    height: int = Field(480, ge=48, le=4096)
+    fx: float = Field(500.0, gt=0)
+    fy: float = Field(500.0, gt=0)
+    jpeg_quality: int = Field(85, ge=10, le=100)
+    read_noise: float = Field(1.5, ge=0, description="std of the sensor noise, 8-bit DN")
+    light: float = Field(1.0, gt=0, le=1, description="scene illumination; < 1 is low light")
+    near_m: float = Field(0.25, gt=0)
+    far_m: float = Field(400.0, gt=0)
+    blackouts: tuple[tuple[float, float], ...] = Field(
+        (),
+        description=(
+            "camera-blind intervals (start_s, end_s) since the drive's start, e.g. an unlit "
+            "tunnel: frames captured inside are black; other sensors and the truth unchanged"
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _ordered_blackouts(self) -> CameraConfig:
+        for start, end in self.blackouts:
+            if not 0 <= start < end:
+                raise ValueError(f"blackout ({start}, {end}): need 0 <= start < end")
+        return self
+
+    def blacked_out(self, t_s: float) -> bool:
+        """Whether a frame captured ``t_s`` after the drive's start falls in a blackout."""
+        return any(start <= t_s < end for start, end in self.blackouts)
+
+    def intrinsics(self) -> NDArray[np.float64]:
+        """The 3x3 matrix K (principal point at the image centre)."""
+        return np.array(
+            [
+                [self.fx, 0.0, (self.width - 1) / 2],
+                [0.0, self.fy, (self.height - 1) / 2],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+
+
+class SmokeConfig(Params):
+    """Homogeneous smoke/fog (Koschmieder): transmittance exp(-beta d), airlight, wisps."""
+
+    density: float = Field(0.0, ge=0, le=1)
+    extinction_at_full: float = Field(0.45, gt=0, description="1/m at density 1 (~7 m visibility)")
+    airlight: tuple[float, float, float] = (0.74, 0.74, 0.76)
+    radar_loss_db_per_km: float = Field(4.0, ge=0, description="two-way, at density 1")
+
+    @property
+    def extinction(self) -> float:
+        """beta in 1/m."""
+        return self.density * self.extinction_at_full
+
+
+class DepthConfig(Params):
+    """Depth camera aligned with the colour camera (RealSense-D435-like), for the baseline only."""
+
+    enabled: bool = True
+    every_nth_frame: int = Field(2, ge=1, description="one depth cloud per N camera frames")
+    grid: tuple[int, int] = Field((64, 48), description="sample columns x rows")
+    min_range_m: float = Field(0.3, gt=0)
+    max_range_m: float = Field(12.0, gt=0)
+    noise_quadratic: float = Field(4e-3, ge=0, description="sigma_z = a z² + b, a in 1/m")
+    noise_floor_m: float = Field(5e-3, ge=0)
+    dropout: float = Field(0.05, ge=0, lt=1, description="clear-air share of lost returns")
+    smoke_backscatter: float = Field(0.08, ge=0, le=1, description="share of spurious returns")
+
+
+class RadarConfig(Params):
+    """4D imaging radar after the paper's cascaded TI AWR2243 (DESIGN §5)."""
+
+    rate_hz: float = Field(10.0, ge=10, le=20)
+    fov_azimuth_deg: float = Field(60.0, gt=0, lt=89, description="half field of view")
+    fov_elevation_deg: float = Field(15.0, gt=0, lt=60, description="half field of view")
+    min_range_m: float = Field(0.5, gt=0)
+    max_range_m: float = Field(150.0, gt=0)
+    range_resolution_m: float = Field(0.4, gt=0)
+    azimuth_resolution_deg: float = Field(1.4, gt=0)
+    elevation_resolution_deg: float = Field(18.0, gt=0)
+    doppler_resolution: float = Field(0.15, gt=0, description="m/s")
+    range_noise_m: float = Field(0.05, ge=0)
+    azimuth_noise_deg: float = Field(0.3, ge=0)
+    elevation_noise_deg: float = Field(2.0, ge=0)
+    velocity_noise: float = Field(0.05, ge=0, description="m/s")
+    rcs_noise_db: float = Field(1.5, ge=0)
+    max_points: int = Field(400, ge=1)
+    snr_offset_db: float = Field(86.0, description="link budget: SNR = 10log10(P) + offset")
+    detection_threshold_db: float = Field(12.0, description="SNR of 50 % detection probability")
+    detection_softness_db: float = Field(2.0, gt=0)
+    clutter_per_frame: float = Field(6.0, ge=0, description="mean false alarms per frame")
+    ghost_probability: float = Field(0.03, ge=0, le=1, description="per strong detection")
+    ghost_loss_db: float = Field(8.0, ge=0, description="extra loss of a multipath image")
+    pass_size: tuple[int, int] = Field((320, 48), description="visibility pass, pixels")
+
+
+class TimingConfig(Params):
+    """Clock of the log: start time, per-sensor capture jitter, radar stamp offset."""
+
+    start_ns: int = Field(1_700_000_000_000_000_000, ge=0)
+    imu_jitter_ns: int = Field(20_000, ge=0, description="std of IMU capture-time jitter")
+    camera_jitter_ns: int = Field(500_000, ge=0)
+    radar_jitter_ns: int = Field(1_000_000, ge=0)
+    radar_time_offset_ns: int = Field(0, description="radar stamp minus true capture time")
+
+
+class Mount(Params):
+    """Where a sensor sits on the body: translation (m) and yaw/pitch/roll (rad, ZYX)."""
+
+    xyz: tuple[float, float, float]
+    ypr: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def transform(self, optical: bool = False) -> NDArray[np.float64]:
+        """``T_body_sensor``; ``optical`` gives the camera optical frame (z forward)."""
+        R = euler_zyx_to_rot(*self.ypr)
+        if optical:
+            R = R @ R_MOUNT_OPTICAL
+        return se3(R, np.asarray(self.xyz, dtype=np.float64))
+
+
+class RigConfig(Params):
+    """Extrinsics of the sensor suite on one vehicle type."""
+
+    camera: Mount
+    radar: Mount
+
+    @classmethod
+    def for_scenario(cls, scenario: str) -> RigConfig:
+        """A car's roof camera and bumper radar, or a drone's forward-down pair."""
+        if scenario == "urban-car":
+            return cls(
+                camera=Mount(xyz=(1.0, 0.0, 0.8), ypr=(0.0, np.deg2rad(3.0), 0.0)),
+                radar=Mount(xyz=(2.0, 0.0, -0.05), ypr=(0.0, np.deg2rad(-1.0), 0.0)),
+            )
+        return cls(
+            camera=Mount(xyz=(0.12, 0.0, -0.03), ypr=(0.0, np.deg2rad(15.0), 0.0)),
+            radar=Mount(xyz=(0.10, 0.0, -0.06), ypr=(0.0, np.deg2rad(10.0), 0.0)),
+        )
+
+
+class SimConfig(Params):
+    """One simulated drive."""
+
+    scenario: Scenario = "urban-car"
+    seconds: float = Field(60.0, ge=0.2, le=3600, description="drive length, s")
+    seed: int = Field(0, ge=0, lt=2**63)
+    vehicle_index: int = Field(0, ge=0, lt=1000)
+    dynamic_share: float = Field(0.8, ge=0, le=1, description="moving share of seen targets")
+    imu: ImuConfig = ImuConfig()
+    camera: CameraConfig = CameraConfig()
+    smoke: SmokeConfig = SmokeConfig()
+    depth: DepthConfig = DepthConfig()
+    radar: RadarConfig = RadarConfig()
+    timing: TimingConfig = TimingConfig()
+    rig: RigConfig | None = Field(None, description="None: the scenario's default rig")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SimConfig:
+        if self.radar.min_range_m >= self.radar.max_range_m:
+            raise ValueError("radar.min_range_m must be below radar.max_range_m")
+        if self.depth.min_range_m >= self.depth.max_range_m:
+            raise ValueError("depth.min_range_m must be below depth.max_range_m")
+        if self.camera.near_m >= self.camera.far_m:
+            raise ValueError("camera.near_m must be below camera.far_m")
+        return self
+
+    @property
+    def resolved_rig(self) -> RigConfig:
+        """The rig in use."""
+        return self.rig or RigConfig.for_scenario(self.scenario)
+
+
+def make_config(**fields: Any) -> SimConfig:
+    """Validate ``fields`` (nested dicts allowed) into a :class:`SimConfig`.
+
+    Raises:
+        SimConfigError: naming each invalid field.
+    """
+    try:
+        return SimConfig.model_validate(fields)
+    except ValidationError as err:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or 'config'}: {e['msg']}" for e in err.errors()
+        )
+        raise SimConfigError(f"invalid simulator configuration: {problems}") from err

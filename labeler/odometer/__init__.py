@@ -6,7 +6,11 @@ run with :func:`load_odometer` and :meth:`Odometer.predict`.
 
 from labeler.odometer.calibration import VarianceCalibration, calibrate, fit_variance_scale
 from labeler.odometer.checkpoint import load_checkpoint, load_optimizer_state, save_checkpoint
-from labeler.odometer.errors import OdometerCheckpointError, OdometerError
+from labeler.odometer.errors import (
+    OdometerCheckpointError,
+    OdometerCheckpointInvalidError,
+    OdometerError,
+)
 from labeler.odometer.inputs import Segments, build_segments, yaw_rotation
 from labeler.odometer.losses import gaussian_nll, mse_loss
 from labeler.odometer.model import InertialOdometer, OdometerConfig
@@ -18,6 +22,7 @@ __all__ = [
     "InertialOdometer",
     "Odometer",
     "OdometerCheckpointError",
+    "OdometerCheckpointInvalidError",
     "OdometerConfig",
     "OdometerError",
     "OdometerOutput",

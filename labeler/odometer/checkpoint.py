@@ -1,9 +1,12 @@
-"""Odometer checkpoints: a directory with ``model.safetensors``, ``optimizer.safetensors`` and
-``checkpoint.json`` (model config, training config, step, losses, data summary, code version).
+"""Odometer checkpoints, in the one checkpoint format (:mod:`shared.checkpoints`): a directory
+with ``model.safetensors``, ``optimizer.safetensors`` (when training state was kept) and
+``checkpoint.json``, the manifest (model config, training config, step, losses, data summary,
+code version, calibration, and each tensor file's size, sha256 and tensor list).
 
-Every file is written atomically and durably (:mod:`shared.files`), the JSON last, so a
-directory whose ``checkpoint.json`` parses is complete. No pickle anywhere: the optimizer state
-is flattened into tensors.
+The manifest is written last and the reader checks all it says, so a crash mid-write never
+passes for a good checkpoint. No pickle anywhere: the optimizer state is flattened into
+tensors. Checkpoints of schema 1 (before the shared format: no ``files`` in the JSON, Adam's
+step kept as a JSON number) still load.
 """
 
 from __future__ import annotations
@@ -14,19 +17,27 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors.torch import load_file, save_file
 
-from labeler.odometer.errors import OdometerCheckpointError
+from labeler.odometer.errors import OdometerCheckpointError, OdometerCheckpointInvalidError
 from labeler.odometer.model import InertialOdometer, OdometerConfig
-from shared import __version__
-from shared.files import atomic_path, write_text_atomic
+from shared.checkpoints import (
+    CheckpointErrors,
+    StoredCheckpoint,
+    flatten_optimizer,
+    read_checkpoint,
+    unflatten_optimizer,
+    write_checkpoint,
+)
+from shared.files import write_text_atomic
 
-CHECKPOINT_SCHEMA = 1
+KIND = "labeler.odometer"
 MODEL_FILE, OPTIMIZER_FILE, META_FILE = (
     "model.safetensors",
     "optimizer.safetensors",
     "checkpoint.json",
 )
+_LEGACY_FILES = {"weights": MODEL_FILE, "optimizer": OPTIMIZER_FILE}
+_ERRORS = CheckpointErrors(invalid=OdometerCheckpointInvalidError, missing=OdometerCheckpointError)
 
 
 def save_checkpoint(
@@ -36,54 +47,45 @@ def save_checkpoint(
     meta: dict[str, Any],
 ) -> None:
     """Write the checkpoint into ``out_dir`` (created if needed)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    weights = {k: v.detach().contiguous() for k, v in model.state_dict().items()}
-    with atomic_path(out_dir / MODEL_FILE) as tmp:
-        save_file(weights, str(tmp))
+    files: dict[str, tuple[str, dict[str, torch.Tensor]]] = {
+        "weights": (MODEL_FILE, model.state_dict())
+    }
     opt_meta: dict[str, Any] = {}
     if optimizer is not None:
-        tensors, opt_meta = _flatten_optimizer(optimizer)
-        with atomic_path(out_dir / OPTIMIZER_FILE) as tmp:
-            save_file(tensors, str(tmp))
-    doc = {
-        "schema_version": CHECKPOINT_SCHEMA,
-        "kind": "labeler.odometer",
-        "code_version": __version__,
-        "model_config": model.config.to_dict(),
-        "optimizer": opt_meta,
-        **meta,
-    }
-    write_text_atomic(out_dir / META_FILE, json.dumps(doc, indent=2, sort_keys=True))
+        tensors, opt_meta = flatten_optimizer(optimizer.state_dict())
+        files["optimizer"] = (OPTIMIZER_FILE, tensors)
+    doc = {"model_config": model.config.to_dict(), "optimizer": opt_meta, **meta}
+    write_checkpoint(out_dir / META_FILE, KIND, files, doc)
+
+
+def _read(path: Path) -> StoredCheckpoint:
+    if not (path / META_FILE).is_file():
+        raise OdometerCheckpointError(f"{path}: not an odometer checkpoint (need {META_FILE})")
+    stored = read_checkpoint(path / META_FILE, KIND, legacy_files=_LEGACY_FILES, errors=_ERRORS)
+    if "weights" not in stored.tensors:
+        raise OdometerCheckpointError(
+            f"{path}: not an odometer checkpoint (need {META_FILE}, {MODEL_FILE})"
+        )
+    return stored
 
 
 def load_checkpoint(path: Path) -> tuple[InertialOdometer, dict[str, Any]]:
     """The model (eval mode) and the checkpoint's metadata.
 
     Raises:
-        OdometerCheckpointError: missing files, unknown schema or weights that do not fit the
-            config.
+        OdometerCheckpointError: missing files (or OdometerCheckpointInvalidError: unknown
+            kind or schema, torn or altered files, weights that do not fit the config).
     """
-    meta_path, model_path = path / META_FILE, path / MODEL_FILE
-    if not meta_path.is_file() or not model_path.is_file():
-        raise OdometerCheckpointError(
-            f"{path}: not an odometer checkpoint (need {META_FILE}, {MODEL_FILE})"
-        )
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, ValueError) as err:
-        raise OdometerCheckpointError(f"{meta_path}: unreadable: {err}") from err
-    if meta.get("schema_version") != CHECKPOINT_SCHEMA or meta.get("kind") != "labeler.odometer":
-        raise OdometerCheckpointError(
-            f"{meta_path}: not a schema-{CHECKPOINT_SCHEMA} odometer checkpoint"
-        )
+    stored = _read(path)
+    meta = stored.manifest
     names = {f.name for f in fields(OdometerConfig)}
-    config = OdometerConfig(**{k: v for k, v in meta["model_config"].items() if k in names})
-    model = InertialOdometer(config)
     try:
-        model.load_state_dict(load_file(str(model_path)))
-    except (RuntimeError, OSError) as err:
-        raise OdometerCheckpointError(
-            f"{model_path}: weights do not fit the config: {err}"
+        config = OdometerConfig(**{k: v for k, v in meta["model_config"].items() if k in names})
+        model = InertialOdometer(config)
+        model.load_state_dict(stored.tensors["weights"])
+    except (KeyError, TypeError, AttributeError, ValueError, RuntimeError) as err:
+        raise OdometerCheckpointInvalidError(
+            f"{path / MODEL_FILE}: weights do not fit the config: {err}"
         ) from err
     model.eval()
     return model, meta
@@ -93,36 +95,15 @@ def load_optimizer_state(
     path: Path, optimizer: torch.optim.Optimizer, meta: dict[str, Any]
 ) -> None:
     """Restore ``optimizer`` from a checkpoint (to resume training)."""
-    file = path / OPTIMIZER_FILE
-    if not file.is_file():
-        raise OdometerCheckpointError(f"{file}: no optimizer state to resume from")
-    tensors = load_file(str(file))
-    state: dict[int, dict[str, Any]] = {}
-    for key, value in tensors.items():
-        idx, name = key.split(".", 1)
-        state.setdefault(int(idx), {})[name] = value
-    for idx, scalars in meta["optimizer"].get("scalars", {}).items():
-        restored = {k: torch.tensor(v, dtype=torch.float32) for k, v in scalars.items()}
-        state.setdefault(int(idx), {}).update(restored)
-    sd = optimizer.state_dict()
-    sd["state"] = state
-    sd["param_groups"] = meta["optimizer"].get("param_groups", sd["param_groups"])
-    optimizer.load_state_dict(sd)
-
-
-def _flatten_optimizer(
-    optimizer: torch.optim.Optimizer,
-) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    sd = optimizer.state_dict()
-    tensors: dict[str, torch.Tensor] = {}
-    scalars: dict[str, dict[str, float]] = {}
-    for idx, st in sd["state"].items():
-        for name, value in st.items():
-            if isinstance(value, torch.Tensor) and value.ndim > 0:
-                tensors[f"{idx}.{name}"] = value.detach().contiguous()
-            else:
-                scalars.setdefault(str(idx), {})[name] = float(value)
-    return tensors, {"scalars": scalars, "param_groups": sd["param_groups"]}
+    stored = _read(path)
+    if "optimizer" not in stored.tensors:
+        raise OdometerCheckpointError(f"{path / OPTIMIZER_FILE}: no optimizer state to resume from")
+    rest = dict(meta["optimizer"])
+    rest.setdefault("param_groups", optimizer.state_dict()["param_groups"])
+    state = unflatten_optimizer(
+        stored.tensors["optimizer"], rest, scalars_as_tensors=stored.schema_version == 1
+    )
+    optimizer.load_state_dict(state)
 
 
 def save_calibration(path: Path, calibration: dict[str, Any]) -> None:

@@ -11,3 +11,9 @@ class OdometerError(InvalidInputError):
 
 class OdometerCheckpointError(NotFoundError):
     """A checkpoint directory that is missing, incomplete or of another schema."""
+
+
+class OdometerCheckpointInvalidError(OdometerCheckpointError, InvalidInputError):
+    """A checkpoint that is there but malformed, torn, altered or of another kind or schema."""
+
+    exit_code = InvalidInputError.exit_code

@@ -1,58 +1,36 @@
-"""Checkpoints: weights and optimizer state in safetensors, everything else in a JSON manifest.
+"""Checkpoints of the radar flow network, in the one checkpoint format (:mod:`shared.checkpoints`).
 
 A checkpoint ``NAME`` in a run folder is three files: ``NAME.safetensors`` (model weights),
 ``NAME.optim.safetensors`` (optimizer tensors) and ``NAME.json`` (the manifest: model config,
 loss config, training config, step, the optimizer's non-tensor state, data summary, code
-version, validation loss and the sha256 of both tensor files). No pickle anywhere. Each file is
-written atomically and durably (:mod:`shared.files`); the manifest goes last, and a reader
-checks the checksums, so a crash mid-write never passes for a good checkpoint.
+version, validation loss, and each tensor file's size, sha256 and tensor list). No pickle
+anywhere. The manifest is written last and the reader checks all it says, so a crash mid-write
+never passes for a good checkpoint. Checkpoints of schema 1 (before the shared format: sha256
+but no tensor lists) still load.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
 from torch import Tensor, nn
 
-from shared import __version__
-from shared.files import atomic_path, write_text_atomic
-from shared.ids import sha256_file
+from shared.checkpoints import (
+    CheckpointErrors,
+    flatten_optimizer,
+    read_checkpoint,
+    unflatten_optimizer,
+    write_checkpoint,
+)
 from trainer.model import ModelConfig, RadarFlowNet, build_model
 from trainer.model.errors import ModelConfigError
 from trainer.training.errors import CheckpointError, CheckpointNotFoundError
 
-SCHEMA_VERSION = 1
 KIND = "visc-radar-flow-checkpoint"
-
-
-def flatten_optimizer(state: dict[str, Any]) -> tuple[dict[str, Tensor], dict[str, Any]]:
-    """An optimizer ``state_dict`` as tensors (``"{param}.{key}"``) plus a JSON-ready rest."""
-    tensors: dict[str, Tensor] = {}
-    scalars: dict[str, dict[str, Any]] = {}
-    for pid, entries in state["state"].items():
-        for key, value in entries.items():
-            if isinstance(value, Tensor):
-                tensors[f"{pid}.{key}"] = value.detach().cpu().contiguous()
-            else:
-                scalars.setdefault(str(pid), {})[key] = value
-    return tensors, {"param_groups": state["param_groups"], "scalars": scalars}
-
-
-def unflatten_optimizer(tensors: dict[str, Tensor], rest: dict[str, Any]) -> dict[str, Any]:
-    """The inverse of :func:`flatten_optimizer`."""
-    state: dict[int, dict[str, Any]] = {}
-    for name, value in tensors.items():
-        pid, key = name.split(".", 1)
-        state.setdefault(int(pid), {})[key] = value
-    for pid, entries in rest.get("scalars", {}).items():
-        state.setdefault(int(pid), {}).update(entries)
-    return {"state": state, "param_groups": rest["param_groups"]}
+_ERRORS = CheckpointErrors(invalid=CheckpointError, missing=CheckpointNotFoundError)
 
 
 def save_checkpoint(
@@ -63,30 +41,13 @@ def save_checkpoint(
     manifest: dict[str, Any],
 ) -> Path:
     """Write checkpoint ``name`` into ``folder``; returns the manifest's path."""
-    folder.mkdir(parents=True, exist_ok=True)
-    weights = folder / f"{name}.safetensors"
-    optim = folder / f"{name}.optim.safetensors"
-    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    with atomic_path(weights) as tmp:
-        save_file(state, str(tmp))
     opt_tensors, opt_rest = flatten_optimizer(optimizer.state_dict())
-    with atomic_path(optim) as tmp:
-        save_file(opt_tensors, str(tmp))
-    full = {
-        "schema_version": SCHEMA_VERSION,
-        "kind": KIND,
-        "code_version": __version__,
-        **manifest,
-        "optimizer": opt_rest,
-        "files": {
-            "weights": {"name": weights.name, "sha256": sha256_file(weights)},
-            "optimizer": {"name": optim.name, "sha256": sha256_file(optim)},
-        },
+    files = {
+        "weights": (f"{name}.safetensors", model.state_dict()),
+        "optimizer": (f"{name}.optim.safetensors", opt_tensors),
     }
-    path = folder / f"{name}.json"
-    text = json.dumps(full, indent=2, sort_keys=True)
-    write_text_atomic(path, text + "\n")
-    return path
+    fields = {**manifest, "optimizer": opt_rest}
+    return write_checkpoint(folder / f"{name}.json", KIND, files, fields)
 
 
 @dataclass(frozen=True)
@@ -116,34 +77,19 @@ def manifest_path(where: Path | str, name: str = "best") -> Path:
     return p if p.suffix == ".json" else p / f"{name}.json"
 
 
-def _tensors(folder: Path, entry: dict[str, str], source: Path) -> dict[str, Tensor]:
-    path = folder / entry["name"]
-    if not path.is_file():
-        raise CheckpointError(f"{source}: {path} is missing")
-    if sha256_file(path) != entry["sha256"]:
-        raise CheckpointError(f"{source}: {path} does not match its sha256 (torn or altered)")
-    try:
-        return load_file(str(path))
-    except (SafetensorError, OSError) as err:
-        raise CheckpointError(f"{path}: not a readable safetensors file: {err}") from err
-
-
 def load_checkpoint(where: Path | str, name: str = "best") -> Checkpoint:
     """Read and check a checkpoint (a run folder and a name, or a manifest path)."""
-    path = manifest_path(where, name)
-    if not path.is_file():
-        raise CheckpointNotFoundError(f"{path}: no such checkpoint manifest")
+    stored = read_checkpoint(manifest_path(where, name), KIND, errors=_ERRORS)
+    missing = {"weights", "optimizer"} - stored.tensors.keys()
+    if missing:
+        raise CheckpointError(f"{stored.path}: the manifest names no {sorted(missing)} file")
     try:
-        manifest = json.loads(path.read_text())
-        files = manifest["files"]
-        if manifest.get("kind") != KIND or manifest.get("schema_version") != SCHEMA_VERSION:
-            raise CheckpointError(f"{path}: not a version-{SCHEMA_VERSION} {KIND} manifest")
-    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as err:
-        raise CheckpointError(f"{path}: unreadable checkpoint manifest: {err}") from err
-    weights = _tensors(path.parent, files["weights"], path)
-    opt_tensors = _tensors(path.parent, files["optimizer"], path)
-    optimizer = unflatten_optimizer(opt_tensors, manifest.get("optimizer", {}))
-    return Checkpoint(path, manifest, weights, optimizer)
+        optimizer = unflatten_optimizer(
+            stored.tensors["optimizer"], stored.manifest.get("optimizer", {})
+        )
+    except (KeyError, ValueError, TypeError, AttributeError) as err:
+        raise CheckpointError(f"{stored.path}: bad optimizer state: {err}") from err
+    return Checkpoint(stored.path, stored.manifest, stored.tensors["weights"], optimizer)
 
 
 def load_model(where: Path | str, name: str = "best") -> tuple[RadarFlowNet, Checkpoint]:

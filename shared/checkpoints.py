@@ -14,6 +14,8 @@ names are the kind's own. Each tensor file is written atomically and durably
 (:mod:`shared.files`) and the manifest last, so a crash mid-write never passes for a good
 checkpoint. The reader checks everything the manifest says: its kind and schema version, each
 file's size (bounded) and sha256, and each tensor's name, dtype and shape. No pickle anywhere.
+torch and ``safetensors.torch`` are imported only inside the functions that handle tensors, so
+importing :mod:`shared` stays light.
 
 Schema version 1 is the layout written before this module: the same manifests without
 ``bytes`` and ``tensors`` (the radar flow network's, with sha256) or without ``files`` at all
@@ -26,13 +28,9 @@ import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import torch
 from safetensors import SafetensorError
-from safetensors.torch import load as load_tensors
-from safetensors.torch import save as save_tensors
-from torch import Tensor
 
 from shared import __version__
 from shared.errors import InvalidInputError, NotFoundError, VISCError
@@ -43,6 +41,9 @@ SCHEMA_VERSION = 2
 LEGACY_SCHEMA_VERSION = 1
 MAX_MANIFEST_BYTES = 16 * 1024 * 1024
 MAX_TENSOR_FILE_BYTES = 4 * 1024 * 1024 * 1024
+
+if TYPE_CHECKING:
+    from torch import Tensor
 
 
 class CheckpointInvalidError(InvalidInputError):
@@ -86,6 +87,8 @@ def write_checkpoint(
 ) -> Path:
     """Write a checkpoint: per role a ``(file name, tensors)`` in the manifest's folder, then
     the manifest (``fields`` plus kind, schema and code version and the files); its path."""
+    from safetensors.torch import save as save_tensors  # torch only where tensors are
+
     folder = manifest_path.parent
     folder.mkdir(parents=True, exist_ok=True)
     entries: dict[str, Any] = {}
@@ -183,6 +186,8 @@ def _read_file(
     max_bytes: int,
 ) -> dict[str, Tensor]:
     """One tensor file, checked against its manifest entry (everything that entry states)."""
+    from safetensors.torch import load as load_tensors
+
     name = entry.get("name") if isinstance(entry, dict) else None
     if not isinstance(name, str) or not name or Path(name).name != name:
         raise errors.invalid(f"{manifest}: bad file entry for {role!r}: {entry!r}")
@@ -233,6 +238,8 @@ def _check_specs(
 
 def flatten_optimizer(state: dict[str, Any]) -> tuple[dict[str, Tensor], dict[str, Any]]:
     """An optimizer ``state_dict`` as tensors (``"{param}.{key}"``) plus a JSON-ready rest."""
+    from torch import Tensor
+
     tensors: dict[str, Tensor] = {}
     scalars: dict[str, dict[str, Any]] = {}
     for pid, entries in state["state"].items():
@@ -249,6 +256,8 @@ def unflatten_optimizer(
 ) -> dict[str, Any]:
     """The inverse of :func:`flatten_optimizer`. ``scalars_as_tensors`` turns the JSON scalars
     into float32 tensors (the odometer's schema-1 checkpoints kept Adam's ``step`` there)."""
+    import torch
+
     state: dict[int, dict[str, Any]] = {}
     for name, value in tensors.items():
         pid, key = name.split(".", 1)

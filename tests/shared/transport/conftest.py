@@ -58,17 +58,21 @@ class RouterProcess:
         self.args = [sys.executable, "-m", "shared.cli", "router", "--listen", endpoint, *extra]
         self.env = {**os.environ, "VISC_DATA_DIR": str(tmp_path / "data"), "VISC_LOG_LEVEL": "info"}
         self.env.pop("VISC_CONFIG", None)
-        self.proc: subprocess.Popen[str] | None = None
+        self.proc: subprocess.Popen[bytes] | None = None
         self.lines: list[str] = []
+        self._partial = b""  # output read past the last complete line
+        self._read = 0  # lines of self.lines that wait_for has looked at
 
     def start(self) -> str:
         """Start it and return its ``router_started`` line."""
-        self.lines = []
+        self.lines, self._partial, self._read = [], b"", 0
+        # Unbuffered bytes: the selector below sees the pipe, so nothing may sit in a reader's
+        # buffer (two log lines in one read made a buffered readline() wait for a third).
         self.proc = subprocess.Popen(
             self.args,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
-            text=True,
+            bufsize=0,
             env=self.env,
             preexec_fn=self._limit_open_files if self.open_files is not None else None,
         )
@@ -80,21 +84,33 @@ class RouterProcess:
         resource.setrlimit(resource.RLIMIT_NOFILE, (self.open_files, hard))
 
     def wait_for(self, text: str, timeout_s: float = START_TIMEOUT_S) -> str:
+        """The first line not looked at before that holds ``text``, waiting for it."""
         assert self.proc is not None
         assert self.proc.stdout is not None
         deadline = time.monotonic() + timeout_s
         with selectors.DefaultSelector() as selector:
             selector.register(self.proc.stdout, selectors.EVENT_READ)
-            while (left := deadline - time.monotonic()) > 0:
-                if not selector.select(left):
+            while True:
+                while self._read < len(self.lines):
+                    line = self.lines[self._read]
+                    self._read += 1
+                    if text in line:
+                        return line
+                left = deadline - time.monotonic()
+                if left <= 0 or not selector.select(left) or not self._read_more():
                     break
-                line = self.proc.stdout.readline()
-                if not line:
-                    break
-                self.lines.append(line)
-                if text in line:
-                    return line
         raise AssertionError(f"no {text!r} from {self.args}; output so far: {self.lines}")
+
+    def _read_more(self) -> bool:
+        """Read what the pipe holds into complete lines; False at the end of the output."""
+        assert self.proc is not None
+        assert self.proc.stdout is not None
+        data = os.read(self.proc.stdout.fileno(), 65536)
+        if not data:
+            return False
+        *complete, self._partial = (self._partial + data).split(b"\n")
+        self.lines.extend(line.decode(errors="replace") + "\n" for line in complete)
+        return True
 
     def signal(self, signum: int) -> int:
         """Send ``signum`` and return the exit code."""
@@ -105,8 +121,10 @@ class RouterProcess:
     def output(self) -> str:
         assert self.proc is not None
         assert self.proc.stdout is not None
-        rest = self.proc.stdout.read() if self.proc.poll() is not None else ""
-        return "".join(self.lines) + rest
+        rest = b""
+        if self.proc.poll() is not None:
+            rest = self._partial + self.proc.stdout.read()
+        return "".join(self.lines) + rest.decode(errors="replace")
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:

@@ -31,9 +31,9 @@ LAYER_OF: dict[str, str] = {
     "shared.store": "plumbing",
     "shared.transport": "plumbing",
     "sim": "simulator",
+    "ego_velocity": "ego-velocity",
     # In shared today, elsewhere in the target layering (issue 14: to move):
     "shared.flowloss": "radar-model",
-    "shared.radar": "ego-velocity",
     "shared.commands": "application",
     "edge_agent": "edge",
     "ingest": "ingest",

@@ -1,6 +1,6 @@
 """What the radar gives the odometry: Doppler body velocities and image masks of moving objects.
 
-For each scan the RANSAC ego-velocity (:mod:`shared.radar`) becomes a body-frame
+For each scan the RANSAC ego-velocity (:mod:`ego_velocity`) becomes a body-frame
 :class:`~labeler.vio.VelocityMeasurement` (``v_body = R_br v_radar − ω × t_br``, the lever arm
 taken with the gyro rate at the scan time), and the points it flags as moving are projected
 into the camera to mask the features on moving objects.
@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ego_velocity import EgoVelocity, estimate_ego_velocity
 from labeler.vio import VelocityMeasurement
 from shared.geometry import se3_inv, transform_points
 from shared.logs import Calibration, ImuSeries, RadarFrame
-from shared.radar import EgoVelocity, estimate_ego_velocity
 
 _OBJECT_HALF_SIZE_M = 1.0  # mask radius of a moving point: a person/car half-width at its depth
 _MIN_MASK_RADIUS_PX = 12

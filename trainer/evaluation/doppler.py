@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ego_velocity import estimate_ego_velocity
 from shared.geometry import se3, se3_inv, so3_exp, static_flow
-from shared.radar import estimate_ego_velocity
 
 FloatArray = NDArray[np.float64]
 
@@ -59,7 +59,7 @@ class EgoEstimate:
 def doppler_velocity(points: NDArray[np.floating], config: DopplerConfig) -> EgoEstimate:
     """Robust fit of ``v_r = -d · v`` over one cloud (N, 5) ``(x, y, z, v_r, rcs)``.
 
-    The estimator is :func:`shared.radar.estimate_ego_velocity` (RANSAC, inlier refit, Cauchy
+    The estimator is :func:`ego_velocity.estimate_ego_velocity` (RANSAC, inlier refit, Cauchy
     IRLS); a cloud that does not determine ``v`` gives zero velocity and no inliers.
     """
     ego = estimate_ego_velocity(

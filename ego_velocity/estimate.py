@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.radar.errors import RadarInputError
+from ego_velocity.errors import RadarInputError
 
 
 @dataclass(frozen=True)

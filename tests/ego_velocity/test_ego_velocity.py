@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.radar import RadarInputError, estimate_ego_velocity
+from ego_velocity import RadarInputError, estimate_ego_velocity
 
 
 def _scan(v_s: np.ndarray, n_static: int, movers: list[tuple[np.ndarray, int]], seed: int = 0):  # type: ignore[no-untyped-def]

@@ -49,14 +49,14 @@ import torch
 from edge_agent.federated import round_seed
 from edge_agent.local_training import TrainingPlan, mean_loss, train_locally
 from edge_agent.radar_frames import RadarPair, log_pairs
+from radarflow.losses import SelfSupervisedLoss
+from radarflow.model import RadarFlowNet, build_model
 from shared.catalog import ModelRecord, ModelState
 from shared.federated import dump_update, load_update
 from shared.files import write_atomic, write_text_atomic
-from shared.flowloss import SelfSupervisedLoss
 from shared.logs import TopicNames
 from trainer.data import find_logs
 from trainer.federated import RoundRules, VehicleUpdate, fedavg
-from trainer.model import RadarFlowNet, build_model
 from trainer.publishing import GateRule, decide
 from trainer.training import load_model, save_checkpoint
 

@@ -23,10 +23,10 @@ import torch
 
 from edge_agent.local_training import TrainingPlan, mean_loss, train_locally
 from edge_agent.radar_frames import log_pairs
-from shared.flowloss import SelfSupervisedLoss
+from radarflow.losses import SelfSupervisedLoss
+from radarflow.model import build_model, count_parameters
 from shared.logs import TopicNames
 from sim import make_config, simulate_drive
-from trainer.model import build_model, count_parameters
 
 
 def main() -> None:

@@ -22,8 +22,8 @@ from typing import Any
 
 import torch
 
-from trainer.losses import SupervisionTargets, VISCObjective
-from trainer.model import ModelConfig, build_model, count_parameters
+from radarflow.losses import SupervisionTargets, VISCObjective
+from radarflow.model import ModelConfig, build_model, count_parameters
 
 
 def radar_cloud(batch: int, n: int, g: torch.Generator) -> torch.Tensor:

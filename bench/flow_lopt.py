@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from radarflow.losses import SelfSupervisedLoss
 from shared.geometry import static_flow
 from trainer.data import PairDataset, find_logs, split_by_log
-from trainer.losses import SelfSupervisedLoss
 from trainer.training import load_model
 
 

@@ -2,7 +2,7 @@
 
 :func:`train_locally` trains a *copy* of the running network (rebuilt from its config, weights
 cloned), so inference keeps using the live model untouched. The loss is RaFlow's radar-only
-self-supervised L_self (:mod:`shared.flowloss`, the very loss the trainer uses), which needs no
+self-supervised L_self (:mod:`radarflow.losses`, the very loss the trainer uses), which needs no
 label: two consecutive radar frames, their radial velocities and the frame interval. Adam runs
 ``steps`` steps on batches of ``batch_pairs`` pairs drawn from a seeded shuffle, on the CPU, with
 torch limited to ``threads`` intra-op threads meanwhile.
@@ -26,8 +26,8 @@ from torch import Tensor
 
 from edge_agent.errors import LocalTrainingError, StoppedError, TooFewLocalPairsError
 from edge_agent.radar_frames import RadarPair
-from shared.flowloss import SelfSupervisedConfig, SelfSupervisedLoss
-from trainer.model import ModelInputError, RadarFlowNet, build_model
+from radarflow.losses import SelfSupervisedConfig, SelfSupervisedLoss
+from radarflow.model import ModelInputError, RadarFlowNet, build_model
 
 
 @dataclass(frozen=True)

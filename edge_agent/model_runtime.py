@@ -1,7 +1,7 @@
 """The model the vehicle runs: loading verified weights, a smoke test, and an atomic swap.
 
 Weights are read with safetensors only (never pickle), into a network rebuilt from the
-manifest's architecture config (:mod:`trainer.model`, the one trainer package the edge imports).
+manifest's architecture config (:mod:`radarflow.model`, the network the trainer trains).
 A new model must also pass a smoke inference (a fixed synthetic cloud pair, every output finite)
 before it replaces the running one. :class:`ModelSlot` holds the running model as one immutable
 :class:`LoadedModel`, replaced by a single reference assignment under a lock, so an inference
@@ -20,8 +20,14 @@ from safetensors import SafetensorError
 from safetensors.torch import load as load_tensors
 
 from edge_agent.errors import ModelLoadError
+from radarflow.model import (
+    ModelConfig,
+    ModelConfigError,
+    ModelInputError,
+    RadarFlowNet,
+    build_model,
+)
 from shared.models import ModelManifest
-from trainer.model import ModelConfig, ModelConfigError, ModelInputError, RadarFlowNet, build_model
 
 SMOKE_POINTS = 64
 

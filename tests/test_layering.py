@@ -32,8 +32,8 @@ LAYER_OF: dict[str, str] = {
     "shared.transport": "plumbing",
     "sim": "simulator",
     "ego_velocity": "ego-velocity",
+    "radarflow": "radar-model",
     # In shared today, elsewhere in the target layering (issue 14: to move):
-    "shared.flowloss": "radar-model",
     "shared.commands": "application",
     "edge_agent": "edge",
     "ingest": "ingest",
@@ -46,9 +46,6 @@ LAYER_OF: dict[str, str] = {
     "labeler.pipeline": "odometry",
     "labeler.supervision": "supervision",
     "trainer": "trainer",
-    # The network and its losses (issue 14: to move out of the service):
-    "trainer.model": "radar-model",
-    "trainer.losses": "radar-model",
 }
 
 _SCIENCE = frozenset({"radar-model", "ego-velocity", "odometry", "supervision"})

@@ -12,7 +12,16 @@ from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("shared", "edge_agent", "ingest", "labeler", "trainer", "sim", "ego_velocity")
+PACKAGES = (
+    "shared",
+    "edge_agent",
+    "ingest",
+    "labeler",
+    "trainer",
+    "sim",
+    "ego_velocity",
+    "radarflow",
+)
 
 
 def public_classes(source: str) -> list[tuple[str, int]]:

@@ -16,6 +16,7 @@ import zenoh
 from edge_agent.federated import FederatedClient
 from edge_agent.model_runtime import LoadedModel
 from edge_agent.spool import Spool
+from radarflow.model import RadarFlowNet, build_model
 from shared.federated import RoundSpec, dump_update
 from shared.ids import sha256_bytes
 from shared.models import ModelManifest, TrustedKeys, WeightsInfo, utc_stamp
@@ -27,7 +28,6 @@ from tests.ingest.conftest import Fleet
 from tests.ingest.fed import TRAINER_KEY, install_base, open_round, wait_for_fed_queryable
 from tests.system_parts import part_missing
 from tests.trainer.publishing.checkpoints import SMALL
-from trainer.model import RadarFlowNet, build_model
 
 MODEL = "radar-flow"
 

@@ -16,7 +16,7 @@ from edge_agent.errors import LocalTrainingError, StoppedError, TooFewLocalPairs
 from edge_agent.local_training import TrainingPlan, mean_loss, pair_loss, train_locally
 from edge_agent.radar_frames import MAX_POINTS, RadarPair, log_pairs, pair_frames, spool_pairs
 from edge_agent.spool import Spool
-from shared.flowloss import SelfSupervisedLoss
+from radarflow.losses import SelfSupervisedLoss
 from tests.edge_agent.federation import running_model, simulated_log, weights_of
 
 RADAR = "/radar/points"

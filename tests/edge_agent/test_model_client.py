@@ -20,6 +20,7 @@ from edge_agent.inference import Inference, RadarTap
 from edge_agent.model_client import ModelClient
 from edge_agent.model_runtime import LoadedModel, ModelSlot, load_network
 from edge_agent.sources import ReplaySource
+from radarflow.model import FlowOutput, ModelConfig, RadarFlowNet, build_model
 from shared.catalog import Catalog, open_catalog
 from shared.cli import main
 from shared.config import CatalogSettings
@@ -37,7 +38,6 @@ from tests.edge_agent.test_agent import FAST_RETRY, running
 from tests.edge_agent.test_agent import settings as agent_settings
 from tests.trainer.publishing.checkpoints import make_run
 from tests.waiting import wait_until
-from trainer.model import FlowOutput, ModelConfig, RadarFlowNet, build_model
 from trainer.publishing import ModelServer, issue_release, publish
 
 NAME = "radar-flow"

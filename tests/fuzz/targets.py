@@ -229,8 +229,8 @@ def _model() -> tuple[Any, bytes]:
     """A tiny network's manifest and real weights (the edge's loader needs both)."""
     from safetensors.torch import save
 
+    from radarflow.model import ModelConfig, build_model
     from shared.models import WeightsInfo
-    from trainer.model import ModelConfig, build_model
 
     config = ModelConfig(hidden=4, feat_dim=4, encoder_k=(4,), encoder_radius=(2.0,),
                          cost_k=4, local_k=4)  # fmt: skip

@@ -13,9 +13,9 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from radarflow.losses import OPTICAL_NORMALISATIONS, LossConfig, LossConfigError
 from shared.cli import fail
 from trainer.data import SUPERVISIONS
-from trainer.losses import OPTICAL_NORMALISATIONS, LossConfig, LossConfigError
 from trainer.training import TrainConfig, train
 from trainer.training.config import DEVICES
 

@@ -14,11 +14,11 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from radarflow.losses import SupervisionTargets
 from trainer.data.errors import DataError
 from trainer.data.logs import LogFiles
 from trainer.data.sample import PairSample
 from trainer.data.supervision import Supervision, log_samples
-from trainer.losses import SupervisionTargets
 
 BUCKETS = (128, 256, 384, 512)
 

@@ -15,12 +15,12 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from radarflow.model import RadarFlowNet
 from shared.geometry import se3, se3_inv
 from shared.metrics import flow_metrics, miou, transform_metrics
 from trainer.data.logs import LogFiles, read_radar
 from trainer.data.oracle import load_checked_truth
 from trainer.evaluation.doppler import DopplerConfig, classical_flow
-from trainer.model import RadarFlowNet
 
 
 @dataclass(frozen=True)

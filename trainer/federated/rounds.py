@@ -33,6 +33,7 @@ import numpy as np
 import torch
 import zenoh
 
+from radarflow.model import ModelConfig, build_model
 from shared.catalog import Catalog, RoundBusyError, RoundState
 from shared.federated import (
     DEFAULT_MAX_PAIRS,
@@ -57,7 +58,6 @@ from trainer.federated.errors import (
     RoundInProgressError,
     RoundRulesError,
 )
-from trainer.model import ModelConfig, build_model
 from trainer.publishing import GateRule, ModelGateError, PublishResult, json_safe, publish
 from trainer.training import save_checkpoint
 

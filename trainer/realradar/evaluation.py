@@ -22,6 +22,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from radarflow.losses import SelfSupervisedConfig, SelfSupervisedLoss
+from radarflow.model import RadarFlowNet
 from shared.geometry import rotation_angle
 from shared.metrics import class_iou, flow_metrics, miou, transform_metrics
 from trainer.evaluation import (
@@ -32,8 +34,6 @@ from trainer.evaluation import (
     baseline_predictor,
     model_predictor,
 )
-from trainer.losses import SelfSupervisedConfig, SelfSupervisedLoss
-from trainer.model import RadarFlowNet
 from trainer.realradar.pairs import RealPair
 
 RealPredictor = Callable[[RealPair], Prediction]

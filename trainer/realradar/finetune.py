@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field
 
-from trainer.model import RadarFlowNet, count_parameters
+from radarflow.model import RadarFlowNet, count_parameters
 from trainer.realradar.evaluation import SelfLossMeter
 from trainer.realradar.objective import RealObjective, real_batch
 from trainer.realradar.pairs import RealPair, read_pairs

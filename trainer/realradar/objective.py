@@ -14,9 +14,9 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from radarflow.losses import LossResult, SelfSupervisedConfig, SelfSupervisedLoss, TransformLoss
+from radarflow.model import FlowOutput
 from trainer.data import Batch, collate
-from trainer.losses import LossResult, SelfSupervisedConfig, SelfSupervisedLoss, TransformLoss
-from trainer.model import FlowOutput
 from trainer.realradar.pairs import RealPair
 
 

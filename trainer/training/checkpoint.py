@@ -18,6 +18,8 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from radarflow.model import ModelConfig, RadarFlowNet, build_model
+from radarflow.model.errors import ModelConfigError
 from shared.checkpoints import (
     CheckpointErrors,
     flatten_optimizer,
@@ -25,8 +27,6 @@ from shared.checkpoints import (
     unflatten_optimizer,
     write_checkpoint,
 )
-from trainer.model import ModelConfig, RadarFlowNet, build_model
-from trainer.model.errors import ModelConfigError
 from trainer.training.errors import CheckpointError, CheckpointNotFoundError
 
 KIND = "visc-radar-flow-checkpoint"

@@ -21,9 +21,9 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DistributedSampler
 
+from radarflow.losses import LossConfig, LossResult, VISCObjective
+from radarflow.model import ModelConfig, RadarFlowNet, build_model, count_parameters
 from trainer.data import Batch, PairDataset, PairSample, collate, find_logs, split_by_log
-from trainer.losses import LossConfig, LossResult, VISCObjective
-from trainer.model import ModelConfig, RadarFlowNet, build_model, count_parameters
 from trainer.training.checkpoint import load_checkpoint, save_checkpoint
 from trainer.training.config import TrainConfig
 from trainer.training.errors import CheckpointNotFoundError, TrainConfigError

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from radarflow.losses import project
 from shared.geometry import se3_inv
 from shared.labels import write_shard
 from shared.truth import load_truth
@@ -25,7 +26,6 @@ from trainer.data import (
     sample_from_label,
     split_by_log,
 )
-from trainer.losses import project
 
 
 def _samples(pairs: int = 3) -> list:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import torch
 
-from trainer.model import ModelConfig, build_model
+from radarflow.model import ModelConfig, build_model
 from trainer.training import save_checkpoint
 
 SMALL = ModelConfig(

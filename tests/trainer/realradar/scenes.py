@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from radarflow.model import ModelConfig, build_model
 from shared.geometry import se3, se3_inv, so3_exp, static_flow
-from trainer.model import ModelConfig, build_model
 from trainer.realradar import pair_dict
 from trainer.training import save_checkpoint
 

@@ -10,9 +10,9 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from radarflow.model import build_model
 from shared.errors import InvalidInputError, NotFoundError
 from tests.trainer.publishing.checkpoints import SMALL, make_run
-from trainer.model import build_model
 from trainer.training import (
     CheckpointError,
     CheckpointNotFoundError,

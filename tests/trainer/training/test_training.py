@@ -12,11 +12,11 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from radarflow.losses import LossConfig, VISCObjective
+from radarflow.model import ModelConfig, build_model
 from shared.cli import build_parser
 from tests.trainer.data.drives import one_log
 from trainer.data import SUPERVISIONS, PairDataset, find_logs
-from trainer.losses import LossConfig, VISCObjective
-from trainer.model import ModelConfig, build_model
 from trainer.training import (
     CheckpointError,
     TrainConfig,

@@ -7,9 +7,9 @@ import math
 import pytest
 import torch
 
+from radarflow.model import rigid_fit, rigid_flow
 from shared.geometry import static_flow
-from tests.trainer.model.scenes import yaw_rotation
-from trainer.model import rigid_fit, rigid_flow
+from tests.radarflow.model.scenes import yaw_rotation
 
 
 def _rotation(axis: tuple[float, float, float], angle: float) -> torch.Tensor:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from shared.flowloss.errors import LossInputError
+from radarflow.losses.errors import LossInputError
 
 
 def as_weights(mask: Tensor | None, like: Tensor, name: str) -> Tensor:

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from trainer.model.errors import ModelConfigError
+from radarflow.model.errors import ModelConfigError
 
 SCHEMA_VERSION = 1
 
@@ -21,7 +21,7 @@ _TUPLE_FIELDS = {"encoder_k": int, "encoder_radius": float}
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Architecture and input normalisation of :class:`~trainer.model.network.RadarFlowNet`.
+    """Architecture and input normalisation of :class:`~radarflow.model.network.RadarFlowNet`.
 
     Point features are ``(x, y, z, v_r, rcs)``; the network sees
     ``(xyz / xyz_scale, v_r / vr_scale, (rcs - rcs_offset) / rcs_scale)`` and relative positions

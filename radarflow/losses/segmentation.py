@@ -6,8 +6,8 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional
 
-from shared.flowloss.masks import as_weights, combine, weighted_mean
-from trainer.losses.errors import LossInputError
+from radarflow.losses.errors import LossInputError
+from radarflow.losses.masks import as_weights, combine, weighted_mean
 
 
 class StaticSegmentationLoss(nn.Module):

@@ -3,11 +3,11 @@
 The edge agent imports this package alone for inference (DESIGN §2).
 """
 
-from trainer.model.config import SCHEMA_VERSION, ModelConfig
-from trainer.model.errors import ModelConfigError, ModelInputError
-from trainer.model.features import POINT_FIELDS, normalize_points
-from trainer.model.network import FlowOutput, RadarFlowNet, build_model, count_parameters
-from trainer.model.rigid import rigid_fit, rigid_flow
+from radarflow.model.config import SCHEMA_VERSION, ModelConfig
+from radarflow.model.errors import ModelConfigError, ModelInputError
+from radarflow.model.features import POINT_FIELDS, normalize_points
+from radarflow.model.network import FlowOutput, RadarFlowNet, build_model, count_parameters
+from radarflow.model.rigid import rigid_fit, rigid_flow
 
 __all__ = [
     "POINT_FIELDS",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from torch import Tensor, nn
 
-from shared.flowloss.masks import as_weights, check_points, check_same, combine, weighted_mean
+from radarflow.losses.masks import as_weights, check_points, check_same, combine, weighted_mean
 
 
 class DynamicFlowLoss(nn.Module):

@@ -10,11 +10,11 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from shared.flowloss.config import SelfSupervisedConfig
-from shared.flowloss.errors import LossInputError
-from shared.flowloss.masks import as_weights, check_points, check_same, safe_norm, weighted_mean
-from shared.flowloss.neighbours import gather, knn
-from shared.flowloss.result import LossResult
+from radarflow.losses.config import SelfSupervisedConfig
+from radarflow.losses.errors import LossInputError
+from radarflow.losses.masks import as_weights, check_points, check_same, safe_norm, weighted_mean
+from radarflow.losses.result import LossResult
+from radarflow.neighbours import gather, knn
 
 
 def pairwise_sq_dist(a: Tensor, b: Tensor) -> Tensor:

@@ -20,11 +20,11 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from trainer.model.config import ModelConfig
-from trainer.model.errors import ModelInputError
-from trainer.model.features import normalize_points
-from trainer.model.layers import CostVolume, SetConv, fill_invalid, knn
-from trainer.model.rigid import rigid_fit, rigid_flow
+from radarflow.model.config import ModelConfig
+from radarflow.model.errors import ModelInputError
+from radarflow.model.features import normalize_points
+from radarflow.model.layers import CostVolume, SetConv, fill_invalid, knn
+from radarflow.model.rigid import rigid_fit, rigid_flow
 
 
 @dataclass(frozen=True)

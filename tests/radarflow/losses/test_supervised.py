@@ -7,8 +7,7 @@ import math
 import pytest
 import torch
 
-from tests.trainer.model.scenes import T_CAM_RADAR, K, make_scene, yaw_rotation
-from trainer.losses import (
+from radarflow.losses import (
     DynamicFlowLoss,
     LossInputError,
     OpticalFlowLoss,
@@ -16,6 +15,7 @@ from trainer.losses import (
     TransformLoss,
     project,
 )
+from tests.radarflow.model.scenes import T_CAM_RADAR, K, make_scene, yaw_rotation
 
 
 def _finite_grad(x: torch.Tensor) -> bool:

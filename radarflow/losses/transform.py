@@ -5,8 +5,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from shared.flowloss.masks import as_weights, check_points, safe_norm, weighted_mean
-from trainer.losses.errors import LossInputError
+from radarflow.losses.errors import LossInputError
+from radarflow.losses.masks import as_weights, check_points, safe_norm, weighted_mean
 
 
 def _check_transform(R: Tensor, t: Tensor, batch: int, name: str) -> None:

@@ -27,8 +27,8 @@ from typing import Literal, get_args
 
 from torch import Tensor, nn
 
-from shared.flowloss.masks import as_weights, check_points, check_same, combine, weighted_mean
-from trainer.losses.errors import LossInputError
+from radarflow.losses.errors import LossInputError
+from radarflow.losses.masks import as_weights, check_points, check_same, combine, weighted_mean
 
 OpticalNormalisation = Literal["metric", "focal", "pixels"]
 OPTICAL_NORMALISATIONS: tuple[str, ...] = get_args(OpticalNormalisation)

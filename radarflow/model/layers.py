@@ -1,6 +1,6 @@
 """Point-cloud building blocks in plain torch: set conv and cost volume.
 
-kNN and neighbour gathering live in :mod:`shared.flowloss.neighbours` (L_self uses them too, and
+kNN and neighbour gathering live in :mod:`radarflow.neighbours` (L_self uses them too, and
 vehicles train with it) and are re-exported here. An ignored neighbour's index is the nearest real
 neighbour's (:func:`fill_invalid`): max pooling is blind to a duplicate, so layers need no mask
 and ignore those neighbours exactly. (A real point's nearest neighbour in its own cloud is itself,
@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from shared.flowloss.neighbours import fill_invalid, gather, knn
+from radarflow.neighbours import fill_invalid, gather, knn
 
 __all__ = ["CostVolume", "SetConv", "fill_invalid", "gather", "knn"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from trainer.model.config import ModelConfig
+from radarflow.model.config import ModelConfig
 
 # Point fields, in order (DESIGN §3: PointCloud2 fields x, y, z, v_r, rcs).
 POINT_FIELDS = ("x", "y", "z", "v_r", "rcs")

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from torch import Tensor, nn
 
-from shared.flowloss.result import LossResult
-from shared.flowloss.self_supervised import SelfSupervisedLoss
-from trainer.losses.config import LossConfig
-from trainer.losses.dynamic import DynamicFlowLoss
-from trainer.losses.errors import LossInputError
-from trainer.losses.optical import OpticalFlowLoss
+from radarflow.losses.config import LossConfig
+from radarflow.losses.dynamic import DynamicFlowLoss
+from radarflow.losses.errors import LossInputError
+from radarflow.losses.optical import OpticalFlowLoss
+from radarflow.losses.result import LossResult
+from radarflow.losses.self_supervised import SelfSupervisedLoss
 
 
 class FlowLoss(nn.Module):

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from shared.flowloss import (
+from radarflow.losses import (
     LossInputError,
     RadialDisplacementLoss,
     SelfSupervisedConfig,
@@ -16,7 +16,7 @@ from shared.flowloss import (
     SoftChamferLoss,
     SpatialSmoothnessLoss,
 )
-from tests.trainer.model.scenes import make_scene, pad
+from tests.radarflow.model.scenes import make_scene, pad
 
 
 def _finite_grad(x: torch.Tensor) -> bool:

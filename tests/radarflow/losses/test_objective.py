@@ -7,9 +7,7 @@ import json
 import pytest
 import torch
 
-from shared.errors import ConfigError
-from tests.trainer.model.scenes import T_CAM_RADAR, K, make_scene
-from trainer.losses import (
+from radarflow.losses import (
     FlowLoss,
     LossConfig,
     LossConfigError,
@@ -19,7 +17,9 @@ from trainer.losses import (
     VISCObjective,
     project,
 )
-from trainer.model import ModelConfig, build_model
+from radarflow.model import ModelConfig, build_model
+from shared.errors import ConfigError
+from tests.radarflow.model.scenes import T_CAM_RADAR, K, make_scene
 
 
 def _optical(xyz: torch.Tensor, flow: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -1,4 +1,4 @@
-"""The whole training objective on a :class:`~trainer.model.FlowOutput`.
+"""The whole training objective on a :class:`~radarflow.model.FlowOutput`.
 
 ``L = L_flow + w_trans L_trans + w_seg L_seg`` with ``L_flow = λ_opt L_opt + L_self + L_dyn``
 (paper Eqs. 6-9; the segmentation term trains the static score the rigid head weights by).
@@ -10,12 +10,12 @@ from dataclasses import dataclass
 
 from torch import Tensor, nn
 
-from shared.flowloss.result import LossResult
-from trainer.losses.config import LossConfig
-from trainer.losses.flow import FlowLoss
-from trainer.losses.segmentation import StaticSegmentationLoss
-from trainer.losses.transform import TransformLoss
-from trainer.model import FlowOutput
+from radarflow.losses.config import LossConfig
+from radarflow.losses.flow import FlowLoss
+from radarflow.losses.result import LossResult
+from radarflow.losses.segmentation import StaticSegmentationLoss
+from radarflow.losses.transform import TransformLoss
+from radarflow.model import FlowOutput
 
 
 @dataclass(frozen=True)

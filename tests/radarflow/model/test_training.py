@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import torch
 
-from tests.trainer.model.scenes import T_CAM_RADAR, make_scene
-from trainer.losses import SupervisionTargets, VISCObjective, project
-from trainer.model import ModelConfig, build_model
+from radarflow.losses import SupervisionTargets, VISCObjective, project
+from radarflow.model import ModelConfig, build_model
+from tests.radarflow.model.scenes import T_CAM_RADAR, make_scene
 
 # A 64x48 camera (f = 40 px): pixel errors of the order of the other terms.
 K_SMALL = torch.tensor([[40.0, 0.0, 32.0], [0.0, 40.0, 24.0], [0.0, 0.0, 1.0]])

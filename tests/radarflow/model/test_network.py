@@ -9,9 +9,7 @@ import pytest
 import torch
 from safetensors.torch import load_file, save_file
 
-from shared.errors import ConfigError, InvalidInputError
-from tests.trainer.model.scenes import make_scene, pad
-from trainer.model import (
+from radarflow.model import (
     ModelConfig,
     ModelConfigError,
     ModelInputError,
@@ -20,6 +18,8 @@ from trainer.model import (
     count_parameters,
     normalize_points,
 )
+from shared.errors import ConfigError, InvalidInputError
+from tests.radarflow.model.scenes import make_scene, pad
 
 SMALL = ModelConfig(hidden=16, feat_dim=32)
 

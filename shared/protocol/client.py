@@ -20,7 +20,7 @@ import random
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Final
+from typing import Any
 
 import zenoh
 
@@ -35,14 +35,12 @@ from shared.protocol.replies import (
 from shared.protocol.signing import sign_request
 from shared.retry import Clock, OnRetry, RetryPolicy, Sleep
 from shared.transport.errors import RequestTimeoutError, TransportError, remote_error
-from shared.transport.messages import JSON_ENCODING, encode_attachment
-from shared.transport.rpc import Reply, request
+from shared.transport.messages import encode_attachment
+from shared.transport.rpc import Reply, is_local_timeout, no_reply_error, request
 from shared.transport.session import zenoh_message
 
 #: Told ``(key, why)`` for each reply ignored because its seal did not verify.
 OnUnverified = Callable[[str, str], None]
-#: How much earlier than its timeout a query may end for it still to count as timed out.
-_EARLY_END_S: Final = 0.05
 
 
 class UnverifiedReplyError(RequestTimeoutError):
@@ -194,9 +192,9 @@ def verified_request(
             error = reply.err
             if error is None:
                 continue
-            body = error.payload.to_bytes()
-            if str(error.encoding) != JSON_ENCODING and body == b"Timeout":
+            if is_local_timeout(error):
                 break  # zenoh's own end of the query
+            body = error.payload.to_bytes()
             try:
                 doc = verify_error_reply(trusted, key, attachment, payload_sha256, body)
             except ReplySignatureError as err:
@@ -211,15 +209,9 @@ def verified_request(
             )
     except zenoh.ZError as err:
         raise TransportError(f"{key}: request failed: {zenoh_message(err)}") from err
-    waited = time.monotonic() - started
     if ignored:
         raise UnverifiedReplyError(
             f"{key}: {len(ignored)} replies ignored, none sealed by a trusted ingest key for "
             f"this request (first: {ignored[0]})"
         )
-    if waited + _EARLY_END_S >= timeout_s:
-        raise RequestTimeoutError(f"{key}: no reply within {timeout_s:g}s")
-    raise RequestTimeoutError(
-        f"{key}: no reply (the query ended after {waited:.3f}s: no queryable serves this key, "
-        "the router is unreachable, or access control dropped the query)"
-    )
+    raise no_reply_error(key, started, timeout_s)

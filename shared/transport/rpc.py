@@ -162,18 +162,12 @@ def _request_once(
                 )
             error = reply.err
             if error is not None:
-                if _is_local_timeout(error):
+                if is_local_timeout(error):
                     break
                 raise _remote_error(error, key)
     except zenoh.ZError as err:
         raise TransportError(f"{key}: request failed: {zenoh_message(err)}") from err
-    waited = time.monotonic() - started
-    if waited + _EARLY_END_S >= timeout_s:
-        raise RequestTimeoutError(f"{key}: no reply within {timeout_s:g}s")
-    raise RequestTimeoutError(
-        f"{key}: no reply (the query ended after {waited:.3f}s: no queryable serves this key, "
-        "the router is unreachable, or access control dropped the query)"
-    )
+    raise no_reply_error(key, started, timeout_s)
 
 
 def wait_until_served(session: zenoh.Session, key: str, timeout_s: float = 10.0) -> bool:
@@ -203,10 +197,21 @@ def wait_until_served(session: zenoh.Session, key: str, timeout_s: float = 10.0)
         querier.undeclare()
 
 
-def _is_local_timeout(error: zenoh.ReplyError) -> bool:
-    # When a query times out, zenoh itself delivers an error reply "Timeout" (zenoh/string);
-    # the error replies of serve() are always JSON.
+def is_local_timeout(error: zenoh.ReplyError) -> bool:
+    """True for the error reply zenoh itself delivers when a query times out."""
+    # It is "Timeout" as zenoh/string; the error replies of serve() are always JSON.
     return str(error.encoding) != JSON_ENCODING and error.payload.to_bytes() == b"Timeout"
+
+
+def no_reply_error(key: str, started: float, timeout_s: float) -> RequestTimeoutError:
+    """The error for a query begun at ``started`` (monotonic) that ended with no reply."""
+    waited = time.monotonic() - started
+    if waited + _EARLY_END_S >= timeout_s:
+        return RequestTimeoutError(f"{key}: no reply within {timeout_s:g}s")
+    return RequestTimeoutError(
+        f"{key}: no reply (the query ended after {waited:.3f}s: no queryable serves this key, "
+        "the router is unreachable, or access control dropped the query)"
+    )
 
 
 def _remote_error(error: zenoh.ReplyError, key: str) -> RemoteError:

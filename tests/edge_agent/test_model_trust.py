@@ -83,6 +83,16 @@ def tamper(folder: Path, version: str) -> None:
     path.write_bytes(bytes(data))
 
 
+def installed_v1_then_v2(fleet: Fleet, vehicle: zenoh.Session, folder: Path) -> ModelClient:
+    """A vehicle that installed v1, then v2 (v1 kept as the fallback): its model client."""
+    release(fleet, "v1", 0, 0.3)
+    own = client(vehicle, fleet, folder)
+    assert own.step().version == "v1"
+    release(fleet, "v2", 1, 0.2)
+    assert own.step().version == "v2"
+    return own
+
+
 # --- defect 5: a hostile offer ---------------------------------------------------------------
 @pytest.mark.parametrize(
     ("offer", "why"),
@@ -151,11 +161,7 @@ def test_tampered_current_weights_fall_back_to_the_intact_previous_version_at_st
     fleet: Fleet, vehicle: zenoh.Session, tmp_path: Path
 ) -> None:
     folder = tmp_path / "models"
-    release(fleet, "v1", 0, 0.3)
-    first = client(vehicle, fleet, folder)
-    assert first.step().version == "v1"
-    release(fleet, "v2", 1, 0.2)
-    assert first.step().version == "v2"
+    installed_v1_then_v2(fleet, vehicle, folder)
     tamper(folder, "v2")
     rebooted = client(None, fleet, folder)  # offline after a reboot
     assert rebooted.step().outcome == "failed"  # no session
@@ -179,11 +185,7 @@ def test_nothing_runs_when_every_installed_version_fails_and_the_telemetry_says_
     fleet: Fleet, vehicle: zenoh.Session, tmp_path: Path
 ) -> None:
     folder = tmp_path / "models"
-    release(fleet, "v1", 0, 0.3)
-    own = client(vehicle, fleet, folder)
-    own.step()
-    release(fleet, "v2", 1, 0.2)
-    own.step()
+    installed_v1_then_v2(fleet, vehicle, folder)
     tamper(folder, "v1")
     (folder / NAME / "current").write_text("../../etc\n")  # a pointer that names no version
     rebooted = client(None, fleet, folder)
@@ -208,11 +210,7 @@ def test_a_lost_current_pointer_runs_the_newest_installed_version_and_a_first_bo
     assert (running(empty), empty.status.report()["boot_failed"], empty.status.last_error) == (
         None, {}, ""
     )  # fmt: skip
-    release(fleet, "v1", 0, 0.3)
-    own = client(vehicle, fleet, folder)
-    own.step()
-    release(fleet, "v2", 1, 0.2)
-    own.step()
+    installed_v1_then_v2(fleet, vehicle, folder)
     (folder / NAME / "current").unlink()
     rebooted = client(None, fleet, folder)
     rebooted.step()
@@ -224,11 +222,7 @@ def test_a_version_a_rollback_withdrew_is_removed_and_never_a_fallback(
     fleet: Fleet, vehicle: zenoh.Session, tmp_path: Path
 ) -> None:
     folder = tmp_path / "models"
-    release(fleet, "v1", 0, 0.3)
-    own = client(vehicle, fleet, folder)
-    own.step()
-    release(fleet, "v2", 1, 0.2)
-    assert own.step().version == "v2"
+    own = installed_v1_then_v2(fleet, vehicle, folder)
     assert (folder / NAME / "v1").is_dir()  # v1 was superseded: kept as the fallback
     rollback(fleet.catalog, NAME, store=fleet.store, private_key=fleet.keys[0])  # v2 withdrawn
     assert (own.step().outcome, running(own)) == ("updated", "v1")

@@ -126,7 +126,7 @@ def one_round(endpoint: str, work: Path, kind: str, args: argparse.Namespace) ->
     output = data / "ingest.log"
     with output.open("wb") as out:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "shared.cli", "ingest", "--mode", "client",
+            [sys.executable, "-m", "visc", "ingest", "--mode", "client",
              "--connect", endpoint, "--no-metrics"],
             stdout=out, stderr=subprocess.STDOUT, env=env,
         )  # fmt: skip

@@ -43,7 +43,7 @@ VEHICLE = "bench-car"
 def visc(*args: str, env: dict[str, str], out: Path) -> subprocess.Popen[bytes]:
     """Start ``visc ARGS`` with its output in ``out``."""
     return subprocess.Popen(
-        [sys.executable, "-m", "shared.cli", *args],
+        [sys.executable, "-m", "visc", *args],
         stdout=out.open("wb"),
         stderr=subprocess.STDOUT,
         env=env,

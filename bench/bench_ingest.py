@@ -462,7 +462,7 @@ def ingest_run(
     output = data / "ingest.log"
     out = output.open("wb")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "shared.cli", "ingest", "--mode", "client",
+        [sys.executable, "-m", "visc", "ingest", "--mode", "client",
          "--connect", endpoint, "--no-metrics", "--workers", str(args.workers)],
         stdout=out, stderr=subprocess.STDOUT, env=env,
     )  # fmt: skip

@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from labeler.supervision import SupervisionConfig, Trajectory, evaluate_shard, label_log
 from shared.geometry import quat_to_rot, se3
 from shared.logs import read_log
 from shared.truth import load_truth
+from supervision import SupervisionConfig, Trajectory, evaluate_shard, label_log
 
 KEYS = ("dynamic_epe_m", "mask_precision", "mask_recall", "labelled_share", "optical_epe_px")
 

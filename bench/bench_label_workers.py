@@ -80,7 +80,7 @@ def run_workers(data: Path, count: int) -> dict[str, Any]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("VISC_")}
     env.update(dict.fromkeys(THREAD_ENV, "1"))
     env["VISC_DATA_DIR"] = str(data)
-    cmd = [sys.executable, "-m", "shared.cli", "label", "--worker", "--until-empty", "--json"]
+    cmd = [sys.executable, "-m", "visc", "label", "--worker", "--until-empty", "--json"]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
     procs = [

@@ -36,9 +36,9 @@ def _single_core(core: int) -> None:
 
 def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> dict[str, Any]:
     """Time the stages on one log; metrics and a plot when the truth is there."""
-    from labeler.pipeline import run_odometry
-    from labeler.pipeline.evaluation import evaluate, load_ground_truth
     from labeler.settings import LabelerSettings
+    from odometry.pipeline import run_odometry
+    from odometry.pipeline.evaluation import evaluate, load_ground_truth
     from shared.config import load_settings
     from shared.geometry import interpolate_poses
     from shared.logs import read_log
@@ -66,7 +66,7 @@ def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> 
         gt_t, gt_T = load_ground_truth(truth)
         row["metrics"] = {k: v.to_dict() for k, v in evaluate(result, gt_t, gt_T).items()}
         if plot is not None:
-            from labeler.pipeline.plot import plot_trajectories
+            from odometry.pipeline.plot import plot_trajectories
 
             at_radar = interpolate_poses(gt_t, gt_T, result.t_ns)
             tracks = {
@@ -143,7 +143,7 @@ def main() -> None:
         print(f"wrote {path}")
         return
     _single_core(args.core)
-    from labeler.odometer import load_odometer
+    from odometry.odometer import load_odometer
 
     odometer = load_odometer(args.odometer) if args.odometer else None
     logs = list(args.logs)

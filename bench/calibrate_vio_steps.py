@@ -3,7 +3,7 @@
 For each log (ground truth: the ``.gt.npz`` beside it) the VIO runs with and without the radar's
 Doppler factors; each keyframe increment's error against the truth (both expressed in the VIO's
 frame at the increment's start, so heading drift accumulated before it does not count) is set
-against the unscaled variance of :func:`labeler.pipeline.vio_steps.vio_step_variance`. The
+against the unscaled variance of :func:`odometry.pipeline.vio_steps.vio_step_variance`. The
 printed scale is ``median(e² / w) / 0.455`` over all increments and axes (both VIO variants
 pooled),
 the value for ``labeler.odometry.vio_step_variance_scale``; the camera's scale drift
@@ -30,9 +30,9 @@ import numpy as np
 
 def vio_runs(path: Path, cache: Path | None) -> list[dict[str, Any]]:
     """The VIO with and without Doppler on one log (from ``cache`` when there)."""
-    from labeler.pipeline import radar_evidence, run_odometry
-    from labeler.pipeline.evaluation import load_ground_truth
-    from labeler.settings import OdometrySettings
+    from odometry.pipeline import radar_evidence, run_odometry
+    from odometry.pipeline.evaluation import load_ground_truth
+    from odometry.settings import OdometrySettings
     from shared.geometry import interpolate_poses
     from shared.logs import read_log
 
@@ -103,8 +103,8 @@ def fit(
     kept is the pair whose groups (run × kind of step, at least 30 steps) have median NIS
     closest to 1: least mean ``|log NIS|``.
     """
-    from labeler.pipeline.vio_steps import step_kinds, vio_step_variance
-    from labeler.settings import OdometrySettings
+    from odometry.pipeline.vio_steps import step_kinds, vio_step_variance
+    from odometry.settings import OdometrySettings
 
     params = OdometrySettings().vio
     errors = [step_errors(run) for run in runs]
@@ -162,8 +162,8 @@ def main() -> None:
     )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    from labeler.pipeline.vio_steps import step_kinds
-    from labeler.settings import OdometrySettings
+    from odometry.pipeline.vio_steps import step_kinds
+    from odometry.settings import OdometrySettings
 
     runs = [run for path in args.logs for run in vio_runs(path, args.cache)]
     sigma = OdometrySettings().vio_camera_step_sigma_m

@@ -56,10 +56,10 @@ def bound_log(
     path: Path, odometer: Any, without_doppler: bool, min_shares: tuple[float, ...] = ()
 ) -> dict[str, Any]:
     """Every row of the module docstring for one log."""
-    from labeler.pipeline import run_odometry
-    from labeler.pipeline.evaluation import load_ground_truth
-    from labeler.pipeline.run import fuse_with_odometer, vio_step_variances
     from labeler.settings import LabelerSettings
+    from odometry.pipeline import run_odometry
+    from odometry.pipeline.evaluation import load_ground_truth
+    from odometry.pipeline.run import fuse_with_odometer, vio_step_variances
     from shared.config import load_settings
     from shared.geometry import interpolate_poses
     from shared.logs import read_log
@@ -132,7 +132,7 @@ def bound_log(
 
 def result_velocities(log: Any, settings: Any) -> Any:
     """The radar Doppler ego-velocities the VIO used (for stage (b)'s step covariance)."""
-    from labeler.pipeline.radar_inputs import radar_evidence
+    from odometry.pipeline.radar_inputs import radar_evidence
 
     radar = radar_evidence(log.radar, log.imu, log.calibration, settings.doppler_sigma_floor,
                            settings.doppler_elevation_sigma_floor)  # fmt: skip
@@ -154,7 +154,7 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from labeler.odometer import load_odometer
+    from odometry.odometer import load_odometer
 
     odometer = load_odometer(args.odometer)
     for path in args.logs:

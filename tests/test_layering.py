@@ -33,19 +33,13 @@ LAYER_OF: dict[str, str] = {
     "sim": "simulator",
     "ego_velocity": "ego-velocity",
     "radarflow": "radar-model",
-    # In shared today, elsewhere in the target layering (issue 14: to move):
-    "shared.commands": "application",
     "edge_agent": "edge",
     "ingest": "ingest",
     "labeler": "labeler",
-    # The labeler's libraries (issue 14: to move out of the service):
-    "labeler.frontend": "odometry",
-    "labeler.vio": "odometry",
-    "labeler.fusion": "odometry",
-    "labeler.odometer": "odometry",
-    "labeler.pipeline": "odometry",
-    "labeler.supervision": "supervision",
+    "odometry": "odometry",
+    "supervision": "supervision",
     "trainer": "trainer",
+    "visc": "application",
 }
 
 _SCIENCE = frozenset({"radar-model", "ego-velocity", "odometry", "supervision"})
@@ -67,18 +61,9 @@ MAY_IMPORT: dict[str, frozenset[str]] = {
     "application": frozenset(set(LAYER_OF.values()) - {"application"}),
 }
 
-#: (importing module, imported module) -> why it is allowed for now. Each is removed by a move
-#: of issue 14; an entry that matches no import any more fails the test, so the list shrinks.
-KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {
-    ("shared.cli", "shared.commands.groups"): (
-        "the visc entry (main, build_parser) lives beside the subcommand contract "
-        "(settings_from_args, fail); issue 14: to move (the entry goes to the application)"
-    ),
-    ("labeler.pipeline.run", "labeler.settings"): (
-        "OdometrySettings (the odometry's own parameters) lives in the labeler service's "
-        "settings; issue 14: to move (into the odometry library)"
-    ),
-}
+#: (importing module, imported module) -> why it is allowed for now. Empty since issue 14's moves;
+#: an entry must give its reason, and one that matches no import any more fails the test.
+KNOWN_VIOLATIONS: dict[tuple[str, str], str] = {}
 
 
 @dataclass(frozen=True)

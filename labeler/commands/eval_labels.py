@@ -3,7 +3,7 @@
 Scores the shard given with ``--labels`` (default: ``<log>.labels.npz`` beside the log, made
 first when missing, with ``--trajectory`` or the odometry pipeline's). Keys: static_epe_m,
 dynamic_epe_m, dynamic_rigid_only_epe_m, dynamic_flow_epe_m, mask_precision, mask_recall,
-labelled_share, rte_m, rae_deg (see ``labeler.supervision.truth``). ``--figure OUT.png`` also
+labelled_share, rte_m, rae_deg (see ``supervision.truth``). ``--figure OUT.png`` also
 draws one frame pair (``--pair K``, default the one with most dynamic points) in bird's-eye view:
 frame 1, frame 2, frame 1 warped by the pseudo-labels and by the truth, dynamic points ringed.
 """
@@ -34,10 +34,10 @@ def run(args: argparse.Namespace) -> int:
     """Score (labelling first when there is no shard yet) and print."""
     from labeler.commands.label import supervision_config
     from labeler.settings import LabelerSettings
-    from labeler.supervision import evaluate_shard, label_log
-    from labeler.supervision.trajectory import read_trajectory
     from shared.cli import settings_from_args
     from shared.labels import read_shard, shard_path
+    from supervision import evaluate_shard, label_log
+    from supervision.trajectory import read_trajectory
 
     path = args.labels or shard_path(args.log)
     if path.is_file():
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         shard = label_log(args.log, trajectory, config)
     scores = evaluate_shard(shard, args.gt)
     if args.figure is not None:
-        from labeler.supervision.figure import draw_pair_figure
+        from supervision.figure import draw_pair_figure
 
         scores["figure"] = str(draw_pair_figure(shard, args.gt, args.figure, args.pair))
     if args.json:

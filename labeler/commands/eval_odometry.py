@@ -12,10 +12,10 @@ from rich.console import Console
 from rich.table import Table
 
 from labeler.commands.odometry import _odometer
-from labeler.pipeline import run_odometry
-from labeler.pipeline.evaluation import MethodMetrics, evaluate, load_ground_truth
-from labeler.pipeline.plot import plot_trajectories
 from labeler.settings import LabelerSettings
+from odometry.pipeline import run_odometry
+from odometry.pipeline.evaluation import MethodMetrics, evaluate, load_ground_truth
+from odometry.pipeline.plot import plot_trajectories
 from shared.cli import settings_from_args
 from shared.geometry import interpolate_poses
 from shared.logs import read_log

@@ -29,7 +29,7 @@ from shared.observability import configure_logging, event
 
 if TYPE_CHECKING:
     from labeler.settings import LabelerSettings
-    from labeler.supervision import SupervisionConfig
+    from supervision import SupervisionConfig
 
 LOG = logging.getLogger("visc.labeler.label")
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
@@ -68,10 +68,10 @@ def run(args: argparse.Namespace) -> int:
     if args.log is None:
         raise fail("visc label: give a LOG.mcap, or --worker")
     from labeler.settings import LabelerSettings
-    from labeler.supervision import OracleSegmenter, label_log, shard_quality
-    from labeler.supervision.trajectory import odometry_trajectory, read_trajectory
     from shared.labels import shard_path, write_shard
     from shared.logs import read_log
+    from supervision import OracleSegmenter, label_log, shard_quality
+    from supervision.trajectory import odometry_trajectory, read_trajectory
 
     started = time.perf_counter()
     config = supervision_config(settings_from_args(args, LabelerSettings), args)
@@ -105,7 +105,7 @@ def supervision_config(settings: LabelerSettings, args: argparse.Namespace) -> S
 def _odometer(path: Path | None) -> Any:
     if path is None:
         return None
-    from labeler.odometer import load_odometer
+    from odometry.odometer import load_odometer
 
     return load_odometer(path)
 

@@ -9,8 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from labeler.pipeline import OdometryResult, run_odometry, write_tum
 from labeler.settings import LabelerSettings
+from odometry.pipeline import OdometryResult, run_odometry, write_tum
 from shared.cli import settings_from_args
 from shared.files import write_text_atomic
 from shared.logs import read_log
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
 def _odometer(path: Path | None) -> Any:
     if path is None:
         return None
-    from labeler.odometer import load_odometer
+    from odometry.odometer import load_odometer
 
     return load_odometer(path)
 

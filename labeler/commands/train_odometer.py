@@ -15,7 +15,8 @@ import json
 import logging
 from pathlib import Path
 
-from labeler.odometer import (
+from labeler.settings import LabelerSettings
+from odometry.odometer import (
     EpochReport,
     OdometerCheckpointError,
     OdometerConfig,
@@ -25,13 +26,12 @@ from labeler.odometer import (
     load_checkpoint,
     train,
 )
-from labeler.odometer.checkpoint import save_calibration
-from labeler.odometer.targets import log_segments
-from labeler.settings import LabelerSettings
+from odometry.odometer.checkpoint import save_calibration
+from odometry.odometer.targets import log_segments
 from shared.cli import fail, settings_from_args
 from shared.observability import configure_logging, event
 
-LOG = logging.getLogger("visc.labeler.odometer")
+LOG = logging.getLogger("visc.odometry.odometer")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]

@@ -20,9 +20,6 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
-from labeler.supervision import SupervisionConfig, label_log, shard_quality
-from labeler.supervision.config import LABELER_VERSION
-from labeler.supervision.trajectory import odometry_trajectory
 from labeler.worker.lease import LeaseKeeper
 from shared.catalog import Catalog, Job, LeaseLostError
 from shared.errors import InvalidInputError, VISCError
@@ -31,6 +28,9 @@ from shared.logs import read_log
 from shared.observability import event
 from shared.retry import Backoff, RetryPolicy
 from shared.store import ObjectExistsError, ObjectStore, label_key, log_key
+from supervision import SupervisionConfig, label_log, shard_quality
+from supervision.config import LABELER_VERSION
+from supervision.trajectory import odometry_trajectory
 
 LOG = logging.getLogger("visc.labeler.worker")
 

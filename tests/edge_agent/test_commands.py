@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from edge_agent.spool import Spool
-from shared.cli import main
 from shared.protocol import generate_keypair, save_private_key
 from tests.edge_agent.logs import write_log
+from visc.cli import main
 
 
 def visc_edge(tmp_path: Path, *args: str) -> int:

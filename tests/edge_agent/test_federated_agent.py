@@ -17,7 +17,6 @@ from edge_agent.agent import EdgeAgent
 from edge_agent.fed_answers import FedAnswers
 from edge_agent.model_client import ModelClient
 from edge_agent.model_runtime import ModelSlot
-from shared.cli import main
 from shared.federated import dump_update
 from shared.models import TrustedKeys, sign_manifest
 from shared.protocol import Signer, save_private_key
@@ -28,6 +27,7 @@ from tests.edge_agent.test_agent import settings as agent_settings
 from tests.ingest.conftest import make_fleet
 from tests.ingest.fed import TRAINER_KEY
 from tests.waiting import wait_until
+from visc.cli import main
 
 # Fixtures: the ingest tests' fleet (router, catalog, store, ingest service), a drive, a round.
 __all__ = ["drive", "fed_round", "make_fleet"]

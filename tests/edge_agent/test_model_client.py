@@ -22,7 +22,6 @@ from edge_agent.model_runtime import LoadedModel, ModelSlot, load_network
 from edge_agent.sources import ReplaySource
 from radarflow.model import FlowOutput, ModelConfig, RadarFlowNet, build_model
 from shared.catalog import Catalog, open_catalog
-from shared.cli import main
 from shared.config import CatalogSettings
 from shared.errors import ConfigError, InvalidInputError
 from shared.ids import sha256_bytes, sha256_file
@@ -39,6 +38,7 @@ from tests.edge_agent.test_agent import settings as agent_settings
 from tests.trainer.publishing.checkpoints import make_run
 from tests.waiting import wait_until
 from trainer.publishing import ModelServer, issue_release, publish
+from visc.cli import main
 
 NAME = "radar-flow"
 BLOB = 1024  # small blobs: a model (~6 KiB) is several requests

@@ -16,7 +16,6 @@ import zenoh
 from edge_agent.agent import EdgeAgent
 from edge_agent.model_client import ModelClient
 from edge_agent.model_runtime import ModelSlot
-from shared.cli import main
 from shared.errors import InvalidInputError
 from shared.models import RELEASE_FILE, WEIGHTS_FILE, ModelRelease, TrustedKeys
 from shared.protocol import Signer, generate_keypair
@@ -35,6 +34,7 @@ from tests.edge_agent.test_model_client import (
 from tests.edge_agent.test_model_freshness import ReplayingServer
 from tests.trainer.publishing.checkpoints import make_run
 from trainer.publishing import publish, rollback
+from visc.cli import main
 
 T0 = 1_900_000_000.0
 

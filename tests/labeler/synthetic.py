@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labeler.vio import FeatureFrame
+from odometry.vio import FeatureFrame
 from shared.geometry import euler_zyx_to_rot, se3, se3_inv, transform_points
 from shared.logs import ImuSeries
 

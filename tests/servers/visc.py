@@ -34,7 +34,7 @@ def env_for(data_dir: Path, **settings: object) -> dict[str, str]:
 def visc(data_dir: Path, *args: str, **settings: object) -> subprocess.CompletedProcess[str]:
     """Run one ``visc`` command to completion."""
     return subprocess.run(
-        [sys.executable, "-m", "shared.cli", *args],
+        [sys.executable, "-m", "visc", *args],
         env=env_for(data_dir, **settings),
         capture_output=True,
         text=True,
@@ -49,7 +49,7 @@ class Process:
     def __init__(self, name: str, data_dir: Path, args: list[str], **settings: object) -> None:
         self.name = name
         self.data_dir = data_dir
-        self.args = [sys.executable, "-m", "shared.cli", *args]
+        self.args = [sys.executable, "-m", "visc", *args]
         self.settings = settings
         self.proc: subprocess.Popen[bytes] | None = None
         self.starts = 0

@@ -239,7 +239,7 @@ def test_missing_egl_fails_with_a_clear_message(tmp_path: Path) -> None:
         "EGL_PLATFORM": "surfaceless",
     }
     result = subprocess.run(
-        [sys.executable, "-m", "shared.cli", "sim", "--seconds", "1", "--out", str(tmp_path)],
+        [sys.executable, "-m", "visc", "sim", "--seconds", "1", "--out", str(tmp_path)],
         capture_output=True,
         text=True,
         env=env,

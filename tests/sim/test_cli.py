@@ -9,12 +9,12 @@ from pathlib import Path
 
 import pytest
 
-from shared.cli import main
+from visc.cli import main
 
 
 def _visc(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "shared.cli", "sim", *args],
+        [sys.executable, "-m", "visc", "sim", *args],
         capture_output=True,
         text=True,
         timeout=300,

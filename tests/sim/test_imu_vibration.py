@@ -6,13 +6,13 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.commands.sim import imu_fields
 from shared.ids import sha256_file
 from sim import ImuVibrationConfig, make_config, simulate_drive
 from sim.config import ImuConfig
 from sim.imu import sample_imu, vibration
 from sim.trajectory import SplineTrajectory
 from sim.world import build_scene
+from visc.commands.sim import imu_fields
 
 from .conftest import short_config
 

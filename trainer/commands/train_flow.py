@@ -3,7 +3,7 @@
 ``visc train flow --data DIR --supervision {visc,self,depth,oracle} --out RUN [--steps N |
 --epochs E] [--batch-size B] [--lr LR] [--seed S] [--resume] [--device D]
 [--lambda-opt L] [--opt-normalisation {metric,focal,pixels}]``. Distributed:
-``torchrun --nproc-per-node 2 -m shared.cli train flow ...`` (gloo on CPU, NCCL on CUDA).
+``torchrun --nproc-per-node 2 -m visc train flow ...`` (gloo on CPU, NCCL on CUDA).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.labeler.supervision.drives import Drive, shared_drive
+from tests.supervision.drives import Drive, shared_drive
 
 
 @pytest.fixture(scope="session")

@@ -16,8 +16,8 @@ import pytest
 from shared.catalog import Catalog, Job, JobState, LogRecord, open_catalog
 from shared.config import CatalogSettings
 from shared.store import FileStore, label_key, log_key
-from tests.labeler.supervision.drives import Drive
 from tests.servers.visc import Process
+from tests.supervision.drives import Drive
 from tests.waiting import wait_until
 
 KEY_HEX = "22" * 32

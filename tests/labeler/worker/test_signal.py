@@ -12,7 +12,7 @@ from pathlib import Path
 
 def test_sigterm_stops_the_worker_process_cleanly(tmp_path: Path) -> None:
     env = {**os.environ, "VISC_LOG_FORMAT": "json"}
-    cmd = [sys.executable, "-m", "shared.cli", "--data-dir", str(tmp_path), "label", "--worker"]
+    cmd = [sys.executable, "-m", "visc", "--data-dir", str(tmp_path), "label", "--worker"]
     proc = subprocess.Popen(
         [*cmd, "--worker-id", "w-sig", "--json"],
         stdout=subprocess.PIPE,

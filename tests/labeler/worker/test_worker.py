@@ -9,15 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from labeler.supervision import SupervisionConfig, label_log
 from labeler.worker import Labeler, LabelWorker, Status, default_labeler, run_worker
 from shared.catalog import Catalog, JobState, LogRecord, open_catalog
 from shared.config import CatalogSettings
 from shared.labels import CAMERA_BLIND, NO_DYNAMIC, RADAR_GAP, LabelShard, read_shard
 from shared.logs import read_log
 from shared.store import FileStore, label_key, log_key
+from supervision import SupervisionConfig, label_log
 from tests.labeler.logs import no_images, rewritten_log
-from tests.labeler.supervision.drives import Drive, with_blinded_images, without_movers
+from tests.supervision.drives import Drive, with_blinded_images, without_movers
 
 KEY_HEX = "11" * 32
 VEHICLE = "sim-drone-000"

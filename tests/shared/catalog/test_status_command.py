@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 
 from shared.catalog import Catalog, open_catalog
-from shared.cli import main
 from shared.config import CatalogSettings
 from tests.servers.postgres import free_port
 from tests.shared.catalog.builders import digest, seed_logs
+from visc.cli import main
 
 
 def populate(catalog: Catalog) -> None:

@@ -55,7 +55,7 @@ class RouterProcess:
         self.endpoint = endpoint
         self.open_files = open_files  # the soft descriptor limit it starts with, if given
         self.hard_open_files = hard_open_files  # and the hard one
-        self.args = [sys.executable, "-m", "shared.cli", "router", "--listen", endpoint, *extra]
+        self.args = [sys.executable, "-m", "visc", "router", "--listen", endpoint, *extra]
         self.env = {**os.environ, "VISC_DATA_DIR": str(tmp_path / "data"), "VISC_LOG_LEVEL": "info"}
         self.env.pop("VISC_CONFIG", None)
         self.proc: subprocess.Popen[bytes] | None = None

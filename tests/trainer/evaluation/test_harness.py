@@ -9,7 +9,6 @@ import cv2
 import numpy as np
 import pytest
 
-from shared.cli import main
 from shared.geometry import se3, se3_inv, so3_exp, static_flow
 from shared.metrics import flow_metrics, miou, transform_metrics
 from tests.trainer.data.drives import one_log
@@ -26,6 +25,7 @@ from trainer.evaluation import (
     score,
 )
 from trainer.evaluation.figure import PANEL, busiest, flow_figure
+from visc.cli import main
 
 
 def _static_scene(

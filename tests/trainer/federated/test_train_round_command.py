@@ -17,7 +17,6 @@ import pytest
 
 from edge_agent.settings import EdgeSettings
 from shared.catalog.records import ModelRecord, ModelState
-from shared.cli import main
 from shared.federated import DEFAULT_MAX_PAIRS
 from shared.models import write_signing_key
 from shared.protocol import load_private_key
@@ -32,6 +31,7 @@ from trainer.federated import RoundRules
 from trainer.federated.rounds import ROUND_GATE
 from trainer.publishing import evaluate_run, publish
 from trainer.publishing.gate import decide
+from visc.cli import main
 
 
 def cli_config(fleet: Fleet, tmp_path: Path) -> Path:
@@ -171,7 +171,7 @@ def test_without_a_promoted_model_the_command_exits_4(
 
 def test_rounds_on_a_schedule_run_until_sigterm(fleet: Fleet, key: Path, tmp_path: Path) -> None:
     config = base_and_config(fleet, key, tmp_path)
-    command = [sys.executable, "-m", "shared.cli",
+    command = [sys.executable, "-m", "visc",
                *args(config, fleet, key, "--metrics", str(metrics_file(tmp_path, 0.9)),
                      "--duration", "1", "--every", "1.5")]  # fmt: skip
     env = {**os.environ, "VISC_LOG_FORMAT": "json"}

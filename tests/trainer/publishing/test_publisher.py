@@ -150,7 +150,7 @@ def test_rollback_serves_the_version_promoted_before(
 
 
 def test_model_commands_keygen_publish_list_rollback(tmp_path: Path) -> None:
-    from shared.cli import main
+    from visc.cli import main
 
     data = ["--data-dir", str(tmp_path / "data")]
     key = tmp_path / "keys" / "signing.key"
@@ -268,7 +268,7 @@ def test_release_expiry_under_a_second_is_an_input_error(
 
 
 def test_model_release_command_reissues_and_rollback_needs_the_key(tmp_path: Path) -> None:
-    from shared.cli import main
+    from visc.cli import main
 
     data = ["--data-dir", str(tmp_path / "data")]
     key = tmp_path / "signing.key"

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shared.cli import main
 from shared.metrics import flow_metrics
 from tests.trainer.realradar.scenes import tiny_run, write_pairs
 from trainer.evaluation import Prediction
@@ -24,6 +23,7 @@ from trainer.realradar import (
     real_model_predictor,
 )
 from trainer.training import load_model
+from visc.cli import main
 
 
 def _truth(pair: RealPair) -> Prediction:

@@ -9,11 +9,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from shared.cli import main
 from tests.trainer.data.drives import one_log
 from tests.trainer.realradar.scenes import TINY, tiny_run, write_pairs
 from trainer.realradar import FinetuneConfig, RealObjective, finetune, read_pairs, real_batch
 from trainer.training import load_checkpoint, load_model
+from visc.cli import main
 
 
 @pytest.fixture

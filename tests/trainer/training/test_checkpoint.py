@@ -91,7 +91,7 @@ def test_missing_and_foreign_checkpoints_are_errors_of_their_class(tmp_path: Pat
     assert isinstance(gone.value, NotFoundError)
     make_run(tmp_path)
     doc = json.loads((tmp_path / "best.json").read_text())
-    doc["kind"] = "labeler.odometer"
+    doc["kind"] = "odometry.odometer"
     (tmp_path / "best.json").write_text(json.dumps(doc))
     with pytest.raises(CheckpointError, match="not a visc-radar-flow-checkpoint") as bad:
         load_checkpoint(tmp_path / "best.json")

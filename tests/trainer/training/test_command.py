@@ -7,8 +7,8 @@ from importlib.metadata import EntryPoint
 
 import pytest
 
-from shared.commands.groups import _unavailable, add_group
 from shared.errors import UnavailableError
+from visc.commands.groups import _unavailable, add_group
 
 
 def test_a_group_without_entry_points_prints_its_usage(capsys: pytest.CaptureFixture[str]) -> None:

@@ -14,7 +14,6 @@ from safetensors.torch import load_file
 
 from radarflow.losses import LossConfig, VISCObjective
 from radarflow.model import ModelConfig, build_model
-from shared.cli import build_parser
 from tests.trainer.data.drives import one_log
 from trainer.data import SUPERVISIONS, PairDataset, find_logs
 from trainer.training import (
@@ -26,6 +25,7 @@ from trainer.training import (
     train,
     validate,
 )
+from visc.cli import build_parser
 
 SMALL = ModelConfig(encoder_k=(4, 8), hidden=8, feat_dim=16, cost_k=8, local_k=4)
 
@@ -160,7 +160,7 @@ def test_visc_train_flow_is_a_registered_subcommand() -> None:
 def test_ddp_with_two_gloo_processes_runs_two_steps(sim_data: Path, tmp_path: Path) -> None:
     out = tmp_path / "ddp"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2"]
-    cmd += ["-m", "shared.cli", "train", "flow", "--data", str(sim_data), "--supervision"]
+    cmd += ["-m", "visc", "train", "flow", "--data", str(sim_data), "--supervision"]
     cmd += ["self", "--out", str(out), "--steps", "2", "--batch-size", "2", "--max-points"]
     cmd += ["64", "--device", "cpu", "--val-fraction", "0.5", "--log-every", "1"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=240, check=False)

@@ -1,0 +1,39 @@
+"""Visual-inertial odometry back end (gtsam), usable on any front end's tracks.
+
+In: IMU samples (:class:`shared.logs.ImuSeries`), per-frame feature observations
+(:class:`FeatureFrame`: track ids and normalised image coordinates), the camera–IMU extrinsic
+``T_body_camera`` and, optionally, body-velocity measurements (:class:`VelocityMeasurement`,
+e.g. radar Doppler ego-velocity). Out: :class:`VioTrajectory`, body poses with marginal
+covariances at the keyframes, biases, and the intervals where the camera was blind.
+See ``docs/odometry/vio.md`` for the whole contract.
+"""
+
+from odometry.vio.errors import InitializationError, VioError, VioInputError
+from odometry.vio.imu import ImuStream, dead_reckon, preintegration_params
+from odometry.vio.params import ImuNoise, VioParams
+from odometry.vio.records import (
+    VIO_SCHEMA_VERSION,
+    DegradedInterval,
+    FeatureFrame,
+    VelocityMeasurement,
+    VioTrajectory,
+)
+from odometry.vio.smoother import estimate_trajectory, select_keyframes
+
+__all__ = [
+    "VIO_SCHEMA_VERSION",
+    "DegradedInterval",
+    "FeatureFrame",
+    "ImuNoise",
+    "ImuStream",
+    "InitializationError",
+    "VelocityMeasurement",
+    "VioError",
+    "VioInputError",
+    "VioParams",
+    "VioTrajectory",
+    "dead_reckon",
+    "estimate_trajectory",
+    "preintegration_params",
+    "select_keyframes",
+]

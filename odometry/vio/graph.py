@@ -1,0 +1,311 @@
+"""The growing factor graph of the smoother, with explicit landmarks, and its causal solver.
+
+Each feature track becomes a landmark variable ``L(j)`` once it has been seen from enough
+keyframes with enough parallax to triangulate well; from then on every observation adds one
+robust (Huber) projection factor, so the graph only ever grows (no factor is replaced). Tracks
+longer than ``max_track_length`` are split into a new landmark, which bounds the cliques a long
+track would create. A track that never triangulates (far away, or seen while standing still) is
+not used.
+
+The causal pass is a fixed-lag smoother solved by Levenberg–Marquardt (gtsam's
+``BatchFixedLagSmoother``): its damping copes with the weak scale of the first seconds, where
+an undamped incremental solver (ISAM2) can run away. Every factor is also kept, and the
+estimate of every variable as it leaves the window, for the hindsight solve of the whole log.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import B, L, V, X
+
+from odometry.vio.params import VioParams
+from odometry.vio.records import FeatureFrame
+
+_MIN_PARALLAX_RAD = np.deg2rad(1.0)
+_MIN_DEPTH_M = 0.3
+_LANDMARK_PRIOR_SIGMA_M = 1e3  # keeps a landmark determinate if all its views go bad
+
+
+@dataclass(eq=False)
+class _Track:
+    """Observations of a track not yet (or no longer) bound to a landmark, and its landmark."""
+
+    keys: list[int] = field(default_factory=list)
+    xy: list[np.ndarray] = field(default_factory=list)
+    landmark: int | None = None
+    observations: int = 0  # of the current landmark
+    last_s: float = 0.0  # when the current landmark was last seen
+    causal: bool = True  # whether the causal window solves the current landmark
+
+
+class VisualInertialGraph:
+    """Factors and values waiting for the next smoother step, plus every factor ever added."""
+
+    def __init__(self, params: VioParams, T_body_camera: np.ndarray) -> None:
+        self.params = params
+        lm = gtsam.LevenbergMarquardtParams()
+        lm.setMaxIterations(params.window_iterations)
+        self.smoother = gtsam.BatchFixedLagSmoother(params.window_s, lm)
+        self.all_factors = gtsam.NonlinearFactorGraph()
+        self.new_factors = gtsam.NonlinearFactorGraph()
+        self.new_values = gtsam.Values()
+        self.timestamps: dict[int, float] = {}
+        self.values = gtsam.Values()  # latest estimate of every variable ever added
+        self.now_s = 0.0
+        self.key_times: dict[int, float] = {}  # keyframe index -> seconds
+        self.latest = 0
+        self.key_ns: dict[int, int] = {}  # keyframe index -> capture time
+        self.restarts = 0
+        self.causal_from_s = -np.inf
+        self.T_body_camera = np.asarray(T_body_camera, float)
+        self.body_P_camera = gtsam.Pose3(self.T_body_camera)
+        self.calibration = gtsam.Cal3_S2(1.0, 1.0, 0.0, 0.0, 0.0)
+        base = gtsam.noiseModel.Isotropic.Sigma(2, params.feature_sigma)
+        huber = gtsam.noiseModel.mEstimator.Huber.Create(1.345)
+        self.feature_noise = gtsam.noiseModel.Robust.Create(huber, base)
+        self.landmark_prior = gtsam.noiseModel.Isotropic.Sigma(3, _LANDMARK_PRIOR_SIGMA_M)
+        self.tracks: dict[int, _Track] = {}
+        self.landmark_factors: dict[int, list[int]] = {}  # landmark -> indices in all_factors
+        self.landmark_views: dict[int, list[tuple[int, np.ndarray]]] = {}  # -> (keyframe, xy)
+        self.velocity_records: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.n_landmarks = 0
+        self.n_projections = 0
+
+    def add(self, factor: gtsam.NonlinearFactor, causal: bool = True) -> None:
+        """Queue a factor for the whole-log solve and, if ``causal``, for the next window step."""
+        if causal:
+            self.new_factors.add(factor)
+        self.all_factors.add(factor)
+
+    def insert(self, key: int, value: Any, t_s: float) -> None:
+        """Queue a new variable stamped ``t_s`` (seconds since the first keyframe)."""
+        self.new_values.insert(key, value)
+        self.timestamps[key] = t_s
+
+    def observe(self, k: int, t_s: float, frame: FeatureFrame, poses: dict[int, np.ndarray]) -> int:
+        """Add keyframe ``k``'s observations; ``poses`` maps keyframes to current T_world_body.
+
+        Returns the number of observations that went into the graph as factors.
+        """
+        p = self.params
+        used = 0
+        self.now_s = t_s
+        self.key_times[k] = t_s
+        self.key_ns[k] = frame.t_ns
+        self.latest = k
+        stale = t_s - 0.5 * p.window_s  # a landmark unseen this long may leave the window
+        for tid, xy in zip(frame.track_ids.tolist(), frame.xy, strict=True):
+            track = self.tracks.setdefault(tid, _Track())
+            if track.landmark is not None and (
+                track.observations >= p.max_track_length or (track.causal and track.last_s < stale)
+            ):
+                track.landmark, track.observations = None, 0  # split: a fresh landmark
+                track.keys, track.xy = [], []
+            if track.landmark is not None:
+                self._project(track.landmark, k, xy, track.causal)
+                track.observations += 1
+                track.last_s = t_s
+                if track.causal:
+                    self.timestamps[L(track.landmark)] = t_s
+                used += 1
+                continue
+            track.keys.append(k)
+            track.xy.append(xy)
+            if len(track.keys) > p.max_track_length:
+                del track.keys[0], track.xy[0]
+            if len(track.keys) >= p.min_track_length:
+                used += self._try_landmark(track, poses)
+        return used
+
+    def _project(self, landmark: int, k: int, xy: np.ndarray, causal: bool) -> None:
+        self.landmark_factors.setdefault(landmark, []).append(self.all_factors.size())
+        self.landmark_views.setdefault(landmark, []).append((k, np.asarray(xy, float)))
+        self.add(
+            gtsam.GenericProjectionFactorCal3_S2(
+                xy,
+                self.feature_noise,
+                X(k),
+                L(landmark),
+                self.calibration,
+                False,
+                False,
+                self.body_P_camera,
+            ),
+            causal,
+        )
+        self.n_projections += 1
+
+    def _try_landmark(self, track: _Track, poses: dict[int, np.ndarray]) -> int:
+        """Bind a pending track to a new landmark if it triangulates well. Every view goes to
+        the whole-log solve; the causal window gets the landmark only if its views inside the
+        window triangulate well by themselves (else it would be nearly indeterminate there)."""
+        T_wc = np.array([poses[k] for k in track.keys]) @ self.T_body_camera
+        xy = np.array(track.xy)
+        point = triangulate(T_wc, xy, self.params)
+        if point is None:
+            return 0
+        # views still inside the window (and after its last restart)
+        oldest = max(self.now_s - 0.8 * self.params.window_s, self.causal_from_s)
+        recent = np.array([self.key_times[k] >= oldest for k in track.keys])
+        causal = (
+            recent.sum() >= 2 and triangulate(T_wc[recent], xy[recent], self.params) is not None
+        )
+        j = self.n_landmarks
+        self.n_landmarks += 1
+        if causal:
+            self.insert(L(j), point, self.now_s)
+        self.values.insert(L(j), point)
+        self.landmark_factors[j] = [self.all_factors.size()]
+        self.add(gtsam.PriorFactorPoint3(L(j), point, self.landmark_prior), causal)
+        for k, obs, inside in zip(track.keys, track.xy, recent, strict=True):
+            self._project(j, k, obs, causal and bool(inside))
+        n = len(track.keys)
+        track.landmark, track.observations, track.last_s = j, n, self.now_s
+        track.causal = causal
+        track.keys, track.xy = [], []
+        return n
+
+    def update(self) -> gtsam.Values:
+        """Run one smoother step with everything queued; the window's estimate.
+
+        If the window's linear system turns out indeterminate (a degenerate stretch), the
+        causal smoother restarts from the newest keyframe with loose priors; its landmarks
+        go on in the whole-log graph only, so nothing measured is lost for the final solve.
+        """
+        self.values.insert_or_assign(self.new_values)
+        try:
+            self.smoother.update(self.new_factors, self.new_values, self.timestamps)  # type: ignore[arg-type]
+        except RuntimeError:
+            self._restart()
+        self.new_factors = gtsam.NonlinearFactorGraph()
+        self.new_values = gtsam.Values()
+        self.timestamps = {}
+        estimate = self.smoother.calculateEstimate()
+        self.values.insert_or_assign(estimate)
+        return estimate
+
+    def add_velocity(
+        self,
+        k: int,
+        target: np.ndarray,
+        gravity_dt: np.ndarray,
+        covariance: np.ndarray,
+        R_world_body: np.ndarray,
+    ) -> None:
+        """A measured body velocity at keyframe ``k``: ``R_kᵀ (v_k + g dt) = target``.
+
+        It enters as a prior on the world velocity ``v_k = R_k target − g dt`` with ``R_k`` the
+        current attitude estimate (VIO attitude is good to a small fraction of a degree, so the
+        coupling to rotation is dropped); the whole-log solve rebuilds it with the swept
+        attitude. gtsam's own factor keeps the solver in C++ — a Python factor is called
+        from the linearisation threads and slowed the solve by an order of magnitude.
+        """
+        record = (k, np.asarray(target, float), np.asarray(gravity_dt, float), covariance)
+        self.velocity_records.append(record)
+        self.new_factors.add(_velocity_prior(*record, R_world_body))
+
+    def pruned(self, values: gtsam.Values) -> tuple[gtsam.NonlinearFactorGraph, int]:
+        """Every factor except those of landmarks that reproject badly at ``values`` (behind a
+        camera, or a median reprojection error over the outlier threshold); also returns how
+        many landmarks were left out. A landmark on a moving object or a mistracked feature
+        would otherwise pull the whole solution."""
+        drop: set[int] = set()
+        limit = self.params.outlier_threshold
+        for idx in self.landmark_factors.values():
+            factors: list[Any] = [self.all_factors.at(i) for i in idx[1:]]
+            errs = [float(np.linalg.norm(f.unwhitenedError(values))) for f in factors]
+            if not errs or not np.isfinite(errs).all() or np.median(errs) > limit:
+                drop.update(idx)
+        graph = gtsam.NonlinearFactorGraph()
+        for i in range(self.all_factors.size()):
+            if i not in drop:
+                graph.add(self.all_factors.at(i))
+        for record in self.velocity_records:
+            graph.add(_velocity_prior(*record, values.atPose3(X(record[0])).rotation().matrix()))
+        removed = sum(1 for idx in self.landmark_factors.values() if idx[0] in drop)
+        return graph, removed
+
+    def retriangulated(self, values: gtsam.Values) -> gtsam.Values:
+        """``values`` with every landmark re-triangulated from the poses in ``values`` where it
+        is well conditioned there (else kept). The landmarks start where the causal sweep put
+        them; where the sweep went astray (a monocular scale run away), the whole-log solve
+        would otherwise stay near that start, and :meth:`pruned` would drop good tracks that
+        only reproject badly at the sweep's poses."""
+        out = gtsam.Values(values)
+        for j, views in self.landmark_views.items():
+            if not out.exists(L(j)):
+                continue
+            T_wb = np.array([values.atPose3(X(k)).matrix() for k, _ in views])
+            point = triangulate(
+                T_wb @ self.T_body_camera, np.array([xy for _, xy in views]), self.params
+            )
+            if point is not None:
+                out.update(L(j), point)
+        return out
+
+    def _restart(self) -> None:
+
+        self.restarts += 1
+        k, t_s = self.latest, self.key_times[self.latest]
+        self.causal_from_s = t_s
+        lm = gtsam.LevenbergMarquardtParams()
+        lm.setMaxIterations(self.params.window_iterations)
+        self.smoother = gtsam.BatchFixedLagSmoother(self.params.window_s, lm)
+        for track in self.tracks.values():
+            track.causal = False
+        imu = self.params.imu
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        pose, vel = self.values.atPose3(X(k)), self.values.atVector(V(k))
+        bias = self.values.atConstantBias(B(k))
+        pose_noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, 0.05), np.full(3, 0.2)])
+        bias_sigmas = np.r_[np.full(3, imu.accel_bias_prior_sigma), np.full(3, 0.01)]
+        graph.add(gtsam.PriorFactorPose3(X(k), pose, pose_noise))
+        graph.add(gtsam.PriorFactorVector(V(k), vel, gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+        graph.add(
+            gtsam.PriorFactorConstantBias(B(k), bias, gtsam.noiseModel.Diagonal.Sigmas(bias_sigmas))
+        )
+        values.insert(X(k), pose)
+        values.insert(V(k), vel)
+        values.insert(B(k), bias)
+        stamps = {X(k): t_s, V(k): t_s, B(k): t_s}
+        self.smoother.update(graph, values, stamps)  # type: ignore[arg-type]
+
+
+def _velocity_prior(
+    k: int, target: np.ndarray, g_dt: np.ndarray, cov: np.ndarray, R: np.ndarray
+) -> gtsam.NonlinearFactor:
+    gaussian = gtsam.noiseModel.Gaussian.Covariance(R @ cov @ R.T)
+    noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(2.0), gaussian)
+    return gtsam.PriorFactorVector(V(k), R @ target - g_dt, noise)
+
+
+def triangulate(T_world_camera: np.ndarray, xy: np.ndarray, params: VioParams) -> np.ndarray | None:
+    """The landmark (3,) seen at normalised ``xy`` (n, 2) from cameras ``T_world_camera``
+    (n, 4, 4), or None unless it is well conditioned: enough parallax, in front of every
+    camera, nearer than ``max_landmark_distance``, every reprojection within the threshold."""
+    R = T_world_camera[:, :3, :3]
+    c = T_world_camera[:, :3, 3]
+    rays = np.einsum("nij,nj->ni", R, np.column_stack([xy, np.ones(len(xy))]))
+    d = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+    cos_max = float(np.min(d @ d[-1]))
+    if cos_max > np.cos(_MIN_PARALLAX_RAD):
+        return None
+    P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+    A = P.sum(axis=0)
+    try:
+        point = np.linalg.solve(A, np.einsum("nij,nj->i", P, c))
+    except np.linalg.LinAlgError:
+        return None
+    local = np.einsum("nji,nj->ni", R, point[None] - c)  # camera coordinates
+    z = local[:, 2]
+    if np.any(z < _MIN_DEPTH_M) or np.linalg.norm(point - c[-1]) > params.max_landmark_distance:
+        return None
+    err = np.linalg.norm(local[:, :2] / z[:, None] - xy, axis=1)
+    if np.any(err > params.outlier_threshold):
+        return None
+    return point

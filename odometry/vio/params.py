@@ -1,0 +1,119 @@
+"""Tuning of the back end: IMU noise model, visual noise, keyframing, initialisation, robustness.
+
+Defaults fit a MEMS IMU (BMI088 class, the simulator's) at 100–400 Hz and a 640×480 camera
+with f ≈ 500 px; noise densities are continuous-time, as gtsam expects.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class ImuNoise(BaseModel):
+    """Continuous-time IMU noise densities and bias random walks."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    gravity: float = Field(9.81, gt=0, description="m/s²")
+    accel_noise_density: float = Field(2.5e-3, gt=0, description="m/s²/√Hz")
+    gyro_noise_density: float = Field(3.5e-4, gt=0, description="rad/s/√Hz")
+    accel_bias_random_walk: float = Field(1.0e-3, gt=0, description="m/s³/√Hz")
+    gyro_bias_random_walk: float = Field(4.0e-5, gt=0, description="rad/s²/√Hz")
+    integration_sigma: float = Field(1e-3, gt=0, description="position integration error, m")
+    accel_bias_prior_sigma: float = Field(0.1, gt=0, description="m/s², initial bias prior")
+    gyro_bias_prior_sigma: float = Field(0.01, gt=0, description="rad/s, initial bias prior")
+
+
+class VioParams(BaseModel):
+    """Everything the smoother is tuned by."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    imu: ImuNoise = ImuNoise()
+    measured_imu_noise: bool = Field(
+        False,
+        description=(
+            "inflate the IMU noise to what the log shows (vibration; odometry.vio.noise); off: "
+            "mixed on the development drives (BENCHMARKS.md, VIO with a vibrating IMU)"
+        ),
+    )
+    noise_fit_window_s: float = Field(
+        0.25, gt=0, description="span of the local quadratic that smooth motion is fitted by"
+    )
+    noise_window_s: float = Field(
+        1.0, gt=0, description="span the residual's variance is averaged over"
+    )
+    noise_interval_s: float = Field(
+        0.0, ge=0, description="residual summed over this span (0: per sample; see noise.py)"
+    )
+    feature_sigma: float = Field(
+        2.0e-3, gt=0, description="feature noise in normalised coordinates (1 px at f=500)"
+    )
+    outlier_threshold: float = Field(
+        0.012, gt=0, description="reprojection error (normalised) beyond which a track is dropped"
+    )
+    max_landmark_distance: float = Field(150.0, gt=0, description="m; farther tracks are dropped")
+    keyframe_interval_s: float = Field(0.1, ge=0, description="min spacing of keyframes")
+    min_track_length: int = Field(3, ge=2, description="observations before a track is used")
+    max_track_length: int = Field(
+        80, ge=3, description="a longer track is split into segments this long (speed)"
+    )
+    min_tracked_features: int = Field(
+        12, ge=0, description="fewer features in a keyframe mark the camera as blind"
+    )
+    init_window_s: float = Field(1.0, gt=0, description="window of the stationarity check")
+    moving_init_window_s: float = Field(
+        3.0, gt=0, description="first window of a moving start (doubled while it fails)"
+    )
+    max_init_window_s: float = Field(6.0, gt=0, description="longest window tried at start")
+    static_gyro_std: float = Field(0.01, gt=0, description="rad/s, below: possibly stationary")
+    static_accel_std: float = Field(0.06, gt=0, description="m/s², below: possibly stationary")
+    static_feature_motion: float = Field(
+        6e-3, gt=0, description="90th-percentile feature displacement of a still camera"
+    )
+    static_min_tracks: int = Field(
+        20, ge=1, description="tracks that must survive a still window (fewer: not still)"
+    )
+    vibration_inflation: float = Field(
+        2.0,
+        gt=0,
+        description=(
+            "a log whose median measured accelerometer noise is this many times the datasheet "
+            "density has an IMU that vibrates with speed (odometry.vio.noise)"
+        ),
+    )
+    blind_still_speed: float = Field(
+        3.0,
+        ge=0,
+        description=(
+            "m/s; with such an IMU, a quiet window while the camera is blind is a standstill if "
+            "the propagated speed is below this (0: never)"
+        ),
+    )
+    static_window_s: float = Field(0.5, gt=0, description="span a standstill is judged over")
+    zero_velocity_sigma: float = Field(0.01, gt=0, description="m/s, stationary constraint")
+    velocity_sigma_scale: float = Field(
+        1.0, gt=0, description="inflates the given velocity measurement covariances"
+    )
+    velocity_gate: float = Field(
+        3.0, gt=0, description="m/s; a velocity farther from the estimate is an outlier"
+    )
+    max_imu_gap_s: float = Field(
+        0.5, gt=0, description="longer IMU gaps are an error; shorter ones are bridged"
+    )
+    window_s: float = Field(1.0, gt=0, description="lag of the causal fixed-lag smoother")
+    window_iterations: int = Field(1, ge=1, description="LM iterations per causal step")
+    update_every: int = Field(3, ge=1, description="keyframes per causal smoother step")
+    final_batch_iterations: int = Field(
+        20, ge=0, description="Levenberg–Marquardt iterations of the hindsight pass (0: none)"
+    )
+    retriangulation_passes: int = Field(
+        2, ge=0, description="hindsight re-solves with landmarks re-triangulated from the last"
+    )
+    final_relative_tolerance: float = Field(
+        1e-3, gt=0, description="stop the hindsight solve when the error falls by less"
+    )
+    covariances: bool = Field(True, description="compute marginal pose covariances")
+    covariance_stride: int = Field(
+        10, ge=1, description="marginals every this many keyframes, interpolated between"
+    )

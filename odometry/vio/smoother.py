@@ -1,0 +1,452 @@
+"""The visual-inertial smoother: gtsam factor graph over keyframes, solved with hindsight.
+
+State per keyframe ``k``: pose ``X(k)`` (T_world_body), velocity ``V(k)`` (world), IMU bias
+``B(k)``. Factors: a ``CombinedImuFactor`` between consecutive keyframes (preintegration with
+bias random walk), a ``SmartProjectionPoseFactor`` per feature-track segment (the landmark is
+eliminated; tracks longer than ``max_track_length`` are split, which keeps accuracy and is much
+faster), zero-velocity and no-motion factors where the vehicle stands still, optional body
+velocity factors (radar Doppler), and priors on the first state.
+
+The log is swept once with ISAM2 (a causal estimate that also gives every keyframe a good
+linearisation point), then the whole graph is re-solved by Levenberg–Marquardt: the labeler
+works after the drive, so every estimate uses past and future measurements alike.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Sequence
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import B, V, X
+
+from odometry.vio.errors import InitializationError, VioInputError
+from odometry.vio.graph import VisualInertialGraph
+from odometry.vio.imu import ImuStream, preintegration_params
+from odometry.vio.initialization import (
+    InitialState,
+    feature_motion,
+    moving_state,
+    static_start,
+    static_state,
+    velocity_state,
+)
+from odometry.vio.noise import ImuNoiseProfile
+from odometry.vio.params import VioParams
+from odometry.vio.records import (
+    DegradedInterval,
+    FeatureFrame,
+    VelocityMeasurement,
+    VioTrajectory,
+)
+from shared.logs import ImuSeries
+
+_MAX_INIT_DELAY_S = 20.0  # a moving start is retried this far into the log
+
+
+def select_keyframes(frames: Sequence[FeatureFrame], interval_s: float) -> list[int]:
+    """Indices of frames at least ``interval_s`` apart (with a half-frame tolerance)."""
+    if not frames:
+        return []
+    t = np.array([f.t_ns for f in frames], np.int64)
+    period = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    need = interval_s * 1e9 - 0.5 * period
+    out = [0]
+    for i in range(1, len(frames)):
+        if t[i] - t[out[-1]] >= need:
+            out.append(i)
+    return out
+
+
+def estimate_trajectory(
+    imu: ImuSeries,
+    frames: Sequence[FeatureFrame],
+    T_body_camera: np.ndarray,
+    params: VioParams | None = None,
+    velocities: Sequence[VelocityMeasurement] = (),
+    source: str = "vio",
+) -> VioTrajectory:
+    """Estimate body poses with covariances from IMU samples and pre-tracked features.
+
+    Args:
+        imu: IMU samples in the body frame (specific force m/s², rate rad/s).
+        frames: per camera frame, the track ids and normalised image coordinates of its
+            features, in time order (an empty frame is a blind camera).
+        T_body_camera: (4, 4) camera optical frame → body (the camera–IMU extrinsic).
+        params: tuning; defaults suit a MEMS IMU and a VGA camera.
+        velocities: optional body-frame velocity measurements (radar Doppler ego-velocity);
+            they carry the estimate through stretches where the camera is blind.
+        source: a name for error messages (the log path).
+
+    Returns:
+        The keyframe trajectory in a gravity-aligned world frame, with marginal pose
+        covariances and the intervals where the camera was blind or the IMU had gaps.
+
+    Raises:
+        VioInputError: no frames inside the IMU's time span, malformed inputs, IMU gaps longer
+            than ``params.max_imu_gap_s``.
+        InitializationError: neither a static start nor enough motion to initialise within the
+            first 20 s.
+    """
+    params = params or VioParams()
+    started = time.perf_counter()
+    T_body_camera = np.asarray(T_body_camera, float)
+    if T_body_camera.shape != (4, 4):
+        raise VioInputError(f"{source}: T_body_camera has shape {T_body_camera.shape}")
+    stream = ImuStream(imu, source)
+    inside = [f for f in frames if stream.start_ns <= f.t_ns <= stream.end_ns]
+    if not inside:
+        raise VioInputError(
+            f"{source}: no camera frames inside the IMU's time span "
+            f"({len(frames)} frames given); the VIO needs camera frames"
+        )
+    times = np.array([f.t_ns for f in inside])
+    if np.any(np.diff(times) <= 0):
+        raise VioInputError(f"{source}: camera frame times are not strictly increasing")
+    degraded = _imu_gaps(stream, params, source)
+    kf_index = select_keyframes(inside, params.keyframe_interval_s)
+    keyframes = [inside[i] for i in kf_index]
+    if len(keyframes) < 2:
+        raise VioInputError(f"{source}: {len(keyframes)} keyframe; at least 2 are needed")
+    pim_params = preintegration_params(params.imu)
+    measured = ImuNoiseProfile.measure(
+        stream,
+        params.imu,
+        params.noise_fit_window_s,
+        params.noise_window_s,
+        params.noise_interval_s,
+    )
+    profile = measured if params.measured_imu_noise else None
+    # an IMU that is much noisier while driving than its datasheet feels the road: where it is
+    # quiet, the vehicle is (nearly) stopped, so a quiet IMU is a standstill even when blind
+    feels_motion = measured.inflation()[0] >= params.vibration_inflation
+    vel = sorted(velocities, key=lambda m: m.t_ns)
+    init = _initialise(stream, pim_params, keyframes, T_body_camera, params, vel, source)
+
+    graph = VisualInertialGraph(params, T_body_camera)
+    first = init.index
+    _add_priors(graph, init, params)
+    bias = gtsam.imuBias.ConstantBias(np.zeros(3), init.gyro_bias)
+    window = dict(zip(init.window, range(len(init.window)), strict=True))
+    poses = {first: init.T_world_body[0]}
+    t_first = keyframes[first].t_ns
+    graph.observe(first, 0.0, keyframes[first], poses)
+    graph.update()
+    state = gtsam.NavState(gtsam.Pose3(init.T_world_body[0]), init.velocity[0])
+    vel_times = np.array([m.t_ns for m in vel], np.int64)
+    rejected = 0
+    blind = np.zeros(len(keyframes), bool)
+    blind[first] = len(keyframes[first]) < params.min_tracked_features
+    for k in range(first + 1, len(keyframes)):
+        a, b = keyframes[k - 1], keyframes[k]
+        step_params = profile.params(a.t_ns, b.t_ns) if profile is not None else pim_params
+        pim = stream.preintegrate(step_params, a.t_ns, b.t_ns, bias)
+        graph.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
+        if k in window:
+            w = window[k]
+            pose, v = gtsam.Pose3(init.T_world_body[w]), init.velocity[w]
+        else:
+            pred = pim.predict(state, bias)
+            pose, v = pred.pose(), pred.velocity()
+        t_s = (b.t_ns - t_first) / 1e9
+        graph.insert(X(k), pose, t_s)
+        graph.insert(V(k), v, t_s)
+        graph.insert(B(k), bias, t_s)
+        blind[k] = len(b) < params.min_tracked_features
+        blind_limit = params.blind_still_speed if feels_motion else 0.0
+        if _stationary(stream, keyframes, k, blind, vel, vel_times, params, v, blind_limit):
+            _add_still(graph, k, params)
+        for m in _velocities_in(vel, vel_times, a.t_ns, b.t_ns):
+            rejected += not _add_velocity(graph, stream, pim_params, k - 1, state, m, bias, params)
+        poses[k] = pose.matrix()
+        graph.observe(k, t_s, b, poses)
+        # a moving start's window was solved as a whole: hand it to the smoother in one step
+        in_window = k in window and k != init.window[-1]
+        if in_window or ((k - first) % params.update_every and k != len(keyframes) - 1):
+            state = gtsam.NavState(pose, v)  # predicted; the next smoother step corrects it
+            continue
+        window_estimate = graph.update()
+        state = gtsam.NavState(window_estimate.atPose3(X(k)), window_estimate.atVector(V(k)))
+        bias = window_estimate.atConstantBias(B(k))
+        for j in range(max(first, k - params.max_track_length), k + 1):
+            if window_estimate.exists(X(j)):
+                poses[j] = window_estimate.atPose3(X(j)).matrix()
+    sweep_s = time.perf_counter() - started
+
+    estimate = graph.values
+    full, dropped = graph.pruned(estimate)
+    result = estimate
+    if params.final_batch_iterations > 0:
+        result = _solve(full, estimate, params)
+        for _ in range(params.retriangulation_passes):
+            start = graph.retriangulated(result)
+            full, dropped = graph.pruned(start)
+            result = _solve(full, start, params)
+    keys = range(first, len(keyframes))
+    cov = np.full((len(keys), 6, 6), np.nan)
+    if params.covariances:
+        cov = _covariances(full, result, keys, params.covariance_stride)
+    accel_inflation, gyro_inflation = measured.inflation()
+    fallback = "imu+velocity" if vel else "imu"
+    degraded += _blind_intervals(keyframes[first:], blind[first:], fallback)
+    degraded.sort(key=lambda d: d.start_ns)
+    return VioTrajectory(
+        t_ns=np.array([keyframes[k].t_ns for k in keys], np.int64),
+        T_world_body=np.array([result.atPose3(X(k)).matrix() for k in keys]),
+        velocity=np.array([result.atVector(V(k)) for k in keys]),
+        accel_bias=np.array([result.atConstantBias(B(k)).accelerometer() for k in keys]),
+        gyro_bias=np.array([result.atConstantBias(B(k)).gyroscope() for k in keys]),
+        covariance=cov,
+        degraded=tuple(degraded),
+        init_mode=init.mode,
+        stats={
+            "keyframes": float(len(keys)),
+            "landmarks": float(graph.n_landmarks),
+            "landmarks_dropped": float(dropped),
+            "window_restarts": float(graph.restarts),
+            "velocities_rejected": float(rejected),
+            "projections": float(graph.n_projections),
+            "init_delay_s": (keyframes[first].t_ns - keyframes[0].t_ns) / 1e9,
+            "sweep_s": sweep_s,
+            "total_s": time.perf_counter() - started,
+            "accel_noise_inflation": accel_inflation,
+            "gyro_noise_inflation": gyro_inflation,
+            "error_sweep": float(full.error(estimate)),
+            "error_final": float(full.error(result)),
+        },
+    )
+
+
+def _solve(
+    graph: gtsam.NonlinearFactorGraph, start: gtsam.Values, params: VioParams
+) -> gtsam.Values:
+    """The hindsight Levenberg–Marquardt solve of the whole log from ``start``."""
+    lm = gtsam.LevenbergMarquardtParams()
+    lm.setMaxIterations(params.final_batch_iterations)
+    lm.setRelativeErrorTol(params.final_relative_tolerance)
+    # start damped: from the swept estimate, undamped first steps overshoot and are undone
+    lm.setlambdaInitial(1e-2)
+    lm.setlambdaLowerBound(1e-3)
+    return gtsam.LevenbergMarquardtOptimizer(graph, start, lm).optimize()
+
+
+def _imu_gaps(stream: ImuStream, params: VioParams, source: str) -> list[DegradedInterval]:
+    out = []
+    for gap in stream.gaps():
+        seconds = (gap.end_ns - gap.start_ns) / 1e9
+        if seconds > params.max_imu_gap_s:
+            raise VioInputError(
+                f"{source}: IMU gap of {seconds:.3f} s at t_ns={gap.start_ns} is longer than "
+                f"max_imu_gap_s={params.max_imu_gap_s}"
+            )
+        out.append(DegradedInterval(gap.start_ns, gap.end_ns, "imu_gap", "interpolated"))
+    return out
+
+
+def _initialise(
+    stream: ImuStream,
+    pim_params: gtsam.PreintegrationCombinedParams,
+    keyframes: Sequence[FeatureFrame],
+    T_body_camera: np.ndarray,
+    params: VioParams,
+    velocities: Sequence[VelocityMeasurement],
+    source: str,
+) -> InitialState:
+    """Static start if the first window is still; else from measured velocities if there are
+    any; else the first moving vision–IMU alignment that holds."""
+    t = np.array([f.t_ns for f in keyframes], np.int64)
+    window_ns = int(params.init_window_s * 1e9)
+    first_window = [i for i in range(len(t)) if t[i] <= t[0] + window_ns]
+    means = static_start(
+        stream,
+        int(t[0]),
+        int(t[first_window[-1]]),
+        params,
+        [keyframes[i] for i in first_window],
+        velocities,
+    )
+    if means is not None:
+        return static_state(0, means)
+    by_velocity = velocity_state(stream, keyframes, 0, params.init_window_s, velocities)
+    if by_velocity is not None:
+        return by_velocity
+    start = 0
+    while t[start] - t[0] <= _MAX_INIT_DELAY_S * 1e9:
+        length = params.moving_init_window_s
+        while length <= params.max_init_window_s + 1e-9:
+            idx = [i for i in range(start, len(t)) if t[i] <= t[start] + int(length * 1e9)]
+            state = moving_state(
+                stream, pim_params, keyframes, idx, T_body_camera, params, velocities
+            )
+            if state is not None:
+                return state
+            if idx[-1] == len(t) - 1:
+                break
+            length *= 2
+        nxt = np.searchsorted(t, t[start] + 1_000_000_000)
+        if nxt >= len(t) - 3:
+            break
+        start = int(nxt)
+    raise InitializationError(
+        f"{source}: could not initialise: the start is not stationary and no window of up to "
+        f"{params.max_init_window_s} s in the first {_MAX_INIT_DELAY_S:.0f} s had enough "
+        "tracked features and motion to align vision with the IMU"
+    )
+
+
+def _add_priors(graph: VisualInertialGraph, init: InitialState, params: VioParams) -> None:
+    k = init.index
+    pose_sigma = np.array([0.02, 0.02, 1e-3, 1e-3, 1e-3, 1e-3])  # roll/pitch free-ish, gauge
+    graph.add(
+        gtsam.PriorFactorPose3(
+            X(k), gtsam.Pose3(init.T_world_body[0]), gtsam.noiseModel.Diagonal.Sigmas(pose_sigma)
+        )
+    )
+    v_sigma = {"static": params.zero_velocity_sigma, "velocity": 0.1}.get(init.mode, 1.0)
+    graph.add(
+        gtsam.PriorFactorVector(
+            V(k), init.velocity[0], gtsam.noiseModel.Isotropic.Sigma(3, v_sigma)
+        )
+    )
+    # at rest the mean rate is the gyro bias, measured to a fraction of a mrad/s; held to that,
+    # it cannot later trade against the accelerometer's lateral bias (which looks like a turn
+    # to tight Doppler velocities) where short smoke tracks barely constrain the heading
+    gyro_sigma = params.imu.gyro_bias_prior_sigma
+    if init.mode == "static":  # the standard error of the mean rate over the still window
+        gyro_sigma = params.imu.gyro_noise_density / np.sqrt(params.init_window_s)
+    bias_sigma = np.concatenate(
+        [np.full(3, params.imu.accel_bias_prior_sigma), np.full(3, gyro_sigma)]
+    )
+    bias = gtsam.imuBias.ConstantBias(np.zeros(3), init.gyro_bias)
+    graph.add(
+        gtsam.PriorFactorConstantBias(B(k), bias, gtsam.noiseModel.Diagonal.Sigmas(bias_sigma))
+    )
+    graph.insert(X(k), gtsam.Pose3(init.T_world_body[0]), 0.0)
+    graph.insert(V(k), init.velocity[0], 0.0)
+    graph.insert(B(k), bias, 0.0)
+
+
+def _stationary(
+    stream: ImuStream,
+    keyframes: Sequence[FeatureFrame],
+    k: int,
+    blind: np.ndarray,
+    velocities: Sequence[VelocityMeasurement],
+    vel_times: np.ndarray,
+    params: VioParams,
+    velocity: np.ndarray | None = None,
+    blind_limit: float = 0.0,
+) -> bool:
+    """Still over the last ``static_window_s`` up to keyframe ``k``: a quiet IMU, and near-zero
+    measured velocities if there are any, else features that have not moved over that span. A
+    quiet IMU alone also fits cruising at constant velocity, and a wrong standstill is costly."""
+    t1 = keyframes[k].t_ns
+    j = k
+    while j > 0 and keyframes[j - 1].t_ns >= t1 - params.static_window_s * 1e9:
+        j -= 1
+    if j == k:
+        return False
+    t0 = keyframes[j].t_ns
+    if not stream.is_still(
+        t0, t1, params.static_gyro_std, params.static_accel_std, gravity=params.imu.gravity
+    ):
+        return False
+    near = _velocities_in(velocities, vel_times, t0, t1 + 1)
+    if near:  # a measured velocity is the most direct evidence
+        return all(np.linalg.norm(m.v_body) < 0.1 for m in near)
+    if blind[j] or blind[k]:
+        # blind: a quiet IMU is a standstill or a steady cruise. An IMU that vibrates with speed
+        # is quiet only when (nearly) stopped, so there (``blind_limit`` > 0) a quiet window
+        # whose propagated speed is below the limit is a stop in the dark
+        speed = np.inf if velocity is None else float(np.linalg.norm(velocity))
+        return speed < blind_limit
+    motion = feature_motion(keyframes[j], keyframes[k], params.static_min_tracks)
+    return motion < params.static_feature_motion
+
+
+def _add_still(graph: VisualInertialGraph, k: int, params: VioParams) -> None:
+    sigma = params.zero_velocity_sigma
+    graph.add(
+        gtsam.PriorFactorVector(V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, sigma))
+    )
+    graph.add(
+        gtsam.BetweenFactorPose3(
+            X(k - 1), X(k), gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)
+        )
+    )
+
+
+def _velocities_in(
+    velocities: Sequence[VelocityMeasurement], times: np.ndarray, t0: int, t1: int
+) -> list[VelocityMeasurement]:
+    lo = np.searchsorted(times, t0, side="left")
+    hi = np.searchsorted(times, t1, side="left")
+    return list(velocities[int(lo) : int(hi)])
+
+
+def _add_velocity(
+    graph: VisualInertialGraph,
+    stream: ImuStream,
+    pim_params: gtsam.PreintegrationCombinedParams,
+    k: int,
+    state: gtsam.NavState,
+    m: VelocityMeasurement,
+    bias: gtsam.imuBias.ConstantBias,
+    params: VioParams,
+) -> bool:
+    """Add a velocity factor at keyframe ``k`` unless it disagrees with the current estimate
+    ``state`` of that keyframe by more than the gate (an outlier scan); whether it was added."""
+    t_k = int(graph.key_ns[k])
+    if m.t_ns > t_k:
+        pim = stream.preintegrate(pim_params, t_k, m.t_ns, bias)
+        dR, dv, dt = pim.deltaRij().matrix(), np.asarray(pim.deltaVij()), pim.deltaTij()
+    else:
+        dR, dv, dt = np.eye(3), np.zeros(3), 0.0
+    target = dR @ m.v_body - dv
+    g_dt = np.array([0.0, 0.0, -params.imu.gravity]) * dt
+    cov = dR @ m.covariance @ dR.T * params.velocity_sigma_scale**2
+    predicted = state.attitude().matrix().T @ (np.asarray(state.velocity()) + g_dt)
+    gate = max(params.velocity_gate, 5.0 * float(np.sqrt(np.trace(cov))))
+    if np.linalg.norm(predicted - target) > gate:
+        return False
+    graph.add_velocity(k, target, g_dt, cov, state.attitude().matrix())
+    return True
+
+
+def _covariances(
+    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, keys: range, stride: int
+) -> np.ndarray:
+    """Marginal pose covariances at every ``stride``-th keyframe (and the last), linearly
+    interpolated between: each marginal costs a back-substitution through the whole tree, and
+    the covariance changes slowly from one keyframe to the next."""
+    out = np.full((len(keys), 6, 6), np.nan)
+    at = sorted({*range(0, len(keys), stride), len(keys) - 1})
+    try:
+        marginals = gtsam.Marginals(graph, values)
+        for i in at:
+            out[i] = marginals.marginalCovariance(X(keys[i]))
+    except RuntimeError:
+        return out  # an indeterminate system: covariances stay NaN, the poses are still returned
+    for a, b in itertools.pairwise(at):
+        w = (np.arange(a + 1, b) - a) / (b - a)
+        out[a + 1 : b] = (1 - w)[:, None, None] * out[a] + w[:, None, None] * out[b]
+    return out
+
+
+def _blind_intervals(
+    keyframes: Sequence[FeatureFrame], blind: np.ndarray, fallback: str
+) -> list[DegradedInterval]:
+    out = []
+    i = 0
+    while i < len(blind):
+        if blind[i]:
+            j = i
+            while j + 1 < len(blind) and blind[j + 1]:
+                j += 1
+            out.append(DegradedInterval(keyframes[i].t_ns, keyframes[j].t_ns, "camera", fallback))
+            i = j + 1
+        else:
+            i += 1
+    return out

@@ -1,0 +1,306 @@
+"""``label_log``: one drive log and its trajectory → the pseudo-label shard (paper §III-C).
+
+Per consecutive pair of radar frames: the rigid transform ``T_21`` and every point's static flow
+(from the trajectory and the body→radar extrinsic); a dynamic mask (Doppler consistency with ego
+motion, optical-flow consistency, an optional segmenter, confirmed by spatial clusters); the 3D
+flow of dynamic points (optical flow + radial velocity + range, robust per cluster); optical-flow
+targets for ``L_opt``; confidences and flags (camera_blind, no_dynamic, radar_gap).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from shared.geometry import se3_inv, transform_points
+from shared.labels import CAMERA_BLIND, NO_DYNAMIC, RADAR_GAP, LabelPair, LabelShard
+from shared.logs import DriveLog, read_log
+from supervision import motion
+from supervision.config import LABELER_VERSION, SupervisionConfig
+from supervision.dynamic import (
+    PairGeometry,
+    cluster_robust,
+    doppler_cluster_solve,
+    flow_from_displacement,
+    radial_displacement,
+    solve_displacement,
+    with_own_radial,
+)
+from supervision.errors import NoRadarError, SupervisionError
+from supervision.optical import DenseFlow, dense_flow, in_image, project
+from supervision.rigid import pair_transform, radar_poses, radar_velocity, rigid_flow
+from supervision.segmenter import Segmenter
+from supervision.sources import Camera, Images, Rig, clean_points, rig_of
+from supervision.trajectory import Trajectory, odometry_trajectory
+
+CLUSTER_FILL_CONFIDENCE = 0.5
+NO_FLOW_CONFIDENCE = 0.3
+RADIAL_ONLY_CONFIDENCE = 0.3
+
+
+def label_log(
+    log_path: Path | str,
+    trajectory: Trajectory | None = None,
+    config: SupervisionConfig | None = None,
+    *,
+    segmenter: Segmenter | None = None,
+    log: DriveLog | None = None,
+    log_id: str | None = None,
+    vehicle_id: str | None = None,
+) -> LabelShard:
+    """Label every consecutive radar frame pair of a log that the trajectory covers.
+
+    Args:
+        log_path: the drive log (.mcap).
+        trajectory: body poses; None runs the odometry pipeline on the log (VIO, or fused).
+        config: extraction settings (defaults when None).
+        segmenter: an image segmenter added to the dynamic mask (its name enters the hash).
+        log: the log already read (then ``log_path`` only names it).
+        log_id: the shard's log id (default: the file name without ``.mcap``).
+        vehicle_id: the shard's vehicle id (default: the log's folder name).
+
+    Raises:
+        NoRadarError: fewer than two radar frames.
+        SupervisionError: no radar extrinsic, or no pair inside the trajectory.
+        LogError: the log cannot be read.
+    """
+    config = config or SupervisionConfig()
+    log = log if log is not None else read_log(log_path)
+    if len(log.radar) < 2:
+        raise NoRadarError(f"{log_path}: {len(log.radar)} radar frames; labels need at least 2")
+    traj = trajectory if trajectory is not None else odometry_trajectory(log)
+    rig = rig_of(log)
+    radar_t = np.array([f.t_ns for f in log.radar], np.int64)
+    inside = (radar_t >= traj.t_ns[0]) & (radar_t <= traj.t_ns[-1])
+    ks = [k for k in range(len(radar_t) - 1) if inside[k] and inside[k + 1]]
+    if not ks:
+        raise SupervisionError(
+            f"{log_path}: no radar frame pair inside the trajectory {traj.source}"
+        )
+    T_w_r = radar_poses(traj.t_ns, traj.T_world_body, radar_t, rig.T_body_radar)
+    median_dt = float(np.median(np.diff(radar_t)))
+    conf = traj.confidence_at(radar_t)
+    images = Images(log, config.texture_gradient_min, config.texture_window_px)
+    pairs = [
+        _label_pair(log, rig, traj, images, T_w_r, k, median_dt, conf, config, segmenter)
+        for k in ks
+    ]
+    tag = config.config_hash() + (f"-{segmenter.name}" if segmenter is not None else "")
+    path = Path(log_path)
+    return LabelShard.from_pairs(
+        pairs,
+        labeler_version=LABELER_VERSION,
+        config_hash=tag,
+        log_id=log_id or path.name.removesuffix(".mcap"),
+        vehicle_id=vehicle_id or path.parent.name or "unknown",
+    )
+
+
+def _nearest_image(camera: Camera, t_ns: int, max_gap_s: float) -> int | None:
+    k = int(np.argmin(np.abs(camera.t_ns - t_ns)))
+    return k if abs(int(camera.t_ns[k]) - t_ns) <= max_gap_s * 1e9 else None
+
+
+def _label_pair(
+    log: DriveLog,
+    rig: Rig,
+    traj: Trajectory,
+    images: Images,
+    T_w_r: np.ndarray,
+    k: int,
+    median_dt: float,
+    conf: np.ndarray,
+    config: SupervisionConfig,
+    segmenter: Segmenter | None,
+) -> LabelPair:
+    f1, f2 = log.radar[k], log.radar[k + 1]
+    pc1, pc2 = clean_points(f1), clean_points(f2)
+    xyz, v_r = pc1[:, :3].astype(np.float64), pc1[:, 3].astype(np.float64)
+    n = len(pc1)
+    T_21 = pair_transform(T_w_r[k], T_w_r[k + 1])
+    flags = 0
+    gap = (f2.t_ns - f1.t_ns) > config.gap_factor * median_dt
+    if gap:
+        flags |= int(RADAR_GAP)
+    v_radar = radar_velocity(traj.t_ns, traj.T_world_body, f1.t_ns, rig.T_body_radar)
+    residual = motion.doppler_residual(xyz, v_r, v_radar)
+    tau = motion.robust_threshold(
+        residual, config.doppler_k, config.doppler_floor_mps, config.doppler_cap_mps
+    )
+    candidate = np.abs(residual) > tau
+
+    view = _camera_view(rig, traj, images, T_w_r, k, f1.t_ns, f2.t_ns, v_radar, config)
+    optical = np.full((n, 2), np.nan)
+    optical_ok = np.zeros(n, bool)
+    if view is None:
+        flags |= int(CAMERA_BLIND)
+    else:
+        geom, flow = view
+        uv1, uv2 = _static_pixels(geom, xyz)
+        optical, optical_ok = flow.sample(uv1)
+        predicted = uv2 - uv1
+        err = np.linalg.norm(optical - predicted, axis=1)
+        limit = config.optical_floor_px + config.optical_rel * np.linalg.norm(predicted, axis=1)
+        candidate |= optical_ok & (err > limit)
+        if segmenter is not None:
+            candidate |= _segment_hits(segmenter, images, rig, geom, xyz, k)
+
+    dynamic = motion.confirm(candidate, xyz, config.cluster_radius_m, config.cluster_min_points)
+    dynamic_valid = ~(candidate & ~dynamic)
+    dyn_flow = np.full((n, 3), np.nan)
+    opt_target = np.full((n, 2), np.nan)
+    opt_valid = np.zeros(n, bool)
+    point_conf = np.where(dynamic_valid, 1.0, 0.0)
+    if dynamic.any() and (view is not None or config.blind_doppler_flow):
+        geom = view[0] if view is not None else _radar_geometry(T_w_r, k, f1.t_ns, f2.t_ns, v_radar)
+        idx = np.flatnonzero(dynamic)
+        D = np.full((len(idx), 3), np.nan)
+        sigma = np.full(len(idx), np.inf)
+        solvable = optical_ok[idx]
+        if solvable.any():
+            s = idx[solvable]
+            D[solvable], sigma[solvable] = solve_displacement(
+                geom, xyz[s], v_r[s], optical[s], config.flow_sigma_px, config.vr_sigma_mps
+            )
+        labels = motion.radius_clusters(xyz[idx], config.cluster_radius_m)
+        D, own = cluster_robust(D, labels, config.cluster_outlier_m)
+        optical_target = own & solvable  # the camera's own consistent flow: L_opt targets
+        if config.doppler_cluster_first:  # well-conditioned v_r solves win over the camera's
+            R, solved = doppler_cluster_solve(
+                geom, xyz[idx], v_r[idx], labels, config.vr_sigma_mps,
+                config.doppler_cluster_max_sigma_m,
+                max_residual_mps=config.doppler_cluster_max_residual_mps,
+            )  # fmt: skip
+            D[solved] = R[solved]
+            own[solved] = False
+        radial = ~np.isfinite(D).all(axis=1)
+        if config.radial_only_flow and radial.any():  # unseen by the camera: v_r alone
+            if config.doppler_cluster_flow:
+                R, _ = doppler_cluster_solve(
+                    geom,
+                    xyz[idx[radial]],
+                    v_r[idx[radial]],
+                    labels[radial],
+                    config.vr_sigma_mps,
+                    config.doppler_cluster_max_sigma_m,
+                    max_residual_mps=config.doppler_cluster_max_residual_mps,
+                )
+                D[radial] = with_own_radial(geom, xyz[idx[radial]], v_r[idx[radial]], R)
+            else:
+                R = radial_displacement(geom, xyz[idx[radial]], v_r[idx[radial]])
+                D[radial], _ = cluster_robust(R, labels[radial], config.cluster_outlier_m)
+        ok = np.isfinite(D).all(axis=1)
+        fill = ok & ~own & ~radial
+        if config.own_radial_fill and fill.any():
+            D[fill] = with_own_radial(geom, xyz[idx[fill]], v_r[idx[fill]], D[fill])
+        dyn_flow[idx[ok]] = flow_from_displacement(geom, xyz[idx[ok]], D[ok])
+        c = np.where(own, np.exp(-sigma / 0.5), CLUSTER_FILL_CONFIDENCE)
+        c = np.where(radial, RADIAL_ONLY_CONFIDENCE, c)
+        point_conf[idx] = np.where(ok, c, NO_FLOW_CONFIDENCE)
+        scale = (f2.t_ns - f1.t_ns) / max(geom.tc2_ns - geom.tc1_ns, 1)
+        keep = idx[optical_target]
+        opt_target[keep] = optical[keep] * scale
+        opt_valid[keep] = True
+    elif dynamic.any():  # blind, and told not to use the radial velocities alone
+        point_conf[dynamic] = NO_FLOW_CONFIDENCE
+    if not dynamic.any():
+        flags |= int(NO_DYNAMIC)
+    dyn_valid = np.isfinite(dyn_flow).all(axis=1)
+    pair_conf = float(min(conf[k], conf[k + 1])) * (0.5 if gap else 1.0)
+    K = rig.camera.K if rig.camera is not None else np.eye(3)
+    return LabelPair(
+        t1_ns=f1.t_ns,
+        t2_ns=f2.t_ns,
+        pc1=pc1,
+        pc2=pc2,
+        T_21=T_21,
+        K=np.asarray(K, np.float64),
+        T_cam_radar=rig.T_cam_radar,
+        confidence=float(np.clip(pair_conf, 0.0, 1.0)),
+        flags=flags,
+        static_flow=rigid_flow(T_21, xyz),
+        dynamic=dynamic,
+        dynamic_valid=dynamic_valid,
+        dynamic_flow=dyn_flow.astype(np.float32),
+        dynamic_flow_valid=dyn_valid,
+        optical_flow=opt_target.astype(np.float32),
+        optical_flow_valid=opt_valid,
+        point_confidence=np.clip(point_conf, 0.0, 1.0).astype(np.float32),
+    )
+
+
+def _camera_view(
+    rig: Rig,
+    traj: Trajectory,
+    images: Images,
+    T_w_r: np.ndarray,
+    k: int,
+    t1: int,
+    t2: int,
+    v_radar: np.ndarray,
+    config: SupervisionConfig,
+) -> tuple[PairGeometry, DenseFlow] | None:
+    """The pair's geometry and dense flow, or None when no two distinct images serve it."""
+    cam = rig.camera
+    if cam is None:
+        return None
+    i1 = _nearest_image(cam, t1, config.max_camera_gap_s)
+    i2 = _nearest_image(cam, t2, config.max_camera_gap_s)
+    if i1 is None or i2 is None or i1 == i2:
+        return None
+    g1, g2 = images.gray(i1), images.gray(i2)
+    if g1 is None or g2 is None or g1.shape != g2.shape:
+        return None
+    tex1, tex2 = images.texture(i1), images.texture(i2)
+    if tex1 is None or tex2 is None or min(tex1.mean(), tex2.mean()) < config.min_textured_share:
+        return None  # blinded (smoke, glare): no optical evidence, rigid and Doppler only
+    tc = np.array([cam.t_ns[i1], cam.t_ns[i2]], np.int64)
+    T_w_c = radar_poses(traj.t_ns, traj.T_world_body, tc, cam.T_body_camera)
+    geom = PairGeometry(
+        T_w_r[k], T_w_r[k + 1], T_w_c[0], T_w_c[1], np.asarray(cam.K, np.float64),
+        t1, t2, int(tc[0]), int(tc[1]), v_radar,
+    )  # fmt: skip
+    flow = dense_flow(g1, g2, config.fb_max_px, config.flow_preset, config.flow_finest_scale)
+    return geom, replace(flow, texture1=tex1, texture2=tex2)
+
+
+def _radar_geometry(
+    T_w_r: np.ndarray, k: int, t1: int, t2: int, v_radar: np.ndarray
+) -> PairGeometry:
+    """A pair's geometry without a camera (only the radial-velocity solvers use it)."""
+    return PairGeometry(
+        T_w_r[k], T_w_r[k + 1], T_w_r[k], T_w_r[k + 1], np.eye(3), t1, t2, t1, t2, v_radar
+    )
+
+
+def _static_pixels(geom: PairGeometry, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels of the points in both images if they were static."""
+    X = transform_points(geom.T_w_r1, xyz)
+    uv1, _ = project(geom.K, se3_inv(geom.T_w_c1), X)
+    uv2, _ = project(geom.K, se3_inv(geom.T_w_c2), X)
+    return uv1, uv2
+
+
+def _segment_hits(
+    segmenter: Segmenter, images: Images, rig: Rig, geom: PairGeometry, xyz: np.ndarray, k: int
+) -> np.ndarray:
+    """Points that project onto the segmenter's mask of image 1."""
+    cam = rig.camera
+    hits = np.zeros(len(xyz), bool)
+    if cam is None:
+        return hits
+    i1 = int(np.argmin(np.abs(cam.t_ns - geom.tc1_ns)))
+    gray = images.gray(i1)
+    mask = segmenter.mask(geom.tc1_ns, gray if gray is not None else np.zeros((1, 1), np.uint8))
+    if mask is None:
+        return hits
+    uv, z = project(geom.K, se3_inv(geom.T_w_c1), transform_points(geom.T_w_r1, xyz))
+    h, w = mask.shape
+    ok = in_image(uv, z, w, h)
+    ij = np.round(uv[ok]).astype(np.int64)
+    ij[:, 0] = np.clip(ij[:, 0], 0, w - 1)
+    ij[:, 1] = np.clip(ij[:, 1], 0, h - 1)
+    hits[np.flatnonzero(ok)] = mask[ij[:, 1], ij[:, 0]]
+    return hits

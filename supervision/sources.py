@@ -1,0 +1,107 @@
+"""What the labeler reads from a log besides the radar: extrinsics, camera, decoded images."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from shared.geometry import se3_inv
+from shared.logs import BODY_FRAME, DriveLog, LogError, RadarFrame
+from shared.logs.transforms import resolve
+from supervision.errors import SupervisionError
+
+
+@dataclass(frozen=True, eq=False)
+class Camera:
+    """What projecting into the images needs."""
+
+    K: np.ndarray
+    T_body_camera: np.ndarray
+    width: int
+    height: int
+    t_ns: np.ndarray  # (C,) image stamps
+
+
+@dataclass(frozen=True, eq=False)
+class Rig:
+    """The log's extrinsics, and its camera when it has one."""
+
+    T_body_radar: np.ndarray
+    camera: Camera | None
+
+    @property
+    def T_cam_radar(self) -> np.ndarray:  # noqa: N802 (the DESIGN's T_a_b notation)
+        """(4, 4) radar → camera optical frame (identity without a camera)."""
+        if self.camera is None:
+            return np.eye(4)
+        return se3_inv(self.camera.T_body_camera) @ self.T_body_radar
+
+
+def rig_of(log: DriveLog) -> Rig:
+    """Extrinsics and camera of ``log``; a log without any image is camera-less, not an error."""
+    radar_frame = log.radar[0].frame_id
+    T_body_radar = resolve(log.static_transforms, BODY_FRAME, radar_frame)
+    if T_body_radar is None:
+        raise SupervisionError(f"{log.path}: no transform {BODY_FRAME}->{radar_frame} in tf_static")
+    if not log.images:
+        return Rig(T_body_radar, None)
+    try:
+        cal = log.calibration
+    except LogError:
+        return Rig(T_body_radar, None)
+    t = np.array([im.t_ns for im in log.images], np.int64)
+    cam = Camera(cal.camera.K, cal.T_body_camera, cal.camera.width, cal.camera.height, t)
+    return Rig(T_body_radar, cam)
+
+
+def clean_points(frame: RadarFrame) -> np.ndarray:
+    """(N, 5) float32 points with finite x, y, z, v_r (a missing rcs becomes 0)."""
+    pts = np.array(frame.points, np.float32)
+    keep = np.isfinite(pts[:, :4]).all(axis=1)
+    pts = pts[keep]
+    pts[~np.isfinite(pts[:, 4]), 4] = 0.0
+    return pts
+
+
+class Images:
+    """Decoded grayscale images and their texture masks, cached by index (undecodable → None).
+
+    Each image is decoded once however many pairs use it.
+    """
+
+    def __init__(self, log: DriveLog, gradient_min: float = 4.0, window_px: int = 15) -> None:
+        self._log = log
+        self._gradient_min, self._window = gradient_min, window_px
+        self._cache: dict[int, np.ndarray | None] = {}
+        self._texture: dict[int, np.ndarray | None] = {}
+
+    def gray(self, k: int) -> np.ndarray | None:
+        if k not in self._cache:
+            try:
+                self._cache[k] = self._log.images[k].decode(grayscale=True)
+            except LogError:
+                self._cache[k] = None
+        return self._cache[k]
+
+    def texture(self, k: int) -> np.ndarray | None:
+        """(H, W) bool: pixels with some image gradient within ``window_px`` (None: no image)."""
+        if k not in self._texture:
+            gray = self.gray(k)
+            self._texture[k] = (
+                None if gray is None else texture_mask(gray, self._gradient_min, self._window)
+            )
+        return self._texture[k]
+
+
+def texture_mask(gray: np.ndarray, gradient_min: float, window_px: int) -> np.ndarray:
+    """Where optical flow can be trusted at all: near pixels whose smoothed gradient is above
+    ``gradient_min`` (3×3 Sobel units). A smoke-blinded or overexposed stretch is flat, and flat
+    image gives zero flow where the scene moved, which would look like a moving object."""
+    smooth = cv2.GaussianBlur(gray, (5, 5), 0)
+    gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)
+    strong = (cv2.magnitude(gx, gy) > gradient_min).astype(np.uint8)
+    kernel = np.ones((window_px, window_px), np.uint8)
+    return cv2.dilate(strong, kernel).astype(bool)

@@ -1,0 +1,52 @@
+"""Landmarks re-triangulated from solved poses (the hindsight solve's second start)."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L, X
+
+from odometry.vio import FeatureFrame, VioParams
+from odometry.vio.graph import VisualInertialGraph
+from shared.geometry import se3_inv, transform_points
+from tests.labeler.synthetic import T_BODY_CAMERA
+
+
+def _poses(n: int, step_m: float) -> list[np.ndarray]:
+    """Body poses driving along world x."""
+    out = []
+    for k in range(n):
+        T = np.eye(4)
+        T[0, 3] = k * step_m
+        out.append(T)
+    return out
+
+
+def test_landmarks_follow_the_poses_they_are_re_triangulated_from() -> None:
+    params = VioParams()
+    graph = VisualInertialGraph(params, T_BODY_CAMERA)
+    truth = _poses(6, 1.0)
+    points = np.array([[12.0, 4.0, 1.0], [15.0, -5.0, 2.0], [9.0, 3.0, -1.0]])
+    # a sweep that ran away in scale: it believes the car moved 0.6 m per keyframe
+    swept = _poses(6, 0.6)
+    for k, T in enumerate(truth):
+        pc = transform_points(se3_inv(T @ T_BODY_CAMERA), points)
+        frame = FeatureFrame(k * 100_000_000, np.arange(3, dtype=np.int64), pc[:, :2] / pc[:, 2:])
+        graph.observe(k, k * 0.1, frame, dict(enumerate(swept)))
+    assert graph.n_landmarks == 3
+    values = gtsam.Values()
+    for k, T in enumerate(swept):
+        values.insert(X(k), gtsam.Pose3(T))
+    for j in range(3):
+        values.insert(L(j), graph.values.atPoint3(L(j)))
+    before = np.array([values.atPoint3(L(j)) for j in range(3)])
+    assert np.abs(before - points).max() > 1.0  # triangulated at the sweep's wrong scale
+
+    solved = gtsam.Values(values)
+    for k, T in enumerate(truth):  # what a hindsight solve would put the poses at
+        solved.update(X(k), gtsam.Pose3(T))
+    again = graph.retriangulated(solved)
+    after = np.array([again.atPoint3(L(j)) for j in range(3)])
+    assert np.allclose(after, points, atol=1e-6)
+    assert np.allclose(again.atPose3(X(3)).matrix(), truth[3])
+    assert np.allclose(values.atPoint3(L(0)), before[0])  # the input is left alone

@@ -1,0 +1,222 @@
+"""``visc demo``: the whole fleet loop on one machine, on the embedded defaults.
+
+Every stage is a real process of the ``visc`` command — router, ingest, simulated vehicles,
+labeler, trainer, model publishing and serving, a vehicle running the published model — talking
+over Zenoh on loopback and sharing one data directory (SQLite catalog, file store), so the demo
+exercises exactly the entry points an operator deploys. A stage whose command is not installed
+yet is reported as missing, never faked.
+
+The stages are here; the processes they start are :mod:`visc.commands.demo_processes`, and the
+last stage, a federated round, is :mod:`visc.commands.demo_round`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import time
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any
+
+from shared.cli import ENTRY_POINT_GROUP, settings_from_args
+from shared.config import child_environment, load_settings
+from shared.labels import SUFFIX as SHARD_SUFFIX
+from shared.store import open_store
+from visc.commands.demo_processes import (
+    INGEST_KEY,
+    MODEL_NAME,
+    Demo,
+    free_port,
+    stopping_all,
+    wait_for,
+)
+from visc.commands.demo_round import federated_round
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``visc demo``."""
+    parser = subparsers.add_parser("demo", help="run the whole fleet loop on this machine")
+    parser.add_argument("--seconds", type=float, default=20.0, help="drive length per vehicle")
+    parser.add_argument("--vehicles", type=int, default=2, help="simulated vehicles")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--train-steps", type=int, default=60, help="trainer optimiser steps")
+    parser.add_argument("--timeout", type=float, default=600.0, help="give up on uploads after")
+    parser.add_argument("--workdir", type=Path, help="default: DATA_DIR/demo (wiped first)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run every stage that exists, in order; fail on the first stage that fails."""
+    settings = settings_from_args(args)
+    work = (args.workdir or settings.data_dir / "demo").expanduser().resolve()
+    if work.exists():
+        shutil.rmtree(work)
+    available = {entry.name for entry in entry_points(group=ENTRY_POINT_GROUP)}
+    vehicles = [f"sim-car-{i:03d}" for i in range(args.vehicles)]
+    with stopping_all(Demo(work, available)) as demo:
+        print(f"demo: {len(vehicles)} vehicles, {args.seconds:g} s drives, state in {work}")
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        if demo.has("vehicle", "provision"):
+            for vehicle in vehicles:
+                key = work / "keys" / f"{vehicle}.key"
+                demo.run("provision", ["vehicle", "add", vehicle, "--key-out", str(key)])
+        uploaded = False
+        if demo.has("router", "router") and demo.has("ingest", "ingest"):
+            # the ingest signs its replies; the vehicles trust its public key only
+            demo.run("ingest-keygen", ["ingest", "keygen", "--out", str(work / INGEST_KEY)])
+            demo.start("router", ["router", "--listen", endpoint])
+            demo.wait_for_event("router", "router_started")
+            ingest = ["ingest", "--mode", "client", "--connect", endpoint, "--no-metrics",
+                      "--reply-key", str(work / INGEST_KEY)]  # fmt: skip
+            demo.start("ingest", [*ingest, "--staging-dir", str(work / "staging")])
+            demo.wait_for_event("ingest", "ingest_started")
+            if demo.has("edge", "vehicles"):
+                _drive_and_upload(demo, vehicles, endpoint, args)
+                uploaded = True
+            demo.stop({"ingest", "router"})
+        if demo.has("label", "label"):
+            demo.run("label", ["label", "--worker", "--until-empty"])
+        trained = None
+        if uploaded and demo.has("train", "train"):
+            trained = _train_and_evaluate(demo, args)
+        if trained is not None and demo.has("model", "publish"):
+            _publish_and_deploy(demo, *trained, vehicles, args.seed)
+        print(demo.run("status", ["status"]), end="")
+    if demo.missing:
+        print(f"demo: ran what exists; stages still to be built: {', '.join(demo.missing)}")
+    print(f"demo: finished; state and process logs under {work}")
+    return 0
+
+
+def _drive_and_upload(
+    demo: Demo, vehicles: list[str], endpoint: str, args: argparse.Namespace
+) -> None:
+    """Each vehicle simulates a drive, records segments and uploads them until committed."""
+    print("demo: vehicles: simulate, record, spool and upload over Zenoh", flush=True)
+    started = time.monotonic()
+    env = child_environment({"VISC_EDGE__SEGMENT_S": str(max(5.0, args.seconds / 2))})
+    for index, vehicle in enumerate(vehicles):
+        spool = demo.work / "spool" / vehicle
+        demo.start(
+            vehicle,
+            [
+                "edge", "run", "--vehicle", vehicle, "--spool", str(spool),
+                "--sim", f"{args.seconds:g}", "--sim-seed", str(args.seed + index), "--fast",
+                "--private-key", str(demo.work / "keys" / f"{vehicle}.key"),
+                "--ingest-key", f"{demo.work / INGEST_KEY}.pub", "--connect", endpoint,
+            ],
+            env=env,
+        )  # fmt: skip
+
+    def all_committed() -> bool:
+        return all(_spool_done(demo, vehicle) for vehicle in vehicles)
+
+    wait_for("every vehicle's logs to be committed", all_committed, args.timeout, demo)
+    demo.stop(set(vehicles))
+    print(f"demo: vehicles: every log committed in {time.monotonic() - started:.1f} s")
+
+
+def _spool_done(demo: Demo, vehicle: str) -> bool:
+    spool = demo.work / "spool" / vehicle
+    result = subprocess.run(
+        [*demo.base(), "edge", "queue", "--vehicle", vehicle, "--spool", str(spool), "--json"],
+        capture_output=True,
+        check=False,
+    )
+    if result.returncode != 0:
+        return False
+    queue: dict[str, Any] = json.loads(result.stdout)
+    logs = queue["logs"]
+    finished = {"committed", "quarantined"}
+    return bool(logs) and not queue["recording"] and all(x["state"] in finished for x in logs)
+
+
+def _train_and_evaluate(demo: Demo, args: argparse.Namespace) -> tuple[Path, Path]:
+    """Train on the fleet's stored logs, then evaluate on a held-out simulated drive.
+
+    Returns:
+        The run folder and the held-out drive's folder.
+    """
+    fleet = demo.work / "fleet-logs"
+    shards = 0
+    with open_store(load_settings(overrides={"data_dir": demo.work}).store) as store:
+        for info in store.list("logs/"):
+            _, vehicle, name = info.key.split("/")
+            (fleet / vehicle).mkdir(parents=True, exist_ok=True)
+            store.get_file(info.key, fleet / vehicle / name)
+        for info in store.list("labels/"):  # labels/{labeler_version}/{vehicle}/{log}.npz
+            *_, vehicle, name = info.key.split("/")
+            if (fleet / vehicle).is_dir():
+                store.get_file(info.key, fleet / vehicle / f"{Path(name).stem}{SHARD_SUFFIX}")
+                shards += 1
+    supervision = "visc" if shards else "self"
+    if supervision == "self":
+        print("demo: train: no label shards (labeler missing): self-supervised training")
+    else:
+        print(f"demo: train: VISC pseudo-labels from {shards} label shards")
+    run_dir = demo.work / "runs" / supervision
+    demo.run(
+        "train",
+        [
+            "train", "flow", "--data", str(fleet), "--supervision", supervision,
+            "--out", str(run_dir), "--steps", str(args.train_steps), "--seed", str(args.seed),
+        ],
+    )  # fmt: skip
+    held_out = demo.work / "held-out"
+    demo.run(
+        "held-out-drive",
+        [
+            "sim", "--scenario", "urban-car", "--seconds", "8",
+            "--seed", str(args.seed + 1000), "--out", str(held_out),
+        ],
+    )  # fmt: skip
+    table = demo.run("evaluate", ["eval", "flow", "--model", str(run_dir), "--data", str(held_out)])
+    print(table, end="")
+    return run_dir, held_out
+
+
+def _publish_and_deploy(
+    demo: Demo, run_dir: Path, held_out: Path, vehicles: list[str], seed: int
+) -> None:
+    """Gate, sign and publish the trained model; serve it; a vehicle fetches, verifies,
+    hot-swaps and runs it on the held-out drive's radar; then the fleet runs a federated round."""
+    key = demo.work / "keys" / "model-signing.key"
+    demo.run("model-keygen", ["model", "keygen", "--out", str(key)])
+    published = demo.run(
+        "publish",
+        ["model", "publish", str(run_dir), "--name", MODEL_NAME, "--key", str(key),
+         "--eval-data", str(held_out)],
+    )  # fmt: skip
+    print(f"demo: publish: {published.strip()}")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    demo.start("model-router", ["router", "--listen", endpoint])
+    demo.wait_for_event("model-router", "router_started")
+    demo.start("model-server", ["model", "serve", "--connect", endpoint])
+    demo.wait_for_event("model-server", "model_server_started")
+    vehicle = vehicles[0]
+    name = f"{vehicle}-model"
+    drives = sorted(str(p) for p in held_out.rglob("*.mcap"))
+    demo.start(
+        name,
+        [
+            "edge", "run", "--vehicle", vehicle, "--spool", str(demo.work / "spool-model"),
+            "--replay", *drives, "--private-key", str(demo.work / "keys" / f"{vehicle}.key"),
+            "--ingest-key", f"{demo.work / INGEST_KEY}.pub",
+            "--connect", endpoint, "--model", MODEL_NAME, "--model-key", f"{key}.pub",
+        ],
+        env=child_environment({"VISC_EDGE__MODEL_POLL_S": "1"}),
+    )  # fmt: skip
+    started = time.monotonic()
+    demo.wait_for_event(name, "model_updated")
+    demo.wait_for_event(name, "inference")
+    log = (demo.work / "logs" / f"{name}.log").read_text(errors="replace").splitlines()
+    for wanted in (" model_updated ", " inference "):
+        line = next(x for x in log if wanted in x)
+        print(f"demo: vehicle {vehicle}:{line.split(':', 3)[-1]}")
+    print(f"demo: deploy: fetched, verified, swapped and ran in {time.monotonic() - started:.1f} s")
+    demo.stop({name})
+    federated_round(demo, endpoint, key, held_out, vehicles, seed)
+    demo.stop({"model-server", "model-router"})

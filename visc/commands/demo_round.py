@@ -1,0 +1,214 @@
+"""The last stage of ``visc demo``: a federated round.
+
+The deploy stage's router and model server stay up, an
+ingest service joins them, and every demo vehicle starts again as a daemon on the spool it drove
+into (``visc edge run --federated``, fast model and round polling), with no sensor source: it
+fetches and installs the published model like any vehicle, then answers the round that
+``visc train round`` opens with its own recorded radar segments (they stay in ``ready/`` after
+upload), so all ``--vehicles`` take part. Daemons rather than one-shot ``visc edge fed-update``
+calls, because they need no ordering (a vehicle that polls before its model is installed, or
+before the round is open, just asks again a second later), they are what a vehicle runs in
+production, and their model polling then shows the fleet picking up the promoted average. The
+deploy vehicle's spool is not used: it holds the held-out drive the round is scored on, which no
+vehicle may train on. A round rejected by the gate is a legitimate outcome (the fleet stays on
+the previous version); any other failure fails the demo.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping
+from contextlib import closing
+from pathlib import Path
+from typing import Any
+
+from shared.catalog import open_catalog
+from shared.config import Settings, child_environment, load_settings
+from shared.errors import GateError, NotFoundError
+from visc.commands.demo_processes import INGEST_KEY, MODEL_NAME, Demo, tail, wait_for
+
+# A demo-sized round: the drives are short and the machine small. Each vehicle trains
+# FED_LOCAL_STEPS steps on at most FED_MAX_PAIRS of its radar frame pairs (the round's signed
+# max_pairs; its L_self is measured over them before and after, so they set most of the cost).
+FED_LOCAL_STEPS = 10
+FED_MIN_PAIRS = 16
+FED_MAX_PAIRS = 64
+# The round's deadline (fewer updates by then and it is abandoned): vehicles start, fetch the
+# model and train at once, ~10 s each on an idle 2-core machine; a wide margin for load.
+FED_DURATION_S = 60.0
+FED_PER_VEHICLE_S = 20.0
+FED_PUBLISH_S = 120.0  # after the deadline: aggregate, evaluate on the held-out drive, publish
+ROUND_PROMOTED, ROUND_REJECTED, ROUND_ABANDONED = 0, GateError.exit_code, NotFoundError.exit_code
+
+
+def federated_round(
+    demo: Demo, endpoint: str, key: Path, held_out: Path, vehicles: list[str], seed: int
+) -> None:
+    """Every vehicle answers one round on its own spool; FedAvg; gate; the fleet updates.
+
+    The round id comes from the demo's ``--seed`` (it seeds each vehicle's local training), so
+    the same demo command gives the same round and the same outcome.
+    """
+    print("demo: federated round: each vehicle fine-tunes the model on its own radar", flush=True)
+    started = time.monotonic()
+    with closing(open_catalog(demo_settings(demo).catalog)) as catalog:
+        base = catalog.latest_promoted(MODEL_NAME)
+    if base is None:
+        raise GateError(f"demo: federated round: no promoted {MODEL_NAME} to start from")
+    ingest = ["ingest", "--mode", "client", "--connect", endpoint, "--no-metrics",
+              "--reply-key", str(demo.work / INGEST_KEY)]  # fmt: skip
+    # Ingest, the vehicles and the round start together: a vehicle sends only after it has
+    # fetched the model and trained, and a request before ingest is up is retried.
+    demo.start("round-ingest", [*ingest, "--staging-dir", str(demo.work / "staging")])
+    env = child_environment({"VISC_EDGE__MODEL_POLL_S": "1", "VISC_EDGE__FED_POLL_S": "1"})
+    daemons = [f"{vehicle}-fed" for vehicle in vehicles]
+    for vehicle, name in zip(vehicles, daemons, strict=True):
+        demo.start(
+            name,
+            [
+                "edge", "run", "--vehicle", vehicle, "--spool", str(demo.work / "spool" / vehicle),
+                "--private-key", str(demo.work / "keys" / f"{vehicle}.key"),
+                "--ingest-key", f"{demo.work / INGEST_KEY}.pub",
+                "--connect", endpoint, "--model", MODEL_NAME, "--model-key", f"{key}.pub",
+                "--federated",
+            ],
+            env=env,
+        )  # fmt: skip
+    result = demo.work / "logs" / "round.json"
+    duration = FED_DURATION_S + FED_PER_VEHICLE_S * len(vehicles)
+    demo.start(
+        "round",
+        [
+            "train", "round", "--model", MODEL_NAME, "--key", str(key),
+            "--eval-data", str(held_out), "--min-updates", str(len(vehicles)),
+            "--duration", f"{duration:g}", "--local-steps", str(FED_LOCAL_STEPS),
+            "--min-pairs", str(FED_MIN_PAIRS), "--max-pairs", str(FED_MAX_PAIRS),
+            "--round-id", f"demo-s{seed}", "--connect", endpoint, "--json",
+        ],
+        stdout=result,
+    )  # fmt: skip
+    demo.wait_for_event("round-ingest", "ingest_started")
+    code = demo.wait_exit("round", duration + FED_PUBLISH_S)
+    log = demo.work / "logs" / "round.log"
+    doc = round_result(result)
+    if code not in (ROUND_PROMOTED, ROUND_REJECTED) and not left_out(code, doc):
+        answers = "".join(
+            f"\n{vehicle}: {answer_line(latest_answer(demo, vehicle))}; last round event: "
+            f"{last_fed_event(demo, name)}"
+            for vehicle, name in zip(vehicles, daemons, strict=True)
+        )
+        raise GateError(
+            f"federated round failed (exit {code}); see {log}\n{tail(log)}\nvehicles:{answers}"
+        )
+    if doc is None:
+        raise GateError(f"federated round: no result in {result}; see {log}\n{tail(log)}")
+    for vehicle in vehicles:
+        answer = demo.work / "spool" / vehicle / "fed" / f"{doc['round']}.json"
+        print(f"demo: vehicle {vehicle}: {answer_line(answer)}")
+    print(f"demo: round {doc['round']}: {round_line(doc, base.version, base.metrics)}")
+    summary = doc["summary"]
+    if code == ROUND_REJECTED:
+        print(f"demo: federated round: rejected by the gate; the fleet stays on {base.version}")
+    elif code == ROUND_ABANDONED:
+        print(f"demo: federated round: updates left out at aggregation "
+              f"({summary['refused']}); the fleet stays on {base.version}")  # fmt: skip
+    elif doc["outcome"] == "promoted":
+        line = wait_model_updated(demo, daemons, str(summary["candidate"]))
+        print(f"demo: vehicle {line}")
+    else:  # "unchanged": these averaged weights were published before
+        print(f"demo: federated round: {doc['message']}")
+    elapsed = time.monotonic() - started
+    print(f"demo: federated round: {doc['outcome']} in {elapsed:.1f} s", flush=True)
+    demo.stop({*daemons, "round-ingest"})
+
+
+def round_result(path: Path) -> dict[str, Any] | None:
+    """What ``visc train round --json`` printed, None if nothing usable."""
+    try:
+        doc = json.loads(path.read_bytes())
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and isinstance(doc.get("summary"), dict) else None
+
+
+def left_out(code: int, doc: Mapping[str, Any] | None) -> bool:
+    """A round abandoned because updates that arrived were left out when it aggregated them
+    (failed the checks again, or outliers): the round's own safety rules, not a demo failure."""
+    return code == ROUND_ABANDONED and doc is not None and bool(doc["summary"].get("refused"))
+
+
+def demo_settings(demo: Demo) -> Settings:
+    return load_settings(overrides={"data_dir": demo.work})
+
+
+def answer_line(path: Path) -> str:
+    """What one vehicle did in the round, from its answer file (``SPOOL/fed/{round}.json``)."""
+    try:
+        answer: dict[str, Any] = json.loads(path.read_bytes())
+    except FileNotFoundError:
+        return "did not answer the round"
+    except (OSError, ValueError) as err:
+        return f"unreadable answer {path}: {err}"
+    if answer.get("status") != "sent":
+        return f"{answer.get('status')}: {answer.get('error', '')}".rstrip(": ")
+    reply = answer.get("reply") or {}
+    return (
+        f"trained {answer['steps']} steps on {answer['n_pairs']} pairs in "
+        f"{answer.get('train_s') or 0:.1f} s, L_self {answer['loss_before']:.4f} -> "
+        f"{answer['loss_after']:.4f}, delta norm {answer.get('delta_norm') or 0:.4f}; sent "
+        f"{answer['size']} bytes, stored at {reply.get('object_key', '?')}"
+    )
+
+
+def round_line(doc: Mapping[str, Any], base_version: str, base_metrics: Mapping[str, Any]) -> str:
+    """The round's aggregate and outcome, from ``visc train round --json``."""
+    summary = doc.get("summary") or {}
+    agg = summary.get("aggregate") or {}
+    norms = ", ".join(f"{v} {n:.4f}" for v, n in sorted((agg.get("delta_norms") or {}).items()))
+    parts = [f"{len(agg['vehicles'])} vehicles, {agg.get('pairs', 0)} pairs"] if agg else []
+    if norms:
+        parts.append(f"delta norms {norms} (the average's {agg.get('delta_norm', 0.0):.4f})")
+    metric = (summary.get("metrics") or {}).get("epe_m")
+    if isinstance(metric, int | float) and isinstance(base_metrics.get("epe_m"), int | float):
+        parts.append(f"EPE {metric:.4f} m vs {base_metrics['epe_m']:.4f} m of {base_version}")
+    outcome = str(doc.get("outcome"))
+    if outcome == "promoted":
+        release = summary.get("release")
+        parts.append(f"promoted {summary.get('candidate')} (release {release})")
+    elif outcome == "rejected":
+        parts.append(f"rejected: {doc.get('message')}")
+    else:
+        parts.append(f"{outcome}: {doc.get('message')}")
+    return "; ".join(parts)
+
+
+def latest_answer(demo: Demo, vehicle: str) -> Path:
+    """The vehicle's newest round answer file (round ids sort by time), or a missing path."""
+    found = sorted((demo.work / "spool" / vehicle / "fed").glob("r-*.json"))
+    return found[-1] if found else demo.work / "spool" / vehicle / "fed" / "none.json"
+
+
+def last_fed_event(demo: Demo, name: str) -> str:
+    log = demo.work / "logs" / f"{name}.log"
+    lines = [x for x in tail(log, 10_000).splitlines() if " fed_" in x]
+    return lines[-1].split(": ", 1)[-1] if lines else "no round event logged"
+
+
+def wait_model_updated(demo: Demo, daemons: list[str], version: str) -> str:
+    """Wait until one of the ``daemons`` swaps to ``version``; ``NAME: the event``."""
+    wanted = f" model_updated model={MODEL_NAME} version={version}"
+    found: list[str] = []
+
+    def updated() -> bool:
+        for name in daemons:
+            log = demo.work / "logs" / f"{name}.log"
+            text = log.read_text(errors="replace") if log.exists() else ""
+            line = next((x for x in text.splitlines() if wanted in x), None)
+            if line is not None:
+                found.append(f"{name.removesuffix('-fed')}:{line.split(':', 3)[-1]}")
+                return True
+        return False
+
+    wait_for(f"a vehicle to swap to {version}", updated, 60.0, demo)
+    return found[0]

@@ -4,7 +4,8 @@
 ``DIR/<vehicle>/<log>.mcap``, ``<log>.gt.npz`` and ``<log>.depth.npz`` per vehicle and prints
 what it wrote (``--json``: a machine-readable list). ``--pictures DIR`` instead renders the
 documentation's example pictures (docs/simulator.md). ``--imu-vibration`` adds the IMU's
-speed-dependent wheel and road vibration (off by default).
+speed-dependent wheel and road vibration (off by default). ``visc sim realism`` compares
+simulated radar frames with real ones (:mod:`visc.commands.sim_realism`).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from shared.cli import settings_from_args
 from sim.config import SCENARIOS, SimConfig, make_config
+from visc.commands import sim_realism
 
 if TYPE_CHECKING:
     from sim.drive import DriveResult
@@ -62,6 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help="render the documentation pictures into DIR instead",
     )
     p.set_defaults(func=run)
+    sim_realism.register(p.add_subparsers(dest="sim_command", metavar="{realism}"))
 
 
 def _config(args: argparse.Namespace, index: int) -> SimConfig:

@@ -25,6 +25,10 @@ class LogMissingError(SpoolError, NotFoundError):
     """A log named by the operator is not in the spool."""
 
 
+class SpoolMissingError(SpoolError, NotFoundError):
+    """The spool folder a reader names does not exist (``visc edge status``)."""
+
+
 class SourceError(EdgeError, InvalidInputError):
     """A sensor source cannot be read (e.g. a replay file that is not an MCAP log)."""
 

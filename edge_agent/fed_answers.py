@@ -20,9 +20,12 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from edge_agent.errors import SpoolError, SpoolStateError
 from edge_agent.state import write_atomic
+from shared.errors import VISCError
 from shared.transport.keys import check_round_id
 
 ANSWER_SCHEMA_VERSION = 1
+#: The spool's folder of round answers (``SPOOL/fed``).
+FED_DIR = "fed"
 
 AnswerStatus = Literal["pending", "sent", "refused", "abandoned"]
 FINAL: frozenset[str] = frozenset({"sent", "refused", "abandoned"})
@@ -73,6 +76,21 @@ class FedAnswers:
             return None
         except (OSError, ValueError, ValidationError) as err:
             raise SpoolStateError(f"{path}: not a valid federated answer: {err}") from err
+
+    def rounds(self) -> list[str]:
+        """The ids of the rounds with a recorded answer, sorted (read-only; names that are
+        not round ids are skipped)."""
+        try:
+            paths = list(self.folder.glob("*.json"))
+        except OSError as err:
+            raise SpoolError(f"{self.folder}: cannot list the federated answers: {err}") from err
+        found = []
+        for path in paths:
+            try:
+                found.append(check_round_id(path.name.removesuffix(".json")))
+            except VISCError:
+                continue
+        return sorted(found)
 
     def put(self, answer: FedAnswer) -> FedAnswer:
         """Record ``answer`` (atomically and durably); a final one drops the pending weights."""

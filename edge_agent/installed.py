@@ -30,9 +30,9 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from edge_agent.errors import SpoolError
-from edge_agent.model_runtime import LoadedModel, load_network
 from edge_agent.state import write_atomic
 from shared.errors import VISCError
 from shared.files import fsync_dir
@@ -54,7 +54,12 @@ from shared.models import (
     verify_release,
 )
 
+if TYPE_CHECKING:
+    from edge_agent.model_runtime import LoadedModel
+
 CURRENT_FILE = "current"
+#: The spool's folder of installed models (``SPOOL/models/{name}``).
+MODELS_DIR = "models"
 
 
 def _read_record(path: Path) -> bytes:
@@ -110,6 +115,11 @@ class InstalledModels:
         path = self.folder / version / RELEASE_FILE
         return ModelRelease.from_json(_read_record(path), str(path))
 
+    def installed_ns(self, version: str) -> int:
+        """When ``version``'s files were last written here (its manifest is written last), in
+        epoch ns (OSError when it is not installed)."""
+        return (self.folder / version / MANIFEST_FILE).stat().st_mtime_ns
+
     def sequence(self, version: str) -> int:
         """The stored release sequence of ``version``, or 0 when it has no readable record."""
         try:
@@ -141,6 +151,8 @@ class InstalledModels:
             check_weights(manifest, path)
         weights = path.read_bytes()
         check_weights(manifest, weights)
+        from edge_agent.model_runtime import load_network  # torch: only to run a model
+
         return load_network(manifest, weights)
 
     def fallbacks(self, exclude: str | None) -> list[str]:

@@ -39,8 +39,15 @@ class Spool:
     """The spool directory of one vehicle; safe to share between the agent's threads."""
 
     def __init__(
-        self, root: Path, vehicle: str, chunk_size: int, clock_ns: ClockNs = time.time_ns
+        self,
+        root: Path,
+        vehicle: str,
+        chunk_size: int,
+        clock_ns: ClockNs = time.time_ns,
+        *,
+        create: bool = True,
     ) -> None:
+        """``create=False``: a reader's view (``visc edge status``), which makes no folder."""
         self.root = Path(root)
         self.vehicle = vehicle_id(vehicle)
         self.chunk_size = chunk_size
@@ -50,6 +57,8 @@ class Spool:
         self.broken = self.root / "broken"
         self._lock = threading.RLock()
         self._busy: set[str] = set()
+        if not create:
+            return
         try:
             for d in (self.recording, self.ready, self.broken):
                 d.mkdir(parents=True, exist_ok=True)
@@ -86,25 +95,40 @@ class Spool:
                 seq += 1
 
     # --- states -----------------------------------------------------------------------------
-    def entries(self, problems: list[tuple[str, SpoolError]] | None = None) -> list[SpoolLogState]:
+    def entries(
+        self, problems: list[tuple[str, SpoolError]] | None = None, *, adopt: bool = True
+    ) -> list[SpoolLogState]:
         """Every log in ``ready/`` with its state (adopting files that have none), oldest first.
 
         A log whose state cannot be read or written is left out, and added to ``problems``
-        (``(log, error)``) when given, so one bad file never hides the others.
+        (``(log, error)``) when given, so one bad file never hides the others. With
+        ``adopt=False`` (a reader in another process than the agent's) nothing is written or
+        dropped: a log without a valid state is one of the ``problems``.
         """
         states = []
         for path in sorted(self.ready.glob("*.mcap")):
             log = path.name.removesuffix(".mcap")
             try:
-                states.append(self.state(log))
+                states.append(self.state(log) if adopt else self._read(log))
             except LogMissingError:
                 continue  # evicted or set aside meanwhile
             except SpoolError as err:
                 if problems is not None:
                     problems.append((log, err))
-        for sidecar in self.ready.glob("*.json"):
-            self._drop_orphan(sidecar)
+        if adopt:
+            for sidecar in self.ready.glob("*.json"):
+                self._drop_orphan(sidecar)
         return sorted(states, key=lambda s: (s.created_ns, s.log))
+
+    def _read(self, log: str) -> SpoolLogState:
+        """The state of ``log`` as its sidecar has it, adopting nothing."""
+        sidecar = self.state_path(log)
+        try:
+            return read_state(sidecar)
+        except FileNotFoundError as err:
+            if not self.mcap_path(log).exists():
+                raise LogMissingError(f"{self.mcap_path(log)}: no such log in the spool") from err
+            raise SpoolStateError(f"{sidecar}: no state yet (the agent adopts the log)") from err
 
     def state(self, log: str) -> SpoolLogState:
         """The state of ``log`` (adopting the file if it has no valid sidecar)."""
@@ -280,7 +304,11 @@ class Spool:
         """Bytes of every file in the spool (recording, ready, broken)."""
         total = 0
         for d in (self.recording, self.ready, self.broken):
-            for entry in os.scandir(d):
+            try:
+                entries = list(os.scandir(d))
+            except FileNotFoundError:
+                continue  # a reader's view of a spool not made yet
+            for entry in entries:
                 try:
                     if entry.is_file(follow_symlinks=False):
                         total += entry.stat(follow_symlinks=False).st_size
@@ -290,4 +318,6 @@ class Spool:
 
     def broken_files(self) -> list[Path]:
         """Files set aside (without their reason files), oldest name first."""
+        if not self.broken.is_dir():
+            return []  # a reader's view of a spool not made yet
         return sorted(p for p in self.broken.iterdir() if not p.name.endswith(".reason.json"))

@@ -1,6 +1,6 @@
-"""``visc edge``: the vehicle daemon (``run``), its queue (``queue``), imports (``upload``), a
-one-shot model update (``model-update``), the model's release state (``model-release``) and a
-one-shot federated round answer (``fed-update``)."""
+"""``visc edge``: the vehicle daemon (``run``), its queue (``queue``), its read-only status
+(``status``), imports (``upload``), a one-shot model update (``model-update``), the model's
+release state (``model-release``) and a one-shot federated round answer (``fed-update``)."""
 
 from __future__ import annotations
 
@@ -14,12 +14,14 @@ from pathlib import Path
 from typing import Any
 
 from edge_agent.agent import EdgeAgent
-from edge_agent.errors import EdgeConfigError, SpoolError
+from edge_agent.errors import EdgeConfigError
 from edge_agent.ingest_client import vehicle_signer
+from edge_agent.installed import MODELS_DIR
 from edge_agent.settings import EdgeAgentSettings
 from edge_agent.sources import ReplaySource, SensorMessage, SimSource
 from edge_agent.spool import Spool
 from edge_agent.state import SpoolLogState
+from edge_agent.status import read_queue, status_lines, vehicle_status
 from shared.cli import settings_from_args
 from shared.errors import InvalidInputError, NotFoundError, UnavailableError
 from shared.ids import model_name
@@ -102,6 +104,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     _common(queue)
     queue.add_argument("--json", action="store_true", help="one JSON document")
     queue.set_defaults(func=queue_command)
+
+    status = sub.add_parser(
+        "status",
+        help="show the vehicle's state: queue, installed models, round answers (read-only)",
+        description="Print the spool's queue by upload state, each installed model (the "
+        "version it runs, the accepted release, every installed version) and the federated "
+        "round answers, newest first. Reads only; safe while `visc edge run` runs.",
+    )
+    _common(status)
+    status.add_argument("--model", metavar="NAME", help="only this model (default: every one)")
+    status.add_argument("--json", action="store_true", help="one JSON document (with schema)")
+    status.set_defaults(func=status_command)
 
     upload = sub.add_parser("upload", help="add existing MCAP files to the spool for upload")
     _common(upload)
@@ -231,17 +245,17 @@ def queue_command(args: argparse.Namespace) -> int:
 
     settings = _settings(args)
     spool = _spool(settings)
-    problems: list[tuple[str, SpoolError]] = []
-    states = sorted(spool.entries(problems), key=lambda s: (not s.pending, *queue_order(s)))
+    queue = read_queue(spool)
+    states = sorted(queue.logs, key=lambda s: (not s.pending, *queue_order(s)))
     doc: dict[str, Any] = {
         "vehicle": spool.vehicle,
         "spool": str(spool.root),
-        "usage_bytes": spool.usage_bytes(),
+        "usage_bytes": queue.usage_bytes,
         "quota_bytes": settings.edge.quota_bytes,
         "logs": [queue_row(s) for s in states],
-        "recording": [p.name for p in spool.parts()],
-        "broken": [p.name for p in spool.broken_files()],
-        "problems": [{"log": log, "error": str(err)} for log, err in problems],
+        "recording": list(queue.recording),
+        "broken": list(queue.broken),
+        "problems": [{"log": log, "error": why} for log, why in queue.problems],
     }
     if args.json:
         print(json.dumps(doc, indent=1))
@@ -261,6 +275,19 @@ def queue_command(args: argparse.Namespace) -> int:
         print(f"set aside: {name}")
     for problem in doc["problems"]:
         print(f"unusable state: {problem['log']}: {problem['error']}")
+    return 0
+
+
+def status_command(args: argparse.Namespace) -> int:
+    """Print the vehicle's status (:func:`edge_agent.status.vehicle_status`); exit 4 when the
+    spool folder does not exist."""
+    settings = _settings(args)
+    status = vehicle_status(settings.spool_dir, settings.edge.vehicle, args.model)
+    if args.json:
+        print(status.to_json())
+        return 0
+    for line in status_lines(status):
+        print(line)
     return 0
 
 
@@ -320,7 +347,7 @@ def model_update_command(args: argparse.Namespace) -> int:
             session,
             edge.model_name,
             TrustedKeys.parse(edge.model_keys),
-            settings.spool_dir / "models",
+            settings.spool_dir / MODELS_DIR,
             slot,
             timeout_s=edge.request_timeout_s,
             min_sequence=edge.model_min_release,
@@ -359,7 +386,7 @@ def fed_update_command(args: argparse.Namespace) -> int:
     signer = vehicle_signer(edge)
     trusted = TrustedKeys.parse(edge.model_keys)
     slot = ModelSlot()
-    installed = ModelClient(None, edge.model_name, trusted, settings.spool_dir / "models", slot,
+    installed = ModelClient(None, edge.model_name, trusted, settings.spool_dir / MODELS_DIR, slot,
                             min_sequence=edge.model_min_release)  # fmt: skip
     if installed.load_local() is None:
         why = installed.status.last_error or "none installed"
@@ -396,7 +423,7 @@ def model_release_command(args: argparse.Namespace) -> int:
     name = settings.edge.model_name
     if name is None:
         raise EdgeConfigError("model-release needs --model NAME (or edge.model_name)")
-    folder = settings.spool_dir / "models" / name
+    folder = settings.spool_dir / MODELS_DIR / name
     moved = clear_release_state(folder, name) if args.clear else None
     state = read_release_state(folder, name)
     accepted = state.accepted

@@ -67,7 +67,7 @@ from ingest.errors import (
     SizeLimitError,
 )
 from ingest.fed_updates import FedUpdates
-from ingest.metrics import IngestMetrics
+from ingest.prometheus import IngestMetrics
 from ingest.quota import QuotaLimits, StagingQuota, free_bytes_of
 from ingest.replies import IngestReplies, load_reply_signer
 from ingest.settings import IngestSettings

@@ -15,7 +15,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from ingest.metrics import IngestMetrics
+from ingest.prometheus import IngestMetrics
 from ingest.service import IngestService
 from ingest.settings import IngestSettings
 from shared.catalog import open_catalog

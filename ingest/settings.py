@@ -14,6 +14,10 @@ from shared.config import MiB, Section, Settings
 from shared.logs import TopicNames
 from shared.protocol import DEFAULT_WINDOW_S
 
+# A request's signed fields, metadata (at most 16 KiB of characters) and encoding around its
+# payload: what zenoh.max_message_bytes must hold beyond the payload itself.
+REQUEST_HEADROOM_BYTES = 64 * 1024
+
 GiB = 1 << 30
 
 
@@ -144,6 +148,21 @@ class IngestSettings(Settings):
     def _derive_staging(self) -> IngestSettings:
         if self.ingest.staging_dir is None:
             self.ingest.staging_dir = self.data_dir.expanduser() / "ingest"
+        return self
+
+    @model_validator(mode="after")
+    def _payloads_fit_one_zenoh_message(self) -> IngestSettings:
+        """A chunk or a federated update bigger than the largest message Zenoh reassembles would
+        be dropped unread by the session, which a vehicle sees only as timeouts."""
+        largest = max(self.ingest.max_chunk_bytes, self.ingest.fed_max_update_bytes)
+        if largest + REQUEST_HEADROOM_BYTES > self.zenoh.max_message_bytes:
+            raise ValueError(
+                f"zenoh.max_message_bytes ({self.zenoh.max_message_bytes}) must hold the largest "
+                f"payload ingest accepts ({largest} bytes: max_chunk_bytes "
+                f"{self.ingest.max_chunk_bytes}, fed_max_update_bytes "
+                f"{self.ingest.fed_max_update_bytes}) plus {REQUEST_HEADROOM_BYTES} bytes of "
+                "request fields; raise zenoh.max_message_bytes or lower the payload limit"
+            )
         return self
 
     @property

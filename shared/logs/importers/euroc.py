@@ -8,7 +8,6 @@ camera's time span when both are there (a log is labelled where it has both).
 
 from __future__ import annotations
 
-import io
 import struct
 from pathlib import Path
 from typing import Any
@@ -42,22 +41,16 @@ def mav_root(path: Path) -> Path | None:
     return None
 
 
-def read_csv(path: Path, columns: int, max_bytes: int, *, numeric: bool = True) -> np.ndarray:
-    """Rows of a bounded EuRoC CSV (``#`` header) as float64s, or strings if not ``numeric``."""
+def read_csv(path: Path, columns: int, max_bytes: int) -> np.ndarray:
+    """The first ``columns`` fields of each row of a bounded EuRoC CSV (``#`` header), as
+    strings (timestamps are parsed as integers, not floats, so nanoseconds stay exact)."""
     text = read_bounded(path, max_bytes, "CSV").decode("utf-8", "replace")
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        return np.zeros((0, columns)) if numeric else np.zeros((0, columns), dtype=object)
     rows = [[c.strip() for c in ln.split(",")] for ln in lines]
     bad = next((i for i, r in enumerate(rows) if len(r) < columns), None)
     if bad is not None:
         raise ImportSourceError(f"{path}: row {bad + 1} has fewer than {columns} columns")
-    if not numeric:
-        return np.array([r[:columns] for r in rows], dtype=object)
-    try:
-        return np.loadtxt(io.StringIO("\n".join(lines)), delimiter=",", usecols=range(columns))
-    except ValueError as err:
-        raise ImportSourceError(f"{path}: not numeric: {err}") from err
+    return np.array([r[:columns] for r in rows], dtype=object).reshape(len(rows), columns)
 
 
 def _t_bs(doc: dict[str, Any], where: str) -> np.ndarray:
@@ -69,8 +62,18 @@ def _t_bs(doc: dict[str, Any], where: str) -> np.ndarray:
     return T
 
 
-def _stamps(column: np.ndarray) -> np.ndarray:
-    return np.array([int(str(v)) for v in column], np.int64)
+def _stamps(column: np.ndarray, where: Path) -> np.ndarray:
+    try:
+        return np.array([int(str(v)) for v in column], np.int64)
+    except (ValueError, OverflowError) as err:
+        raise ImportSourceError(f"{where}: a timestamp is not integer nanoseconds: {err}") from err
+
+
+def _floats(rows: np.ndarray, where: Path) -> np.ndarray:
+    try:
+        return rows.astype(np.float64)
+    except ValueError as err:
+        raise ImportSourceError(f"{where}: not numeric: {err}") from err
 
 
 def read_truth(mav: Path, max_bytes: int) -> GroundTruth | None:
@@ -78,11 +81,11 @@ def read_truth(mav: Path, max_bytes: int) -> GroundTruth | None:
     path = mav / "state_groundtruth_estimate0" / "data.csv"
     if not path.is_file():
         return None
-    rows = read_csv(path, 8, max_bytes, numeric=False)
+    rows = read_csv(path, 8, max_bytes)
     if len(rows) == 0:
         return None
-    t_ns = _stamps(rows[:, 0])
-    values = rows[:, 1:8].astype(np.float64)
+    t_ns = _stamps(rows[:, 0], path)
+    values = _floats(rows[:, 1:8], path)
     poses = np.stack([rigid(v[0:3], np.r_[v[4:7], v[3]], f"{path}: pose") for v in values])
     return GroundTruth(t_ns, poses)
 
@@ -122,24 +125,24 @@ def import_euroc(
     imu_csv = mav / "imu0" / "data.csv"
     if not imu_csv.is_file():
         raise ImportSourceError(f"{mav}: no imu0/data.csv (found {', '.join(found)})")
-    imu = read_csv(imu_csv, 7, limits.text_bytes, numeric=False)
+    imu = read_csv(imu_csv, 7, limits.text_bytes)
     if len(imu) == 0:
         raise ImportSourceError(f"{imu_csv}: no IMU samples")
-    imu_t = _stamps(imu[:, 0])
-    imu_v = imu[:, 1:7].astype(np.float64)
+    imu_t = _stamps(imu[:, 0], imu_csv)
+    imu_v = _floats(imu[:, 1:7], imu_csv)
     notes: list[str] = ["no radar in a EuRoC folder: the log has no /radar/points"]
     sources = {"imu": str(imu_csv)}
     cam_csv = mav / camera / "data.csv"
     frames = np.zeros((0, 2), dtype=object)
     if cam_csv.is_file():
-        frames = read_csv(cam_csv, 2, limits.text_bytes, numeric=False)
+        frames = read_csv(cam_csv, 2, limits.text_bytes)
         sources["image"] = str(cam_csv)
     elif "image" in options.topics:
         raise ImportSourceError(f"{mav}: no {camera}/data.csv (found {', '.join(found)})")
     else:
         notes.append(f"no {camera}/data.csv: the log has no camera")
     cal = calibration.over(euroc_calibration(mav, camera, limits.text_bytes))
-    cam_t = _stamps(frames[:, 0]) if len(frames) else np.zeros(0, np.int64)
+    cam_t = _stamps(frames[:, 0], cam_csv) if len(frames) else np.zeros(0, np.int64)
     if len(cam_t):
         keep = (imu_t >= cam_t.min()) & (imu_t <= cam_t.max())
         if not keep.all():

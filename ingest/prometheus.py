@@ -1,5 +1,7 @@
 """Prometheus metrics of one ingest service, in its own registry (several may share a process).
 
+``visc ingest`` serves the registry with ``/healthz`` and ``/readyz`` (:mod:`shared.health`).
+
 ==========================================  ==========================================
 metric                                      meaning
 ==========================================  ==========================================
@@ -22,9 +24,7 @@ metric                                      meaning
 
 from __future__ import annotations
 
-from typing import Any
-
-from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, start_http_server
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
 
 from ingest.quota import StagingQuota
 
@@ -32,7 +32,7 @@ _LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 
 
 
 class IngestMetrics:
-    """The counters and histograms; ``serve(port)`` exposes them over HTTP."""
+    """The counters and histograms of one service (``registry`` is what its endpoint serves)."""
 
     def __init__(self) -> None:
         self.registry = CollectorRegistry()
@@ -69,7 +69,6 @@ class IngestMetrics:
             buckets=_LATENCY_BUCKETS,
             registry=r,
         )
-        self._server: Any = None
 
     def quota_refused(self, bound: str) -> None:
         """Count a new upload refused by ``bound`` (a :class:`StagingQuota` callback)."""
@@ -79,18 +78,6 @@ class IngestMetrics:
         """Report ``quota``'s open uploads and claimed bytes as gauges, read when scraped."""
         self.open_uploads.set_function(lambda: quota.usage().uploads)
         self.claimed_bytes.set_function(lambda: quota.usage().claimed)
-
-    def serve(self, port: int, host: str = "127.0.0.1") -> int:
-        """Expose ``/metrics`` on ``host:port`` (0 = a free port); the port bound."""
-        server, _thread = start_http_server(port, addr=host, registry=self.registry)
-        self._server = server
-        return int(server.server_port)
-
-    def close(self) -> None:
-        if self._server is not None:
-            self._server.shutdown()
-            self._server.server_close()
-            self._server = None
 
     def value(self, name: str, **labels: str) -> float:
         """A sample's current value (0 when absent), for tests and status."""

@@ -230,6 +230,11 @@ class IngestService:
         self.sweeper.start()
         event(logger, "ingest_serving", workers=workers)
 
+    def check_serving(self) -> None:
+        """A readiness check: raises unless the queryables are declared."""
+        if not self._services:
+            raise RuntimeError("the ingest queryables are not declared")
+
     def close(self) -> None:
         """Undeclare the queryables (waiting for requests in progress), close guard and staging."""
         services, self._services = self._services, []

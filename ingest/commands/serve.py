@@ -20,6 +20,7 @@ from ingest.service import IngestService
 from ingest.settings import IngestSettings
 from shared.catalog import open_catalog
 from shared.cli import fail, settings_from_args
+from shared.health import HealthServer, catalog_check, session_check, store_check
 from shared.models import write_signing_key
 from shared.observability import configure_logging, event
 from shared.signals import stop_signals, wait_in_main_thread
@@ -51,8 +52,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "--router", action="store_true", help="embed a Zenoh router listening on --listen"
     )
     parser.add_argument("--staging-dir", type=Path, help="where chunks wait for their commit")
-    parser.add_argument("--metrics-port", type=int, help="Prometheus port (0 = any free port)")
-    parser.add_argument("--no-metrics", action="store_true", help="no Prometheus endpoint")
+    parser.add_argument(
+        "--metrics-port",
+        type=int,
+        help="port of /metrics, /healthz and /readyz (ingest.metrics_port, default 9464; "
+        "0 = any free port)",
+    )
+    parser.add_argument("--metrics-host", help="address it listens on (default 127.0.0.1)")
+    parser.add_argument("--no-metrics", action="store_true", help="no metrics/health endpoint")
     parser.add_argument("--workers", type=int, help="chunk requests handled at once")
     parser.add_argument(
         "--reply-key", type=Path, metavar="KEY", help="reply-signing key (ingest.reply_key)"
@@ -84,6 +91,8 @@ def _settings(args: argparse.Namespace) -> IngestSettings:
         section.staging_dir = args.staging_dir
     if args.metrics_port is not None:
         section.metrics_port = args.metrics_port
+    if args.metrics_host is not None:
+        section.metrics_host = args.metrics_host
     if args.no_metrics:
         section.metrics_port = None
     if args.workers is not None:
@@ -97,7 +106,11 @@ def _settings(args: argparse.Namespace) -> IngestSettings:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Open store, catalog and Zenoh, serve, and close everything on a stop signal."""
+    """Open store, catalog and Zenoh, serve, and close everything on a stop signal.
+
+    The health endpoint (``ingest.metrics_port``) starts before the Zenoh session opens:
+    ``/healthz`` answers at once, ``/readyz`` once the queryables are declared.
+    """
     settings = _settings(args)
     configure_logging(settings.log_level, settings.log_format)
     stop = threading.Event()
@@ -107,6 +120,16 @@ def run(args: argparse.Namespace) -> int:
         stack.callback(catalog.close)
         metrics = IngestMetrics()
         service = IngestService(settings, store, catalog, metrics=metrics)
+        endpoint = HealthServer(
+            metrics.registry,
+            {"catalog": catalog_check(catalog), "store": store_check(store),
+             "queryables": service.check_serving},
+        )  # fmt: skip
+        if settings.ingest.metrics_port is not None:
+            port = stack.enter_context(endpoint).serve(
+                settings.ingest.metrics_port, settings.ingest.metrics_host
+            )
+            event(logger, "metrics_serving", port=port, host=settings.ingest.metrics_host)
         session: Any
         if settings.ingest.router:
             router = stack.enter_context(open_router(settings.zenoh))
@@ -115,12 +138,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             session = open_session(settings.zenoh)
             stack.callback(session.close)
+        endpoint.add_check("zenoh", session_check(session))
         service.start(session)
         stack.callback(service.close)  # undeclare before the session closes
-        if settings.ingest.metrics_port is not None:
-            port = metrics.serve(settings.ingest.metrics_port, settings.ingest.metrics_host)
-            stack.callback(metrics.close)
-            event(logger, "metrics_serving", port=port)
         event(logger, "ingest_started", mode="router" if settings.ingest.router else
                   settings.zenoh.mode, connect=",".join(settings.zenoh.connect))  # fmt: skip
         wait_in_main_thread(stop)

@@ -7,12 +7,15 @@ with code 3.
 
 Worker: claims labelling jobs from the catalog, labels each log from the store and writes its
 shard to ``labels/{labeler_version}/{vehicle}/{log}.npz``; SIGTERM or SIGINT stop it after the
-job in hand.
+job in hand. An empty queue is claimed again after ``labeler.worker.idle_initial_s`` (1 s),
+doubling to ``idle_max_s`` (15 s). With ``--metrics-port`` (``labeler.worker.metrics_port``;
+none by default) it serves ``/metrics``, ``/healthz`` and ``/readyz`` (catalog and store).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
@@ -28,7 +31,7 @@ from shared.cli import fail, settings_from_args
 from shared.observability import configure_logging, event
 
 if TYPE_CHECKING:
-    from labeler.settings import LabelerSettings
+    from labeler.settings import LabelerSettings, WorkerSection
     from supervision import SupervisionConfig
 
 LOG = logging.getLogger("visc.labeler.label")
@@ -58,6 +61,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--worker", action="store_true", help="label jobs from the catalog")
     parser.add_argument("--until-empty", action="store_true", help="worker: stop when idle")
     parser.add_argument("--worker-id", help="worker: unique id (default host-pid-random)")
+    parser.add_argument(
+        "--metrics-port",
+        type=int,
+        help="worker: port of /metrics, /healthz and /readyz (labeler.worker.metrics_port; "
+        "0 = any free port)",
+    )
+    parser.add_argument("--metrics-host", help="worker: address it listens on (127.0.0.1)")
     parser.set_defaults(func=run)
 
 
@@ -102,6 +112,22 @@ def supervision_config(settings: LabelerSettings, args: argparse.Namespace) -> S
     return config.model_copy(update={"flow_preset": "fast"}) if fast else config
 
 
+def worker_section(settings: LabelerSettings, args: argparse.Namespace) -> WorkerSection:
+    """``labeler.worker`` of the settings, ``--metrics-port``/``--metrics-host`` on top."""
+    section = settings.labeler.worker
+    update: dict[str, Any] = {}
+    if getattr(args, "metrics_port", None) is not None:
+        update["metrics_port"] = args.metrics_port
+    if getattr(args, "metrics_host", None) is not None:
+        update["metrics_host"] = args.metrics_host
+    if not update:
+        return section
+    try:
+        return section.model_validate({**section.model_dump(), **update})
+    except ValueError as err:  # pydantic's ValidationError
+        raise fail(f"visc label --worker: {err}") from err
+
+
 def _odometer(path: Path | None) -> Any:
     if path is None:
         return None
@@ -113,27 +139,48 @@ def _odometer(path: Path | None) -> Any:
 def run_worker_command(args: argparse.Namespace) -> int:
     """``visc label --worker``: step until stopped (or the queue is empty)."""
     from labeler.settings import LabelerSettings
-    from labeler.worker import LabelWorker, default_labeler, run_worker
+    from labeler.worker import LabelerMetrics, LabelWorker, default_labeler, run_worker
     from shared.catalog import open_catalog
+    from shared.health import HealthServer, catalog_check, store_check
     from shared.store import open_store
 
     settings = settings_from_args(args, LabelerSettings)
     configure_logging(settings.log_level, settings.log_format)
+    section = worker_section(settings, args)
     worker_id = args.worker_id or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
     config = supervision_config(settings, args)
     try:
-        with open_catalog(settings.catalog) as catalog, open_store(settings.store) as store:
+        with (
+            open_catalog(settings.catalog) as catalog,
+            open_store(settings.store) as store,
+            contextlib.ExitStack() as stack,
+        ):
+            metrics = LabelerMetrics()
+            metrics.watch(catalog, section.queue_refresh_s)
+            if section.metrics_port is not None:
+                checks = {"catalog": catalog_check(catalog), "store": store_check(store)}
+                endpoint = stack.enter_context(HealthServer(metrics.registry, checks))
+                port = endpoint.serve(section.metrics_port, section.metrics_host)
+                event(LOG, "metrics_serving", port=port, host=section.metrics_host)
             worker = LabelWorker(
                 catalog,
                 store,
                 worker_id,
                 labeler=default_labeler(config, _odometer(args.odometer)),
                 lease_s=settings.catalog.lease_s,
+                metrics=metrics,
             )
-            event(LOG, "label_worker_start", worker_id=worker_id)
-            counts = run_worker(worker, stop, until_empty=args.until_empty)
+            event(LOG, "label_worker_start", worker_id=worker_id,
+                  idle_initial_s=section.idle_initial_s, idle_max_s=section.idle_max_s)  # fmt: skip
+            counts = run_worker(
+                worker,
+                stop,
+                until_empty=args.until_empty,
+                idle_s=section.idle_initial_s,
+                max_idle_s=section.idle_max_s,
+            )
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

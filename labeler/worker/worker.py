@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from labeler.worker.lease import LeaseKeeper
+from labeler.worker.metrics import LabelerMetrics
 from shared.catalog import Catalog, Job, LeaseLostError
 from shared.errors import InvalidInputError, VISCError
 from shared.labels import LabelShard, write_shard
@@ -36,6 +37,10 @@ LOG = logging.getLogger("visc.labeler.worker")
 
 Labeler = Callable[[Path, str, str], LabelShard]
 """``labeler(log_path, vehicle_id, log_id) -> shard``."""
+
+
+LEASE_LOST = "lease_lost"
+"""The failure reason of a job whose lease another worker took."""
 
 
 class WrongVersionError(VISCError):
@@ -88,12 +93,14 @@ class LabelWorker:
         labeler_version: str = LABELER_VERSION,
         lease_s: float = 300.0,
         renew_every_s: float | None = None,
+        metrics: LabelerMetrics | None = None,
     ) -> None:
         self.catalog, self.store, self.worker_id = catalog, store, worker_id
         self.labeler = labeler or default_labeler()
         self.labeler_version = labeler_version
         self.lease_s = lease_s
         self.renew_every_s = renew_every_s or lease_s / 3
+        self.metrics = metrics or LabelerMetrics()
 
     def step(self) -> StepOutcome:
         """Claim and label one job; IDLE when the queue has none."""
@@ -101,12 +108,16 @@ class LabelWorker:
             self.worker_id, self.lease_s, labeler_version=self.labeler_version
         )
         if job is None:
+            self.metrics.idle_polls.inc()
             return StepOutcome(Status.IDLE)
         ids: dict[str, Any] = {
             "job_id": job.job_id,
             "vehicle_id": job.vehicle_id,
             "log_id": job.log_id,
         }
+        self.metrics.claimed()
+        event(LOG, "job_claimed", **ids, attempt=job.attempts, max_attempts=job.max_attempts,
+              labeler_version=job.labeler_version, worker_id=self.worker_id)  # fmt: skip
         keeper = LeaseKeeper(
             self.catalog, job.job_id, self.worker_id, self.lease_s, self.renew_every_s
         )
@@ -117,6 +128,7 @@ class LabelWorker:
                 raise LeaseLostError(keeper.lost)
             self.catalog.complete_job(job.job_id, self.worker_id, {"key": key, "quality": quality})
         except LeaseLostError as err:
+            self.metrics.finished(Status.LOST, LEASE_LOST)
             event(LOG, "label_lease_lost", logging.WARNING, **ids, error=str(err))
             return StepOutcome(Status.LOST, **ids, error=str(err))
         except Exception as err:  # one bad log never stops the worker
@@ -127,8 +139,11 @@ class LabelWorker:
             try:
                 self.catalog.fail_job(job.job_id, self.worker_id, reason, retry=retry)
             except LeaseLostError:
+                self.metrics.finished(Status.LOST, LEASE_LOST)
                 return StepOutcome(Status.LOST, **ids, error=reason)
+            self.metrics.finished(Status.FAILED, type(err).__name__)
             return StepOutcome(Status.FAILED, **ids, error=reason)
+        self.metrics.finished(Status.DONE)
         event(LOG, "label_done", **ids, key=key, pairs=quality.get("pairs"))
         return StepOutcome(Status.DONE, **ids, key=key, quality=quality)
 
@@ -153,21 +168,31 @@ class LabelWorker:
         return key, quality
 
 
+def idle_backoff(idle_s: float, max_idle_s: float) -> Backoff:
+    """The waits between claims of an empty queue: ``idle_s`` doubling to ``max_idle_s``.
+
+    The retry policy's schedule without jitter (``labeler.worker.idle_initial_s`` and
+    ``idle_max_s``); ``reset()`` after a job starts it again from ``idle_s``.
+    """
+    policy = RetryPolicy(initial_s=idle_s, multiplier=2.0, max_delay_s=max_idle_s, jitter=0)
+    return Backoff(policy)
+
+
 def run_worker(
     worker: LabelWorker,
     exit_event: threading.Event,
     *,
     until_empty: bool = False,
-    idle_s: float = 5.0,
-    max_idle_s: float = 60.0,
+    idle_s: float = 1.0,
+    max_idle_s: float = 15.0,
 ) -> dict[str, int]:
     """Step until ``exit_event`` (or, with ``until_empty``, the queue is empty); counts.
 
     An empty queue is polled again after ``idle_s``, doubling to ``max_idle_s`` while it stays
-    empty (the retry policy's schedule, without jitter); any job resets the wait.
+    empty (:func:`idle_backoff`); any job resets the wait.
     """
     counts = {s.value: 0 for s in Status}
-    idle = Backoff(RetryPolicy(initial_s=idle_s, multiplier=2.0, max_delay_s=max_idle_s, jitter=0))
+    idle = idle_backoff(idle_s, max_idle_s)
     while not exit_event.is_set():
         outcome = worker.step()
         counts[outcome.status.value] += 1

@@ -4,7 +4,9 @@
 to give the vehicles, as ``edge.model_keys``). ``visc model publish RUN --name NAME --key KEY
 --eval-data DIR`` scores the run's checkpoint on held-out drives (or reads ``--metrics FILE``),
 gates it against the latest promoted version, and stores, signs and registers it. ``visc model
-serve`` answers the vehicles' manifest and blob queries; ``visc model list`` and ``visc model
+serve`` answers the vehicles' manifest and blob queries (with ``--metrics-port``, or
+``model_server.metrics_port``, it also serves ``/metrics``, ``/healthz`` and ``/readyz``; none
+by default); ``visc model list`` and ``visc model
 rollback NAME --key KEY`` read and change the registry. Each promotion or rollback issues a new
 signed release record (the next sequence number); ``visc model release NAME --key KEY``
 re-issues the latest one, e.g. before an ``--expires-in`` runs out.
@@ -20,9 +22,13 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from prometheus_client import CollectorRegistry, Counter
+from pydantic import Field
+
 from shared.catalog import open_catalog
 from shared.cli import fail, settings_from_args
-from shared.config import MiB
+from shared.config import MiB, Section, Settings
+from shared.health import HealthServer, catalog_check, session_check, store_check
 from shared.models import write_signing_key
 from shared.observability import configure_logging, event
 from shared.protocol import load_private_key
@@ -34,6 +40,25 @@ from shared.transport.session import open_session
 # start at once.
 
 logger = logging.getLogger("visc.model")
+
+
+class ModelServerSection(Section):
+    """``[model_server]``: the health and metrics endpoint of ``visc model serve``."""
+
+    metrics_port: int | None = Field(
+        None,
+        ge=0,
+        le=65535,
+        description="port of /metrics, /healthz and /readyz; None = no endpoint (the default: "
+        "the demo and tests run several servers on one host), 0 = any free port",
+    )
+    metrics_host: str = "127.0.0.1"
+
+
+class ModelServerSettings(Settings):
+    """Common settings plus ``model_server``."""
+
+    model_server: ModelServerSection = Field(default_factory=ModelServerSection)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -66,6 +91,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     srv.add_argument("--connect", action="append", metavar="ENDPOINT", help="router endpoint")
     srv.add_argument("--blob-size", type=int, default=MiB, help="bytes per blob")
     srv.add_argument("--announce-s", type=float, default=2.0, help="check for a new latest every")
+    srv.add_argument(
+        "--metrics-port",
+        type=int,
+        help="port of /metrics, /healthz and /readyz (model_server.metrics_port; 0 = any free)",
+    )
+    srv.add_argument("--metrics-host", help="address it listens on (default 127.0.0.1)")
     srv.set_defaults(func=serve_command)
 
     lst = sub.add_parser("list", help="model versions and their states")
@@ -150,29 +181,66 @@ def serve_command(args: argparse.Namespace) -> int:
     """Serve models until SIGINT or SIGTERM."""
     from trainer.publishing import ModelServer
 
-    settings = settings_from_args(args)
+    settings = settings_from_args(args, ModelServerSettings)
     if args.connect:
         settings.zenoh.mode = "client"
         settings.zenoh.connect = list(args.connect)
+    if args.metrics_port is not None:
+        settings.model_server.metrics_port = args.metrics_port
+    if args.metrics_host is not None:
+        settings.model_server.metrics_host = args.metrics_host
+    endpoint_settings = settings.model_server
     configure_logging(settings.log_level, settings.log_format)
     stop = threading.Event()
+    registry = CollectorRegistry()
+    request_errors = Counter(
+        "visc_model_server_request_errors", "Queries answered with an error", registry=registry
+    )
+    announced = Counter(
+        "visc_model_server_announcements", "New releases announced", registry=registry
+    )
+    announce_errors = Counter(
+        "visc_model_server_announce_errors", "Announce checks that failed", registry=registry
+    )
 
     def failed(key: str, err: BaseException) -> None:
+        request_errors.inc()
         event(logger, "model_request_failed", logging.INFO, key=key, error=str(err))
 
     with stop_signals(stop, ignore_repeats=False), contextlib.ExitStack() as stack:
         store = stack.enter_context(open_store(settings.store))
         catalog = stack.enter_context(contextlib.closing(open_catalog(settings.catalog)))
+        serving: list[bool] = []
+
+        def queryables() -> None:
+            if not serving:
+                raise RuntimeError("the model queryables are not declared")
+
+        endpoint = HealthServer(
+            registry,
+            {"catalog": catalog_check(catalog), "store": store_check(store),
+             "queryables": queryables},
+        )  # fmt: skip
+        if endpoint_settings.metrics_port is not None:
+            port = stack.enter_context(endpoint).serve(
+                endpoint_settings.metrics_port, endpoint_settings.metrics_host
+            )
+            event(logger, "metrics_serving", port=port, host=endpoint_settings.metrics_host)
         session = stack.enter_context(open_session(settings.zenoh))
+        endpoint.add_check("zenoh", session_check(session))
         server = ModelServer(session, store, catalog, blob_size=args.blob_size, on_error=failed)
         server.start()
+        serving.append(True)
         stack.callback(server.close)
+        stack.callback(serving.clear)  # not ready from the moment it stops
         event(logger, "model_server_started", blob_size=args.blob_size)
         while not stop.is_set():
             try:
                 for name in server.step().announced:
+                    announced.inc()
                     event(logger, "model_announced", model=name)
             except Exception:  # the server keeps answering queries whatever one check did
+                announce_errors.inc()
                 logger.exception("model_announce_failed")
             stop.wait(args.announce_s)
     event(logger, "model_server_stopped")

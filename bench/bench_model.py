@@ -1,29 +1,48 @@
-"""Latency and training throughput of the radar scene-flow model on the CPU.
+"""Latency and training throughput of the radar scene-flow model on the CPU, two side by side.
 
-    .venv/bin/python bench/bench_model.py                 # 1 thread, 256 and 512 points
+    .venv/bin/python bench/bench_model.py                      # today's default, 1 thread
+    .venv/bin/python bench/bench_model.py --feat-dim 96 --cost-k 24   # default vs a candidate
     .venv/bin/python bench/bench_model.py --threads 4 --train-batch 16
+
+Today's default :class:`~radarflow.model.ModelConfig` is always measured. Any of ``--hidden``,
+``--feat-dim``, ``--cost-k``, ``--local-k``, ``--encoder-k`` / ``--encoder-radius`` (one entry
+per encoder scale, so their length is the encoder's depth) makes a candidate that differs from
+the default in those fields; both are timed in one run, interleaved repeat by repeat so that
+load from other processes falls on both alike, and the candidate/default ratios are printed.
 
 Inference: median wall time of one frame pair (batch 1) under ``torch.inference_mode``, after a
 warm-up, for each point count, and the median CPU time of the calling thread (which leaves out
 time the OS gave to other processes: the better figure on a shared machine). Training: frame
 pairs per second of full steps (forward, the whole objective without L_opt, backward, Adam) on
-batches of ``--train-batch`` pairs. Clouds are radar-like (2-60 m range, ±60° azimuth, ±10°
-elevation); timing depends little on content.
+batches of ``--train-batch`` pairs (``--train-steps 0`` skips it). Clouds are radar-like (2-60 m
+range, ±60° azimuth, ±10° elevation); timing depends little on content.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import statistics
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import torch
 
 from radarflow.losses import SupervisionTargets, VISCObjective
 from radarflow.model import ModelConfig, build_model, count_parameters
+
+# Candidate flags: ModelConfig field -> (type, nargs).
+KNOBS: dict[str, tuple[type, str | None]] = {
+    "hidden": (int, None),
+    "feat_dim": (int, None),
+    "cost_k": (int, None),
+    "local_k": (int, None),
+    "encoder_k": (int, "+"),
+    "encoder_radius": (float, "+"),
+}
 
 
 def radar_cloud(batch: int, n: int, g: torch.Generator) -> torch.Tensor:
@@ -52,21 +71,8 @@ def moved(pc: torch.Tensor, g: torch.Generator) -> torch.Tensor:
     return out
 
 
-def inference_latency(
-    model: torch.nn.Module, n: int, repeats: int, g: torch.Generator
-) -> dict[str, Any]:
-    pc1 = radar_cloud(1, n, g)
-    pc2 = moved(pc1, g)
-    times, cpu = [], []
-    with torch.inference_mode():
-        for _ in range(10):
-            model(pc1, pc2)
-        for _ in range(repeats):
-            start, start_cpu = time.perf_counter(), time.thread_time()
-            model(pc1, pc2)
-            times.append(time.perf_counter() - start)
-            cpu.append(time.thread_time() - start_cpu)
-    times.sort()
+def _summary(n: int, times: list[float], cpu: list[float]) -> dict[str, Any]:
+    times = sorted(times)
     return {
         "points": n,
         "median_ms": 1e3 * statistics.median(times),
@@ -75,6 +81,27 @@ def inference_latency(
         # CPU time of this thread: excludes time the OS gave to other processes.
         "median_cpu_ms": 1e3 * statistics.median(cpu),
     }
+
+
+def inference_latency(
+    models: Sequence[torch.nn.Module], n: int, repeats: int, g: torch.Generator
+) -> list[dict[str, Any]]:
+    """Per model, latency on the same pair; the models take turns within every repeat."""
+    pc1 = radar_cloud(1, n, g)
+    pc2 = moved(pc1, g)
+    times: list[list[float]] = [[] for _ in models]
+    cpu: list[list[float]] = [[] for _ in models]
+    with torch.inference_mode():
+        for model in models:
+            for _ in range(10):
+                model(pc1, pc2)
+        for _ in range(repeats):
+            for i, model in enumerate(models):
+                start, start_cpu = time.perf_counter(), time.thread_time()
+                model(pc1, pc2)
+                times[i].append(time.perf_counter() - start)
+                cpu[i].append(time.thread_time() - start_cpu)
+    return [_summary(n, t, c) for t, c in zip(times, cpu, strict=True)]
 
 
 def training_throughput(
@@ -115,6 +142,34 @@ def training_throughput(
     }
 
 
+def candidate(args: argparse.Namespace) -> ModelConfig | None:
+    """The default with the fields given by flags changed, or None when no flag was given."""
+    changes: dict[str, Any] = {}
+    for name, (_, nargs) in KNOBS.items():
+        value = getattr(args, name)
+        if value is not None:
+            changes[name] = tuple(value) if nargs else value
+    if not changes:
+        return None
+    base = ModelConfig()
+    if "encoder_k" in changes and "encoder_radius" not in changes:
+        # A depth change without radii: continue the default's doubling radii.
+        depth = len(changes["encoder_k"])
+        changes["encoder_radius"] = tuple(base.encoder_radius[0] * 2**i for i in range(depth))
+    return dataclasses.replace(base, **changes)
+
+
+def differences(config: ModelConfig) -> str:
+    """``field=value`` for every field where ``config`` differs from the default."""
+    base = ModelConfig()
+    diff = [
+        f"{f.name}={getattr(config, f.name)}"
+        for f in dataclasses.fields(config)
+        if getattr(config, f.name) != getattr(base, f.name)
+    ]
+    return ", ".join(diff) or "the default"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, nargs="+", default=[256, 512])
@@ -122,41 +177,79 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=100)
     parser.add_argument("--train-batch", type=int, default=8)
     parser.add_argument("--train-points", type=int, default=256)
-    parser.add_argument("--train-steps", type=int, default=10)
+    parser.add_argument("--train-steps", type=int, default=10, help="0: no training figure")
+    for name, (kind, nargs) in KNOBS.items():
+        parser.add_argument(
+            "--" + name.replace("_", "-"), type=kind, nargs=nargs, help="candidate's " + name
+        )
     parser.add_argument("--json", action="store_true", help="print one JSON object only")
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
     g = torch.Generator().manual_seed(0)
     torch.manual_seed(0)
-    config = ModelConfig()
-    model = build_model(config).eval()
-    inference = [inference_latency(model, n, args.repeats, g) for n in args.points]
-    training = training_throughput(config, args.train_points, args.train_batch, args.train_steps, g)
-    report = {
+    configs = {"default": ModelConfig()}
+    other = candidate(args)
+    if other is not None:
+        configs["candidate"] = other
+    models = [build_model(c).eval() for c in configs.values()]
+    by_points = [inference_latency(models, n, args.repeats, g) for n in args.points]
+    rows: dict[str, Any] = {}
+    for i, (name, config) in enumerate(configs.items()):
+        rows[name] = {
+            "config": config.to_dict(),
+            "differs": differences(config),
+            "parameters": count_parameters(models[i]),
+            "inference": [per_model[i] for per_model in by_points],
+        }
+        if args.train_steps > 0:
+            rows[name]["training"] = training_throughput(
+                config, args.train_points, args.train_batch, args.train_steps, g
+            )
+    report: dict[str, Any] = {
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
-        "parameters": count_parameters(model),
-        "inference": inference,
-        "training": training,
+        "models": rows,
     }
+    if "candidate" in rows:
+        base, cand = rows["default"], rows["candidate"]
+        report["ratio"] = {
+            "parameters": cand["parameters"] / base["parameters"],
+            "inference": [
+                {
+                    "points": b["points"],
+                    "median": c["median_ms"] / b["median_ms"],
+                    "median_cpu": c["median_cpu_ms"] / b["median_cpu_ms"],
+                }
+                for b, c in zip(base["inference"], cand["inference"], strict=True)
+            ],
+        }
     if args.json:
         print(json.dumps(report))
         return
-    print(
-        f"torch {report['torch']}, {report['threads']} thread(s), {report['parameters']} parameters"
-    )
-    for row in inference:
-        print(
-            f"inference {row['points']:4d} points: median {row['median_ms']:.2f} ms, "
-            f"p90 {row['p90_ms']:.2f} ms, min {row['min_ms']:.2f} ms, "
-            f"median CPU {row['median_cpu_ms']:.2f} ms"
-        )
-    tr = training
-    print(
-        f"training {tr['batch']} x {tr['points']} points: {tr['step_ms']:.1f} ms/step, "
-        f"{tr['pairs_per_s']:.1f} pairs/s"
-    )
+    print(f"torch {report['torch']}, {report['threads']} thread(s)")
+    for name, row in rows.items():
+        print(f"{name} ({row['differs']}): {row['parameters']} parameters")
+        for r in row["inference"]:
+            print(
+                f"  inference {r['points']:4d} points: median {r['median_ms']:.2f} ms, "
+                f"p90 {r['p90_ms']:.2f} ms, min {r['min_ms']:.2f} ms, "
+                f"median CPU {r['median_cpu_ms']:.2f} ms"
+            )
+        if "training" in row:
+            tr = row["training"]
+            print(
+                f"  training {tr['batch']} x {tr['points']} points: {tr['step_ms']:.1f} ms/step, "
+                f"{tr['pairs_per_s']:.1f} pairs/s"
+            )
+    if "ratio" in report:
+        ratio = report["ratio"]
+        print(f"candidate / default: parameters {ratio['parameters']:.2f}x")
+        for r in ratio["inference"]:
+            print(
+                f"  {r['points']:4d} points: median latency {r['median']:.2f}x, "
+                f"median CPU {r['median_cpu']:.2f}x"
+            )
 
 
 if __name__ == "__main__":

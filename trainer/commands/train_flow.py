@@ -1,8 +1,10 @@
 """``visc train flow``: train the radar scene-flow model.
 
 ``visc train flow --data DIR --supervision {visc,self,depth,oracle} --out RUN [--steps N |
---epochs E] [--batch-size B] [--lr LR] [--seed S] [--resume] [--device D]
-[--lambda-opt L] [--opt-normalisation {metric,focal,pixels}]``. Distributed:
+--epochs E | --patience P --min-delta D --min-steps N --max-steps N --max-minutes M]
+[--batch-size B] [--lr LR] [--seed S] [--resume] [--device D] [--lambda-opt L]
+[--opt-normalisation {metric,focal,pixels}]``. Without ``--steps``/``--epochs`` it trains until
+validation on the held-out logs stops improving (early stopping). Distributed:
 ``torchrun --nproc-per-node 2 -m visc train flow ...`` (gloo on CPU, NCCL on CUDA).
 """
 
@@ -17,7 +19,10 @@ from radarflow.losses import OPTICAL_NORMALISATIONS, LossConfig, LossConfigError
 from shared.cli import fail
 from trainer.data import SUPERVISIONS
 from trainer.training import TrainConfig, train
-from trainer.training.config import DEVICES
+from trainer.training.config import DEVICES, MAX_STEPS, MIN_DELTA, MIN_STEPS, PATIENCE
+
+# Early-stopping flags: they mean nothing beside a fixed budget.
+_STOPPING = ("patience", "min_delta", "min_steps", "max_steps", "max_minutes")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -27,8 +32,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--supervision", choices=SUPERVISIONS, required=True)
     p.add_argument("--out", type=Path, required=True, help="run folder (checkpoints)")
     steps = p.add_mutually_exclusive_group()
-    steps.add_argument("--steps", type=int, help="optimiser steps in all")
-    steps.add_argument("--epochs", type=int, default=1, help="passes over the data (default 1)")
+    steps.add_argument("--steps", type=int, help="a fixed budget of optimiser steps")
+    steps.add_argument("--epochs", type=int, help="a fixed budget of passes over the data")
+    stop = p.add_argument_group("early stopping (the default: neither --steps nor --epochs)")
+    stop.add_argument(
+        "--patience", type=int, help=f"validations without improvement (default {PATIENCE})"
+    )
+    stop.add_argument(
+        "--min-delta", type=float, help=f"relative fall that counts (default {MIN_DELTA})"
+    )
+    stop.add_argument("--min-steps", type=int, help=f"never stop before (default {MIN_STEPS})")
+    stop.add_argument("--max-steps", type=int, help=f"the cap in steps (default {MAX_STEPS})")
+    stop.add_argument("--max-minutes", type=float, help="a wall-clock cap (default none)")
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--seed", type=int, default=0)
@@ -50,6 +65,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 def run(args: argparse.Namespace) -> int:
     """Parse the configuration once and train."""
+    given = {k: getattr(args, k) for k in _STOPPING if getattr(args, k) is not None}
+    if given and (args.steps is not None or args.epochs is not None):
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise fail(f"train flow: {flags} apply to early stopping, not beside --steps/--epochs")
     try:
         config = TrainConfig(
             data=str(args.data),
@@ -57,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
             out=str(args.out),
             steps=args.steps,
             epochs=args.epochs,
+            **given,
             batch_size=args.batch_size,
             lr=args.lr,
             seed=args.seed,
@@ -76,5 +96,8 @@ def run(args: argparse.Namespace) -> int:
     except LossConfigError as err:
         raise fail(f"train flow: {err}") from err
     result = train(config, loss_config=loss_config)
-    print(f"done: {result.step} steps, best validation loss {result.best_val:.4f}, {result.out}")
+    print(
+        f"done: {result.step} steps ({result.stop_reason}), "
+        f"best validation loss {result.best_val:.4f}, {result.out}"
+    )
     return 0

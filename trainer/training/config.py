@@ -7,12 +7,22 @@ from typing import Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from trainer.data import BUCKETS, Supervision
+from trainer.training.stopping import EarlyStopping
 
 SCHEMA_VERSION = 1
+# Early stopping's defaults, chosen on the validation curves of training drives only
+# (docs/training.md, "How long the default trains").
+PATIENCE = 4
+MIN_DELTA = 0.01
+MIN_STEPS = 200
+MAX_STEPS = 2000
 Device = Literal["auto", "cpu", "cuda"]
 DEVICES: tuple[str, ...] = get_args(Device)  # the --device choices of the training commands
 # Fields a resumed run may change; every other field must equal the checkpoint's.
-RESUMABLE_CHANGES = frozenset({"steps", "epochs", "device", "log_every", "resume"})
+RESUMABLE_CHANGES = frozenset(
+    {"steps", "epochs", "device", "log_every", "resume"}
+    | {"patience", "min_delta", "min_steps", "max_steps", "max_minutes"}
+)
 
 
 class TrainConfig(BaseModel):
@@ -22,8 +32,14 @@ class TrainConfig(BaseModel):
         data: folder of ``<vehicle>/<log>.mcap`` logs with their side files.
         supervision: ``visc`` (label shards), ``self``, ``depth`` or ``oracle``.
         out: run folder: checkpoints ``last.*`` and ``best.*``.
-        steps: optimiser steps in all; None: ``epochs`` passes over the training pairs.
-        epochs: passes over the training pairs when ``steps`` is None.
+        steps: a fixed budget of optimiser steps (early stopping off).
+        epochs: a fixed budget of passes over the training pairs when ``steps`` is None.
+        patience: with neither budget, stop after this many validations in a row without an
+            improvement of ``min_delta`` (:class:`~trainer.training.stopping.EarlyStopping`).
+        min_delta: relative fall of the validation loss that counts as an improvement.
+        min_steps: early stopping never stops before this many steps.
+        max_steps: early stopping's cap in steps.
+        max_minutes: early stopping's optional cap in wall-clock minutes (not reproducible).
         batch_size: pairs per step and process.
         lr: Adam learning rate.
         weight_decay: Adam weight decay.
@@ -44,7 +60,12 @@ class TrainConfig(BaseModel):
     supervision: Supervision
     out: str
     steps: int | None = Field(None, ge=1)
-    epochs: int = Field(1, ge=1)
+    epochs: int | None = Field(None, ge=1)
+    patience: int = Field(PATIENCE, ge=1)
+    min_delta: float = Field(MIN_DELTA, ge=0, lt=1)
+    min_steps: int = Field(MIN_STEPS, ge=0)
+    max_steps: int = Field(MAX_STEPS, ge=1)
+    max_minutes: float | None = Field(None, gt=0)
     batch_size: int = Field(8, ge=1)
     lr: float = Field(1e-3, gt=0)
     weight_decay: float = Field(0.0, ge=0)
@@ -61,7 +82,15 @@ class TrainConfig(BaseModel):
     def _version(self) -> TrainConfig:
         if self.schema_version != SCHEMA_VERSION:
             raise ValueError(f"schema_version {self.schema_version} is not {SCHEMA_VERSION}")
+        if self.min_steps > self.max_steps:
+            raise ValueError(f"min_steps {self.min_steps} exceeds max_steps {self.max_steps}")
         return self
+
+    def early_stopping(self) -> EarlyStopping | None:
+        """The early-stopping rule, or None when ``steps`` or ``epochs`` fixes the budget."""
+        if self.steps is not None or self.epochs is not None:
+            return None
+        return EarlyStopping(self.patience, self.min_delta, self.min_steps, self.max_steps)
 
     def differences(self, other: TrainConfig) -> list[str]:
         """Fields (other than :data:`RESUMABLE_CHANGES`) where ``other`` differs."""

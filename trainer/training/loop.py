@@ -5,6 +5,11 @@ distributed data parallel when launched by ``torchrun`` (gloo on CPU, NCCL on CU
 validates nothing extra, it only writes checkpoints and progress lines). Validation uses the
 same supervision as training on held-out logs, never the simulator's truth (except ``oracle``,
 whose labels are the truth).
+
+How long: ``steps`` or ``epochs`` fix the budget; with neither, the run stops when validation
+stops improving (:class:`~trainer.training.stopping.EarlyStopping`: patience, a minimum and a cap
+in steps, optionally wall time). Either way ``best`` is the checkpoint of the lowest validation
+loss, and the last progress line says why the run stopped.
 """
 
 from __future__ import annotations
@@ -32,12 +37,13 @@ from trainer.training.step import optimizer_step
 
 @dataclass
 class TrainResult:
-    """What a run did: its steps, validation history ``[(step, loss)]`` and best loss."""
+    """What a run did: its steps, validation history ``[(step, loss)]``, best loss, why it ended."""
 
     out: Path
     step: int
     best_val: float
     history: list[tuple[int, float]] = field(default_factory=list)
+    stop_reason: str = ""
 
 
 def _device(choice: str, rank: int) -> torch.device:
@@ -127,7 +133,13 @@ def train(
         train_set, num_replicas=world, rank=rank, shuffle=True, seed=config.seed
     )
     per_epoch = math.ceil(sampler.num_samples / config.batch_size)
-    total_steps = config.steps if config.steps is not None else config.epochs * per_epoch
+    stopping = config.early_stopping()
+    if config.steps is not None:
+        total_steps = config.steps
+    elif config.epochs is not None:
+        total_steps = config.epochs * per_epoch
+    else:
+        total_steps = config.max_steps
     val_every = config.val_every or per_epoch
 
     # -- model, objective, optimizer (seeded: the same seed gives the same run)
@@ -163,11 +175,22 @@ def train(
         say(f"resumed {ckpt.path} at step {step}")
     model: torch.nn.Module = DistributedDataParallel(raw_model) if distributed else raw_model
 
+    if stopping is None:
+        budget = f"{total_steps} steps (fixed)"
+    else:
+        watched = "held-out logs" if val_logs else "the training logs (no held-out share)"
+        budget = (
+            f"until validation on {watched} stops improving by {config.min_delta:.1%} for "
+            f"{config.patience} validations, every {val_every} steps, at least "
+            f"{config.min_steps} and at most {config.max_steps} steps"
+        )
+        if config.max_minutes is not None:
+            budget += f" or {config.max_minutes:g} minutes"
     say(
         f"train {config.supervision}: {len(train_set)} pairs from {len(train_logs)} logs, "
         f"val {len(val_set)} pairs from {len(val_logs) or len(train_logs)} logs, "
         f"{count_parameters(raw_model)} parameters, {world} process(es) on {device}, "
-        f"{total_steps} steps"
+        f"{budget}"
     )
 
     def checkpoint(name: str, val: float) -> None:
@@ -184,11 +207,30 @@ def train(
         }
         save_checkpoint(out, name, raw_model, optimizer, manifest)
 
+    def why_stop() -> str | None:
+        if stopping is not None and history:
+            reason = stopping.reason(history, step)
+            if reason is not None:
+                return reason
+        if step >= total_steps:
+            return f"the fixed budget of {total_steps} steps is done"
+        return None
+
+    def out_of_time() -> bool:  # rank 0's clock decides, so every process stops together
+        if config.max_minutes is None or stopping is None:
+            return False
+        late = torch.tensor(float(time.monotonic() >= deadline))
+        if distributed:
+            dist.broadcast(late, src=0)
+        return bool(late.item())
+
     # -- the loop
     model.train()
     epoch, batches = -1, []
     t0, pairs_seen = time.perf_counter(), 0
-    while step < total_steps:
+    deadline = time.monotonic() + 60.0 * (config.max_minutes or 0.0)
+    stop = why_stop()  # a resumed run that had already stopped stays stopped
+    while stop is None:
         if step // per_epoch != epoch:
             epoch = step // per_epoch
             batches = _epoch_batches(sampler, epoch, config.batch_size)
@@ -217,5 +259,10 @@ def train(
             say(f"val step {step} loss {val:.4f}{' (best)' if improved else ''}")
             if distributed:
                 dist.barrier()
+            stop = why_stop()
+            if stop is None and out_of_time():
+                stop = f"reached the cap of {config.max_minutes:g} minutes"
 
-    return TrainResult(out, step, best_val, history)
+    best_step = min(history, key=lambda h: h[1])[0] if history else step
+    say(f"stopped at step {step}: {stop}; best validation loss {best_val:.4f} at step {best_step}")
+    return TrainResult(out, step, best_val, history, stop or "")

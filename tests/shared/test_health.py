@@ -5,8 +5,6 @@ from __future__ import annotations
 import contextlib
 import json
 import shutil
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -18,17 +16,8 @@ from shared.catalog import open_catalog
 from shared.config import CatalogSettings
 from shared.health import MAX_REASON_CHARS, Check, HealthServer, catalog_check, store_check
 from shared.store import FileStore
+from tests.servers.health import get
 from tests.servers.postgres import PostgresServer, with_database
-
-
-def get(port: int, path: str, method: str = "GET") -> tuple[int, str, str]:
-    """Status, content type and body of one real request."""
-    request = urllib.request.Request(f"http://127.0.0.1:{port}{path}", method=method)
-    try:
-        with urllib.request.urlopen(request, timeout=10) as reply:
-            return reply.status, reply.headers["Content-Type"], reply.read().decode()
-    except urllib.error.HTTPError as err:
-        return err.code, err.headers["Content-Type"], err.read().decode()
 
 
 @pytest.fixture

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import logging
 import threading
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -26,7 +25,8 @@ from shared.health import HealthServer, catalog_check, store_check
 from shared.labels import LabelShard
 from shared.store import FileStore, log_key
 from supervision import SupervisionConfig, label_log
-from tests.servers.visc import visc
+from tests.servers.health import get, served_port
+from tests.servers.visc import Process, visc
 from tests.supervision.drives import Drive
 
 KEY_HEX = "22" * 32
@@ -111,11 +111,8 @@ def test_a_real_job_and_a_bad_log_show_in_the_metrics_events_and_endpoint(
     checks = {"catalog": catalog_check(catalog), "store": store_check(store)}
     with HealthServer(metrics.registry, checks) as endpoint:
         port = endpoint.serve(0)
-        base = f"http://127.0.0.1:{port}"
-        with urllib.request.urlopen(f"{base}/metrics", timeout=10) as page:
-            text = page.read().decode()
-        with urllib.request.urlopen(f"{base}/readyz", timeout=10) as page:
-            ready = json.loads(page.read())
+        text = get(port, "/metrics")[2]
+        ready = json.loads(get(port, "/readyz")[2])
     assert 'visc_labeler_jobs_total{result="done"} 1.0' in text
     assert 'visc_labeler_queue_jobs{state="done"} 1.0' in text
     assert ready == {"ready": True, "checks": ["catalog", "store"]}
@@ -212,3 +209,24 @@ def test_visc_label_worker_logs_its_back_off_from_the_settings(tmp_path: Path) -
     assert "label_worker_start" in done.stderr
     assert "idle_initial_s=0.25 idle_max_s=4" in done.stderr
     assert json.loads(done.stdout)["idle"] == 1
+
+
+def test_visc_label_worker_serves_its_endpoint_until_stopped(tmp_path: Path) -> None:
+    worker = Process(
+        "label-worker", tmp_path / "data", ["label", "--worker", "--metrics-port", "0"]
+    )
+    try:
+        worker.start("label_worker_start")
+        port = served_port(worker.output())
+        assert get(port, "/healthz")[0] == 200
+        status, _, body = get(port, "/readyz")
+        assert (status, json.loads(body)) == (200, {"ready": True, "checks": ["catalog", "store"]})
+        status, _, text = get(port, "/metrics")
+        assert status == 200
+        assert 'visc_labeler_queue_jobs{state="queued"} 0.0' in text
+        assert "visc_labeler_idle_polls_total" in text
+        assert get(port, "/jobs")[0] == 404
+        assert worker.terminate() == 0
+        assert "label_worker_stop" in worker.output()
+    finally:
+        worker.kill()

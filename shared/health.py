@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING, Any, Final
 
 from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, generate_latest
 
+from shared.errors import UnavailableError
+
 if TYPE_CHECKING:
     from shared.catalog import Catalog
     from shared.store import ObjectStore
@@ -65,9 +67,18 @@ class HealthServer:
         return not failed, doc
 
     def serve(self, port: int, host: str = "127.0.0.1") -> int:
-        """Listen on ``host:port`` (0 = a free port) in a daemon thread; the port bound."""
+        """Listen on ``host:port`` (0 = a free port) in a daemon thread; the port bound.
+
+        Raises:
+            UnavailableError: the address cannot be bound (exit code 5).
+        """
         handler = type("BoundHandler", (_Handler,), {"endpoint": self})
-        server = ThreadingHTTPServer((host, port), handler)
+        try:
+            server = ThreadingHTTPServer((host, port), handler)
+        except OSError as err:  # in use, or an address this host does not have
+            raise UnavailableError(
+                f"cannot serve health and metrics on {host}:{port}: {err.strerror or err}"
+            ) from err
         server.daemon_threads = True
         self._server = server
         self._thread = threading.Thread(

@@ -14,6 +14,7 @@ from prometheus_client import CollectorRegistry, Counter
 
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings
+from shared.errors import UnavailableError
 from shared.health import MAX_REASON_CHARS, Check, HealthServer, catalog_check, store_check
 from shared.store import FileStore
 from tests.servers.health import get
@@ -78,6 +79,13 @@ def test_a_check_added_later_counts_and_long_reasons_are_cut(registry: Collector
         status, _, body = get(port, "/readyz")
         assert status == 503
         assert json.loads(body)["failed"]["late"] == "y" * MAX_REASON_CHARS
+
+
+def test_a_port_in_use_is_an_unavailable_error_naming_it(registry: CollectorRegistry) -> None:
+    with HealthServer(registry) as first:
+        port = first.serve(0)
+        with pytest.raises(UnavailableError, match=f"127.0.0.1:{port}"):
+            HealthServer(registry).serve(port)
 
 
 def test_readiness_fails_when_the_sqlite_catalog_directory_is_removed(

@@ -78,5 +78,5 @@ def radar_half_fov(config: SimConfig) -> tuple[float, float]:
     r = config.radar
     return (
         float(np.deg2rad(r.fov_azimuth_deg + 2.0)),
-        float(np.deg2rad(r.fov_elevation_deg + 2.0)),
+        float(np.deg2rad(r.fov_elevation_deg + abs(r.elevation_boresight_deg) + 2.0)),
     )

@@ -16,8 +16,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from shared.geometry import euler_zyx_to_rot, se3
 from sim.errors import SimConfigError
 
-Scenario = Literal["urban-car", "campus-drone"]
-SCENARIOS: tuple[str, ...] = ("urban-car", "campus-drone")
+Scenario = Literal["urban-car", "campus-drone", "suburban-car"]
+SCENARIOS: tuple[str, ...] = ("urban-car", "campus-drone", "suburban-car")
+CAR_SCENARIOS = frozenset({"urban-car", "suburban-car"})
 #: Rotation taking camera-optical coordinates (z forward, x right, y down) into a REP-103 mount.
 R_MOUNT_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
@@ -154,11 +155,30 @@ class RadarConfig(Params):
     elevation_noise_deg: float = Field(2.0, ge=0)
     velocity_noise: float = Field(0.05, ge=0, description="m/s")
     rcs_noise_db: float = Field(1.5, ge=0)
+    azimuth_beamwidth_deg: float = Field(
+        0.0, ge=0, description="two-way 3 dB width of the antenna's azimuth gain (0: flat)"
+    )
+    elevation_beamwidth_deg: float = Field(
+        0.0, ge=0, description="two-way 3 dB width of the elevation gain (0: flat)"
+    )
+    elevation_boresight_deg: float = Field(
+        0.0, description="elevation of the beam's centre and of the elevation field of view"
+    )
+    stc_range_m: float = Field(
+        0.0, ge=0, description="sensitivity time control: returns nearer lose 40log10(R/r) dB"
+    )
+    rcs_scale: float = Field(
+        1.0, gt=0, description="reported RCS = scale * RCS + offset (the estimator's dB range)"
+    )
+    rcs_offset_db: float = Field(0.0, description="added to every reported RCS (dB)")
+    rcs_step_db: float = Field(0.0, ge=0, description="reported RCS quantisation step (0: none)")
     max_points: int = Field(400, ge=1)
     snr_offset_db: float = Field(86.0, description="link budget: SNR = 10log10(P) + offset")
     detection_threshold_db: float = Field(12.0, description="SNR of 50 % detection probability")
     detection_softness_db: float = Field(2.0, gt=0)
+    cfar_scale: float = Field(4.0, ge=0, description="clutter-to-threshold factor of the CA-CFAR")
     clutter_per_frame: float = Field(6.0, ge=0, description="mean false alarms per frame")
+    clutter_max_range_m: float = Field(80.0, gt=0, description="false alarms fall short of this")
     ghost_probability: float = Field(0.03, ge=0, le=1, description="per strong detection")
     ghost_loss_db: float = Field(8.0, ge=0, description="extra loss of a multipath image")
     pass_size: tuple[int, int] = Field((320, 48), description="visibility pass, pixels")
@@ -188,6 +208,33 @@ class Mount(Params):
         return se3(R, np.asarray(self.xyz, dtype=np.float64))
 
 
+#: ``suburban-car``'s radar: a long-range 4D radar's traits, chosen by comparing its frames with
+#: raflow-demo/train's (``visc sim realism``, docs/simulator.md); never with val's. Fields given
+#: to :func:`make_config` still win.
+SUBURBAN_RADAR: dict[str, Any] = {
+    "fov_azimuth_deg": 60.0,
+    "fov_elevation_deg": 5.0,  # about the boresight: -8 to +2 degrees
+    "elevation_boresight_deg": -3.0,
+    "min_range_m": 2.0,
+    "max_range_m": 75.0,
+    "range_resolution_m": 0.25,
+    "azimuth_resolution_deg": 1.0,
+    "elevation_noise_deg": 1.0,
+    "azimuth_beamwidth_deg": 30.0,
+    "elevation_beamwidth_deg": 8.0,
+    "stc_range_m": 25.0,
+    "snr_offset_db": 100.0,
+    "detection_threshold_db": 3.0,
+    "cfar_scale": 1.0,
+    "clutter_per_frame": 15.0,
+    "rcs_scale": 0.5,
+    "rcs_offset_db": 3.0,
+    "rcs_step_db": 0.5,
+}
+#: Its mount: 1.3 m above the road (the body origin is 0.6 m up), 2 degrees nose-up.
+SUBURBAN_RADAR_MOUNT = ((2.0, 0.0, 0.7), (0.0, float(np.deg2rad(-2.0)), 0.0))
+
+
 class RigConfig(Params):
     """Extrinsics of the sensor suite on one vehicle type."""
 
@@ -201,6 +248,12 @@ class RigConfig(Params):
             return cls(
                 camera=Mount(xyz=(1.0, 0.0, 0.8), ypr=(0.0, np.deg2rad(3.0), 0.0)),
                 radar=Mount(xyz=(2.0, 0.0, -0.05), ypr=(0.0, np.deg2rad(-1.0), 0.0)),
+            )
+        if scenario == "suburban-car":  # urban-car's camera, a higher radar tilted up
+            xyz, ypr = SUBURBAN_RADAR_MOUNT
+            return cls(
+                camera=Mount(xyz=(1.0, 0.0, 0.8), ypr=(0.0, np.deg2rad(3.0), 0.0)),
+                radar=Mount(xyz=xyz, ypr=ypr),
             )
         return cls(
             camera=Mount(xyz=(0.12, 0.0, -0.03), ypr=(0.0, np.deg2rad(15.0), 0.0)),
@@ -223,6 +276,16 @@ class SimConfig(Params):
     radar: RadarConfig = RadarConfig()
     timing: TimingConfig = TimingConfig()
     rig: RigConfig | None = Field(None, description="None: the scenario's default rig")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _scenario_radar(cls, data: Any) -> Any:
+        """``suburban-car`` starts from its own radar (:data:`SUBURBAN_RADAR`)."""
+        if isinstance(data, dict) and data.get("scenario") == "suburban-car":
+            radar = data.get("radar", {})
+            if isinstance(radar, dict):
+                data = {**data, "radar": {**SUBURBAN_RADAR, **radar}}
+        return data
 
     @model_validator(mode="after")
     def _consistent(self) -> SimConfig:

@@ -27,7 +27,7 @@ from shared.logs import (
 from shared.truth import write_npz
 from sim.actors import ActorTimeline, radar_half_fov, radar_model, sensor_track
 from sim.camera import capture
-from sim.config import SimConfig
+from sim.config import CAR_SCENARIOS, SimConfig
 from sim.depth import depth_points
 from sim.imu import sample_imu
 from sim.radar import RadarPose
@@ -63,7 +63,7 @@ class DriveResult:
 
 def names(config: SimConfig) -> tuple[str, str]:
     """Vehicle and log ids of a drive, e.g. ``sim-car-000`` and ``urban-car-s7-000``."""
-    kind = "car" if config.scenario == "urban-car" else "drone"
+    kind = "car" if config.scenario in CAR_SCENARIOS else "drone"
     return (
         vehicle_id(f"sim-{kind}-{config.vehicle_index:03d}"),
         log_id(f"{config.scenario}-s{config.seed}-{config.vehicle_index:03d}"),

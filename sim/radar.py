@@ -9,6 +9,11 @@ Doppler); a cell is detected with probability ``sigmoid((SNR - threshold) / soft
 strongest ``max_points`` cells become points at their power-weighted centroid plus Gaussian
 range/angle/velocity noise. Strong detections spawn multipath ghosts (the mirror image across a
 facade or the ground, kind 1) and a few uniform false alarms are added (clutter, kind 2).
+
+Optional traits of a particular radar (all off by default, so a configuration without them is
+the model above): Gaussian antenna beams in azimuth and elevation (the elevation beam and field
+of view centred on ``elevation_boresight_deg``), a sensitivity time control that lowers the SNR
+of near cells, the CFAR's clutter factor, and the RCS estimator's scale, offset and step.
 """
 
 from __future__ import annotations
@@ -26,7 +31,6 @@ from sim.renderer import RadarView
 FloatArray = np.ndarray  # dtype noted in the name; numpy dtype generics trip mypy
 REAL, GHOST, CLUTTER = 0, 1, 2
 MOVING_SPEED = 0.05  # m/s: a point faster than this (world frame) is dynamic
-CFAR_SCALE = 4.0  # clutter-to-threshold factor of the CA-CFAR
 
 
 @dataclass(frozen=True)
@@ -132,7 +136,10 @@ class RadarModel:
             & (r >= c.min_range_m)
             & (r <= c.max_range_m)
             & (np.abs(az) <= np.deg2rad(c.fov_azimuth_deg))
-            & (np.abs(el) <= np.deg2rad(c.fov_elevation_deg))
+            & (
+                np.abs(el - np.deg2rad(c.elevation_boresight_deg))
+                <= np.deg2rad(c.fov_elevation_deg)
+            )
         )
         omega = _solid_angle(view.K.tobytes(), w, h).ravel()[ok]
         ids, p, r, az, el = ids[ok], p[ok], r[ok], az[ok], el[ok]
@@ -145,6 +152,10 @@ class RadarModel:
         loss_db = self.smoke.radar_loss_db_per_km * self.smoke.density * r / 1000.0
         spec = 1.0 + self._spec[ids] * 25.0 * np.exp(-(1.0 - cos) / 0.01)
         power = self._rho[ids] * spec * cos**1.5 * omega / (r * r) * 10.0 ** (-loss_db / 10.0)
+        raw = power  # what the reported RCS measures: the radar corrects for its own beam
+        shaped = c.azimuth_beamwidth_deg > 0 or c.elevation_beamwidth_deg > 0
+        if shaped:
+            power = power * 10.0 ** (self._beam_db(az, el) / 10.0)
         ir = np.floor(r / c.range_resolution_m).astype(np.int64)
         beam = np.floor((np.sin(az) + 1.0) / np.deg2rad(c.azimuth_resolution_deg)).astype(
             np.int64
@@ -162,6 +173,8 @@ class RadarModel:
         cen: FloatArray = np.stack(sums, -1) / pc[:, None]
         vr_c = np.bincount(inv, power * vr, len(cells)) / pc
         snr = self._snr(pc) - self._clutter_db(cells, pc)
+        if c.stc_range_m > 0:
+            snr = snr - self._stc_db(np.linalg.norm(cen, axis=1))
         order = np.lexsort((-power, inv))
         first = order[np.searchsorted(inv[order], np.arange(len(cells)))]
         detected = np.flatnonzero(rng.random(len(cells)) < self._pd(snr))
@@ -169,12 +182,33 @@ class RadarModel:
         detected.sort()
         src = first[detected]
         real = _Points(cen[detected], vr_c[detected], snr[detected], ids[src], REAL)
-        real.power_db = 10.0 * np.log10(pc[detected])  # received power without the CFAR term
+        pc_raw = np.bincount(inv, raw, len(cells)) if shaped else pc
+        real.power_db = 10.0 * np.log10(pc_raw[detected])  # received power, no CFAR, no beam
         vel_true = self._velocities(real.instance, real.true @ R.T + o, actors)
         real.velocity = vel_true
         ghosts = self._ghosts(real, pose, rng)
         clutter = self._clutter(pose, rng)
         return self._finish([real, ghosts, clutter], pose, actors, rng)
+
+    def _stc_db(self, r: FloatArray) -> FloatArray:
+        """Sensitivity time control: the SNR lost at ranges below ``stc_range_m`` (40log10 R/r).
+
+        Applied after the CFAR, so it thins near detections whether they are noise- or
+        clutter-limited (a real STC acts on both the echo and its clutter).
+        """
+        near = np.maximum(self.config.stc_range_m / np.maximum(r, 1e-3), 1.0)
+        return 40.0 * np.log10(near)
+
+    def _beam_db(self, az: FloatArray, el: FloatArray) -> FloatArray:
+        """Two-way antenna gain (dB, 0 on the beam's centre): Gaussian, -3 dB at half width."""
+        c = self.config
+        gain = np.zeros_like(az)
+        if c.azimuth_beamwidth_deg > 0:
+            gain -= 12.0 * (np.degrees(az) / c.azimuth_beamwidth_deg) ** 2
+        if c.elevation_beamwidth_deg > 0:
+            off = np.degrees(el) - c.elevation_boresight_deg
+            gain -= 12.0 * (off / c.elevation_beamwidth_deg) ** 2
+        return gain
 
     def _clutter_db(self, cells: NDArray[np.int64], power: FloatArray) -> FloatArray:
         """CA-CFAR: how far (dB) the local clutter raises each cell's detection threshold.
@@ -192,7 +226,7 @@ class RadarModel:
         window = lambda lo, hi: csum[b_inv, ir + hi + 1] - csum[b_inv, ir + lo]  # noqa: E731
         train = (window(-5, 5) - window(-1, 1)) / 8.0
         noise = 10.0 ** (-self.config.snr_offset_db / 10.0)
-        return 10.0 * np.log10(1.0 + CFAR_SCALE * train / noise)
+        return 10.0 * np.log10(1.0 + self.config.cfar_scale * train / noise)
 
     def _velocities(
         self, ids: NDArray[np.int32], x_w: FloatArray, actors: dict[int, ActorState]
@@ -248,7 +282,10 @@ class RadarModel:
         snr_g = real.snr[idx] - extra_db
         keep = (
             (np.abs(az_g) <= np.deg2rad(c.fov_azimuth_deg))
-            & (np.abs(el_g) <= np.deg2rad(c.fov_elevation_deg))
+            & (
+                np.abs(el_g - np.deg2rad(c.elevation_boresight_deg))
+                <= np.deg2rad(c.fov_elevation_deg)
+            )
             & (r_g <= c.max_range_m)
             & (rng.random(len(idx)) < self._pd(snr_g))
         )
@@ -262,9 +299,10 @@ class RadarModel:
     def _clutter(self, pose: RadarPose, rng: np.random.Generator) -> _Points:
         c = self.config
         n = int(rng.poisson(c.clutter_per_frame))
-        r = rng.uniform(c.min_range_m, min(c.max_range_m, 80.0), n)
+        r = rng.uniform(c.min_range_m, min(c.max_range_m, c.clutter_max_range_m), n)
         az = rng.uniform(-1, 1, n) * np.deg2rad(c.fov_azimuth_deg)
         el = rng.uniform(-1, 1, n) * np.deg2rad(c.fov_elevation_deg)
+        el = el + np.deg2rad(c.elevation_boresight_deg)
         p = _cartesian(r, az, el)
         u_w = (p / np.maximum(r, 1e-9)[:, None]) @ pose.T_world_radar[:3, :3].T
         vr = -u_w @ pose.velocity + rng.normal(0.0, 0.3, n)
@@ -294,6 +332,10 @@ class RadarModel:
         vr = vr_true + rng.normal(0, c.velocity_noise, n)
         power_db = np.concatenate([q.power_db for q in parts])
         rcs = power_db + 40.0 * np.log10(np.maximum(r, 1e-3)) + rng.normal(0, c.rcs_noise_db, n)
+        if c.rcs_scale != 1.0 or c.rcs_offset_db:
+            rcs = c.rcs_scale * rcs + c.rcs_offset_db
+        if c.rcs_step_db > 0:
+            rcs = np.round(rcs / c.rcs_step_db) * c.rcs_step_db
         instance = np.concatenate([q.instance for q in parts]).astype(np.int32)
         kind = np.concatenate([np.full(len(q.true), q.kind, np.uint8) for q in parts])
         velocity = np.concatenate([q.velocity for q in parts])

@@ -8,6 +8,7 @@ from sim.campus import build_campus
 from sim.config import SimConfig
 from sim.errors import SimConfigError
 from sim.scene import Scene
+from sim.suburban import build_suburban
 from sim.urban import build_urban
 
 
@@ -17,4 +18,6 @@ def build_scene(config: SimConfig, rng: np.random.Generator) -> Scene:
         return build_urban(config, rng)
     if config.scenario == "campus-drone":
         return build_campus(config, rng)
+    if config.scenario == "suburban-car":
+        return build_suburban(config, rng)
     raise SimConfigError(f"unknown scenario {config.scenario!r}")  # pragma: no cover

@@ -114,14 +114,14 @@ def checked_files(
 
 
 def read_mcap_frames(folder: Path | str, limits: FrameLimits = FrameLimits()) -> FrameSet:
-    """The radar frames of every ``*.mcap`` in ``folder`` or its ``<vehicle>/`` folders.
+    """The radar frames of every ``*.mcap`` under ``folder`` (``<vehicle>/`` folders and deeper).
 
     Each log is one sequence (consecutive frames follow each other). Read through
     :func:`shared.logs.read_log` (images not decoded), whose reader bounds decompression.
     """
     root = Path(folder)
     sequences = []
-    for path in _files(root, ["*.mcap", "*/*.mcap"], limits):
+    for path in _files(root, ["**/*.mcap"], limits):
         try:
             log = read_log(path, load_images=False)
         except LogError as err:

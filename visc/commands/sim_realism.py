@@ -6,8 +6,8 @@ the 1-D Wasserstein distance and the KS statistic of each ``--sim`` set against 
 percentiles; with two or more sets, how many times closer the last is than the first.
 
 A folder's kind is found from its files: ``*.json`` frame pairs (raflow-demo, read by the
-trainer's pair reader), ``*.bin`` TJ4DRadSet frames, or ``*.mcap`` logs (also in ``<vehicle>/``
-folders, as ``visc sim --out`` writes them).
+trainer's pair reader), ``*.bin`` TJ4DRadSet frames, or ``*.mcap`` logs anywhere below it (as
+``visc sim --out`` writes them, in ``<vehicle>/`` folders).
 """
 
 from __future__ import annotations

@@ -71,7 +71,18 @@ def _register_import(verbs: argparse._SubParsersAction) -> None:
         action="store_true",
         help="the source's Doppler is positive for approaching targets (negated on import)",
     )
-    imp.add_argument("--radar-trigger", metavar="TOPIC", help="std_msgs/Header trigger topic")
+    imp.add_argument(
+        "--radar-trigger",
+        metavar="TOPIC",
+        help="std_msgs/Header trigger topic: unstamped scans take the latest trigger's stamp",
+    )
+    imp.add_argument(
+        "--radar-min-latency",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="least time from a scan's trigger to its arrival (default 0)",
+    )
     imp.add_argument("--image-format", choices=("png", "jpeg"), default="png")
     imp.add_argument(
         "--truth",
@@ -138,6 +149,7 @@ def _options(args: argparse.Namespace) -> ImportOptions:
         rcs_field=args.rcs_field,
         doppler_sign=-1.0 if args.doppler_approaching else 1.0,
         radar_trigger=args.radar_trigger,
+        radar_min_latency_s=args.radar_min_latency,
         image_format=args.image_format,
     )
 

@@ -55,7 +55,9 @@ class ImportOptions:
         doppler_sign: +1 when the source's Doppler is positive receding (the contract's sign),
             -1 when it is positive approaching.
         radar_trigger: a topic of std_msgs/Header triggers: a scan without its own stamp takes
-            the stamp of the latest trigger received before it.
+            the stamp of the latest trigger received at least ``radar_min_latency_s`` before it.
+        radar_min_latency_s: the least time from a scan's trigger to its arrival (exposure and
+            transfer), so a scan is not given the next scan's trigger.
         image_format: how raw images are re-encoded (png: lossless; jpeg: smaller).
         limits: bounds on the source's bytes.
     """
@@ -70,6 +72,7 @@ class ImportOptions:
     rcs_field: str | None = None
     doppler_sign: float = 1.0
     radar_trigger: str | None = None
+    radar_min_latency_s: float = 0.0
     image_format: Literal["png", "jpeg"] = "png"
     limits: ImportLimits = field(default_factory=ImportLimits)
 
@@ -85,6 +88,10 @@ class ImportOptions:
         if self.start_s < 0 or (self.duration_s is not None and self.duration_s <= 0):
             raise ImportSourceError(
                 f"start {self.start_s} s must be >= 0 and duration {self.duration_s} s > 0"
+            )
+        if not 0.0 <= self.radar_min_latency_s < 10.0:
+            raise ImportSourceError(
+                f"radar_min_latency_s {self.radar_min_latency_s} not in [0, 10)"
             )
         if self.doppler_sign not in (1.0, -1.0):
             raise ImportSourceError(f"doppler_sign {self.doppler_sign} is not +1 or -1")

@@ -207,9 +207,10 @@ def _imu(msg: Any, t_ns: int) -> ImuSample:
 class Stamper:
     """The stamp each message is written with (see the module docstring)."""
 
-    def __init__(self, facts: FirstPass, radar_topic: str | None) -> None:
+    def __init__(self, facts: FirstPass, radar_topic: str | None, latency_s: float = 0.0):
         self.facts = facts
         self.radar_topic = radar_topic
+        self.latency_ns = round(latency_s * _NS)
         self.from_bag: dict[str, int] = {}
 
     def __call__(self, topic: str, bag_ns: int, msg: Any) -> int:
@@ -218,7 +219,7 @@ class Stamper:
             return t
         self.from_bag[topic] = self.from_bag.get(topic, 0) + 1
         if topic == self.radar_topic and self.facts.triggers_bag:
-            i = bisect.bisect_right(self.facts.triggers_bag, bag_ns) - 1
+            i = bisect.bisect_right(self.facts.triggers_bag, bag_ns - self.latency_ns) - 1
             return self.facts.triggers_stamp[i] if i >= 0 else 0
         return bag_ns + self.facts.offset_ns
 
@@ -316,7 +317,7 @@ def import_ros(
             )
         log = ImportedLog(out, window, metadata, T_camera, T_radar, camera if t.image else None)
         try:
-            convert(source, log, Stamper(facts, t.radar), progress)
+            convert(source, log, Stamper(facts, t.radar, options.radar_min_latency_s), progress)
         finally:
             log.close()
         return log, source

@@ -122,6 +122,16 @@ def test_unstamped_scans_take_the_latest_trigger_stamp(tmp_path: Path) -> None:
     assert stamps == [T0 + 52_000_000 + k * 100_000_000 for k in range(12)]
 
 
+def test_a_minimum_latency_gives_each_scan_its_own_earlier_trigger(tmp_path: Path) -> None:
+    spec = BagSpec(radar_stamped=False, trigger=True)
+    out = tmp_path / "out.mcap"
+    # scans arrive 20 ms after their trigger: a 30 ms minimum latency skips to the one before
+    options = ImportOptions(radar_trigger="/radar/trigger", radar_min_latency_s=0.03)
+    import_log(write_bag1(tmp_path / "src.bag", spec), out, options)
+    stamps = [f.t_ns for f in read_log(out).radar]
+    assert stamps == [T0 + 52_000_000 + k * 100_000_000 for k in range(11)]
+
+
 def test_unstamped_scans_without_trigger_take_bag_time_in_the_imu_clock(tmp_path: Path) -> None:
     out = tmp_path / "out.mcap"
     report = import_log(write_bag1(tmp_path / "src.bag", BagSpec(radar_stamped=False)), out)

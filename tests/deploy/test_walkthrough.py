@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import re
+import shlex
 import shutil
 import stat
 import subprocess
@@ -30,6 +31,7 @@ from shared.transport.session import open_session
 from tests.deploy.deployfiles import DEPLOY, K8S, ROOT, compose
 from tests.shared.transport.conftest import RouterProcess, free_port
 from tests.system_parts import part_missing
+from visc.cli import main
 
 SCRIPT = DEPLOY / "compose" / "make-secrets.sh"
 VISC = Path(sys.executable).parent / "visc"
@@ -124,3 +126,32 @@ def test_adding_a_vehicle_keeps_every_other_password(secrets_dir: Path, tmp_path
     assert {k: after[k] for k in before} == before
     assert '"vehicle-veh-0003"' in (out / "zenoh" / "router.json5").read_text()
     assert (out / "ingest.key").read_bytes() == (secrets_dir / "ingest.key").read_bytes()
+
+
+def readme_commands(prefix: str) -> list[str]:
+    """The shell lines of deploy/README.md's code blocks that start with ``prefix``."""
+    text = (DEPLOY / "README.md").read_text()
+    blocks = re.findall(r"```sh\n(.*?)```", text, re.S)
+    lines = [
+        re.sub(r"\s+#.*$", "", line) for b in blocks for line in b.replace("\\\n", " ").splitlines()
+    ]
+    return [" ".join(line.split()) for line in lines if line.startswith(prefix)]
+
+
+def test_the_readmes_credentials_command_runs_as_written(tmp_path: Path) -> None:
+    (command,) = readme_commands("visc router credentials")
+    argv = shlex.split(command.replace("/etc/visc/zenoh", str(tmp_path)))
+    assert main(argv[1:]) == 0
+    users = (tmp_path / "users.txt").read_text()
+    assert users.startswith("veh-0001:")
+    assert (tmp_path / "clients" / "trainer.json5").is_file()
+
+
+def test_the_readmes_make_secrets_line_sets_what_the_script_reads() -> None:
+    lines = readme_commands("VEHICLES=")
+    assert lines
+    script = SCRIPT.read_text()
+    for line in lines:
+        assert "deploy/compose/make-secrets.sh" in line
+        for name in re.findall(r"(\w+)=", line.split("deploy/")[0]):
+            assert f"${{{name}:-" in script, name

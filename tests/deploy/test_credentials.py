@@ -81,6 +81,8 @@ def test_a_second_run_keeps_passwords_drops_retired_vehicles_and_rotate_renews(
     assert credentials(tmp_path, "--vehicle", "veh-0002", "--vehicle", "veh-0003") == 0
     second = users(tmp_path)
     assert "veh-0001" not in second
+    assert not (tmp_path / "clients" / "veh-0001.json5").exists()
+    assert (tmp_path / "clients" / "veh-0003.json5").exists()
     assert not (tmp_path / "access_control.json").read_text().count('"veh-0001"')
     assert {k: second[k] for k in ("veh-0002", "ingest", "trainer")} == {
         k: first[k] for k in ("veh-0002", "ingest", "trainer")

@@ -4,9 +4,10 @@
 need (deploy/README.md): ``users.txt`` (one ``user:password`` per identity, new passwords from
 :mod:`secrets`, the ones already in ``DIR/users.txt`` kept unless ``--rotate``), the per-vehicle
 ``access_control.json`` (:func:`shared.transport.acl.fleet_access_control`), ``router.json5``
-(the shipped ``deploy/zenoh/router.json5`` with that section and the users path put in, checked
-by Zenoh's own parser) and ``clients/ID.json5`` for every vehicle and service identity. Every
-file is written atomically with mode 0600.
+(the shipped ``deploy/zenoh/router.json5`` with that section, the users file's and the TLS
+files' paths put in, checked by Zenoh's own parser) and ``clients/ID.json5`` for every vehicle
+and service identity (those of identities no longer listed are removed). Every file is written
+atomically with mode 0600.
 """
 
 from __future__ import annotations
@@ -295,6 +296,14 @@ def credentials_command(args: argparse.Namespace) -> int:
                 out / "clients" / f"{who}.json5", header + config + "\n", mode=SECRET_MODE
             )
         )
-    summary = {"vehicles": vehicles, "identities": identities, "files": [str(p) for p in written]}
+    removed = [p for p in sorted((out / "clients").glob("*.json5")) if p.stem not in users]
+    for path in removed:  # a retired identity's config: its password is no longer valid
+        path.unlink()
+    summary = {
+        "vehicles": vehicles,
+        "identities": identities,
+        "files": [str(p) for p in written],
+        "removed": [str(p) for p in removed],
+    }
     print(json.dumps(summary, indent=2) if args.json else "\n".join(summary["files"]))
     return 0

@@ -17,10 +17,16 @@ also be a log already imported with ``visc log import``.
 
    (a1) velocity *changes* over windows of W s, world frame: ``dv_radar = R_j v_j - R_i v_i``
         against the IMU's ``dv``; a bias b costs only ``b W``. No fit.
-   (a2) velocities in the radar frame after a least-squares fit of a constant body-frame
-        accelerometer bias (3 parameters over the whole log).
+   (a2) velocities in the radar frame after fitting, per window of W s, an initial velocity and
+        a constant world-frame acceleration error (accelerometer bias plus the gravity that a
+        slowly drifting tilt leaks): 6 parameters per window, 20-80 scans each.
 
-   The radar's time offset is searched too (a2's RMS over shifts of the radar stamps).
+   Both are given over all scans and over the moving ones (radar speed >= 0.2 m/s; the TI
+   radar reads exactly zero Doppler at standstill, a third of this log). The radar's time
+   offset is searched (a1's RMS at W = 1 s over shifts of the radar stamps, +-100 ms), and the
+   body->radar rotation that best explains the IMU's velocity changes is fitted, to check the
+   published extrinsics. Every figure is given for the published extrinsics and for the cloud's
+   frame turned ``--radar-yaw-deg`` about its z axis first.
 4. (b) Radar-inertial dead reckoning: gyro attitude x radar body velocity, integrated. With no
    ground truth the figures are the end-to-start distance against the path length, beside the
    IMU-only dead reckoning from the same start. (The README does not say the loop closes.)
@@ -150,14 +156,24 @@ class Comparison:
         R = at(self.sd, "R", t)
         return R, np.einsum("nij,nj->ni", R, v_b), at(self.sd, "v", t)
 
-    def dv(self, W: float, shift_ns: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """(a1) velocity changes over W s: (radar, IMU), world frame."""
+    def moving(self, min_speed: float = 0.2) -> np.ndarray:
+        """(N,) True for scans whose radar speed is at least ``min_speed`` m/s."""
+        return np.linalg.norm(self.v_radar, axis=1) >= min_speed
+
+    def dv(
+        self, W: float, shift_ns: int = 0, moving_only: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(a1) velocity changes over W s: (radar, IMU), world frame; ``moving_only`` keeps the
+        pairs moving at both ends."""
         _, v_r, v_i = self.world(shift_ns)
         j = np.searchsorted(self.t, self.t + int(W * 1e9))
         i, j = np.flatnonzero(j < len(self.t)), j[j < len(self.t)]
+        if moving_only:
+            keep = self.moving()[i] & self.moving()[j]
+            i, j = i[keep], j[keep]
         return v_r[j] - v_r[i], v_i[j] - v_i[i]
 
-    def windowed(self, W: float) -> np.ndarray:
+    def windowed(self, W: float, moving_only: bool = False) -> np.ndarray:
         """(a2) radar-frame residuals after fitting, per W-s window, an initial velocity and a
         constant world-frame acceleration error (accelerometer bias and the gravity that a
         slowly drifting tilt leaks), 6 parameters per window."""
@@ -172,7 +188,8 @@ class Comparison:
             X = np.stack([np.ones(m.sum()), tt[m] - a], 1)
             coef, *_ = np.linalg.lstsq(X, d, rcond=None)
             e_world = d - X @ coef
-            out.append(np.einsum("nji,nj->ni", R[m], e_world) @ self.R_br)
+            e = np.einsum("nji,nj->ni", R[m], e_world) @ self.R_br
+            out.append(e[self.moving()[m]] if moving_only else e)
         return np.concatenate(out)
 
     def fitted_rotation(self, W: float) -> np.ndarray:
@@ -219,10 +236,10 @@ class Comparison:
 def figures(c: Comparison, windows: list[float], fit_windows: list[float]) -> dict[str, Any]:
     """(a1), (a2), the time-offset search and (b) for one extrinsic."""
     a1 = {}
-    for W in windows:
-        d_r, d_i = c.dv(W)
+    for W, moving in [(W, m) for m in (False, True) for W in windows]:
+        d_r, d_i = c.dv(W, moving_only=moving)
         err = d_r - d_i
-        a1[f"{W:g}s"] = {
+        a1[f"{W:g}s" + (" moving" if moving else "")] = {
             "pairs": len(err),
             "rms_m_s": round(rms(err), 4),
             "median_m_s": round(float(np.median(np.linalg.norm(err, axis=1))), 4),
@@ -230,9 +247,10 @@ def figures(c: Comparison, windows: list[float], fit_windows: list[float]) -> di
             "rms_dv_imu_m_s": round(rms(d_i), 4),
         }
     a2 = {}
-    for W in fit_windows:
-        e = c.windowed(W)
-        a2[f"{W:g}s"] = {
+    for W, moving in [(W, m) for m in (False, True) for W in fit_windows]:
+        e = c.windowed(W, moving)
+        a2[f"{W:g}s" + (" moving" if moving else "")] = {
+            "scans": len(e),
             "rms_m_s": round(rms(e), 4),
             "per_axis_rms_radar_frame_m_s": np.sqrt((e**2).mean(axis=0)).round(4).tolist(),
             "median_m_s": round(float(np.median(np.linalg.norm(e, axis=1))), 4),
@@ -269,6 +287,7 @@ def evaluate(
         "imu_hz": round(1e9 / stream.period_ns, 1),
         "gravity_m_s2": round(float(sd["g"]), 4),
         "radar_speed_p50_p90_max_m_s": np.percentile(speed, [50, 90, 100]).round(3).tolist(),
+        "scans_moving_0.2m_s": int((speed >= 0.2).sum()),
         "doppler_max_abs_m_s": round(float(doppler.max()), 4),
         "doppler_share_at_max": round(float(np.mean(doppler > doppler.max() - 1e-3)), 4),
     }

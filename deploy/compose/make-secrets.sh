@@ -22,7 +22,8 @@ umask 077
 mkdir -p "$out/zenoh/tls"
 
 # The fleet CA (ca.key: keep it offline once the certificates are made) and the router's
-# certificate, naming the compose/Kubernetes service name `router`, loopback and PUBLIC_HOST.
+# certificate, naming the compose and Kubernetes service `router` (namespace visc), loopback
+# and PUBLIC_HOST.
 if [[ ! -f $out/zenoh/tls/ca.crt ]]; then
   openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -days 3650 \
     -subj "/CN=visc-fleet-ca" -keyout "$out/zenoh/tls/ca.key" -out "$out/zenoh/tls/ca.crt" 2>/dev/null
@@ -30,8 +31,13 @@ fi
 if [[ ! -f $out/zenoh/tls/router.crt ]]; then
   openssl req -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -subj "/CN=$public_host" \
     -keyout "$out/zenoh/tls/router.key" -out "$out/zenoh/tls/router.csr" 2>/dev/null
-  sans="subjectAltName=DNS:router,DNS:localhost,IP:127.0.0.1"
-  [[ $public_host == localhost ]] || sans="$sans,DNS:$public_host"
+  sans="subjectAltName=DNS:router,DNS:router.visc.svc,DNS:router.visc.svc.cluster.local"
+  sans="$sans,DNS:localhost,IP:127.0.0.1"
+  if [[ $public_host =~ ^[0-9.]+$ || $public_host == *:* ]]; then
+    sans="$sans,IP:$public_host"                      # an IPv4 or IPv6 address
+  elif [[ $public_host != localhost ]]; then
+    sans="$sans,DNS:$public_host"
+  fi
   openssl x509 -req -in "$out/zenoh/tls/router.csr" -CA "$out/zenoh/tls/ca.crt" -CAkey "$out/zenoh/tls/ca.key" \
     -CAcreateserial -days 825 -extfile <(printf '%s\n' "$sans") -out "$out/zenoh/tls/router.crt" 2>/dev/null
   rm -f "$out/zenoh/tls/router.csr"

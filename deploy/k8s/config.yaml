@@ -29,4 +29,4 @@ metadata:
 data:
   VISC_ZENOH__MODE: client
   VISC_ZENOH__CONFIG_FILE: /etc/visc/zenoh/client.json5
-  VISC_ZENOH__CONNECT: '["tls/router.visc.svc.cluster.local:7447"]'
+  VISC_ZENOH__CONNECT: '["tls/router:7447"]'

@@ -91,3 +91,14 @@ def test_secrets_are_files_under_secrets_and_every_one_is_used() -> None:
         for s in service.get("secrets", [])
     }
     assert used == set(declared)
+
+
+def test_every_service_volume_and_config_a_service_names_is_declared() -> None:
+    doc = compose()
+    for name, service in doc["services"].items():
+        assert set(service.get("depends_on", {})) <= set(doc["services"]), name
+        for mount in service.get("volumes", []):
+            source = mount.split(":", 1)[0]
+            assert source in doc["volumes"], (name, source)
+        for config in service.get("configs", []):
+            assert config["source"] in doc["configs"], name

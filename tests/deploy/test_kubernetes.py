@@ -183,3 +183,15 @@ def test_the_labeler_scales_on_the_workers_queue_depth_metric() -> None:
     worker_metrics = Path(__file__).parents[2] / "labeler" / "worker" / "metrics.py"
     if worker_metrics.exists():  # the name the worker exports (labeler/worker/metrics.py)
         assert '"visc_labeler_queue_jobs"' in worker_metrics.read_text()
+
+
+def test_every_container_runs_the_one_image_the_kustomization_sets() -> None:
+    import yaml
+
+    kustomization = yaml.safe_load((K8S / "kustomization.yaml").read_text())
+    (image,) = kustomization["images"]
+    listed = {Path(r).name for r in kustomization["resources"]}
+    assert listed == {p.name for p, _d in DOCS}
+    for workload, spec in pod_specs():
+        for container in spec["containers"]:
+            assert container["image"].split(":")[0] == image["name"], workload

@@ -10,6 +10,7 @@ is among what the script made, so the doc, the script and the deploy files canno
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shlex
@@ -87,6 +88,25 @@ def test_every_file_compose_and_kubernetes_mount_is_made(secrets_dir: Path) -> N
     for ref in re.findall(r'"\$(dir|z)/([^"]+)"', script):
         base = secrets_dir if ref[0] == "dir" else secrets_dir / "zenoh"
         assert (base / ref[1]).is_file(), ref
+
+
+def test_the_router_certificate_names_every_host_clients_connect_to(secrets_dir: Path) -> None:
+    from cryptography import x509
+
+    from tests.deploy.test_commands import COMMANDS
+
+    cert = x509.load_pem_x509_certificate((secrets_dir / "zenoh/tls/router.crt").read_bytes())
+    names = set(
+        cert.extensions.get_extension_for_class(
+            x509.SubjectAlternativeName
+        ).value.get_values_for_type(x509.DNSName)
+    )
+    hosts = {"localhost"}  # PUBLIC_HOST here: the vehicles' client configs
+    for _where, _argv, env in COMMANDS:
+        for endpoint in json.loads(env.get("VISC_ZENOH__CONNECT", "[]")):
+            hosts.add(endpoint.removeprefix("tls/").rsplit(":", 1)[0])
+    assert hosts - {"localhost"}, "no service connects to the router"
+    assert hosts <= names
 
 
 def test_secret_files_are_private(secrets_dir: Path) -> None:

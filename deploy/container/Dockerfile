@@ -25,7 +25,8 @@ ENV PYTHONUNBUFFERED=1 \
 
 # System packages the product needs at run time: Mesa's EGL software renderer for the simulator's
 # camera (moderngl). deploy/dev/install-sysdeps.sh lists the same, plus PostgreSQL, which the
-# tests start and which runs as its own service (compose, Kubernetes) in a deployment.
+# tests start and which runs as its own service (compose, Kubernetes) in a deployment, and
+# openssl, which makes the fleet's certificates on the operator's machine.
 RUN apt-get update \
  && apt-get install -y --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri \
  && rm -rf /var/lib/apt/lists/*

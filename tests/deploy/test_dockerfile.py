@@ -56,7 +56,8 @@ def test_it_installs_the_runtime_system_packages_of_install_sysdeps() -> None:
     listed = set(re.search(r"for pkg in ([^;]+);", script).group(1).split())  # type: ignore[union-attr]
     runs = " ".join(args for name, args in instructions() if name == "RUN")
     apt = set(re.search(r"--no-install-recommends ([^&]+)", runs).group(1).split())  # type: ignore[union-attr]
-    assert apt == listed - {"postgresql"}  # the database is its own service
+    # the database is its own service; openssl makes the fleet's secrets on the operator's side
+    assert apt == listed - {"postgresql", "openssl"}
 
 
 def test_the_build_context_leaves_out_venvs_vcs_keys_and_secrets() -> None:

@@ -11,8 +11,8 @@ metric                                         meaning
 ``visc_labeler_idle_polls_total``              claims that found the queue empty
 ``visc_labeler_job_seconds``                   time from claim to completion or failure
 ``visc_labeler_current_job_seconds``           age of the job in hand (its lease), 0 when idle
-``visc_labeler_queue_jobs{state}``             jobs in the catalog by state (every labeler
-                                               version): queued / running / done / failed
+``visc_labeler_queue_jobs{state}``             open jobs in the catalog by state (every
+                                               labeler version): queued / running / failed
 ``visc_labeler_oldest_lease_age_seconds``      since the least recently claimed or renewed
                                                running job's lease was; above the renew period
                                                (lease_s / 3) a worker stopped renewing
@@ -21,8 +21,9 @@ metric                                         meaning
 ``visc_labeler_catalog_errors_total``          queue refreshes the catalog did not answer
 =============================================  ==============================================
 
-The queue gauges are read from the catalog when scraped, at most once per ``refresh_s`` (two
-short reads: counts by state, and the running jobs), so scrapes never load the database more.
+The queue gauges are read from the catalog when scraped, at most once per ``refresh_s``, in one
+read transaction of two index-range queries over the open jobs only (queued, running, failed;
+never the done history), so neither frequent scrapes nor a long history load the database.
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ from shared.catalog import Catalog, JobState
 from shared.errors import VISCError
 
 _JOB_BUCKETS = (0.5, 1, 2.5, 5, 10, 30, 60, 120, 300, 600, 1800, 3600)
-_RUNNING_LIMIT = 10_000
-"""Running jobs read per refresh (one per live worker, plus leases that expired unclaimed)."""
+QUEUE_STATES = (JobState.QUEUED.value, JobState.RUNNING.value, JobState.FAILED.value)
+"""The states ``visc_labeler_queue_jobs`` reports (done jobs are history: ``visc status``)."""
 
 
 class LabelerMetrics:
@@ -123,21 +124,33 @@ class _QueueCollector(Collector):
             yield from self._families
 
     def _read(self, now: float) -> list[GaugeMetricFamily]:
-        counts = self._catalog.job_counts()
-        running = self._catalog.list_jobs(JobState.RUNNING, limit=_RUNNING_LIMIT)
-        depth = GaugeMetricFamily("visc_labeler_queue_jobs", "Jobs by state", labels=["state"])
-        for state, count in sorted(counts.items()):
+        # Only the open states are counted: each is a range of the (state, ...) index, so a
+        # refresh costs O(open jobs), not O(every job ever done) as Catalog.job_counts would.
+        with self._catalog.backend.transaction(write=False) as tx:
+            rows = tx.all(
+                "SELECT state, COUNT(*) AS n FROM label_jobs WHERE state IN (?, ?, ?) "
+                "GROUP BY state",
+                QUEUE_STATES,
+            )
+            leases = tx.one(
+                "SELECT MIN(updated_at) AS renewed, "
+                "SUM(CASE WHEN lease_expires_at <= ? THEN 1 ELSE 0 END) AS expired "
+                "FROM label_jobs WHERE state = 'running'",
+                (now,),
+            )
+        counts = dict.fromkeys(QUEUE_STATES, 0) | {str(r["state"]): int(r["n"]) for r in rows}
+        depth = GaugeMetricFamily("visc_labeler_queue_jobs", "Open jobs by state", labels=["state"])
+        for state, count in counts.items():
             depth.add_metric([state], count)
-        oldest = max((now - j.updated_at for j in running), default=0.0)
-        expired = sum(
-            1 for j in running if j.lease_expires_at is not None and j.lease_expires_at <= now
-        )
+        renewed = leases["renewed"] if leases else None
+        oldest = 0.0 if renewed is None else max(0.0, now - float(renewed))
+        expired = int(leases["expired"] or 0) if leases else 0
         return [
             depth,
             GaugeMetricFamily(
                 "visc_labeler_oldest_lease_age_seconds",
                 "Since the stalest running lease was claimed or renewed",
-                value=max(0.0, oldest),
+                value=oldest,
             ),
             GaugeMetricFamily(
                 "visc_labeler_expired_leases", "Running jobs with an expired lease", value=expired

@@ -103,8 +103,8 @@ def test_a_real_job_and_a_bad_log_show_in_the_metrics_events_and_endpoint(
     assert metrics.value("visc_labeler_idle_polls_total") == 1
     assert metrics.value("visc_labeler_job_seconds_count") == 2
     assert metrics.value("visc_labeler_current_job_seconds") == 0
-    assert metrics.value("visc_labeler_queue_jobs", state="done") == 1
     assert metrics.value("visc_labeler_queue_jobs", state="failed") == 1
+    assert metrics.value("visc_labeler_queue_jobs", state="running") == 0
     assert metrics.value("visc_labeler_queue_jobs", state="queued") == 0
     assert metrics.value("visc_labeler_expired_leases") == 0
 
@@ -114,7 +114,8 @@ def test_a_real_job_and_a_bad_log_show_in_the_metrics_events_and_endpoint(
         text = get(port, "/metrics")[2]
         ready = json.loads(get(port, "/readyz")[2])
     assert 'visc_labeler_jobs_total{result="done"} 1.0' in text
-    assert 'visc_labeler_queue_jobs{state="done"} 1.0' in text
+    assert 'visc_labeler_queue_jobs{state="failed"} 1.0' in text
+    assert 'visc_labeler_queue_jobs{state="done"}' not in text  # history: visc status has it
     assert ready == {"ready": True, "checks": ["catalog", "store"]}
 
 

@@ -10,7 +10,6 @@ for radar scans with ``radar_trigger``, the stamp of the latest trigger before i
 from __future__ import annotations
 
 import bisect
-import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -24,14 +23,13 @@ from rosbags.typesys.store import Typestore
 
 from shared.logs.errors import LogError
 from shared.logs.importers import selection as sel
-from shared.logs.importers.calibration import SourceCalibration, camera_info
+from shared.logs.importers.calibration import SourceCalibration
 from shared.logs.importers.errors import ImportSourceError
-from shared.logs.importers.images import encode_raw_image
 from shared.logs.importers.options import ImportOptions, Progress
-from shared.logs.importers.output import ImportedLog
+from shared.logs.importers.output import ImportedLog, TimeWindow
 from shared.logs.importers.radar import RadarFields
-from shared.logs.pixels import image_size
-from shared.logs.records import CameraInfo, ImuSample
+from shared.logs.importers.rosmessages import camera_info_of, image_of, imu_of, stamp_ns
+from shared.logs.records import CameraInfo
 from shared.logs.transforms import StaticTransform, resolve
 
 _NS = 1_000_000_000
@@ -41,12 +39,6 @@ _NS = 1_000_000_000
 def cdr_typestore() -> Typestore:
     """The ROS 2 type store the radar clouds are re-serialized with."""
     return get_typestore(Stores.ROS2_HUMBLE)
-
-
-def stamp_ns(msg: Any) -> int:
-    """A message's header stamp (or a bare Header's) in nanoseconds."""
-    header = msg if hasattr(msg, "stamp") else msg.header
-    return int(header.stamp.sec) * _NS + int(header.stamp.nanosec)
 
 
 @dataclass
@@ -93,7 +85,7 @@ class RosSource:
     def close(self) -> None:
         self.reader.close()
 
-    def _messages(self, topics: list[str]) -> Iterator[tuple[str, str, int, Any]]:
+    def messages(self, topics: list[str]) -> Iterator[tuple[str, str, int, Any]]:
         limit = self.options.limits.message_bytes
         conns = [c for c in self.reader.connections if c.topic in topics]
         for conn, bag_ns, raw in self.reader.messages(connections=conns):
@@ -118,7 +110,7 @@ class RosSource:
         small = [t.imu, *t.tf, *(x for x in (t.camera_info, self.options.radar_trigger) if x)]
         facts = FirstPass()
         radar_seen = t.radar is None
-        for topic, msgtype, bag_ns, msg in self._messages(small + ([t.radar] if t.radar else [])):
+        for topic, msgtype, bag_ns, msg in self.messages(small + ([t.radar] if t.radar else [])):
             if topic == t.radar:
                 if not radar_seen:
                     facts.radar_frame, radar_seen = str(msg.header.frame_id), True
@@ -133,7 +125,7 @@ class RosSource:
                 facts.triggers_stamp.append(stamp_ns(msg))
             elif topic == t.camera_info and facts.camera is None:
                 facts.camera_frame = str(msg.header.frame_id)
-                facts.camera = _camera_info(msg, topic)
+                facts.camera = camera_info_of(msg, topic)
             elif msgtype == sel.TF:
                 self._transforms(facts, topic, msg)
         return facts
@@ -156,52 +148,6 @@ class RosSource:
                     f"{topic}: {key[0]}->{key[1]} taken from its first message as a static "
                     "extrinsic"
                 )
-
-
-def _camera_info(msg: Any, topic: str) -> CameraInfo:
-    def get(name: str) -> Any:
-        return getattr(msg, name, None) if hasattr(msg, name) else getattr(msg, name.upper())
-
-    doc = {
-        "width": int(msg.width),
-        "height": int(msg.height),
-        "K": np.asarray(get("k"), float).tolist(),
-        "D": np.asarray(get("d"), float).tolist(),
-        "distortion_model": str(msg.distortion_model or "plumb_bob"),
-    }
-    return camera_info(doc, topic)
-
-
-def _image(msg: Any, msgtype: str, topic: str, options: ImportOptions) -> tuple[bytes, str]:
-    if msgtype == sel.IMAGE:
-        raw_format = options.image_format
-        return encode_raw_image(msg, topic, raw_format, options.limits.image_pixels), raw_format
-    data = np.asarray(msg.data, np.uint8).tobytes()
-    fmt = "jpeg" if data[:2] == b"\xff\xd8" else "png" if data[:4] == b"\x89PNG" else ""
-    try:
-        width, height = image_size(data)
-    except (ValueError, IndexError, struct.error):
-        fmt = ""
-        width = height = 0
-    if not fmt:
-        raise ImportSourceError(
-            f"{topic}: compressed image of format {msg.format!r} is not JPEG or PNG (the "
-            "formats the log's readers decode)"
-        )
-    if width * height > options.limits.image_pixels:
-        raise ImportSourceError(
-            f"{topic}: compressed image of {width} x {height} pixels is over the "
-            f"{options.limits.image_pixels}-pixel bound"
-        )
-    return data, fmt
-
-
-def _imu(msg: Any, t_ns: int) -> ImuSample:
-    a, w, q = msg.linear_acceleration, msg.angular_velocity, msg.orientation
-    quat = np.array([q.x, q.y, q.z, q.w], float)
-    known = float(np.asarray(msg.orientation_covariance)[0]) != -1.0
-    orientation = quat if known and abs(np.linalg.norm(quat) - 1.0) < 1e-3 else None
-    return ImuSample(t_ns, np.array([a.x, a.y, a.z]), np.array([w.x, w.y, w.z]), orientation)
 
 
 class Stamper:
@@ -232,12 +178,12 @@ def convert(
     topics = [x for x in (t.imu, t.image, t.radar) if x]
     total = source.count(topics)
     fields = RadarFields(t.radar or "", options.doppler_field, options.rcs_field)
-    for done, (topic, msgtype, bag_ns, msg) in enumerate(source._messages(topics), 1):
+    for done, (topic, msgtype, bag_ns, msg) in enumerate(source.messages(topics), 1):
         t_ns = stamper(topic, bag_ns, msg)
         if topic == t.imu:
-            log.write_imu(_imu(msg, t_ns))
+            log.write_imu(imu_of(msg, t_ns))
         elif topic == t.image:
-            data, fmt = _image(msg, msgtype, topic, options)
+            data, fmt = image_of(msg, msgtype, topic, options)
             log.write_image(t_ns, data, fmt)
         else:
             log.write_radar(t_ns, fields.points(msg, cdr_typestore(), options.doppler_sign))
@@ -279,7 +225,7 @@ def import_ros(
     out: Path,
     options: ImportOptions,
     calibration: SourceCalibration,
-    window: Any,
+    window: TimeWindow,
     metadata: dict[str, str],
     progress: Progress | None,
 ) -> tuple[ImportedLog, RosSource]:

@@ -60,6 +60,7 @@ class BagSpec:
     radar: bool = True
     radar_fields: tuple[str, ...] = ("x", "y", "z", "intensity", "velocity")
     radar_stamped: bool = True
+    radar_frame: str = "radar_link"
     trigger: bool = False
     tf: bool = True
     extra: list[tuple[str, str, int, Any]] = field(default_factory=list)
@@ -120,7 +121,7 @@ def messages(ts: Typestore, spec: BagSpec, ros1: bool) -> list[tuple[str, str, i
             out.append(("/cam/camera_info", "sensor_msgs/msg/CameraInfo", t, _info(ts, t, ros1)))
         if spec.radar:
             stamp = t + 50_000_000 if spec.radar_stamped else 0
-            cloud = _cloud(ts, stamp, radar_points(k), spec.radar_fields, ros1)
+            cloud = _cloud(ts, stamp, radar_points(k), spec.radar_fields, ros1, spec.radar_frame)
             if spec.trigger:
                 trig = h(t + 50_000_000, "")
                 out.append(("/radar/trigger", "std_msgs/msg/Header", t + 50_000_000, trig))
@@ -166,7 +167,9 @@ def _info(ts: Typestore, t: int, ros1: bool) -> Any:
     )
 
 
-def _cloud(ts: Typestore, t: int, pts: np.ndarray, names: tuple[str, ...], ros1: bool) -> Any:
+def _cloud(
+    ts: Typestore, t: int, pts: np.ndarray, names: tuple[str, ...], ros1: bool, frame: str
+) -> Any:
     T = ts.types
     offsets = [0, 4, 8, 16, 20][: len(names)]  # TI: 4 bytes of padding after z, 32-byte points
     fields = [
@@ -177,7 +180,7 @@ def _cloud(ts: Typestore, t: int, pts: np.ndarray, names: tuple[str, ...], ros1:
     for col, o in enumerate(offsets):
         buf[:, o : o + 4] = pts[:, col].astype("<f4").view(np.uint8).reshape(-1, 4)
     return T["sensor_msgs/msg/PointCloud2"](
-        header=_header(T, t, "radar_link", ros1),
+        header=_header(T, t, frame, ros1),
         height=1,
         width=len(pts),
         fields=fields,

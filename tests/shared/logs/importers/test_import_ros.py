@@ -26,6 +26,7 @@ from tests.shared.logs.importers.sources import (
     write_bag1,
     write_bag2,
 )
+from visc.cli import main
 
 
 def _reasons(path: Path) -> list[str]:
@@ -156,6 +157,28 @@ def test_mapping_flags_and_calibration_override_the_bag(tmp_path: Path) -> None:
     np.testing.assert_allclose(log.calibration.T_body_radar[:3, 3], [0.03, 0.03, -0.06])
     np.testing.assert_allclose(log.calibration.T_body_camera[:3, :3] @ [0, 0, 1], [1, 0, 0])
     assert _reasons(out) == []
+
+
+def test_an_empty_radar_frame_id_is_named_by_the_frame_flag(tmp_path: Path) -> None:
+    src = write_bag1(tmp_path / "src.bag", BagSpec(radar_frame=""))
+    report = import_log(src, tmp_path / "a.mcap")
+    assert any("no transform body (imu_link) -> radar (frame id empty)" in n for n in report.notes)
+    assert _reasons(tmp_path / "a.mcap") == [
+        "no_calibration:no transform base_link->radar in /tf_static"
+    ]
+    import_log(src, tmp_path / "b.mcap", ImportOptions(frames={"radar": "radar_link"}))
+    T = read_log(tmp_path / "b.mcap").calibration.T_body_radar
+    np.testing.assert_allclose(T, T_BODY_RADAR, atol=1e-12)
+
+
+def test_the_cli_prints_the_table_and_the_validators_verdict(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    src = write_bag1(tmp_path / "src.bag", BagSpec())
+    assert main(["log", "import", str(src), "--out", str(tmp_path / "o.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert "/radar/points" in out
+    assert "valid for labelling (ingest validator: no reasons)" in out
 
 
 def test_window_and_doppler_sign_flags(tmp_path: Path) -> None:

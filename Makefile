@@ -15,7 +15,13 @@ LOCK_OPTIONS := --quiet --strip-extras --allow-unsafe --all-build-deps --extra d
 	--generate-hashes --no-emit-index-url --no-emit-find-links
 LOCK_ARGS ?=
 
-.PHONY: demo test lint typecheck pytest sysdeps venv sync lock lockcheck clean
+# Foxglove's TypeScript readers, for the test that they read our logs (tests/foxglove): the
+# versions and integrity hashes of package-lock.json, installed by `npm ci` (never `npm install`:
+# it would resolve anew) into an ignored node_modules, without running any package's scripts.
+FOXGLOVE := deploy/dev/foxglove
+FOXGLOVE_STAMP := $(FOXGLOVE)/node_modules/.installed
+
+.PHONY: demo test lint typecheck pytest sysdeps venv foxglove sync lock lockcheck clean
 
 venv: $(STAMP)
 
@@ -46,10 +52,17 @@ lock: $(STAMP)
 lockcheck:
 	$(BIN)/python deploy/dev/lock.py check
 
-# Debian packages the tests and the simulator need: PostgreSQL (catalog tests) and Mesa's EGL
-# software renderer (simulator camera). Installed only when missing; needs root or sudo.
+# Debian packages the tests and the simulator need: PostgreSQL (catalog tests), Mesa's EGL
+# software renderer (simulator camera) and node with npm (Foxglove reader test). Installed only
+# when missing; needs root or sudo.
 sysdeps:
 	@bash deploy/dev/install-sysdeps.sh
+
+foxglove: $(FOXGLOVE_STAMP)
+
+$(FOXGLOVE_STAMP): $(FOXGLOVE)/package.json $(FOXGLOVE)/package-lock.json | sysdeps
+	cd $(FOXGLOVE) && npm ci --ignore-scripts --no-audit --no-fund --loglevel=error
+	@touch $@
 
 demo: venv sysdeps
 	$(BIN)/visc demo
@@ -61,11 +74,11 @@ lint: venv
 typecheck: venv
 	$(BIN)/mypy
 
-pytest: venv sysdeps
+pytest: venv sysdeps foxglove
 	$(BIN)/python -m pytest -n 2 $(PYTEST_ARGS)
 
 # Runs all four even when one fails, so one run shows every problem; fails if any failed.
-test: venv sysdeps
+test: venv sysdeps foxglove
 	@status=0; \
 	$(MAKE) --no-print-directory lockcheck || status=1; \
 	$(MAKE) --no-print-directory lint || status=1; \
@@ -74,4 +87,4 @@ test: venv sysdeps
 	exit $$status
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache $(FOXGLOVE)/node_modules

@@ -17,14 +17,18 @@ import json
 import shutil
 import subprocess
 import time
+from contextlib import closing
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
+from shared.catalog import open_catalog
 from shared.cli import ENTRY_POINT_GROUP, settings_from_args
 from shared.config import child_environment, load_settings
+from shared.errors import GateError
 from shared.labels import SUFFIX as SHARD_SUFFIX
 from shared.store import open_store
+from visc.commands.demo_edge import inference_line, wait_swapped, watching_inference
 from visc.commands.demo_processes import (
     INGEST_KEY,
     MODEL_NAME,
@@ -33,7 +37,7 @@ from visc.commands.demo_processes import (
     stopping_all,
     wait_for,
 )
-from visc.commands.demo_round import federated_round
+from visc.commands.demo_round import demo_settings, federated_round
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -196,26 +200,30 @@ def _publish_and_deploy(
     demo.wait_for_event("model-router", "router_started")
     demo.start("model-server", ["model", "serve", "--connect", endpoint])
     demo.wait_for_event("model-server", "model_server_started")
-    vehicle = vehicles[0]
+    with closing(open_catalog(demo_settings(demo).catalog)) as db:
+        promoted = db.latest_promoted(MODEL_NAME)
+    if promoted is None:
+        raise GateError(f"demo: deploy: publishing promoted no {MODEL_NAME}")
+    vehicle, spool = vehicles[0], demo.work / "spool-model"
     name = f"{vehicle}-model"
     drives = sorted(str(p) for p in held_out.rglob("*.mcap"))
-    demo.start(
-        name,
-        [
-            "edge", "run", "--vehicle", vehicle, "--spool", str(demo.work / "spool-model"),
-            "--replay", *drives, "--private-key", str(demo.work / "keys" / f"{vehicle}.key"),
-            "--ingest-key", f"{demo.work / INGEST_KEY}.pub",
-            "--connect", endpoint, "--model", MODEL_NAME, "--model-key", f"{key}.pub",
-        ],
-        env=child_environment({"VISC_EDGE__MODEL_POLL_S": "1"}),
-    )  # fmt: skip
-    started = time.monotonic()
-    demo.wait_for_event(name, "model_updated")
-    demo.wait_for_event(name, "inference")
-    log = (demo.work / "logs" / f"{name}.log").read_text(errors="replace").splitlines()
-    for wanted in (" model_updated ", " inference "):
-        line = next(x for x in log if wanted in x)
-        print(f"demo: vehicle {vehicle}:{line.split(':', 3)[-1]}")
+    # Subscribed before the vehicle starts, so its first summaries are seen.
+    with watching_inference(endpoint, vehicle) as inference:
+        demo.start(
+            name,
+            [
+                "edge", "run", "--vehicle", vehicle, "--spool", str(spool),
+                "--replay", *drives, "--private-key", str(demo.work / "keys" / f"{vehicle}.key"),
+                "--ingest-key", f"{demo.work / INGEST_KEY}.pub",
+                "--connect", endpoint, "--model", MODEL_NAME, "--model-key", f"{key}.pub",
+            ],
+            env=child_environment({"VISC_EDGE__MODEL_POLL_S": "1"}),
+        )  # fmt: skip
+        started = time.monotonic()
+        swapped = wait_swapped(demo, {vehicle: spool}, promoted.version, timeout_s=120.0)
+        print(f"demo: vehicle {swapped}")
+        summary = inference.wait(demo, vehicle, promoted.version)
+    print(f"demo: vehicle {vehicle}: {inference_line(summary)}")
     print(f"demo: deploy: fetched, verified, swapped and ran in {time.monotonic() - started:.1f} s")
     demo.stop({name})
     federated_round(demo, endpoint, key, held_out, vehicles, seed)

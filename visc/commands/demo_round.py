@@ -26,7 +26,8 @@ from typing import Any
 from shared.catalog import open_catalog
 from shared.config import Settings, child_environment, load_settings
 from shared.errors import GateError, NotFoundError
-from visc.commands.demo_processes import INGEST_KEY, MODEL_NAME, Demo, tail, wait_for
+from visc.commands.demo_edge import answer_line, edge_status, wait_swapped
+from visc.commands.demo_processes import INGEST_KEY, MODEL_NAME, Demo, tail
 
 # A demo-sized round: the drives are short and the machine small. Each vehicle trains
 # FED_LOCAL_STEPS steps on at most FED_MAX_PAIRS of its radar frame pairs (the round's signed
@@ -92,10 +93,11 @@ def federated_round(
     code = demo.wait_exit("round", duration + FED_PUBLISH_S)
     log = demo.work / "logs" / "round.log"
     doc = round_result(result)
+    spools = {vehicle: demo.work / "spool" / vehicle for vehicle in vehicles}
     if code not in (ROUND_PROMOTED, ROUND_REJECTED) and not left_out(code, doc):
+        newest = {v: answer_line(edge_status(demo, v, s), None) for v, s in spools.items()}
         answers = "".join(
-            f"\n{vehicle}: {answer_line(latest_answer(demo, vehicle))}; last round event: "
-            f"{last_fed_event(demo, name)}"
+            f"\n{vehicle}: {newest[vehicle]}; last round event: {last_fed_event(demo, name)}"
             for vehicle, name in zip(vehicles, daemons, strict=True)
         )
         raise GateError(
@@ -103,9 +105,9 @@ def federated_round(
         )
     if doc is None:
         raise GateError(f"federated round: no result in {result}; see {log}\n{tail(log)}")
-    for vehicle in vehicles:
-        answer = demo.work / "spool" / vehicle / "fed" / f"{doc['round']}.json"
-        print(f"demo: vehicle {vehicle}: {answer_line(answer)}")
+    for vehicle, spool in spools.items():
+        answer = answer_line(edge_status(demo, vehicle, spool), doc["round"])
+        print(f"demo: vehicle {vehicle}: {answer}")
     print(f"demo: round {doc['round']}: {round_line(doc, base.version, base.metrics)}")
     summary = doc["summary"]
     if code == ROUND_REJECTED:
@@ -114,8 +116,7 @@ def federated_round(
         print(f"demo: federated round: updates left out at aggregation "
               f"({summary['refused']}); the fleet stays on {base.version}")  # fmt: skip
     elif doc["outcome"] == "promoted":
-        line = wait_model_updated(demo, daemons, str(summary["candidate"]))
-        print(f"demo: vehicle {line}")
+        print(f"demo: vehicle {wait_swapped(demo, spools, str(summary['candidate']))}")
     else:  # "unchanged": these averaged weights were published before
         print(f"demo: federated round: {doc['message']}")
     elapsed = time.monotonic() - started
@@ -142,25 +143,6 @@ def demo_settings(demo: Demo) -> Settings:
     return load_settings(overrides={"data_dir": demo.work})
 
 
-def answer_line(path: Path) -> str:
-    """What one vehicle did in the round, from its answer file (``SPOOL/fed/{round}.json``)."""
-    try:
-        answer: dict[str, Any] = json.loads(path.read_bytes())
-    except FileNotFoundError:
-        return "did not answer the round"
-    except (OSError, ValueError) as err:
-        return f"unreadable answer {path}: {err}"
-    if answer.get("status") != "sent":
-        return f"{answer.get('status')}: {answer.get('error', '')}".rstrip(": ")
-    reply = answer.get("reply") or {}
-    return (
-        f"trained {answer['steps']} steps on {answer['n_pairs']} pairs in "
-        f"{answer.get('train_s') or 0:.1f} s, L_self {answer['loss_before']:.4f} -> "
-        f"{answer['loss_after']:.4f}, delta norm {answer.get('delta_norm') or 0:.4f}; sent "
-        f"{answer['size']} bytes, stored at {reply.get('object_key', '?')}"
-    )
-
-
 def round_line(doc: Mapping[str, Any], base_version: str, base_metrics: Mapping[str, Any]) -> str:
     """The round's aggregate and outcome, from ``visc train round --json``."""
     summary = doc.get("summary") or {}
@@ -183,32 +165,8 @@ def round_line(doc: Mapping[str, Any], base_version: str, base_metrics: Mapping[
     return "; ".join(parts)
 
 
-def latest_answer(demo: Demo, vehicle: str) -> Path:
-    """The vehicle's newest round answer file (round ids sort by time), or a missing path."""
-    found = sorted((demo.work / "spool" / vehicle / "fed").glob("r-*.json"))
-    return found[-1] if found else demo.work / "spool" / vehicle / "fed" / "none.json"
-
-
 def last_fed_event(demo: Demo, name: str) -> str:
+    """The daemon's last ``fed_*`` structured event (to say why a round failed)."""
     log = demo.work / "logs" / f"{name}.log"
     lines = [x for x in tail(log, 10_000).splitlines() if " fed_" in x]
     return lines[-1].split(": ", 1)[-1] if lines else "no round event logged"
-
-
-def wait_model_updated(demo: Demo, daemons: list[str], version: str) -> str:
-    """Wait until one of the ``daemons`` swaps to ``version``; ``NAME: the event``."""
-    wanted = f" model_updated model={MODEL_NAME} version={version}"
-    found: list[str] = []
-
-    def updated() -> bool:
-        for name in daemons:
-            log = demo.work / "logs" / f"{name}.log"
-            text = log.read_text(errors="replace") if log.exists() else ""
-            line = next((x for x in text.splitlines() if wanted in x), None)
-            if line is not None:
-                found.append(f"{name.removesuffix('-fed')}:{line.split(':', 3)[-1]}")
-                return True
-        return False
-
-    wait_for(f"a vehicle to swap to {version}", updated, 60.0, demo)
-    return found[0]

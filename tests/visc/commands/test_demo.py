@@ -4,56 +4,100 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
+from contextlib import closing
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from edge_agent.fed_answers import FedAnswer, FedAnswers
+from edge_agent.fed_answers import FED_DIR, FedAnswer, FedAnswers
+from edge_agent.inference import Inference, RadarTap
+from edge_agent.model_runtime import ModelSlot
 from shared.catalog import open_catalog
-from shared.config import load_settings
+from shared.config import ZenohSettings, load_settings
 from shared.errors import GateError, UnavailableError
+from shared.transport.router import open_router
+from shared.transport.session import open_session
+from tests.edge_agent.federation import running_model
+from tests.edge_agent.test_status_command import install
 from tests.servers.visc import env_for
-from visc.commands.demo_processes import MODEL_NAME, Demo, free_port, stopping_all
-from visc.commands.demo_round import (
-    FED_LOCAL_STEPS,
-    ROUND_ABANDONED,
+from visc.commands.demo_edge import (
     answer_line,
-    left_out,
-    round_line,
+    edge_status,
+    inference_line,
+    round_answer,
+    swap_line,
+    watching_inference,
 )
+from visc.commands.demo_processes import MODEL_NAME, Demo, free_port, stopping_all
+from visc.commands.demo_round import FED_LOCAL_STEPS, ROUND_ABANDONED, left_out, round_line
 
 ROUND = "r-20261213T151551-37ba00b8"
 
 
-def test_a_sent_answer_reads_as_steps_pairs_losses_and_where_it_is_stored(tmp_path: Path) -> None:
-    answers = FedAnswers(tmp_path / "fed")
-    answers.put(
-        FedAnswer(
-            round=ROUND, model=MODEL_NAME, base_version="v1", status="sent", sha256="ab" * 32,
-            size=199056, n_pairs=64, steps=10, loss_before=0.40681, loss_after=0.40279,
-            train_s=5.08, delta_norm=0.0886, reply={"object_key": f"fed/{ROUND}/car.safetensors"},
-        )
+def sent(round_id: str = ROUND, at: str = "2026-12-13T15:20:00Z") -> FedAnswer:
+    return FedAnswer(
+        round=round_id, model=MODEL_NAME, base_version="v1", status="sent", sha256="ab" * 32,
+        size=199056, n_pairs=64, steps=10, loss_before=0.40681, loss_after=0.40279,
+        train_s=5.08, delta_norm=0.0886, reply={"object_key": f"fed/{round_id}/car.safetensors"},
+        updated_at=at,
     )  # fmt: skip
 
-    line = answer_line(tmp_path / "fed" / f"{ROUND}.json")
 
-    assert line == (
+def test_the_demo_reads_round_answers_and_the_running_version_from_edge_status(
+    tmp_path: Path,
+) -> None:
+    spool = tmp_path / "spool"
+    answers = FedAnswers(spool / FED_DIR)  # what the vehicle's federated client records
+    answers.put(sent())
+    answers.put(FedAnswer(round="r-later", model=MODEL_NAME, base_version="v1",
+                          status="abandoned", error="non-finite loss",
+                          updated_at="2026-12-13T16:00:00Z"))  # fmt: skip
+    install(spool, ("v1", 1))
+
+    status = edge_status(Demo(tmp_path / "demo", set()), "car-1", spool)  # `visc edge status`
+
+    assert status is not None
+    assert answer_line(status, ROUND) == (
         "trained 10 steps on 64 pairs in 5.1 s, L_self 0.4068 -> 0.4028, delta norm 0.0886; "
         f"sent 199056 bytes, stored at fed/{ROUND}/car.safetensors"
     )
+    assert answer_line(status, None) == "abandoned: non-finite loss"  # the newest
+    assert round_answer(status, None) == status.rounds[0]
+    assert answer_line(status, "r-other") == "did not answer the round"
+    assert swap_line(status, "v1") == f"swapped to {MODEL_NAME} v1 (release 1 accepted)"
+    assert swap_line(status, "v2") is None
+    failed = edge_status(Demo(tmp_path / "demo", set()), "car-1", tmp_path / "no-spool")
+    assert failed is None
+    assert answer_line(failed, ROUND) == "no status (`visc edge status` failed)"
 
 
-def test_an_abandoned_or_missing_answer_says_so(tmp_path: Path) -> None:
-    answers = FedAnswers(tmp_path / "fed")
-    answers.put(
-        FedAnswer(
-            round=ROUND, model=MODEL_NAME, base_version="v1", status="abandoned",
-            error="non-finite loss",
-        )
-    )  # fmt: skip
-
-    assert answer_line(tmp_path / "fed" / f"{ROUND}.json") == "abandoned: non-finite loss"
-    assert answer_line(tmp_path / "fed" / "r-other.json") == "did not answer the round"
+def test_the_demo_sees_the_inference_summaries_a_vehicle_publishes(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    slot = ModelSlot()
+    slot.swap(running_model("v1"))
+    tap = RadarTap(())
+    cloud = np.random.default_rng(0).uniform(-10, 10, (50, 5)).astype(np.float32)
+    with (
+        open_router(ZenohSettings(listen=[endpoint])),
+        closing(open_session(ZenohSettings(mode="client", connect=[endpoint]))) as vehicle,
+    ):
+        inference = Inference(slot, tap, "car-1", lambda key, data: vehicle.put(key, data))
+        with watching_inference(endpoint, "car-1") as watch:
+            for i in range(100):  # until the subscription has reached the router
+                tap.add(i * 100_000_000, cloud)
+                assert inference.step().outcome in ("ran", "idle")
+                if watch.first("v1") is not None:
+                    break
+                time.sleep(0.05)
+            summary = watch.first("v1")
+    assert summary is not None
+    assert (summary["vehicle"], summary["model"], summary["version"]) == ("car-1", MODEL_NAME, "v1")
+    line = inference_line(summary)
+    assert line.startswith(f"inference vehicle=car-1 model={MODEL_NAME} version=v1 ")
+    assert " t_ns=" in line
+    assert " ego_translation_m=[" in line
 
 
 def _doc(outcome: str, **summary: object) -> dict[str, object]:
@@ -148,7 +192,7 @@ def test_the_demo_ends_with_a_federated_round_that_is_promoted_or_kept_by_the_ga
     if summary["outcome"] == "promoted":
         assert candidate.state.value == "promoted"
         assert f"promoted {candidate.version} (release 2)" in out
-        assert f"model_updated model={MODEL_NAME} version={candidate.version}" in out
+        assert f": swapped to {MODEL_NAME} {candidate.version} (release 2 accepted)" in out
         assert "demo: federated round: promoted in " in out
     else:
         assert summary["outcome"] == "rejected", summary

@@ -17,7 +17,7 @@ from edge_agent.recorder import Recorder
 from edge_agent.sources import ReplaySource
 from edge_agent.spool import Spool
 from shared.errors import UnavailableError
-from shared.logs import LogWriter
+from shared.logs import LogWriter, salvage
 from shared.logs.writer import Compression
 from tests.foxglove.views import (
     SCRIPT,
@@ -121,6 +121,18 @@ def test_foxglove_reads_every_message_of_an_edge_recorded_log(logs: dict[str, Pa
     assert report["statistics"]["chunk_count"] > 1  # flushed every 0.1 s
     counts = {t: (s["schema"], s["count"]) for t, s in report["topics"].items()}
     assert counts == shared_logs_counts(logs["sim"])  # every message of the drive recorded
+
+
+def test_foxglove_reads_a_recording_salvaged_after_a_crash(
+    logs: dict[str, Path], tmp_path: Path
+) -> None:
+    data = logs["edge"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])  # the power went mid-chunk
+    report = salvage(cut, tmp_path / "salvaged.mcap")
+    assert report.truncated
+    seen = assert_foxglove_agrees(report.path_out)
+    assert {t: s["count"] for t, s in seen["topics"].items()} == report.topics
 
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])

@@ -86,8 +86,12 @@ class RosSource:
         self.reader.close()
 
     def messages(self, topics: list[str]) -> Iterator[tuple[str, str, int, Any]]:
+        """(topic, type, bag time, message) of ``topics`` in bag order, each bounded before it
+        is deserialized."""
         limit = self.options.limits.message_bytes
         conns = [c for c in self.reader.connections if c.topic in topics]
+        if not conns:  # rosbags reads every connection when given none
+            return
         for conn, bag_ns, raw in self.reader.messages(connections=conns):
             if len(raw) > limit:
                 raise ImportSourceError(
@@ -105,16 +109,20 @@ class RosSource:
     def count(self, topics: list[str]) -> int:
         return sum(c.msgcount for c in self.reader.connections if c.topic in topics)
 
+    def first_frame(self, topic: str | None) -> str:
+        """The header frame id of a topic's first message ("" for none)."""
+        if topic is None:
+            return ""
+        for *_, msg in self.messages([topic]):
+            return str(msg.header.frame_id)
+        return ""
+
     def first_pass(self) -> FirstPass:
         t = self.topics
         small = [t.imu, *t.tf, *(x for x in (t.camera_info, self.options.radar_trigger) if x)]
-        facts = FirstPass()
-        radar_seen = t.radar is None
-        for topic, msgtype, bag_ns, msg in self.messages(small + ([t.radar] if t.radar else [])):
-            if topic == t.radar:
-                if not radar_seen:
-                    facts.radar_frame, radar_seen = str(msg.header.frame_id), True
-                continue
+        facts = FirstPass(radar_frame=self.first_frame(t.radar))
+        facts.camera_frame = self.first_frame(t.image) if t.camera_info is None else ""
+        for topic, msgtype, bag_ns, msg in self.messages(small):
             if topic == t.imu:
                 stamp = stamp_ns(msg)
                 facts.imu_frame = facts.imu_frame or str(msg.header.frame_id)

@@ -171,6 +171,23 @@ def test_an_empty_radar_frame_id_is_named_by_the_frame_flag(tmp_path: Path) -> N
     np.testing.assert_allclose(T, T_BODY_RADAR, atol=1e-12)
 
 
+def test_images_without_camera_info_take_intrinsics_from_the_calibration(tmp_path: Path) -> None:
+    src = write_bag1(tmp_path / "src.bag", BagSpec(camera_info=False))
+    report = import_log(src, tmp_path / "a.mcap")
+    assert any("images without intrinsics" in n for n in report.notes)
+    reasons = _reasons(tmp_path / "a.mcap")
+    assert reasons == [
+        "missing_topic:/camera/camera_info",
+        "no_calibration:no /camera/camera_info message",
+    ]
+    cal = tmp_path / "cal.yaml"
+    cal.write_text("camera: {width: 32, height: 24, intrinsics: [30, 30, 16, 12], D: []}\n")
+    import_log(src, tmp_path / "b.mcap", ImportOptions(calibration=cal))
+    assert _reasons(tmp_path / "b.mcap") == []
+    log = read_log(tmp_path / "b.mcap")
+    np.testing.assert_allclose(log.calibration.T_body_camera, T_BODY_CAMERA, atol=1e-12)
+
+
 def test_the_cli_prints_the_table_and_the_validators_verdict(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -29,6 +29,10 @@ class SpoolMissingError(SpoolError, NotFoundError):
     """The spool folder a reader names does not exist (``visc edge status``)."""
 
 
+class StatusFormatError(EdgeError, InvalidInputError):
+    """Bytes that are not a vehicle status of this schema version (``visc edge status --json``)."""
+
+
 class SourceError(EdgeError, InvalidInputError):
     """A sensor source cannot be read (e.g. a replay file that is not an MCAP log)."""
 

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Final, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from edge_agent.errors import SpoolError, SpoolMissingError
+from edge_agent.errors import SpoolError, SpoolMissingError, StatusFormatError
 from edge_agent.fed_answers import FED_DIR, FedAnswer, FedAnswers
 from edge_agent.installed import MODELS_DIR, InstalledModels
 from edge_agent.release_state import read_release_state
@@ -158,8 +158,17 @@ class VehicleStatus(_Record):
 
     @classmethod
     def from_json(cls, data: str | bytes) -> VehicleStatus:
-        """Parse what :meth:`to_json` (``visc edge status --json``) wrote."""
-        return cls.model_validate_json(data)
+        """Parse what :meth:`to_json` (``visc edge status --json``) wrote.
+
+        Raises:
+            StatusFormatError: not a status of schema version 1.
+        """
+        try:
+            return cls.model_validate_json(data)
+        except ValidationError as err:
+            raise StatusFormatError(
+                f"not a vehicle status of schema {STATUS_SCHEMA_VERSION}: {err}"
+            ) from err
 
     def model(self, name: str) -> InstalledModel | None:
         return next((m for m in self.models if m.name == name), None)

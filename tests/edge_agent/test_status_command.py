@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from edge_agent.errors import StatusFormatError
 from edge_agent.fed_answers import FED_DIR, FedAnswer, FedAnswers
 from edge_agent.installed import MODELS_DIR
 from edge_agent.model_client import ModelClient
@@ -126,6 +127,8 @@ def test_status_json_gives_the_queue_the_installed_models_and_the_rounds_newest_
     assert (sent.loss_before, sent.loss_after) == (0.40681, 0.40279)
     assert sent.object_key == "fed/r-2/car-7.safetensors"
     assert status.rounds[1].error == "non-finite loss"
+    with pytest.raises(StatusFormatError, match="schema 1"):
+        VehicleStatus.from_json(out.replace('"schema": 1', '"schema": 2'))
 
 
 def test_status_text_is_one_line_for_the_queue_and_one_per_model_version_and_round(

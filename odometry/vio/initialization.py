@@ -22,14 +22,30 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from odometry.vio.gyro_bias import gyro_bias_from_rotations
 from odometry.vio.imu import ImuStream, gravity_aligned_rotation
 from odometry.vio.params import VioParams
 from odometry.vio.records import FeatureFrame, InitMode, VelocityMeasurement
+from odometry.vio.sfm import window_structure
+from odometry.vio.standstill import feature_motion
 from odometry.vio.window import refine_window
+
+__all__ = [
+    "InitialState",
+    "feature_motion",
+    "moving_state",
+    "static_start",
+    "static_state",
+    "velocity_state",
+    "window_gyro_bias",
+]
 
 _MAX_INIT_LANDMARKS = 60
 #: starting speeds (m/s) of the window refinement when the closed-form scale is unreliable
 _SPEED_HYPOTHESES_MS = (2.0, 6.0, 15.0, 0.7)
+#: rad, RMS disagreement of visual and bias-corrected gyro rotations per keyframe interval
+#: beyond which the window's structure is wrong (a good one agrees to about a milliradian)
+_MAX_ROTATION_RMS = 0.01
 
 
 @dataclass(frozen=True)
@@ -46,6 +62,8 @@ class InitialState:
     velocity: np.ndarray  # (W, 3)
     gyro_bias: np.ndarray  # (3,)
     window: tuple[int, ...]
+    gyro_bias_sigma: float | None = None  # rad/s, the bias prior's; None: the default
+    vibrating: bool = False  # a standstill the camera found under an IMU that vibrates at rest
 
 
 def static_start(
@@ -77,25 +95,18 @@ def static_start(
     return np.stack([acc.mean(axis=0), gyr.mean(axis=0)])
 
 
-def feature_motion(a: FeatureFrame, b: FeatureFrame, min_common: int = 1) -> float:
-    """90th percentile displacement of the tracks common to two frames (normalised).
-
-    Not the median: moving straight at a far scene leaves the features near the focus of
-    expansion almost still, while the peripheral ones move. Infinite when fewer than
-    ``min_common`` tracks survive from ``a`` to ``b``: a still camera keeps its tracks, and the
-    few that survive a moving camera in smoke (often one or two, near the focus of expansion)
-    say nothing about standstill."""
-    _, ia, ib = np.intersect1d(a.track_ids, b.track_ids, return_indices=True)
-    if len(ia) < max(min_common, 1):
-        return float("inf")
-    return float(np.percentile(np.linalg.norm(a.xy[ia] - b.xy[ib], axis=1), 90))
-
-
-def static_state(index: int, means: np.ndarray) -> InitialState:
-    """The state of a vehicle at rest whose mean (accel, gyro) readings are ``means``."""
+def static_state(
+    index: int, means: np.ndarray, gyro_bias_sigma: float | None = None
+) -> InitialState:
+    """The state of a vehicle at rest whose mean (accel, gyro) readings are ``means``; a
+    ``gyro_bias_sigma`` marks a vibrating standstill (the bias prior measured at the start)."""
     T = np.eye(4)
     T[:3, :3] = gravity_aligned_rotation(means[0])
-    return InitialState("static", index, T[None], np.zeros((1, 3)), means[1].copy(), (index,))
+    vibrating = gyro_bias_sigma is not None
+    zero = np.zeros((1, 3))
+    return InitialState(
+        "static", index, T[None], zero, means[1].copy(), (index,), gyro_bias_sigma, vibrating
+    )
 
 
 def velocity_state(
@@ -136,14 +147,17 @@ def moving_state(
     T_body_camera: np.ndarray,
     params: VioParams,
     velocities: Sequence[VelocityMeasurement] = (),
+    gyro_bias: np.ndarray | None = None,
 ) -> InitialState | None:
-    """Align the keyframes ``indices`` (a window) with the IMU; None when ill-conditioned."""
+    """Align the keyframes ``indices`` (a window) with the IMU, preintegrated about
+    ``gyro_bias`` (None: zero); None when ill-conditioned."""
     if len(indices) < 4:
         return None
     frames = [keyframes[i] for i in indices]
-    zero = gtsam.imuBias.ConstantBias()
+    bg = np.zeros(3) if gyro_bias is None else np.asarray(gyro_bias, float)
+    bias = gtsam.imuBias.ConstantBias(np.zeros(3), bg)
     R, dp, dv, tk = [np.eye(3)], [np.zeros(3)], [np.zeros(3)], [0.0]
-    pim = gtsam.PreintegratedCombinedMeasurements(pim_params, zero)
+    pim = gtsam.PreintegratedCombinedMeasurements(pim_params, bias)
     for a, b in itertools.pairwise(frames):
         dt, acc, gyr = stream.pieces(a.t_ns, b.t_ns)
         for k in range(len(dt)):
@@ -179,7 +193,7 @@ def moving_state(
         T[:, :3, :3] = R_w0 @ Rk
         T[:, :3, 3] = (t_bc + scale * centres - Rk @ t_bc) @ R_w0.T
         vel = (v0 + g0 * t[:, None] + dvk) @ R_w0.T
-        refined = refine_window(stream, pim_params, frames, T_body_camera, params, T, vel)
+        refined = refine_window(stream, pim_params, frames, T_body_camera, params, T, vel, bias)
         if refined is None:
             continue
         speed = float(np.linalg.norm(refined[1], axis=1).mean())
@@ -190,7 +204,29 @@ def moving_state(
         speeds.append(speed)
     if best is None:
         return None
-    return InitialState("moving", indices[0], best[1], best[2], np.zeros(3), tuple(indices))
+    return InitialState("moving", indices[0], best[1], best[2], bg.copy(), tuple(indices))
+
+
+def window_gyro_bias(
+    stream: ImuStream,
+    keyframes: Sequence[FeatureFrame],
+    indices: Sequence[int],
+    T_body_camera: np.ndarray,
+    params: VioParams,
+) -> np.ndarray | None:
+    """The gyro bias of a VINS-style start of the window ``indices``: up-to-scale structure by
+    vision alone, then the bias that reconciles its rotations with the gyro's. None when the
+    structure fails or the bias cannot reconcile them (a wrong structure)."""
+    if len(indices) < 4:
+        return None
+    frames = [keyframes[i] for i in indices]
+    structure = window_structure(frames, params.moving_init_min_parallax)
+    if structure is None:
+        return None
+    bias, rms = gyro_bias_from_rotations(stream, frames, structure.R_c0_ck, T_body_camera[:3, :3])
+    if rms > _MAX_ROTATION_RMS or np.linalg.norm(bias) > params.still_max_gyro_bias:
+        return None
+    return bias
 
 
 def _align(

@@ -74,6 +74,38 @@ class VioParams(BaseModel):
     static_min_tracks: int = Field(
         20, ge=1, description="tracks that must survive a still window (fewer: not still)"
     )
+    still_min_tracks: int = Field(
+        10,
+        ge=1,
+        description=(
+            "tracks that frames static_window_s apart share on average for the camera to "
+            "call a vibrating IMU still (MicroEuroc: ~24 per frame, ~13 survive 0.5 s)"
+        ),
+    )
+    still_force_steadiness: float = Field(
+        0.2,
+        gt=0,
+        description=(
+            "m/s²; the mean specific forces of a window's quarters agree this well at a "
+            "standstill however the IMU vibrates (MicroEuroc, rotors on: at most 0.084)"
+        ),
+    )
+    still_rate_steadiness: float = Field(
+        0.03,
+        gt=0,
+        description="rad/s; the same for the mean rates (MicroEuroc standing: at most 0.013)",
+    )
+    still_max_gyro_bias: float = Field(
+        0.3, gt=0, description="rad/s; a larger steady rate under a still camera is no bias"
+    )
+    moving_init_min_parallax: float = Field(
+        0.02,
+        gt=0,
+        description=(
+            "median feature displacement (normalised, 10 px at f=500) of the structure's "
+            "reference pair; below it the window has too little motion to start from"
+        ),
+    )
     vibration_inflation: float = Field(
         2.0,
         gt=0,

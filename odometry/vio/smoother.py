@@ -27,11 +27,11 @@ from odometry.vio.graph import VisualInertialGraph
 from odometry.vio.imu import ImuStream, preintegration_params
 from odometry.vio.initialization import (
     InitialState,
-    feature_motion,
     moving_state,
     static_start,
     static_state,
     velocity_state,
+    window_gyro_bias,
 )
 from odometry.vio.noise import ImuNoiseProfile
 from odometry.vio.params import VioParams
@@ -41,9 +41,16 @@ from odometry.vio.records import (
     VelocityMeasurement,
     VioTrajectory,
 )
+from odometry.vio.standstill import (
+    camera_still,
+    feature_motion,
+    gyro_bias_sigma,
+    steady_imu,
+    vibrating_standstill,
+)
 from shared.logs import ImuSeries
 
-_MAX_INIT_DELAY_S = 20.0  # a moving start is retried this far into the log
+_INIT_STEP_NS = 1_000_000_000  # a start is tried at keyframes this far apart
 
 
 def select_keyframes(frames: Sequence[FeatureFrame], interval_s: float) -> list[int]:
@@ -136,7 +143,7 @@ def estimate_trajectory(
     graph.update()
     state = gtsam.NavState(gtsam.Pose3(init.T_world_body[0]), init.velocity[0])
     vel_times = np.array([m.t_ns for m in vel], np.int64)
-    rejected = 0
+    rejected = still = 0
     blind = np.zeros(len(keyframes), bool)
     blind[first] = len(keyframes[first]) < params.min_tracked_features
     for k in range(first + 1, len(keyframes)):
@@ -156,8 +163,10 @@ def estimate_trajectory(
         graph.insert(B(k), bias, t_s)
         blind[k] = len(b) < params.min_tracked_features
         blind_limit = params.blind_still_speed if feels_motion else 0.0
-        if _stationary(stream, keyframes, k, blind, vel, vel_times, params, v, blind_limit):
+        still_args = (vel, vel_times, params, v, blind_limit, init.vibrating)
+        if _stationary(stream, keyframes, k, blind, *still_args):
             _add_still(graph, k, params)
+            still += 1
         for m in _velocities_in(vel, vel_times, a.t_ns, b.t_ns):
             rejected += not _add_velocity(graph, stream, pim_params, k - 1, state, m, bias, params)
         poses[k] = pose.matrix()
@@ -207,6 +216,7 @@ def estimate_trajectory(
             "landmarks_dropped": float(dropped),
             "window_restarts": float(graph.restarts),
             "velocities_rejected": float(rejected),
+            "still_keyframes": float(still),
             "projections": float(graph.n_projections),
             "init_delay_s": (keyframes[first].t_ns - keyframes[0].t_ns) / 1e9,
             "sweep_s": sweep_s,
@@ -254,46 +264,99 @@ def _initialise(
     velocities: Sequence[VelocityMeasurement],
     source: str,
 ) -> InitialState:
-    """Static start if the first window is still; else from measured velocities if there are
-    any; else the first moving vision–IMU alignment that holds."""
+    """The first start the log allows, trying a start every second over the whole log.
+
+    At the first keyframe: a standstill (a quiet IMU, or a still camera over a vibrating but
+    steady IMU), else measured velocities, else a moving vision–IMU alignment. At later ones
+    the moving alignment comes first (as it always did), then the standstill and velocities.
+    """
     t = np.array([f.t_ns for f in keyframes], np.int64)
-    window_ns = int(params.init_window_s * 1e9)
-    first_window = [i for i in range(len(t)) if t[i] <= t[0] + window_ns]
-    means = static_start(
-        stream,
-        int(t[0]),
-        int(t[first_window[-1]]),
-        params,
-        [keyframes[i] for i in first_window],
-        velocities,
-    )
-    if means is not None:
-        return static_state(0, means)
-    by_velocity = velocity_state(stream, keyframes, 0, params.init_window_s, velocities)
-    if by_velocity is not None:
-        return by_velocity
     start = 0
-    while t[start] - t[0] <= _MAX_INIT_DELAY_S * 1e9:
-        length = params.moving_init_window_s
-        while length <= params.max_init_window_s + 1e-9:
-            idx = [i for i in range(start, len(t)) if t[i] <= t[start] + int(length * 1e9)]
-            state = moving_state(
-                stream, pim_params, keyframes, idx, T_body_camera, params, velocities
-            )
+    while True:
+        tries = (_still_start, _velocity_start, _moving_start)
+        if start > 0:
+            tries = (_moving_start, _still_start, _velocity_start)
+        for attempt in tries:
+            state = attempt(stream, pim_params, keyframes, start, T_body_camera, params, velocities)
             if state is not None:
                 return state
-            if idx[-1] == len(t) - 1:
-                break
-            length *= 2
-        nxt = np.searchsorted(t, t[start] + 1_000_000_000)
+        nxt = int(np.searchsorted(t, t[start] + _INIT_STEP_NS))
         if nxt >= len(t) - 3:
             break
-        start = int(nxt)
+        start = nxt
     raise InitializationError(
-        f"{source}: could not initialise: the start is not stationary and no window of up to "
-        f"{params.max_init_window_s} s in the first {_MAX_INIT_DELAY_S:.0f} s had enough "
-        "tracked features and motion to align vision with the IMU"
+        f"{source}: could not initialise: no standstill (a quiet IMU, or a still camera over a "
+        f"steady IMU) and no window of up to {params.max_init_window_s} s anywhere in the "
+        f"{(t[-1] - t[0]) / 1e9:.1f} s of camera frames had enough tracked features and motion "
+        "to align vision with the IMU"
     )
+
+
+def _still_start(
+    stream: ImuStream,
+    pim_params: gtsam.PreintegrationCombinedParams,
+    keyframes: Sequence[FeatureFrame],
+    i: int,
+    T_body_camera: np.ndarray,
+    params: VioParams,
+    velocities: Sequence[VelocityMeasurement],
+) -> InitialState | None:
+    """A standstill over ``init_window_s`` from keyframe ``i``: a quiet IMU (as always), else a
+    still camera over a steady, vibrating IMU whose mean rate is the gyro bias."""
+    t0 = keyframes[i].t_ns
+    window = [f for f in keyframes[i:] if f.t_ns <= t0 + params.init_window_s * 1e9]
+    t1 = window[-1].t_ns
+    means = static_start(stream, t0, t1, params, window, velocities)
+    if means is not None:
+        return static_state(i, means)
+    means = vibrating_standstill(stream, window, params, velocities)
+    if means is None:
+        return None
+    sigma = gyro_bias_sigma(stream, t0, t1, params.imu.gyro_noise_density)
+    return static_state(i, means, sigma)
+
+
+def _velocity_start(
+    stream: ImuStream,
+    pim_params: gtsam.PreintegrationCombinedParams,
+    keyframes: Sequence[FeatureFrame],
+    i: int,
+    T_body_camera: np.ndarray,
+    params: VioParams,
+    velocities: Sequence[VelocityMeasurement],
+) -> InitialState | None:
+    return velocity_state(stream, keyframes, i, params.init_window_s, velocities)
+
+
+def _moving_start(
+    stream: ImuStream,
+    pim_params: gtsam.PreintegrationCombinedParams,
+    keyframes: Sequence[FeatureFrame],
+    i: int,
+    T_body_camera: np.ndarray,
+    params: VioParams,
+    velocities: Sequence[VelocityMeasurement],
+) -> InitialState | None:
+    """A moving start at keyframe ``i`` over a window of ``moving_init_window_s``, doubled
+    while it fails up to ``max_init_window_s``. VINS-style: the gyro bias comes first from the
+    window's visual rotations; one within the prior's sigma is what the zero-bias alignment
+    always absorbed, so it is used only when larger (a real, uncalibrated gyro)."""
+    t = np.array([f.t_ns for f in keyframes], np.int64)
+    length = params.moving_init_window_s
+    while length <= params.max_init_window_s + 1e-9:
+        idx = [j for j in range(i, len(t)) if t[j] <= t[i] + int(length * 1e9)]
+        bias = window_gyro_bias(stream, keyframes, idx, T_body_camera, params)
+        if bias is not None and np.linalg.norm(bias) <= params.imu.gyro_bias_prior_sigma:
+            bias = None
+        state = moving_state(
+            stream, pim_params, keyframes, idx, T_body_camera, params, velocities, bias
+        )
+        if state is not None:
+            return state
+        if idx[-1] == len(t) - 1:
+            break
+        length *= 2
+    return None
 
 
 def _add_priors(graph: VisualInertialGraph, init: InitialState, params: VioParams) -> None:
@@ -314,7 +377,9 @@ def _add_priors(graph: VisualInertialGraph, init: InitialState, params: VioParam
     # it cannot later trade against the accelerometer's lateral bias (which looks like a turn
     # to tight Doppler velocities) where short smoke tracks barely constrain the heading
     gyro_sigma = params.imu.gyro_bias_prior_sigma
-    if init.mode == "static":  # the standard error of the mean rate over the still window
+    if init.gyro_bias_sigma is not None:  # measured at the start (a vibrating standstill)
+        gyro_sigma = init.gyro_bias_sigma
+    elif init.mode == "static":  # the standard error of the mean rate over the still window
         gyro_sigma = params.imu.gyro_noise_density / np.sqrt(params.init_window_s)
     bias_sigma = np.concatenate(
         [np.full(3, params.imu.accel_bias_prior_sigma), np.full(3, gyro_sigma)]
@@ -338,10 +403,16 @@ def _stationary(
     params: VioParams,
     velocity: np.ndarray | None = None,
     blind_limit: float = 0.0,
+    vibrates_at_rest: bool = False,
 ) -> bool:
     """Still over the last ``static_window_s`` up to keyframe ``k``: a quiet IMU, and near-zero
     measured velocities if there are any, else features that have not moved over that span. A
-    quiet IMU alone also fits cruising at constant velocity, and a wrong standstill is costly."""
+    quiet IMU alone also fits cruising at constant velocity, and a wrong standstill is costly.
+
+    An IMU that ``vibrates_at_rest`` (the start was a vibrating standstill) is never quiet:
+    there a steady IMU stands in for a quiet one and the camera decides. Only there: a steady
+    IMU also fits the first half-second of a smooth start, which a quiet one does not (on the
+    simulator's calibration drives it cost 3x the ATE)."""
     t1 = keyframes[k].t_ns
     j = k
     while j > 0 and keyframes[j - 1].t_ns >= t1 - params.static_window_s * 1e9:
@@ -349,13 +420,19 @@ def _stationary(
     if j == k:
         return False
     t0 = keyframes[j].t_ns
-    if not stream.is_still(
+    quiet = stream.is_still(
         t0, t1, params.static_gyro_std, params.static_accel_std, gravity=params.imu.gravity
-    ):
+    )
+    # a vibrating IMU can still be at rest: then the camera decides, so it must see
+    if not quiet and not vibrates_at_rest:
+        return False
+    if not quiet and (blind[j] or blind[k] or not steady_imu(stream, t0, t1, params)):
         return False
     near = _velocities_in(velocities, vel_times, t0, t1 + 1)
     if near:  # a measured velocity is the most direct evidence
         return all(np.linalg.norm(m.v_body) < 0.1 for m in near)
+    if not quiet:
+        return camera_still(keyframes[j : k + 1], params)
     if blind[j] or blind[k]:
         # blind: a quiet IMU is a standstill or a steady cruise. An IMU that vibrates with speed
         # is quiet only when (nearly) stopped, so there (``blind_limit`` > 0) a quiet window

@@ -46,13 +46,15 @@ def refine_window(
     params: VioParams,
     T_world_body: np.ndarray,
     velocity: np.ndarray,
+    bias: gtsam.imuBias.ConstantBias | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """Refined (poses (W, 4, 4), velocities (W, 3), error per factor) or None if it fails."""
+    """Refined (poses (W, 4, 4), velocities (W, 3), error per factor) or None if it fails;
+    the IMU is preintegrated about ``bias`` (None: zero), which is also the bias prior."""
     graph = gtsam.NonlinearFactorGraph()
     body_P_camera = gtsam.Pose3(T_body_camera)
-    zero = gtsam.imuBias.ConstantBias()
+    prior = bias if bias is not None else gtsam.imuBias.ConstantBias()
     for k in range(1, len(frames)):
-        pim = stream.preintegrate(pim_params, frames[k - 1].t_ns, frames[k].t_ns, zero)
+        pim = stream.preintegrate(pim_params, frames[k - 1].t_ns, frames[k].t_ns, prior)
         graph.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
     tracks: dict[int, list[tuple[int, np.ndarray]]] = {}
     for k, f in enumerate(frames):
@@ -80,7 +82,7 @@ def refine_window(
         ]
     )
     graph.add(
-        gtsam.PriorFactorConstantBias(B(0), zero, gtsam.noiseModel.Diagonal.Sigmas(bias_sigma))
+        gtsam.PriorFactorConstantBias(B(0), prior, gtsam.noiseModel.Diagonal.Sigmas(bias_sigma))
     )
 
     best: tuple[np.ndarray, np.ndarray, float] | None = None
@@ -92,7 +94,7 @@ def refine_window(
             T[:3, 3] = origin + s * (T[:3, 3] - origin)
             values.insert(X(k), gtsam.Pose3(T))
             values.insert(V(k), s * velocity[k])
-            values.insert(B(k), zero)
+            values.insert(B(k), prior)
         lm = gtsam.LevenbergMarquardtParams()
         lm.setMaxIterations(15)
         try:

@@ -1,0 +1,122 @@
+"""Standstill decided by the camera first, for IMUs that vibrate and gyros with a bias.
+
+A quiet IMU is the classic standstill test, but real platforms stand with engines idling and
+rotors spinning: the accelerometer's spread is then far above any quiet threshold, and an
+uncalibrated gyro's mean rate (its bias) looks like a turn. The camera does not vibrate that
+way: features that stay put over the window mean the camera does not move. The IMU then only
+has to agree: the mean specific force is steady (vibration averages out, an acceleration or a
+tilt does not) and about ``g``, and the mean rate is steady — read as the gyro bias.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+import numpy as np
+
+from odometry.vio.imu import ImuStream
+from odometry.vio.params import VioParams
+from odometry.vio.records import FeatureFrame, VelocityMeasurement
+
+_PIECES = 4  # the window is cut into this many pieces whose mean readings must agree
+
+
+def feature_motion(a: FeatureFrame, b: FeatureFrame, min_common: int = 1) -> float:
+    """90th percentile displacement of the tracks common to two frames (normalised).
+
+    Not the median: moving straight at a far scene leaves the features near the focus of
+    expansion almost still, while the peripheral ones move. Infinite when fewer than
+    ``min_common`` tracks survive from ``a`` to ``b``: a still camera keeps its tracks, and the
+    few that survive a moving camera in smoke (often one or two, near the focus of expansion)
+    say nothing about standstill."""
+    _, ia, ib = np.intersect1d(a.track_ids, b.track_ids, return_indices=True)
+    if len(ia) < max(min_common, 1):
+        return float("inf")
+    return float(np.percentile(np.linalg.norm(a.xy[ia] - b.xy[ib], axis=1), 90))
+
+
+def camera_still(frames: Sequence[FeatureFrame], params: VioParams) -> bool:
+    """Whether the features of ``frames`` (a window, in time order) do not move.
+
+    Every frame is paired with the first frame at least ``static_window_s`` later (or the
+    last). Pooled over the pairs, the tracks they share must average ``still_min_tracks`` per
+    pair and their 90th-percentile displacement stay below ``static_feature_motion``. Pooled,
+    so tracks that live shorter than the window (sparse texture: about 13 of 24 surviving
+    0.5 s) still count, while the one or two tracks that survive a moving camera in smoke
+    (near the focus of expansion) are too few to call it still.
+    """
+    if len(frames) < 2:
+        return False
+    t = np.array([f.t_ns for f in frames], np.int64)
+    span = int(params.static_window_s * 1e9)
+    moved: list[np.ndarray] = []
+    for i in range(len(frames) - 1):
+        j = min(int(np.searchsorted(t, t[i] + span)), len(frames) - 1)
+        _, ia, ib = np.intersect1d(frames[i].track_ids, frames[j].track_ids, return_indices=True)
+        moved.append(np.linalg.norm(frames[i].xy[ia] - frames[j].xy[ib], axis=1))
+        if j == len(frames) - 1:
+            break
+    pooled = np.concatenate(moved)
+    if len(pooled) < params.still_min_tracks * len(moved):
+        return False
+    return float(np.percentile(pooled, 90)) < params.static_feature_motion
+
+
+def steady_imu(stream: ImuStream, t0_ns: int, t1_ns: int, params: VioParams) -> bool:
+    """Whether the IMU's mean readings are those of a body at rest over ``[t0, t1]``, however
+    much it vibrates: the means of its pieces agree (specific force within
+    ``still_force_steadiness``, rate within ``still_rate_steadiness``), ``|f| ≈ g`` within 10 %
+    and the mean rate, the gyro bias, is below ``still_max_gyro_bias``."""
+    edges = np.linspace(t0_ns, t1_ns, _PIECES + 1).astype(np.int64)
+    force, rate = [], []
+    for a, b in itertools.pairwise(edges):
+        acc, gyr = stream.window(int(a), int(b))
+        if len(acc) < 3:
+            return False
+        force.append(acc.mean(axis=0))
+        rate.append(gyr.mean(axis=0))
+    f, w = np.array(force), np.array(rate)
+    f_dev = float(np.linalg.norm(f - f.mean(axis=0), axis=1).max())
+    w_dev = float(np.linalg.norm(w - w.mean(axis=0), axis=1).max())
+    g = params.imu.gravity
+    return (
+        f_dev < params.still_force_steadiness
+        and w_dev < params.still_rate_steadiness
+        and abs(float(np.linalg.norm(f.mean(axis=0))) - g) < 0.1 * g
+        and float(np.linalg.norm(w.mean(axis=0))) < params.still_max_gyro_bias
+    )
+
+
+def vibrating_standstill(
+    stream: ImuStream,
+    frames: Sequence[FeatureFrame],
+    params: VioParams,
+    velocities: Sequence[VelocityMeasurement] = (),
+) -> np.ndarray | None:
+    """Mean (accel, gyro) (2, 3) if the camera is still, the IMU steady and measured velocities
+    (if any) near zero over the span of ``frames``; the mean rate is then the gyro bias."""
+    if len(frames) < 2:
+        return None
+    t0, t1 = frames[0].t_ns, frames[-1].t_ns
+    if any(t0 <= m.t_ns <= t1 and np.linalg.norm(m.v_body) >= 0.1 for m in velocities):
+        return None
+    if not camera_still(frames, params) or not steady_imu(stream, t0, t1, params):
+        return None
+    acc, gyr = stream.window(t0, t1)
+    return np.stack([acc.mean(axis=0), gyr.mean(axis=0)])
+
+
+def gyro_bias_sigma(stream: ImuStream, t0_ns: int, t1_ns: int, density: float) -> float:
+    """Standard error (rad/s) of the mean rate over ``[t0, t1]`` as the gyro-bias prior: the
+    datasheet's white noise, or, for a vibrating IMU, the spread of the pieces' means (the
+    vibration is not white, so the sample spread over √N would be too optimistic)."""
+    seconds = max((t1_ns - t0_ns) / 1e9, 1e-3)
+    white = density / np.sqrt(seconds)
+    edges = np.linspace(t0_ns, t1_ns, _PIECES + 1).astype(np.int64)
+    means = [stream.window(int(a), int(b))[1] for a, b in itertools.pairwise(edges)]
+    pieces = np.array([m.mean(axis=0) for m in means if len(m)])
+    if len(pieces) < 2:
+        return float(white)
+    spread = float(pieces.std(axis=0, ddof=1).max()) / np.sqrt(len(pieces))
+    return float(max(white, spread))

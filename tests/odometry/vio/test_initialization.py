@@ -1,0 +1,163 @@
+"""Starting the VIO on real platforms: a vibrating standstill with a gyro bias and sparse
+tracks, a VINS-style moving start with 15 tracks, a start found late in the log, and a log
+that cannot start at all (synthetic drives with a known answer)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from odometry.vio import (
+    FeatureFrame,
+    ImuStream,
+    InitializationError,
+    VioParams,
+    estimate_trajectory,
+)
+from odometry.vio.gyro_bias import gyro_bias_from_rotations
+from odometry.vio.sfm import window_structure
+from odometry.vio.smoother import select_keyframes
+from odometry.vio.standstill import camera_still, steady_imu
+from shared.geometry import rotation_angle
+from shared.logs import ImuSeries
+from shared.metrics import ate
+from tests.labeler.synthetic import SyntheticDrive, car_motion, drone_motion, make_drive
+
+FAST = VioParams(covariances=False)
+BIAS = (0.0, 0.02, 0.08)  # rad/s, the real log's (MicroEuroc: 0.08 about one axis)
+NOISE: dict[str, Any] = {"pixel_sigma": 0.7, "accel_noise": 1.7e-3, "gyro_noise": 2.4e-4}
+
+
+def _vibrating(drive: SyntheticDrive, accel_std: float, gyro_std: float) -> ImuSeries:
+    """The drive's IMU with rotor lines (37 and 61 Hz) and broadband vibration on top."""
+    rng = np.random.default_rng(5)
+    t = (drive.imu.t_ns - drive.imu.t_ns[0]) / 1e9
+    acc, gyr = drive.imu.accel.copy(), drive.imu.gyro.copy()
+    for hz, share in ((37.0, 0.7), (61.0, 0.5)):
+        phase = rng.uniform(0, 2 * np.pi, (2, 3))
+        acc += share * accel_std * np.sqrt(2) * np.sin(2 * np.pi * hz * t[:, None] + phase[0])
+        gyr += share * gyro_std * np.sqrt(2) * np.sin(2 * np.pi * hz * t[:, None] + phase[1])
+    acc += rng.normal(0, 0.5 * accel_std, acc.shape)
+    gyr += rng.normal(0, 0.5 * gyro_std, gyr.shape)
+    return ImuSeries(drive.imu.t_ns, acc, gyr)
+
+
+def _churned(frames: list[FeatureFrame], half_life_s: float, hz: float) -> list[FeatureFrame]:
+    """The same observations with tracks broken at random, half of them living
+    ``half_life_s`` (a real tracker loses and re-detects corners)."""
+    rng = np.random.default_rng(6)
+    p = 1 - 0.5 ** (1 / (half_life_s * hz))
+    label: dict[int, int] = {}
+    out = []
+    for f in frames:
+        ids = []
+        for i in f.track_ids.tolist():
+            if i not in label or rng.random() < p:
+                label[i] = 10_000_000 + len(label) + int(rng.integers(1 << 30))
+            ids.append(label[i])
+        out.append(FeatureFrame(f.t_ns, np.array(ids, np.int64), f.xy))
+    return out
+
+
+def _truth_positions(drive: SyntheticDrive, t_ns: np.ndarray) -> np.ndarray:
+    return drive.gt_poses[np.searchsorted(drive.gt_t_ns, t_ns), :3, 3]
+
+
+@pytest.fixture(scope="module")
+def standing() -> tuple[SyntheticDrive, ImuSeries, list[FeatureFrame]]:
+    """6 s standing with a vibrating, biased IMU and 24 short-lived tracks, then driving."""
+    drive = make_drive(
+        car_motion(3, static_s=6.0),
+        seconds=9.0,
+        camera_hz=20,
+        max_features=24,
+        gyro_bias=BIAS,
+        **NOISE,
+    )
+    imu = _vibrating(drive, accel_std=0.6, gyro_std=0.03)
+    return drive, imu, _churned(drive.frames, 0.5, 20)
+
+
+def test_a_vibrating_biased_standstill_fails_the_quiet_imu_test_but_the_camera_sees_it(
+    standing: tuple[SyntheticDrive, ImuSeries, list[FeatureFrame]],
+) -> None:
+    drive, imu, frames = standing
+    stream = ImuStream(imu)
+    t0 = int(drive.gt_t_ns[0])
+    t1 = t0 + 1_000_000_000
+    params = VioParams()
+    quiet = stream.is_still(t0, t1, params.static_gyro_std, params.static_accel_std)
+    assert not quiet  # the old start read vibration as motion and the bias as a turn
+    window = [f for f in frames if f.t_ns <= t1]
+    kept = [
+        len(np.intersect1d(a.track_ids, b.track_ids))
+        for a, b in zip(window, window[10:], strict=False)
+    ]
+    assert 10 <= np.median(kept) <= 16  # sparse: about half of 24 survive 0.5 s
+    assert camera_still(window, params)
+    assert steady_imu(stream, t0, t1, params)
+    moving = [f for f in frames if t0 + 7e9 <= f.t_ns <= t0 + 8e9]
+    assert not camera_still(moving, params)
+
+
+def test_vibrating_standstill_starts_static_and_reads_the_mean_rate_as_the_gyro_bias(
+    standing: tuple[SyntheticDrive, ImuSeries, list[FeatureFrame]],
+) -> None:
+    drive, imu, frames = standing
+    traj = estimate_trajectory(imu, frames, drive.T_body_camera, FAST)
+    assert traj.init_mode == "static"
+    assert traj.stats["init_delay_s"] == 0.0
+    assert np.abs(traj.gyro_bias[0] - BIAS).max() < 3e-3
+    still = traj.t_ns < drive.gt_t_ns[0] + 6e9
+    drift = np.linalg.norm(traj.positions[still] - traj.positions[0], axis=1).max()
+    assert drift < 0.02  # metres while standing
+    assert ate(traj.positions, _truth_positions(drive, traj.t_ns)) < 0.15
+
+
+def test_moving_start_with_15_tracks_and_a_gyro_bias_starts_within_two_seconds() -> None:
+    drive = make_drive(
+        drone_motion(2), seconds=8.0, camera_hz=20, max_features=15, gyro_bias=BIAS, **NOISE
+    )
+    assert max(len(f) for f in drive.frames) == 15
+    traj = estimate_trajectory(drive.imu, drive.frames, drive.T_body_camera, FAST)
+    assert traj.init_mode == "moving"
+    assert traj.stats["init_delay_s"] <= 2.0
+    assert np.abs(traj.gyro_bias[0] - BIAS).max() < 3e-3
+    assert ate(traj.positions, _truth_positions(drive, traj.t_ns)) < 0.05
+
+
+def test_structure_rotations_give_the_gyro_bias() -> None:
+    drive = make_drive(drone_motion(2), seconds=3.0, camera_hz=10, gyro_bias=BIAS, **NOISE)
+    frames = drive.frames
+    structure = window_structure(frames, FAST.moving_init_min_parallax)
+    assert structure is not None
+    R_bc = drive.T_body_camera[:3, :3]
+    R_truth = np.einsum(
+        "ij,njk,kl->nil", R_bc.T @ drive.gt_poses[0, :3, :3].T, drive.gt_poses[:, :3, :3], R_bc
+    )
+    err = rotation_angle(np.einsum("nji,njk->nik", structure.R_c0_ck, R_truth))
+    assert np.degrees(err.max()) < 1.0
+    bias, rms = gyro_bias_from_rotations(ImuStream(drive.imu), frames, structure.R_c0_ck, R_bc)
+    assert np.abs(bias - BIAS).max() < 5e-3  # from vision alone; the smoother refines it
+    assert rms < 0.01
+
+
+def test_start_is_searched_for_beyond_the_first_20_seconds() -> None:
+    drive = make_drive(drone_motion(4), seconds=27.0, camera_hz=10, max_features=40, **NOISE)
+    late = int(drive.gt_t_ns[0] + 22e9)
+    frames = [f if f.t_ns >= late else FeatureFrame.empty(f.t_ns) for f in drive.frames]
+    traj = estimate_trajectory(drive.imu, frames, drive.T_body_camera, FAST)
+    assert traj.init_mode == "moving"
+    assert 22.0 <= traj.stats["init_delay_s"] <= 24.0
+    assert ate(traj.positions, _truth_positions(drive, traj.t_ns)) < 0.05
+
+
+def test_a_log_that_cannot_start_keeps_a_clear_error() -> None:
+    drive = make_drive(car_motion(1), seconds=8.0, camera_hz=10, **NOISE)
+    blind = [FeatureFrame.empty(f.t_ns) for f in drive.frames]
+    with pytest.raises(InitializationError, match="could not initialise: no standstill"):
+        estimate_trajectory(drive.imu, blind, drive.T_body_camera, FAST, source="drive.mcap")
+    kf = select_keyframes(blind, FAST.keyframe_interval_s)
+    assert len(kf) > 40  # there were keyframes to search, every second of them

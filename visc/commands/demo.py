@@ -6,8 +6,10 @@ over Zenoh on loopback and sharing one data directory (SQLite catalog, file stor
 exercises exactly the entry points an operator deploys. A stage whose command is not installed
 yet is reported as missing, never faked.
 
-The stages are here; the processes they start are :mod:`visc.commands.demo_processes`, and the
-last stage, a federated round, is :mod:`visc.commands.demo_round`.
+The stages are here; the processes they start are :mod:`visc.commands.demo_processes`, how it
+watches the vehicles (only through the edge's public interfaces: ``visc edge status``, the
+published inference summaries) is :mod:`visc.commands.demo_edge`, and the last stage, a
+federated round, is :mod:`visc.commands.demo_round`.
 """
 
 from __future__ import annotations

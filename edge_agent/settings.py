@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from pydantic import Field, field_validator, model_validator
 
 from shared.config import MiB, Section, Settings
-from shared.ids import model_name, vehicle_id
+from shared.ids import InvalidIdError, model_name, vehicle_id
 from shared.logs import TopicNames
 
 
@@ -63,12 +64,21 @@ class EdgeSettings(Section):
     @field_validator("vehicle")
     @classmethod
     def _vehicle(cls, value: str) -> str:
-        return vehicle_id(value)
+        return _checked_id(vehicle_id, value)
 
     @field_validator("model_name")
     @classmethod
     def _model_name(cls, value: str | None) -> str | None:
-        return None if value is None else model_name(value)
+        return None if value is None else _checked_id(model_name, value)
+
+
+def _checked_id(check: Callable[[str], str], value: str) -> str:
+    """``check(value)``, its InvalidIdError as the ValueError pydantic reports, so a bad id in
+    the settings is a ConfigError (exit 2) naming the setting, like every other bad setting."""
+    try:
+        return check(value)
+    except InvalidIdError as err:
+        raise ValueError(str(err)) from err
 
 
 class EdgeAgentSettings(Settings):

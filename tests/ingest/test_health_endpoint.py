@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from tests.ingest.conftest import free_endpoint
-from tests.ingest.process import IngestProcess
+from tests.ingest.process import IngestProcess, visc
 from tests.servers.health import get, served_port
 
 
@@ -45,3 +45,10 @@ def test_visc_ingest_serves_healthz_readyz_and_metrics_and_turns_unready_without
         assert ingest.terminate() == 0
     finally:
         ingest.kill()
+
+
+def test_an_address_the_host_lacks_stops_visc_ingest_with_exit_code_5(tmp_path: Path) -> None:
+    done = visc(tmp_path / "data", "ingest", "--router", "--listen", free_endpoint(),
+                "--metrics-port", "0", "--metrics-host", "192.0.2.1")  # fmt: skip
+    assert done.returncode == 5, done.stderr
+    assert "cannot serve health and metrics on 192.0.2.1:0" in done.stderr

@@ -231,3 +231,15 @@ def test_visc_label_worker_serves_its_endpoint_until_stopped(tmp_path: Path) -> 
         assert "label_worker_stop" in worker.output()
     finally:
         worker.kill()
+
+
+def test_visc_label_worker_refuses_a_bad_port_and_an_address_it_cannot_bind(
+    tmp_path: Path,
+) -> None:
+    data = tmp_path / "data"
+    done = visc(data, "label", "--worker", "--metrics-port", "70000")
+    assert done.returncode == 2, done.stderr
+    assert "metrics_port" in done.stderr
+    done = visc(data, "label", "--worker", "--metrics-port", "0", "--metrics-host", "192.0.2.1")
+    assert done.returncode == 5, done.stderr
+    assert "cannot serve health and metrics on 192.0.2.1:0" in done.stderr

@@ -4,7 +4,7 @@
 ``GET /readyz`` runs the service's readiness checks: 200 with ``{"ready": true, ...}`` when all
 pass, else 503 with each failed check's short reason (``{"ready": false, "failed": {...}}``).
 ``GET /metrics`` is the Prometheus text of the service's own registry. ``HEAD`` answers as
-``GET`` without a body; other methods get 405.
+``GET`` without a body; other methods get 501 (http.server's answer).
 
 A check is a callable that returns when its part works and raises when it does not (its message,
 cut to :data:`MAX_REASON_CHARS`, is the reason). :func:`catalog_check` and :func:`store_check`

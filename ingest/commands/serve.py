@@ -3,6 +3,8 @@
 Every reply is signed with the ingest's reply key (``ingest.reply_key`` or ``--reply-key``;
 unset: ``DATA_DIR/keys/ingest.key``, made on first start). ``visc ingest keygen --out KEY`` makes
 one (``KEY`` mode 0600, and ``KEY.pub`` to give the vehicles, as ``edge.ingest_keys``).
+``ingest.metrics_port`` (``--metrics-port``, default 9464 on ``127.0.0.1``; ``--no-metrics``:
+none) serves ``/metrics``, ``/healthz`` and ``/readyz`` (:mod:`shared.health`).
 Exit codes are those of :mod:`shared.errors` (2 configuration, 5 a backend unreachable).
 """
 

@@ -51,6 +51,7 @@ def test_healthz_metrics_and_readyz_answer_and_other_paths_are_404(
             assert get(port, path)[0] == 404, path
         assert get(port, "/healthz?probe=1")[0] == 200
         assert get(port, "/healthz", "HEAD")[:2] == (200, "text/plain; charset=utf-8")
+        assert get(port, "/healthz", "POST")[0] == 501
 
 
 def test_a_failing_check_makes_readyz_503_with_its_reason(registry: CollectorRegistry) -> None:

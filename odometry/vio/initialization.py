@@ -1,7 +1,13 @@
 """The initial state: a static start (gravity from the accelerometer, zero velocity) or a moving
 start (vision aligned with the preintegrated IMU, then refined by a window bundle adjustment).
 
-Moving start. Gyro-integrated rotations are trusted, so the camera path follows up to scale from
+Static start: a quiet IMU, or (``odometry.vio.standstill``) a still camera over a steady IMU
+that vibrates, whose mean rate is then the gyro bias.
+
+Moving start, VINS-style. The gyro bias comes first (``window_gyro_bias``): up-to-scale
+structure from vision alone (``odometry.vio.sfm``) and the bias that makes the gyro's rotations
+agree with its rotations (``odometry.vio.gyro_bias``). With the bias-corrected gyro rotations
+trusted, the camera path follows up to scale from
 the bearings alone: with ``d_kj`` the unit bearing of landmark ``j`` in keyframe ``k`` (body-0
 frame), ``d_kj × (L_j − ĉ_k) = 0`` is linear in the centres ``ĉ`` and landmarks ``L``; the
 landmarks are eliminated and the centres are the null vector (reweighted by 1/depth² so the

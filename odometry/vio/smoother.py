@@ -94,8 +94,9 @@ def estimate_trajectory(
     Raises:
         VioInputError: no frames inside the IMU's time span, malformed inputs, IMU gaps longer
             than ``params.max_imu_gap_s``.
-        InitializationError: neither a static start nor enough motion to initialise within the
-            first 20 s.
+        InitializationError: no standstill (quiet, or vibrating under a still camera), no
+            measured velocities and no window anywhere in the log with enough tracks and
+            motion to align vision with the IMU.
     """
     params = params or VioParams()
     started = time.perf_counter()

@@ -8,7 +8,9 @@ initialised, how (standstill or motion), the estimated gyro bias, tracks per fra
 extent of the trajectory (a platform that stands should stay within centimetres); the ATE
 too where the folder has ``state_groundtruth_estimate0``. With
 ``--seconds S`` only the first S seconds of images are used; ``--max-features N`` caps the
-tracker (24 imitates a sparsely textured scene). Real data is never committed:
+tracker (24 imitates a sparsely textured scene); ``--camera cam1`` uses the other camera;
+``--no-standstill-factors`` leaves vision and the IMU alone to hold the platform after the start
+(their drift), where by default the standstill factors hold it. Real data is never committed:
 pass the path of a fetched copy (e.g. Kimera-VIO's ``tests/data/MicroEurocDataset/mav0``).
 """
 
@@ -47,8 +49,15 @@ def read_images(mav: Path, camera: str = "cam0") -> tuple[np.ndarray, list[Path]
     return t_ns, [mav / camera / "data" / str(name) for name in rows[:, 1]]
 
 
-def run(root: Path, seconds: float | None, max_features: int | None = None) -> dict[str, Any]:
-    """Track, estimate and summarise one ASL folder (``max_features``: the tracker's cap)."""
+def run(
+    root: Path,
+    seconds: float | None,
+    max_features: int | None = None,
+    camera: str = "cam0",
+    standstill_factors: bool = True,
+) -> dict[str, Any]:
+    """Track, estimate and summarise one ASL folder (``max_features``: the tracker's cap;
+    without ``standstill_factors`` only vision and the IMU hold a standing platform)."""
     from odometry.frontend import KltTracker, TrackerParams
     from odometry.vio import VioParams, estimate_trajectory
     from odometry.vio.smoother import select_keyframes
@@ -58,12 +67,12 @@ def run(root: Path, seconds: float | None, max_features: int | None = None) -> d
     mav = mav_root(root)
     if mav is None:
         raise SystemExit(f"{root}: not a EuRoC/ASL folder (no mav0/imu0/data.csv)")
-    calibration = euroc_calibration(mav, "cam0", _MAX_TEXT)
+    calibration = euroc_calibration(mav, camera, _MAX_TEXT)
     if calibration.camera is None or calibration.T_body_camera is None:
-        raise SystemExit(f"{mav}: no cam0/sensor.yaml")
-    image_t, files = read_images(mav)
+        raise SystemExit(f"{mav}: no {camera}/sensor.yaml")
+    image_t, files = read_images(mav, camera)
     imu = read_imu(mav)
-    params = VioParams()
+    params = VioParams(standstill_factors=standstill_factors)
     tracker_params = (
         TrackerParams() if max_features is None else TrackerParams(max_features=max_features)
     )
@@ -71,9 +80,13 @@ def run(root: Path, seconds: float | None, max_features: int | None = None) -> d
     end = image_t[0] + (seconds * 1e9 if seconds else np.inf)
     frames = []
     tic = time.perf_counter()
+    missing = 0
     for t, path in zip(image_t, files, strict=True):
         if t > end:
             break
+        if not path.is_file():  # listed in data.csv but not in the folder (a trimmed copy)
+            missing += 1
+            continue
         data = np.frombuffer(read_bounded(path, _MAX_IMAGE, "image"), np.uint8)
         gray = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
         if gray is None:
@@ -87,8 +100,11 @@ def run(root: Path, seconds: float | None, max_features: int | None = None) -> d
     ]
     row: dict[str, Any] = {
         "path": str(root),
+        "camera": camera,
         "max_features": tracker_params.max_features,
+        "standstill_factors": standstill_factors,
         "frames": len(frames),
+        "images_listed_but_missing": missing,
         "log_s": round((frames[-1].t_ns - frames[0].t_ns) / 1e9, 2),
         "tracks_per_frame_median": float(np.median(counts)),
         "tracks_per_frame_min": int(counts.min()),
@@ -134,9 +150,17 @@ def main() -> None:
     parser.add_argument(
         "--max-features", type=int, default=None, help="the tracker's cap (sparse texture: 24)"
     )
+    parser.add_argument("--camera", default="cam0", help="which camera folder (cam0, cam1)")
+    parser.add_argument(
+        "--no-standstill-factors",
+        action="store_true",
+        help="no zero-velocity factors after the start: the drift of vision and IMU alone",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    row = run(args.path, args.seconds, args.max_features)
+    row = run(
+        args.path, args.seconds, args.max_features, args.camera, not args.no_standstill_factors
+    )
     if args.json:
         print(json.dumps(row, indent=2))
     else:

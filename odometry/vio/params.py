@@ -123,6 +123,13 @@ class VioParams(BaseModel):
         ),
     )
     static_window_s: float = Field(0.5, gt=0, description="span a standstill is judged over")
+    standstill_factors: bool = Field(
+        True,
+        description=(
+            "zero-velocity and no-motion factors where the vehicle stands after the start "
+            "(off: vision and IMU alone, e.g. to measure their drift at a standstill)"
+        ),
+    )
     zero_velocity_sigma: float = Field(0.01, gt=0, description="m/s, stationary constraint")
     velocity_sigma_scale: float = Field(
         1.0, gt=0, description="inflates the given velocity measurement covariances"

@@ -165,7 +165,7 @@ def estimate_trajectory(
         blind[k] = len(b) < params.min_tracked_features
         blind_limit = params.blind_still_speed if feels_motion else 0.0
         still_args = (vel, vel_times, params, v, blind_limit, init.vibrating)
-        if _stationary(stream, keyframes, k, blind, *still_args):
+        if params.standstill_factors and _stationary(stream, keyframes, k, blind, *still_args):
             _add_still(graph, k, params)
             still += 1
         for m in _velocities_in(vel, vel_times, a.t_ns, b.t_ns):

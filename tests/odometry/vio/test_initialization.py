@@ -161,3 +161,19 @@ def test_a_log_that_cannot_start_keeps_a_clear_error() -> None:
         estimate_trajectory(drive.imu, blind, drive.T_body_camera, FAST, source="drive.mcap")
     kf = select_keyframes(blind, FAST.keyframe_interval_s)
     assert len(kf) > 40  # there were keyframes to search, every second of them
+
+
+def test_standstill_factors_hold_a_vibrating_standstill_that_vision_alone_cannot(
+    standing: tuple[SyntheticDrive, ImuSeries, list[FeatureFrame]],
+) -> None:
+    # a camera that does not move gives tracks with no parallax: their smart factors are
+    # degenerate, so at a standstill only the standstill factors stop the IMU's drift
+    drive, imu, frames = standing
+    still = [f for f in frames if f.t_ns < drive.gt_t_ns[0] + 5e9]
+    held = estimate_trajectory(imu, still, drive.T_body_camera, FAST)
+    free = VioParams(covariances=False, standstill_factors=False)
+    alone = estimate_trajectory(imu, still, drive.T_body_camera, free)
+    assert held.stats["still_keyframes"] > 40
+    assert alone.stats["still_keyframes"] == 0
+    assert np.linalg.norm(held.positions - held.positions[0], axis=1).max() < 0.02
+    assert np.linalg.norm(alone.positions - alone.positions[0], axis=1).max() > 0.05

@@ -13,6 +13,7 @@ are the checks every service shares.
 
 from __future__ import annotations
 
+import argparse
 import json
 import threading
 from collections.abc import Callable, Mapping
@@ -170,3 +171,14 @@ def session_check(session: Any) -> Check:
             raise ConnectionError("the Zenoh session is closed")
 
     return check
+
+
+def port_number(text: str) -> int:
+    """An argparse ``type``: a TCP port, 0 (any free port) to 65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is 0 to 65535, not {port}")
+    return port

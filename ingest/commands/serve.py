@@ -22,7 +22,7 @@ from ingest.service import IngestService
 from ingest.settings import IngestSettings
 from shared.catalog import open_catalog
 from shared.cli import fail, settings_from_args
-from shared.health import HealthServer, catalog_check, session_check, store_check
+from shared.health import HealthServer, catalog_check, port_number, session_check, store_check
 from shared.models import write_signing_key
 from shared.observability import configure_logging, event
 from shared.signals import stop_signals, wait_in_main_thread
@@ -56,7 +56,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--staging-dir", type=Path, help="where chunks wait for their commit")
     parser.add_argument(
         "--metrics-port",
-        type=int,
+        type=port_number,
         help="port of /metrics, /healthz and /readyz (ingest.metrics_port, default 9464; "
         "0 = any free port)",
     )

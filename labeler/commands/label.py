@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from shared.cli import fail, settings_from_args
+from shared.health import port_number
 from shared.observability import configure_logging, event
 
 if TYPE_CHECKING:
@@ -63,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--worker-id", help="worker: unique id (default host-pid-random)")
     parser.add_argument(
         "--metrics-port",
-        type=int,
+        type=port_number,
         help="worker: port of /metrics, /healthz and /readyz (labeler.worker.metrics_port; "
         "0 = any free port)",
     )
@@ -120,12 +121,7 @@ def worker_section(settings: LabelerSettings, args: argparse.Namespace) -> Worke
         update["metrics_port"] = args.metrics_port
     if getattr(args, "metrics_host", None) is not None:
         update["metrics_host"] = args.metrics_host
-    if not update:
-        return section
-    try:
-        return section.model_validate({**section.model_dump(), **update})
-    except ValueError as err:  # pydantic's ValidationError
-        raise fail(f"visc label --worker: {err}") from err
+    return section.model_copy(update=update) if update else section
 
 
 def _odometer(path: Path | None) -> Any:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import shutil
@@ -15,7 +16,14 @@ from prometheus_client import CollectorRegistry, Counter
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings
 from shared.errors import UnavailableError
-from shared.health import MAX_REASON_CHARS, Check, HealthServer, catalog_check, store_check
+from shared.health import (
+    MAX_REASON_CHARS,
+    Check,
+    HealthServer,
+    catalog_check,
+    port_number,
+    store_check,
+)
 from shared.store import FileStore
 from tests.servers.health import get
 from tests.servers.postgres import PostgresServer, with_database
@@ -139,3 +147,10 @@ def test_readiness_fails_when_the_postgresql_database_goes_away(
                 assert "catalog" in json.loads(body)["failed"]
     finally:
         catalog.close()
+
+
+def test_port_number_takes_0_to_65535_only() -> None:
+    assert [port_number(t) for t in ("0", "9464", "65535")] == [0, 9464, 65535]
+    for bad in ("-1", "65536", "http", ""):
+        with pytest.raises(argparse.ArgumentTypeError):
+            port_number(bad)

@@ -28,7 +28,7 @@ from pydantic import Field
 from shared.catalog import open_catalog
 from shared.cli import fail, settings_from_args
 from shared.config import MiB, Section, Settings
-from shared.health import HealthServer, catalog_check, session_check, store_check
+from shared.health import HealthServer, catalog_check, port_number, session_check, store_check
 from shared.models import write_signing_key
 from shared.observability import configure_logging, event
 from shared.protocol import load_private_key
@@ -93,7 +93,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     srv.add_argument("--announce-s", type=float, default=2.0, help="check for a new latest every")
     srv.add_argument(
         "--metrics-port",
-        type=int,
+        type=port_number,
         help="port of /metrics, /healthz and /readyz (model_server.metrics_port; 0 = any free)",
     )
     srv.add_argument("--metrics-host", help="address it listens on (default 127.0.0.1)")

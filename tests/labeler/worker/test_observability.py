@@ -239,7 +239,7 @@ def test_visc_label_worker_refuses_a_bad_port_and_an_address_it_cannot_bind(
     data = tmp_path / "data"
     done = visc(data, "label", "--worker", "--metrics-port", "70000")
     assert done.returncode == 2, done.stderr
-    assert "metrics_port" in done.stderr
+    assert "--metrics-port: a port is 0 to 65535, not 70000" in done.stderr
     done = visc(data, "label", "--worker", "--metrics-port", "0", "--metrics-host", "192.0.2.1")
     assert done.returncode == 5, done.stderr
     assert "cannot serve health and metrics on 192.0.2.1:0" in done.stderr

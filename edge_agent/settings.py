@@ -60,11 +60,54 @@ class EdgeSettings(Section):
     fed_max_pairs: int = Field(256, ge=1, description="radar frame pairs to train on at most")
     fed_threads: int = Field(1, ge=1, description="torch threads for local training")
     fed_nice: int = Field(10, ge=0, le=19, description="niceness added to the training thread")
+    ros2_topics: dict[str, str] = Field(
+        default_factory=dict,
+        description="live ROS 2 capture: role (imu, image, camera_info, radar, tf) to the "
+        "vehicle's topic; a rosbag2 role not given is found by message type, a Zenoh role not "
+        "given is edge.topics' name (tf: edge.topics.tf_static)",
+    )
+    ros2_calibration: Path | None = Field(
+        None, description="extrinsics/intrinsics YAML for live ROS 2 capture (docs/log-import.md)"
+    )
+    ros2_domain_id: int = Field(0, ge=0, le=232, description="ROS_DOMAIN_ID of rmw_zenoh topics")
+    ros2_connect: list[str] = Field(
+        default_factory=list,
+        description="--ros2-zenoh: the ROS router's endpoints (a client session of its own); "
+        "empty = the edge's own zenoh settings",
+    )
+    ros2_max_sample_bytes: int = Field(
+        32 * MiB, ge=1024, le=512 * MiB, description="--ros2-zenoh: larger samples are dropped"
+    )
+    ros2_queue: int = Field(
+        1024, ge=1, le=65536, description="--ros2-zenoh: samples waiting for the recorder at most"
+    )
+    rosbag2_poll_s: float = Field(1.0, gt=0, description="--rosbag2: look for closed splits")
+    rosbag2_settle_s: float = Field(
+        10.0,
+        gt=0,
+        description="--rosbag2: a closed split without an MCAP footer, untouched this long, "
+        "was cut by a crash and is salvaged",
+    )
+    rosbag2_delete_adopted: bool = Field(
+        False, description="--rosbag2: delete each split once its messages are recorded"
+    )
 
     @field_validator("vehicle")
     @classmethod
     def _vehicle(cls, value: str) -> str:
         return _checked_id(vehicle_id, value)
+
+    @field_validator("ros2_topics")
+    @classmethod
+    def _ros2_topics(cls, value: dict[str, str]) -> dict[str, str]:
+        from shared.logs.importers import ROLES
+
+        for role, topic in value.items():
+            if role not in ROLES:
+                raise ValueError(f"ros2_topics role {role!r} is not one of {', '.join(ROLES)}")
+            if not topic.startswith("/") or len(topic) < 2 or any(c.isspace() for c in topic):
+                raise ValueError(f"ros2_topics topic {topic!r} must be an absolute ROS name")
+        return value
 
     @field_validator("model_name")
     @classmethod

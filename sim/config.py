@@ -220,6 +220,7 @@ SUBURBAN_RADAR: dict[str, Any] = {
     "range_resolution_m": 0.25,
     "azimuth_resolution_deg": 1.0,
     "elevation_noise_deg": 1.0,
+    "rcs_noise_db": 6.0,  # before the scale: 3 dB as reported (speckle of extended surfaces)
     "azimuth_beamwidth_deg": 30.0,
     "elevation_beamwidth_deg": 8.0,
     "stc_range_m": 25.0,

@@ -39,6 +39,7 @@ from shared.catalog.records import (
     RoundState,
     Vehicle,
 )
+from shared.catalog.splits import SplitPart, SplitRecord
 
 __all__ = [
     "DEFAULT_LABELER_VERSION",
@@ -68,6 +69,8 @@ __all__ = [
     "RoundConflictError",
     "RoundState",
     "SchemaVersionError",
+    "SplitPart",
+    "SplitRecord",
     "UpdateConflictError",
     "Vehicle",
     "VehicleExistsError",

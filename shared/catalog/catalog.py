@@ -14,11 +14,16 @@ from shared.catalog.models import ModelRegistry
 from shared.catalog.records import CatalogSummary, JobState, LogState, ModelState, RoundState
 from shared.catalog.releases import ReleaseLog
 from shared.catalog.rounds import FedRounds
+from shared.catalog.splits import FleetSplitTable
 from shared.catalog.vehicles import VehicleTable
 
 
-class Catalog(VehicleTable, LogTable, JobQueue, LabelTable, ModelRegistry, ReleaseLog, FedRounds):
-    """Vehicles, logs, the labelling job queue, labels, models, releases, federated rounds."""
+class Catalog(
+    VehicleTable, LogTable, JobQueue, LabelTable, ModelRegistry, ReleaseLog, FedRounds,
+    FleetSplitTable,
+):  # fmt: skip
+    """Vehicles, logs, the labelling job queue, labels, models, releases, federated rounds, the
+    fleet trainer's held-out split."""
 
     def summary(self) -> CatalogSummary:
         """Counts of everything, in one read transaction."""

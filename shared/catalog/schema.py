@@ -150,10 +150,26 @@ _V3: Final = (
     "CREATE UNIQUE INDEX fed_rounds_one_open ON fed_rounds (model_name) WHERE state = 'open'",
 )
 
+# The fleet trainer's held-out split: each log's side, recorded once (the first assignment is
+# kept whatever rule comes later, so a held-out log is never trained on).
+_V4: Final = (
+    """CREATE TABLE fleet_split (
+        vehicle_id TEXT NOT NULL,
+        log_id TEXT NOT NULL,
+        part TEXT NOT NULL CHECK (part IN ('train', 'holdout')),
+        rule TEXT NOT NULL,
+        created_at {float} NOT NULL,
+        PRIMARY KEY (vehicle_id, log_id),
+        FOREIGN KEY (vehicle_id, log_id) REFERENCES logs (vehicle_id, log_id)
+    )""",
+    "CREATE INDEX fleet_split_by_part ON fleet_split (part, vehicle_id, log_id)",
+)
+
 MIGRATIONS: Final[tuple[Migration, ...]] = (
     Migration(1, "vehicles, logs, label jobs, labels, models, federated rounds", _V1),
     Migration(2, "signed model release records with a per-model sequence", _V2),
     Migration(3, "at most one open federated round per model", _V3),
+    Migration(4, "the fleet trainer's held-out split, one side per log", _V4),
 )
 
 _VERSION_TABLE: Final = """CREATE TABLE IF NOT EXISTS schema_version (

@@ -1,0 +1,126 @@
+"""Fleet rounds on SQLite and PostgreSQL, with the file store and the S3 endpoint: a round
+promotes a model trained on the stored data and never on the held-out logs, a round with
+nothing new skips with its reason, a too-small fleet skips, new data trains from the promoted
+model and is gated against it on the held-out split."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from shared.catalog import Catalog, ModelState, SplitPart
+from shared.store import ObjectStore
+from tests.trainer.fleet.conftest import MODEL, add_logs, fraction_holding_out, names, runner
+from trainer.fleet import GATE_METRIC, FleetBaselineError
+from trainer.training import load_checkpoint
+
+
+def trained_logs(run: Path) -> set[str]:
+    """The log ids a run's best checkpoint trained and validated on."""
+    data = load_checkpoint(run, "best").manifest["data"]
+    return set(data["train"]["logs"]) | set(data["val"]["logs"])
+
+
+def test_a_round_promotes_and_a_second_with_nothing_new_skips(
+    catalog: Catalog, store: ObjectStore, drive: tuple[Path, Path], private_key: bytes,
+    tmp_path: Path,
+) -> None:  # fmt: skip
+    logs = names(4)
+    add_logs(catalog, store, drive, logs)
+    fraction = fraction_holding_out(logs, 1)
+    fleet = runner(catalog, store, private_key, tmp_path / "fleet", holdout_fraction=fraction)
+
+    first = fleet.run("round-1")
+    assert first.outcome == "promoted", first.message
+    promoted = catalog.latest_promoted(MODEL)
+    assert promoted is not None
+    assert promoted.version == first.summary["candidate"]
+    assert promoted.metrics[GATE_METRIC] == 1.0
+    assert promoted.metrics["fleet_holdout_logs"] == 1
+    assert promoted.manifest["training"]["fleet"]["train_logs"] == 3
+    held = {r.log_id for r in catalog.list_split(SplitPart.HOLDOUT)}
+    assert len(held) == 1
+    used = trained_logs(tmp_path / "fleet" / "rounds" / "round-1" / "run")
+    assert used == {log for _v, log in logs} - held  # the held-out log was never trained on
+
+    second = fleet.run("round-2")
+    assert second.outcome == "skipped"
+    assert "too little new data" in second.summary["reason"]
+    assert second.summary["new_logs"] == 0
+    assert len(catalog.list_models(MODEL)) == 1
+
+
+def test_a_too_small_fleet_skips(
+    catalog: Catalog, file_store: ObjectStore, drive: tuple[Path, Path], private_key: bytes,
+    tmp_path: Path,
+) -> None:  # fmt: skip
+    add_logs(catalog, file_store, drive, names(2))
+    result = runner(catalog, file_store, private_key, tmp_path / "fleet",
+                    holdout_fraction=0.5, min_train_logs=2).run("small")  # fmt: skip
+    assert result.outcome == "skipped"
+    assert "too small" in result.message
+    assert catalog.list_models(MODEL) == []
+
+
+def test_new_data_trains_from_the_promoted_model_and_is_gated_on_the_held_out_split(
+    catalog: Catalog, file_store: ObjectStore, drive: tuple[Path, Path], private_key: bytes,
+    tmp_path: Path,
+) -> None:  # fmt: skip
+    logs = names(4)
+    add_logs(catalog, file_store, drive, logs)
+    fraction = fraction_holding_out(logs, 1)
+    work = tmp_path / "fleet"
+    first = runner(catalog, file_store, private_key, work, holdout_fraction=fraction).run("r1")
+    assert first.outcome == "promoted"
+    add_logs(catalog, file_store, drive, names(2, start=4))
+    # Too few new logs for a stricter threshold: skipped, with the counts in the reason.
+    strict = runner(catalog, file_store, private_key, work, holdout_fraction=fraction,
+                    min_new_logs=5).run("r2")  # fmt: skip
+    assert strict.outcome == "skipped"
+    assert "need 5" in strict.summary["reason"]
+    # An impossible gain is asked for: the warm-started candidate is scored and rejected.
+    rejected = runner(catalog, file_store, private_key, work, holdout_fraction=fraction,
+                      max_regression=-0.99).run("r3")  # fmt: skip
+    assert rejected.outcome == "rejected", rejected.message
+    metrics = rejected.summary["metrics"]
+    assert metrics["fleet_baseline_version"] == first.summary["candidate"]
+    assert metrics[GATE_METRIC] == pytest.approx(
+        metrics["fleet_loss"] / metrics["fleet_baseline_loss"]
+    )
+    states = {r.version: r.state for r in catalog.list_models(MODEL)}
+    assert sorted(states.values()) == [ModelState.PROMOTED, ModelState.REJECTED]
+    # The rejected candidate saw that data: the next round skips until more arrives.
+    again = runner(catalog, file_store, private_key, work, holdout_fraction=fraction).run("r4")
+    assert again.outcome == "skipped"
+    add_logs(catalog, file_store, drive, names(1, start=6))
+    lenient = runner(catalog, file_store, private_key, work, holdout_fraction=fraction,
+                     max_regression=10.0).run("r5")  # fmt: skip
+    assert lenient.outcome == "promoted", lenient.message
+    latest = catalog.latest_promoted(MODEL)
+    assert latest is not None
+    assert latest.version == lenient.summary["candidate"]
+    assert latest.metrics["fleet_baseline_version"] == first.summary["candidate"]
+    held = {r.log_id for r in catalog.list_split(SplitPart.HOLDOUT)}
+    assert not trained_logs(work / "rounds" / "r5" / "run") & held
+
+
+def test_a_promoted_model_without_the_fleet_index_is_refused(
+    catalog: Catalog, file_store: ObjectStore, drive: tuple[Path, Path], private_key: bytes,
+    tmp_path: Path,
+) -> None:  # fmt: skip
+    logs = names(4)
+    add_logs(catalog, file_store, drive, logs)
+    fraction = fraction_holding_out(logs, 1)
+    work = tmp_path / "fleet"
+    runner(catalog, file_store, private_key, work, holdout_fraction=fraction).run("r1")
+    promoted = catalog.latest_promoted(MODEL)
+    assert promoted is not None
+    # The same weights under another name, as `visc model publish` would register them.
+    catalog.add_model("other", "v1", promoted.sha256, promoted.object_key, {"epe_m": 0.2})
+    catalog.promote_model("other", "v1")
+    add_logs(catalog, file_store, drive, names(1, start=4))
+    other = runner(catalog, file_store, private_key, work, holdout_fraction=fraction)
+    other.model = "other"
+    with pytest.raises(FleetBaselineError, match="fleet_index"):
+        other.run("r2")

@@ -26,10 +26,11 @@ TJ4D_COLUMNS = 8  # x, y, z, v_r, range, power, alpha, beta (float32)
 
 @dataclass(frozen=True)
 class FrameLimits:
-    """Most a reader takes in: files, bytes per file, frames in all, points per frame."""
+    """Most a reader takes in: files, bytes per file and in all, frames in all, points per frame."""
 
     max_files: int = 2000
     max_file_bytes: int = 1024 * MiB
+    max_total_bytes: int = 8192 * MiB
     max_frames: int = 20000
     max_points: int = 20000
 
@@ -99,10 +100,16 @@ def _files(folder: Path, patterns: Sequence[str], limits: FrameLimits) -> list[P
         raise RealismNotFoundError(f"{folder}: no {' or '.join(patterns)} files")
     if len(files) > limits.max_files:
         raise RealismInputError(f"{folder}: {len(files)} files, more than {limits.max_files}")
+    total = 0
     for f in files:
         size = f.stat().st_size
         if size > limits.max_file_bytes:
             raise RealismInputError(f"{f}: {size} bytes, more than {limits.max_file_bytes}")
+        total += size
+    if total > limits.max_total_bytes:
+        raise RealismInputError(
+            f"{folder}: {total} bytes in all, more than {limits.max_total_bytes}"
+        )
     return files
 
 

@@ -135,6 +135,11 @@ def test_mcap_reader_refuses_missing_folders_oversized_and_broken_files(tmp_path
         read_mcap_frames(tmp_path)
     with pytest.raises(RealismInputError, match="more than 100"):
         read_mcap_frames(tmp_path, FrameLimits(max_file_bytes=100))
+    (tmp_path / "y.mcap").write_bytes(b"x" * 200)
+    with pytest.raises(RealismInputError, match="in all, more than 300"):
+        read_mcap_frames(tmp_path, FrameLimits(max_total_bytes=300))
+    with pytest.raises(RealismInputError, match="2 files, more than 1"):
+        read_mcap_frames(tmp_path, FrameLimits(max_files=1))
 
 
 def test_tj4d_frames_take_power_and_split_sequences_at_gaps(tmp_path: Path) -> None:

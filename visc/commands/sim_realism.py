@@ -31,7 +31,8 @@ from sim.realism import (
 )
 
 MiB = 1 << 20
-PAIR_LIMITS = FrameLimits(max_file_bytes=64 * MiB)  # one raflow-demo pair is about 80 kB
+# one raflow-demo pair is about 80 kB; the trainer's reader keeps every pair it parses
+PAIR_LIMITS = FrameLimits(max_file_bytes=64 * MiB, max_total_bytes=1024 * MiB)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]

@@ -8,7 +8,8 @@ through a bounded local cache (``DIR/cache``), trains from the promoted model (o
 scores the candidate and the promoted model on the held-out logs, and gates and publishes as
 ``visc model publish`` does (signed with ``KEY``). It skips the round, with a logged reason,
 when the fleet is too small or too little new data arrived. With ``--every S`` it starts a
-round every ``S`` seconds until SIGINT or SIGTERM. Settings: ``[trainer.fleet]``
+round every ``S`` seconds until SIGINT or SIGTERM. Training progress goes to stderr; stdout
+has one result per round (a line, or a JSON document with ``--json``). Settings: ``[trainer.fleet]``
 (docs/training.md, "Fleet rounds"). Several GPUs: ``torchrun --nproc-per-node N -m visc train
 fleet ...``.
 
@@ -24,6 +25,7 @@ import argparse
 import contextlib
 import json
 import logging
+import sys
 import threading
 import time
 from collections.abc import Mapping
@@ -89,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         runner = FleetRunner(
             catalog, store, model=args.model, private_key=private_key, settings=fleet,
             work_dir=args.work_dir or settings.data_dir.expanduser() / "fleet",
-            ttl_s=args.expires_in, progress=progress,
+            ttl_s=args.expires_in, progress=progress, stream=sys.stderr,
         )  # fmt: skip
         while True:
             started = time.monotonic()
@@ -110,6 +112,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _report(result: FleetResult, as_json: bool) -> int:
+    import torch.distributed as dist
+
+    if dist.is_initialized() and dist.get_rank() != 0:  # under torchrun, rank 0 reports
+        return EXIT_CODES.get(result.outcome, 1)
     if as_json:
         doc = {"round": result.round_id, "outcome": result.outcome,
                "message": result.message, "summary": dict(result.summary)}  # fmt: skip

@@ -1,0 +1,70 @@
+"""``visc train fleet`` through the real ``visc`` entry: a round promotes and prints its JSON,
+the next skips (exit 0, with its reason), settings come from ``[trainer.fleet]`` and
+``VISC_TRAINER__FLEET__*``, and bad flags are one clean line with exit 2."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from shared.catalog import Catalog
+from shared.models import write_signing_key
+from shared.store import ObjectStore
+from tests.trainer.fleet.conftest import MODEL, add_logs, fraction_holding_out, names
+from visc.cli import main
+
+
+def config_file(tmp_path: Path, catalog: Catalog, fraction: float) -> Path:
+    config = tmp_path / "visc.toml"
+    config.write_text(
+        f'data_dir = "{tmp_path / "data"}"\n'
+        f'[store]\nroot = "{tmp_path / "store"}"\n'
+        f'[catalog]\nurl = "{catalog.url}"\n'
+        f"[trainer.fleet]\nholdout_fraction = {fraction!r}\nbatch_size = 4\n"
+        'max_points = 64\ndevice = "cpu"\n'
+    )
+    return config
+
+
+def test_a_round_promotes_then_the_next_skips(
+    catalog: Catalog, file_store: ObjectStore, drive: tuple[Path, Path], tmp_path: Path,
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    logs = names(4)
+    add_logs(catalog, file_store, drive, logs)
+    config = config_file(tmp_path, catalog, fraction_holding_out(logs, 1))
+    monkeypatch.setenv("VISC_TRAINER__FLEET__STEPS", "2")
+    key = write_signing_key(tmp_path / "model.key")[0]
+    argv = ["--config", str(config), "train", "fleet", "--model", MODEL, "--key", str(key),
+            "--json"]  # fmt: skip
+    assert main([*argv, "--round-id", "first"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert first["outcome"] == "promoted"
+    assert first["summary"]["train_logs"] == 3
+    promoted = catalog.latest_promoted(MODEL)
+    assert promoted is not None
+    assert promoted.version == first["summary"]["candidate"]
+    assert (tmp_path / "data" / "fleet" / "rounds" / "first" / "run" / "best.json").is_file()
+
+    assert main([*argv, "--round-id", "second"]) == 0
+    second = json.loads(capsys.readouterr().out)
+    assert second["outcome"] == "skipped"
+    assert "too little new data" in second["summary"]["reason"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "text"),
+    [(["--every", "0"], "--every"), (["--round-id", "r1", "--every", "60"], "--round-id")],
+)
+def test_bad_flags_are_one_clean_line_and_exit_2(
+    tmp_path: Path, extra: list[str], text: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    key = write_signing_key(tmp_path / "model.key")[0]
+    code = main(["--data-dir", str(tmp_path / "d"), "train", "fleet", "--model", MODEL,
+                 "--key", str(key), *extra])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1
+    assert text in err[0]

@@ -106,6 +106,15 @@ class VioParams(BaseModel):
             "reference pair; below it the window has too little motion to start from"
         ),
     )
+    moving_init_min_gyro_bias: float = Field(
+        0.02,
+        gt=0,
+        description=(
+            "rad/s; a moving start's gyro bias from the window's structure is used only above "
+            "this, smaller ones are left to the zero-bias alignment and its prior (the "
+            "structure's own error reached 0.017 on a synthetic 6 s window of 30 noisy tracks)"
+        ),
+    )
     vibration_inflation: float = Field(
         2.0,
         gt=0,

@@ -22,6 +22,8 @@ _MIN_INLIERS = 8  # the essential matrix needs a few more than its 5 points
 _MIN_PNP_POINTS = 6
 _RANSAC_THRESHOLD = 3e-3  # normalised (1.5 px at f = 500)
 _MAX_REPROJECTION = 1e-2  # a triangulated point farther off in either view is dropped
+_MIN_RAY_ANGLE = np.radians(1.0)  # a point seen under less parallax is too uncertain to use
+_PNP_THRESHOLD = 6e-3  # normalised; the triangulated points carry their own error
 
 
 @dataclass(frozen=True)
@@ -45,7 +47,7 @@ def window_structure(frames: Sequence[FeatureFrame], min_parallax: float) -> Win
         return None
     b, R_b0, t_b0 = pair
     T_ck_c0: dict[int, np.ndarray] = {0: np.eye(4), b: _pose(R_b0, t_b0)}
-    points: dict[int, np.ndarray] = {}
+    points: dict[int, tuple[np.ndarray, float]] = {}
     _triangulate(frames, 0, b, T_ck_c0, points)
     for k in [*range(1, b), *range(b + 1, len(frames))]:
         T = _pnp(frames[k], points)
@@ -104,32 +106,46 @@ def _triangulate(
     i: int,
     j: int,
     T_ck_c0: dict[int, np.ndarray],
-    points: dict[int, np.ndarray],
+    points: dict[int, tuple[np.ndarray, float]],
 ) -> None:
-    """Add to ``points`` (id → point in camera 0) the tracks of frames ``i`` and ``j`` not yet
-    triangulated, in front of both cameras and reprojecting within ``_MAX_REPROJECTION``."""
+    """Triangulate the tracks frames ``i`` and ``j`` share into ``points`` (id → (point in
+    camera 0, parallax angle)): in front of both cameras, reprojecting within
+    ``_MAX_REPROJECTION``, seen under at least ``_MIN_RAY_ANGLE``, and replacing an earlier
+    point only when seen under more parallax (a wider baseline fixes its depth better)."""
     ids, xi, xj = _common(frames[i], frames[j])
-    new = np.array([tid not in points for tid in ids.tolist()], bool)
-    if not new.any():
+    if not len(ids):
         return
-    Pi, Pj = T_ck_c0[i][:3], T_ck_c0[j][:3]
-    X = cv2.triangulatePoints(Pi, Pj, xi[new].T, xj[new].T)
+    Ti, Tj = T_ck_c0[i], T_ck_c0[j]
+    X = cv2.triangulatePoints(Ti[:3], Tj[:3], xi.T, xj.T)
     with np.errstate(divide="ignore", invalid="ignore"):
         X = (X[:3] / X[3]).T
-    for tid, p, a, b in zip(ids[new].tolist(), X, xi[new], xj[new], strict=True):
-        if np.isfinite(p).all() and _fits(Pi, p, a) and _fits(Pj, p, b):
-            points[tid] = p
+        good = np.isfinite(X).all(axis=1) & _fits(Ti, X, xi) & _fits(Tj, X, xj)
+    ri = X - (-Ti[:3, :3].T @ Ti[:3, 3])
+    rj = X - (-Tj[:3, :3].T @ Tj[:3, 3])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos = np.einsum("ni,ni->n", ri, rj) / (
+            np.linalg.norm(ri, axis=1) * np.linalg.norm(rj, axis=1)
+        )
+    angle = np.arccos(np.clip(np.nan_to_num(cos, nan=1.0), -1.0, 1.0))
+    for n in np.flatnonzero(good & (angle >= _MIN_RAY_ANGLE)):
+        tid = int(ids[n])
+        if tid not in points or angle[n] > points[tid][1]:
+            points[tid] = (X[n], float(angle[n]))
 
 
-def _fits(P: np.ndarray, point: np.ndarray, xy: np.ndarray) -> bool:
-    q = P[:, :3] @ point + P[:, 3]
-    return bool(q[2] > 1e-6 and np.linalg.norm(q[:2] / q[2] - xy) < _MAX_REPROJECTION)
+def _fits(T: np.ndarray, points: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """(N,) whether ``points`` (camera 0) are in front of camera ``T`` and reproject within
+    ``_MAX_REPROJECTION`` of ``xy``."""
+    q = points @ T[:3, :3].T + T[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        err = np.linalg.norm(q[:, :2] / q[:, 2:3] - xy, axis=1)
+    return (q[:, 2] > 1e-6) & (err < _MAX_REPROJECTION)
 
 
-def _pnp(frame: FeatureFrame, points: dict[int, np.ndarray]) -> np.ndarray | None:
+def _pnp(frame: FeatureFrame, points: dict[int, tuple[np.ndarray, float]]) -> np.ndarray | None:
     """T_ck_c0 of ``frame`` from its triangulated tracks, or None with too few of them."""
     seen = [
-        (p, xy)
+        (p[0], xy)
         for tid, xy in zip(frame.track_ids.tolist(), frame.xy, strict=True)
         if (p := points.get(tid)) is not None
     ]
@@ -142,7 +158,7 @@ def _pnp(frame: FeatureFrame, points: dict[int, np.ndarray]) -> np.ndarray | Non
         img,
         np.eye(3),
         None,
-        reprojectionError=_RANSAC_THRESHOLD,
+        reprojectionError=_PNP_THRESHOLD,
         iterationsCount=100,
         flags=cv2.SOLVEPNP_EPNP,
     )

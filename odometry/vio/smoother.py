@@ -340,14 +340,15 @@ def _moving_start(
 ) -> InitialState | None:
     """A moving start at keyframe ``i`` over a window of ``moving_init_window_s``, doubled
     while it fails up to ``max_init_window_s``. VINS-style: the gyro bias comes first from the
-    window's visual rotations; one within the prior's sigma is what the zero-bias alignment
-    always absorbed, so it is used only when larger (a real, uncalibrated gyro)."""
+    window's visual rotations; a small one is what the zero-bias alignment always absorbed (and
+    within the structure's own error), so it is used only above ``moving_init_min_gyro_bias``
+    (a real, uncalibrated gyro)."""
     t = np.array([f.t_ns for f in keyframes], np.int64)
     length = params.moving_init_window_s
     while length <= params.max_init_window_s + 1e-9:
         idx = [j for j in range(i, len(t)) if t[j] <= t[i] + int(length * 1e9)]
         bias = window_gyro_bias(stream, keyframes, idx, T_body_camera, params)
-        if bias is not None and np.linalg.norm(bias) <= params.imu.gyro_bias_prior_sigma:
+        if bias is not None and np.linalg.norm(bias) <= params.moving_init_min_gyro_bias:
             bias = None
         state = moving_state(
             stream, pim_params, keyframes, idx, T_body_camera, params, velocities, bias

@@ -81,6 +81,12 @@ class EdgeSettings(Section):
     ros2_queue: int = Field(
         1024, ge=1, le=65536, description="--ros2-zenoh: samples waiting for the recorder at most"
     )
+    ros2_reorder_s: float = Field(
+        0.5,
+        gt=0,
+        le=10,
+        description="--ros2-zenoh: topics are put back in time order this late (message time)",
+    )
     rosbag2_poll_s: float = Field(1.0, gt=0, description="--rosbag2: look for closed splits")
     rosbag2_settle_s: float = Field(
         10.0,

@@ -48,6 +48,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     source = run.add_mutually_exclusive_group()
     source.add_argument("--replay", nargs="+", type=Path, metavar="MCAP", help="replay these logs")
     source.add_argument("--sim", type=float, metavar="SECONDS", help="simulate a drive this long")
+    source.add_argument(
+        "--rosbag2", type=Path, metavar="DIR",
+        help="adopt each closed split `ros2 bag record -s mcap` writes under DIR",
+    )  # fmt: skip
+    source.add_argument(
+        "--ros2-zenoh", action="store_true",
+        help="record the ROS 2 topics rmw_zenoh publishes (edge.ros2_topics)",
+    )  # fmt: skip
     run.add_argument("--sim-seed", type=int, default=0)
     run.add_argument("--keep-time", action="store_true", help="replay with the logs' own stamps")
     run.add_argument("--fast", action="store_true", help="replay as fast as possible")
@@ -201,6 +209,13 @@ def run_command(args: argparse.Namespace) -> int:
     elif args.sim is not None:
         fields = {"seconds": args.sim, "seed": args.sim_seed}
         source = SimSource(fields, realtime=not args.fast, sleep=stop.wait, stop=stop)
+    elif args.rosbag2 is not None or args.ros2_zenoh:
+        from edge_agent import ros2_capture
+
+        if args.rosbag2 is not None:
+            source = ros2_capture.rosbag2_source(settings, args.rosbag2, stop)
+        else:
+            source = ros2_capture.ros2_zenoh_source(settings, stop)
     # A vehicle may boot before its network or router is up: it records at once, and the
     # agent keeps opening the session (with the retry policy's backoff) for the uploader.
     agent = EdgeAgent(

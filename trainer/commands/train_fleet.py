@@ -1,15 +1,17 @@
 """``visc train fleet``: retrain on the fleet's stored logs and label shards, on a schedule.
 
 ``visc train fleet --model NAME --key KEY [--every S] [--round-id ID] [--from-scratch]
-[--work-dir DIR] [--expires-in S] [--json]`` selects every stored log with label shards of
-``trainer.fleet.labeler_version`` from the catalog, keeps the held-out split (by log id hash,
-recorded in the catalog) for validation only, reads logs and shards from the configured store
-through a bounded local cache (``DIR/cache``), trains from the promoted model (or from scratch),
-scores the candidate and the promoted model on the held-out logs, and gates and publishes as
-``visc model publish`` does (signed with ``KEY``). It skips the round, with a logged reason,
-when the fleet is too small or too little new data arrived. With ``--every S`` it starts a
-round every ``S`` seconds until SIGINT or SIGTERM. Training progress goes to stderr; stdout
-has one result per round (a line, or a JSON document with ``--json``). Settings: ``[trainer.fleet]``
+[--eval-data DIR] [--work-dir DIR] [--expires-in S] [--json]`` selects every stored log with
+label shards of ``trainer.fleet.labeler_version`` from the catalog, keeps the held-out split
+(by log id hash, recorded in the catalog) for validation only, reads logs and shards from the
+configured store through a bounded local cache (``DIR/cache``), trains from the promoted model
+(or from scratch), scores the candidate and the promoted model on the held-out logs, and gates
+and publishes as ``visc model publish`` does (signed with ``KEY``). ``--eval-data`` adds the
+harness's figures on drives with truth to the recorded metrics (not to this gate). It skips
+the round, with a logged reason, when the fleet is too small or too little new data arrived.
+With ``--every S`` it starts a round every ``S`` seconds until SIGINT or SIGTERM. Training
+progress goes to stderr; stdout has one result per round (a line, or a JSON document with
+``--json``). Settings: ``[trainer.fleet]``
 (docs/training.md, "Fleet rounds"). Several GPUs: ``torchrun --nproc-per-node N -m visc train
 fleet ...``.
 
@@ -56,6 +58,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "--from-scratch", action="store_true",
         help="train from a fresh model (default: trainer.fleet.start, the promoted model)",
     )  # fmt: skip
+    p.add_argument(
+        "--eval-data", type=Path, metavar="DIR",
+        help=(
+            "drives with truth: their figures (epe_m, ...) are recorded beside the fleet's, for "
+            "a later visc train round's gate; the fleet gate does not read them"
+        ),
+    )  # fmt: skip
     p.add_argument("--work-dir", type=Path, help="cache and round folders (DATA_DIR/fleet)")
     p.add_argument("--expires-in", type=float, metavar="S", help="release record lifetime")
     p.add_argument("--json", action="store_true", help="print each round's result as JSON")
@@ -68,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
     from shared.protocol import load_private_key
     from shared.store import open_store
     from trainer.fleet import FleetRunner, FleetTrainerSettings
+    from trainer.publishing import evaluate_run
 
     if args.every is not None and not args.every > 0:
         raise fail(f"train fleet: --every {args.every} must be a positive number of seconds")
@@ -78,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
     if args.from_scratch:
         fleet = fleet.model_copy(update={"start": "scratch"})
     private_key = load_private_key(args.key)
+    eval_data: Path | None = args.eval_data
     configure_logging(settings.log_level, settings.log_format)
     stop = threading.Event()
 
@@ -92,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
             catalog, store, model=args.model, private_key=private_key, settings=fleet,
             work_dir=args.work_dir or settings.data_dir.expanduser() / "fleet",
             ttl_s=args.expires_in, progress=progress, stream=sys.stderr,
+            extra_metrics=None if eval_data is None else (lambda run: evaluate_run(run, eval_data)),
         )  # fmt: skip
         while True:
             started = time.monotonic()

@@ -108,8 +108,14 @@ class FleetRunner:
         progress: Progress | None = None,
         now: Callable[[], float] = time.time,
         stream: TextIO | None = None,
+        extra_metrics: Callable[[Path], Mapping[str, Any]] | None = None,
     ) -> None:
-        """``work_dir`` holds the cache (``cache/``) and each round's folder (``rounds/ID``)."""
+        """``work_dir`` holds the cache (``cache/``) and each round's folder (``rounds/ID``).
+
+        ``extra_metrics`` gives more figures of the candidate's run folder to record beside the
+        fleet's (e.g. the harness's ``epe_m`` on drives with truth, so that a later federated
+        round, whose gate reads ``epe_m``, has a baseline); they do not decide this gate.
+        """
         self.catalog, self.store, self.model = catalog, store, model
         self.private_key, self.settings = private_key, settings
         self.work_dir = Path(work_dir)
@@ -117,6 +123,7 @@ class FleetRunner:
         self.progress = progress or (lambda _name, _fields: None)
         self.stream = stream or sys.stdout
         self.loss_config = LossConfig()
+        self.extra_metrics = extra_metrics
 
     def run(self, round_id: str | None = None) -> FleetResult:
         """Run one round (see the module docstring)."""
@@ -282,6 +289,8 @@ class FleetRunner:
             metrics[GATE_METRIC] = float(job.baseline.metrics[GATE_METRIC]) * ratio
             metrics |= {"fleet_baseline_loss": base_loss,
                         "fleet_baseline_version": job.baseline.version}  # fmt: skip
+        if self.extra_metrics is not None:
+            metrics = {**self.extra_metrics(Path(job.config.out)), **metrics}
         summary = {**job.summary, "metrics": metrics}
         self.progress("fleet_round_scored", {"round": rid, **metrics})
         fleet = {k: job.summary[k] for k in ("round", "train_logs", "holdout_logs",

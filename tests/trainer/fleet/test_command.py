@@ -1,6 +1,7 @@
-"""``visc train fleet`` through the real ``visc`` entry: a round promotes and prints its JSON,
-the next skips (exit 0, with its reason), settings come from ``[trainer.fleet]`` and
-``VISC_TRAINER__FLEET__*``, and bad flags are one clean line with exit 2."""
+"""``visc train fleet`` through the real ``visc`` entry: a round promotes and prints its JSON
+(with the harness's figures of ``--eval-data``), the next skips (exit 0, with its reason),
+settings come from ``[trainer.fleet]`` and ``VISC_TRAINER__FLEET__*``, and bad flags are one
+clean line with exit 2."""
 
 from __future__ import annotations
 
@@ -39,13 +40,17 @@ def test_a_round_promotes_then_the_next_skips(
     key = write_signing_key(tmp_path / "model.key")[0]
     argv = ["--config", str(config), "train", "fleet", "--model", MODEL, "--key", str(key),
             "--json"]  # fmt: skip
-    assert main([*argv, "--round-id", "first"]) == 0
+    truth = drive[0].parent.parent  # the simulated drives, with .gt.npz
+    assert main([*argv, "--round-id", "first", "--eval-data", str(truth)]) == 0
     first = json.loads(capsys.readouterr().out)
     assert first["outcome"] == "promoted"
     assert first["summary"]["train_logs"] == 3
     promoted = catalog.latest_promoted(MODEL)
     assert promoted is not None
     assert promoted.version == first["summary"]["candidate"]
+    # The harness's figures are recorded too (a later `visc train round` gates on epe_m).
+    assert promoted.metrics["epe_m"] > 0
+    assert promoted.metrics["fleet_index"] == 1.0
     assert (tmp_path / "data" / "fleet" / "rounds" / "first" / "run" / "best.json").is_file()
 
     assert main([*argv, "--round-id", "second"]) == 0

@@ -6,6 +6,7 @@ model and is gated against it on the held-out split."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -44,8 +45,13 @@ def test_a_round_promotes_and_a_second_with_nothing_new_skips(
     used = trained_logs(tmp_path / "fleet" / "rounds" / "round-1" / "run")
     assert used == {log for _v, log in logs} - held  # the held-out log was never trained on
 
+    events: list[tuple[str, dict[str, Any]]] = []
+    fleet.progress = lambda name, fields: events.append((name, dict(fields)))
     second = fleet.run("round-2")
     assert second.outcome == "skipped"
+    skipped = [fields for name, fields in events if name == "fleet_round_skipped"]
+    assert len(skipped) == 1
+    assert skipped[0]["reason"] == second.summary["reason"]
     assert "too little new data" in second.summary["reason"]
     assert second.summary["new_logs"] == 0
     assert len(catalog.list_models(MODEL)) == 1

@@ -104,6 +104,20 @@ def has_footer(path: Path) -> bool:
         return False
 
 
+def check_chunks(f: McapFile) -> None:
+    """LogError when the chunk index claims more than the log package's decompression limits
+    allow (rosbags, which converts the split, trusts the claims): a bomb is refused unread."""
+    if f.summary is None:
+        return
+    limits = f.limits
+    sizes = [c.uncompressed_size for c in f.summary.chunk_indexes]
+    if any(n > limits.chunk_bytes for n in sizes) or sum(sizes) > limits.log_budget(f.size):
+        raise LogError(
+            f"{f.path}: chunks claim {sum(sizes)} bytes decompressed (largest "
+            f"{max(sizes)}), over the limits ({limits.chunk_bytes} per chunk)"
+        )
+
+
 def scan(root: Path) -> list[Split]:
     """Every split under ``root``, bag by bag (oldest first), in split order."""
     out: list[Split] = []
@@ -270,6 +284,7 @@ class Rosbag2Source:
         topic (``/tf_static``, often ``camera_info``) in the first split alone."""
         with McapFile(path) as f:
             present = {c.topic for c in f.channels.values()}
+            check_chunks(f)
         topics = {role: t for role, t in self.options.topics.items() if t in present}
         return replace(self.options, topics=topics)
 

@@ -4,7 +4,10 @@ A source is an iterator of :class:`SensorMessage` in time order. :class:`ReplayS
 existing ROS 2 MCAP files (real users' bags, or earlier drives), re-timed so the first message
 is "now" or with their own stamps; :class:`SimSource` simulates a drive with :mod:`sim`
 into a scratch folder (its ground-truth side files stay there, never in the spool) and plays
-it back as if live. With ``realtime`` on, playback sleeps to keep the recorded pace.
+it back as if live. With ``realtime`` on, playback sleeps to keep the recorded pace. A vehicle
+running ROS 2 is recorded live by :class:`edge_agent.rosbag2_source.Rosbag2Source` (the closed
+splits ``ros2 bag record`` writes) or :class:`edge_agent.ros2_zenoh.Ros2ZenohSource` (its topics
+over rmw_zenoh), both built from the settings by :mod:`edge_agent.ros2_capture`.
 """
 
 from __future__ import annotations

@@ -26,6 +26,7 @@ from tests.edge_agent.ros2_messages import (
     write_metadata,
     write_split,
 )
+from tests.shared.logs.bombs import tiny_claim_bomb
 
 OPTIONS = ImportOptions(format="rosbag2", topics=MAPPING)
 
@@ -126,12 +127,15 @@ def test_a_bag_a_crash_left_open_is_closed_by_the_next_recording(tmp_path: Path)
     assert src.adopted == {"rosbag2_a/rosbag2_a_0.mcap": "salvaged"}
 
 
-def test_a_split_that_is_not_mcap_is_refused_and_the_next_one_is_adopted(
-    tmp_path: Path,
+@pytest.mark.parametrize(
+    "junk", [b"not an mcap file at all", tiny_claim_bomb()], ids=["not_mcap", "bomb"]
+)
+def test_a_split_that_is_not_mcap_or_a_bomb_is_refused_and_the_next_one_is_adopted(
+    tmp_path: Path, junk: bytes
 ) -> None:
     bag = tmp_path / "drive"
     bag.mkdir()
-    (bag / "drive_0.mcap").write_bytes(b"not an mcap file at all")
+    (bag / "drive_0.mcap").write_bytes(junk)
     write_split(bag, 1, T0 + NS)
     write_metadata(bag)
     src = source(bag, tmp_path / "state", now=1e12)

@@ -34,6 +34,7 @@ from edge_agent.bandwidth import TokenBucket
 from edge_agent.deleter import Deleter
 from edge_agent.errors import EdgeConfigError
 from edge_agent.ingest_client import IngestClient
+from edge_agent.installed import MODELS_DIR
 from edge_agent.loop import run_loop
 from edge_agent.recorder import Recorder, recover
 from edge_agent.settings import EdgeSettings
@@ -164,7 +165,7 @@ class EdgeAgent:
             session,
             settings.model_name,
             self._trusted,
-            self.spool.root / "models",
+            self.spool.root / MODELS_DIR,
             self.model_slot,
             timeout_s=settings.request_timeout_s,
             poll_s=settings.model_poll_s,

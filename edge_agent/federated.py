@@ -36,7 +36,7 @@ from typing import Literal
 import zenoh
 
 from edge_agent.errors import LocalTrainingError, SpoolError, StoppedError, TooFewLocalPairsError
-from edge_agent.fed_answers import FedAnswer, FedAnswers
+from edge_agent.fed_answers import FED_DIR, FedAnswer, FedAnswers
 from edge_agent.local_training import TrainingPlan, train_locally
 from edge_agent.model_runtime import LoadedModel
 from edge_agent.radar_frames import spool_pairs
@@ -148,7 +148,7 @@ class FederatedClient:
         self.threads = threads
         self.stop = stop
         self.wall_clock = wall_clock
-        self.answers = FedAnswers(spool.root / "fed")
+        self.answers = FedAnswers(spool.root / FED_DIR)
         self.last: FedResult | None = None
 
     def step(self) -> FedResult:

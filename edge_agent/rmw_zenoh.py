@@ -4,9 +4,10 @@ Checked against ros2/rmw_zenoh at commit bfc065f8c80cc3bc4d1963dc44ac5a472460903
 ``liveliness_utils.cpp`` (``TopicInfo``), ``zenoh_utils.cpp`` (``create_map_and_set_sequence_num``)
 and ``rmw_publisher_data.cpp`` (``PublisherData::publish``).
 
-* **Key expression** of a publication: ``<domain_id>/<topic>/<type_name>/<type_hash>``: the
-  topic's fully qualified name without its leading (and trailing) ``/``, the DDS-style type name
-  (``sensor_msgs::msg::dds_::Imu_``) and the type's ``RIHS01_<64 hex>`` hash.
+* **Key expression** of a publication: ``<domain_id>/<topic>/<type_name>/<type_hash>``
+  (``TopicInfo``): the topic's fully qualified name without its leading (and trailing) ``/``,
+  the DDS-style type name rmw_zenoh's type support gives (``sensor_msgs::msg::dds_::Imu_``; that
+  source is not among the snapshot's ``src/detail/`` files) and the ``RIHS01_<64 hex>`` hash.
 * **Payload**: the message in CDR with its 4-byte encapsulation header (as in a rosbag2 MCAP).
 * **Attachment**: a Zenoh bytes map of ``sequence_number`` and ``source_timestamp`` (decimal
   ASCII; the timestamp in ns since the epoch) and ``source_gid`` (16 bytes). The map is a run of

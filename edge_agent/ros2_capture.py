@@ -9,7 +9,7 @@ from edge_agent.errors import EdgeConfigError
 from edge_agent.ros2_zenoh import Ros2ZenohSource, subscriptions
 from edge_agent.rosbag2_source import Rosbag2Source
 from edge_agent.settings import EdgeAgentSettings
-from shared.config import ZenohSettings
+from shared.config import MiB, ZenohSettings
 from shared.errors import VISCError
 from shared.logs.importers import ImportLimits, ImportOptions, SourceCalibration, read_calibration
 from shared.retry import RetryPolicy
@@ -53,7 +53,10 @@ def ros2_zenoh_source(settings: EdgeAgentSettings, stop: threading.Event) -> Ros
         raise EdgeConfigError(f"edge.ros2_topics: {err}") from err
     zenoh_settings = settings.zenoh
     if edge.ros2_connect:
-        zenoh_settings = ZenohSettings(mode="client", connect=list(edge.ros2_connect))
+        room = edge.ros2_max_sample_bytes + MiB  # the sample and its headers
+        zenoh_settings = ZenohSettings(
+            mode="client", connect=list(edge.ros2_connect), max_message_bytes=room
+        )
     return Ros2ZenohSource(
         subs,
         lambda: open_session(zenoh_settings),

@@ -232,7 +232,7 @@ class Ros2ZenohSource:
         open_session: Callable[[], zenoh.Session],
         *,
         domain_id: int = 0,
-        max_sample_bytes: int = 32 << 20,
+        max_sample_bytes: int = 8 << 20,
         queue_size: int = 1024,
         calibration: SourceCalibration | None = None,
         reorder_s: float = 0.5,

@@ -118,10 +118,12 @@ def check_chunks(f: McapFile) -> None:
         )
 
 
-def scan(root: Path) -> list[Split]:
-    """Every split under ``root``, bag by bag (oldest first), in split order."""
+def scan(root: Path, skip: Callable[[Path], bool] = lambda _path: False) -> list[Split]:
+    """Every split under ``root`` but those ``skip`` names, bag by bag (oldest first), in split
+    order (a skipped split is not opened: its footer is not read)."""
     out: list[Split] = []
     bags = bag_folders(root)
+    starts = [_first_mtime(b) for b in bags]
     for n, bag in enumerate(bags):
         files = []
         for path in bag.glob("*.mcap"):
@@ -129,14 +131,16 @@ def scan(root: Path) -> list[Split]:
             if match is not None:
                 files.append((int(match["index"]), path))
         files.sort()
-        listed = listed_files(bag)
-        newer = [_first_mtime(b) for b in bags[n + 1 :]]
+        listed = listed_files(bag) if (bag / "metadata.yaml").exists() else set()
+        newer = max(starts[n + 1 :], default=0.0)
         for i, (index, path) in enumerate(files):
+            if skip(path):
+                continue
             try:
                 mtime = path.stat().st_mtime
             except OSError:
                 continue  # deleted while scanned
-            closed = i + 1 < len(files) or path.name in listed or any(t > mtime for t in newer)
+            closed = i + 1 < len(files) or path.name in listed or newer > mtime
             out.append(Split(path, index, closed, closed and has_footer(path), mtime))
     return out
 
@@ -221,13 +225,8 @@ class Rosbag2Source:
         if not self.root.is_dir():
             return []
         now = self.clock()
-        return [
-            s
-            for s in scan(self.root)
-            if s.closed
-            and self._key(s.path) not in self.adopted
-            and (s.complete or now - s.mtime >= self.settle_s)
-        ]
+        splits = scan(self.root, lambda path: self._key(path) in self.adopted)
+        return [s for s in splits if s.closed and (s.complete or now - s.mtime >= self.settle_s)]
 
     def __iter__(self) -> Iterator[SensorMessage]:
         while not self.stop.is_set():

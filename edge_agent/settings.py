@@ -76,7 +76,11 @@ class EdgeSettings(Section):
         "empty = the edge's own zenoh settings",
     )
     ros2_max_sample_bytes: int = Field(
-        32 * MiB, ge=1024, le=512 * MiB, description="--ros2-zenoh: larger samples are dropped"
+        8 * MiB,
+        ge=1024,
+        le=512 * MiB,
+        description="--ros2-zenoh: larger samples are dropped (the ros2_connect session "
+        "reassembles messages this large; the edge's own stops at zenoh.max_message_bytes)",
     )
     ros2_queue: int = Field(
         1024, ge=1, le=65536, description="--ros2-zenoh: samples waiting for the recorder at most"

@@ -2,7 +2,8 @@
 
 :mod:`.pairs` reads the JSON pair files into model input, :mod:`.evaluation` scores a model and
 the classical baseline on them, :mod:`.finetune` adapts a simulation-trained checkpoint with
-``L_self + L_trans`` (:mod:`.objective`). See docs/real-radar.md.
+``L_self`` and Doppler pseudo-labels (:mod:`.objective`, :mod:`.pseudo`) while replaying
+simulated VISC batches (:mod:`.replay`). See docs/real-radar.md.
 """
 
 from trainer.realradar.errors import RealPairError, RealPairNotFoundError
@@ -22,15 +23,25 @@ from trainer.realradar.evaluation import (
     real_model_predictor,
     score_real,
 )
-from trainer.realradar.finetune import FinetuneConfig, FinetuneResult, finetune, validation_loss
+from trainer.realradar.finetune import (
+    FinetuneConfig,
+    FinetuneResult,
+    finetune,
+    select_best,
+    sim_validation_loss,
+    validation_loss,
+)
 from trainer.realradar.objective import RealBatch, RealObjective, real_batch
 from trainer.realradar.pairs import RealPair, pair_dict, parse_pair, read_pair, read_pairs
+from trainer.realradar.pseudo import PseudoLabel, doppler_pseudo_label, pseudo_sample
+from trainer.realradar.replay import ReplayStream
 
 __all__ = [
     "MOVING_MPS",
     "FinetuneConfig",
     "FinetuneResult",
     "PairScore",
+    "PseudoLabel",
     "RealBatch",
     "RealEvaluation",
     "RealMetrics",
@@ -39,8 +50,10 @@ __all__ = [
     "RealPairError",
     "RealPairNotFoundError",
     "RealPredictor",
+    "ReplayStream",
     "SelfLossMeter",
     "as_eval_pair",
+    "doppler_pseudo_label",
     "evaluate_real",
     "finetune",
     "label_check",
@@ -48,11 +61,14 @@ __all__ = [
     "on_real_pairs",
     "pair_dict",
     "parse_pair",
+    "pseudo_sample",
     "read_pair",
     "read_pairs",
     "real_baseline_predictor",
     "real_batch",
     "real_model_predictor",
     "score_real",
+    "select_best",
+    "sim_validation_loss",
     "validation_loss",
 ]

@@ -43,16 +43,16 @@ def test_a_few_steps_lower_the_loss_and_write_loadable_checkpoints(
     folders: tuple[Path, Path, Path], tmp_path: Path
 ) -> None:
     out = tmp_path / "ft"
-    result = finetune(_config(folders, out))
+    result = finetune(_config(folders, out, trans_weight=1.0))
     assert result.step == 12
-    assert [s for s, _ in result.history] == [0, 6, 12]
+    assert [s for s, _, _ in result.history] == [0, 6, 12]
     assert _loss(out, "last", folders[0]) < 0.8 * _loss(folders[2], "best", folders[0])
     best = load_checkpoint(out, "best")
     assert best.step == result.best_step
     assert best.manifest["best_val"] == result.best_val
-    assert best.manifest["train_config"]["supervision"] == "real:self+trans"
+    assert best.manifest["train_config"]["supervision"] == "real:self+pseudo+seg+trans"
     assert best.model_config == TINY
-    assert result.best_val == min(v for _, v in result.history)
+    assert result.best_val == min(v for _, v, _ in result.history)
 
 
 def test_the_same_seed_gives_the_same_weights(
@@ -73,7 +73,7 @@ def test_train_real_command_runs_and_eval_real_reads_its_run(
     out = tmp_path / "cli"
     argv = ["train", "real", "--init", str(init), "--data", str(train), "--val", str(val)]
     assert main([*argv, "--out", str(out), "--steps", "2", "--val-every", "2"]) == 0
-    assert "best validation L_self" in capsys.readouterr().out
+    assert "best real validation loss" in capsys.readouterr().out
     assert main(["eval", "real", "--model", str(out), "--data", str(val), "--json"]) == 0
     assert main([*argv, "--out", str(out), "--steps", "0"]) == 2
 

@@ -1,8 +1,10 @@
-"""``visc eval real``: score a model and the classical baseline on real radar pairs.
+"""``visc eval real``: score models and the classical baseline on real radar pairs.
 
-``visc eval real --model RUN --data DIR [--json] [--per-pair] [--out DIR]``: DIR holds raflow-demo
-JSON pair files. Always: RTE/RAE against ``trans``, ``L_self``, and the proxy EPE against the
-rigid flow of ``trans`` (every point treated as static). Files with ``gt``/``mask`` also get
+``visc eval real (--model RUN | --compare NAME=RUN...) --data DIR [--json] [--per-pair]
+[--out DIR]``: DIR holds raflow-demo JSON pair files; ``--compare`` scores several models side
+by side, with the classical baseline, in one run. Always: RTE/RAE against ``trans``,
+``L_self``, and the proxy EPE against the rigid flow of ``trans`` (every point treated as
+static). Files with ``gt``/``mask`` also get
 EPE, AccS, AccR and static/dynamic mIoU against the truth.
 """
 
@@ -14,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from shared.cli import fail
 from shared.files import write_text_atomic
 from trainer.evaluation import BASELINE
 from trainer.evaluation.report import Column, render_table
@@ -48,7 +51,9 @@ COLUMNS: tuple[Column, ...] = (
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
     """Add ``real`` under ``visc eval``."""
     p = subparsers.add_parser("real", help="score a model on real radar pairs (raflow-demo)")
-    p.add_argument("--model", type=Path, required=True, help="run folder or checkpoint manifest")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--model", type=Path, help="run folder or checkpoint manifest")
+    which.add_argument("--compare", nargs="+", metavar="NAME=MODEL", help="models side by side")
     p.add_argument("--data", type=Path, required=True, help="folder of pair *.json files")
     p.add_argument("--device", default="cpu")
     p.add_argument("--no-baseline", action="store_true", help="leave out the classical row")
@@ -78,21 +83,41 @@ def _score(predictor: RealPredictor, pairs: list[RealPair]) -> Scored:
     return score_real(predictions, pairs), subsets
 
 
+def _models(args: argparse.Namespace) -> list[tuple[str, Path]]:
+    if args.model is not None:
+        return [("model", args.model)]
+    named = []
+    for item in args.compare:
+        name, sep, where = item.partition("=")
+        if not sep or not name or not where or name == BASELINE:
+            raise fail(
+                f"eval real: --compare wants NAME=MODEL (NAME not {BASELINE!r}), got {item!r}"
+            )
+        named.append((name, Path(where)))
+    if len({n for n, _ in named}) != len(named):
+        raise fail("eval real: --compare names must differ")
+    return named
+
+
 def run(args: argparse.Namespace) -> int:
-    """Score the model (and the baseline) on every pair of the folder."""
+    """Score the model(s) (and the baseline) on every pair of the folder."""
+    named = _models(args)
     pairs = read_pairs(args.data)
-    model, ckpt = load_model(args.model)
-    scored = [("model", _score(real_model_predictor(model, args.device), pairs))]
+    scored, info = [], {}
+    for name, where in named:
+        model, ckpt = load_model(where)
+        scored.append((name, _score(real_model_predictor(model, args.device), pairs)))
+        info[name] = {
+            "checkpoint": str(ckpt.path),
+            "step": ckpt.step,
+            "supervision": ckpt.manifest.get("train_config", {}).get("supervision"),
+        }
     if not args.no_baseline:
         scored.append((BASELINE, _score(real_baseline_predictor(), pairs)))
     rows = [(name, ev) for name, (ev, _) in scored]
     meta = {
         "data": str(args.data),
-        "model": {
-            "checkpoint": str(ckpt.path),
-            "step": ckpt.step,
-            "supervision": ckpt.manifest.get("train_config", {}).get("supervision"),
-        },
+        **({"model": info["model"]} if args.model is not None else {"models": info}),
         "label_check": label_check(pairs),
         "proxy": "proxy_* compare with inv(trans) p - p, every point treated as static",
         "subsets": f"moving: |t(trans)| / interval >= {MOVING_MPS} m/s; still: the rest",

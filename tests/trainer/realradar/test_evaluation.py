@@ -122,6 +122,21 @@ def test_eval_real_command_reports_model_and_baseline(
     assert main(["eval", "real", "--model", str(run), "--data", str(tmp_path / "none")]) == 4
 
 
+def test_eval_real_compare_scores_models_side_by_side_with_the_baseline(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = write_pairs(tmp_path / "d", range(2))
+    a, b = tiny_run(tmp_path / "a", seed=0), tiny_run(tmp_path / "b", seed=1)
+    argv = ["eval", "real", "--data", str(data), "--json", "--compare", f"A={a}", f"B={b}"]
+    assert main(argv) == 0
+    body = json.loads(capsys.readouterr().out)
+    assert body["order"] == ["A", "B", "classical (Doppler + rigid)"]
+    assert set(body["models"]) == {"A", "B"}
+    assert body["methods"]["A"]["proxy_epe_m"] != body["methods"]["B"]["proxy_epe_m"]
+    assert main([*argv[:-2], f"A={a}", f"A={b}"]) == 2
+    assert main([*argv[:-2], "nameless"]) == 2
+
+
 def test_motion_subsets_follow_the_speed_of_trans(tmp_path: Path) -> None:
     pairs = read_pairs(write_pairs(tmp_path, range(2)))  # 10 m/s
     still = replace(pairs[1], T_12=np.eye(4))

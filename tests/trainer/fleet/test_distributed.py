@@ -42,7 +42,7 @@ def test_two_processes_train_one_round_and_rank_0_publishes(
 ) -> None:
     logs = names(4)
     add_logs(catalog, file_store, drive, logs)
-    config = config_file(tmp_path, catalog, fraction_holding_out(logs, 1))
+    config = config_file(tmp_path, catalog.url, fraction_holding_out(logs, 1))
     key = write_signing_key(tmp_path / "model.key")[0]
 
     first = torchrun(config, key)

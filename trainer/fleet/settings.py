@@ -13,8 +13,8 @@ from typing import Literal
 
 from pydantic import Field
 
-from shared.catalog import DEFAULT_LABELER_VERSION
 from shared.config import Section, Settings
+from supervision.config import LABELER_VERSION
 from trainer.training.config import DEVICES, Device
 
 GiB = 1 << 30
@@ -25,7 +25,8 @@ class FleetSection(Section):
     """The fleet trainer's settings."""
 
     labeler_version: str = Field(
-        DEFAULT_LABELER_VERSION, description="train on label shards of this labeler version"
+        LABELER_VERSION,
+        description="train on label shards of this labeler version (default: the labeler's)",
     )
     holdout_fraction: float = Field(
         0.2, gt=0, lt=1, description="share of logs held out (by log id hash), never trained on"

@@ -4,6 +4,11 @@ The hash rule is deterministic and needs no state (``sha256("vehicle/log")``'s f
 as a fraction of 2^64, held out below ``fraction``), so every trainer agrees on it; the catalog
 records each log's side the first time it is seen and that record wins afterwards, so a log
 once held out is never trained on, whatever fraction a later round uses.
+
+A small fleet may have no log below the fraction (4 logs at 0.2: 41 % of the time), and a
+fleet with nothing held out cannot be scored. So while none of the selected logs is held out,
+the new log with the smallest hash fraction is held out (recorded with :data:`FIRST_RULE`):
+still a function of the logs alone, and from then on the hash rule decides.
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from shared.catalog import Catalog, SplitPart
+from shared.catalog import Catalog, SplitPart, SplitRecord
 from trainer.fleet.selection import FleetLog
 
 
@@ -24,6 +29,9 @@ def hash_fraction(name: str) -> float:
 def hash_part(log: FleetLog, fraction: float) -> SplitPart:
     """The side the hash rule gives ``log``."""
     return SplitPart.HOLDOUT if hash_fraction(log.name) < fraction else SplitPart.TRAIN
+
+
+FIRST_RULE = "the first held-out log: the smallest sha256(vehicle/log) of the new logs"
 
 
 def split_rule(fraction: float) -> str:
@@ -47,7 +55,16 @@ class FleetSplit:
 
 def assign(catalog: Catalog, logs: Sequence[FleetLog], fraction: float) -> FleetSplit:
     """Record the side of every log not recorded yet and split ``logs`` by the recorded sides."""
-    recorded = catalog.record_split(
+    known = {(r.vehicle_id, r.log_id): r.part for r in catalog.list_split()}
+    new = [f for f in logs if (f.vehicle_id, f.log_id) not in known]
+    held = any(known.get((f.vehicle_id, f.log_id)) == SplitPart.HOLDOUT for f in logs)
+    recorded: dict[tuple[str, str], SplitRecord] = {}
+    if new and not held and all(hash_part(f, fraction) == SplitPart.TRAIN for f in new):
+        first = min(new, key=lambda f: hash_fraction(f.name))
+        recorded |= catalog.record_split(
+            [(first.vehicle_id, first.log_id, SplitPart.HOLDOUT)], FIRST_RULE
+        )
+    recorded |= catalog.record_split(
         ((f.vehicle_id, f.log_id, hash_part(f, fraction)) for f in logs), split_rule(fraction)
     )
     train: list[FleetLog] = []

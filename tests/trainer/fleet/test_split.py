@@ -10,7 +10,8 @@ import pytest
 from shared.catalog import Catalog, CatalogNotFoundError, SplitPart
 from shared.store import ObjectStore
 from tests.trainer.fleet.conftest import add_logs, fraction_holding_out, names
-from trainer.fleet import assign, hash_part, select_fleet, split_rule
+from trainer.fleet import assign, hash_fraction, hash_part, select_fleet, split_rule
+from trainer.fleet.split import FIRST_RULE
 
 
 def test_the_split_is_by_hash_recorded_and_never_changes(
@@ -59,3 +60,20 @@ def test_selection_takes_stored_logs_with_labels_of_the_version(
 def test_recording_the_split_of_an_unknown_log_is_refused(catalog: Catalog) -> None:
     with pytest.raises(CatalogNotFoundError, match="car-x/log-1"):
         catalog.record_split([("car-x", "log-1", "train")], "rule")
+
+
+def test_a_fleet_with_no_log_below_the_fraction_holds_out_its_smallest_hash(
+    catalog: Catalog, file_store: ObjectStore, drive: tuple[Path, Path]
+) -> None:
+    add_logs(catalog, file_store, drive, names(3))
+    fleet = select_fleet(catalog, "v1")
+    split = assign(catalog, fleet, 1e-12)  # no log hashes below this
+    smallest = min(fleet, key=lambda f: hash_fraction(f.name))
+    assert split.holdout == (smallest,)
+    rules = {r.log_id: r.rule for r in catalog.list_split()}
+    assert rules[smallest.log_id] == FIRST_RULE
+    # From then on the hash rule alone decides: a new log is trained on.
+    add_logs(catalog, file_store, drive, names(1, start=3))
+    again = assign(catalog, select_fleet(catalog, "v1"), 1e-12)
+    assert again.holdout == (smallest,)
+    assert len(again.train) == 3

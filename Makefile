@@ -33,6 +33,9 @@ $(STAMP): pyproject.toml $(LOCK)
 	$(BIN)/pip install -q --no-deps --require-hashes -r $(LOCK)
 	$(BIN)/pip-sync -q $(LOCK)
 	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
+	@# setuptools leaves a copy of the metadata in the tree, which the tests put on sys.path: a
+	@# stale copy would hide entry points (subcommands) added later. The venv has the real one.
+	rm -rf visc_fleet.egg-info
 	$(BIN)/pip check
 	@touch $(STAMP)
 

@@ -12,7 +12,11 @@ Without logs it simulates a 60 s urban drive (seed 101) into a temporary folder 
 writes one drive (as ``visc sim`` does) — with ``--vibration`` its IMU feels speed-dependent
 wheel and road vibration (``ImuConfig.vibration``, as ``visc sim --imu-vibration``); with
 ``--blackout`` the camera's frames are black in that interval (``CameraConfig.blackouts``: an
-unlit tunnel), the other sensors unchanged.
+unlit tunnel), the other sensors unchanged. ``--trait NAME`` (repeatable) adds one of the real
+sensors' traits (:data:`TRAITS`, docs/simulator.md): ``lines`` (engine or rotor lines with the
+road vibration, ``sim.config.real_vibration``), ``gyro-bias`` (0.08 rad/s about z), ``sparse``
+(sparse texture), ``rolling`` (30 ms readout), ``blur`` (10 ms exposure), ``lens`` (EuRoC cam0's
+plumb_bob distortion), ``camera-offset`` (image stamps 20 ms late).
 """
 
 from __future__ import annotations
@@ -24,6 +28,31 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+#: ``--trait`` names and the simulator fields each sets (merged per block).
+TRAITS: dict[str, dict[str, dict[str, Any]]] = {
+    "gyro-bias": {"imu": {"gyro_bias_offset": (0.0, 0.0, 0.08)}},
+    "sparse": {"camera": {"sparse_texture": True}},
+    "rolling": {"camera": {"readout_s": 0.03}},
+    "blur": {"camera": {"exposure_s": 0.01}},
+    "lens": {"camera": {"distortion": (-0.28, 0.07, 2e-4, -2e-4, 0.0)}},
+    "camera-offset": {"timing": {"camera_time_offset_ns": 20_000_000}},
+}
+
+
+def trait_fields(scenario: str, traits: list[str]) -> dict[str, dict[str, Any]]:
+    """The ``make_config`` blocks of ``--trait`` names (``lines`` depends on the scenario)."""
+    from sim.config import real_vibration
+
+    out: dict[str, dict[str, Any]] = {}
+    for name in traits:
+        if name == "lines":
+            blocks = {"imu": {"vibration": real_vibration(scenario)}}
+        else:
+            blocks = TRAITS[name]
+        for block, values in blocks.items():
+            out[block] = {**out.get(block, {}), **values}
+    return out
 
 
 def _single_core(core: int) -> None:
@@ -85,6 +114,7 @@ def simulate(
     seconds: float,
     vib: bool,
     blackouts: tuple[tuple[float, float], ...] = (),
+    traits: tuple[str, ...] = (),
 ) -> Path:
     """Write one drive under ``out`` (vibrating IMU with ``vib``, black camera frames inside
     ``blackouts``); its MCAP path."""
@@ -96,6 +126,8 @@ def simulate(
         fields["imu"] = {"vibration": ImuVibrationConfig()}
     if blackouts:
         fields["camera"] = {"blackouts": blackouts}
+    for block, values in trait_fields(scenario, list(traits)).items():
+        fields[block] = {**fields.get(block, {}), **values}
     return Path(simulate_drive(make_config(**fields), out).mcap)
 
 
@@ -123,6 +155,13 @@ def main() -> None:
         metavar="START:END",
         help="with --simulate: black camera frames from START to END s (repeatable)",
     )
+    parser.add_argument(
+        "--trait",
+        choices=["lines", *TRAITS],
+        action="append",
+        default=[],
+        help="with --simulate: a real sensor trait (repeatable)",
+    )
     parser.add_argument("logs", type=Path, nargs="*")
     parser.add_argument("--odometer", type=Path, help="learned odometer checkpoint")
     parser.add_argument("--gt", type=Path, help="ground truth (only with one log)")
@@ -139,6 +178,7 @@ def main() -> None:
             args.seconds,
             args.vibration,
             tuple(args.blackout),
+            tuple(args.trait),
         )
         print(f"wrote {path}")
         return

@@ -29,6 +29,34 @@ class Params(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class VibrationLinesConfig(Params):
+    """Narrow-band vibration of an engine or rotors: a fundamental and its harmonics.
+
+    The fundamental runs at ``base_hz + hz_per_mps * speed`` and harmonic ``k`` (1-based) at
+    ``k`` times that; its amplitude is ``harmonics[k-1] * (amplitude + amplitude_per_mps *
+    speed)``. Sampled at the IMU's instants without an anti-alias filter, so lines above half
+    the rate fold back (aliasing) as a real MEMS IMU's do. Defaults: a four-cylinder engine
+    idling at 800 rpm (firing order 26.7 Hz), ~0.25 m/s² and ~0.016 rad/s RMS vertically while
+    standing (the low end of a real log's 0.16-1.08 m/s² and 0.014-0.08 rad/s).
+    """
+
+    base_hz: float = Field(26.7, gt=0, description="fundamental at rest, Hz")
+    hz_per_mps: float = Field(2.5, ge=0, description="fundamental's growth with speed, Hz/(m/s)")
+    harmonics: tuple[float, ...] = Field(
+        (1.0, 0.5, 0.25), min_length=1, description="relative amplitude of each harmonic"
+    )
+    accel_amplitude: float = Field(0.3, ge=0, description="fundamental's peak at rest, m/s²")
+    accel_per_mps: float = Field(0.02, ge=0, description="its growth, m/s² per m/s")
+    gyro_amplitude: float = Field(0.02, ge=0, description="fundamental's peak at rest, rad/s")
+    gyro_per_mps: float = Field(1e-3, ge=0, description="its growth, rad/s per m/s")
+    accel_axes: tuple[float, float, float] = Field(
+        (0.5, 0.5, 1.0), description="per-axis gain of the accelerometer lines (x, y, z body)"
+    )
+    gyro_axes: tuple[float, float, float] = Field(
+        (1.0, 1.0, 0.5), description="per-axis gain of the gyro lines"
+    )
+
+
 class ImuVibrationConfig(Params):
     """Speed-dependent wheel and road vibration of a road vehicle's IMU (see :mod:`sim.imu`).
 
@@ -47,6 +75,36 @@ class ImuVibrationConfig(Params):
         4e-4, ge=0, description="pitch/roll road-vibration RMS, rad/s per m/s of speed"
     )
     road_band_hz: tuple[float, float] = Field((8.0, 25.0), description="road-vibration band")
+    lines: VibrationLinesConfig | None = Field(
+        None, description="engine or rotor lines, present standing too (None: off)"
+    )
+
+
+#: A quadrotor's rotor lines: rotors near 90 Hz (5400 rpm) hovering, speeding up with flight
+#: speed; ~0.8 m/s² and ~0.065 rad/s RMS vertically, within a real drone log's standing range.
+ROTOR_LINES: dict[str, Any] = {
+    "base_hz": 90.0,
+    "hz_per_mps": 4.0,
+    "harmonics": (1.0, 0.6, 0.3),
+    "accel_amplitude": 1.0,
+    "accel_per_mps": 0.1,
+    "gyro_amplitude": 0.08,
+    "gyro_per_mps": 0.005,
+    "accel_axes": (0.6, 0.6, 1.0),
+    "gyro_axes": (1.0, 1.0, 0.6),
+}
+
+
+def real_vibration(scenario: str) -> ImuVibrationConfig:
+    """Road vibration plus the scenario's lines: engine idle (cars) or rotors (drone)."""
+    if scenario in CAR_SCENARIOS:
+        return ImuVibrationConfig(lines=VibrationLinesConfig())
+    return ImuVibrationConfig(
+        wheel_accel_per_mps=0.0,
+        road_accel_per_mps=0.0,
+        road_gyro_per_mps=0.0,
+        lines=VibrationLinesConfig(**ROTOR_LINES),
+    )
 
 
 class ImuConfig(Params):
@@ -65,10 +123,14 @@ class ImuConfig(Params):
     vibration: ImuVibrationConfig | None = Field(
         None, description="speed-dependent wheel and road vibration (None: off)"
     )
+    gyro_bias_offset: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0),
+        description="constant added to the gyro bias, rad/s (an uncalibrated MEMS: ~0.08)",
+    )
 
 
 class CameraConfig(Params):
-    """Pinhole camera, no distortion, JPEG output."""
+    """Pinhole camera, JPEG output; lens distortion, rolling shutter and blur opt-in."""
 
     rate_hz: float = Field(20.0, gt=0, le=60)
     width: int = Field(640, ge=64, le=4096)
@@ -80,6 +142,19 @@ class CameraConfig(Params):
     light: float = Field(1.0, gt=0, le=1, description="scene illumination; < 1 is low light")
     near_m: float = Field(0.25, gt=0)
     far_m: float = Field(400.0, gt=0)
+    distortion: tuple[float, float, float, float, float] = Field(
+        (0.0, 0.0, 0.0, 0.0, 0.0),
+        description="plumb_bob (k1, k2, p1, p2, k3) of the lens; zeros: pinhole",
+    )
+    readout_s: float = Field(
+        0.0, ge=0, le=0.1, description="rolling shutter: top-to-bottom row readout time (0: global)"
+    )
+    shutter_bands: int = Field(8, ge=2, le=64, description="row bands rendered when rolling")
+    exposure_s: float = Field(0.0, ge=0, le=0.1, description="motion blur: exposure time (0: none)")
+    blur_samples: int = Field(3, ge=2, le=32, description="renders averaged over the exposure")
+    sparse_texture: bool = Field(
+        False, description="smooth, low-contrast surfaces: ~25 tracked corners per frame"
+    )
     blackouts: tuple[tuple[float, float], ...] = Field(
         (),
         description=(
@@ -192,6 +267,9 @@ class TimingConfig(Params):
     camera_jitter_ns: int = Field(500_000, ge=0)
     radar_jitter_ns: int = Field(1_000_000, ge=0)
     radar_time_offset_ns: int = Field(0, description="radar stamp minus true capture time")
+    camera_time_offset_ns: int = Field(
+        0, description="camera stamp minus true capture time (the IMU's stamps are true)"
+    )
 
 
 class Mount(Params):

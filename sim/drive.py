@@ -26,13 +26,14 @@ from shared.logs import (
 )
 from shared.truth import write_npz
 from sim.actors import ActorTimeline, radar_half_fov, radar_model, sensor_track
-from sim.camera import capture
+from sim.camera import ViewAt, capture, render_camera
 from sim.config import CAR_SCENARIOS, SimConfig
 from sim.depth import depth_points
 from sim.imu import sample_imu
 from sim.radar import RadarPose
 from sim.recorder import TruthRecorder
 from sim.renderer import Renderer
+from sim.scene import Scene
 from sim.timing import Timeline, timeline
 from sim.world import build_scene
 
@@ -81,6 +82,7 @@ def timelines(config: SimConfig, rng: np.random.Generator) -> tuple[Timeline, Ti
         rng,
         start_ns=tm.start_ns,
         phase_s=CAMERA_PHASE_S,
+        offset_ns=tm.camera_time_offset_ns,
     )
     radar = timeline(
         c.radar.rate_hz,
@@ -136,8 +138,11 @@ def simulate_drive(
         "vehicle_index": str(c.vehicle_index),
     }
     written = points = 0
+    D = np.asarray(c.camera.distortion, np.float64)
+    rolling = c.camera.readout_s > 0 or c.camera.exposure_s > 0
+    size = (c.camera.width, c.camera.height)
     with (
-        Renderer(scene, (c.camera.width, c.camera.height), c.radar.pass_size, threads) as gl,
+        Renderer(scene, size, c.radar.pass_size, threads, c.camera.sparse_texture) as gl,
         LogWriter(mcap, metadata=metadata) as out,
     ):
         out.write_tf_static(
@@ -166,15 +171,14 @@ def simulate_drive(
                     seed=int(cam_seeds[k]),
                     t=float(cam_tl.capture_s[k]),
                     with_depth=c.depth.enabled and k % c.depth.every_nth_frame == 0,
+                    view_at=_view_at(scene, T_bc, float(cam_tl.capture_s[k])) if rolling else None,
                 )
-                out.write_camera_info(
-                    stamp, CameraInfo(stamp, c.camera.width, c.camera.height, K, np.zeros(5))
-                )
+                out.write_camera_info(stamp, CameraInfo(stamp, *size, K, D))
                 out.write_image(stamp, frame.jpeg)
                 truth.camera(frame.dynamic_mask, frame.visible_targets)
                 if frame.image.depth_buffer is not None:
                     cloud = depth_points(
-                        frame.image.depth_buffer, c.camera, c.depth, c.smoke, rng[4]
+                        frame.image.depth_buffer, render_camera(c.camera), c.depth, c.smoke, rng[4]
                     )
                     truth.depth(stamp, cloud)
             else:
@@ -211,6 +215,16 @@ def simulate_drive(
         points,
         mcap.stat().st_size,
     )
+
+
+def _view_at(scene: Scene, T_body_cam: np.ndarray, t: float) -> ViewAt:
+    """Camera and actor poses ``dt`` after capture time ``t`` (rolling shutter, blur)."""
+
+    def view(dt: float) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+        times = np.array([t + dt])
+        return scene.ego.poses(times)[0] @ T_body_cam, ActorTimeline(scene, times).poses_at(0)
+
+    return view
 
 
 def _slice(series: ImuSeries, lo: int, hi: int) -> ImuSeries:

@@ -19,6 +19,15 @@ flat spectrum between ``road_band_hz``, RMS ``k v`` on the vertical axis, half t
 and longitudinally, and a pitch/roll rate of RMS ``k_g v``). Both have zero mean, so they add
 no bias; at rest they vanish. The draws come after every other draw from the same generator, so
 turning vibration on leaves the rest of the IMU's errors unchanged.
+
+Engine or rotor lines (``ImuVibrationConfig.lines``, off by default; :func:`sim.config.
+real_vibration` gives a car's engine idle or a drone's rotors) are present standing too: a
+fundamental at ``base_hz + hz_per_mps v`` and its harmonics, each a sinusoid of random phase per
+axis whose amplitude grows with ``v``. The phase integrates the frequency, and the sinusoid is
+evaluated at the IMU's sampling instants with no anti-alias filter, so a line above half the
+IMU rate shows at its alias ``|f - round(f / rate) rate|`` as a real MEMS IMU's does. Zero
+mean: no bias. ``ImuConfig.gyro_bias_offset`` adds a constant to the gyro bias (an
+uncalibrated MEMS gyro's ~0.08 rad/s), recorded in the truth's ``imu_gyro_bias``.
 """
 
 from __future__ import annotations
@@ -27,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.config import ImuConfig, ImuVibrationConfig
+from sim.config import ImuConfig, ImuVibrationConfig, VibrationLinesConfig
 from sim.trajectory import SplineTrajectory
 
 FloatArray = np.ndarray  # dtype noted in the name; numpy dtype generics trip mypy
@@ -71,6 +80,8 @@ def sample_imu(
     b_g = rng.normal(0.0, config.gyro_bias_initial_std, 3) + np.cumsum(
         rng.normal(0.0, config.gyro_bias_random_walk * np.sqrt(dt), (n, 3)), 0
     )
+    if any(config.gyro_bias_offset):
+        b_g = b_g + np.asarray(config.gyro_bias_offset)
     s_a = rng.normal(0.0, config.scale_error_std, 3)
     s_g = rng.normal(0.0, config.scale_error_std, 3)
     noise_a = rng.normal(0.0, config.accel_noise_density / np.sqrt(dt), (n, 3))
@@ -102,6 +113,27 @@ def vibration(
     accel += road[:, :3] * (config.road_accel_per_mps * speed)[:, None] * [0.5, 0.5, 1.0]
     gyro = np.zeros((len(t), 3))
     gyro[:, :2] = road[:, 3:] * (config.road_gyro_per_mps * speed)[:, None]
+    if config.lines is not None:
+        line_a, line_g = vibration_lines(t, speed, config.lines, rng)
+        accel, gyro = accel + line_a, gyro + line_g
+    return accel, gyro
+
+
+def vibration_lines(
+    t: FloatArray, speed: FloatArray, config: VibrationLinesConfig, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray]:
+    """(accel (N, 3), gyro (N, 3)) engine or rotor lines sampled at ``t`` for ``speed`` (N,)."""
+    freq = config.base_hz + config.hz_per_mps * speed
+    cycles = np.concatenate([[0.0], np.cumsum(0.5 * (freq[1:] + freq[:-1]) * np.diff(t))])
+    cycles += freq[0] * t[0] if len(t) else 0.0
+    phases = rng.uniform(0.0, 2 * np.pi, (len(config.harmonics), 2, 3))
+    accel, gyro = np.zeros((len(t), 3)), np.zeros((len(t), 3))
+    grow_a = config.accel_amplitude + config.accel_per_mps * speed
+    grow_g = config.gyro_amplitude + config.gyro_per_mps * speed
+    for k, rel in enumerate(config.harmonics):
+        arg = 2 * np.pi * (k + 1) * cycles[:, None]
+        accel += rel * grow_a[:, None] * np.asarray(config.accel_axes) * np.sin(arg + phases[k, 0])
+        gyro += rel * grow_g[:, None] * np.asarray(config.gyro_axes) * np.sin(arg + phases[k, 1])
     return accel, gyro
 
 

@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 
 from shared.geometry import rot_to_quat
 from shared.truth import SCHEMA_VERSION
+from sim.camera import distorted, render_camera
 from sim.config import SimConfig
 from sim.imu import ImuSamples
 from sim.radar import RadarScan
@@ -122,6 +123,7 @@ class TruthRecorder:
             "instance_kind": np.array([b.kind for b in scene.bodies]),
             "instance_moving": np.array([b.moving for b in scene.bodies]),
             "instance_target": np.array([b.target for b in scene.bodies]),
+            **_trait_arrays(c, cam_tl),
         }
 
     def depth_arrays(self, config: SimConfig, T_body_camera: FloatArray) -> dict[str, Any]:
@@ -133,6 +135,23 @@ class TruthRecorder:
             "depth_offsets": _offsets([len(p) for p in self.depth_pts]),
             "depth_points": pts.astype(np.float16),
             "T_body_depth": T_body_camera,
-            "depth_K": config.camera.intrinsics(),
+            "depth_K": render_camera(config.camera).intrinsics(),
             "depth_max_range_m": np.array(config.depth.max_range_m),
         }
+
+
+def _trait_arrays(config: SimConfig, camera: Timeline) -> dict[str, Any]:
+    """Truth of the opt-in camera traits, written only when one is on (so a drive without
+    them keeps its bytes): the camera's stamp offset and true capture times, the lens
+    distortion, the rolling shutter's readout and the exposure."""
+    cam, out = config.camera, {}
+    if config.timing.camera_time_offset_ns:
+        out["camera_time_offset_ns"] = np.array(config.timing.camera_time_offset_ns, np.int64)
+        out["camera_capture_t_ns"] = camera.start_ns + camera.capture_ns
+    if distorted(cam):
+        out["camera_D"] = np.asarray(cam.distortion, np.float64)
+    if cam.readout_s > 0:
+        out["camera_readout_s"] = np.array(cam.readout_s)
+    if cam.exposure_s > 0:
+        out["camera_exposure_s"] = np.array(cam.exposure_s)
+    return out

@@ -28,7 +28,7 @@ from shared.geometry import se3_inv
 from sim.config import R_MOUNT_OPTICAL
 from sim.errors import RenderUnavailableError
 from sim.scene import Scene
-from sim.textures import texture_stack
+from sim.textures import sparse_texture_stack, texture_stack
 
 F32 = np.ndarray  # dtype noted in the name; numpy dtype generics trip mypy
 FloatArray = np.ndarray  # dtype noted in the name; numpy dtype generics trip mypy
@@ -148,6 +148,7 @@ class Renderer:
         camera_size: tuple[int, int],
         radar_size: tuple[int, int],
         threads: int = 0,
+        sparse_texture: bool = False,
     ) -> None:
         os.environ["LP_NUM_THREADS"] = str(threads)  # Mesa reads it when the context is made
         try:
@@ -163,6 +164,7 @@ class Renderer:
             ) from err
         self._gl = moderngl
         self.scene = scene
+        self._sparse = sparse_texture
         ctx = self._ctx
         vert = _shader("world_vert")
         self._cam_prog = ctx.program(vertex_shader=vert, fragment_shader=_shader("camera_frag"))
@@ -185,7 +187,8 @@ class Renderer:
 
     def _textures(self) -> None:
         ctx, gl = self._ctx, self._gl
-        stack = texture_stack()[:, ::-1]  # image rows top-down; texture v = 0 is the bottom
+        layers = sparse_texture_stack() if self._sparse else texture_stack()
+        stack = layers[:, ::-1]  # image rows top-down; texture v = 0 is the bottom
         tex = ctx.texture_array(
             (*stack.shape[2:0:-1], stack.shape[0]), 3, np.ascontiguousarray(stack).tobytes()
         )
@@ -330,8 +333,11 @@ class Renderer:
         gain: float = 1.0,
         drift: tuple[float, float] = (0.0, 0.0),
         with_depth: bool = False,
+        rows: tuple[int, int] | None = None,
     ) -> CameraImage:
-        """Render one camera frame from ``T_world_cam`` (optical frame)."""
+        """Render one camera frame from ``T_world_cam`` (optical frame); with ``rows``
+        (top, bottom) only that band of image rows is drawn (a rolling shutter's), the rest
+        left undefined."""
         gl, w, h = self._gl, *self._cam_size
         viewproj = projection(K, w, h, near, far) @ se3_inv(T_world_cam)
         prog = self._cam_prog
@@ -348,14 +354,17 @@ class Renderer:
         self._ctx.enable(gl.DEPTH_TEST)
         self._ctx.depth_func = "<="
         # Red must be 0.0: the clear writes its bits into the integer id buffer too (id 0).
+        top, bottom = rows if rows is not None else (0, h)
+        self._ctx.scissor = None if rows is None else (0, top, w, bottom - top)
         self._cam_fbo.clear(0.0, 0.0, 0.0, 1.0, depth=1.0)
         half = float(np.arctan(np.hypot(w / 2 / K[0, 0], h / 2 / K[1, 1])))
         self._draw(prog, 0, actor_poses, T_world_cam[:3, 3], T_world_cam[:3, 2], half)
-        rows = _sky_rows(T_world_cam[:3, :3], K, w, h) if self.scene.lighting.sky else 0
-        if rows > 0:  # the sky pass only where sky can show: above the horizon
-            self._ctx.scissor = (0, 0, w, rows)
+        sky = _sky_rows(T_world_cam[:3, :3], K, w, h) if self.scene.lighting.sky else 0
+        sky = min(sky, bottom) - top
+        if sky > 0:  # the sky pass only where sky can show: above the horizon
+            self._ctx.scissor = (0, top, w, sky)
             self._sky_vao.render(gl.TRIANGLES, vertices=3)
-            self._ctx.scissor = None
+        self._ctx.scissor = None
         self._cam_fbo.read_into(self._rgb_buf, components=3, attachment=0)
         self._cam_fbo.read_into(self._id_buf, components=1, attachment=1, dtype="i4")
         rgb = np.frombuffer(self._rgb_buf, np.uint8).reshape(h, w, 3).copy()

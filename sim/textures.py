@@ -386,3 +386,25 @@ def texture_stack() -> U8:
         out[i] = _finish(_MAKERS[name](np.random.default_rng([2024, i])))
     out.setflags(write=False)
     return out
+
+
+SPARSE_BLUR_PX = 24.0  # Gaussian sigma that wipes a layer's joints, lettering and grain
+SPARSE_CONTRAST = 0.0  # what is left of each layer's deviation from its smoothed mean
+
+
+@lru_cache(maxsize=1)
+def sparse_texture_stack() -> U8:
+    """:func:`texture_stack` with smooth surfaces (``CameraConfig.sparse_texture``): every
+    layer its own mean colour, so corners remain only where geometry makes them (outlines,
+    material boundaries, shading of faces)."""
+    rich = texture_stack().astype(np.float32)
+    out = np.empty_like(rich)
+    for i, img in enumerate(rich):
+        pad = int(3 * SPARSE_BLUR_PX)  # wrap-padded so the layer stays tileable
+        wide = np.pad(img, ((pad, pad), (pad, pad), (0, 0)), mode="wrap")
+        smooth = cv2.GaussianBlur(wide, (0, 0), SPARSE_BLUR_PX)[pad:-pad, pad:-pad]
+        mean = img.reshape(-1, 3).mean(0)
+        out[i] = mean + SPARSE_CONTRAST * (smooth - mean)
+    result = np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    result.setflags(write=False)
+    return result

@@ -22,6 +22,9 @@ from odometry.frontend.errors import FrontendInputError
 from odometry.vio.records import FeatureFrame
 from shared.logs import CameraInfo
 
+#: Iterations of the inverse lens model: converged to 1e-10 (normalised) or 50 steps.
+UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+
 
 class TrackerParams(BaseModel):
     """Tuning of the tracker."""
@@ -110,10 +113,18 @@ class KltTracker:
         return FeatureFrame(t_ns, ids.copy(), self.normalise(pts))
 
     def normalise(self, pixels: np.ndarray) -> np.ndarray:
-        """(N, 2) pixels → undistorted normalised coordinates."""
+        """(N, 2) pixels → undistorted normalised coordinates.
+
+        With a non-zero ``D`` (plumb_bob) the inverse of the distortion is iterated to
+        convergence: OpenCV's default 5 iterations leave up to ~0.6 px at the corners of a
+        EuRoC-strength lens (k1 = -0.28).
+        """
         if len(pixels) == 0:
             return np.zeros((0, 2))
-        und = cv2.undistortPoints(pixels.reshape(-1, 1, 2).astype(np.float64), self.K, self.D)
+        src = pixels.reshape(-1, 1, 2).astype(np.float64)
+        if not self.D.any():
+            return cv2.undistortPoints(src, self.K, self.D).reshape(-1, 2)
+        und = cv2.undistortPoints(src, self.K, self.D, R=None, P=None, criteria=UNDISTORT_CRITERIA)
         return und.reshape(-1, 2)
 
     def _flow(

@@ -3,7 +3,10 @@
 Plain ``.npz`` archives (``numpy.load`` reads them without this project; every key is listed in
 docs/simulator.md), written with fixed zip timestamps so the same drive gives the same bytes.
 Ragged per-frame data are concatenated with ``*_offsets`` (frame ``k`` owns rows
-``offsets[k]:offsets[k+1]``). Never part of the MCAP: only evaluation reads them.
+``offsets[k]:offsets[k+1]``). Never part of the MCAP: only evaluation reads them. Keys are
+only ever added (the schema version stays 1): optional ones such as ``camera_time_offset_ns``,
+``camera_capture_t_ns``, ``camera_D``, ``camera_readout_s`` and ``camera_exposure_s`` appear
+only in drives simulated with those traits, and the accessors default them.
 """
 
 from __future__ import annotations
@@ -104,6 +107,24 @@ class DriveTruth:
         """The (H, W) dynamic mask of camera frame ``k``."""
         w = int(self.arrays["camera_size"][0])
         return np.unpackbits(self.arrays["camera_dynamic_mask"][k], axis=-1, count=w).astype(bool)
+
+    @property
+    def camera_time_offset_ns(self) -> int:
+        """Camera stamp minus true capture time (0 when the file has no such key: a drive
+        simulated without a camera offset, or before the key existed)."""
+        value = self.arrays.get("camera_time_offset_ns")
+        return 0 if value is None else int(value)
+
+    @property
+    def radar_time_offset_ns(self) -> int:
+        """Radar stamp minus true capture time (0 when absent)."""
+        value = self.arrays.get("radar_time_offset_ns")
+        return 0 if value is None else int(value)
+
+    @property
+    def camera_capture_t_ns(self) -> NDArray[np.int64]:
+        """True capture times of the camera frames (the stamps less the camera's offset)."""
+        return self.arrays["camera_t_ns"] - self.camera_time_offset_ns
 
     def visible_targets(self, k: int) -> NDArray[np.int32]:
         """Instance ids of the targets visible in camera frame ``k``."""

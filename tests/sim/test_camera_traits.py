@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from odometry.frontend import KltTracker
 from shared.ids import sha256_file
 from shared.logs import read_log
 from shared.truth import load_truth
@@ -58,10 +59,10 @@ def test_every_trait_off_leaves_the_drive_bytes_unchanged(tmp_path: Path) -> Non
 def test_rolling_shutter_and_blur_change_frames_only_in_motion(tmp_path: Path) -> None:
     slow = {"rate_hz": 5.0}
     for scenario, moves in (("urban-car", False), ("campus-drone", True)):  # the car stands 2 s
-        plain = _frames(_drive(tmp_path, f"{scenario}-plain", 2.0, scenario, camera=slow))
+        plain = _frames(_drive(tmp_path, f"{scenario}-plain", 1.0, scenario, camera=slow))
         for trait in ({"readout_s": 0.1}, {"exposure_s": 0.1}):
             name = f"{scenario}-{next(iter(trait))}"
-            other = _frames(_drive(tmp_path, name, 2.0, scenario, camera={**slow, **trait}))
+            other = _frames(_drive(tmp_path, name, 1.0, scenario, camera={**slow, **trait}))
             diff = np.abs(other - plain).mean()
             if moves:  # the drone turns at ~0.3 rad/s: ~4 px over the readout or exposure
                 assert diff > 2.0
@@ -70,6 +71,25 @@ def test_rolling_shutter_and_blur_change_frames_only_in_motion(tmp_path: Path) -
             if moves and "exposure_s" in trait:  # blur smooths
                 sharp = np.abs(np.diff(plain, axis=2)).mean()
                 assert np.abs(np.diff(other, axis=2)).mean() < 0.95 * sharp
+
+
+def test_sparse_texture_leaves_fewer_tracks_for_the_front_end(tmp_path: Path) -> None:
+    def tracked(name: str, sparse: bool) -> float:
+        config = short_config(
+            seconds=1.0, seed=8, depth={"enabled": False}, camera={"sparse_texture": sparse}
+        )
+        log = read_log(simulate_drive(config, tmp_path / name).mcap)
+        assert log.camera_info is not None
+        tracker = KltTracker(log.camera_info)
+        kept = []
+        for image in log.images:
+            tracker.track(image.t_ns, image.decode(grayscale=True))
+            kept.append(tracker.last.tracked)
+        return float(np.mean(kept[5:]))
+
+    rich, sparse = tracked("rich", False), tracked("sparse", True)
+    assert sparse < 0.8 * rich  # measured 85 against 135 on 4 s of this drive
+    assert sparse > 20  # geometry keeps enough for the VIO
 
 
 def test_readout_bands_and_exposure_samples_are_centred_on_the_capture() -> None:

@@ -11,7 +11,7 @@ from trainer.training.stopping import EarlyStopping
 
 SCHEMA_VERSION = 1
 # Early stopping's defaults, chosen on the validation curves of training drives only
-# (docs/training.md, "How long the default trains").
+# (docs/training.md, "Choosing the early-stopping defaults").
 PATIENCE = 4
 MIN_DELTA = 0.01
 MIN_STEPS = 200

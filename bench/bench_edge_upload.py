@@ -31,8 +31,8 @@ from edge_agent.spool import Spool
 from edge_agent.uploader import Uploader
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings, ZenohSettings
-from shared.models import parse_public_key
 from shared.protocol import Signer, generate_keypair, trusted_reply_keys
+from shared.releases import parse_public_key
 from shared.transport import ingest_commit_key, open_session, wait_until_served
 
 MB = 1e6

@@ -147,7 +147,7 @@ class EdgeAgent:
                 f"edge.model_name is {self.settings.model_name} but edge.model_keys is empty: "
                 "no model could be verified"
             )
-        from shared.models import TrustedKeys
+        from shared.releases import TrustedKeys
 
         self._trusted = TrustedKeys.parse(self.settings.model_keys)  # bad keys fail at start
         self.model_slot = ModelSlot()

@@ -57,8 +57,8 @@ from shared.federated import (
 )
 from shared.ids import model_name, sha256_bytes
 from shared.logs import TopicNames
-from shared.models import TrustedKeys, utc_stamp
 from shared.protocol import Signer, signed_request
+from shared.releases import TrustedKeys, utc_stamp
 from shared.retry import RetryPolicy
 from shared.transport.errors import RemoteError, RequestTimeoutError
 from shared.transport.keys import fed_round_key, fed_update_key

@@ -27,7 +27,6 @@ from edge_agent.errors import EdgeConfigError
 from edge_agent.settings import EdgeSettings
 from edge_agent.state import SpoolLogState
 from shared.errors import InvalidInputError
-from shared.models import parse_public_key
 from shared.observability import event
 from shared.protocol import (
     ChunkAck,
@@ -41,6 +40,7 @@ from shared.protocol import (
     signed_request,
     trusted_reply_keys,
 )
+from shared.releases import parse_public_key
 from shared.transport.keys import ingest_chunk_key, ingest_commit_key, ingest_status_key
 from shared.transport.messages import encode_json
 from shared.transport.rpc import Reply

@@ -37,7 +37,7 @@ from edge_agent.state import write_atomic
 from shared.errors import VISCError
 from shared.files import fsync_dir
 from shared.ids import model_version
-from shared.models import (
+from shared.releases import (
     MANIFEST_FILE,
     MAX_RECORD_BYTES,
     RELEASE_FILE,

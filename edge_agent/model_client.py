@@ -70,7 +70,7 @@ from shared.errors import (
     VISCError,
 )
 from shared.ids import model_name
-from shared.models import (
+from shared.releases import (
     ArtifactIntegrityError,
     ModelManifest,
     ModelOffer,

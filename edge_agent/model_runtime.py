@@ -27,7 +27,7 @@ from radarflow.model import (
     RadarFlowNet,
     build_model,
 )
-from shared.models import ModelManifest
+from shared.releases import ModelManifest
 
 SMOKE_POINTS = 64
 

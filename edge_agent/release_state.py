@@ -23,7 +23,7 @@ from edge_agent.errors import SpoolError
 from edge_agent.state import write_atomic
 from shared.errors import InvalidInputError
 from shared.files import fsync_dir
-from shared.models import MAX_RECORD_BYTES, RELEASE_FILE, ModelRelease, ReleaseStateError
+from shared.releases import MAX_RECORD_BYTES, RELEASE_FILE, ModelRelease, ReleaseStateError
 
 CORRUPT_SUFFIX = ".corrupt-"
 

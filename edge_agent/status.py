@@ -27,7 +27,7 @@ from edge_agent.spool import Spool
 from edge_agent.state import SpoolLogState
 from shared.errors import VISCError
 from shared.ids import model_name
-from shared.models import utc_stamp
+from shared.releases import utc_stamp
 
 STATUS_SCHEMA_VERSION: Final = 1
 

@@ -23,9 +23,9 @@ from typing import Any, Final
 
 from ingest.errors import ChunkCorruptError, UpdateHashError
 from shared.errors import ConfigError, InvalidInputError, RefusedError, VISCError
-from shared.models import write_signing_key
 from shared.protocol import AuthError, KeyFileError, load_private_key
 from shared.protocol.replies import ReplySigner
+from shared.releases import write_signing_key
 
 #: Refusals that sending the same request again cannot change (by class name: some live in
 #: shared.catalog and shared.federated, which this module need not import).

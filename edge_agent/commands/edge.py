@@ -350,7 +350,7 @@ def model_update_command(args: argparse.Namespace) -> int:
     """Check for a new model once; exit 0 if the latest verified model is installed."""
     from edge_agent.model_client import ModelClient
     from edge_agent.model_runtime import ModelSlot
-    from shared.models import ManifestSignatureError, TrustedKeys
+    from shared.releases import ManifestSignatureError, TrustedKeys
 
     settings = _settings(args)
     edge = settings.edge
@@ -392,7 +392,7 @@ def fed_update_command(args: argparse.Namespace) -> int:
     from edge_agent.model_client import ModelClient
     from edge_agent.model_runtime import ModelSlot
     from shared.errors import RefusedError
-    from shared.models import TrustedKeys
+    from shared.releases import TrustedKeys
 
     settings = _settings(args)
     edge = settings.edge

@@ -23,8 +23,8 @@ from ingest.settings import IngestSettings
 from shared.catalog import open_catalog
 from shared.cli import fail, settings_from_args
 from shared.health import HealthServer, catalog_check, port_number, session_check, store_check
-from shared.models import write_signing_key
 from shared.observability import configure_logging, event
+from shared.releases import write_signing_key
 from shared.signals import stop_signals, wait_in_main_thread
 from shared.store import open_store
 from shared.transport import open_router, open_session

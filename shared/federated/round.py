@@ -29,10 +29,10 @@ from typing import Any, Final
 from shared.errors import InvalidInputError
 from shared.federated.errors import RoundClosedError, RoundSignatureError, RoundSpecError
 from shared.ids import model_name, model_version, validate_sha256
-from shared.models.manifest import canonical_json, check_record, parse_json
-from shared.models.release import parse_stamp
-from shared.models.signing import TrustedKeys, key_id, sign_detached, verify_detached
 from shared.protocol.signing import public_key_of
+from shared.releases.manifest import canonical_json, check_record, parse_json
+from shared.releases.release import parse_stamp
+from shared.releases.signing import TrustedKeys, key_id, sign_detached, verify_detached
 from shared.transport.keys import check_round_id
 
 ROUND_SCHEMA_VERSION: Final = 1

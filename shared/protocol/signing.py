@@ -91,7 +91,7 @@ def public_key_of(private_key: bytes) -> bytes:
 
 
 class PublicKeys(Protocol):
-    """Trusted public keys by key id: a dict, or :class:`shared.models.TrustedKeys`."""
+    """Trusted public keys by key id: a dict, or :class:`shared.releases.TrustedKeys`."""
 
     def get(self, key: str, /) -> bytes | None:
         """The raw 32-byte public key with this id, or None when it is not trusted."""

@@ -19,7 +19,7 @@ from edge_agent.spool import Spool
 from radarflow.model import RadarFlowNet, build_model
 from shared.federated import RoundSpec, dump_update
 from shared.ids import sha256_bytes
-from shared.models import ModelManifest, TrustedKeys, WeightsInfo, utc_stamp
+from shared.releases import ModelManifest, TrustedKeys, WeightsInfo, utc_stamp
 from shared.retry import RetryPolicy
 from shared.transport.keys import fed_round_key
 from shared.transport.rpc import Service, serve, wait_until_served

@@ -17,8 +17,8 @@ from typing import Any
 from edge_agent.spool import Spool
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings
-from shared.models import write_signing_key
 from shared.protocol import generate_keypair, save_private_key
+from shared.releases import write_signing_key
 from tests.servers.visc import Process, free_endpoint, visc
 
 

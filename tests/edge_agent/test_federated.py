@@ -19,8 +19,8 @@ from edge_agent.federated import FederatedClient, FedResult, lower_thread_priori
 from edge_agent.model_runtime import LoadedModel
 from edge_agent.spool import Spool
 from shared.federated import RoundSpec, check_update, load_update, sign_round
-from shared.models import TrustedKeys, utc_stamp
 from shared.protocol import Signer, generate_keypair
+from shared.releases import TrustedKeys, utc_stamp
 from shared.store import fed_key
 from tests.edge_agent.conftest import client_session
 from tests.edge_agent.federation import (

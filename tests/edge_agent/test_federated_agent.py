@@ -18,8 +18,8 @@ from edge_agent.fed_answers import FedAnswers
 from edge_agent.model_client import ModelClient
 from edge_agent.model_runtime import ModelSlot
 from shared.federated import dump_update
-from shared.models import TrustedKeys, sign_manifest
 from shared.protocol import Signer, save_private_key
+from shared.releases import TrustedKeys, sign_manifest
 from shared.store import fed_key
 from tests.edge_agent.federation import MODEL, Round, drive, fed_round, weights_of
 from tests.edge_agent.test_agent import FAST_RETRY, running

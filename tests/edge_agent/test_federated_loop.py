@@ -13,8 +13,8 @@ import zenoh
 from edge_agent.federated import FederatedClient
 from edge_agent.model_runtime import LoadedModel, load_network
 from edge_agent.spool import Spool
-from shared.models import ModelManifest, TrustedKeys
 from shared.protocol import Signer
+from shared.releases import ModelManifest, TrustedKeys
 from shared.store import fed_key, model_key, model_manifest_key
 from shared.transport.keys import fed_round_key
 from shared.transport.rpc import wait_until_served

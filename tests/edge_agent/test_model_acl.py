@@ -17,8 +17,8 @@ from edge_agent.model_client import ModelClient
 from edge_agent.model_runtime import ModelSlot
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings
-from shared.models import TrustedKeys
 from shared.protocol import generate_keypair
+from shared.releases import TrustedKeys
 from shared.store import FileStore
 from shared.transport.keys import fleet_selector
 from shared.transport.keys import model_manifest_key as manifest_topic

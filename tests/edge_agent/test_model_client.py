@@ -25,8 +25,8 @@ from shared.catalog import Catalog, open_catalog
 from shared.config import CatalogSettings
 from shared.errors import ConfigError, InvalidInputError
 from shared.ids import sha256_bytes, sha256_file
-from shared.models import ModelManifest, TrustedKeys, WeightsInfo, sign_manifest, utc_stamp
 from shared.protocol import Signer, generate_keypair
+from shared.releases import ModelManifest, TrustedKeys, WeightsInfo, sign_manifest, utc_stamp
 from shared.store import FileStore, model_key, model_manifest_key
 from shared.transport.keys import fleet_key
 from shared.transport.keys import model_manifest_key as manifest_topic

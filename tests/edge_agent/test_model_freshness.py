@@ -15,7 +15,8 @@ import zenoh
 
 from edge_agent.model_client import ModelClient
 from edge_agent.model_runtime import ModelSlot
-from shared.models import (
+from shared.protocol import generate_keypair
+from shared.releases import (
     RELEASE_FILE,
     ModelOffer,
     ModelRelease,
@@ -24,7 +25,6 @@ from shared.models import (
     sign_release,
     utc_stamp,
 )
-from shared.protocol import generate_keypair
 from shared.transport.keys import model_manifest_key as manifest_topic
 from shared.transport.rpc import request
 from tests.edge_agent.test_model_client import (

@@ -17,8 +17,8 @@ from edge_agent.agent import EdgeAgent
 from edge_agent.model_client import ModelClient
 from edge_agent.model_runtime import ModelSlot
 from shared.errors import InvalidInputError
-from shared.models import RELEASE_FILE, WEIGHTS_FILE, ModelRelease, TrustedKeys
 from shared.protocol import Signer, generate_keypair
+from shared.releases import RELEASE_FILE, WEIGHTS_FILE, ModelRelease, TrustedKeys
 from shared.transport.keys import model_manifest_key as manifest_topic
 from shared.transport.messages import JSON_ENCODING
 from shared.transport.rpc import request, wait_until_served

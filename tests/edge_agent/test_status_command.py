@@ -18,7 +18,7 @@ from edge_agent.model_runtime import ModelSlot
 from edge_agent.spool import Spool
 from edge_agent.status import STATUS_SCHEMA_VERSION, VehicleStatus, vehicle_status
 from shared.federated import dump_update
-from shared.models import (
+from shared.releases import (
     ModelRelease,
     TrustedKeys,
     manifest_digest,

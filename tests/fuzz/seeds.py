@@ -28,7 +28,9 @@ from shared.logs.schemas import (
     POINT_CLOUD2,
     TF_MESSAGE,
 )
-from shared.models import (
+from shared.protocol import ChunkAck, CommitReply, CommitRequest, StatusReply, UploadRef
+from shared.protocol.signing import public_key_of
+from shared.releases import (
     ModelManifest,
     ModelOffer,
     ModelRelease,
@@ -37,8 +39,6 @@ from shared.models import (
     sign_manifest,
     sign_release,
 )
-from shared.protocol import ChunkAck, CommitReply, CommitRequest, StatusReply, UploadRef
-from shared.protocol.signing import public_key_of
 from tests.shared.logs import bombs
 from tests.shared.logs.builders import (
     T0,

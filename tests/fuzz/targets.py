@@ -33,17 +33,6 @@ from shared.logs.cdr import CdrError
 from shared.logs.messages import decode_imu_batch
 from shared.logs.reader import DECODERS
 from shared.logs.schemas import IMU
-from shared.models import (
-    ModelManifest,
-    ModelOffer,
-    ModelPackError,
-    ModelRelease,
-    TrustedKeys,
-    check_fresh,
-    verify_offer,
-)
-from shared.models.errors import ManifestError
-from shared.models.manifest import parse_json
 from shared.protocol import (
     ChunkAck,
     ChunkHeader,
@@ -52,6 +41,17 @@ from shared.protocol import (
     StatusReply,
     UploadRef,
 )
+from shared.releases import (
+    ModelManifest,
+    ModelOffer,
+    ModelPackError,
+    ModelRelease,
+    TrustedKeys,
+    check_fresh,
+    verify_offer,
+)
+from shared.releases.errors import ManifestError
+from shared.releases.manifest import parse_json
 from shared.transport import decode_json, encode_json
 from shared.transport.messages import decode_attachment
 from tests.fuzz import seeds
@@ -230,7 +230,7 @@ def _model() -> tuple[Any, bytes]:
     from safetensors.torch import save
 
     from radarflow.model import ModelConfig, build_model
-    from shared.models import WeightsInfo
+    from shared.releases import WeightsInfo
 
     config = ModelConfig(hidden=4, feat_dim=4, encoder_k=(4,), encoder_radius=(2.0,),
                          cost_k=4, local_k=4)  # fmt: skip

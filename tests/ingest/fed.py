@@ -13,8 +13,8 @@ import zenoh
 
 from shared.catalog import Catalog
 from shared.federated import FedUpdateHeader, FedUpdateReply, RoundSpec, dump_update, sign_round
-from shared.models import utc_stamp
 from shared.protocol import Signer, generate_keypair, signed_request
+from shared.releases import utc_stamp
 from shared.store import ObjectStore, model_key
 from shared.transport import Reply, wait_until_served
 from shared.transport.keys import fed_update_key

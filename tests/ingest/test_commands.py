@@ -10,7 +10,6 @@ from pathlib import Path
 
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings, ZenohSettings
-from shared.models import parse_public_key
 from shared.protocol import (
     Signer,
     generate_keypair,
@@ -18,6 +17,7 @@ from shared.protocol import (
     public_key_of,
     trusted_reply_keys,
 )
+from shared.releases import parse_public_key
 from shared.transport import ingest_commit_key, open_session, wait_until_served
 from tests.ingest.client import Uploader
 from tests.ingest.conftest import free_endpoint

@@ -19,8 +19,8 @@ from shared.bounded_json import (
     nesting_depth,
 )
 from shared.errors import InvalidInputError
-from shared.models import ModelOffer
-from shared.models.errors import ReleaseError
+from shared.releases import ModelOffer
+from shared.releases.errors import ReleaseError
 from shared.transport.messages import decode_attachment, decode_json
 
 

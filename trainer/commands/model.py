@@ -29,9 +29,9 @@ from shared.catalog import open_catalog
 from shared.cli import fail, settings_from_args
 from shared.config import MiB, Section, Settings
 from shared.health import HealthServer, catalog_check, port_number, session_check, store_check
-from shared.models import write_signing_key
 from shared.observability import configure_logging, event
 from shared.protocol import load_private_key
+from shared.releases import write_signing_key
 from shared.signals import stop_signals
 from shared.store import open_store
 from shared.transport.session import open_session

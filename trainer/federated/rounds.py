@@ -42,7 +42,7 @@ from shared.federated import (
     load_update,
     sign_round,
 )
-from shared.models import ModelManifest, parse_stamp, utc_stamp
+from shared.releases import ModelManifest, parse_stamp, utc_stamp
 from shared.store import ObjectStore, model_key, model_manifest_key
 from shared.transport.keys import fed_round_key
 from shared.transport.rpc import serve

@@ -17,7 +17,7 @@ from radarflow.model import ModelConfig, RadarFlowNet, build_model
 from shared.catalog import ModelRecord
 from shared.federated import load_update
 from shared.ids import sha256_bytes
-from shared.models import ModelManifest
+from shared.releases import ModelManifest
 from shared.store import ObjectStore, model_key, model_manifest_key
 from trainer.data import LogFiles, PairDataset
 from trainer.fleet.errors import CacheIntegrityError

@@ -29,7 +29,7 @@ from shared.catalog import Catalog, ReleaseRecord
 from shared.catalog.errors import CatalogNotFoundError
 from shared.catalog.records import ModelRecord, ModelState
 from shared.ids import model_version, sha256_bytes
-from shared.models import ModelManifest, WeightsInfo, sign_manifest, utc_stamp
+from shared.releases import ModelManifest, WeightsInfo, sign_manifest, utc_stamp
 from shared.store import ObjectStore, model_key, model_manifest_key
 from trainer.publishing.errors import ModelGateError, PublishConflictError
 from trainer.publishing.gate import GateDecision, GateRule, decide

@@ -17,7 +17,7 @@ from typing import Any
 
 from shared.catalog import Catalog, ReleaseRecord
 from shared.catalog.errors import CatalogNotFoundError
-from shared.models import ModelManifest, ModelRelease, manifest_digest, sign_release, utc_stamp
+from shared.releases import ModelManifest, ModelRelease, manifest_digest, sign_release, utc_stamp
 from shared.store import ObjectStore, model_manifest_key
 from trainer.publishing.errors import ReleaseInputError
 

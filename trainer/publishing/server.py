@@ -1,6 +1,6 @@
 """The model server: Zenoh queryables that hand vehicles the latest promoted model.
 
-``visc/v1/models/{name}/manifest`` answers with an offer (:class:`shared.models.ModelOffer`):
+``visc/v1/models/{name}/manifest`` answers with an offer (:class:`shared.releases.ModelOffer`):
 the latest signed release record of ``name`` (highest sequence, from the catalog) and the
 stored signed ``manifest.json`` of the version it names, which must still be promoted (the
 edge verifies both and checks the sequence);
@@ -27,7 +27,7 @@ from shared.catalog import Catalog
 from shared.catalog.errors import CatalogNotFoundError
 from shared.catalog.records import ModelState, ReleaseRecord
 from shared.config import MiB
-from shared.models import ModelManifest, ModelOffer, ModelRelease
+from shared.releases import ModelManifest, ModelOffer, ModelRelease
 from shared.store import ObjectStore, model_key, model_manifest_key
 from shared.transport.errors import KeySpaceError
 from shared.transport.keys import (

@@ -19,9 +19,9 @@ from shared.federated import (
     verify_round,
 )
 from shared.federated.round import round_message
-from shared.models import TrustedKeys, parse_stamp, sign_release
-from shared.models.release import ModelRelease, release_message
 from shared.protocol import generate_keypair
+from shared.releases import TrustedKeys, parse_stamp, sign_release
+from shared.releases.release import ModelRelease, release_message
 
 KEYS = generate_keypair()
 TRUSTED = TrustedKeys([KEYS[1]])

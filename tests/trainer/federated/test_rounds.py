@@ -16,8 +16,8 @@ import zenoh
 from shared.catalog import RoundState
 from shared.config import ZenohSettings
 from shared.federated import RoundSpec, dump_update, load_update, verify_round
-from shared.models import TrustedKeys, utc_stamp
 from shared.protocol import Signer, generate_keypair
+from shared.releases import TrustedKeys, utc_stamp
 from shared.store import model_key
 from shared.transport import open_session, request, wait_until_served
 from shared.transport.errors import RemoteInvalidError

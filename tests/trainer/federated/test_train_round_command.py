@@ -18,8 +18,8 @@ import pytest
 from edge_agent.settings import EdgeSettings
 from shared.catalog.records import ModelRecord, ModelState
 from shared.federated import DEFAULT_MAX_PAIRS
-from shared.models import write_signing_key
 from shared.protocol import load_private_key
+from shared.releases import write_signing_key
 from tests.ingest.conftest import Fleet, make_fleet  # noqa: F401 (the fixture)
 from tests.ingest.fed import MODEL, wait_for_fed_queryable
 from tests.trainer.data.drives import shared_data

@@ -21,8 +21,8 @@ from shared.catalog import Catalog, LogRecord, open_catalog
 from shared.config import CatalogSettings, StoreSettings
 from shared.ids import sha256_file
 from shared.labels import LabelShard, read_shard, write_shard
-from shared.models import write_signing_key
 from shared.protocol import load_private_key
+from shared.releases import write_signing_key
 from shared.store import ObjectStore, label_key, log_key, open_store
 from tests.trainer.data.drives import shared_data
 from trainer.data import find_logs

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from shared.catalog import Catalog
-from shared.models import write_signing_key
+from shared.releases import write_signing_key
 from shared.store import ObjectStore
 from tests.trainer.fleet.conftest import MODEL, add_logs, fraction_holding_out, names
 from visc.cli import main

@@ -15,7 +15,7 @@ import pytest
 
 from shared.catalog import Catalog, open_catalog
 from shared.config import CatalogSettings
-from shared.models import write_signing_key
+from shared.releases import write_signing_key
 from shared.store import ObjectStore
 from tests.trainer.fleet.conftest import MODEL, add_logs, fraction_holding_out, names
 from tests.trainer.fleet.test_command import config_file

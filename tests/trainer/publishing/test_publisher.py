@@ -14,7 +14,8 @@ from shared.catalog import Catalog, open_catalog
 from shared.catalog.records import ModelState
 from shared.config import CatalogSettings
 from shared.errors import GateError, InvalidInputError, NotFoundError, RefusedError
-from shared.models import (
+from shared.protocol import generate_keypair
+from shared.releases import (
     ModelManifest,
     ModelRelease,
     TrustedKeys,
@@ -24,7 +25,6 @@ from shared.models import (
     verify_manifest,
     verify_release,
 )
-from shared.protocol import generate_keypair
 from shared.store import FileStore, model_key, model_manifest_key
 from tests.trainer.publishing.checkpoints import make_run
 from trainer.publishing import GateRule, ModelGateError, issue_release, publish, rollback

@@ -13,8 +13,8 @@ import zenoh
 from shared.catalog import Catalog, ModelState, open_catalog
 from shared.config import CatalogSettings, ZenohSettings
 from shared.errors import GateError
-from shared.models import ModelOffer
 from shared.protocol import generate_keypair
+from shared.releases import ModelOffer
 from shared.store import FileStore, model_key, model_manifest_key
 from shared.transport.errors import KeySpaceError, RemoteNotFoundError
 from shared.transport.keys import model_blob_key, parse_model_key

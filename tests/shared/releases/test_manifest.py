@@ -10,7 +10,8 @@ import pytest
 
 from shared.errors import InvalidInputError, RefusedError
 from shared.ids import sha256_bytes
-from shared.models import (
+from shared.protocol import generate_keypair, load_private_key
+from shared.releases import (
     ArtifactIntegrityError,
     ManifestError,
     ManifestSignatureError,
@@ -24,7 +25,6 @@ from shared.models import (
     verify_manifest,
     write_signing_key,
 )
-from shared.protocol import generate_keypair, load_private_key
 
 WEIGHTS = b"\x00safetensors-ish weights\x01" * 10
 

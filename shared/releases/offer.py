@@ -8,7 +8,7 @@ could change what the second one returns)::
 
 :func:`verify_offer` checks, in order: the release's signature, that it names exactly this
 manifest (name, version, sha256 of the canonical manifest), and the manifest's own signature.
-Freshness against what the vehicle accepted before is :func:`shared.models.check_fresh`.
+Freshness against what the vehicle accepted before is :func:`shared.releases.check_fresh`.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Final
 
-from shared.models.errors import ModelPackError, ReleaseError
-from shared.models.manifest import ModelManifest, canonical_json, parse_json
-from shared.models.release import ModelRelease, check_binding, verify_release
-from shared.models.signing import TrustedKeys, verify_manifest
+from shared.releases.errors import ModelPackError, ReleaseError
+from shared.releases.manifest import ModelManifest, canonical_json, parse_json
+from shared.releases.release import ModelRelease, check_binding, verify_release
+from shared.releases.signing import TrustedKeys, verify_manifest
 
 OFFER_SCHEMA_VERSION: Final = 1
 OFFER_KIND: Final = "visc-model-offer"

@@ -19,8 +19,6 @@ from typing import Final
 
 from shared.files import write_text_atomic
 from shared.ids import sha256_bytes, sha256_file
-from shared.models.errors import ArtifactIntegrityError, ManifestSignatureError, PublicKeyError
-from shared.models.manifest import ModelManifest, canonical_json
 from shared.protocol.signing import (
     generate_keypair,
     key_id,
@@ -29,6 +27,8 @@ from shared.protocol.signing import (
     sign_detached,
     verify_detached,
 )
+from shared.releases.errors import ArtifactIntegrityError, ManifestSignatureError, PublicKeyError
+from shared.releases.manifest import ModelManifest, canonical_json
 
 DOMAIN: Final = b"visc-model-manifest\n"
 PUBLIC_SUFFIX: Final = ".pub"

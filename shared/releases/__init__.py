@@ -7,7 +7,7 @@ optional expiry) says which manifest is the latest, so an edge refuses replays a
 the model server answers both in one :class:`ModelOffer`.
 """
 
-from shared.models.errors import (
+from shared.releases.errors import (
     ArtifactIntegrityError,
     ManifestError,
     ManifestSignatureError,
@@ -18,7 +18,7 @@ from shared.models.errors import (
     ReleaseStateError,
     StaleReleaseError,
 )
-from shared.models.manifest import (
+from shared.releases.manifest import (
     KIND,
     MANIFEST_FILE,
     MAX_RECORD_BYTES,
@@ -31,8 +31,8 @@ from shared.models.manifest import (
     canonical_json,
     utc_stamp,
 )
-from shared.models.offer import OFFER_KIND, ModelOffer, verify_offer
-from shared.models.release import (
+from shared.releases.offer import OFFER_KIND, ModelOffer, verify_offer
+from shared.releases.release import (
     RELEASE_FILE,
     RELEASE_KIND,
     ModelRelease,
@@ -43,7 +43,7 @@ from shared.models.release import (
     sign_release,
     verify_release,
 )
-from shared.models.signing import (
+from shared.releases.signing import (
     PUBLIC_SUFFIX,
     TrustedKeys,
     check_weights,

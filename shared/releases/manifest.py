@@ -3,7 +3,7 @@
 A manifest names one model version and binds it to its weights (``model.safetensors``: size and
 sha256), the architecture needed to rebuild it, a summary of its training data, its evaluation
 metrics, when it was made and which key signed it. Its canonical form (sorted keys, no spaces,
-ASCII, no NaN) is what the ed25519 signature covers (:mod:`shared.models.signing`), so any
+ASCII, no NaN) is what the ed25519 signature covers (:mod:`shared.releases.signing`), so any
 change of any byte of the record or of the weights is detected.
 
 JSON form (``to_dict``)::
@@ -25,7 +25,7 @@ from typing import Any, Final
 from shared import bounded_json
 from shared.errors import InvalidInputError
 from shared.ids import model_name, model_version, validate_sha256
-from shared.models.errors import ManifestError
+from shared.releases.errors import ManifestError
 
 SCHEMA_VERSION: Final = 1
 KIND: Final = "visc-model-manifest"

@@ -10,7 +10,8 @@ from typing import Any
 import pytest
 
 from shared.errors import InvalidInputError, RefusedError
-from shared.models import (
+from shared.protocol import generate_keypair
+from shared.releases import (
     ModelManifest,
     ModelOffer,
     ModelRelease,
@@ -26,8 +27,7 @@ from shared.models import (
     verify_offer,
     verify_release,
 )
-from shared.models.release import release_message
-from shared.protocol import generate_keypair
+from shared.releases.release import release_message
 
 NAME = "radar-flow"
 KEYS = generate_keypair()

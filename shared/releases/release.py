@@ -27,10 +27,10 @@ from typing import Any, Final
 
 from shared.errors import InvalidInputError
 from shared.ids import model_name, model_version, sha256_bytes, validate_sha256
-from shared.models.errors import ReleaseError, ReleaseRefusedError, StaleReleaseError
-from shared.models.manifest import ModelManifest, canonical_json, check_record, parse_json
-from shared.models.signing import TrustedKeys, key_id, sign_detached, verify_detached
 from shared.protocol.signing import public_key_of
+from shared.releases.errors import ReleaseError, ReleaseRefusedError, StaleReleaseError
+from shared.releases.manifest import ModelManifest, canonical_json, check_record, parse_json
+from shared.releases.signing import TrustedKeys, key_id, sign_detached, verify_detached
 
 RELEASE_SCHEMA_VERSION: Final = 1
 RELEASE_KIND: Final = "visc-model-release"

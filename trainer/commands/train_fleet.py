@@ -29,15 +29,15 @@ import json
 import logging
 import sys
 import threading
-import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from shared.cli import fail, settings_from_args
-from shared.errors import GateError, VISCError
+from shared.errors import GateError
 from shared.observability import configure_logging, event
 from shared.signals import stop_signals
+from trainer.commands.schedule import run_on_schedule
 
 if TYPE_CHECKING:
     from trainer.fleet import FleetResult
@@ -95,7 +95,6 @@ def run(args: argparse.Namespace) -> int:
     def progress(name: str, fields: Mapping[str, Any]) -> None:
         event(logger, name, **fields)
 
-    code = 0
     with stop_signals(stop, ignore_repeats=False), contextlib.ExitStack() as stack:
         store = stack.enter_context(open_store(settings.store))
         catalog = stack.enter_context(contextlib.closing(open_catalog(settings.catalog)))
@@ -105,22 +104,14 @@ def run(args: argparse.Namespace) -> int:
             ttl_s=args.expires_in, progress=progress, stream=sys.stderr,
             extra_metrics=None if eval_data is None else (lambda run: evaluate_run(run, eval_data)),
         )  # fmt: skip
-        while True:
-            started = time.monotonic()
-            if args.every is None:
-                return _report(runner.run(args.round_id), args.json)
-            try:
-                code = _report(runner.run(), args.json)
-            except VISCError as err:  # a scheduled round failing does not end the schedule
-                event(logger, "fleet_round_error", logging.ERROR, error=str(err))
-                code = err.exit_code
-            except Exception:
-                logger.exception("fleet_round_internal_error")
-                code = 1
-            if stop.wait(max(args.every - (time.monotonic() - started), 0.0)):
-                break
-    event(logger, "fleet_rounds_stopped", last_exit_code=code)
-    return 0
+        return run_on_schedule(
+            lambda round_id: _report(runner.run(round_id), args.json),
+            args.round_id,
+            args.every,
+            stop,
+            logger,
+            "fleet",
+        )
 
 
 def _report(result: FleetResult, as_json: bool) -> int:

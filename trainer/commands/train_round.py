@@ -23,19 +23,19 @@ import contextlib
 import json
 import logging
 import threading
-import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 from shared.catalog import open_catalog
 from shared.cli import fail, settings_from_args
-from shared.errors import GateError, NotFoundError, VISCError
+from shared.errors import GateError, NotFoundError
 from shared.observability import configure_logging, event
 from shared.protocol import load_private_key
 from shared.signals import stop_signals
 from shared.store import open_store
 from shared.transport.session import open_session
+from trainer.commands.schedule import run_on_schedule
 
 if TYPE_CHECKING:
     from trainer.federated import RoundResult
@@ -143,7 +143,6 @@ def run(args: argparse.Namespace) -> int:
     def progress(name: str, fields: Mapping[str, Any]) -> None:
         event(logger, name, **fields)
 
-    code = 0
     with stop_signals(stop, ignore_repeats=False), contextlib.ExitStack() as stack:
         store = stack.enter_context(open_store(settings.store))
         catalog = stack.enter_context(contextlib.closing(open_catalog(settings.catalog)))
@@ -154,22 +153,14 @@ def run(args: argparse.Namespace) -> int:
             gate=GateRule(args.gate_metric, args.max_regression), eval_data=eval_name,
             ttl_s=args.expires_in, stop=stop, progress=progress,
         )  # fmt: skip
-        while True:
-            started = time.monotonic()
-            if args.every is None:
-                return _report(runner.run(args.round_id), args.json)
-            try:
-                code = _report(runner.run(), args.json)
-            except VISCError as err:  # a scheduled round failing does not end the schedule
-                event(logger, "fed_round_error", logging.ERROR, error=str(err))
-                code = err.exit_code
-            except Exception:
-                logger.exception("fed_round_internal_error")
-                code = 1
-            if stop.wait(max(args.every - (time.monotonic() - started), 0.0)):
-                break
-    event(logger, "fed_rounds_stopped", last_exit_code=code)
-    return 0
+        return run_on_schedule(
+            lambda round_id: _report(runner.run(round_id), args.json),
+            args.round_id,
+            args.every,
+            stop,
+            logger,
+            "fed",
+        )
 
 
 def _report(result: RoundResult, as_json: bool) -> int:

@@ -88,6 +88,7 @@ def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> 
         "odometry_s": round(run_s, 2),
         "realtime_factor": round(log.duration_s / run_s, 2),
         "init_mode": result.vio.init_mode,
+        "vio_start_s": round((int(result.vio.t_ns[0]) - log.start_ns) / 1e9, 2),
         "degraded_s": round(sum(d.seconds for d in result.degraded if d.reason == "camera"), 2),
     }
     truth = gt or path.with_name(path.name.replace(".mcap", ".gt.npz"))

@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from shared.geometry import undistort_points
 from sim.config import CameraConfig, SmokeConfig
 from sim.renderer import CameraImage, Renderer
 
@@ -118,16 +119,7 @@ def render_camera(config: CameraConfig) -> CameraConfig:
 
 def _undistort(pixels: NDArray[np.float64], config: CameraConfig) -> NDArray[np.float64]:
     """(N, 2) distorted pixels to undistorted normalised coordinates (OpenCV's iteration)."""
-    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
-    out = cv2.undistortPoints(
-        pixels.reshape(-1, 1, 2).astype(np.float64),
-        config.intrinsics(),
-        np.asarray(config.distortion, np.float64),
-        R=None,
-        P=None,
-        criteria=criteria,
-    )
-    return np.asarray(out, np.float64).reshape(-1, 2)
+    return undistort_points(pixels, config.intrinsics(), config.distortion)
 
 
 @lru_cache(maxsize=4)

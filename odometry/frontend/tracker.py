@@ -20,10 +20,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from odometry.frontend.errors import FrontendInputError
 from odometry.vio.records import FeatureFrame
+from shared.geometry import undistort_points
 from shared.logs import CameraInfo
-
-#: Iterations of the inverse lens model: converged to 1e-10 (normalised) or 50 steps.
-UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
 
 
 class TrackerParams(BaseModel):
@@ -116,16 +114,9 @@ class KltTracker:
         """(N, 2) pixels → undistorted normalised coordinates.
 
         With a non-zero ``D`` (plumb_bob) the inverse of the distortion is iterated to
-        convergence: OpenCV's default 5 iterations leave up to ~0.6 px at the corners of a
-        EuRoC-strength lens (k1 = -0.28).
+        convergence (:func:`shared.geometry.undistort_points`).
         """
-        if len(pixels) == 0:
-            return np.zeros((0, 2))
-        src = pixels.reshape(-1, 1, 2).astype(np.float64)
-        if not self.D.any():
-            return cv2.undistortPoints(src, self.K, self.D).reshape(-1, 2)
-        und = cv2.undistortPoints(src, self.K, self.D, R=None, P=None, criteria=UNDISTORT_CRITERIA)
-        return und.reshape(-1, 2)
+        return undistort_points(pixels.reshape(-1, 2), self.K, self.D)
 
     def _flow(
         self, prev: np.ndarray, image: np.ndarray, pts: np.ndarray, ids: np.ndarray

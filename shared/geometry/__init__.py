@@ -1,5 +1,5 @@
-"""The project's one implementation of 3D geometry: SO(3), quaternions, SE(3), interpolation
-and point-set alignment.
+"""The project's one implementation of 3D geometry: SO(3), quaternions, SE(3), interpolation,
+point-set alignment and the inverse lens model (:func:`undistort_points`).
 
 numpy, float64, batched over leading dimensions. Conventions (DESIGN §3): ``T_a_b`` maps frame-b
 coordinates into frame a (``p_a = R p_b + t``); quaternions are ``(x, y, z, w)`` (ROS order);
@@ -12,6 +12,7 @@ from shared.geometry.alignment import WEIGHT_EPS, align_trajectories, kabsch, um
 from shared.geometry.errors import GeometryError
 from shared.geometry.euler import euler_zyx_to_rot, rot_to_euler_zyx
 from shared.geometry.interpolation import interpolate_poses, interpolate_vectors
+from shared.geometry.lens import undistort_points
 from shared.geometry.quaternion import (
     quat_conjugate,
     quat_multiply,
@@ -59,5 +60,6 @@ __all__ = [
     "static_flow",
     "transform_points",
     "umeyama",
+    "undistort_points",
     "vee",
 ]

@@ -6,6 +6,14 @@ latest pair once per new pair and puts a small JSON summary at
 ``visc/v1/fleet/{vehicle}/inference``: model version, the radar's ego-motion between the frames
 (translation, speed, rotation angle), mean flow, static share and latency. A model that raises
 or gives non-finite output is rolled back to the previous one (:meth:`ModelSlot.rollback`).
+
+Given the spool, each inferred pair's uncertainty (:mod:`edge_agent.uncertainty`) is added to a
+tally of the segment being recorded (:meth:`Spool.open_segment`); once that segment is in
+``ready/`` the tally is written to its sidecar (one atomic write per segment, from this thread:
+the recorder never waits on it). A pair is counted in the segment open when it is inferred, so a
+pair at a rotation may count in the next one; the open segment's tally lives in memory until
+then (:meth:`Inference.flush` writes what it can at shutdown; a crash loses it, and a salvaged
+segment has no record).
 """
 
 from __future__ import annotations
@@ -21,9 +29,14 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
+from edge_agent.errors import LogMissingError, SpoolError
 from edge_agent.model_runtime import ModelSlot
 from edge_agent.radar_frames import MIN_POINTS, RadarPair, clean_cloud, subsample
 from edge_agent.sources import SensorMessage
+from edge_agent.spool import Spool
+from edge_agent.uncertainty import PairUncertainty, SegmentUncertainty, pair_uncertainty
+from ego_velocity import RadarInputError
+from radarflow.losses import LossInputError, SelfSupervisedLoss
 from shared.observability import event
 from shared.transport.keys import fleet_key
 from shared.transport.messages import encode_json
@@ -83,7 +96,9 @@ class Inference:
         vehicle: str,
         put: Callable[[str, bytes], object] | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
+        spool: Spool | None = None,
     ) -> None:
+        """``spool``: record each segment's uncertainty in its sidecar (none without it)."""
         self.slot = slot
         self.tap = tap
         self.vehicle = vehicle
@@ -94,6 +109,9 @@ class Inference:
         self.last: dict[str, Any] = {}
         self.last_error = ""
         self._done: tuple[int, str] | None = None
+        self.spool = spool
+        self._loss = SelfSupervisedLoss() if spool is not None else None
+        self._tally: tuple[str, SegmentUncertainty] | None = None
 
     def step(self) -> InferenceResult:
         """Infer on the latest pair if it (or the model) is new since the last run."""
@@ -134,8 +152,62 @@ class Inference:
             "mean_flow_m": round(float(flow.norm(dim=-1).mean()), 4),
             "static_fraction": round(float(out.is_static[0].float().mean()), 3),
         }
+        if self._loss is not None:
+            summary.update(self._uncertainty(pc1, pc2, out, pair.dt_s, loaded.version))
         self.runs += 1
         self.last = summary
         if self.put is not None:
             self.put(self.key, encode_json(summary))
         return InferenceResult("ran", summary)
+
+    def _uncertainty(
+        self, pc1: torch.Tensor, pc2: torch.Tensor, out: Any, dt_s: float, version: str
+    ) -> dict[str, Any]:
+        """Tally this pair's uncertainty in the open segment; its fields for the summary."""
+        assert self._loss is not None  # only called with a spool
+        assert self.spool is not None
+        started = time.perf_counter()
+        try:
+            with torch.no_grad():
+                pair = pair_uncertainty(pc1, pc2, out, dt_s, self._loss)
+        except (LossInputError, RadarInputError, RuntimeError, ValueError) as err:
+            event(logger, "uncertainty_skipped", logging.WARNING, error=str(err))
+            return {}
+        self._count(self.spool.open_segment(), pair, version)
+        return {
+            "static_residual_m_s": round(pair.static_residual_m_s, 4),
+            "l_self": round(pair.l_self, 4),
+            "dynamic_share": round(pair.dynamic_share, 3),
+            "ego_disagreement_m_s": None
+            if pair.ego_disagreement_m_s is None
+            else round(pair.ego_disagreement_m_s, 4),
+            "uncertainty_ms": round((time.perf_counter() - started) * 1e3, 2),
+        }
+
+    def _count(self, log: str | None, pair: PairUncertainty, version: str) -> None:
+        if self._tally is not None and self._tally[0] != log:
+            self.flush()
+        if log is None:
+            return  # not recording (paused, or between segments)
+        if self._tally is None:
+            self._tally = (log, SegmentUncertainty.first(pair, version))
+        else:
+            self._tally = (log, self._tally[1].add(pair, version))
+
+    def flush(self) -> bool:
+        """Write the tally to its segment's sidecar if that segment is in ``ready/``; whether
+        it was written (a segment still open keeps its tally, one gone drops it)."""
+        if self._tally is None or self.spool is None:
+            return False
+        log, record = self._tally
+        if self.spool.open_segment() == log:
+            return False
+        self._tally = None
+        try:
+            self.spool.update(log, uncertainty=record)
+        except LogMissingError:
+            return False  # set aside by the salvage or removed: nothing to record on
+        except SpoolError as err:
+            event(logger, "uncertainty_not_saved", logging.WARNING, log=log, error=str(err))
+            return False
+        return True

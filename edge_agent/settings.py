@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
@@ -24,6 +25,11 @@ class EdgeSettings(Section):
     chunk_size: int = Field(MiB, ge=4096, le=64 * MiB, description="upload chunk size")
     in_flight: int = Field(4, ge=1, le=64, description="upload chunks in flight at most")
     bandwidth_bytes_s: int | None = Field(None, gt=0, description="upload cap; None = no cap")
+    upload_order: Literal["oldest", "uncertainty"] = Field(
+        "oldest",
+        description="logs of equal pin and priority go oldest first, or by the model's "
+        "uncertainty on them (edge_agent.uncertainty; docs/edge-models.md)",
+    )
     allow_evict_unuploaded: bool = Field(
         False, description="let a full spool evict logs the server does not have yet"
     )

@@ -79,6 +79,11 @@ class Spool:
         """Segments left in ``recording/`` (by a crash, or open now)."""
         return sorted(self.recording.glob(f"*{_PART}"))
 
+    def open_segment(self) -> str | None:
+        """The log id of the newest segment in ``recording/`` (the one being written), if any."""
+        parts = self.parts()
+        return parts[-1].name.removesuffix(_PART) if parts else None
+
     def new_log_id(self) -> str:
         """``<vehicle>-<UTC yyyymmddThhmmss>-<seq>``, unused in the spool."""
         stamp = datetime.fromtimestamp(self.clock_ns() / 1e9, UTC).strftime("%Y%m%dT%H%M%S")

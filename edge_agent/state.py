@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from edge_agent import ranges
 from edge_agent.errors import SpoolError, SpoolStateError
+from edge_agent.uncertainty import SegmentUncertainty
 from shared import files
 
 STATE_SCHEMA_VERSION = 1
@@ -32,7 +33,7 @@ PENDING: frozenset[str] = frozenset({"recorded", "uploading"})
 
 
 class SpoolLogState(BaseModel):
-    """One log's sidecar (schema version 1)."""
+    """One log's sidecar (schema version 1; ``uncertainty`` is an additive, optional field)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -52,6 +53,14 @@ class SpoolLogState(BaseModel):
     object_key: str | None = None
     reasons: tuple[str, ...] = ()
     bytes_sent: int = Field(0, ge=0, description="chunk bytes this agent sent (all attempts)")
+    uncertainty: SegmentUncertainty | None = Field(
+        None, description="what the running model got wrong on it (edge_agent.uncertainty)"
+    )
+
+    @property
+    def score(self) -> float | None:
+        """The upload score of :mod:`edge_agent.uncertainty`; None before any inference."""
+        return None if self.uncertainty is None else self.uncertainty.score
 
     @property
     def n_chunks(self) -> int:

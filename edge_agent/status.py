@@ -76,6 +76,11 @@ class QueueSummary(_Record):
     by_state: dict[str, StateCount]
     recording: tuple[str, ...] = ()
     broken: tuple[str, ...] = ()
+    scores: dict[str, float] = Field(
+        default_factory=dict,
+        description="each pending log's upload score (edge_agent.uncertainty), highest first; "
+        "logs not scored yet are left out",
+    )
 
 
 class InstalledVersion(_Record):
@@ -203,6 +208,8 @@ def status_lines(status: VehicleStatus) -> list[str]:
                 f"release {release_seq}"
             )
             lines.append(f"  {v.version}: {what}")
+    for log, score in queue.scores.items():
+        lines.append(f"score {score:.3f}: {log}")
     for a in status.rounds:
         lines.append(f"round {a.round} ({a.model} {a.base_version}): {a.describe()}")
     return lines + [f"problem: {problem}" for problem in status.problems]
@@ -244,7 +251,14 @@ def _summary(queue: SpoolQueue) -> QueueSummary:
         by_state=dict(sorted(counts.items())),
         recording=queue.recording,
         broken=queue.broken,
+        scores=_scores(queue.logs),
     )
+
+
+def _scores(logs: tuple[SpoolLogState, ...]) -> dict[str, float]:
+    """The pending logs' upload scores, highest first (rounded for reading)."""
+    scored = [(s.score, s.log) for s in logs if s.pending and s.score is not None]
+    return {log: round(score, 4) for score, log in sorted(scored, key=lambda x: (-x[0], x[1]))}
 
 
 def _model_names(folder: Path) -> list[str]:

@@ -1,6 +1,8 @@
 """The uploader: sends spooled logs to the ingest service, one log per :meth:`Uploader.step`.
 
-A step takes the first log of the queue (pinned first, then higher ``priority``, then oldest),
+A step takes the first log of the queue (pinned first, then higher ``priority``, then oldest;
+with ``order="uncertainty"`` the highest upload score of :mod:`edge_agent.uncertainty` comes
+before age, and logs without a score follow the scored ones, oldest first),
 asks the server's status (the truth about which chunks it holds, so a restart after kill -9
 resends only what never arrived), sends the missing chunks with up to ``in_flight`` requests
 outstanding, and commits. Congestion control blocks rather than drops: when the window is
@@ -29,9 +31,10 @@ import os
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
-from typing import Literal, cast
+from typing import Any, Literal, cast
 
 from edge_agent import ranges
 from edge_agent.bandwidth import TokenBucket
@@ -46,6 +49,8 @@ from shared.transport.errors import RemoteError, RemoteInvalidError
 logger = logging.getLogger("visc.edge.uploader")
 
 Outcome = Literal["done", "failed", "idle", "skipped", "stopped"]
+#: How logs of equal pin and priority are ordered: oldest first, or most uncertain first.
+UploadOrder = Literal["oldest", "uncertainty"]
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,21 @@ def queue_order(state: SpoolLogState) -> tuple[bool, int, int, str]:
     return (not state.pinned, -state.priority, state.created_ns, state.log)
 
 
+def uncertainty_order(state: SpoolLogState) -> tuple[bool, int, bool, float, int, str]:
+    """Sort key by what the model does not know: pinned first, then higher priority, then the
+    highest score, logs without one last; ties oldest first."""
+    score = state.score
+    return (not state.pinned, -state.priority, score is None, -(score or 0.0),
+            state.created_ns, state.log)  # fmt: skip
+
+
+#: The sort key of each :data:`UploadOrder`.
+ORDER_KEYS: dict[str, Callable[[SpoolLogState], tuple[Any, ...]]] = {
+    "oldest": queue_order,
+    "uncertainty": uncertainty_order,
+}
+
+
 class Uploader:
     """Uploads the spool's pending logs; ``close()`` ends its request threads."""
 
@@ -93,9 +113,13 @@ class Uploader:
         bucket: TokenBucket | None = None,
         stop: threading.Event | None = None,
         progress_s: float = 0.25,
+        order: UploadOrder = "oldest",
     ) -> None:
         if in_flight < 1:
             raise ValueError(f"in_flight must be >= 1, got {in_flight}")
+        if order not in ORDER_KEYS:
+            raise ValueError(f"order must be one of {', '.join(ORDER_KEYS)}, got {order!r}")
+        self.order_key = ORDER_KEYS[order]
         self.spool = spool
         self.client = client
         self.max_window = in_flight
@@ -117,7 +141,8 @@ class Uploader:
 
     def queue(self, problems: list[tuple[str, SpoolError]] | None = None) -> list[SpoolLogState]:
         """The logs still to upload, in the order they will go."""
-        return sorted((s for s in self.spool.entries(problems) if s.pending), key=queue_order)
+        pending = (s for s in self.spool.entries(problems) if s.pending)
+        return sorted(pending, key=self.order_key)
 
     def step(self) -> StepResult:
         """Upload (or finish uploading) the first log of the queue."""

@@ -23,7 +23,9 @@ from sim.config import (
     SimConfig,
     SmokeConfig,
     TimingConfig,
+    VibrationLinesConfig,
     make_config,
+    real_vibration,
 )
 from sim.errors import RenderUnavailableError, SimConfigError
 
@@ -59,8 +61,10 @@ __all__ = [
     "SimConfigError",
     "SmokeConfig",
     "TimingConfig",
+    "VibrationLinesConfig",
     "build_scene",
     "make_config",
     "names",
+    "real_vibration",
     "simulate_drive",
 ]

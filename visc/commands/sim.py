@@ -4,8 +4,11 @@
 ``DIR/<vehicle>/<log>.mcap``, ``<log>.gt.npz`` and ``<log>.depth.npz`` per vehicle and prints
 what it wrote (``--json``: a machine-readable list). ``--pictures DIR`` instead renders the
 documentation's example pictures (docs/simulator.md). ``--imu-vibration`` adds the IMU's
-speed-dependent wheel and road vibration (off by default). ``visc sim realism`` compares
-simulated radar frames with real ones (:mod:`visc.commands.sim_realism`).
+speed-dependent wheel and road vibration (off by default); the real-sensor trait flags
+(``--vibration-lines``, ``--gyro-bias``, ``--lens``, ``--rolling-shutter``, ``--motion-blur``,
+``--sparse-texture``, ``--camera-offset-ms``) are :mod:`visc.commands.sim_traits`'s.
+``visc sim realism`` compares simulated radar frames with real ones
+(:mod:`visc.commands.sim_realism`).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 from shared.cli import settings_from_args
 from sim.config import SCENARIOS, SimConfig, make_config
 from visc.commands import sim_realism
+from visc.commands.sim_traits import add_trait_flags, trait_blocks
 
 if TYPE_CHECKING:
     from sim.drive import DriveResult
@@ -63,23 +67,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         metavar="DIR",
         help="render the documentation pictures into DIR instead",
     )
+    add_trait_flags(p)
     p.set_defaults(func=run)
     sim_realism.register(p.add_subparsers(dest="sim_command", metavar="{realism}"))
 
 
 def _config(args: argparse.Namespace, index: int) -> SimConfig:
+    traits = trait_blocks(args)
     return make_config(
         scenario=args.scenario,
         seconds=args.seconds,
         seed=args.seed,
         vehicle_index=index,
         dynamic_share=args.dynamic_share,
-        imu=imu_fields(args.imu_rate, args.imu_vibration),
+        imu={**imu_fields(args.imu_rate, args.imu_vibration), **traits["imu"]},
         radar={"rate_hz": args.radar_rate},
         smoke={"density": args.smoke},
-        camera={"light": args.light},
+        camera={"light": args.light, **traits["camera"]},
         depth={"enabled": not args.no_depth},
-        timing={"radar_time_offset_ns": round(args.radar_offset_ms * 1e6)},
+        timing={"radar_time_offset_ns": round(args.radar_offset_ms * 1e6), **traits["timing"]},
     )
 
 

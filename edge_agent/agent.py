@@ -179,7 +179,9 @@ class EdgeAgent:
         def put(key: str, data: bytes) -> None:
             session.put(key, data, encoding=JSON_ENCODING)
 
-        self.inference = Inference(self.model_slot, self.radar, settings.vehicle, put)
+        self.inference = Inference(
+            self.model_slot, self.radar, settings.vehicle, put, spool=self.spool
+        )
         if settings.federated:
             from edge_agent.federated import FederatedClient
 
@@ -241,7 +243,12 @@ class EdgeAgent:
         client = IngestClient(session, self.signer, settings.request_timeout_s)
         self.session = session
         self.uploader = Uploader(
-            self.spool, client, in_flight=settings.in_flight, bucket=bucket, stop=self.stop
+            self.spool,
+            client,
+            in_flight=settings.in_flight,
+            bucket=bucket,
+            stop=self.stop,
+            order=settings.upload_order,
         )
         self.telemetry = Telemetry(session, settings.vehicle, self.report)
         self._attach_models(session)
@@ -383,6 +390,8 @@ class EdgeAgent:
                 threads = list(self._threads)
             for t in threads:
                 t.join()
+            if self.inference is not None:
+                self.inference.flush()  # the last closed segment's uncertainty into its sidecar
             if self.uploader is not None:
                 self.uploader.close()
             if self.telemetry is not None:

@@ -256,12 +256,13 @@ def queue_row(state: SpoolLogState) -> dict[str, Any]:
 
 def queue_command(args: argparse.Namespace) -> int:
     """Print the spool's logs (upload order first), usage and the files set aside."""
-    from edge_agent.uploader import queue_order
+    from edge_agent.uploader import ORDER_KEYS
 
     settings = _settings(args)
     spool = _spool(settings)
     queue = read_queue(spool)
-    states = sorted(queue.logs, key=lambda s: (not s.pending, *queue_order(s)))
+    order = ORDER_KEYS[settings.edge.upload_order]  # the order the uploader sends them in
+    states = sorted(queue.logs, key=lambda s: (not s.pending, *order(s)))
     doc: dict[str, Any] = {
         "vehicle": spool.vehicle,
         "spool": str(spool.root),

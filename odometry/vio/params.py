@@ -98,6 +98,15 @@ class VioParams(BaseModel):
     still_max_gyro_bias: float = Field(
         0.3, gt=0, description="rad/s; a larger steady rate under a still camera is no bias"
     )
+    still_max_lever_arm: float = Field(
+        3.0,
+        ge=0,
+        description=(
+            "m; at a still camera, measured body velocities up to the gyro's mean rate times "
+            "this (perpendicular to it) are the rate sensor's bias seen through the velocity "
+            "sensor's lever arm, not motion (urban-car: radar 2.0 m ahead of the body origin)"
+        ),
+    )
     moving_init_min_parallax: float = Field(
         0.02,
         gt=0,

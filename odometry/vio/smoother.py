@@ -46,6 +46,7 @@ from odometry.vio.standstill import (
     feature_motion,
     gyro_bias_sigma,
     steady_imu,
+    velocities_at_rest,
     vibrating_standstill,
 )
 from shared.logs import ImuSeries
@@ -407,8 +408,10 @@ def _stationary(
     blind_limit: float = 0.0,
     vibrates_at_rest: bool = False,
 ) -> bool:
-    """Still over the last ``static_window_s`` up to keyframe ``k``: a quiet IMU, and near-zero
-    measured velocities if there are any, else features that have not moved over that span. A
+    """Still over the last ``static_window_s`` up to keyframe ``k``: a quiet IMU, and measured
+    velocities near zero if there are any (or, under a still camera, the gyro's bias seen through
+    the sensor's lever arm: ``velocities_at_rest``), else features that have not moved over that
+    span. A
     quiet IMU alone also fits cruising at constant velocity, and a wrong standstill is costly.
 
     An IMU that ``vibrates_at_rest`` (the start was a vibrating standstill) is never quiet:
@@ -432,7 +435,14 @@ def _stationary(
         return False
     near = _velocities_in(velocities, vel_times, t0, t1 + 1)
     if near:  # a measured velocity is the most direct evidence
-        return all(np.linalg.norm(m.v_body) < 0.1 for m in near)
+        v = [m.v_body for m in near]
+        if all(np.linalg.norm(x) < 0.1 for x in v):
+            return True
+        _, gyr = stream.window(t0, t1)
+        if not velocities_at_rest(v, gyr.mean(axis=0), params.still_max_lever_arm):
+            return False
+        # the gyro's bias through a lever arm, or a slow turn: only the camera tells them apart
+        return not (blind[j] or blind[k]) and camera_still(keyframes[j : k + 1], params)
     if not quiet:
         return camera_still(keyframes[j : k + 1], params)
     if blind[j] or blind[k]:

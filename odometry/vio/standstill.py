@@ -95,16 +95,39 @@ def vibrating_standstill(
     velocities: Sequence[VelocityMeasurement] = (),
 ) -> np.ndarray | None:
     """Mean (accel, gyro) (2, 3) if the camera is still, the IMU steady and measured velocities
-    (if any) near zero over the span of ``frames``; the mean rate is then the gyro bias."""
+    (if any) those of a body at rest (``velocities_at_rest``) over the span of ``frames``; the
+    mean rate is then the gyro bias."""
     if len(frames) < 2:
         return None
     t0, t1 = frames[0].t_ns, frames[-1].t_ns
-    if any(t0 <= m.t_ns <= t1 and np.linalg.norm(m.v_body) >= 0.1 for m in velocities):
+    acc, gyr = stream.window(t0, t1)
+    if len(gyr) == 0:
+        return None
+    near = [m.v_body for m in velocities if t0 <= m.t_ns <= t1]
+    if not velocities_at_rest(near, gyr.mean(axis=0), params.still_max_lever_arm):
         return None
     if not camera_still(frames, params) or not steady_imu(stream, t0, t1, params):
         return None
-    acc, gyr = stream.window(t0, t1)
     return np.stack([acc.mean(axis=0), gyr.mean(axis=0)])
+
+
+def velocities_at_rest(
+    v_body: Sequence[np.ndarray], mean_rate: np.ndarray, max_lever_arm: float
+) -> bool:
+    """Whether measured body velocities are those of a body at rest whose gyro reads
+    ``mean_rate`` (the bias, at rest): each below 0.1 m/s, or what the sensor's lever arm makes
+    of the bias. A radar's body velocity is its own less ``ω × r`` with the measured rate, so at
+    rest it reads ``−b × r``: at most ``|b| max_lever_arm`` and perpendicular to ``b``
+    (a car's radar 2 m ahead and a 0.08 rad/s yaw bias read 0.16 m/s sideways)."""
+    rate = float(np.linalg.norm(mean_rate))
+    axis = np.asarray(mean_rate, float) / rate if rate > 0 else np.zeros(3)
+    for v in v_body:
+        speed = float(np.linalg.norm(v))
+        if speed < 0.1:
+            continue
+        if speed >= 0.1 + rate * max_lever_arm or abs(float(v @ axis)) >= 0.1:
+            return False
+    return True
 
 
 def gyro_bias_sigma(stream: ImuStream, t0_ns: int, t1_ns: int, density: float) -> float:

@@ -17,9 +17,10 @@ from odometry.vio import (
     estimate_trajectory,
 )
 from odometry.vio.gyro_bias import gyro_bias_from_rotations
+from odometry.vio.records import VelocityMeasurement
 from odometry.vio.sfm import window_structure
 from odometry.vio.smoother import select_keyframes
-from odometry.vio.standstill import camera_still, steady_imu
+from odometry.vio.standstill import camera_still, steady_imu, velocities_at_rest
 from shared.geometry import rotation_angle
 from shared.logs import ImuSeries
 from shared.metrics import ate
@@ -30,18 +31,41 @@ BIAS = (0.0, 0.02, 0.08)  # rad/s, the real log's (MicroEuroc: 0.08 about one ax
 NOISE: dict[str, Any] = {"pixel_sigma": 0.7, "accel_noise": 1.7e-3, "gyro_noise": 2.4e-4}
 
 
-def _vibrating(drive: SyntheticDrive, accel_std: float, gyro_std: float) -> ImuSeries:
-    """The drive's IMU with rotor lines (37 and 61 Hz) and broadband vibration on top."""
+def _vibrating(
+    drive: SyntheticDrive,
+    accel_std: float,
+    gyro_std: float,
+    lines: tuple[tuple[float, float], ...] = ((37.0, 0.7), (61.0, 0.5)),
+) -> ImuSeries:
+    """The drive's IMU with vibration ``lines`` ((Hz, share of the std), by default rotor lines
+    at 37 and 61 Hz; lines above the IMU's Nyquist rate alias) and broadband vibration on top."""
     rng = np.random.default_rng(5)
     t = (drive.imu.t_ns - drive.imu.t_ns[0]) / 1e9
     acc, gyr = drive.imu.accel.copy(), drive.imu.gyro.copy()
-    for hz, share in ((37.0, 0.7), (61.0, 0.5)):
+    for hz, share in lines:
         phase = rng.uniform(0, 2 * np.pi, (2, 3))
         acc += share * accel_std * np.sqrt(2) * np.sin(2 * np.pi * hz * t[:, None] + phase[0])
         gyr += share * gyro_std * np.sqrt(2) * np.sin(2 * np.pi * hz * t[:, None] + phase[1])
     acc += rng.normal(0, 0.5 * accel_std, acc.shape)
     gyr += rng.normal(0, 0.5 * gyro_std, gyr.shape)
     return ImuSeries(drive.imu.t_ns, acc, gyr)
+
+
+def _radar_velocities(
+    drive: SyntheticDrive, imu: ImuSeries, lever_arm: np.ndarray
+) -> list[VelocityMeasurement]:
+    """Body velocities at every other camera frame as a radar ``lever_arm`` from the body origin
+    gives them: its own velocity less ``ω × r`` with the measured (biased, vibrating) rate."""
+    rng = np.random.default_rng(7)
+    out = []
+    for k in range(0, len(drive.gt_t_ns), 2):
+        t = int(drive.gt_t_ns[k])
+        omega = imu.gyro[int(np.argmin(np.abs(imu.t_ns - t)))]
+        v_body = drive.gt_poses[k, :3, :3].T @ drive.gt_v[k]
+        true_rate = drive.motion.state(np.array([(t - drive.imu.t_ns[0]) / 1e9]))["omega"][0]
+        v = v_body + np.cross(true_rate - omega, lever_arm) + rng.normal(0, 0.02, 3)
+        out.append(VelocityMeasurement(t, v, np.diag([0.05**2, 0.05**2, 0.2**2])))
+    return out
 
 
 def _churned(frames: list[FeatureFrame], half_life_s: float, hz: float) -> list[FeatureFrame]:
@@ -177,3 +201,35 @@ def test_standstill_factors_hold_a_vibrating_standstill_that_vision_alone_cannot
     assert alone.stats["still_keyframes"] == 0
     assert np.linalg.norm(held.positions - held.positions[0], axis=1).max() < 0.02
     assert np.linalg.norm(alone.positions - alone.positions[0], axis=1).max() > 0.05
+
+
+def test_a_radar_ahead_reads_a_yaw_bias_as_sideways_velocity_and_that_is_still_rest() -> None:
+    bias = np.array([0.0, 0.0, 0.08])
+    at_rest = -np.cross(bias, [2.0, 0.0, 0.0])  # 0.16 m/s sideways from a radar 2 m ahead
+    assert velocities_at_rest([at_rest], bias, max_lever_arm=3.0)
+    assert not velocities_at_rest([at_rest], bias, max_lever_arm=0.0)  # the old rule
+    assert not velocities_at_rest([np.array([0.0, 0.0, 0.16])], bias, 3.0)  # along the bias
+    assert not velocities_at_rest([np.array([0.5, 0.0, 0.0])], bias, 3.0)  # beyond |b| r
+    assert velocities_at_rest([np.array([0.05, 0.0, 0.0])], np.zeros(3), 0.0)
+
+
+def test_aliased_engine_lines_a_gyro_bias_and_a_radar_ahead_start_static() -> None:
+    # a car idling: engine lines above the IMU's Nyquist rate (130 and 170 Hz at 200 Hz alias
+    # to 70 and 30 Hz), a 0.08 rad/s gyro bias, and Doppler velocities from a radar 2 m ahead,
+    # which read the bias through the lever arm as 0.16 m/s sideways while the car stands
+    drive = make_drive(
+        car_motion(3, static_s=4.0), seconds=6.0, camera_hz=20, gyro_bias=BIAS, **NOISE
+    )
+    imu = _vibrating(drive, accel_std=0.3, gyro_std=0.015, lines=((130.0, 0.7), (170.0, 0.5)))
+    velocities = _radar_velocities(drive, imu, np.array([2.0, 0.0, 0.0]))
+    standing = [m for m in velocities if m.t_ns < drive.gt_t_ns[0] + 3e9]
+    assert min(np.linalg.norm(m.v_body) for m in standing) > 0.1  # the old rule: moving
+    traj = estimate_trajectory(imu, drive.frames, drive.T_body_camera, FAST, velocities)
+    assert traj.init_mode == "static"
+    assert traj.stats["init_delay_s"] == 0.0
+    assert np.abs(traj.gyro_bias[0] - BIAS).max() < 3e-3
+    assert traj.stats["still_keyframes"] >= 35  # held still through the 4 s standing
+    still = traj.t_ns < drive.gt_t_ns[0] + 4e9
+    drift = np.linalg.norm(traj.positions[still] - traj.positions[0], axis=1).max()
+    assert drift < 0.01  # metres while standing
+    assert ate(traj.positions, _truth_positions(drive, traj.t_ns)) < 0.02

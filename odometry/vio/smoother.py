@@ -409,10 +409,10 @@ def _stationary(
     vibrates_at_rest: bool = False,
 ) -> bool:
     """Still over the last ``static_window_s`` up to keyframe ``k``: a quiet IMU, and measured
-    velocities near zero if there are any (or, under a still camera, the gyro's bias seen through
-    the sensor's lever arm: ``velocities_at_rest``), else features that have not moved over that
-    span. A
-    quiet IMU alone also fits cruising at constant velocity, and a wrong standstill is costly.
+    velocities near zero if there are any (or, for a vibrating or biased IMU under a still
+    camera, the gyro's bias seen through the sensor's lever arm: ``velocities_at_rest``), else
+    features that have not moved over that span. A quiet IMU alone also fits cruising at
+    constant velocity, and a wrong standstill is costly.
 
     An IMU that ``vibrates_at_rest`` (the start was a vibrating standstill) is never quiet:
     there a steady IMU stands in for a quiet one and the camera decides. Only there: a steady
@@ -438,6 +438,8 @@ def _stationary(
         v = [m.v_body for m in near]
         if all(np.linalg.norm(x) < 0.1 for x in v):
             return True
+        if quiet:  # a quiet IMU's mean rate (< 0.02 rad/s) is no bias a lever arm shows
+            return False
         _, gyr = stream.window(t0, t1)
         if not velocities_at_rest(v, gyr.mean(axis=0), params.still_max_lever_arm):
             return False

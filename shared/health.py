@@ -18,7 +18,6 @@ import json
 import threading
 from collections.abc import Callable, Mapping
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, generate_latest
@@ -144,16 +143,7 @@ def catalog_check(catalog: Catalog) -> Check:
     """Check that ``catalog`` answers a read (and, for SQLite, that its file is still there)."""
 
     def check() -> None:
-        with catalog.backend.transaction(write=False) as tx:
-            if catalog.backend.dialect.name != "sqlite":
-                tx.one("SELECT 1 AS one")
-                return
-            # An open SQLite connection keeps reading a file deleted under it, while every
-            # other process would see a new, empty catalog: not ready.
-            for row in tx.all("PRAGMA database_list"):
-                name = str(row.get("file") or "")
-                if row.get("name") == "main" and name and not Path(name).exists():
-                    raise FileNotFoundError(f"catalog file {name} is gone")
+        catalog.ping()
 
     return check
 

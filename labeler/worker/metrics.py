@@ -36,12 +36,10 @@ from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
 from prometheus_client.core import GaugeMetricFamily
 from prometheus_client.registry import Collector
 
-from shared.catalog import Catalog, JobState
+from shared.catalog import Catalog
 from shared.errors import VISCError
 
 _JOB_BUCKETS = (0.5, 1, 2.5, 5, 10, 30, 60, 120, 300, 600, 1800, 3600)
-QUEUE_STATES = (JobState.QUEUED.value, JobState.RUNNING.value, JobState.FAILED.value)
-"""The states ``visc_labeler_queue_jobs`` reports (done jobs are history: ``visc status``)."""
 
 
 class LabelerMetrics:
@@ -124,27 +122,14 @@ class _QueueCollector(Collector):
             yield from self._families
 
     def _read(self, now: float) -> list[GaugeMetricFamily]:
-        # Only the open states are counted: each is a range of the (state, ...) index, so a
-        # refresh costs O(open jobs), not O(every job ever done) as Catalog.job_counts would.
-        with self._catalog.backend.transaction(write=False) as tx:
-            rows = tx.all(
-                "SELECT state, COUNT(*) AS n FROM label_jobs WHERE state IN (?, ?, ?) "
-                "GROUP BY state",
-                QUEUE_STATES,
-            )
-            leases = tx.one(
-                "SELECT MIN(updated_at) AS renewed, "
-                "SUM(CASE WHEN lease_expires_at <= ? THEN 1 ELSE 0 END) AS expired "
-                "FROM label_jobs WHERE state = 'running'",
-                (now,),
-            )
-        counts = dict.fromkeys(QUEUE_STATES, 0) | {str(r["state"]): int(r["n"]) for r in rows}
+        # Catalog.open_jobs counts only the open states, so a refresh costs O(open jobs).
+        open_jobs = self._catalog.open_jobs(now)
         depth = GaugeMetricFamily("visc_labeler_queue_jobs", "Open jobs by state", labels=["state"])
-        for state, count in counts.items():
+        for state, count in open_jobs.counts.items():
             depth.add_metric([state], count)
-        renewed = leases["renewed"] if leases else None
-        oldest = 0.0 if renewed is None else max(0.0, now - float(renewed))
-        expired = int(leases["expired"] or 0) if leases else 0
+        renewed = open_jobs.oldest_renewal
+        oldest = 0.0 if renewed is None else max(0.0, now - renewed)
+        expired = open_jobs.expired_leases
         return [
             depth,
             GaugeMetricFamily(

@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable, Mapping
 from contextlib import AbstractContextManager
 from enum import StrEnum
+from pathlib import Path
 from types import TracebackType
 from typing import Any, TypeVar
 
@@ -35,6 +36,19 @@ class CatalogCore:
         self.clock = clock
         self.lease_s = positive(lease_s, "lease_s")
         self.max_attempts = at_least(max_attempts, 1, "max_attempts")
+
+    def ping(self) -> None:
+        """Raise unless the catalog answers a read. For SQLite also unless its file is still
+        there: an open connection keeps reading a file deleted under it, while every other
+        process would see a new, empty catalog."""
+        with self.backend.transaction(write=False) as tx:
+            if self.backend.dialect.name != "sqlite":
+                tx.one("SELECT 1 AS one")
+                return
+            for row in tx.all("PRAGMA database_list"):
+                name = str(row.get("file") or "")
+                if row.get("name") == "main" and name and not Path(name).exists():
+                    raise FileNotFoundError(f"catalog file {name} is gone")
 
     @property
     def url(self) -> str:

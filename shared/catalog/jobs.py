@@ -38,10 +38,12 @@ from shared.catalog.errors import (
     LeaseLostError,
     LogQuarantinedError,
 )
-from shared.catalog.records import DEFAULT_LABELER_VERSION, Job, JobState, LogState
+from shared.catalog.records import DEFAULT_LABELER_VERSION, Job, JobState, LogState, OpenJobs
 from shared.ids import validate_id
 
 MAX_ERROR_CHARS: Final = 4000
+#: The states of a job not yet done (a failed job stays open: an operator requeues or drops it).
+OPEN_JOB_STATES: Final = (JobState.QUEUED, JobState.RUNNING, JobState.FAILED)
 _INSERT: Final = insert_sql(
     "label_jobs",
     ("vehicle_id", "log_id", "labeler_version", "state", "attempts", "max_attempts",
@@ -274,6 +276,34 @@ class JobQueue(CatalogCore):
         counts = {s.value: 0 for s in JobState}
         counts.update({r["state"]: int(r["n"]) for r in rows})
         return counts
+
+    def open_jobs(self, now: float | None = None) -> OpenJobs:
+        """Jobs in each open state and the running leases at ``now`` (default: the clock).
+
+        Each open state is a range of the ``(state, ...)`` index, so this costs O(open jobs),
+        not O(every job ever done) as :meth:`job_counts` does: cheap enough to poll.
+        """
+        at = self.clock() if now is None else now
+        states = tuple(s.value for s in OPEN_JOB_STATES)
+        with self._tx(write=False) as tx:
+            rows = tx.all(
+                "SELECT state, COUNT(*) AS n FROM label_jobs WHERE state IN (?, ?, ?) "
+                "GROUP BY state",
+                states,
+            )
+            leases = tx.one(
+                "SELECT MIN(updated_at) AS renewed, "
+                "SUM(CASE WHEN lease_expires_at <= ? THEN 1 ELSE 0 END) AS expired "
+                "FROM label_jobs WHERE state = 'running'",
+                (at,),
+            )
+        counts = dict.fromkeys(states, 0) | {str(r["state"]): int(r["n"]) for r in rows}
+        renewed = leases["renewed"] if leases else None
+        return OpenJobs(
+            counts=counts,
+            oldest_renewal=None if renewed is None else float(renewed),
+            expired_leases=int(leases["expired"] or 0) if leases else 0,
+        )
 
     def _lease(self, lease_s: float | None) -> float:
         return self.lease_s if lease_s is None else positive(lease_s, "lease_s")

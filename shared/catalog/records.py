@@ -168,6 +168,16 @@ class FedUpdate:
 
 
 @dataclass(frozen=True)
+class OpenJobs:
+    """The open part of the job queue, for a worker's gauges: jobs in each open state (queued,
+    running, failed; 0 when none) and the running leases."""
+
+    counts: Mapping[str, int]
+    oldest_renewal: float | None  # epoch s the stalest running lease was claimed or renewed
+    expired_leases: int
+
+
+@dataclass(frozen=True)
 class CatalogSummary:
     """Counts for ``visc status``; every state appears, with 0 when it has no rows."""
 

@@ -290,3 +290,27 @@ def test_an_expired_lease_is_reclaimed_only_by_a_worker_of_its_version(
 def test_a_claim_refuses_a_malformed_labeler_version(catalog: Catalog) -> None:
     with pytest.raises(InvalidInputError, match="labeler version"):
         catalog.claim_job("w1", labeler_version="v 1; DROP")
+
+
+def test_open_jobs_counts_the_open_states_and_the_running_leases(
+    catalog: Catalog, clock: FakeClock
+) -> None:
+    empty = catalog.open_jobs()
+    assert empty.counts == {"queued": 0, "running": 0, "failed": 0}
+    assert (empty.oldest_renewal, empty.expired_leases) == (None, 0)
+
+    seed_logs(catalog, 4)
+    for i in range(4):
+        catalog.enqueue_job("car-1", f"log-{i:04d}")
+    first = claim(catalog, "w1")
+    claimed_at = clock.now
+    clock.advance(10.0)
+    second = claim(catalog, "w2")
+    catalog.complete_job(second.job_id, "w2")
+
+    at_claim = catalog.open_jobs()
+    assert at_claim.counts == {"queued": 2, "running": 1, "failed": 0}
+    assert at_claim.oldest_renewal == pytest.approx(claimed_at)
+    assert at_claim.expired_leases == 0
+    assert catalog.open_jobs(claimed_at + LEASE + 1).expired_leases == 1
+    assert first.state == JobState.RUNNING

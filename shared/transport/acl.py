@@ -23,8 +23,9 @@ trainer      publish and serve ``visc/v1/models/**``; serve ``visc/v1/fed/**``
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 from shared.transport.keys import (
     FED_PREFIX,
@@ -34,6 +35,9 @@ from shared.transport.keys import (
     MODELS_PREFIX,
     checked_id,
 )
+
+if TYPE_CHECKING:
+    import zenoh
 
 ALL_MESSAGES: Final = (
     "put",
@@ -154,3 +158,18 @@ def fleet_access_control(
         "subjects": subjects,
         "policies": policies,
     }
+
+
+def access_control_of(config: zenoh.Config) -> dict[str, Any]:
+    """The ``access_control`` section of a parsed router config, as :func:`fleet_access_control`
+    writes it: zenoh fills every field it knows with null when it reads a config, so those are
+    dropped to compare the two."""
+    return _without_nulls(json.loads(config.get_json("access_control")))
+
+
+def _without_nulls(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _without_nulls(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_without_nulls(v) for v in value]
+    return value

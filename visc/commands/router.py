@@ -30,7 +30,7 @@ from shared.errors import InvalidInputError, NotFoundError
 from shared.files import write_text_atomic
 from shared.observability import configure_logging, event
 from shared.signals import StopRequested, stop_signals
-from shared.transport.acl import fleet_access_control
+from shared.transport.acl import access_control_of, fleet_access_control
 from shared.transport.keys import checked_id
 from shared.transport.router import DEFAULT_LISTEN, Router, run_router
 
@@ -235,10 +235,10 @@ def router_json5(template: str, access_control: dict[str, Any], paths: dict[str,
         if not found:
             raise InvalidInputError(f"router template has no {key} line to fill in")
     try:
-        parsed = json.loads(zenoh.Config.from_json5(text).get_json("access_control"))
+        parsed = access_control_of(zenoh.Config.from_json5(text))
     except zenoh.ZError as err:
         raise InvalidInputError(f"the filled-in router config does not parse: {err}") from err
-    if _drop_nulls(parsed) != access_control:
+    if parsed != access_control:
         raise InvalidInputError("the filled-in router config does not hold the generated ACL")
     return text
 
@@ -246,14 +246,6 @@ def router_json5(template: str, access_control: dict[str, Any], paths: dict[str,
 def _quoted_for_sub(path: Path) -> str:
     """``path`` as a JSON string, escaped for use in a regex replacement."""
     return json.dumps(str(path)).replace("\\", "\\\\")
-
-
-def _drop_nulls(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _drop_nulls(v) for k, v in value.items() if v is not None}
-    if isinstance(value, list):
-        return [_drop_nulls(v) for v in value]
-    return value
 
 
 def credentials_command(args: argparse.Namespace) -> int:

@@ -30,7 +30,7 @@ from cryptography.x509.oid import NameOID
 
 from shared.config import MiB, ZenohSettings
 from shared.errors import InvalidInputError
-from shared.transport.acl import fleet_access_control
+from shared.transport.acl import access_control_of, fleet_access_control
 from shared.transport.errors import (
     RequestTimeoutError,
     TransportConfigError,
@@ -60,14 +60,6 @@ CLIENT_JSON5 = DEPLOY / "client.json5"
 VEHICLES = ("veh-0001", "veh-0002")
 PASSWORDS = {"veh-0001": "pw-one", "veh-0002": "pw-two", "ingest": "pw-ingest", "trainer": "pw-tr"}
 WAIT_S = 10.0
-
-
-def _drop_nulls(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _drop_nulls(v) for k, v in value.items() if v is not None}
-    if isinstance(value, list):
-        return [_drop_nulls(v) for v in value]
-    return value
 
 
 def _write_certificates(directory: Path) -> dict[str, Path]:
@@ -212,7 +204,7 @@ def warm_up(publisher: zenoh.Session, key: str, inbox: Inbox) -> None:
 
 def test_the_shipped_config_is_valid_and_its_acl_is_the_generated_one() -> None:
     config = zenoh.Config.from_file(str(ROUTER_JSON5))  # zenoh refuses unknown or mistyped keys
-    shipped = _drop_nulls(json.loads(config.get_json("access_control")))
+    shipped = access_control_of(config)
     assert shipped == fleet_access_control(VEHICLES)
     assert json.loads(config.get_json("transport/link/protocols")) == ["tls"]
     assert json.loads(config.get_json("scouting/multicast/enabled")) is False

@@ -11,8 +11,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+import pytest
 
 from edge_agent.spool import Spool
 from shared.catalog import open_catalog
@@ -110,6 +113,16 @@ class Fleet:
     def stop(self) -> None:
         for p in [*self.edges.values(), self.ingest, self.router]:
             p.kill()
+
+
+def running_fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
+    """One router and ingest service, stopped afterwards; a module makes it its fixture with
+    ``fleet = pytest.fixture(scope="module")(running_fleet)`` (each test uses its own vehicles)."""
+    running = Fleet(tmp_path_factory.mktemp("fleet")).start()
+    try:
+        yield running
+    finally:
+        running.stop()
 
 
 def sha256_of(path: Path) -> str:

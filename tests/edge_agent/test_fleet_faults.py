@@ -4,24 +4,15 @@ the edge mid-recording (the cut segment is salvaged on restart and uploaded)."""
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from tests.edge_agent.logs import write_log
-from tests.edge_agent.processes import Fleet, sha256_of
+from tests.edge_agent.processes import Fleet, running_fleet, sha256_of
 from tests.waiting import wait_until
 
-
-@pytest.fixture(scope="module")
-def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
-    """One router and ingest service for the module (each test uses its own vehicles)."""
-    running = Fleet(tmp_path_factory.mktemp("fleet")).start()
-    try:
-        yield running
-    finally:
-        running.stop()
+fleet = pytest.fixture(scope="module")(running_fleet)
 
 
 def check_stored(fleet: Fleet, vehicle: str) -> dict[str, dict[str, object]]:

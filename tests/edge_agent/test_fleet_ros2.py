@@ -8,7 +8,6 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +18,7 @@ import zenoh
 from shared.config import ZenohSettings
 from shared.logs import read_log, salvage
 from shared.transport.session import open_session
-from tests.edge_agent.processes import Fleet, sha256_of
+from tests.edge_agent.processes import Fleet, running_fleet, sha256_of
 from tests.edge_agent.ros2_messages import (
     CLOUD_TYPE,
     IMAGE_TOPIC,
@@ -56,13 +55,7 @@ CAPTURE: dict[str, Any] = {
 }
 
 
-@pytest.fixture(scope="module")
-def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
-    running = Fleet(tmp_path_factory.mktemp("fleet")).start()
-    try:
-        yield running
-    finally:
-        running.stop()
+fleet = pytest.fixture(scope="module")(running_fleet)
 
 
 def committed(fleet: Fleet, vehicle: str) -> list[str]:

@@ -11,6 +11,35 @@ from pydantic import Field, field_validator, model_validator
 from shared.config import MiB, Section, Settings
 from shared.ids import InvalidIdError, model_name, vehicle_id
 from shared.logs import TopicNames
+from supervision.config import SupervisionConfig
+
+
+class EdgeLabellingSettings(Section):
+    """``[edge.labelling]``: the vehicle labels its own closed logs (:mod:`edge_agent.labelling`).
+
+    ``supervision`` and ``odometer`` are the labeler's own parameters (``labeler.supervision``,
+    ``visc label --odometer``): the same values make the same shard as the labeler's worker.
+    """
+
+    enabled: bool = Field(False, description="label spooled logs in the background (opt-in)")
+    poll_s: float = Field(30.0, gt=0, description="look for a log to label this often when idle")
+    threads: int = Field(
+        1, ge=1, le=64, description="OpenCV and torch threads while labelling (process-wide)"
+    )
+    nice: int = Field(10, ge=0, le=19, description="niceness added to the labelling thread")
+    while_recording: bool = Field(
+        False, description="label while a segment is being recorded (default: only when idle)"
+    )
+    max_attempts: int = Field(
+        2, ge=1, le=100, description="a log whose labelling fails or crashes this often is failed"
+    )
+    supervision: SupervisionConfig = Field(
+        default_factory=SupervisionConfig,
+        description="how pseudo-labels are made (as labeler.supervision; hashed into each shard)",
+    )
+    odometer: Path | None = Field(
+        None, description="a learned inertial odometer checkpoint to fuse (None: VIO alone)"
+    )
 
 
 class EdgeSettings(Section):
@@ -107,6 +136,7 @@ class EdgeSettings(Section):
     rosbag2_delete_adopted: bool = Field(
         False, description="--rosbag2: delete each split once its messages are recorded"
     )
+    labelling: EdgeLabellingSettings = Field(default_factory=EdgeLabellingSettings)
 
     @field_validator("vehicle")
     @classmethod

@@ -25,13 +25,11 @@ from labeler.worker.metrics import LabelerMetrics
 from shared.catalog import Catalog, Job, LeaseLostError
 from shared.errors import InvalidInputError, VISCError
 from shared.labels import LabelShard, write_shard
-from shared.logs import read_log
 from shared.observability import event
 from shared.retry import Backoff, RetryPolicy
 from shared.store import ObjectExistsError, ObjectStore, label_key, log_key
-from supervision import SupervisionConfig, label_log, shard_quality
+from supervision import SupervisionConfig, label_drive, shard_quality
 from supervision.config import LABELER_VERSION
-from supervision.trajectory import odometry_trajectory
 
 LOG = logging.getLogger("visc.labeler.worker")
 
@@ -70,12 +68,11 @@ class StepOutcome:
 
 
 def default_labeler(config: SupervisionConfig | None = None, odometer: Any = None) -> Labeler:
-    """Label with the odometry pipeline's trajectory (fused with ``odometer``, else VIO)."""
+    """Label with the odometry pipeline's trajectory (fused with ``odometer``, else VIO):
+    :func:`supervision.label_drive`, the function the vehicles label their own logs with."""
 
     def label(path: Path, vehicle: str, log: str) -> LabelShard:
-        drive = read_log(path)
-        trajectory = odometry_trajectory(drive, odometer) if len(drive.radar) >= 2 else None
-        return label_log(path, trajectory, config, log=drive, log_id=log, vehicle_id=vehicle)
+        return label_drive(path, config, odometer=odometer, log_id=log, vehicle_id=vehicle)
 
     return label
 

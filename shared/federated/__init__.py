@@ -13,6 +13,12 @@ from shared.federated.errors import (
     RoundSpecError,
     UpdateRejectedError,
 )
+from shared.federated.provenance import (
+    MAX_QUALITY_FLAGS,
+    MAX_UPDATE_SHARDS,
+    LabelQuality,
+    ShardUse,
+)
 from shared.federated.records import FED_REPLY_VERSION, FedUpdateHeader, FedUpdateReply
 from shared.federated.round import (
     DEFAULT_MAX_PAIRS,
@@ -29,16 +35,20 @@ from shared.federated.update import UpdateStats, check_update, dump_update, load
 __all__ = [
     "DEFAULT_MAX_PAIRS",
     "FED_REPLY_VERSION",
+    "MAX_QUALITY_FLAGS",
+    "MAX_UPDATE_SHARDS",
     "ROUND_KIND",
     "ROUND_SCHEMA_VERSION",
     "FedRecordError",
     "FedUpdateHeader",
     "FedUpdateReply",
     "FederatedError",
+    "LabelQuality",
     "RoundClosedError",
     "RoundSignatureError",
     "RoundSpec",
     "RoundSpecError",
+    "ShardUse",
     "UpdateRejectedError",
     "UpdateStats",
     "check_open",

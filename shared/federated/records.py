@@ -4,63 +4,41 @@ A vehicle sends its weights (safetensors bytes, the whole state dict) as the pay
 signed query to ``visc/v1/ingest/{vehicle}/fed/{round}/update``
 (:func:`shared.transport.keys.fed_update_key`). The attachment holds the auth fields of
 :mod:`shared.protocol.signing` plus :class:`FedUpdateHeader`'s fields (``round``, ``sha256``,
-``size``, ``n_pairs``, ``loss_before``, ``loss_after``), all covered by the signature. The reply
-is :class:`FedUpdateReply`; a refusal is an rpc error reply with the message.
+``size``, ``n_pairs``, ``loss_before``, ``loss_after``, and optionally ``shards`` and
+``label_quality``: what the update was trained on, :mod:`shared.federated.provenance`), all
+covered by the signature. The reply is :class:`FedUpdateReply`; a refusal is an rpc error reply
+with the message.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Final
 
-from shared.errors import InvalidInputError
 from shared.federated.errors import FedRecordError
-from shared.ids import validate_sha256
-from shared.transport.keys import check_round_id, checked_id
+from shared.federated.fields import float_field, id_field, int_field, round_field, sha_field
+from shared.federated.fields import str_field as _str
+from shared.federated.provenance import (
+    LabelQuality,
+    ShardUse,
+    check_provenance,
+    parse_quality,
+    parse_shards,
+)
 
 FED_REPLY_VERSION: Final = 1
 
 
-def _int(fields: Mapping[str, Any], name: str, minimum: int, what: str) -> int:
-    value = fields.get(name)
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise FedRecordError(f"{what}: field {name!r} must be an integer >= {minimum}")
-    return value
-
-
-def _float(fields: Mapping[str, Any], name: str, what: str) -> float:
-    value = fields.get(name)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise FedRecordError(f"{what}: field {name!r} must be a finite number")
-    return float(value)
-
-
-def _str(fields: Mapping[str, Any], name: str, what: str) -> str:
-    value = fields.get(name)
-    if not isinstance(value, str):
-        raise FedRecordError(f"{what}: field {name!r} must be a string")
-    return value
-
-
-def _sha(fields: Mapping[str, Any], name: str, what: str) -> str:
-    try:
-        return validate_sha256(_str(fields, name, what))
-    except InvalidInputError as err:
-        raise FedRecordError(f"{what}: field {name!r}: {err}") from err
-
-
-def _round(fields: Mapping[str, Any], what: str) -> str:
-    try:
-        return check_round_id(_str(fields, "round", what))
-    except InvalidInputError as err:
-        raise FedRecordError(f"{what}: field 'round': {err}") from err
-
-
 @dataclass(frozen=True)
 class FedUpdateHeader:
-    """The attachment fields of an update request, beside the auth fields."""
+    """The attachment fields of an update request, beside the auth fields.
+
+    ``shards`` and ``label_quality`` are optional (None: absent from the wire, as in an update
+    of an L_self round or from an older vehicle); when given, the shards' pairs sum to
+    ``n_pairs`` and their log ids are unique (:func:`~shared.federated.provenance.check_provenance`,
+    run on every header built, parsed or not).
+    """
 
     round: str
     sha256: str
@@ -68,9 +46,14 @@ class FedUpdateHeader:
     n_pairs: int
     loss_before: float
     loss_after: float
+    shards: tuple[ShardUse, ...] | None = None
+    label_quality: LabelQuality | None = None
+
+    def __post_init__(self) -> None:
+        check_provenance(self.n_pairs, self.shards, self.label_quality, f"update {self.round}")
 
     def to_fields(self) -> dict[str, Any]:
-        return {
+        fields: dict[str, Any] = {
             "round": self.round,
             "sha256": self.sha256,
             "size": self.size,
@@ -78,18 +61,27 @@ class FedUpdateHeader:
             "loss_before": self.loss_before,
             "loss_after": self.loss_after,
         }
+        if self.shards is not None:
+            fields["shards"] = [s.to_json() for s in self.shards]
+        if self.label_quality is not None:
+            fields["label_quality"] = self.label_quality.to_json()
+        return fields
 
     @classmethod
     def from_fields(
         cls, fields: Mapping[str, Any], what: str = "federated update request"
     ) -> FedUpdateHeader:
         return cls(
-            round=_round(fields, what),
-            sha256=_sha(fields, "sha256", what),
-            size=_int(fields, "size", 1, what),
-            n_pairs=_int(fields, "n_pairs", 1, what),
-            loss_before=_float(fields, "loss_before", what),
-            loss_after=_float(fields, "loss_after", what),
+            round=round_field(fields, what),
+            sha256=sha_field(fields, "sha256", what),
+            size=int_field(fields, "size", 1, what),
+            n_pairs=int_field(fields, "n_pairs", 1, what),
+            loss_before=float_field(fields, "loss_before", what),
+            loss_after=float_field(fields, "loss_after", what),
+            shards=parse_shards(fields["shards"], what) if "shards" in fields else None,
+            label_quality=(
+                parse_quality(fields["label_quality"], what) if "label_quality" in fields else None
+            ),
         )
 
 
@@ -125,16 +117,11 @@ class FedUpdateReply:
         duplicate = doc.get("duplicate")
         if not isinstance(duplicate, bool):
             raise FedRecordError(f"{what}: field 'duplicate' must be true or false")
-        vehicle = _str(doc, "vehicle", what)
-        try:
-            checked_id(vehicle, "vehicle id")
-        except InvalidInputError as err:
-            raise FedRecordError(f"{what}: field 'vehicle': {err}") from err
         return cls(
-            round=_round(doc, what),
-            vehicle=vehicle,
-            sha256=_sha(doc, "sha256", what),
+            round=round_field(doc, what),
+            vehicle=id_field(doc, "vehicle", "vehicle id", what),
+            sha256=sha_field(doc, "sha256", what),
             object_key=_str(doc, "object_key", what),
             duplicate=duplicate,
-            delta_norm=_float(doc, "delta_norm", what),
+            delta_norm=float_field(doc, "delta_norm", what),
         )

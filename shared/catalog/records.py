@@ -53,13 +53,17 @@ class RoundState(StrEnum):
 
 @dataclass(frozen=True)
 class Vehicle:
-    """A registered vehicle and the ed25519 key its uploads are verified with."""
+    """A registered vehicle and the ed25519 key its uploads are verified with.
+
+    ``uploads`` False is the no-upload fleet mode: ingest refuses the vehicle's logs.
+    """
 
     vehicle_id: str
     public_key: str  # 64 lower-case hex digits (32 raw bytes), whatever encoding was given
     created_at: float
     disabled: bool = False
     description: str = ""
+    uploads: bool = True
 
     @property
     def public_key_bytes(self) -> bytes:

@@ -165,11 +165,20 @@ _V4: Final = (
     "CREATE INDEX fleet_split_by_part ON fleet_split (part, vehicle_id, log_id)",
 )
 
+# Each vehicle's log upload policy: 'on' (ingest takes its logs) or 'off' (the no-upload fleet
+# mode: ingest refuses its logs; only telemetry and signed federated updates leave it). Every
+# vehicle registered before keeps uploading.
+_V5: Final = (
+    """ALTER TABLE vehicles ADD COLUMN uploads TEXT NOT NULL DEFAULT 'on'
+        CHECK (uploads IN ('on', 'off'))""",
+)
+
 MIGRATIONS: Final[tuple[Migration, ...]] = (
     Migration(1, "vehicles, logs, label jobs, labels, models, federated rounds", _V1),
     Migration(2, "signed model release records with a per-model sequence", _V2),
     Migration(3, "at most one open federated round per model", _V3),
     Migration(4, "the fleet trainer's held-out split, one side per log", _V4),
+    Migration(5, "each vehicle's log upload policy (on, or off: the no-upload fleet mode)", _V5),
 )
 
 _VERSION_TABLE: Final = """CREATE TABLE IF NOT EXISTS schema_version (

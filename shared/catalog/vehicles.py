@@ -1,4 +1,4 @@
-"""Vehicles and the ed25519 keys their uploads are verified with."""
+"""Vehicles, the ed25519 keys their uploads are verified with, and whether they upload logs."""
 
 from __future__ import annotations
 
@@ -46,29 +46,45 @@ def vehicle_from_row(row: Row) -> Vehicle:
         created_at=row["created_at"],
         disabled=bool(row["disabled"]),
         description=row["description"],
+        uploads=row["uploads"] == "on",
     )
+
+
+def _policy(uploads: bool) -> str:
+    if not isinstance(uploads, bool):
+        raise CatalogInputError(f"uploads must be true or false, got {uploads!r}")
+    return "on" if uploads else "off"
 
 
 class VehicleTable(CatalogCore):
     """The ``vehicles`` table."""
 
     def add_vehicle(
-        self, vehicle_id: str, public_key: str | bytes, description: str = ""
+        self,
+        vehicle_id: str,
+        public_key: str | bytes,
+        description: str = "",
+        *,
+        uploads: bool = True,
     ) -> Vehicle:
         """Register a vehicle; registering it again with the same key returns it unchanged.
 
+        ``uploads=False`` registers it in the no-upload fleet mode (ingest refuses its logs).
+
         Raises:
-            VehicleExistsError: the id is registered with a different key.
+            VehicleExistsError: the id is registered with a different key, or with the other
+                upload policy (change that with :meth:`set_vehicle_uploads`, never silently).
         """
         vid = check_vehicle_id(vehicle_id)
         key = normalize_public_key(public_key)
+        policy = _policy(uploads)
         if not isinstance(description, str):
             raise CatalogInputError(f"vehicle {vid}: description must be a string")
-        columns = ("vehicle_id", "public_key", "description", "disabled", "created_at")
+        columns = ("vehicle_id", "public_key", "description", "disabled", "uploads", "created_at")
         with self._tx() as tx:
             tx.execute(
                 insert_sql("vehicles", columns, conflict=("vehicle_id",)),
-                (vid, key, description, False, self._now()),
+                (vid, key, description, False, policy, self._now()),
             )
             row = tx.one("SELECT * FROM vehicles WHERE vehicle_id = ?", (vid,))
         if row is None:  # pragma: no cover - the row was just written or already there
@@ -76,6 +92,12 @@ class VehicleTable(CatalogCore):
         vehicle = vehicle_from_row(row)
         if vehicle.public_key != key:
             raise VehicleExistsError(f"vehicle {vid} is already registered with another public key")
+        if vehicle.uploads != uploads:
+            raise VehicleExistsError(
+                f"vehicle {vid} is already registered with log uploads "
+                f"{_policy(vehicle.uploads)}; change that with `visc vehicle set {vid} --uploads "
+                f"{policy}`"
+            )
         return vehicle
 
     def get_vehicle(self, vehicle_id: str) -> Vehicle | None:
@@ -92,11 +114,16 @@ class VehicleTable(CatalogCore):
 
     def set_vehicle_disabled(self, vehicle_id: str, disabled: bool) -> Vehicle:
         """Disable (or re-enable) a vehicle; ingest refuses uploads from a disabled one."""
+        return self._set_vehicle(vehicle_id, "disabled", bool(disabled))
+
+    def set_vehicle_uploads(self, vehicle_id: str, uploads: bool) -> Vehicle:
+        """Let a vehicle upload its logs (True) or put it in the no-upload mode (False)."""
+        return self._set_vehicle(vehicle_id, "uploads", _policy(uploads))
+
+    def _set_vehicle(self, vehicle_id: str, column: str, value: object) -> Vehicle:
         with self._tx() as tx:
-            tx.execute(
-                "UPDATE vehicles SET disabled = ? WHERE vehicle_id = ?",
-                (bool(disabled), vehicle_id),
-            )
+            sql = f"UPDATE vehicles SET {column} = ? WHERE vehicle_id = ?"  # column: ours
+            tx.execute(sql, (value, vehicle_id))
             row = tx.one("SELECT * FROM vehicles WHERE vehicle_id = ?", (vehicle_id,))
         if row is None:
             raise CatalogNotFoundError(f"no vehicle {vehicle_id!r} in catalog {self.url}")

@@ -59,6 +59,11 @@ class EdgeSettings(Section):
         description="logs of equal pin and priority go oldest first, or by the model's "
         "uncertainty on them (edge_agent.uncertainty; docs/edge-models.md)",
     )
+    uploads: bool = Field(
+        True,
+        description="send logs to ingest; false is the no-upload fleet mode (docs/privacy.md): "
+        "no log leaves the vehicle, the uploader never starts, the spool evicts oldest first",
+    )
     allow_evict_unuploaded: bool = Field(
         False, description="let a full spool evict logs the server does not have yet"
     )

@@ -61,6 +61,11 @@ class UploadSweptError(IngestError, UnavailableError):
     """A chunk of an upload swept as abandoned while the chunk arrived: ask status, resend."""
 
 
+class StagedUploadGoneError(IngestError, UnavailableError):
+    """A staged upload's chunks vanished from the store during its commit (another replica
+    committed it, or a sweep dropped it): ask status, then commit again."""
+
+
 class UpdateHashError(IngestError, InvalidInputError):
     """A federated update's bytes do not hash to the ``sha256`` they were sent with."""
 

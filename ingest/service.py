@@ -65,6 +65,7 @@ from ingest.errors import (
     IncompleteUploadError,
     LogHashError,
     SizeLimitError,
+    StagedUploadGoneError,
 )
 from ingest.fed_updates import FedUpdates
 from ingest.prometheus import IngestMetrics
@@ -72,6 +73,8 @@ from ingest.quota import QuotaLimits, StagingQuota, free_bytes_of
 from ingest.replies import IngestReplies, load_reply_signer
 from ingest.settings import IngestSettings
 from ingest.staging import Staging
+from ingest.staging_area import StagingArea
+from ingest.store_staging import StoreStaging
 from ingest.sweeper import Sweeper
 from ingest.validation import reason_code, validate_log
 from shared.catalog import Catalog, LogRecord, LogState
@@ -135,6 +138,7 @@ _REASONS: Final = {
     "PoisonUploadError": "poison",
     "StagingQuotaError": "quota",
     "UploadSweptError": "swept",
+    "StagedUploadGoneError": "staged_gone",
 }
 
 
@@ -168,12 +172,19 @@ class IngestService:
             self.metrics.quota_refused,
         )  # fmt: skip
         self.metrics.watch(quota)
-        self.staging = Staging(
-            settings.staging_dir,
-            fsync=self._fdatasync,
-            group_commit=settings.ingest.group_commit,
-            prefix_hash=settings.ingest.prefix_hash,
-            quota=quota,
+        quota_refused = self.metrics.quota_refused
+        self.staging: StagingArea = (
+            StoreStaging(
+                store, settings.staging_dir, QuotaLimits.of(settings.ingest), quota_refused
+            )
+            if settings.ingest.staging_store
+            else Staging(
+                settings.staging_dir,
+                fsync=self._fdatasync,
+                group_commit=settings.ingest.group_commit,
+                prefix_hash=settings.ingest.prefix_hash,
+                quota=quota,
+            )
         )
         swept = self.staging.sweep_temporary()
         abandoned = self.staging.sweep_abandoned(settings.ingest.abandoned_after_s)
@@ -408,6 +419,12 @@ class IngestService:
                     "dropped"
                 )
             record = self._store(k, request, key, poison)
+        except StagedUploadGoneError:  # another replica may have committed it meanwhile
+            self.attempts.forgive(k.vehicle, k.log, ref.log_sha256, before)
+            done = self._registered(k, ref.log_sha256, key)
+            if done is None:
+                raise
+            return self._finish(done, duplicate=True)
         except (UnavailableError, OSError):  # the host's trouble, not the log's: try again
             self.attempts.forgive(k.vehicle, k.log, ref.log_sha256, before)
             raise

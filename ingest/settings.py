@@ -91,6 +91,13 @@ class IngestSection(Section):
         description="free space kept on the staging file system beyond what open uploads may "
         "still write (the catalog, the replay guard and the logs of the host go on)",
     )
+    staging_store: bool = Field(
+        False,
+        description="keep uploads in progress in the object store (chunk objects under "
+        "staging/), not in staging_dir: any number of ingest replicas on one store and catalog "
+        "then take any chunk of any upload, and a replica's death loses nothing; each replica "
+        "still needs its own staging_dir (its replay guard, the logs assembled at commit)",
+    )
     workers: int = Field(8, ge=1, description="chunk requests handled at once (I/O bound)")
     commit_workers: int = Field(2, ge=1)
     group_commit: bool = Field(

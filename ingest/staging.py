@@ -174,6 +174,24 @@ def _read_claim(directory: Path) -> int | None:
     return _CLAIM.unpack(raw)[0] if len(raw) == _CLAIM.size else None
 
 
+def hold_directory(root: Path) -> int:
+    """Lock ``root`` for this process (an exclusive ``flock`` on its ``.staging.lock``); the
+    descriptor, whose close releases it.
+
+    Raises:
+        StagingBusyError: another process holds it.
+    """
+    fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        os.close(fd)
+        raise StagingBusyError(
+            f"staging directory {root} is in use by another ingest process"
+        ) from err
+    return fd
+
+
 def _append_all(fd: int, data: bytes) -> None:
     view = memoryview(data)
     while view:
@@ -217,15 +235,7 @@ class Staging:
         self.root.mkdir(parents=True, exist_ok=True)
         # The in-flight state below lives in this process: a second process on the same
         # directory could acknowledge two different chunks for one range, so it is refused.
-        self._lock_fd: int | None = os.open(self.root / LOCK, os.O_RDWR | os.O_CREAT, 0o600)
-        try:
-            fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as err:
-            os.close(self._lock_fd)
-            self._lock_fd = None
-            raise StagingBusyError(
-                f"staging directory {self.root} is in use by another ingest process"
-            ) from err
+        self._lock_fd: int | None = hold_directory(self.root)
         self._lock = threading.Lock()
         self._uploads: OrderedDict[Path, _Upload] = OrderedDict()
         self.quota = quota

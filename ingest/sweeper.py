@@ -14,7 +14,7 @@ import logging
 import threading
 from collections.abc import Callable
 
-from ingest.staging import Staging
+from ingest.staging_area import StagingArea
 from shared.observability import event
 
 logger = logging.getLogger("visc.ingest.sweeper")
@@ -25,7 +25,7 @@ class Sweeper:
 
     def __init__(
         self,
-        staging: Staging,
+        staging: StagingArea,
         idle_s: float,
         every_s: float,
         on_swept: Callable[[int], None] | None = None,

@@ -13,13 +13,19 @@ from __future__ import annotations
 import re
 from typing import Final
 
-from shared.ids import log_id, model_name, model_version, validate_id, vehicle_id
+from shared.ids import log_id, model_name, model_version, validate_id, validate_sha256, vehicle_id
 from shared.store.errors import InvalidKeyError
 
 MAX_KEY_LENGTH: Final = 512
 MAX_SEGMENT_LENGTH: Final = 200
 _SEGMENT: Final = re.compile(r"[A-Za-z0-9_\-][A-Za-z0-9_.\-]*")
 _MAX_STAGING_INDEX: Final = 99_999_999
+_MAX_OFFSET: Final = 10**15 - 1
+_MAX_LENGTH: Final = 10**9 - 1
+#: The prefix of every staged upload's objects.
+STAGING_ROOT: Final = "staging/"
+#: The name of a staged upload's claim object, beside its chunks.
+STAGED_CLAIM: Final = "claim.json"
 
 
 def validate_key(key: str) -> str:
@@ -112,3 +118,26 @@ def staging_key(vehicle: str, log: str, index: int) -> str:
             f"invalid chunk index {index!r} for log {log!r}: an int in 0..{_MAX_STAGING_INDEX}"
         )
     return f"{staging_prefix(vehicle, log)}{index:08d}.chunk"
+
+
+def staged_upload_prefix(vehicle: str, log: str, log_sha256: str) -> str:
+    """``staging/{vehicle}/{log}/{log_sha256}/``: one upload's chunks kept in the store itself
+    (ingest replicas: any of them can take any chunk); see :func:`staged_chunk_key`."""
+    return f"{staging_prefix(vehicle, log)}{validate_sha256(log_sha256)}/"
+
+
+def staged_chunk_key(vehicle: str, log: str, log_sha256: str, offset: int, length: int) -> str:
+    """``staging/{vehicle}/{log}/{log_sha256}/{offset:015d}-{length:09d}.chunk``: the bytes of
+    one chunk of an upload, by range (keys sort in offset order)."""
+    for name, value, most in (("offset", offset, _MAX_OFFSET), ("length", length, _MAX_LENGTH)):
+        if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value <= most:
+            raise InvalidKeyError(
+                f"invalid chunk {name} {value!r} for log {log!r}: an int in 0..{most}"
+            )
+    return f"{staged_upload_prefix(vehicle, log, log_sha256)}{offset:015d}-{length:09d}.chunk"
+
+
+def staged_claim_key(vehicle: str, log: str, log_sha256: str) -> str:
+    """``staging/{vehicle}/{log}/{log_sha256}/claim.json``: what a staged upload claims (its
+    log size), written once by its first chunk."""
+    return f"{staged_upload_prefix(vehicle, log, log_sha256)}{STAGED_CLAIM}"

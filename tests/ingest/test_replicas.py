@@ -1,0 +1,186 @@
+"""Two real ``visc ingest`` replicas on one router, one shared file store and one catalog
+(``ingest.staging_store``): a SIGKILL of the replica serving an upload loses nothing.
+
+The vehicle side is the test's uploader with a retry policy over a real Zenoh session. Without
+reply keys its requests go to the queryable the router picks (one replica at a time); with them,
+as the edge agent sends, every request reaches every replica and the first verified reply decides.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from shared.catalog import open_catalog
+from shared.config import CatalogSettings, StoreSettings, ZenohSettings
+from shared.protocol import Signer, load_private_key, trusted_reply_keys
+from shared.releases import parse_public_key
+from shared.retry import RetryPolicy
+from shared.store import log_key, open_store
+from shared.transport import (
+    ingest_chunk_key,
+    ingest_commit_key,
+    open_router,
+    open_session,
+    wait_until_served,
+)
+from tests.ingest.client import Uploader, read_chunks, upload_ref
+from tests.ingest.conftest import free_endpoint
+from tests.ingest.logs import write_drive_log
+from tests.ingest.process import IngestProcess, visc
+
+CHUNK = 8 * 1024  # a ~280 kB log in ~35 chunks
+RETRY = RetryPolicy(initial_s=0.05, max_delay_s=0.5, max_time_s=40.0)
+
+
+@pytest.fixture
+def endpoint() -> Iterator[str]:
+    endpoint = free_endpoint()
+    with open_router(ZenohSettings(listen=[endpoint])):
+        yield endpoint
+
+
+def shared_settings(tmp_path: Path) -> dict[str, object]:
+    """What every replica shares: the store, the catalog, stateless staging."""
+    return {
+        "store__root": tmp_path / "store",
+        "catalog__url": f"sqlite:///{tmp_path / 'catalog.sqlite'}",
+        "ingest__staging_store": "true",
+    }
+
+
+@pytest.fixture
+def replicas(tmp_path: Path, endpoint: str) -> Iterator[list[IngestProcess]]:
+    """Two replicas, each with its own data directory (replay guard, scratch), one reply key."""
+    reply_key = tmp_path / "ingest.key"
+    assert visc(tmp_path, "ingest", "keygen", "--out", str(reply_key)).returncode == 0
+    started = []
+    for name in ("a", "b"):
+        process = IngestProcess(
+            tmp_path / f"replica-{name}", endpoint, "--reply-key", str(reply_key)
+        )
+        process.settings = shared_settings(tmp_path)
+        started.append(process)
+    try:
+        yield started
+    finally:
+        for process in started:
+            process.kill()
+
+
+def provision(tmp_path: Path, vehicle: str, *, trusted: bool) -> Signer:
+    """``visc vehicle add`` on the shared catalog; with ``trusted``, the edge's verified replies."""
+    key_path = tmp_path / f"{vehicle}.key"
+    done = visc(
+        tmp_path / "operator", "vehicle", "add", vehicle, "--key-out", str(key_path),
+        **shared_settings(tmp_path),
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    keys = trusted_reply_keys([parse_public_key(str(tmp_path / "ingest.key.pub"))])
+    return Signer(vehicle, load_private_key(key_path), ingest_keys=keys if trusted else None)
+
+
+def wait_served(session: object, vehicle: str) -> None:
+    for key in (ingest_chunk_key(vehicle, "probe", 0), ingest_commit_key(vehicle, "probe")):
+        assert wait_until_served(session, key, timeout_s=20)  # type: ignore[arg-type]
+
+
+def send_rest_killing(
+    up: Uploader, ref: object, chunks: list[tuple[int, bytes]], kill: IngestProcess
+) -> None:
+    """Send ``chunks`` in a thread and SIGKILL ``kill`` once three of them were acknowledged."""
+    failures: list[BaseException] = []
+    sending = threading.Semaphore(0)
+
+    def rest() -> None:
+        try:
+            for i, data in chunks:
+                up.chunk("drive-1", ref, i, data)  # type: ignore[arg-type]
+                sending.release()
+        except BaseException as err:  # reported to the test thread below
+            failures.append(err)
+
+    sender = threading.Thread(target=rest)
+    sender.start()
+    for _ in range(3):
+        assert sending.acquire(timeout=30)
+    kill.kill()  # while the rest is being sent
+    sender.join(timeout=90)
+    assert not sender.is_alive()
+    assert failures == []
+
+
+def assert_stored_once(tmp_path: Path, log: Path, ref_sha256: str) -> None:
+    """One log in the catalog with the edge's sha256, one job, the object, no staged chunk."""
+    url = f"sqlite:///{tmp_path / 'catalog.sqlite'}"
+    with open_catalog(CatalogSettings(url=url)) as catalog:
+        assert [(r.log_id, r.sha256) for r in catalog.list_logs()] == [("drive-1", ref_sha256)]
+        assert len(catalog.list_jobs()) == 1
+    with open_store(StoreSettings(root=tmp_path / "store")) as store:
+        info = store.head(log_key("car-a", "drive-1"))
+        assert info is not None
+        assert info.sha256 == ref_sha256 == hashlib.sha256(log.read_bytes()).hexdigest()
+        assert store.get_bytes(log_key("car-a", "drive-1")) == log.read_bytes()
+        assert list(store.list_keys("staging/")) == []
+        assert list(store.list_keys("quarantine/")) == []
+
+
+def test_sigkill_of_the_serving_replica_mid_upload_the_other_finishes_it_from_the_acked_chunks(
+    tmp_path: Path, endpoint: str, replicas: list[IngestProcess]
+) -> None:
+    first, second = replicas
+    signer = provision(tmp_path, "car-a", trusted=False)  # the router picks one queryable
+    log = write_drive_log(tmp_path / "drive.mcap", seconds=8)
+    ref = upload_ref(log, CHUNK)
+    chunks = list(read_chunks(log, CHUNK))
+    first.start()
+    with open_session(ZenohSettings(mode="client", connect=[endpoint])) as session:
+        wait_served(session, "car-a")
+        up = Uploader(session, signer, timeout_s=2.0, policy=RETRY)
+        half = len(chunks) // 2
+        acked = {i for i, data in chunks[:half] if up.chunk("drive-1", ref, i, data).ok}
+        assert acked == set(range(half))  # all served by the only replica up
+        second.start()  # it never saw those chunks
+        send_rest_killing(up, ref, chunks[half:], kill=first)
+        status = up.status("drive-1", ref)  # answered by the survivor, from the store
+        assert status.held() >= acked
+        assert status.missing() == []
+        reply = up.commit("drive-1", ref)
+        assert reply.state == "committed"
+        assert up.commit("drive-1", ref).duplicate
+    assert second.terminate() == 0
+    assert "ingest_stopped" in second.output()
+    assert_stored_once(tmp_path, log, ref.log_sha256)
+
+
+def test_every_request_reaching_both_replicas_as_the_edge_sends_stores_the_log_once(
+    tmp_path: Path, endpoint: str, replicas: list[IngestProcess]
+) -> None:
+    first, second = replicas
+    signer = provision(tmp_path, "car-a", trusted=True)  # QueryTarget.ALL: both get each one
+    log = write_drive_log(tmp_path / "drive.mcap", seconds=8)
+    ref = upload_ref(log, CHUNK)
+    chunks = list(read_chunks(log, CHUNK))
+    first.start()
+    second.start()
+    with open_session(ZenohSettings(mode="client", connect=[endpoint])) as session:
+        wait_served(session, "car-a")
+        up = Uploader(session, signer, timeout_s=2.0, policy=RETRY)
+        half = len(chunks) // 2
+        assert all(up.chunk("drive-1", ref, i, data).ok for i, data in chunks[:half])
+        send_rest_killing(up, ref, chunks[half:], kill=first)
+        first.start()  # back, as its supervisor would: both race the commit
+        wait_served(session, "car-a")
+        assert up.status("drive-1", ref).missing() == []
+        reply = up.commit("drive-1", ref)
+        assert reply.state == "committed"
+        again = up.commit("drive-1", ref)
+        assert again.state == "committed"
+        assert again.duplicate
+    for process in replicas:
+        assert process.terminate() == 0
+    assert_stored_once(tmp_path, log, ref.log_sha256)

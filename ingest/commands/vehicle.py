@@ -1,5 +1,9 @@
 """``visc vehicle``: provision vehicles (key pairs, catalog registration, edge settings), list,
-disable.
+disable, and set whether a vehicle uploads its logs.
+
+``add --no-upload`` registers a vehicle in the no-upload fleet mode and ``set ID --uploads
+off|on`` switches it (docs/privacy.md): ingest refuses the logs of a vehicle whose uploads are
+off, and its edge settings (``--model``) say ``uploads = false`` so the vehicle never sends any.
 
 With ``--model NAME`` (``add``, or ``provision`` for a registered vehicle) the vehicle is also
 given an edge settings file (TOML, ``--settings-out``) naming it, the model and, as
@@ -15,7 +19,7 @@ import json
 from pathlib import Path
 
 from ingest.settings import IngestSettings
-from shared.catalog import Catalog, open_catalog
+from shared.catalog import Catalog, Vehicle, open_catalog
 from shared.cli import fail, settings_from_args
 from shared.errors import NotFoundError
 from shared.ids import model_name
@@ -23,7 +27,7 @@ from shared.protocol import generate_keypair, save_private_key
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
-    """Add ``visc vehicle add|list|disable|enable``."""
+    """Add ``visc vehicle add|provision|list|disable|enable|set``."""
     parser = subparsers.add_parser("vehicle", help="provision and manage vehicles")
     commands = parser.add_subparsers(dest="vehicle_command", metavar="ACTION", required=True)
     add = commands.add_parser(
@@ -39,6 +43,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     add.add_argument("--key-out", type=Path, help="private key file (default VEHICLE.key)")
     add.add_argument("--public-key", metavar="HEX", help="register this public key instead")
     add.add_argument("--description", default="")
+    add.add_argument(
+        "--no-upload", dest="uploads", action="store_false",
+        help="the no-upload fleet mode: ingest refuses this vehicle's logs (docs/privacy.md)",
+    )  # fmt: skip
     _model_options(add)
     add.set_defaults(func=run_add)
     provision = commands.add_parser(
@@ -55,6 +63,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         sub = commands.add_parser(name, help=f"{name} a vehicle's uploads")
         sub.add_argument("vehicle_id")
         sub.set_defaults(func=run_disable, disabled=flag)
+    policy = commands.add_parser(
+        "set",
+        help="set whether a vehicle uploads its logs",
+        description=(
+            "--uploads off puts the vehicle in the no-upload fleet mode: ingest refuses its "
+            "logs from then on (telemetry and federated updates still flow); set edge.uploads "
+            "= false on the vehicle too, so it never sends them."
+        ),
+    )
+    policy.add_argument("vehicle_id")
+    policy.add_argument("--uploads", choices=("on", "off"), required=True)
+    policy.set_defaults(func=run_set)
 
 
 def _model_options(parser: argparse.ArgumentParser, required: bool = False) -> None:
@@ -79,7 +99,7 @@ def _settings_out(args: argparse.Namespace) -> Path:
     return out
 
 
-def edge_settings(vehicle_id: str, model: str, minimum: int) -> str:
+def edge_settings(vehicle_id: str, model: str, minimum: int, uploads: bool = True) -> str:
     """The edge settings (TOML) of a provisioned vehicle; JSON strings are TOML strings."""
     return (
         f"# edge settings of vehicle {vehicle_id}, from `visc vehicle provision`\n"
@@ -87,17 +107,18 @@ def edge_settings(vehicle_id: str, model: str, minimum: int) -> str:
         f"vehicle = {json.dumps(vehicle_id)}\n"
         f"model_name = {json.dumps(model)}\n"
         f"model_min_release = {minimum}  # refuse model releases below this sequence\n"
+        + ("" if uploads else "uploads = false  # the no-upload fleet mode: logs stay here\n")
     )
 
 
-def write_edge_settings(catalog: Catalog, vehicle_id: str, model: str, out: Path) -> int:
+def write_edge_settings(vehicle: Vehicle, catalog: Catalog, model: str, out: Path) -> int:
     """Write the vehicle's edge settings with ``model``'s latest release sequence (0 before any
-    release) as its minimum; returns that minimum."""
+    release) as its minimum, and its upload policy; returns that minimum."""
     latest = catalog.latest_release(model)
     minimum = latest.sequence if latest is not None else 0
     try:
         with open(out, "x") as f:
-            f.write(edge_settings(vehicle_id, model, minimum))
+            f.write(edge_settings(vehicle.vehicle_id, model, minimum, vehicle.uploads))
     except FileExistsError as err:
         raise fail(f"{out} exists; remove it or choose another --settings-out") from err
     where = f"release {minimum}" if latest is not None else "0: no release yet"
@@ -122,17 +143,19 @@ def run_add(args: argparse.Namespace) -> int:
     settings_out = _settings_out(args) if model is not None else None
     catalog = _catalog(args)
     try:
-        vehicle = catalog.add_vehicle(args.vehicle_id, public, args.description)
+        vehicle = catalog.add_vehicle(
+            args.vehicle_id, public, args.description, uploads=args.uploads
+        )
         if model is not None and settings_out is not None:
-            write_edge_settings(catalog, vehicle.vehicle_id, model, settings_out)
+            write_edge_settings(vehicle, catalog, model, settings_out)
     finally:
         catalog.close()
+    print(f"registered vehicle {vehicle.vehicle_id} (public key {vehicle.public_key})")
     if private is not None and key_out is not None:
         save_private_key(key_out, private)
-        print(f"registered vehicle {vehicle.vehicle_id} (public key {vehicle.public_key})")
         print(f"wrote its private key to {key_out} (mode 0600): install it on the vehicle")
-    else:
-        print(f"registered vehicle {vehicle.vehicle_id} (public key {vehicle.public_key})")
+    if not vehicle.uploads:
+        print(f"log uploads off: ingest refuses {vehicle.vehicle_id}'s logs (edge.uploads = false)")
     return 0
 
 
@@ -145,7 +168,7 @@ def run_provision(args: argparse.Namespace) -> int:
         vehicle = catalog.get_vehicle(args.vehicle_id)
         if vehicle is None:
             raise NotFoundError(f"vehicle {args.vehicle_id} is not registered (visc vehicle add)")
-        write_edge_settings(catalog, vehicle.vehicle_id, model, out)
+        write_edge_settings(vehicle, catalog, model, out)
     finally:
         catalog.close()
     return 0
@@ -161,11 +184,13 @@ def run_list(args: argparse.Namespace) -> int:
     for v in vehicles:
         if args.json:
             doc = {"vehicle_id": v.vehicle_id, "public_key": v.public_key,
-                   "disabled": v.disabled, "description": v.description}  # fmt: skip
+                   "disabled": v.disabled, "uploads": v.uploads,
+                   "description": v.description}  # fmt: skip
             print(json.dumps(doc))
         else:
             state = "disabled" if v.disabled else "enabled"
-            print(f"{v.vehicle_id}\t{state}\t{v.public_key}\t{v.description}")
+            uploads = "uploads on" if v.uploads else "uploads off"
+            print(f"{v.vehicle_id}\t{state}\t{uploads}\t{v.public_key}\t{v.description}")
     return 0
 
 
@@ -177,4 +202,21 @@ def run_disable(args: argparse.Namespace) -> int:
     finally:
         catalog.close()
     print(f"vehicle {vehicle.vehicle_id} {'disabled' if vehicle.disabled else 'enabled'}")
+    return 0
+
+
+def run_set(args: argparse.Namespace) -> int:
+    """Switch one vehicle's log uploads on or off."""
+    catalog = _catalog(args)
+    try:
+        vehicle = catalog.set_vehicle_uploads(args.vehicle_id, args.uploads == "on")
+    finally:
+        catalog.close()
+    if vehicle.uploads:
+        print(f"vehicle {vehicle.vehicle_id}: log uploads on")
+    else:
+        print(
+            f"vehicle {vehicle.vehicle_id}: log uploads off (ingest refuses its logs; set "
+            "edge.uploads = false on the vehicle)"
+        )
     return 0

@@ -57,7 +57,13 @@ def test_vehicle_add_registers_an_existing_public_key_and_list_and_disable_work(
     assert visc(data, "vehicle", "disable", "car-b").returncode == 0
     listed = visc(data, "vehicle", "list", "--json")
     assert [json.loads(line) for line in listed.stdout.splitlines()] == [
-        {"vehicle_id": "car-b", "public_key": public.hex(), "disabled": True, "description": ""}
+        {
+            "vehicle_id": "car-b",
+            "public_key": public.hex(),
+            "disabled": True,
+            "uploads": True,
+            "description": "",
+        }
     ]
     assert visc(data, "vehicle", "enable", "car-b").returncode == 0
     assert "enabled" in visc(data, "vehicle", "list").stdout

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import hashlib
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import pytest
 
@@ -44,17 +46,54 @@ def endpoint() -> Iterator[str]:
         yield endpoint
 
 
-def shared_settings(tmp_path: Path) -> dict[str, object]:
+@dataclass(frozen=True)
+class Backend:
+    """The store every replica shares: its settings, and as ``VISC_STORE__*`` variables."""
+
+    store: StoreSettings
+    env: dict[str, object]
+
+
+@pytest.fixture
+def backend(tmp_path: Path) -> Backend:
+    root = tmp_path / "store"
+    return Backend(StoreSettings(root=root), {"store__root": root})
+
+
+@pytest.fixture
+def s3_backend(s3_settings: Callable[..., StoreSettings]) -> Backend:
+    settings = s3_settings(multipart_threshold=8 << 20, part_size=8 << 20)
+    assert settings.s3_access_key is not None
+    assert settings.s3_secret_key is not None
+    env: dict[str, object] = {
+        "store__backend": "s3",
+        "store__s3_endpoint": settings.s3_endpoint,
+        "store__s3_bucket": settings.s3_bucket,
+        "store__s3_region": settings.s3_region,
+        "store__s3_access_key": settings.s3_access_key.get_secret_value(),
+        "store__s3_secret_key": settings.s3_secret_key.get_secret_value(),
+        "store__s3_create_bucket": "true",
+    }
+    return Backend(settings, env)
+
+
+def shared_settings(tmp_path: Path, backend: Backend) -> dict[str, object]:
     """What every replica shares: the store, the catalog, stateless staging."""
     return {
-        "store__root": tmp_path / "store",
+        **backend.env,
         "catalog__url": f"sqlite:///{tmp_path / 'catalog.sqlite'}",
         "ingest__staging_store": "true",
     }
 
 
-@pytest.fixture
-def replicas(tmp_path: Path, endpoint: str) -> Iterator[list[IngestProcess]]:
+@pytest.fixture(params=["file", "s3"])
+def shared(request: pytest.FixtureRequest) -> Backend:
+    return cast(
+        Backend, request.getfixturevalue("backend" if request.param == "file" else "s3_backend")
+    )
+
+
+def replicas_of(tmp_path: Path, endpoint: str, backend: Backend) -> list[IngestProcess]:
     """Two replicas, each with its own data directory (replay guard, scratch), one reply key."""
     reply_key = tmp_path / "ingest.key"
     assert visc(tmp_path, "ingest", "keygen", "--out", str(reply_key)).returncode == 0
@@ -63,8 +102,15 @@ def replicas(tmp_path: Path, endpoint: str) -> Iterator[list[IngestProcess]]:
         process = IngestProcess(
             tmp_path / f"replica-{name}", endpoint, "--reply-key", str(reply_key)
         )
-        process.settings = shared_settings(tmp_path)
+        process.settings = shared_settings(tmp_path, backend)
         started.append(process)
+    return started
+
+
+@pytest.fixture
+def replicas(tmp_path: Path, endpoint: str, backend: Backend) -> Iterator[list[IngestProcess]]:
+    """Two replicas on a shared file store."""
+    started = replicas_of(tmp_path, endpoint, backend)
     try:
         yield started
     finally:
@@ -72,12 +118,12 @@ def replicas(tmp_path: Path, endpoint: str) -> Iterator[list[IngestProcess]]:
             process.kill()
 
 
-def provision(tmp_path: Path, vehicle: str, *, trusted: bool) -> Signer:
+def provision(tmp_path: Path, backend: Backend, vehicle: str, *, trusted: bool) -> Signer:
     """``visc vehicle add`` on the shared catalog; with ``trusted``, the edge's verified replies."""
     key_path = tmp_path / f"{vehicle}.key"
     done = visc(
         tmp_path / "operator", "vehicle", "add", vehicle, "--key-out", str(key_path),
-        **shared_settings(tmp_path),
+        **shared_settings(tmp_path, backend),
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     keys = trusted_reply_keys([parse_public_key(str(tmp_path / "ingest.key.pub"))])
@@ -114,13 +160,13 @@ def send_rest_killing(
     assert failures == []
 
 
-def assert_stored_once(tmp_path: Path, log: Path, ref_sha256: str) -> None:
+def assert_stored_once(tmp_path: Path, backend: Backend, log: Path, ref_sha256: str) -> None:
     """One log in the catalog with the edge's sha256, one job, the object, no staged chunk."""
     url = f"sqlite:///{tmp_path / 'catalog.sqlite'}"
     with open_catalog(CatalogSettings(url=url)) as catalog:
         assert [(r.log_id, r.sha256) for r in catalog.list_logs()] == [("drive-1", ref_sha256)]
         assert len(catalog.list_jobs()) == 1
-    with open_store(StoreSettings(root=tmp_path / "store")) as store:
+    with open_store(backend.store) as store:
         info = store.head(log_key("car-a", "drive-1"))
         assert info is not None
         assert info.sha256 == ref_sha256 == hashlib.sha256(log.read_bytes()).hexdigest()
@@ -130,10 +176,21 @@ def assert_stored_once(tmp_path: Path, log: Path, ref_sha256: str) -> None:
 
 
 def test_sigkill_of_the_serving_replica_mid_upload_the_other_finishes_it_from_the_acked_chunks(
-    tmp_path: Path, endpoint: str, replicas: list[IngestProcess]
+    tmp_path: Path, endpoint: str, shared: Backend
+) -> None:
+    replicas = replicas_of(tmp_path, endpoint, shared)
+    try:
+        upload_killing_the_first(tmp_path, endpoint, shared, replicas)
+    finally:
+        for process in replicas:
+            process.kill()
+
+
+def upload_killing_the_first(
+    tmp_path: Path, endpoint: str, backend: Backend, replicas: list[IngestProcess]
 ) -> None:
     first, second = replicas
-    signer = provision(tmp_path, "car-a", trusted=False)  # the router picks one queryable
+    signer = provision(tmp_path, backend, "car-a", trusted=False)  # the router picks one
     log = write_drive_log(tmp_path / "drive.mcap", seconds=8)
     ref = upload_ref(log, CHUNK)
     chunks = list(read_chunks(log, CHUNK))
@@ -154,14 +211,16 @@ def test_sigkill_of_the_serving_replica_mid_upload_the_other_finishes_it_from_th
         assert up.commit("drive-1", ref).duplicate
     assert second.terminate() == 0
     assert "ingest_stopped" in second.output()
-    assert_stored_once(tmp_path, log, ref.log_sha256)
+    assert_stored_once(tmp_path, backend, log, ref.log_sha256)
 
 
 def test_every_request_reaching_both_replicas_as_the_edge_sends_stores_the_log_once(
-    tmp_path: Path, endpoint: str, replicas: list[IngestProcess]
+    tmp_path: Path, endpoint: str, backend: Backend, replicas: list[IngestProcess]
 ) -> None:
     first, second = replicas
-    signer = provision(tmp_path, "car-a", trusted=True)  # QueryTarget.ALL: both get each one
+    signer = provision(
+        tmp_path, backend, "car-a", trusted=True
+    )  # QueryTarget.ALL: both get each one
     log = write_drive_log(tmp_path / "drive.mcap", seconds=8)
     ref = upload_ref(log, CHUNK)
     chunks = list(read_chunks(log, CHUNK))
@@ -183,4 +242,4 @@ def test_every_request_reaching_both_replicas_as_the_edge_sends_stores_the_log_o
         assert again.duplicate
     for process in replicas:
         assert process.terminate() == 0
-    assert_stored_once(tmp_path, log, ref.log_sha256)
+    assert_stored_once(tmp_path, backend, log, ref.log_sha256)

@@ -27,6 +27,7 @@ This module imports torch only inside :func:`pair_uncertainty`, so readers of th
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -36,8 +37,9 @@ from pydantic import BaseModel, ConfigDict, Field
 if TYPE_CHECKING:
     from torch import Tensor
 
+    from edge_agent.radar_frames import RadarPair
     from radarflow.losses import SelfSupervisedLoss
-    from radarflow.model import FlowOutput
+    from radarflow.model import FlowOutput, RadarFlowNet
 
 UNCERTAINTY_SCHEMA_VERSION = 1
 #: Reference scale of each term: a term's mean divided by it is that term's share of the score.
@@ -162,3 +164,32 @@ def pair_uncertainty(
         dynamic_share=1.0 - float(static.float().mean()),
         ego_disagreement_m_s=ego,
     )
+
+
+def segment_uncertainty(
+    network: RadarFlowNet, pairs: Iterable[RadarPair], model: str
+) -> SegmentUncertainty | None:
+    """The record live inference would keep for a segment of ``pairs`` (model-ready, as
+    :func:`edge_agent.radar_frames.log_pairs` gives them) under ``network``, named ``model``;
+    None when no pair could be scored. A pair whose terms cannot be computed is skipped, as
+    live inference skips it."""
+    import torch
+
+    from ego_velocity import RadarInputError
+    from radarflow.losses import LossInputError, SelfSupervisedLoss
+
+    loss = SelfSupervisedLoss()
+    record: SegmentUncertainty | None = None
+    for pair in pairs:
+        pc1 = torch.from_numpy(pair.pc1)[None]  # (1, N, 5)
+        pc2 = torch.from_numpy(pair.pc2)[None]  # (1, M, 5)
+        try:
+            with torch.no_grad():
+                terms = pair_uncertainty(pc1, pc2, network(pc1, pc2), pair.dt_s, loss)
+        except (LossInputError, RadarInputError):
+            continue  # too few points for a term: live inference skips the pair too
+        if record is None:
+            record = SegmentUncertainty.first(terms, model)
+        else:
+            record = record.add(terms, model)
+    return record

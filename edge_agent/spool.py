@@ -6,10 +6,17 @@ Layout under the spool root::
     ready/<log>.mcap            a finished log, waiting for upload or already uploaded
     ready/<log>.json            its state sidecar (:mod:`edge_agent.state`)
     broken/<name>               files set aside, each with <name>.reason.json saying why
+    labels/<log>.labels.npz     the label shard the vehicle made of ready/<log>.mcap
+    labels/<log>.json           its labelling state (:mod:`edge_agent.labelling`)
 
 A file enters ``ready/`` only complete and fsynced, by rename. A ``ready/<log>.mcap`` without a
 sidecar (a crash between the rename and the sidecar, or a file dropped in by hand) is adopted on
 the next scan: hashed, and given a fresh ``recorded`` state.
+
+The quota counts every folder, ``labels/`` included. A log's labels go only with the log
+(:meth:`Spool.remove`): the log first, then its sidecar, then its labelling state and shard, so a
+crash between the steps leaves at worst labels without a log, which
+:meth:`Spool.drop_orphan_labels` removes; never a kept log without the labels it had.
 """
 
 from __future__ import annotations
@@ -18,7 +25,8 @@ import os
 import shutil
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -27,6 +35,7 @@ from edge_agent.errors import LogMissingError, SpoolError, SpoolStateError
 from edge_agent.state import SpoolLogState, read_state, write_atomic, write_state
 from shared.files import atomic_writer, fsync_dir, sweep_temporaries
 from shared.ids import log_id, sha256_file, vehicle_id
+from shared.labels import SUFFIX as LABELS_SUFFIX
 from shared.transport.messages import encode_json
 
 ClockNs = Callable[[], int]
@@ -55,12 +64,13 @@ class Spool:
         self.recording = self.root / "recording"
         self.ready = self.root / "ready"
         self.broken = self.root / "broken"
+        self.labels = self.root / "labels"
         self._lock = threading.RLock()
         self._busy: set[str] = set()
         if not create:
             return
         try:
-            for d in (self.recording, self.ready, self.broken):
+            for d in (self.recording, self.ready, self.broken, self.labels):
                 d.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise SpoolError(f"{self.root}: cannot create the spool: {err}") from err
@@ -71,6 +81,12 @@ class Spool:
 
     def state_path(self, log: str) -> Path:
         return self.ready / f"{log_id(log)}.json"
+
+    def label_shard_path(self, log: str) -> Path:
+        return self.labels / f"{log_id(log)}{LABELS_SUFFIX}"
+
+    def label_state_path(self, log: str) -> Path:
+        return self.labels / f"{log_id(log)}.json"
 
     def part_path(self, log: str) -> Path:
         return self.recording / f"{log_id(log)}{_PART}"
@@ -247,11 +263,13 @@ class Spool:
             return state
 
     def remove(self, log: str) -> int:
-        """Delete a log and its sidecar; returns the bytes freed."""
+        """Delete a log, its sidecar and its labels; returns the bytes freed."""
         with self._lock:
             mcap, sidecar = self.mcap_path(log), self.state_path(log)
+            labels = (self.label_state_path(log), self.label_shard_path(log))
             freed = 0
-            for path in (mcap, sidecar):  # the log first: a sidecar alone is an orphan
+            # the log first: a sidecar or labels alone are orphans, dropped on a later scan
+            for path in (mcap, sidecar, *labels):
                 try:
                     freed += path.stat().st_size
                     path.unlink()
@@ -260,7 +278,28 @@ class Spool:
                 except OSError as err:
                     raise SpoolError(f"{path}: cannot delete: {err}") from err
             fsync_dir(self.ready)
+            if self.labels.is_dir():
+                fsync_dir(self.labels)
             return freed
+
+    def drop_orphan_labels(self) -> int:
+        """Delete the labels (state and shard) of logs no longer in ``ready/``; bytes freed."""
+        freed = 0
+        if not self.labels.is_dir():
+            return 0
+        names = {p.name.removesuffix(".json") for p in self.labels.glob("*.json")}
+        names |= {p.name.removesuffix(LABELS_SUFFIX) for p in self.labels.glob(f"*{LABELS_SUFFIX}")}
+        for log in sorted(n for n in names if not n.startswith(".")):
+            with self._lock:
+                if self.mcap_path(log).exists():
+                    continue
+                for path in (self.label_state_path(log), self.label_shard_path(log)):
+                    try:
+                        freed += path.stat().st_size
+                        path.unlink()
+                    except FileNotFoundError:
+                        pass
+        return freed
 
     def set_aside(self, path: Path, reason: str, **fields: Any) -> Path:
         """Move ``path`` to ``broken/`` with a ``.reason.json`` beside it; returns the new path."""
@@ -279,6 +318,12 @@ class Spool:
             except OSError as err:
                 raise SpoolError(f"{path}: cannot set aside: {err}") from err
             return target
+
+    @contextmanager
+    def locked(self) -> Iterator[None]:
+        """Hold the spool's lock (no log is removed or adopted meanwhile, in this process)."""
+        with self._lock:
+            yield
 
     # --- claims (in-process: the uploader's current log is never evicted under it) ----------
     def claim(self, log: str) -> bool:
@@ -301,14 +346,14 @@ class Spool:
         none is reused), once older than an import may take; how many."""
         now = lambda: self.clock_ns() / 1e9  # noqa: E731
         age_s = ORPHAN_AGE_NS / 1e9
-        folders = (self.recording, self.ready, self.broken)
+        folders = (self.recording, self.ready, self.broken, self.labels)
         return sum(sweep_temporaries(d, older_than_s=age_s, now=now) for d in folders)
 
     # --- usage ------------------------------------------------------------------------------
     def usage_bytes(self) -> int:
-        """Bytes of every file in the spool (recording, ready, broken)."""
+        """Bytes of every file in the spool (recording, ready, broken, labels)."""
         total = 0
-        for d in (self.recording, self.ready, self.broken):
+        for d in (self.recording, self.ready, self.broken, self.labels):
             try:
                 entries = list(os.scandir(d))
             except FileNotFoundError:

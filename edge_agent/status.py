@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from edge_agent.errors import SpoolError, SpoolMissingError, StatusFormatError
 from edge_agent.fed_answers import FED_DIR, FedAnswer, FedAnswers
 from edge_agent.installed import MODELS_DIR, InstalledModels
+from edge_agent.labelling.records import LabellingCounts, labelling_counts
 from edge_agent.release_state import read_release_state
 from edge_agent.spool import Spool
 from edge_agent.state import SpoolLogState
@@ -157,6 +158,9 @@ class VehicleStatus(_Record):
     models: tuple[InstalledModel, ...] = ()
     rounds: tuple[RoundAnswer, ...] = ()  # newest first
     problems: tuple[str, ...] = ()
+    labelling: LabellingCounts = Field(
+        default_factory=LabellingCounts, description="the vehicle's own labelling (additive)"
+    )
 
     def to_json(self) -> str:
         return self.model_dump_json(by_alias=True, indent=1)
@@ -212,6 +216,14 @@ def status_lines(status: VehicleStatus) -> list[str]:
         lines.append(f"score {score:.3f}: {log}")
     for a in status.rounds:
         lines.append(f"round {a.round} ({a.model} {a.base_version}): {a.describe()}")
+    lab = status.labelling
+    if lab.records:  # a vehicle that never labelled shows no line
+        lines.append(
+            f"labelling: {lab.labelled} labelled, {lab.pending} pending, {lab.failed} failed"
+            + (f", {lab.labelling} in progress" if lab.labelling else "")
+            + f"; {lab.pairs} pairs, {lab.shard_bytes} bytes of shards"
+        )
+        lines += [f"  label failed: {log}: {why}" for log, why in lab.failures.items()]
     return lines + [f"problem: {problem}" for problem in status.problems]
 
 
@@ -225,7 +237,8 @@ def vehicle_status(spool: Path, vehicle: str, model: str | None = None) -> Vehic
     if not root.is_dir():
         raise SpoolMissingError(f"{root}: no spool folder here")
     # chunk_size only matters for adopting a log, which a reader never does
-    queue = read_queue(Spool(root, vehicle, 1, create=False), adopt=False)
+    view = Spool(root, vehicle, 1, create=False)
+    queue = read_queue(view, adopt=False)
     problems = [f"{log}: {why}" for log, why in queue.problems]
     names = [model_name(model)] if model is not None else _model_names(root / MODELS_DIR)
     models = tuple(_installed(root / MODELS_DIR / name, name) for name in names)
@@ -237,6 +250,7 @@ def vehicle_status(spool: Path, vehicle: str, model: str | None = None) -> Vehic
         models=models,
         rounds=rounds,
         problems=tuple(problems),
+        labelling=labelling_counts(view),
     )
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from shared.bounded_json import JsonLimitError
-from shared.catalog import Catalog
+from shared.catalog import Catalog, Vehicle
 from shared.errors import InvalidInputError
 from shared.protocol import (
     ReplayGuard,
@@ -56,8 +56,9 @@ class Authenticator:
         auth: dict[str, Any],
         *,
         payload_sha256: str | None = None,
-    ) -> None:
-        """Pass an authentic, fresh request of the key path's own vehicle; else an AuthError.
+    ) -> Vehicle:
+        """Pass an authentic, fresh request of the key path's own vehicle (returned, with its
+        upload policy); else an AuthError.
 
         Args:
             key: the parsed key the request arrived on.
@@ -81,3 +82,4 @@ class Authenticator:
             vehicle.public_key_bytes, key_expr, payload, auth, payload_sha256=payload_sha256
         )
         self.guard.check(key.vehicle, auth["nonce"], auth["ts_ns"])
+        return vehicle

@@ -36,6 +36,11 @@ class ConflictError(IngestError, RefusedError):
     """The request conflicts with what is held (another chunk at the index, another log)."""
 
 
+class UploadsOffError(IngestError, RefusedError):
+    """A log upload (chunk, status or commit) from a vehicle in the no-upload fleet mode: its
+    logs are never taken, so the vehicle must not send them again (not retryable)."""
+
+
 class IncompleteUploadError(IngestError, RefusedError):
     """A commit before every chunk arrived; the message lists what is missing."""
 
@@ -80,6 +85,11 @@ class TooFewPairsError(IngestError, RefusedError):
 
 class TooManyPairsError(IngestError, RefusedError):
     """A federated update claims more radar frame pairs than the round's ``max_pairs``."""
+
+
+class UnknownShardLogError(IngestError, RefusedError):
+    """A federated update names a label shard of a log the catalog does not hold for the
+    vehicle, when the vehicle uploads its logs (so the catalog should hold every one)."""
 
 
 class BaseModelError(IngestError, UnavailableError):

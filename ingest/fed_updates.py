@@ -7,7 +7,12 @@ of :class:`ingest.auth.Authenticator` (signature over the *claimed* sha256, key 
 signer, registered and enabled vehicle, replay window and nonce); the claimed size and sha256
 against the bytes; the round: in the catalog, ``open``, with the trainer's spec in its summary,
 not past ``closes_at``; ``min_pairs <= n_pairs <= max_pairs`` (the claim weights the
-average, so it is capped); a different update already held from this
+average, so it is capped); the shards it names, when it names them (``shards``, with
+``label_quality``: :mod:`shared.federated.provenance`; their pairs sum to ``n_pairs``, log ids
+unique and valid, counts bounded, all checked as the header is parsed), and, for a vehicle
+whose logs ingest takes, each shard's log id is that vehicle's log in the catalog (a vehicle in
+the no-upload fleet mode sends no logs, so its log ids cannot be checked: docs/privacy.md); a
+different update already held from this
 vehicle (refused); the weights against the base model's (:func:`shared.federated.check_update`:
 names, shapes, dtypes, finite values, delta norm). Then the bytes are written once at
 ``fed/{round}/{vehicle}.safetensors`` and registered with ``catalog.add_update``. The same
@@ -34,6 +39,7 @@ from ingest.errors import (
     TooFewPairsError,
     TooManyPairsError,
     UnknownRoundError,
+    UnknownShardLogError,
     UpdateHashError,
 )
 from shared.catalog import Catalog, RoundState, UpdateConflictError
@@ -90,7 +96,7 @@ class FedUpdates:
             )
         fields = self.auth.fields(key, attachment)
         header = FedUpdateHeader.from_fields(fields, key)
-        self.auth.authenticate(k, key, payload, fields, payload_sha256=header.sha256)
+        vehicle = self.auth.authenticate(k, key, payload, fields, payload_sha256=header.sha256)
         if header.round != k.log:
             raise FedRecordError(f"{key}: field 'round' {header.round!r} is not the key's round")
         if header.size != len(payload):
@@ -119,6 +125,8 @@ class FedUpdates:
                     f"{key}: claims {header.n_pairs} radar frame pairs; round {spec.round_id} "
                     f"takes at most {spec.max_pairs}"
                 )
+            if vehicle.uploads:
+                self._check_shard_logs(vehicle.vehicle_id, header, key)
         stats = check_update(
             self.base(spec, key), load_update(payload, key), spec.max_delta_norm, key
         )
@@ -129,6 +137,10 @@ class FedUpdates:
             round=spec.round_id, vehicle=k.vehicle, key=object_key, sha256=header.sha256,
             n_pairs=header.n_pairs, delta_norm=round(stats.delta_norm, 6),
             loss_before=header.loss_before, loss_after=header.loss_after,
+            shards=len(header.shards) if header.shards is not None else None,
+            labelled_share=(
+                header.label_quality.labelled_share if header.label_quality is not None else None
+            ),
         )  # fmt: skip
         reply = FedUpdateReply(
             round=spec.round_id,
@@ -139,6 +151,17 @@ class FedUpdates:
             delta_norm=stats.delta_norm,
         )
         return encode_json(reply.to_json())
+
+    def _check_shard_logs(self, vehicle: str, header: FedUpdateHeader, key: str) -> None:
+        """Every shard's log is ``vehicle``'s log in the catalog (none named: nothing to check)."""
+        missing = [
+            s.log_id for s in header.shards or () if self.catalog.get_log(vehicle, s.log_id) is None
+        ]
+        if missing:
+            raise UnknownShardLogError(
+                f"{key}: the update names label shards of logs the catalog does not hold for "
+                f"{vehicle}: {missing[:8]}{' ...' if len(missing) > 8 else ''}"
+            )
 
     def _keep(
         self, spec: RoundSpec, vehicle: str, header: FedUpdateHeader, payload: bytes,

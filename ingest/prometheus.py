@@ -9,6 +9,8 @@ metric                                      meaning
 ``visc_ingest_chunks_total{result}``        chunk requests: stored / duplicate
 ``visc_ingest_logs_total{state}``           logs committed / quarantined (first commit)
 ``visc_ingest_rejections_total{kind,reason}``  refused requests by kind and reason code
+                                            (``uploads_off``: a log from a vehicle in
+                                            the no-upload fleet mode)
 ``visc_ingest_request_seconds{kind}``       latency of each request kind
 ``visc_ingest_commit_bytes_total``          bytes of logs assembled and stored
 ``visc_ingest_fdatasync_total``             fdatasync calls of staging (group commit:

@@ -8,7 +8,9 @@ The seal (:mod:`shared.protocol.replies`) lets a vehicle tell the ingest's repli
   with another sha256 or another chunk held at an index (:class:`~ingest.errors.ConflictError`),
   chunks that do not make the claimed log (:class:`~ingest.errors.LogHashError`), a chunk of the
   wrong size, a malformed request (other ``invalid`` errors), a federated update the round will
-  not take. The vehicle stops uploading that log (its spool state says why).
+  not take, a log from a vehicle in the no-upload fleet mode
+  (:class:`~ingest.errors.UploadsOffError`). The vehicle stops uploading that log (its spool
+  state says why).
 * **retryable** (``true``): everything else: the store or catalog unavailable, an upload not
   complete yet, a chunk corrupted on its way (resend it), authentication (a vehicle's
   provisioning is the operator's to fix, not the log's), and an unexpected ``internal`` error,
@@ -39,6 +41,8 @@ _PERMANENT_REFUSALS: Final = frozenset(
         "RoundClosedError",
         "TooFewPairsError",
         "TooManyPairsError",
+        "UnknownShardLogError",
+        "UploadsOffError",
     }
 )
 #: Invalid requests whose cause is the network, not the request: resending fixes them.

@@ -31,6 +31,11 @@ Zenoh session. The protocol is :mod:`shared.protocol`; what is checked and in wh
   failure's exception class as its reason, so no log is retried forever.
 * **fed_update** -- a vehicle's weights for an open federated round: :mod:`ingest.fed_updates`.
 
+A vehicle in the no-upload fleet mode (``uploads`` off in the catalog) has every chunk, status
+and commit refused right after auth (``uploads_off``, not retryable: docs/privacy.md), before its
+payload is hashed or anything is staged; whatever it staged before the switch is dropped. Its
+federated updates are taken as any vehicle's.
+
 Every reply, ok or error, is signed with the ingest's reply key (``ingest.reply_key``), bound to
 the request it answers, and every error says whether the request may succeed later
 (:mod:`ingest.replies`), so a vehicle takes no answer from a forger and stops retrying a log
@@ -66,6 +71,7 @@ from ingest.errors import (
     LogHashError,
     SizeLimitError,
     StagedUploadGoneError,
+    UploadsOffError,
 )
 from ingest.fed_updates import FedUpdates
 from ingest.prometheus import IngestMetrics
@@ -77,7 +83,7 @@ from ingest.staging_area import StagingArea
 from ingest.store_staging import StoreStaging
 from ingest.sweeper import Sweeper
 from ingest.validation import reason_code, validate_log
-from shared.catalog import Catalog, LogRecord, LogState
+from shared.catalog import Catalog, LogRecord, LogState, Vehicle
 from shared.errors import UnavailableError, VISCError
 from shared.observability import event
 from shared.protocol import (
@@ -138,6 +144,8 @@ _REASONS: Final = {
     "PoisonUploadError": "poison",
     "StagingQuotaError": "quota",
     "UploadSweptError": "swept",
+    "UploadsOffError": "uploads_off",
+    "UnknownShardLogError": "unknown_shard_log",
     "StagedUploadGoneError": "staged_gone",
 }
 
@@ -322,7 +330,10 @@ class IngestService:
             )
         fields = self.auth.fields(key, attachment)
         header = ChunkHeader.from_fields(fields, key)
-        self.auth.authenticate(k, key, payload, fields, payload_sha256=header.chunk_sha256)
+        vehicle = self.auth.authenticate(
+            k, key, payload, fields, payload_sha256=header.chunk_sha256
+        )
+        self._check_uploads(vehicle, k, header.ref.log_sha256, key)
         actual = hashlib.sha256(payload).hexdigest()
         if actual != header.chunk_sha256:
             raise ChunkCorruptError(
@@ -360,7 +371,8 @@ class IngestService:
         k = self._key(key, "status")
         fields = self.auth.fields(key, attachment)
         ref = UploadRef.from_fields(fields, key)
-        self.auth.authenticate(k, key, payload, fields)
+        vehicle = self.auth.authenticate(k, key, payload, fields)
+        self._check_uploads(vehicle, k, ref.log_sha256, key)
         return encode_json(self.status(k, ref, key).to_json())
 
     def status(self, k: IngestKey, ref: UploadRef, key: str) -> StatusReply:
@@ -382,13 +394,26 @@ class IngestService:
         """Assemble, check, validate, store and register one log."""
         k = self._key(key, "commit")
         fields = self.auth.fields(key, attachment)
-        self.auth.authenticate(k, key, payload, fields)
+        vehicle = self.auth.authenticate(k, key, payload, fields)
         request = CommitRequest.from_json(decode_json(payload, f"{key}: commit"), key)
+        self._check_uploads(vehicle, k, request.ref.log_sha256, key)
         if "log_sha256" in fields and fields["log_sha256"] != request.ref.log_sha256:
             raise ConflictError(f"{key}: the attachment and the payload name different logs")
         self._check_limits(request.ref, key)
         with self._lock(k.vehicle, k.log):
             return encode_json(self.commit(k, request, key).to_json())
+
+    def _check_uploads(self, vehicle: Vehicle, k: IngestKey, log_sha256: str, key: str) -> None:
+        """Refuse any log upload request of a vehicle in the no-upload fleet mode (chunk,
+        status, commit alike: no byte of it is staged), dropping what it may have staged before
+        its uploads were switched off."""
+        if vehicle.uploads:
+            return
+        self.staging.remove_upload(k.vehicle, k.log, log_sha256)
+        raise UploadsOffError(
+            f"{key}: vehicle {k.vehicle!r} is in the no-upload fleet mode (log uploads off in "
+            "the catalog): ingest takes none of its logs; keep them on the vehicle"
+        )
 
     def _lock(self, vehicle: str, log: str) -> threading.Lock:
         digest = hashlib.sha256(f"{vehicle}/{log}".encode()).digest()

@@ -12,12 +12,12 @@ from typing import Literal, get_args
 
 import numpy as np
 
+from radarflow.data import PairSample, shard_samples
 from shared.labels import read_shard
 from trainer.data.depth import depth_shard
 from trainer.data.errors import DataError, DataNotFoundError
 from trainer.data.logs import LogFiles, read_radar
 from trainer.data.oracle import oracle_shard
-from trainer.data.sample import PairSample, sample_from_label
 
 Supervision = Literal["visc", "self", "depth", "oracle"]
 SUPERVISIONS: tuple[str, ...] = get_args(Supervision)
@@ -57,4 +57,4 @@ def log_samples(files: LogFiles, supervision: Supervision) -> list[PairSample]:
         shard = depth_shard(read_radar(files))
     else:
         raise DataError(f"unknown supervision {supervision!r}; choose from {SUPERVISIONS}")
-    return [sample_from_label(p, files.log, i) for i, p in enumerate(shard.pairs())]
+    return shard_samples(shard, files.log)

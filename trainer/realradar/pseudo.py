@@ -17,8 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from trainer.data import PairSample
-from trainer.data.sample import PairTargets
+from trainer.data import PairSample, PairTargets
 from trainer.evaluation.doppler import DopplerConfig, pair_transform
 from trainer.realradar.pairs import RealPair
 

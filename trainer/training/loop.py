@@ -26,9 +26,10 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DistributedSampler
 
-from radarflow.losses import LossConfig, LossResult, VISCObjective
+from radarflow.data import batch_loss
+from radarflow.losses import LossConfig, VISCObjective
 from radarflow.model import ModelConfig, RadarFlowNet, build_model, count_parameters
-from trainer.data import Batch, PairDataset, PairSample, collate, find_logs, split_by_log
+from trainer.data import PairDataset, PairSample, collate, find_logs, split_by_log
 from trainer.training.checkpoint import load_checkpoint, save_checkpoint
 from trainer.training.config import TrainConfig
 from trainer.training.errors import CheckpointNotFoundError, TrainConfigError
@@ -62,11 +63,6 @@ def _epoch_batches(
     return [order[i : i + size] for i in range(0, len(order), size)]
 
 
-def _loss(model: torch.nn.Module, objective: VISCObjective, batch: Batch) -> LossResult:
-    out = model(batch.pc1, batch.pc2, batch.mask1, batch.mask2)
-    return objective(out, batch.pc1, batch.pc2, batch.targets, batch.mask1, batch.mask2)
-
-
 @torch.no_grad()
 def validate(
     model: torch.nn.Module,
@@ -80,7 +76,7 @@ def validate(
     total, count = 0.0, 0
     for i in range(0, len(dataset), batch_size):
         batch = collate([dataset[j] for j in range(i, min(i + batch_size, len(dataset)))])
-        total += float(_loss(model, objective, batch.to(device)).total) * len(batch)
+        total += float(batch_loss(model, objective, batch.to(device)).total) * len(batch)
         count += len(batch)
     model.train()
     return total / max(count, 1)
@@ -235,7 +231,7 @@ def train(
             epoch = step // per_epoch
             batches = _epoch_batches(sampler, epoch, config.batch_size)
         batch = collate([train_set[i] for i in batches[step % per_epoch]]).to(device)
-        loss = _loss(model, objective, batch)
+        loss = batch_loss(model, objective, batch)
         optimizer_step(optimizer, loss.total, raw_model.parameters(), config.grad_clip)
         step += 1
         pairs_seen += len(batch) * world

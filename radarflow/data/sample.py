@@ -1,4 +1,9 @@
-"""One training example: a frame pair and whatever targets its supervision gives."""
+"""One training example: a frame pair and whatever targets its supervision gives.
+
+:func:`sample_from_label` and :func:`shard_samples` turn the pairs of a label shard
+(:mod:`shared.labels`) into samples; the trainer and the vehicles (federated VISC rounds) both
+read shards through them.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from shared.labels import RADAR_GAP, LabelPair
+from shared.labels import RADAR_GAP, LabelPair, LabelShard
 
 
 @dataclass(frozen=True)
@@ -76,3 +81,9 @@ def sample_from_label(pair: LabelPair, log: str, index: int) -> PairSample:
     return PairSample(
         log, index, pair.pc1, pair.pc2, pair.dt, targets, gap=pair.has_flag(RADAR_GAP)
     )
+
+
+def shard_samples(shard: LabelShard, log: str | None = None) -> list[PairSample]:
+    """Every pair of ``shard`` as a sample of log ``log`` (the shard's own log id by default)."""
+    name = shard.log_id if log is None else log
+    return [sample_from_label(p, name, i) for i, p in enumerate(shard.pairs())]

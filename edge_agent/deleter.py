@@ -9,6 +9,12 @@ Eviction policy, in order, oldest first within each class:
 
 A log the uploader is working on is never evicted under it. When the spool is over quota and
 nothing more may go, the deleter reports ``full``; the recorder pauses until it is not.
+
+Label shards (``labels/``, :mod:`edge_agent.labelling`) count against the quota but are never
+evicted on their own: a log's shard and labelling record go with the log
+(:meth:`~edge_agent.spool.Spool.remove`: the log, its sidecar, then its labels), and ``freed``
+counts them. Labels whose log is gone (a crash between those unlinks) are dropped first, before
+any log is evicted.
 """
 
 from __future__ import annotations
@@ -70,6 +76,10 @@ class Deleter:
                 self.full.clear()
                 event(logger, "spool_room", usage=usage, quota=self.quota)
             return DeleteResult("ok", usage, self.quota)
+        orphans = self.spool.drop_orphan_labels()
+        if orphans:
+            event(logger, "spool_orphan_labels", freed=orphans, usage=usage - orphans)
+            return DeleteResult("evicted", usage - orphans, self.quota, None, orphans)
         for victim in self.candidates():
             if isinstance(victim, Path):
                 freed = _remove_broken(victim)

@@ -136,14 +136,23 @@ def test_the_deleter_frees_every_byte_of_the_log_and_its_labels(
     assert spool.usage_bytes() == 0
 
 
-def test_labels_left_without_their_log_are_dropped(labelled: Labelled, tmp_path: Path) -> None:
+def test_labels_left_without_their_log_are_dropped_before_any_log_is_evicted(
+    labelled: Labelled, tmp_path: Path
+) -> None:
     spool = _copy(labelled, tmp_path)
     log = labelled.log
+    labels = [spool.label_shard_path(log), spool.label_state_path(log)]
+    orphaned = sum(p.stat().st_size for p in labels)
     spool.mcap_path(log).unlink()  # what a crash between the eviction's unlinks leaves
-    freed = spool.drop_orphan_labels()
-    assert freed > 0
-    assert not spool.label_shard_path(log).exists()
-    assert not spool.label_state_path(log).exists()
+    spool.state_path(log).unlink()
+    kept = spool.add_file(labelled.drive.mcap).log
+    spool.update(kept, state="committed")
+    deleter = Deleter(spool, quota_bytes=1)
+    result = deleter.step()
+    assert (result.outcome, result.log, result.freed) == ("evicted", None, orphaned)
+    assert not any(p.exists() for p in labels)
+    assert spool.mcap_path(kept).exists()
+    assert deleter.step().log == kept  # then the committed log
 
 
 def test_nothing_is_labelled_while_a_segment_is_recording(

@@ -46,6 +46,7 @@ import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 from typing import cast
 
@@ -76,8 +77,10 @@ from shared.protocol import (
     generate_keypair,
     sign_request,
     signed_request,
+    trusted_reply_keys,
     verify_request,
 )
+from shared.releases import parse_public_key, write_signing_key
 from shared.store import open_store
 from shared.transport import (
     encode_json,
@@ -543,18 +546,127 @@ def ingest_run(
     shutil.rmtree(data / "store", ignore_errors=True)  # the 1 GiB object: free the disk
 
 
+def start_replicas(
+    endpoint: str, data: Path, count: int, workers: int
+) -> tuple[list[subprocess.Popen[bytes]], Signer, bytes]:
+    """``count`` ``visc ingest`` replicas with ``ingest.staging_store`` on one file store, one
+    catalog and one reply key under ``data``, each with its own data directory; the vehicle's
+    signer (unverified) and the replicas' public reply key."""
+    private, public = generate_keypair()
+    catalog_url = f"sqlite:///{data / 'catalog.sqlite'}"
+    with open_catalog(CatalogSettings(url=catalog_url)) as cat:
+        cat.add_vehicle("bench-car", public)
+    reply_key, _, _ = write_signing_key(data / "ingest.key")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("VISC_")}
+    env.update(VISC_STORE__ROOT=str(data / "store"), VISC_CATALOG__URL=catalog_url,
+               VISC_INGEST__STAGING_STORE="true")  # fmt: skip
+    procs = []
+    for n in range(count):
+        own = data / f"replica-{n}"
+        own.mkdir()
+        with (own / "ingest.log").open("wb") as out:
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "visc", "ingest", "--mode", "client", "--connect",
+                 endpoint, "--no-metrics", "--workers", str(workers), "--reply-key",
+                 str(reply_key)],
+                stdout=out, stderr=subprocess.STDOUT, env={**env, "VISC_DATA_DIR": str(own)},
+            ))  # fmt: skip
+    for n in range(count):
+        wait_for_text(data / f"replica-{n}" / "ingest.log", "ingest_started", procs[n])
+    return procs, Signer("bench-car", private), parse_public_key(f"{reply_key}.pub")
+
+
+def wait_for_text(
+    path: Path, text: str, proc: subprocess.Popen[bytes], timeout_s: float = 120
+) -> None:
+    """Wait until ``text`` is in the file ``path`` written by ``proc``."""
+    deadline = time.monotonic() + timeout_s
+    while text not in path.read_text(errors="replace"):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(path.read_text(errors="replace"))
+        time.sleep(0.1)
+
+
+def replica_run(
+    endpoint: str, work: Path, log: Path, ref: UploadRef, args: argparse.Namespace, *,
+    replicas: int, every: bool, raw: float,
+) -> None:  # fmt: skip
+    """One upload of ``log`` to ``replicas`` stateless ingest replicas (``ingest.staging_store``,
+    a shared file store); ``every``: the vehicle queries every replica and takes the first
+    verified reply (the edge's way), else the router picks one queryable per request."""
+    how = "every replica gets each request" if every else "the router picks one"
+    mode = f"{replicas} replica{'s' if replicas > 1 else ''}, {how}"
+    data = work / f"replicas-{replicas}-{'all' if every else 'pick'}"
+    data.mkdir()
+    procs, signer, reply_pub = start_replicas(endpoint, data, replicas, args.workers)
+    if every:
+        signer = replace(signer, ingest_keys=trusted_reply_keys([reply_pub]))
+    fd = os.open(log, os.O_RDONLY)
+    try:
+        with open_session(ZenohSettings(mode="client", connect=[endpoint])) as session:
+            for key in (ingest_chunk_key("bench-car", "probe", 0),
+                        ingest_commit_key("bench-car", "probe")):  # fmt: skip
+                assert wait_until_served(session, key, timeout_s=60)
+            buffers = threading.local()
+
+            def send(index: int) -> int:
+                block = read_chunk(fd, index, buffers)
+                key = ingest_chunk_key("bench-car", "drive", index)
+                digest = hashlib.sha256(block).hexdigest()
+                signed_request(
+                    session, signer, key, block, chunk_fields(ref, block, digest),
+                    timeout_s=60, payload_sha256=digest,
+                )  # fmt: skip
+                return len(block)
+
+            cpu0 = [cpu_s(p.pid) for p in procs]
+            t0 = time.perf_counter()
+            with ThreadPoolExecutor(args.concurrency) as pool:
+                moved = sum(pool.map(send, range(ref.n_chunks)))
+            t1 = time.perf_counter()
+            each = [cpu_s(p.pid) - c for p, c in zip(procs, cpu0, strict=True)]
+            cpu_chunks = sum(each)
+            payload = encode_json(CommitRequest(ref, ref.n_chunks).to_json())
+            reply = signed_request(
+                session, signer, ingest_commit_key("bench-car", "drive"), payload,
+                timeout_s=600,
+            )  # fmt: skip
+            t2 = time.perf_counter()
+            committed = CommitReply.from_json(reply.json())
+    finally:
+        os.close(fd)
+        for proc in procs:
+            proc.send_signal(signal.SIGTERM)
+        for proc in procs:
+            proc.wait(timeout=60)
+    chunk_rate = moved / (t1 - t0) / MB
+    print(f"[{mode}] chunks: {chunk_rate:8.1f} MB/s ({chunk_rate / raw:.0%} of raw zenoh), "
+          f"CPU {1000 * cpu_chunks / ref.n_chunks:.2f} ms per chunk in all replicas; commit "
+          f"{t2 - t1:6.2f}s -> {committed.state}; end to end {ref.log_size / (t2 - t0) / MB:8.1f} "
+          f"MB/s; load {os.getloadavg()[0]:.1f}")  # fmt: skip
+    split = ", ".join(f"{1000 * c / ref.n_chunks:.2f}" for c in each)
+    print(f"[{mode}] CPU per chunk of each replica (ms): {split}")
+    shutil.rmtree(data / "store", ignore_errors=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size-mib", type=int, default=1024, help="log size (MiB)")
     parser.add_argument("--concurrency", type=int, default=8, help="chunk requests in flight")
     parser.add_argument("--workers", type=int, default=8, help="ingest chunk workers")
     parser.add_argument(
-        "--modes", nargs="+", choices=["grouped", "ungrouped"], default=["grouped", "ungrouped"],
-        help="staging with group commit and/or one flush pair per chunk (ingest.group_commit)",
+        "--modes", nargs="*", choices=["grouped", "ungrouped"], default=["grouped", "ungrouped"],
+        help="staging with group commit and/or one flush pair per chunk (ingest.group_commit); "
+        "none: skip these runs",
     )  # fmt: skip
     parser.add_argument(
         "--prefix-hash", action="store_true",
         help="ingest.prefix_hash = true: hash the log in the background while chunks arrive",
+    )  # fmt: skip
+    parser.add_argument(
+        "--replicas", nargs="*", type=int, default=[], metavar="N",
+        help="also upload to N stateless replicas (ingest.staging_store, shared file store), "
+        "for each N, the router's pick and every replica per request (e.g. --replicas 1 2)",
     )  # fmt: skip
     parser.add_argument("--dir", type=Path, help="parent of the work directory (default: TMP)")
     parser.add_argument("--keep", action="store_true", help="keep the work directory")
@@ -599,6 +711,9 @@ def main() -> None:
                 endpoint, work, log, ref, args,
                 group_commit=mode == "grouped", raw=raw, durable=durable, disk=disk,
             )  # fmt: skip
+        for every in (False, True):
+            for replicas in args.replicas:
+                replica_run(endpoint, work, log, ref, args, replicas=replicas, every=every, raw=raw)
     if args.keep:
         print(f"work dir kept: {work}")
     else:

@@ -60,6 +60,8 @@ x-ingest: &ingest
   environment:
     <<: [*backend-env, *zenoh-env]
     VISC_INGEST__REPLY_KEY: /etc/visc/ingest.key
+    # Uploads in progress live in the store (MinIO), so the replicas are stateless (issue 19).
+    VISC_INGEST__STAGING_STORE: "true"
     VISC_INGEST__METRICS_PORT: "9464"
     VISC_INGEST__METRICS_HOST: 0.0.0.0
   secrets:
@@ -170,8 +172,9 @@ services:
       timeout: 5s
       retries: 4
 
-  # Two ingest services, each with its own staging volume. Until ingest replicas are stateless
-  # (issue 19, coming), an upload must reach one service: run one (`--scale ingest-2=0`).
+  # Two stateless ingest replicas (ingest.staging_store: chunks in MinIO, uploads in the
+  # catalog's store), either of which takes any chunk; each volume holds only that replica's
+  # replay guard and the logs it assembles at commit.
   ingest-1:
     <<: *ingest
     volumes:

@@ -1,21 +1,7 @@
-# The ingest service. Its staging directory is one process's disk (a lock enforces it), so this
-# Deployment has one replica, a volume that outlives the pod, and the Recreate strategy (the old
-# pod stops before the new one takes the volume). More replicas come with stateless ingest
-# (issue 19).
-apiVersion: v1
-kind: PersistentVolumeClaim
-metadata:
-  name: ingest-staging
-  namespace: visc
-  labels:
-    app.kubernetes.io/name: visc-ingest
-    app.kubernetes.io/part-of: visc-fleet
-spec:
-  accessModes: ["ReadWriteOnce"]
-  resources:
-    requests:
-      storage: 200Gi
----
+# The ingest service: stateless replicas (ingest.staging_store, issue 19). Uploads in progress
+# are chunk objects in the bucket, so any pod takes any chunk of any upload and a pod's death
+# loses nothing; a pod's own directory holds only its replay guard and the logs it assembles at
+# commit (up to commit_workers x max_log_bytes), an emptyDir.
 # Prometheus scrapes /metrics here; the probes below use /healthz and /readyz on the same port.
 apiVersion: v1
 kind: Service
@@ -42,9 +28,7 @@ metadata:
     app.kubernetes.io/name: visc-ingest
     app.kubernetes.io/part-of: visc-fleet
 spec:
-  replicas: 1
-  strategy:
-    type: Recreate
+  replicas: 2
   selector:
     matchLabels:
       app.kubernetes.io/name: visc-ingest
@@ -79,6 +63,8 @@ spec:
           env:
             - name: VISC_INGEST__REPLY_KEY
               value: /etc/visc/keys/ingest.key
+            - name: VISC_INGEST__STAGING_STORE
+              value: "true"
             - name: VISC_INGEST__METRICS_PORT
               value: "9464"
             - name: VISC_INGEST__METRICS_HOST
@@ -149,7 +135,7 @@ spec:
             secretName: visc-ingest-key
             defaultMode: 0440
         - name: staging
-          persistentVolumeClaim:
-            claimName: ingest-staging
+          emptyDir:
+            sizeLimit: 20Gi
         - name: tmp
           emptyDir: {}

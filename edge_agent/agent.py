@@ -17,6 +17,10 @@ of the source, tapped on its way to the recorder; see :mod:`edge_agent.inference
 ``edge.federated`` set too, a ``federated`` daemon answers the model's federated rounds every
 ``fed_poll_s`` (:mod:`edge_agent.federated`): on its own thread at a lowered priority
 (``fed_nice``), training a copy of the running model, so recording, upload and inference go on.
+
+With ``edge.uploads`` false (the no-upload fleet mode, docs/privacy.md) the uploader never
+starts, so no log leaves the vehicle; telemetry, liveliness, model fetches and federated updates
+go on, and the deleter evicts the oldest logs when the spool is full (none will ever be uploaded).
 """
 
 from __future__ import annotations
@@ -97,7 +101,9 @@ class EdgeAgent:
         self.stop = stop or threading.Event()
         self.retry = retry or RetryPolicy(initial_s=0.2, max_delay_s=10.0)
         self.spool = Spool(spool_dir, settings.vehicle, settings.chunk_size)
-        self.deleter = Deleter(self.spool, settings.quota_bytes, settings.allow_evict_unuploaded)
+        # No-upload mode: no log ever reaches the server, so a full spool evicts the oldest.
+        evict = settings.allow_evict_unuploaded or not settings.uploads
+        self.deleter = Deleter(self.spool, settings.quota_bytes, evict)
         self.session: zenoh.Session | None = None
         self.uploader: Uploader | None = None
         self.telemetry: Telemetry | None = None
@@ -268,9 +274,10 @@ class EdgeAgent:
         if self.uploader is None or self.telemetry is None:
             return []
         table = [
-            Daemon("uploader", self.uploader.step, 1.0, idle=("idle", "stopped")),
-            Daemon("telemetry", self.telemetry.step, self.settings.telemetry_s, idle=("sent",)),
+            Daemon("telemetry", self.telemetry.step, self.settings.telemetry_s, idle=("sent",))
         ]
+        if self.settings.uploads:  # the no-upload fleet mode never starts the uploader
+            table.insert(0, Daemon("uploader", self.uploader.step, 1.0, idle=("idle", "stopped")))
         if self.model_client is not None and self.inference is not None:
             # Steps are cheap while waiting, so an announcement is acted on within a second.
             wake = min(1.0, self.settings.model_poll_s)
@@ -297,6 +304,7 @@ class EdgeAgent:
             "spool_bytes": self.spool.usage_bytes(),
             "quota_bytes": self.settings.quota_bytes,
             "spool_full": self.deleter.full.is_set(),
+            "uploads": self.settings.uploads,  # false: the no-upload fleet mode
             "logs": len(states),
             "queue": sum(1 for s in states if s.pending),
             "committed": sum(1 for s in states if s.state == "committed"),
@@ -373,6 +381,7 @@ class EdgeAgent:
                 spool=self.spool.root,
                 daemons=",".join(t.name for t in self._threads),
                 online=self.uploader is not None,
+                uploads=self.settings.uploads,
             )
             if self.uploader is not None:
                 self._go_online()

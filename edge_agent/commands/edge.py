@@ -11,7 +11,7 @@ import sys
 import threading
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from edge_agent.agent import EdgeAgent
 from edge_agent.errors import EdgeConfigError
@@ -125,7 +125,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     status.add_argument("--json", action="store_true", help="one JSON document (with schema)")
     status.set_defaults(func=status_command)
 
-    upload = sub.add_parser("upload", help="add existing MCAP files to the spool for upload")
+    upload = sub.add_parser(
+        "upload",
+        help="add existing MCAP files to the spool for upload (kept, never sent, with "
+        "edge.uploads = false)",
+    )
     _common(upload)
     upload.add_argument("files", nargs="+", type=Path, metavar="FILE")
     upload.add_argument("--priority", type=int, default=0, help="higher goes first")
@@ -236,6 +240,13 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
+#: What ``visc edge queue``, ``status`` and ``upload`` say in the no-upload fleet mode.
+NO_UPLOAD_LINE: Final = (
+    "uploads off (edge.uploads = false, the no-upload fleet mode): logs stay on this vehicle "
+    "and none is sent"
+)
+
+
 def queue_row(state: SpoolLogState) -> dict[str, Any]:
     """One log of the queue as a JSON-ready row."""
     return {
@@ -272,11 +283,14 @@ def queue_command(args: argparse.Namespace) -> int:
         "recording": list(queue.recording),
         "broken": list(queue.broken),
         "problems": [{"log": log, "error": why} for log, why in queue.problems],
+        "uploads": settings.edge.uploads,
     }
     if args.json:
         print(json.dumps(doc, indent=1))
         return 0
     print(f"spool {doc['spool']}: {doc['usage_bytes']} of {doc['quota_bytes']} bytes")
+    if not settings.edge.uploads:
+        print(NO_UPLOAD_LINE)
     print(f"{'log':<44} {'state':<12} {'progress':>13} {'size':>11} prio")
     for row in doc["logs"]:
         progress = f"{row['acked']}/{row['chunks']}"
@@ -304,6 +318,8 @@ def status_command(args: argparse.Namespace) -> int:
         return 0
     for line in status_lines(status):
         print(line)
+    if not settings.edge.uploads:
+        print(NO_UPLOAD_LINE)
     return 0
 
 
@@ -317,6 +333,8 @@ def upload_command(args: argparse.Namespace) -> int:
         except (LogError, OSError) as err:
             raise InvalidInputError(f"{path}: not a readable MCAP log: {err}") from err
     added = [spool.add_file(p, priority=args.priority, pinned=args.pin) for p in args.files]
+    if not settings.edge.uploads:  # spooled for the vehicle's own labelling, never sent
+        print(NO_UPLOAD_LINE, file=sys.stderr)
     for path, state in zip(args.files, added, strict=True):
         if args.json:
             print(json.dumps({"file": str(path), **queue_row(state)}))

@@ -22,8 +22,10 @@ from shared.federated.provenance import (
 from shared.federated.records import FED_REPLY_VERSION, FedUpdateHeader, FedUpdateReply
 from shared.federated.round import (
     DEFAULT_MAX_PAIRS,
+    OBJECTIVES,
     ROUND_KIND,
     ROUND_SCHEMA_VERSION,
+    Objective,
     RoundSpec,
     check_open,
     round_message,
@@ -37,6 +39,7 @@ __all__ = [
     "FED_REPLY_VERSION",
     "MAX_QUALITY_FLAGS",
     "MAX_UPDATE_SHARDS",
+    "OBJECTIVES",
     "ROUND_KIND",
     "ROUND_SCHEMA_VERSION",
     "FedRecordError",
@@ -44,6 +47,7 @@ __all__ = [
     "FedUpdateReply",
     "FederatedError",
     "LabelQuality",
+    "Objective",
     "RoundClosedError",
     "RoundSignatureError",
     "RoundSpec",

@@ -3,10 +3,18 @@
 The trainer opens a round on its latest promoted model, signs a :class:`RoundSpec` and serves it
 on ``visc/v1/fed/{model}/round`` (:func:`shared.transport.keys.fed_round_key`). A vehicle
 verifies it against the keys it trusts for model releases, checks that the base is the model it
-runs, trains ``local_steps`` steps on at least ``min_pairs`` and at most ``max_pairs`` radar
-frame pairs and sends its weights before ``closes_at``; ingest refuses updates that break the
-spec's rules. ``max_pairs`` also caps a vehicle's weight in the average (FedAvg weights by the
-pair count a vehicle claims).
+runs, trains ``local_steps`` steps on at least ``min_pairs`` and at most ``max_pairs`` frame
+pairs and sends its weights before ``closes_at``; ingest refuses updates that break the spec's
+rules. ``max_pairs`` also caps a vehicle's weight in the average (FedAvg weights by the pair
+count a vehicle claims).
+
+``objective`` says what the vehicles train with: ``"self"`` (RaFlow's radar-only L_self on
+radar frame pairs, the first rounds' objective) or ``"visc"`` (the full VISC objective on the
+vehicle's own label shards); ``proximal_mu`` is FedProx's μ (the local loss gets
+``μ/2 ||w - w_base||²``; 0 = plain FedAvg local training). Both were added after the first
+specs: at their defaults (``"self"``, 0) they are left out of the JSON form and so of the
+signed body, which keeps every spec signed before them byte-identical and verifying; a vehicle
+that does not know them refuses a spec that carries them (unknown fields).
 
 The signature is ed25519 over ``visc-fed-round\\n`` followed by the canonical JSON of the spec
 without ``signature`` (its own domain, so neither a manifest nor a release signature can pass for
@@ -24,7 +32,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
-from typing import Any, Final
+from typing import Any, Final, Literal, get_args
 
 from shared.errors import InvalidInputError
 from shared.federated.errors import RoundClosedError, RoundSignatureError, RoundSpecError
@@ -41,6 +49,13 @@ ROUND_DOMAIN: Final = b"visc-fed-round\n"
 MAX_LOCAL_STEPS: Final = 100_000
 #: A round's default cap on the pairs a vehicle trains on (the edge's own default too).
 DEFAULT_MAX_PAIRS: Final = 256
+#: What a round's vehicles train with: radar-only L_self, or the full VISC objective on labels.
+Objective = Literal["self", "visc"]
+OBJECTIVES: Final[tuple[str, ...]] = get_args(Objective)
+#: The largest FedProx μ a spec may ask for (beyond it the update is the base, whatever the data).
+MAX_PROXIMAL_MU: Final = 1e6
+#: Fields added after the first specs, with the defaults at which they are left out of the JSON.
+_OPTIONAL: Final[dict[str, Any]] = {"objective": "self", "proximal_mu": 0.0}
 _FIELDS: Final = frozenset(
     {"schema_version", "kind", "round_id", "model_name", "base_version", "base_sha256",
      "created_at", "closes_at", "local_steps", "learning_rate", "batch_pairs", "min_pairs",
@@ -90,6 +105,8 @@ class RoundSpec:
     max_pairs: int = DEFAULT_MAX_PAIRS
     key_id: str = ""
     signature: str = ""
+    objective: Objective = "self"
+    proximal_mu: float = 0.0
 
     def __post_init__(self) -> None:
         what = f"round spec {self.round_id!r}"
@@ -116,6 +133,12 @@ class RoundSpec:
         object.__setattr__(
             self, "max_delta_norm", _positive(self.max_delta_norm, f"{what}: max_delta_norm")
         )
+        if self.objective not in OBJECTIVES:
+            raise RoundSpecError(f"{what}: objective {self.objective!r} is not one of {OBJECTIVES}")
+        mu = self.proximal_mu
+        if isinstance(mu, bool) or mu != 0:
+            mu = _positive(mu, f"{what}: proximal_mu", MAX_PROXIMAL_MU)
+        object.__setattr__(self, "proximal_mu", float(mu))
 
     @property
     def signed(self) -> bool:
@@ -149,7 +172,9 @@ class RoundSpec:
             "max_pairs": self.max_pairs,
             "max_delta_norm": self.max_delta_norm,
             "key_id": self.key_id,
-        }
+            **{k: getattr(self, k) for k, default in _OPTIONAL.items()
+               if getattr(self, k) != default},
+        }  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
         return {**self.body(), "signature": self.signature}
@@ -160,10 +185,15 @@ class RoundSpec:
 
     @classmethod
     def from_dict(cls, doc: Any, what: str = "round spec") -> RoundSpec:
-        """Parse the JSON form; unknown or missing fields and other versions are refused."""
-        doc = check_record(doc, ROUND_KIND, ROUND_SCHEMA_VERSION, _FIELDS, RoundSpecError, what)
+        """Parse the JSON form; unknown or missing fields and other versions are refused.
+
+        ``objective`` and ``proximal_mu`` may be absent (a spec from before them: the defaults).
+        """
+        present = set(doc) & set(_OPTIONAL) if isinstance(doc, Mapping) else set()
+        doc = check_record(doc, ROUND_KIND, ROUND_SCHEMA_VERSION, _FIELDS | present,
+                           RoundSpecError, what)  # fmt: skip
         try:
-            return cls(**{k: doc[k] for k in _FIELDS - {"schema_version", "kind"}})
+            return cls(**{k: doc[k] for k in (_FIELDS | present) - {"schema_version", "kind"}})
         except RoundSpecError as err:
             raise RoundSpecError(f"{what}: {err}") from err
 

@@ -2,13 +2,17 @@
 
 ``visc train round --model NAME --key KEY (--eval-data DIR | --metrics FILE) [--min-updates N]
 [--duration S] [--local-steps N] [--learning-rate LR] [--batch-pairs B] [--min-pairs P]
-[--max-delta-norm D] [--max-pairs M] [--outlier-factor K] [--every S]`` opens a round (the
-spec signed with the model signing ``KEY``, so vehicles verify it with the ``KEY.pub`` they
-trust for releases), serves it until ``N`` vehicles have sent updates or ``S`` seconds have
-passed, averages the updates (each vehicle weighted by at most ``M`` pairs; with 3 or more,
-updates whose delta norm is over ``K`` times the median are left out) and sends the candidate
-through evaluate → gate → publish (as ``visc model publish``). With ``--every S`` it
-starts a round every ``S`` seconds until SIGINT or SIGTERM (a stop abandons the open round).
+[--max-delta-norm D] [--max-pairs M] [--outlier-factor K] [--combiner C] [--trim-fraction F]
+[--clip-norm X] [--clip-factor Y] [--min-cosine Z] [--momentum-beta B] [--server-lr L]
+[--max-accr-drop A] [--max-miou-drop U] [--every S]`` opens a round (the spec signed with the
+model signing ``KEY``, so vehicles verify it with the ``KEY.pub`` they trust for releases),
+serves it until ``N`` vehicles have sent updates or ``S`` seconds have passed, aggregates the
+updates (bad ones refused; with 3 or more, updates whose delta norm is over ``K`` times the
+median or whose direction is against the median's are left out; long deltas clipped; combiner
+``mean`` weights each vehicle by at most ``M`` pairs), takes the server-momentum step, and sends
+the candidate through evaluate → gate → publish (as ``visc model publish``; the gate also
+guards AccR and mIoU). With ``--every S`` it starts a round every ``S`` seconds until SIGINT or
+SIGTERM (a stop abandons the open round).
 
 Exit codes (one round): 0 promoted or already published, 7 rejected by the gate, 4 abandoned
 (too few updates by the deadline) or no promoted model to start from, 6 another round of the
@@ -46,9 +50,12 @@ EXIT_CODES = {"promoted": 0, "unchanged": 0, "rejected": GateError.exit_code,
               "abandoned": NotFoundError.exit_code, "failed": 1}  # fmt: skip
 
 
-#: trainer.federated.rounds.ROUND_GATE's ``max_regression`` (a literal so that `visc` starts
-#: without numpy; a test keeps them equal).
+#: trainer.federated.rounds.ROUND_GATE's ``max_regression`` and guards, and the aggregation
+#: defaults of RoundRules (literals so that `visc` starts without numpy; a test keeps them equal).
 ROUND_MAX_REGRESSION: Final = -0.01
+ROUND_MAX_ACCR_DROP: Final = 0.01
+ROUND_MAX_MIOU_DROP: Final = 0.01
+COMBINERS: Final = ("mean", "trimmed_mean", "median")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -78,6 +85,46 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "--outlier-factor", type=float, default=3.0, metavar="K",
         help="leave out updates whose delta norm is over K x the median (3+ updates; 0 = off)",
     )  # fmt: skip
+    agg = p.add_argument_group("aggregation (docs/federated.md, 'Robust aggregation')")
+    agg.add_argument(
+        "--combiner", choices=COMBINERS, default="mean",
+        help="mean: FedAvg, pair-weighted; trimmed_mean / median: coordinate-wise, equal weights",
+    )  # fmt: skip
+    agg.add_argument(
+        "--trim-fraction", type=float, default=0.25, metavar="F",
+        help="trimmed_mean drops floor(F x n) values at each end of every coordinate",
+    )  # fmt: skip
+    agg.add_argument(
+        "--clip-norm", type=float, default=0.0, metavar="X",
+        help="scale deltas longer than X down to X (0 = off)",
+    )  # fmt: skip
+    agg.add_argument(
+        "--clip-factor", type=float, default=0.0, metavar="Y",
+        help="scale deltas longer than Y x the median delta norm down to it (0 = off; >= 1)",
+    )  # fmt: skip
+    agg.add_argument(
+        "--min-cosine", type=float, default=0.0, metavar="Z",
+        help=(
+            "leave out updates whose cosine with the coordinate-wise median delta is below Z "
+            "(3+ updates; -1 = off)"
+        ),
+    )  # fmt: skip
+    agg.add_argument(
+        "--momentum-beta", type=float, default=0.0, metavar="B",
+        help="server momentum (FedAvgM) m = B m_prev + delta; 0 = off",
+    )  # fmt: skip
+    agg.add_argument(
+        "--server-lr", type=float, default=1.0, metavar="L",
+        help="server learning rate: new = base + L m (1: the aggregate itself)",
+    )  # fmt: skip
+    p.add_argument(
+        "--max-accr-drop", type=float, default=ROUND_MAX_ACCR_DROP, metavar="A",
+        help="the gate refuses a candidate whose acc_r falls by more than A (negative: off)",
+    )  # fmt: skip
+    p.add_argument(
+        "--max-miou-drop", type=float, default=ROUND_MAX_MIOU_DROP, metavar="U",
+        help="the gate refuses a candidate whose miou falls by more than U (negative: off)",
+    )  # fmt: skip
     p.add_argument("--every", type=float, metavar="S", help="start a round every S seconds")
     p.add_argument(
         "--round-id", metavar="ID",
@@ -106,7 +153,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 def run(args: argparse.Namespace) -> int:
     """Run one round, or rounds on a schedule until a stop signal."""
     from trainer.federated import RoundRules, RoundRunner
-    from trainer.publishing import GateRule, evaluate_run, read_metrics
+    from trainer.publishing import GateRule, MetricGuard, evaluate_run, read_metrics
 
     settings = settings_from_args(args)
     if args.connect:
@@ -120,8 +167,15 @@ def run(args: argparse.Namespace) -> int:
         min_updates=args.min_updates, duration_s=args.duration, local_steps=args.local_steps,
         learning_rate=args.learning_rate, batch_pairs=args.batch_pairs,
         min_pairs=args.min_pairs, max_delta_norm=args.max_delta_norm, max_pairs=args.max_pairs,
-        outlier_factor=args.outlier_factor,
+        outlier_factor=args.outlier_factor, combiner=args.combiner,
+        trim_fraction=args.trim_fraction, clip_norm=args.clip_norm, clip_factor=args.clip_factor,
+        min_cosine=args.min_cosine, momentum_beta=args.momentum_beta, server_lr=args.server_lr,
     )  # fmt: skip
+    guards = tuple(
+        MetricGuard(metric, drop)
+        for metric, drop in (("acc_r", args.max_accr_drop), ("miou", args.max_miou_drop))
+        if drop >= 0
+    )
     private_key = load_private_key(args.key)
     if args.eval_data is not None:
         eval_data = args.eval_data
@@ -150,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
         runner = RoundRunner(
             session, store, catalog, model=args.model, private_key=private_key, rules=rules,
             evaluate=evaluate, work_dir=args.work_dir or settings.data_dir.expanduser() / "fed",
-            gate=GateRule(args.gate_metric, args.max_regression), eval_data=eval_name,
+            gate=GateRule(args.gate_metric, args.max_regression, guards), eval_data=eval_name,
             ttl_s=args.expires_in, stop=stop, progress=progress,
         )  # fmt: skip
         return run_on_schedule(

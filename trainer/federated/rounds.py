@@ -8,13 +8,16 @@ the catalog with the spec in its summary (ingest reads the rules there), serves 
 
 * closes the round as **abandoned** (too few updates, or too few that pass the checks again,
   or the runner was stopped), publishing nothing; or
-* marks it **aggregated** (from then on ingest refuses updates to it), averages the updates
-  (:func:`trainer.federated.aggregate.fedavg`: pairs capped at the spec's ``max_pairs``,
-  outliers by delta norm left out with ``outlier_factor``), writes the result as a checkpoint
-  of the base model's architecture, scores it (``evaluate``), and hands it to
-  :func:`trainer.publishing.publish`: gate against the latest promoted, write-once store, signed
-  manifest, release record. The round is closed with the outcome: ``promoted``, ``rejected``
-  (the gate said no), ``unchanged`` (these weights were published already) or ``failed``.
+* marks it **aggregated** (from then on ingest refuses updates to it), aggregates the updates
+  (:func:`trainer.federated.aggregate.aggregate` by the rules' :class:`AggregationRule`: bad
+  or stale updates refused, norm and direction screens, clipping, the combiner; pairs capped at
+  the spec's ``max_pairs``), takes the server-momentum step (:mod:`trainer.federated.momentum`;
+  off by default), writes the result as a checkpoint of the base model's architecture, scores
+  it (``evaluate``), and hands it to :func:`trainer.publishing.publish`: gate against the
+  latest promoted (:data:`ROUND_GATE`: EPE 1 % better, AccR and mIoU not 0.01 worse),
+  write-once store, signed manifest, release record. The round is closed with the outcome:
+  ``promoted``, ``rejected`` (the gate said no), ``unchanged`` (these weights were published
+  already) or ``failed``; its summary names every update refused or clipped, with the reason.
 """
 
 from __future__ import annotations
@@ -46,29 +49,50 @@ from shared.releases import ModelManifest, parse_stamp, utc_stamp
 from shared.store import ObjectStore, model_key, model_manifest_key
 from shared.transport.keys import fed_round_key
 from shared.transport.rpc import serve
-from trainer.federated.aggregate import (
-    AggregateSummary,
-    check_outlier_factor,
-    fedavg,
-    load_updates,
-)
+from trainer.federated.aggregate import AggregateSummary, aggregate, load_updates
 from trainer.federated.errors import (
     AggregationError,
     NoBaseModelError,
     RoundInProgressError,
     RoundRulesError,
 )
-from trainer.publishing import GateRule, ModelGateError, PublishResult, json_safe, publish
+from trainer.federated.momentum import (
+    MomentumStep,
+    ServerMomentum,
+    apply_momentum,
+    previous_momentum,
+    save_momentum,
+)
+from trainer.federated.robust import AggregationRule, Combiner
+from trainer.publishing import (
+    GateRule,
+    MetricGuard,
+    ModelGateError,
+    PublishResult,
+    json_safe,
+    publish,
+)
 from trainer.training import save_checkpoint
 
 Outcome = Literal["promoted", "rejected", "unchanged", "abandoned", "failed"]
 #: How often the runner looks at the catalog while a round is open.
 POLL_S: Final = 0.5
+#: How far AccR and mIoU (shares in [0, 1]) may fall against the promoted model in a round:
+#: one point in a hundred. Not tuned: for scale, a random step of a round's size moved held-out
+#: mIoU by 0.001 and the one radar-only round that passed EPE's gate lost 0.018 mIoU
+#: (BENCHMARKS.md, "Federated rounds").
+ROUND_MAX_ACCR_DROP: Final = 0.01
+ROUND_MAX_MIOU_DROP: Final = 0.01
 #: The gate a round's candidate must pass unless told otherwise: 1 % better EPE than the promoted
-#: model. A radar-only round moves a pseudo-label-trained model by about 0.3 % when it does not
-#: help (a random step of the same size does as much), while hurting other metrics
-#: (BENCHMARKS.md, "Federated rounds: effect on held-out accuracy").
-ROUND_GATE: Final = GateRule("epe_m", -0.01)
+#: model, and AccR and mIoU no more than the margins above worse. A radar-only round moves a
+#: pseudo-label-trained model by about 0.3 % when it does not help (a random step of the same
+#: size does as much), while hurting other metrics (BENCHMARKS.md, "Federated rounds: effect on
+#: held-out accuracy").
+ROUND_GATE: Final = GateRule(
+    "epe_m",
+    -0.01,
+    guards=(MetricGuard("acc_r", ROUND_MAX_ACCR_DROP), MetricGuard("miou", ROUND_MAX_MIOU_DROP)),
+)
 
 #: How long past ``closes_at`` an open round counts as its runner's (it is about to aggregate
 #: or abandon it) before another runner may close it as left behind.
@@ -83,7 +107,9 @@ Evaluate = Callable[[Path], Mapping[str, Any]]
 
 @dataclass(frozen=True)
 class RoundRules:
-    """What a round asks of the vehicles, and what it needs to be aggregated."""
+    """What a round asks of the vehicles, what it needs to be aggregated, and how it aggregates
+    (:class:`AggregationRule`'s fields, :class:`ServerMomentum`'s as ``momentum_beta`` and
+    ``server_lr``)."""
 
     min_updates: int = 2
     duration_s: float = 600.0
@@ -94,6 +120,13 @@ class RoundRules:
     max_delta_norm: float = 10.0
     max_pairs: int = DEFAULT_MAX_PAIRS
     outlier_factor: float = 3.0
+    combiner: Combiner = "mean"
+    trim_fraction: float = 0.25
+    clip_norm: float = 0.0
+    clip_factor: float = 0.0
+    min_cosine: float = 0.0
+    momentum_beta: float = 0.0
+    server_lr: float = 1.0
 
     def __post_init__(self) -> None:
         n = self.min_updates
@@ -108,9 +141,24 @@ class RoundRules:
         except RoundSpecError as err:
             raise RoundRulesError(str(err).replace("round spec 'check': ", "")) from err
         try:
-            check_outlier_factor(self.outlier_factor)
+            self.aggregation  # noqa: B018 (its checks)
         except AggregationError as err:
             raise RoundRulesError(str(err)) from err
+        self.momentum  # noqa: B018 (its checks raise RoundRulesError)
+
+    @property
+    def aggregation(self) -> AggregationRule:
+        """How the round's updates are combined."""
+        return AggregationRule(
+            combiner=self.combiner, trim_fraction=self.trim_fraction, clip_norm=self.clip_norm,
+            clip_factor=self.clip_factor, outlier_factor=self.outlier_factor,
+            min_cosine=self.min_cosine,
+        )  # fmt: skip
+
+    @property
+    def momentum(self) -> ServerMomentum:
+        """The server-momentum step (off by default)."""
+        return ServerMomentum(self.momentum_beta, self.server_lr)
 
 
 @dataclass(frozen=True)
@@ -299,22 +347,40 @@ class RoundRunner:
                 f"{self.rules.min_updates} needed",
                 {"refused": refused},
             )
-        merged, aggregate = fedavg(base, updates, spec.max_delta_norm, max_pairs=spec.max_pairs,
-                                   outlier_factor=self.rules.outlier_factor)  # fmt: skip
-        refused = {**refused, **aggregate.refused}  # outliers join the ones refused on reading
-        aggregate = dataclasses.replace(aggregate, refused=refused)
-        if len(aggregate.vehicles) < self.rules.min_updates:
+        merged, combined = aggregate(base, updates, spec.max_delta_norm, self.rules.aggregation,
+                                     max_pairs=spec.max_pairs,
+                                     base_sha256=spec.base_sha256)  # fmt: skip
+        refused = {**refused, **combined.refused}  # join the ones refused on reading
+        combined = dataclasses.replace(combined, refused=refused)
+        if len(combined.vehicles) < self.rules.min_updates:
             return self._abandon(
                 spec,
-                f"{len(aggregate.vehicles)} of {n_updates} updates are not outliers; "
-                f"{self.rules.min_updates} needed",
-                {"refused": refused},
+                f"{len(combined.vehicles)} of {n_updates} updates are left after the checks and "
+                f"screens; {self.rules.min_updates} needed",
+                {"refused": refused, "clipped": dict(combined.clipped)},
             )
+        step = self._momentum_step(spec, base, merged)
         self.progress("fed_round_aggregated", {
-            "round": rid, "vehicles": len(aggregate.vehicles), "pairs": aggregate.pairs,
-            "delta_norm": round(aggregate.delta_norm, 6), "refused": len(refused),
+            "round": rid, "vehicles": len(combined.vehicles), "pairs": combined.pairs,
+            "delta_norm": round(combined.delta_norm, 6), "refused": sorted(refused),
+            "clipped": sorted(combined.clipped), "combiner": combined.combiner,
         })  # fmt: skip
-        return self._publish(spec, merged, aggregate)
+        return self._publish(spec, step, combined)
+
+    def _momentum_step(
+        self, spec: RoundSpec, base: Mapping[str, np.ndarray], merged: Mapping[str, np.ndarray]
+    ) -> MomentumStep:
+        """The server-momentum step on the aggregate, continuing the base round's buffer."""
+        momentum = self.rules.momentum
+        if momentum.beta == 0:
+            return apply_momentum(base, merged, momentum, note="momentum off (beta 0)")
+        record = self.catalog.get_model(spec.model_name, spec.base_version)
+        previous, from_round, note = (None, None, "base not in the catalog: momentum starts at 0")
+        if record is not None and record.sha256 == spec.base_sha256:
+            previous, from_round, note = previous_momentum(self.store, record)
+        return apply_momentum(base, merged, momentum, previous,
+                              previous_round=from_round if previous is not None else None,
+                              note=note)  # fmt: skip
 
     def _wait(self, spec: RoundSpec) -> int:
         """Updates held when ``min_updates`` arrived, ``closes_at`` came, or the runner stopped."""
@@ -341,10 +407,10 @@ class RoundRunner:
                            summary=summary)  # fmt: skip
 
     def _publish(
-        self, spec: RoundSpec, merged: Mapping[str, np.ndarray], aggregate: AggregateSummary
+        self, spec: RoundSpec, step: MomentumStep, aggregate: AggregateSummary
     ) -> RoundResult:
         rid = spec.round_id
-        run = self.write_candidate(spec, merged, aggregate)
+        run = self.write_candidate(spec, step.weights, aggregate)
         metrics = dict(self.evaluate(run))
         federated = {"round": rid, "base_version": spec.base_version,
                      "vehicles": list(aggregate.vehicles), "pairs": aggregate.pairs}  # fmt: skip
@@ -358,13 +424,16 @@ class RoundRunner:
         except ModelGateError as err:
             summary: dict[str, Any] = {
                 "outcome": "rejected", "message": str(err), "metrics": _plain(metrics),
-                "aggregate": aggregate.to_dict(),
+                "aggregate": aggregate.to_dict(), "momentum": step.to_dict(),
             }  # fmt: skip
             self.catalog.close_round(rid, summary)
             self.progress("fed_round_rejected", {"round": rid, "message": str(err)})
             return RoundResult(spec, "rejected", str(err), aggregate, None, summary)
         record = result.record
         outcome: Outcome = "promoted" if result.created else "unchanged"
+        momentum = step.to_dict()
+        if step.beta > 0 and result.created:  # the next round on these weights continues it
+            momentum["buffer"] = save_momentum(self.store, rid, step.buffer, record)
         message = (
             f"round {rid}: {len(aggregate.vehicles)} vehicles, {aggregate.pairs} pairs -> "
             f"model {record.name} {record.version} {record.state.value}"
@@ -373,7 +442,7 @@ class RoundRunner:
         )
         summary = {
             "outcome": outcome, "message": message, "candidate": record.version,
-            "aggregate": aggregate.to_dict(),
+            "aggregate": aggregate.to_dict(), "momentum": momentum,
             "state": record.state.value, "metrics": _plain(metrics),
             "release": result.release.sequence if result.release is not None else None,
         }  # fmt: skip

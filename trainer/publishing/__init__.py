@@ -14,7 +14,7 @@ from trainer.publishing.errors import (
     PublishError,
     ReleaseInputError,
 )
-from trainer.publishing.gate import HIGHER_IS_BETTER, GateDecision, GateRule, decide
+from trainer.publishing.gate import HIGHER_IS_BETTER, GateDecision, GateRule, MetricGuard, decide
 from trainer.publishing.metrics import evaluate_run, read_metrics
 from trainer.publishing.publisher import (
     PublishResult,
@@ -34,6 +34,7 @@ __all__ = [
     "CandidateMetricsError",
     "GateDecision",
     "GateRule",
+    "MetricGuard",
     "ModelGateError",
     "ModelServer",
     "PublishConflictError",

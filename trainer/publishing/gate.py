@@ -6,6 +6,15 @@ worse (an EPE of at most 1.05 times the latest's); a negative value asks for an 
 (-0.01: an EPE of at most 0.99 times the latest's). With no promoted version yet, the candidate
 passes. The comparison is only meaningful when both were scored on the same held-out data; the
 manifest's ``training.eval_data`` says which data that was.
+
+A rule may also carry **guards** (:class:`MetricGuard`): other metrics that must not get worse
+than the latest's by more than an absolute margin (``acc_r`` may fall by at most 0.01, say). The
+candidate passes only if the main metric and every guard pass, and the reason names each metric
+that failed. A guard is judged only when the latest promoted model recorded that metric (a
+model scored before the metric existed, or by a ``--metrics`` file without it, has nothing to
+compare with: the reason says "not compared"); a candidate without it is an error, like a
+candidate without the main metric. Federated rounds use guards (``ROUND_GATE`` in
+:mod:`trainer.federated.rounds`); every publishing path goes through :func:`decide`.
 """
 
 from __future__ import annotations
@@ -13,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, TypeGuard
 
 from shared.catalog.records import ModelRecord
 from trainer.publishing.errors import CandidateMetricsError
@@ -23,11 +32,40 @@ HIGHER_IS_BETTER: Final = frozenset({"acc_s", "acc_r", "miou"})
 
 
 @dataclass(frozen=True)
+class MetricGuard:
+    """A metric that may get worse than the latest's by at most ``max_worsening`` (absolute)."""
+
+    metric: str
+    max_worsening: float = 0.0
+
+    def __post_init__(self) -> None:
+        value = self.max_worsening
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+            raise CandidateMetricsError(
+                f"gate guard {self.metric!r}: the allowed worsening {value!r} must be >= 0"
+            )
+
+    def judge(self, candidate: float, baseline: float) -> tuple[bool, str]:
+        """Whether ``candidate`` is within the margin of ``baseline``, and the sentence why."""
+        higher = self.metric in HIGHER_IS_BETTER
+        worse = baseline - candidate if higher else candidate - baseline
+        passed = worse <= self.max_worsening
+        moved = ("fell" if higher else "rose") if worse > 0 else "did not get worse"
+        return passed, (
+            f"{self.metric} {candidate:.6g} against {baseline:.6g}: {moved}"
+            + (f" by {worse:.6g}" if worse > 0 else "")
+            + ("" if passed else f", more than the allowed {self.max_worsening:g}")
+        )
+
+
+@dataclass(frozen=True)
 class GateRule:
-    """Which metric decides, and how much worse than the latest promoted model is allowed."""
+    """Which metric decides, how much worse than the latest promoted model is allowed, and the
+    other metrics guarded by an absolute margin (none by default)."""
 
     metric: str = "epe_m"
     max_regression: float = 0.0
+    guards: tuple[MetricGuard, ...] = ()
 
     @property
     def higher_is_better(self) -> bool:
@@ -49,7 +87,7 @@ class GateDecision:
 def metric_value(metrics: Mapping[str, Any], metric: str, what: str) -> float:
     """One finite metric from ``metrics``, or CandidateMetricsError."""
     value = metrics.get(metric)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if not _finite(value):
         raise CandidateMetricsError(
             f"{what} has no finite metric {metric!r} (has {sorted(metrics)})"
         )
@@ -78,4 +116,23 @@ def decide(rule: GateRule, metrics: Mapping[str, Any], latest: ModelRecord | Non
         f"{rule.metric} {candidate:.6g} against {baseline:.6g} of {latest.version}: {relation} "
         f"{allowed} (limit {limit:.6g})"
     )
-    return GateDecision(passed, reason, rule.metric, candidate, baseline, latest.version)
+    failed = [] if passed else [rule.metric]
+    notes = []
+    for guard in rule.guards:
+        if not _finite(latest.metrics.get(guard.metric)):
+            notes.append(f"{guard.metric} not compared ({latest.version} did not record it)")
+            continue
+        value = metric_value(metrics, guard.metric, "the candidate")
+        ok, sentence = guard.judge(value, float(latest.metrics[guard.metric]))
+        notes.append(sentence)
+        if not ok:
+            failed.append(guard.metric)
+    if notes:
+        reason = "; ".join([reason, *notes])
+    if failed:
+        reason = f"failed on {', '.join(failed)}: {reason}"
+    return GateDecision(not failed, reason, rule.metric, candidate, baseline, latest.version)
+
+
+def _finite(value: Any) -> TypeGuard[int | float]:
+    return not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)

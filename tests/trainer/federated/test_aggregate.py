@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.federated import DEFAULT_MAX_PAIRS, UpdateRejectedError
+from shared.federated import DEFAULT_MAX_PAIRS
 from trainer.federated import (
     AggregationError,
     RoundRules,
@@ -60,14 +60,26 @@ def test_integer_tensors_are_rounded_back_to_their_dtype() -> None:
     assert merged["count"].tolist() == [12]
 
 
-def test_every_update_is_checked_again() -> None:
+def test_every_update_is_checked_again_and_a_bad_one_is_refused_by_name() -> None:
     ref = base()
+    good = shifted_by(ref, 1.0)
     bad = {"w": ref["w"], "b": np.array([np.nan, 0, 0], np.float32)}
-    with pytest.raises(UpdateRejectedError, match="car-b"):
-        fedavg(ref, [VehicleUpdate("car-a", 1, ref), VehicleUpdate("car-b", 1, bad)], 10)
+    merged, summary = fedavg(
+        ref, [VehicleUpdate("car-a", 1, good), VehicleUpdate("car-b", 1, bad)], 10
+    )
+    assert summary.vehicles == ("car-a",)
+    assert list(summary.refused) == ["car-b"]
+    assert "NaN" in summary.refused["car-b"]
+    assert "car-b" in summary.refused["car-b"]
+    for name in ref:
+        np.testing.assert_allclose(merged[name], good[name], rtol=0, atol=1e-6)
     far = {"w": ref["w"] + 100.0, "b": ref["b"]}
-    with pytest.raises(UpdateRejectedError, match="max_delta_norm"):
-        fedavg(ref, [VehicleUpdate("car-a", 1, far)], 10)
+    merged, summary = fedavg(ref, [VehicleUpdate("car-a", 1, far)], 10)
+    assert summary.vehicles == ()
+    assert summary.pairs == 0
+    assert "max_delta_norm" in summary.refused["car-a"]
+    for name in ref:  # nothing left: the aggregate is the base
+        np.testing.assert_array_equal(merged[name], ref[name])
 
 
 def test_nothing_twice_or_empty_is_aggregated() -> None:

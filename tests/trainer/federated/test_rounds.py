@@ -412,7 +412,7 @@ def test_a_round_left_with_too_few_updates_once_outliers_are_out_is_abandoned(
     runner.open = open_and_collect_three  # type: ignore[method-assign]
     result = Round(runner).join()
     assert result.outcome == "abandoned"
-    assert "2 of 3 updates are not outliers; 3 needed" in result.message
+    assert "2 of 3 updates are left after the checks and screens; 3 needed" in result.message
     assert list(result.summary["refused"]) == ["car-c"]
     assert fleet.catalog.latest_promoted(MODEL).version == "v1"  # type: ignore[union-attr]
 

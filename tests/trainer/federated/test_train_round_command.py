@@ -26,7 +26,8 @@ from tests.trainer.data.drives import shared_data
 from tests.trainer.federated.test_rounds import fetch_spec_with, local_weights, send
 from tests.trainer.publishing.checkpoints import make_run
 from tests.waiting import wait_until
-from trainer.commands.train_round import register
+from trainer.commands.train_round import COMBINERS, register
+from trainer.federated import COMBINERS as FEDERATED_COMBINERS
 from trainer.federated import RoundRules
 from trainer.federated.rounds import ROUND_GATE
 from trainer.publishing import evaluate_run, publish
@@ -241,6 +242,22 @@ def test_the_commands_pair_cap_default_is_the_specs_and_the_edges() -> None:
     assert parsed.max_pairs == DEFAULT_MAX_PAIRS == EdgeSettings().fed_max_pairs
     assert parsed.outlier_factor == RoundRules().outlier_factor
     assert parsed.max_regression == ROUND_GATE.max_regression < 0  # a round must improve
+
+
+def test_the_commands_aggregation_and_gate_defaults_are_the_round_rules() -> None:
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    parsed = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m"])
+    rules = RoundRules()
+    for field in ("combiner", "trim_fraction", "clip_norm", "clip_factor", "min_cosine",
+                  "momentum_beta", "server_lr"):  # fmt: skip
+        assert getattr(parsed, field) == getattr(rules, field), field
+    assert COMBINERS == FEDERATED_COMBINERS
+    guards = {g.metric: g.max_worsening for g in ROUND_GATE.guards}
+    assert guards == {"acc_r": parsed.max_accr_drop, "miou": parsed.max_miou_drop}
+    with pytest.raises(SystemExit):
+        parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m",
+                           "--combiner", "mode"])  # fmt: skip
 
 
 def test_a_round_candidate_must_improve_by_the_required_margin() -> None:

@@ -4,13 +4,16 @@ counted, and leaves nothing staged or stored; its federated updates are still ta
 from __future__ import annotations
 
 import functools
+import hashlib
+import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from shared.federated import dump_update
-from shared.protocol import UploadRef
+from shared.protocol import UploadRef, chunk_fields, sign_request
+from shared.transport import ingest_chunk_key, request
 from shared.transport.errors import RemoteRefusedError
 from tests.ingest.client import read_chunks, upload_ref
 from tests.ingest.conftest import Fleet
@@ -101,3 +104,29 @@ def test_a_no_upload_vehicles_federated_update_is_still_taken(
                         dump_update(shifted(base, 0.01)))  # fmt: skip
     assert reply.duplicate is False
     assert [u.vehicle_id for u in fleet.catalog.list_updates(spec.round_id)] == ["car-a"]
+
+
+def test_the_refusal_comes_before_the_chunk_is_hashed_or_checked(
+    fleet: Fleet, good_log: Path
+) -> None:
+    """A corrupted chunk of the wrong size is refused as uploads_off, not chunk_corrupt: the
+    bytes are never looked at."""
+    fleet.catalog.set_vehicle_uploads("car-a", False)
+    ref = upload_ref(good_log, CHUNK)
+    _, data = next(iter(read_chunks(good_log, CHUNK)))
+    garbled = bytes(b ^ 0xFF for b in data[:1000])  # neither its hash nor its size
+    claimed = hashlib.sha256(data).hexdigest()
+    key = ingest_chunk_key("car-a", "log-1", 0)
+    auth = sign_request(
+        fleet.keys["car-a"], key, garbled, vehicle="car-a", now_ns=time.time_ns(),
+        fields=chunk_fields(ref, data, claimed), payload_sha256=claimed,
+    )  # fmt: skip
+    refused(functools.partial(request, fleet.session, key, garbled, attachment=auth, timeout_s=20))
+    assert refused_uploads_off(fleet, "chunk") == 1
+    assert (
+        fleet.service.metrics.value(
+            "visc_ingest_rejections_total", kind="chunk", reason="chunk_corrupt"
+        )
+        == 0
+    )
+    assert staged_bytes(fleet) == 0

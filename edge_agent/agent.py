@@ -21,6 +21,10 @@ of the source, tapped on its way to the recorder; see :mod:`edge_agent.inference
 With ``edge.uploads`` false (the no-upload fleet mode, docs/privacy.md) the uploader never
 starts, so no log leaves the vehicle; telemetry, liveliness, model fetches and federated updates
 go on, and the deleter evicts the oldest logs when the spool is full (none will ever be uploaded).
+
+With ``edge.labelling.enabled`` an offline ``labelling`` daemon labels the spool's closed logs
+with the labeler's own functions while no segment is recorded (:mod:`edge_agent.labelling`):
+niced by ``edge.labelling.nice`` on its own thread, shards in ``SPOOL/labels``.
 """
 
 from __future__ import annotations
@@ -57,6 +61,7 @@ from shared.transport.messages import JSON_ENCODING
 if TYPE_CHECKING:  # torch loads only when a model runs
     from edge_agent.federated import FederatedClient, FedResult
     from edge_agent.inference import Inference, RadarTap
+    from edge_agent.labelling import LabellingResult, SpoolLabeller
     from edge_agent.model_client import ModelClient
     from edge_agent.model_runtime import ModelSlot
 
@@ -104,6 +109,11 @@ class EdgeAgent:
         # No-upload mode: no log ever reaches the server, so a full spool evicts the oldest.
         evict = settings.allow_evict_unuploaded or not settings.uploads
         self.deleter = Deleter(self.spool, settings.quota_bytes, evict)
+        self.labeller: SpoolLabeller | None = None
+        if settings.labelling.enabled:
+            from edge_agent.labelling import SpoolLabeller
+
+            self.labeller = SpoolLabeller(self.spool, settings.labelling, stop=self.stop)
         self.session: zenoh.Session | None = None
         self.uploader: Uploader | None = None
         self.telemetry: Telemetry | None = None
@@ -218,6 +228,18 @@ class EdgeAgent:
                   detail=result.describe())  # fmt: skip
         return result
 
+    def labelling_step(self) -> LabellingResult:
+        """One labelling step on this thread, niced once; an event for each log it finished."""
+        assert self.labeller is not None  # only in the daemon table when it exists
+        self.labeller.lower_priority()
+        result = self.labeller.step()
+        if result.log is not None:
+            level = logging.INFO if result.outcome == "labelled" else logging.WARNING
+            event(logger, f"edge_label_{result.outcome}", level, log=result.log,
+                  pairs=result.n_pairs, seconds=round(result.seconds, 2),
+                  detail=result.detail)  # fmt: skip
+        return result
+
     def model_step(self) -> Any:
         """One model-client step, with an event when the model changes or is refused."""
         assert self.model_client is not None  # only in the daemon table when it exists
@@ -262,6 +284,11 @@ class EdgeAgent:
     def offline_daemons(self) -> list[Daemon]:
         """The daemons that run with or without a session: recorder, deleter."""
         table = [Daemon("deleter", self.deleter.step, 1.0, idle=("ok", "full"))]
+        if self.labeller is not None:
+            idle = ("idle", "recording", "busy", "stopped")
+            table.append(
+                Daemon("labelling", self.labelling_step, self.settings.labelling.poll_s, idle)
+            )
         if self.recorder is not None:
             recorder = self.recorder
             table.insert(
@@ -319,8 +346,17 @@ class EdgeAgent:
             "ignored_replies": self.uploader.client.ignored_replies if self.uploader else 0,
             "recording": self.recorder is not None and not self.deleter.full.is_set(),
             "dropped_messages": self.recorder.dropped if self.recorder is not None else 0,
+            **self._labelling_report(),
             **self._model_report(),
         }
+
+    def _labelling_report(self) -> dict[str, Any]:
+        """The labelling part of telemetry: how many logs are labelled, pending, failed."""
+        if self.labeller is None:
+            return {}
+        from edge_agent.labelling import labelling_counts
+
+        return {"labelling": labelling_counts(self.spool).model_dump(exclude={"failures"})}
 
     def _model_report(self) -> dict[str, Any]:
         """The model part of telemetry: what runs, what was refused, the last problem."""

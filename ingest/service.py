@@ -359,6 +359,10 @@ class IngestService:
             raise ConflictError(
                 f"{key}: another chunk is already held at index {k.index} of this upload"
             ) from err
+        if stored and self.limits.staging_store and self._registered(k, ref.log_sha256, key):
+            # Another replica committed the log while this chunk was written: drop what this
+            # write left (its commit listed the chunks before), so no staged object outlives it.
+            self.staging.remove_upload(k.vehicle, k.log, ref.log_sha256)
         if stored:
             self.metrics.chunks.labels("stored").inc()
             self.metrics.chunk_bytes.inc(len(payload))

@@ -63,6 +63,7 @@ CLAIM_SCHEMA: Final = 1
 SCRATCH: Final = "scratch"
 _CHUNK_SUFFIX: Final = ".chunk"
 _READ_BLOCK: Final = 1 << 20
+_UPLOAD_DEPTH: Final = 4
 
 Span = tuple[int, int]
 
@@ -303,10 +304,16 @@ class StoreStaging:
                 self.store.delete(key)
 
     def _uploads(self) -> Iterator[str]:
-        """The prefix of every staged upload (one with a claim)."""
+        """The prefix of every staged upload: any with an object, a claim or not (a chunk a
+        replica wrote after a commit elsewhere dropped the upload has none)."""
+        last = None
         for key in self.store.list_keys(STAGING_ROOT):
-            if key.endswith(f"/{STAGED_CLAIM}"):
-                yield key.removesuffix(STAGED_CLAIM)
+            if key.count("/") != _UPLOAD_DEPTH:  # not staging/VEHICLE/LOG/SHA256/NAME
+                continue
+            prefix = key.rsplit("/", 1)[0] + "/"
+            if prefix != last:
+                last = prefix
+                yield prefix
 
     def sweep_abandoned(self, older_than_s: float, now: float | None = None) -> int:
         """Drop uploads whose newest object is older than ``older_than_s``; how many.

@@ -18,7 +18,13 @@ from ingest.errors import ConflictError, StagedUploadGoneError, StagingBusyError
 from ingest.quota import QuotaLimits
 from ingest.store_staging import StoreStaging, gap_free, parse_chunk_name
 from shared.config import StoreSettings
-from shared.store import FileStore, ObjectStore, open_store, staged_chunk_key
+from shared.store import (
+    FileStore,
+    ObjectStore,
+    open_store,
+    staged_chunk_key,
+    staged_claim_key,
+)
 
 CHUNK = 4096
 GiB = 1 << 30
@@ -190,6 +196,17 @@ def test_sweep_drops_uploads_idle_past_the_bound_and_leaves_fresh_ones(
     assert b.sweep_abandoned(3600.0, now=4e9) == 1
     assert a.held("car-a", "drive-1", sha, CHUNK) == []
     assert list(store.list_keys("staging/")) == []
+
+
+def test_sweep_also_drops_chunks_left_without_a_claim(store: ObjectStore, tmp_path: Path) -> None:
+    a = replica(store, tmp_path / "a")
+    data = log_bytes()
+    sha = hashlib.sha256(data).hexdigest()
+    write(a, data, 0)
+    store.delete(staged_claim_key("car-a", "drive-1", sha))  # as a late write after a commit
+    store.put_bytes("staging/car-a/drive-1/kept.bin", b"not an upload's")
+    assert a.sweep_abandoned(3600.0, now=4e9) == 1
+    assert list(store.list_keys("staging/")) == ["staging/car-a/drive-1/kept.bin"]
 
 
 def test_each_replica_holds_its_own_directory_and_clears_its_scratch_at_start(

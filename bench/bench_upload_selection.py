@@ -140,10 +140,16 @@ def label(mcap: Path) -> None:
     tmp.rename(shard)
 
 
+def trained(run: Path, steps: int) -> bool:
+    """Whether ``run`` reached ``steps``."""
+    last = run / "last.json"
+    return last.is_file() and int(json.loads(last.read_text())["step"]) >= steps
+
+
 def train(data: Path, run: Path, steps: int, seed: int) -> Path:
     """``visc train flow --supervision visc`` at its defaults but ``--steps``; skipped if done."""
     last = run / "last.json"
-    if last.is_file() and int(json.loads(last.read_text())["step"]) >= steps:
+    if trained(run, steps):
         return run
     run.parent.mkdir(parents=True, exist_ok=True)
     cmd = [VISC, "train", "flow", "--data", str(data), "--supervision", "visc", "--out",
@@ -205,15 +211,11 @@ def choose(pool: list[Segment], scores: dict[str, float], plan: Plan) -> dict[st
 
 
 def jobs(choices: dict[str, list[str]], plan: Plan) -> list[tuple[str, int]]:
-    """(choice, training seed) in the order they train: round r is uncertainty with seed r and
-    random draw r (with seed r), so a run cut short still compares like with like; pool last."""
-    out = []
-    for r in range(max(plan.train_seeds, plan.draws)):
-        if r < plan.train_seeds:
-            out.append(("uncertainty", r))
-        if r < plan.draws:
-            out.append((f"random-{r}", r))
-    return [*out, ("pool", 0)]
+    """(choice, training seed) in the order they train: the uncertainty choice with seed 0,
+    random draw k with seed k, the pool, then the uncertainty choice's other seeds (a run cut
+    short still has the comparison the bench is for)."""
+    first = [("uncertainty", 0), *((f"random-{k}", k) for k in range(plan.draws)), ("pool", 0)]
+    return first + [("uncertainty", seed) for seed in range(1, plan.train_seeds)]
 
 
 def data_folder(work: Path, name: str, segments: list[str], pool_dir: Path) -> Path:
@@ -293,8 +295,12 @@ def results(
         lines.append(f"| {name} | " + " | ".join(map(str, counts))
                      + f" | {np.mean([scores[s] for s in segs]):.3f} | " + " | ".join(terms)
                      + " |")  # fmt: skip
+    from edge_agent.uncertainty import SCORE_CLIP, SCORE_SCALES
+
     pairs = next(iter(methods.values()))["pairs"]
-    lines += ["", f"{pairs} held-out evaluation pairs; pool of {len(pool)} segments."]
+    scales = ", ".join(f"{k} {v:g}" for k, v in SCORE_SCALES.items())
+    lines += ["", f"{pairs} held-out evaluation pairs; pool of {len(pool)} segments; score "
+              f"scales {scales}, clip {SCORE_CLIP:g}."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -306,6 +312,8 @@ def main() -> int:
     parser.add_argument("--train-seeds", type=int, help="seeds of the uncertainty choice (3)")
     parser.add_argument("--until", choices=["label", "vehicle", "score", "train", "eval"],
                         default="eval")  # fmt: skip
+    parser.add_argument("--trained-only", action="store_true",
+                        help="train no more: score the runs already trained")  # fmt: skip
     args = parser.parse_args()
     plan = QUICK if args.quick else FULL
     if args.steps:
@@ -337,7 +345,11 @@ def main() -> int:
     groups: dict[str, list[str]] = {}
     for name, seed in jobs(choices, plan):
         data = data_folder(work, name, choices[name], work / "pool")
-        run = train(data, work / "runs" / f"{data.name}-t{seed}", plan.steps, seed)
+        run = work / "runs" / f"{data.name}-t{seed}"
+        if args.trained_only and not trained(run, plan.steps):
+            say(f"left out {name} t{seed}: not trained (--trained-only)")
+            continue
+        train(data, run, plan.steps, seed)
         rows.append((f"{name} t{seed}", run))
         groups.setdefault(name.split("-")[0], []).append(f"{name} t{seed}")
     if args.until == "train":

@@ -1,6 +1,7 @@
 """``visc edge``: the vehicle daemon (``run``), its queue (``queue``), its read-only status
 (``status``), imports (``upload``), a one-shot model update (``model-update``), the model's
-release state (``model-release``) and a one-shot federated round answer (``fed-update``)."""
+release state (``model-release``), a one-shot federated round answer (``fed-update``) and the
+vehicle's own labelling of its logs (``label``, :mod:`edge_agent.commands.label`)."""
 
 from __future__ import annotations
 
@@ -146,6 +147,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     requeue.add_argument("--pin", action=argparse.BooleanOptionalAction, help="(un)pin")
     requeue.add_argument("--json", action="store_true")
     requeue.set_defaults(func=requeue_command)
+
+    from edge_agent.commands.label import add_label_command  # it uses this module's options
+
+    add_label_command(sub)
 
 
 def _model_options(parser: argparse.ArgumentParser) -> None:

@@ -112,9 +112,9 @@ class SpoolLabeller:
     def step(self) -> LabellingResult:
         """Label one log, or say why not (see the module's docstring)."""
         if self.stop.is_set():
-            return LabellingResult("stopped")
+            return LabellingResult("stopped", detail="the agent is stopping")
         if not self.settings.while_recording and self.recording():
-            return LabellingResult("recording")
+            return LabellingResult("recording", detail="a segment is being recorded")
         with self._locked() as held:
             if not held:
                 return LabellingResult("busy", detail="another labeller holds the spool")

@@ -65,6 +65,22 @@ SAFETENSORS_CONTENT_TYPE: Final = "application/x-safetensors"
 _BASE_CACHE: Final = 4
 
 
+def update_metadata(header: FedUpdateHeader) -> dict[str, str]:
+    """The store metadata of a kept update: its claims, and (when it names them) how many shards
+    it trained on and their labelled share, so the trainer can report them without the request.
+    The shard list itself is not kept there (S3 bounds an object's metadata at 2 KiB)."""
+    metadata = {
+        "n-pairs": str(header.n_pairs),
+        "loss-before": repr(header.loss_before),
+        "loss-after": repr(header.loss_after),
+    }
+    if header.shards is not None:
+        metadata["shards"] = str(len(header.shards))
+    if header.label_quality is not None:
+        metadata["labelled-share"] = repr(header.label_quality.labelled_share)
+    return metadata
+
+
 class FedUpdates:
     """Checks and keeps vehicles' updates to open federated rounds."""
 
@@ -174,11 +190,7 @@ class FedUpdates:
                 payload,
                 sha256=header.sha256,
                 content_type=SAFETENSORS_CONTENT_TYPE,
-                metadata={
-                    "n-pairs": str(header.n_pairs),
-                    "loss-before": repr(header.loss_before),
-                    "loss-after": repr(header.loss_after),
-                },
+                metadata=update_metadata(header),
             )
         except ObjectExistsError as err:
             raise UpdateConflictError(

@@ -59,6 +59,9 @@ def test_an_uploading_vehicle_may_name_only_its_own_logs_in_the_catalog(
                         shards=shards(("log-1", 8)), label_quality=QUALITY)  # fmt: skip
     assert reply.duplicate is False
     assert [u.n_samples for u in fleet.catalog.list_updates(spec.round_id)] == [8]
+    info = fleet.store.head(reply.object_key)
+    assert info is not None
+    assert (info.metadata["shards"], info.metadata["labelled-share"]) == ("1", "0.8")
 
 
 def test_a_no_upload_vehicles_shards_cannot_be_checked_against_the_catalog_and_are_taken(

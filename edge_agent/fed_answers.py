@@ -7,7 +7,10 @@ training again on a spool that has changed meanwhile (another sha256, which inge
 as a conflict). Statuses: ``pending`` (trained, not acknowledged yet), ``sent`` (ingest stored
 it; ``reply`` is its answer), ``refused`` (ingest refused it; ``error`` says why) and
 ``abandoned`` (local training gave no usable update; ``error`` says why). Every status but
-``pending`` is final: the round is skipped from then on.
+``pending`` is final: the round is skipped from then on. ``objective`` is what the vehicle
+trained with (``self`` for answers written before it existed); a ``visc`` answer also keeps the
+label shards trained on and their quality (the update request's ``shards`` and
+``label_quality``, JSON form), so a pending update is resent with the same fields.
 """
 
 from __future__ import annotations
@@ -49,6 +52,9 @@ class FedAnswer(BaseModel):
     loss_after: float | None = None
     train_s: float | None = None
     delta_norm: float | None = None
+    objective: str = "self"
+    shards: list[dict[str, Any]] | None = None
+    label_quality: dict[str, Any] | None = None
     reply: dict[str, Any] | None = None
     error: str = ""
     updated_at: str = ""

@@ -9,10 +9,14 @@ One :meth:`FederatedClient.step`:
 3. skips a round answered before (``SPOOL/fed/{round}.json``, :mod:`edge_agent.fed_answers`);
 4. checks that the round's base (version and sha256) is the model the vehicle runs, and that the
    round is still open;
-5. reads up to :meth:`FederatedClient.pair_limit` consecutive radar frame pairs (its own
-   ``max_pairs`` or the spec's, whichever is smaller) from the spool's segments and fine-tunes
-   a copy of the running network on them (:func:`edge_agent.local_training.
-   train_locally`: the spec's steps, learning rate and batch, at least ``min_pairs`` pairs);
+5. trains a copy of the running network with the spec's steps, learning rate, batch and
+   FedProx ``proximal_mu`` on at least ``min_pairs`` and at most
+   :meth:`FederatedClient.pair_limit` pairs (its own ``max_pairs`` or the spec's, whichever is
+   smaller), by the spec's ``objective``: ``self``, consecutive radar frame pairs from the
+   spool's segments with L_self (:func:`edge_agent.local_training.train_locally`); ``visc``,
+   the vehicle's own label shards (newest log first, :func:`edge_agent.labelling.
+   labelled_logs`) with the full VISC objective (:func:`edge_agent.local_visc.
+   visc_update_from_shards`), the update then naming the shards and their label quality;
 6. checks the update as ingest will (:func:`shared.federated.check_update`: finite, same
    tensors, within ``max_delta_norm``), keeps it on disk with a ``pending`` answer, and sends it
    as one signed request to ``visc/v1/ingest/{vehicle}/fed/{round}/update`` (retried with the
@@ -20,7 +24,8 @@ One :meth:`FederatedClient.step`:
 
 A ``pending`` answer found at the next step (a crash or a network failure after training) is
 sent again with the same bytes, so a round is trained at most once and answered idempotently.
-Raw radar data never leaves the vehicle: only the weights do.
+Raw radar data, images and labels never leave the vehicle: only the weights (and, for a VISC
+round, the shards' log ids, sha256 and pair counts and their label-quality figures) do.
 """
 
 from __future__ import annotations
@@ -29,15 +34,18 @@ import hashlib
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import zenoh
 
 from edge_agent.errors import LocalTrainingError, SpoolError, StoppedError, TooFewLocalPairsError
 from edge_agent.fed_answers import FED_DIR, FedAnswer, FedAnswers
-from edge_agent.local_training import TrainingPlan, train_locally
+from edge_agent.labelling import labelled_logs
+from edge_agent.local_training import LocalUpdate, TrainingPlan, train_locally
+from edge_agent.local_visc import visc_update_from_shards
 from edge_agent.model_runtime import LoadedModel
 from edge_agent.radar_frames import spool_pairs
 from edge_agent.spool import Spool
@@ -45,10 +53,12 @@ from shared.errors import InvalidInputError, NotFoundError, RefusedError, Unavai
 from shared.federated import (
     FedUpdateHeader,
     FedUpdateReply,
+    LabelQuality,
     RoundClosedError,
     RoundSignatureError,
     RoundSpec,
     RoundSpecError,
+    ShardUse,
     UpdateRejectedError,
     check_open,
     check_update,
@@ -82,8 +92,9 @@ class FedResult:
         a = self.answer
         if self.outcome == "sent" and a is not None and a.reply is not None:
             dup = " (duplicate)" if a.reply.get("duplicate") else ""
+            loss = "L_self" if a.objective == "self" else f"{a.objective.upper()} loss"
             return (
-                f"{where}trained {a.steps} steps on {a.n_pairs} pairs, L_self "
+                f"{where}trained {a.steps} steps on {a.n_pairs} pairs, {loss} "
                 f"{a.loss_before:.4f} -> {a.loss_after:.4f} in {a.train_s or 0:.1f}s; sent "
                 f"{a.size} bytes, stored at {a.reply.get('object_key')}{dup}"
             )
@@ -113,6 +124,8 @@ class FederatedClient:
     """Answers the open federated round of model ``name`` for the vehicle ``signer`` signs for.
 
     ``model`` returns the model the vehicle runs now (the slot's current one), or None.
+    ``shard_files`` returns the label shard files a VISC round trains on, in the order to use
+    them (by default the spool's labelled logs' shards, newest log first).
     """
 
     def __init__(
@@ -132,6 +145,7 @@ class FederatedClient:
         threads: int = 1,
         stop: threading.Event | None = None,
         wall_clock: Callable[[], float] = time.time,
+        shard_files: Callable[[], Sequence[Path]] | None = None,
     ) -> None:
         self.session = session
         self.signer = signer
@@ -148,6 +162,7 @@ class FederatedClient:
         self.threads = threads
         self.stop = stop
         self.wall_clock = wall_clock
+        self.shard_files = shard_files or self.spool_shards
         self.answers = FedAnswers(spool.root / FED_DIR)
         self.last: FedResult | None = None
 
@@ -218,18 +233,43 @@ class FederatedClient:
         """
         return max(min(self.max_pairs, spec.max_pairs), spec.min_pairs)
 
-    def train_and_send(self, spec: RoundSpec, loaded: LoadedModel) -> FedResult:
-        """Train on the spool's pairs, check the update, keep it as pending, send it."""
-        rid = spec.round_id
-        found = spool_pairs(self.spool, self.topics, self.pair_limit(spec))
+    def spool_shards(self) -> list[Path]:
+        """The label shards of the spool's labelled logs, newest log first."""
+        return [entry.shard for entry in reversed(labelled_logs(self.spool))]
+
+    def local_update(self, spec: RoundSpec, loaded: LoadedModel) -> LocalUpdate:
+        """Train a copy of the running network as the spec asks, on this vehicle's own data.
+
+        Raises:
+            TooFewLocalPairsError: the spool holds too few pairs (or labelled pairs) yet.
+            LocalTrainingError, StoppedError: as the training functions do.
+        """
+        limit = self.pair_limit(spec)
         plan = TrainingPlan(
             spec.local_steps, spec.learning_rate, spec.batch_pairs, spec.min_pairs,
-            seed=round_seed(rid, self.vehicle), threads=self.threads,
+            seed=round_seed(spec.round_id, self.vehicle), threads=self.threads,
+            proximal_mu=spec.proximal_mu,
         )  # fmt: skip
+        if spec.objective == "visc":
+            shards = list(self.shard_files())
+            try:
+                return visc_update_from_shards(loaded.network, shards, plan, max_pairs=limit,
+                                               stop=self.stop)  # fmt: skip
+            except TooFewLocalPairsError as err:
+                raise TooFewLocalPairsError(f"{err} (from {len(shards)} label shards)") from err
+        found = spool_pairs(self.spool, self.topics, limit)
         try:
-            update = train_locally(loaded.network, found.pairs, plan, stop=self.stop)
+            return train_locally(loaded.network, found.pairs, plan, stop=self.stop)
+        except TooFewLocalPairsError as err:
+            raise TooFewLocalPairsError(f"{err} (from {len(found.logs)} logs)") from err
+
+    def train_and_send(self, spec: RoundSpec, loaded: LoadedModel) -> FedResult:
+        """Train on the vehicle's data, check the update, keep it as pending, send it."""
+        rid = spec.round_id
+        try:
+            update = self.local_update(spec, loaded)
         except TooFewLocalPairsError as err:  # the spool may hold enough at the next poll
-            return FedResult("skipped", rid, f"{err} (from {len(found.logs)} logs)")
+            return FedResult("skipped", rid, str(err))
         except StoppedError as err:
             return FedResult("stopped", rid, str(err))
         except LocalTrainingError as err:
@@ -246,6 +286,9 @@ class FederatedClient:
             sha256=sha256_bytes(payload), size=len(payload), n_pairs=update.n_pairs,
             steps=update.steps, loss_before=update.loss_before, loss_after=update.loss_after,
             train_s=round(update.seconds, 3), delta_norm=stats.delta_norm,
+            objective=update.objective,
+            shards=[s.to_json() for s in update.shards] if update.shards else None,
+            label_quality=update.quality.to_json() if update.quality is not None else None,
             updated_at=utc_stamp(self.wall_clock()),
         )  # fmt: skip
         self.answers.keep_weights(rid, payload)
@@ -260,9 +303,13 @@ class FederatedClient:
         """Send the pending update (retried while the network fails); record the reply."""
         rid = spec.round_id
         key = fed_update_key(self.vehicle, rid)
-        header = FedUpdateHeader(rid, answer.sha256, answer.size, answer.n_pairs,
-                                 float(answer.loss_before or 0.0),
-                                 float(answer.loss_after or 0.0))  # fmt: skip
+        header = FedUpdateHeader(
+            rid, answer.sha256, answer.size, answer.n_pairs, float(answer.loss_before or 0.0),
+            float(answer.loss_after or 0.0),
+            shards=tuple(ShardUse(**s) for s in answer.shards) if answer.shards else None,
+            label_quality=(LabelQuality(**answer.label_quality)
+                           if answer.label_quality is not None else None),
+        )  # fmt: skip
         try:
             reply = signed_request(
                 self.session, self.signer, key, payload, header.to_fields(),

@@ -558,8 +558,14 @@ class IngestService:
         )  # fmt: skip
         return record
 
-    def _drop_mismatch(self, k: IngestKey, key: str, ref: UploadRef, found: str) -> LogHashError:
+    def _drop_mismatch(
+        self, k: IngestKey, key: str, ref: UploadRef, found: str
+    ) -> LogHashError | StagedUploadGoneError:
         """Drop an upload whose chunks cannot make the claimed log; the error to raise."""
+        if self.limits.staging_store and self._registered(k, ref.log_sha256, key) is not None:
+            # Another replica committed it and dropped its chunks while this one read them: not
+            # the upload's fault (commit() answers from the catalog).
+            return StagedUploadGoneError(f"{key}: committed by another replica meanwhile")
         self.staging.remove_upload(k.vehicle, k.log, ref.log_sha256)
         return LogHashError(
             f"{key}: the chunks make {found}, not the {ref.log_size} bytes with sha256 "

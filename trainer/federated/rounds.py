@@ -40,6 +40,7 @@ from radarflow.model import ModelConfig, build_model
 from shared.catalog import Catalog, RoundBusyError, RoundState
 from shared.federated import (
     DEFAULT_MAX_PAIRS,
+    Objective,
     RoundSpec,
     RoundSpecError,
     load_update,
@@ -127,6 +128,10 @@ class RoundRules:
     min_cosine: float = 0.0
     momentum_beta: float = 0.0
     server_lr: float = 1.0
+    #: What the vehicles train with ("self": radar-only L_self; "visc": the VISC objective on
+    #: their own label shards) and FedProx's mu (0 = off); both signed in the spec.
+    objective: Objective = "self"
+    proximal_mu: float = 0.0
 
     def __post_init__(self) -> None:
         n = self.min_updates
@@ -137,7 +142,8 @@ class RoundRules:
         try:  # the spec's own checks, so the rules and the spec never disagree
             RoundSpec("check", "check", "v0", "0" * 64, utc_stamp(0), utc_stamp(60),
                       self.local_steps, self.learning_rate, self.batch_pairs, self.min_pairs,
-                      self.max_delta_norm, self.max_pairs)  # fmt: skip
+                      self.max_delta_norm, self.max_pairs, objective=self.objective,
+                      proximal_mu=self.proximal_mu)  # fmt: skip
         except RoundSpecError as err:
             raise RoundRulesError(str(err).replace("round spec 'check': ", "")) from err
         try:
@@ -257,6 +263,8 @@ class RoundRunner:
                 min_pairs=rules.min_pairs,
                 max_delta_norm=rules.max_delta_norm,
                 max_pairs=rules.max_pairs,
+                objective=rules.objective,
+                proximal_mu=rules.proximal_mu,
             ),
             self.private_key,
         )

@@ -161,6 +161,9 @@ class VehicleStatus(_Record):
     labelling: LabellingCounts = Field(
         default_factory=LabellingCounts, description="the vehicle's own labelling (additive)"
     )
+    uploads: bool = Field(
+        True, description="edge.uploads: false is the no-upload fleet mode (additive)"
+    )
 
     def to_json(self) -> str:
         return self.model_dump_json(by_alias=True, indent=1)
@@ -181,6 +184,13 @@ class VehicleStatus(_Record):
 
     def model(self, name: str) -> InstalledModel | None:
         return next((m for m in self.models if m.name == name), None)
+
+
+#: What ``visc edge status``, ``queue`` and ``upload`` say in the no-upload fleet mode.
+NO_UPLOAD_LINE: Final = (
+    "uploads off (edge.uploads = false, the no-upload fleet mode): logs stay on this vehicle "
+    "and none is sent"
+)
 
 
 def status_lines(status: VehicleStatus) -> list[str]:
@@ -224,11 +234,16 @@ def status_lines(status: VehicleStatus) -> list[str]:
             + f"; {lab.pairs} pairs, {lab.shard_bytes} bytes of shards"
         )
         lines += [f"  label failed: {log}: {why}" for log, why in lab.failures.items()]
+    if not status.uploads:
+        lines.append(NO_UPLOAD_LINE)
     return lines + [f"problem: {problem}" for problem in status.problems]
 
 
-def vehicle_status(spool: Path, vehicle: str, model: str | None = None) -> VehicleStatus:
-    """The status of the spool at ``spool`` (all models, or only ``model``).
+def vehicle_status(
+    spool: Path, vehicle: str, model: str | None = None, *, uploads: bool = True
+) -> VehicleStatus:
+    """The status of the spool at ``spool`` (all models, or only ``model``); ``uploads`` is the
+    vehicle's ``edge.uploads`` (a setting, not in the spool).
 
     Raises:
         SpoolMissingError: there is no such folder.
@@ -251,6 +266,7 @@ def vehicle_status(spool: Path, vehicle: str, model: str | None = None) -> Vehic
         rounds=rounds,
         problems=tuple(problems),
         labelling=labelling_counts(view),
+        uploads=uploads,
     )
 
 

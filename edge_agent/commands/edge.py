@@ -12,7 +12,7 @@ import sys
 import threading
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Final
+from typing import Any
 
 from edge_agent.agent import EdgeAgent
 from edge_agent.errors import EdgeConfigError
@@ -22,7 +22,7 @@ from edge_agent.settings import EdgeAgentSettings
 from edge_agent.sources import ReplaySource, SensorMessage, SimSource
 from edge_agent.spool import Spool
 from edge_agent.state import SpoolLogState
-from edge_agent.status import read_queue, status_lines, vehicle_status
+from edge_agent.status import NO_UPLOAD_LINE, read_queue, status_lines, vehicle_status
 from shared.cli import settings_from_args
 from shared.errors import InvalidInputError, NotFoundError, UnavailableError
 from shared.ids import model_name
@@ -245,13 +245,6 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
-#: What ``visc edge queue``, ``status`` and ``upload`` say in the no-upload fleet mode.
-NO_UPLOAD_LINE: Final = (
-    "uploads off (edge.uploads = false, the no-upload fleet mode): logs stay on this vehicle "
-    "and none is sent"
-)
-
-
 def queue_row(state: SpoolLogState) -> dict[str, Any]:
     """One log of the queue as a JSON-ready row."""
     return {
@@ -317,14 +310,14 @@ def status_command(args: argparse.Namespace) -> int:
     """Print the vehicle's status (:func:`edge_agent.status.vehicle_status`); exit 4 when the
     spool folder does not exist."""
     settings = _settings(args)
-    status = vehicle_status(settings.spool_dir, settings.edge.vehicle, args.model)
+    status = vehicle_status(
+        settings.spool_dir, settings.edge.vehicle, args.model, uploads=settings.edge.uploads
+    )
     if args.json:
         print(status.to_json())
         return 0
     for line in status_lines(status):
         print(line)
-    if not settings.edge.uploads:
-        print(NO_UPLOAD_LINE)
     return 0
 
 

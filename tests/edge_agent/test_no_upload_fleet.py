@@ -17,10 +17,10 @@ from typing import Any
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from edge_agent.commands.edge import NO_UPLOAD_LINE
 from edge_agent.ingest_client import IngestClient, vehicle_signer
 from edge_agent.settings import EdgeSettings
 from edge_agent.spool import Spool
+from edge_agent.status import NO_UPLOAD_LINE, VehicleStatus
 from edge_agent.uploader import Uploader
 from shared.catalog import open_catalog
 from shared.config import CatalogSettings, ZenohSettings
@@ -125,6 +125,7 @@ def test_a_no_upload_vehicle_keeps_its_logs_sends_telemetry_and_a_forced_log_is_
         assert [(row["log"], row["state"]) for row in queue["logs"]] == [(log, "recorded")]
         assert NO_UPLOAD_LINE in edge_cli(fleet, "queue").stdout
         assert NO_UPLOAD_LINE in edge_cli(fleet, "status").stdout
+        assert VehicleStatus.from_json(edge_cli(fleet, "status", "--json").stdout).uploads is False
         # Ingest saw no log request of the vehicle at all: nothing refused, nothing kept.
         for kind in ("status", "chunk", "commit"):
             assert (

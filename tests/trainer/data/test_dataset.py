@@ -1,4 +1,5 @@
-"""Frame-pair datasets: padding and masks, the split by log, and every supervision mode."""
+"""Frame-pair datasets: truncation, the split by log, and every supervision mode (the padding
+collate is radarflow.data's: tests/radarflow/data/test_batch.py)."""
 
 from __future__ import annotations
 
@@ -19,8 +20,6 @@ from trainer.data import (
     DataNotFoundError,
     LogFiles,
     PairDataset,
-    bucket,
-    collate,
     find_logs,
     log_samples,
     sample_from_label,
@@ -31,53 +30,6 @@ from trainer.data import (
 def _samples(pairs: int = 3) -> list:
     shard = synthetic_shard(pairs=pairs)
     return [sample_from_label(p, shard.log_id, i) for i, p in enumerate(shard.pairs())]
-
-
-def test_collate_pads_to_the_bucket_with_masks_of_the_real_points() -> None:
-    samples = _samples(3)  # 30, 37, 44 frame-1 points; 27, 34, 41 frame-2 points
-    batch = collate(samples, buckets=(32, 48, 64))
-    assert batch.pc1.shape == (3, 48, 5)
-    assert batch.pc2.shape == (3, 48, 5)
-    assert batch.mask1.sum(dim=1).tolist() == [30, 37, 44]
-    assert batch.mask2.sum(dim=1).tolist() == [27, 34, 41]
-    assert torch.all(batch.pc1[~batch.mask1] == 0)
-    np.testing.assert_array_equal(batch.pc1[1, :37].numpy(), samples[1].pc1)
-
-
-def test_padding_carries_no_target_weight() -> None:
-    batch = collate(_samples(3), buckets=(64,))
-    assert batch.targets.confidence is not None
-    assert batch.targets.dyn_selected is not None
-    assert batch.targets.optical_selected is not None
-    pad = ~batch.mask1
-    assert torch.all(batch.targets.confidence[pad] == 0)
-    assert not batch.targets.dyn_selected[pad].any()
-    assert not batch.targets.optical_selected[pad].any()
-
-
-def test_invalid_targets_become_zero_not_nan() -> None:
-    batch = collate(_samples(2))
-    assert batch.targets.dyn_flow is not None
-    assert batch.targets.optical_flow is not None
-    assert torch.isfinite(batch.targets.dyn_flow).all()
-    assert torch.isfinite(batch.targets.optical_flow).all()
-
-
-def test_targets_map_onto_the_objective_fields() -> None:
-    batch = collate(_samples(2))
-    targets = batch.targets
-    assert targets.R is not None
-    assert targets.R.shape == (2, 3, 3)
-    assert targets.dt is batch.dt
-    assert targets.pose_weight is not None
-    assert torch.allclose(targets.pose_weight, torch.tensor([0.9, 0.9]))
-
-
-def test_bucket_is_the_smallest_that_holds() -> None:
-    assert bucket(1) == 128
-    assert bucket(128) == 128
-    assert bucket(129) == 256
-    assert bucket(900) == 900
 
 
 def test_dataset_truncates_clouds_and_targets_together() -> None:

@@ -43,6 +43,7 @@ from trainer.commands.schedule import run_on_schedule
 
 if TYPE_CHECKING:
     from trainer.federated import RoundResult
+    from trainer.publishing import GateRule
 
 logger = logging.getLogger("visc.train.round")
 
@@ -153,7 +154,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 def run(args: argparse.Namespace) -> int:
     """Run one round, or rounds on a schedule until a stop signal."""
     from trainer.federated import RoundRules, RoundRunner
-    from trainer.publishing import GateRule, MetricGuard, evaluate_run, read_metrics
+    from trainer.publishing import evaluate_run, read_metrics
 
     settings = settings_from_args(args)
     if args.connect:
@@ -171,11 +172,7 @@ def run(args: argparse.Namespace) -> int:
         trim_fraction=args.trim_fraction, clip_norm=args.clip_norm, clip_factor=args.clip_factor,
         min_cosine=args.min_cosine, momentum_beta=args.momentum_beta, server_lr=args.server_lr,
     )  # fmt: skip
-    guards = tuple(
-        MetricGuard(metric, drop)
-        for metric, drop in (("acc_r", args.max_accr_drop), ("miou", args.max_miou_drop))
-        if drop >= 0
-    )
+
     private_key = load_private_key(args.key)
     if args.eval_data is not None:
         eval_data = args.eval_data
@@ -204,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
         runner = RoundRunner(
             session, store, catalog, model=args.model, private_key=private_key, rules=rules,
             evaluate=evaluate, work_dir=args.work_dir or settings.data_dir.expanduser() / "fed",
-            gate=GateRule(args.gate_metric, args.max_regression, guards), eval_data=eval_name,
+            gate=round_gate(args), eval_data=eval_name,
             ttl_s=args.expires_in, stop=stop, progress=progress,
         )  # fmt: skip
         return run_on_schedule(
@@ -215,6 +212,19 @@ def run(args: argparse.Namespace) -> int:
             logger,
             "fed",
         )
+
+
+def round_gate(args: argparse.Namespace) -> GateRule:
+    """The gate of the command's rounds: ``--gate-metric`` by ``--max-regression``, with acc_r
+    and miou guarded by ``--max-accr-drop`` and ``--max-miou-drop`` (a negative one: off)."""
+    from trainer.publishing import GateRule, MetricGuard
+
+    guards = tuple(
+        MetricGuard(metric, drop)
+        for metric, drop in (("acc_r", args.max_accr_drop), ("miou", args.max_miou_drop))
+        if drop >= 0
+    )
+    return GateRule(args.gate_metric, args.max_regression, guards)
 
 
 def _report(result: RoundResult, as_json: bool) -> int:

@@ -26,7 +26,7 @@ from tests.trainer.data.drives import shared_data
 from tests.trainer.federated.test_rounds import fetch_spec_with, local_weights, send
 from tests.trainer.publishing.checkpoints import make_run
 from tests.waiting import wait_until
-from trainer.commands.train_round import COMBINERS, register
+from trainer.commands.train_round import COMBINERS, register, round_gate
 from trainer.federated import COMBINERS as FEDERATED_COMBINERS
 from trainer.federated import RoundRules
 from trainer.federated.rounds import ROUND_GATE
@@ -253,8 +253,10 @@ def test_the_commands_aggregation_and_gate_defaults_are_the_round_rules() -> Non
                   "momentum_beta", "server_lr"):  # fmt: skip
         assert getattr(parsed, field) == getattr(rules, field), field
     assert COMBINERS == FEDERATED_COMBINERS
-    guards = {g.metric: g.max_worsening for g in ROUND_GATE.guards}
-    assert guards == {"acc_r": parsed.max_accr_drop, "miou": parsed.max_miou_drop}
+    assert round_gate(parsed) == ROUND_GATE  # the command's default gate is the round gate
+    loose = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m",
+                               "--max-accr-drop", "-1", "--max-miou-drop", "0.05"])  # fmt: skip
+    assert [(g.metric, g.max_worsening) for g in round_gate(loose).guards] == [("miou", 0.05)]
     with pytest.raises(SystemExit):
         parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m",
                            "--combiner", "mode"])  # fmt: skip

@@ -33,13 +33,16 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import json
 import os
 import secrets
 import shutil
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
@@ -64,6 +67,7 @@ SCRATCH: Final = "scratch"
 _CHUNK_SUFFIX: Final = ".chunk"
 _READ_BLOCK: Final = 1 << 20
 _UPLOAD_DEPTH: Final = 4
+_PREFETCH: Final = 8
 
 Span = tuple[int, int]
 
@@ -232,30 +236,27 @@ class StoreStaging:
     def seal(self, vehicle: str, log: str, log_sha256: str) -> Sealed:
         """Read the gap-free run of chunks from offset 0 into a local file, hashing it.
 
+        The file is not fsynced here: the store makes what it takes durable itself (the file
+        store fsyncs the file it links; S3 copies it).
+
         Raises:
-            StagedUploadGoneError: a chunk vanished or changed while it was read.
+            StagedUploadGoneError: a chunk vanished, or was corrupt in the store (then it is
+                dropped, so the vehicle sends it again).
         """
         prefix = staged_upload_prefix(vehicle, log, log_sha256)
         path = self._scratch_path(vehicle, log, log_sha256)
         digest = hashlib.sha256()
         size = 0
+        keys = [
+            staged_chunk_key(vehicle, log, log_sha256, offset, length)
+            for offset, length in gap_free(self._spans(vehicle, log, log_sha256))
+        ]
         try:
             with path.open("xb") as out:
-                for offset, length in gap_free(self._spans(vehicle, log, log_sha256)):
-                    for block in self.store.iter_chunks(
-                        staged_chunk_key(vehicle, log, log_sha256, offset, length), _READ_BLOCK
-                    ):
-                        out.write(block)
-                        digest.update(block)
-                        size += len(block)
-                out.flush()
-                os.fsync(out.fileno())
-        except (ObjectNotFoundError, ChecksumMismatchError) as err:
-            path.unlink(missing_ok=True)
-            raise StagedUploadGoneError(
-                f"{prefix}: a staged chunk vanished or changed during the commit (another "
-                "replica committed this upload, or it was swept); ask status, commit again"
-            ) from err
+                for block in self._read_in_order(keys):
+                    out.write(block)
+                    digest.update(block)
+                    size += len(block)
         except BaseException:
             path.unlink(missing_ok=True)
             raise
@@ -265,6 +266,39 @@ class StoreStaging:
         if old is not None:
             old.path.unlink(missing_ok=True)
         return Sealed(path, size)
+
+    def _read_in_order(self, keys: list[str]) -> Iterator[bytes]:
+        """The chunk objects' bytes in order, up to ``_PREFETCH`` read at once (on S3, GETs
+        in parallel; memory: that many chunks)."""
+        if not keys:
+            return
+        with ThreadPoolExecutor(min(_PREFETCH, len(keys)), "staged-chunk-read") as pool:
+            left = iter(keys)
+            window: deque[Future[bytes]] = deque(
+                pool.submit(self._chunk_bytes, key) for key in itertools.islice(left, _PREFETCH)
+            )
+            while window:
+                data = window.popleft().result()
+                following = next(left, None)
+                if following is not None:
+                    window.append(pool.submit(self._chunk_bytes, following))
+                yield data
+
+    def _chunk_bytes(self, key: str) -> bytes:
+        """One chunk object's bytes, checked against its sha256."""
+        try:
+            return self.store.get_bytes(key)
+        except ObjectNotFoundError as err:
+            raise StagedUploadGoneError(
+                f"{key} vanished during the commit (another replica committed this upload, or "
+                "it was swept); ask status, commit again"
+            ) from err
+        except ChecksumMismatchError as err:
+            with contextlib.suppress(ObjectNotFoundError):
+                self.store.delete(key)
+            raise StagedUploadGoneError(
+                f"{key} was corrupt in the store and is dropped; ask status, send it again"
+            ) from err
 
     def log_sha256(self, vehicle: str, log: str, log_sha256: str, size: int) -> str | None:
         """The sha256 of the sealed file's first ``size`` bytes (hashed while it was read)."""

@@ -141,7 +141,7 @@ def test_a_gap_stops_the_assembly_so_the_size_check_refuses_it(
     assert sealed.size == CHUNK  # only the run from offset 0
 
 
-def test_a_chunk_changed_under_the_commit_is_gone_not_assembled(tmp_path: Path) -> None:
+def test_a_chunk_corrupt_in_the_store_is_dropped_not_assembled(tmp_path: Path) -> None:
     store = FileStore(tmp_path / "store")
     a = replica(store, tmp_path / "a")
     data = log_bytes()
@@ -151,9 +151,27 @@ def test_a_chunk_changed_under_the_commit_is_gone_not_assembled(tmp_path: Path) 
     path = store.root / staged_chunk_key("car-a", "drive-1", sha, CHUNK, CHUNK)
     os.chmod(path, stat.S_IRUSR | stat.S_IWUSR)
     path.write_bytes(bytes(CHUNK))  # the object no longer holds what it recorded
-    with pytest.raises(StagedUploadGoneError, match="vanished or changed"):
+    with pytest.raises(StagedUploadGoneError, match="corrupt in the store and is dropped"):
         a.seal("car-a", "drive-1", sha)
     assert list(a.scratch.iterdir()) == []
+    assert a.held("car-a", "drive-1", sha, CHUNK) == [0, 2, 3]  # index 1 is sent again
+    assert write(a, data, 1)
+    assert a.seal("car-a", "drive-1", sha).path.read_bytes() == data
+
+
+def test_a_chunk_gone_under_the_commit_is_gone_not_assembled(tmp_path: Path) -> None:
+    store = FileStore(tmp_path / "store")
+    a = replica(store, tmp_path / "a")
+    data = log_bytes(20 * CHUNK)  # more chunks than are read at once
+    sha = hashlib.sha256(data).hexdigest()
+    for index in range(len(chunks_of(data))):
+        write(a, data, index)
+    store.delete(staged_chunk_key("car-a", "drive-1", sha, 15 * CHUNK, CHUNK))
+    assert a.seal("car-a", "drive-1", sha).size == 15 * CHUNK  # the run up to the gap
+    listed = a._spans("car-a", "drive-1", sha)
+    store.delete(staged_chunk_key("car-a", "drive-1", sha, 3 * CHUNK, CHUNK))
+    with pytest.raises(StagedUploadGoneError, match="vanished during the commit"):
+        list(a._read_in_order([staged_chunk_key("car-a", "drive-1", sha, *s) for s in listed]))
 
 
 def test_remove_upload_by_one_replica_leaves_nothing_for_the_other_and_is_idempotent(

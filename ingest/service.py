@@ -44,6 +44,13 @@ that cannot succeed.
 Crash safety: the store is write-once with idempotent same-hash puts and the catalog's
 registration and job enqueue are idempotent, so a commit interrupted anywhere is finished by the
 agent simply sending the commit again.
+
+Staging is this process's directory (:class:`~ingest.staging.Staging`, one process per
+directory) or, with ``ingest.staging_store``, the object store
+(:class:`~ingest.store_staging.StoreStaging`): then any number of replicas on one store and
+catalog serve every upload, each request reaching each replica. Chunk writes are idempotent
+across them, a commit's log object and registration are write-once, and a replica whose commit
+finds the chunks gone because another committed the log answers from the catalog.
 """
 
 from __future__ import annotations

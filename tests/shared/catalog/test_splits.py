@@ -9,14 +9,20 @@ from shared.catalog import Catalog, CatalogInputError, SplitPart, open_catalog
 from shared.catalog.factory import open_backend
 from shared.catalog.schema import MIGRATIONS, migrate, schema_version
 from shared.config import CatalogSettings
-from tests.shared.catalog.builders import seed_logs
+from tests.shared.catalog.builders import KEY_HEX, log_record, seed_logs
 
 
 def test_a_v3_catalog_with_logs_upgrades_and_records_the_split(catalog_url: str) -> None:
     backend = open_backend(CatalogSettings(url=catalog_url))
     assert migrate(backend, now=0.0, migrations=MIGRATIONS[:3]) == (1, 2, 3)
+    with backend.transaction() as tx:  # the v3 vehicles table, without later columns
+        tx.execute(
+            "INSERT INTO vehicles (vehicle_id, public_key, created_at) VALUES (?, ?, ?)",
+            ("car-1", KEY_HEX, 100.0),
+        )
     old = Catalog(backend, clock=lambda: 100.0)
-    seed_logs(old, 3)
+    for i in range(3):
+        old.register_log(log_record("car-1", f"log-{i:04d}"))
     old.close()
     with open_catalog(CatalogSettings(url=catalog_url), clock=lambda: 200.0) as upgraded:
         assert schema_version(upgraded.backend) == MIGRATIONS[-1].version

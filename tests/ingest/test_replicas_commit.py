@@ -19,7 +19,7 @@ from ingest.staging import Sealed
 from ingest.store_staging import Span, StoreStaging
 from shared.catalog import Catalog, open_catalog
 from shared.protocol import CommitReply, CommitRequest, UploadRef, generate_keypair
-from shared.store import ObjectStore, log_key, open_store
+from shared.store import ObjectStore, log_key, open_store, quarantine_key
 from shared.transport import ingest_commit_key, parse_ingest_key
 from tests.ingest.client import read_chunks, upload_ref
 from tests.ingest.conftest import ingest_settings
@@ -73,8 +73,8 @@ def replicas(tmp_path: Path) -> Iterator[tuple[IngestService, IngestService]]:
             thing.close()
 
 
-def staged(service: IngestService, tmp_path: Path) -> UploadRef:
-    log = write_drive_log(tmp_path / "drive.mcap", seconds=3)
+def staged(service: IngestService, tmp_path: Path, imu_hz: float = 100.0) -> UploadRef:
+    log = write_drive_log(tmp_path / "drive.mcap", seconds=3, imu_hz=imu_hz)
     ref = upload_ref(log, CHUNK)
     for index, data in read_chunks(log, CHUNK):
         service.staging.write_chunk(
@@ -126,3 +126,20 @@ def test_a_commit_whose_chunks_another_replica_committed_and_dropped_answers_fro
     assert (reply.state, reply.duplicate) == ("committed", True)
     assert_one_log(b, ref)
     assert list(racing.scratch.iterdir()) == []
+
+
+def test_a_log_failing_validation_is_quarantined_once_through_either_replica(
+    replicas: tuple[IngestService, IngestService], tmp_path: Path
+) -> None:
+    a, b = replicas
+    ref = staged(b, tmp_path, imu_hz=20.0)  # under ingest.validation.min_imu_hz
+    first, second = commit(a, ref), commit(b, ref)
+    assert (first.state, first.duplicate) == ("quarantined", False)
+    assert (second.state, second.duplicate) == ("quarantined", True)
+    assert any("imu" in reason for reason in first.reasons)
+    (record,) = a.catalog.list_logs()
+    assert record.object_key == quarantine_key("car-a", "drive-1")
+    assert a.catalog.list_jobs() == []
+    assert a.store.head(quarantine_key("car-a", "drive-1")) is not None
+    assert a.store.head(log_key("car-a", "drive-1")) is None
+    assert list(a.store.list_keys("staging/")) == []

@@ -15,7 +15,13 @@ import pytest
 
 from shared.federated import dump_update
 from shared.ids import sha256_bytes
-from tests.trainer.federated.vehicles import base_model, held_out_loss, state, trained_weights
+from tests.trainer.federated.vehicles import (
+    base_model,
+    held_out_epe,
+    held_out_loss,
+    state,
+    trained_weights,
+)
 from trainer.federated import (
     COSINE_OFF,
     AggregationRule,
@@ -143,16 +149,18 @@ def test_an_update_built_on_a_stale_base_is_refused_by_name(
     assert round_base in summary.refused[ATTACKER]
 
 
-def test_the_held_out_loss_of_the_attacked_aggregate_is_within_2_percent_of_the_honest(
+def test_held_out_loss_and_epe_of_the_attacked_aggregate_are_within_2_percent_of_the_honest(
     fleet: tuple[Weights, dict[str, Weights]],
 ) -> None:
     base, trained = fleet
     rule = RoundRules().aggregation
-    honest = held_out_loss(aggregate(base, honest_updates(trained), NO_CAP, rule)[0])
+    honest_weights, _ = aggregate(base, honest_updates(trained), NO_CAP, rule)
+    honest = (held_out_loss(honest_weights), held_out_epe(honest_weights))
     for attack in ("sign_flip", "scaled_x100", "large_noise"):
         bad = VehicleUpdate(ATTACKER, 32, ATTACKS[attack](base, trained[ATTACKER]))
         merged, _ = aggregate(base, [*honest_updates(trained), bad], NO_CAP, rule)
-        assert held_out_loss(merged) == pytest.approx(honest, rel=0.02), attack
+        got = (held_out_loss(merged), held_out_epe(merged))
+        assert got == pytest.approx(honest, rel=0.02), attack
 
 
 def test_the_defence_matters_mean_without_screens_or_clipping_fails_the_x100_attack(
@@ -166,6 +174,7 @@ def test_the_defence_matters_mean_without_screens_or_clipping_fails_the_x100_att
     assert relative_error(base, merged, honest) > 10  # the attacker's delta dominates
     assert (summary.refused, summary.clipped) == ({}, {})  # and nobody noticed
     assert held_out_loss(merged) > 10 * held_out_loss(honest)
+    assert held_out_epe(merged) > 1.5 * held_out_epe(honest)
 
 
 @pytest.mark.parametrize("attack", ["sign_flip", "scaled_x10", "scaled_x100", "large_noise"])
@@ -183,3 +192,4 @@ def test_the_median_alone_holds_the_held_out_loss_where_the_screens_are_off(
     assert summary.vehicles == (*HONEST, ATTACKER)
     assert relative_error(base, merged, honest) < 0.3
     assert held_out_loss(merged) == pytest.approx(held_out_loss(honest), rel=0.02)
+    assert held_out_epe(merged) == pytest.approx(held_out_epe(honest), rel=0.02)

@@ -29,15 +29,17 @@ def state(model: RadarFlowNet) -> dict[str, np.ndarray]:
     return {k: v.detach().cpu().numpy().copy() for k, v in model.state_dict().items()}
 
 
-def scenes(seed: int, pairs: int = 4) -> tuple[torch.Tensor, torch.Tensor]:
-    """``pairs`` radar frame pairs (B, N, 5) ``(x, y, z, v_r, rcs)`` of a forward-driving radar."""
+def scenes(seed: int, pairs: int = 4) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``pairs`` radar frame pairs (B, N, 5) ``(x, y, z, v_r, rcs)`` of a radar driving forward
+    along x, and each pair's speed (B,) in m/s."""
     rng = np.random.default_rng(seed)
     pc1 = np.zeros((pairs, POINTS, 5), np.float32)
     pc2 = np.zeros_like(pc1)
+    speeds = np.zeros(pairs, np.float32)
     for b in range(pairs):
         xyz = np.column_stack([rng.uniform(4, 30, POINTS), rng.uniform(-10, 10, POINTS),
                                rng.uniform(-1, 2, POINTS)])  # fmt: skip
-        speed = rng.uniform(5.0, 12.0)
+        speeds[b] = speed = rng.uniform(5.0, 12.0)
         ego = np.array([speed, 0.0, 0.0])
         unit = xyz / np.linalg.norm(xyz, axis=1, keepdims=True)
         pc1[b, :, :3] = xyz
@@ -46,7 +48,7 @@ def scenes(seed: int, pairs: int = 4) -> tuple[torch.Tensor, torch.Tensor]:
         pc2[b, :, :3] = xyz - ego * DT + rng.normal(0, 0.02, (POINTS, 3))
         pc2[b, :, 3] = pc1[b, :, 3]
         pc2[b, :, 4] = pc1[b, :, 4]
-    return torch.from_numpy(pc1), torch.from_numpy(pc2)
+    return torch.from_numpy(pc1), torch.from_numpy(pc2), torch.from_numpy(speeds)
 
 
 def self_loss(model: RadarFlowNet, pc1: torch.Tensor, pc2: torch.Tensor) -> torch.Tensor:
@@ -58,9 +60,22 @@ def held_out_loss(weights: Mapping[str, np.ndarray], seed: int = 999) -> float:
     """L_self of ``weights`` on held-out scenes (a cheap metric of the aggregate)."""
     model = base_model()
     model.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in weights.items()})
-    pc1, pc2 = scenes(seed, pairs=8)
+    pc1, pc2, _ = scenes(seed, pairs=8)
     with torch.no_grad():
         return float(self_loss(model, pc1, pc2))
+
+
+def held_out_epe(weights: Mapping[str, np.ndarray], seed: int = 999) -> float:
+    """Mean end-point error (m) of ``weights`` on held-out scenes against the true flow, which
+    for a static world is the ego motion's, ``-v_ego * DT``, at every point."""
+    model = base_model()
+    model.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in weights.items()})
+    pc1, pc2, speeds = scenes(seed, pairs=8)
+    truth = torch.zeros_like(pc1[..., :3])
+    truth[..., 0] = -speeds[:, None] * DT
+    with torch.no_grad():
+        flow = model(pc1, pc2).flow
+    return float((flow - truth).norm(dim=-1).mean())
 
 
 def trained_weights(base: Mapping[str, np.ndarray], seed: int, steps: int = 3,
@@ -70,7 +85,7 @@ def trained_weights(base: Mapping[str, np.ndarray], seed: int, steps: int = 3,
     model.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in base.items()})
     torch.manual_seed(seed)
     optimiser = torch.optim.Adam(model.parameters(), lr=lr)
-    pc1, pc2 = scenes(seed)
+    pc1, pc2, _ = scenes(seed)
     for _ in range(steps):
         optimiser.zero_grad()
         self_loss(model, pc1, pc2).backward()

@@ -33,35 +33,34 @@ the comparison), so a stopped run resumes. Training runs in this process on one 
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import shutil
-import subprocess
-import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from fed_steps import (
+    RoundOutcome,
+    compare,
+    drive,
+    fedavg_with,
+    lself_update,
+    run_rounds,
+    say,
+    write_aggregate,
+)
 
-from edge_agent.federated import round_seed
-from edge_agent.local_training import TrainingPlan, mean_loss, train_locally
+from edge_agent.local_training import mean_loss
 from edge_agent.radar_frames import RadarPair, log_pairs
 from radarflow.losses import SelfSupervisedLoss
-from radarflow.model import RadarFlowNet, build_model
+from radarflow.model import RadarFlowNet
 from shared.catalog import ModelRecord, ModelState
-from shared.federated import dump_update, load_update
-from shared.files import write_atomic, write_text_atomic
 from shared.logs import TopicNames
 from trainer.data import find_logs
-from trainer.federated import RoundRules, VehicleUpdate, fedavg
+from trainer.federated import RoundRules, VehicleUpdate
 from trainer.publishing import GateRule, decide
-from trainer.training import load_model, save_checkpoint
-
-VISC = str(Path(sys.executable).with_name("visc"))
-SIM_VEHICLE = "sim-car-000"  # the folder visc sim writes one drive into
+from trainer.training import load_model
 
 
 @dataclass(frozen=True)
@@ -78,119 +77,22 @@ class Arm:
         return cls(name, float(factor), int(rounds))
 
 
-def say(line: str) -> None:
-    print(f"{time.strftime('%H:%M:%S')} {line}", flush=True)
-
-
-def drive(drives: Path, seed: int, seconds: float) -> Path:
-    """Simulate vehicle drive ``seed`` into ``drives`` unless it exists; its MCAP path."""
-    folder = drives / f"s{seed}"
-    mcap = folder / f"urban-car-s{seed}-000.mcap"
-    if mcap.is_file():
-        return mcap
-    tmp = drives / f".s{seed}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    cmd = [VISC, "sim", "--scenario", "urban-car", "--seconds", str(seconds), "--seed",
-           str(seed), "--no-depth", "--out", str(tmp)]  # fmt: skip
-    say(" ".join(cmd))
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    folder.mkdir(parents=True, exist_ok=True)
-    # Benchmark scratch, no fsync: a drive a power cut tears is simulated again after deleting it.
-    for f in (tmp / SIM_VEHICLE).iterdir():
-        f.rename(folder / f.name)  # the MCAP last: its presence marks the drive as done
-    shutil.rmtree(tmp)
-    return mcap
-
-
-def network_with(config_from: RadarFlowNet, weights: dict[str, np.ndarray]) -> RadarFlowNet:
-    """A network of ``config_from``'s architecture holding ``weights``."""
-    net = build_model(config_from.config)
-    net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in weights.items()})
-    return net.eval()
-
-
-def vehicle_update(
-    folder: Path,
-    round_id: str,
-    vehicle: str,
-    network: RadarFlowNet,
-    pairs: list[RadarPair],
-    rules: RoundRules,
-    lr: float,
-) -> tuple[VehicleUpdate, dict[str, Any]]:
-    """One vehicle's update to ``round_id`` (trained, or read back if it exists) and its facts."""
-    weights_path = folder / f"{vehicle}.safetensors"
-    facts_path = folder / f"{vehicle}.json"
-    if weights_path.is_file() and facts_path.is_file():
-        facts = json.loads(facts_path.read_text())
-        weights = load_update(weights_path.read_bytes(), str(weights_path))
-        return VehicleUpdate(vehicle, int(facts["n_pairs"]), weights), facts
-    plan = TrainingPlan(rules.local_steps, lr, rules.batch_pairs, rules.min_pairs,
-                        seed=round_seed(round_id, vehicle), threads=1)  # fmt: skip
-    update = train_locally(network, pairs, plan)
-    weights = {k: v.numpy() for k, v in update.state.items()}
-    facts = {"vehicle": vehicle, "round": round_id, "n_pairs": update.n_pairs,
-             "steps": update.steps, "learning_rate": lr, "loss_before": update.loss_before,
-             "loss_after": update.loss_after, "seconds": round(update.seconds, 2)}  # fmt: skip
-    folder.mkdir(parents=True, exist_ok=True)
-    write_atomic(weights_path, dump_update(weights))
-    write_text_atomic(facts_path, json.dumps(facts, indent=2) + "\n")  # last: marks it done
-    say(f"{round_id} {vehicle}: {update.n_pairs} pairs, L_self {update.loss_before:.4f} -> "
-        f"{update.loss_after:.4f} in {update.seconds:.1f}s")  # fmt: skip
-    return VehicleUpdate(vehicle, update.n_pairs, weights), facts
-
-
-def write_aggregate(
-    run: Path, like: RadarFlowNet, merged: dict[str, np.ndarray], data: dict[str, Any]
-) -> None:
-    """The aggregate as a ``best`` checkpoint, as the round runner writes its candidate."""
-    model = network_with(like, merged)
-    save_checkpoint(
-        run, "best", model, torch.optim.Adam(model.parameters()),
-        {"model_config": like.config.to_dict(), "train_config": {"supervision": "federated"},
-         "step": 0, "val_loss": None, "data": data},
-    )  # fmt: skip
-
-
 def run_arm(
     work: Path,
     arm: Arm,
     base: RadarFlowNet,
     vehicles: dict[str, list[RadarPair]],
     rules: RoundRules,
-) -> list[tuple[str, Path, dict[str, Any]]]:
-    """The arm's rounds; for each its row name, checkpoint folder and summary."""
-    out = []
-    current = {k: v.detach().numpy().copy() for k, v in base.state_dict().items()}
+) -> list[RoundOutcome]:
+    """The arm's rounds, each from the previous aggregate."""
     lr = rules.learning_rate * arm.lr_factor
-    for k in range(1, arm.rounds + 1):
-        round_id = f"fedacc-{arm.name}-r{k}"
-        run = work / "runs" / round_id
-        summary_path = run / "round.json"
-        if (run / "best.json").is_file() and summary_path.is_file():
-            summary = json.loads(summary_path.read_text())
-        else:
-            network = network_with(base, current)
-            updates, facts = [], []
-            for vehicle, pairs in vehicles.items():
-                u, f = vehicle_update(work / "updates" / round_id, round_id, vehicle, network,
-                                      pairs, rules, lr)  # fmt: skip
-                updates.append(u)
-                facts.append(f)
-            merged, agg = fedavg(current, updates, rules.max_delta_norm,
-                                 max_pairs=rules.max_pairs,
-                                 outlier_factor=rules.outlier_factor)  # fmt: skip
-            summary = {"round": round_id, "learning_rate": lr, "aggregate": agg.to_dict(),
-                       "vehicles": facts}  # fmt: skip
-            write_aggregate(run, base, merged,
-                            {"federated_round": round_id, "pairs": agg.pairs})  # fmt: skip
-            summary_path.write_text(json.dumps(summary, indent=2) + "\n")
-            say(f"{round_id}: {len(agg.vehicles)} vehicles, {agg.pairs} pairs, delta norm "
-                f"{agg.delta_norm:.4f}, refused {sorted(agg.refused)}")  # fmt: skip
-        model, _ = load_model(run)
-        current = {k2: v.detach().numpy().copy() for k2, v in model.state_dict().items()}
-        out.append((f"fed {arm.name} r{k}", run, summary))
-    return out
+
+    def local(round_id: str, vehicle: str, network: RadarFlowNet) -> tuple[VehicleUpdate, Any]:
+        return lself_update(work / "updates" / round_id, round_id, vehicle, network,
+                            vehicles[vehicle], rules, lr)  # fmt: skip
+
+    return run_rounds(work, f"fedacc-{arm.name}", arm.rounds, base, list(vehicles), local,
+                      fedavg_with(rules))  # fmt: skip
 
 
 def random_control(work: Path, base: RadarFlowNet, like: Path, seed: int = 0) -> Path:
@@ -215,23 +117,6 @@ def random_control(work: Path, base: RadarFlowNet, like: Path, seed: int = 0) ->
     write_aggregate(run, base, merged, {"random_control_of": str(like), "seed": seed})
     say(f"random control of {like}: {run}")
     return run
-
-
-def compare(work: Path, rows: list[tuple[str, Path]], eval_data: Path) -> dict[str, Any]:
-    """One ``visc eval flow --compare`` of every row (skipped when its report matches)."""
-    out = work / "eval"
-    report = out / "eval.json"
-    names = [name for name, _ in rows]
-    if report.is_file():
-        doc: dict[str, Any] = json.loads(report.read_text())
-        if doc.get("order") == names:
-            return doc
-    cmd = [VISC, "eval", "flow", "--data", str(eval_data), "--no-baseline", "--out", str(out),
-           "--compare", *(f"{name}={path}" for name, path in rows)]  # fmt: skip
-    say(" ".join(cmd))
-    subprocess.run(cmd, check=True)
-    result: dict[str, Any] = json.loads(report.read_text())
-    return result
 
 
 def eval_radar_pairs(eval_data: Path) -> list[RadarPair]:
@@ -311,16 +196,17 @@ def main() -> int:
     rows: list[tuple[str, Path]] = [(base_name, args.base)]
     rounds: dict[str, dict[str, Any]] = {}
     for arm in map(Arm.parse, args.arms):
-        for name, run, summary in run_arm(work, arm, base, vehicles, rules):
-            rows.append((name, run))
-            rounds[name] = summary
+        for k, outcome in enumerate(run_arm(work, arm, base, vehicles, rules), start=1):
+            name = f"fed {arm.name} r{k}"
+            rows.append((name, outcome.run))
+            rounds[name] = outcome.summary
     if args.control:
         first = rows[1]
         rows.append((f"random, as {first[0]}", random_control(work, base, first[1])))
     for item in args.reference:
         name, _, path = item.partition("=")
         rows.append((name, Path(path)))
-    doc = compare(work, rows, args.eval_data)
+    doc = compare(work / "eval", rows, args.eval_data)
     held_out = eval_radar_pairs(args.eval_data)
     loss = SelfSupervisedLoss()
     l_self = {name: mean_loss(load_model(path)[0], loss, held_out) for name, path in rows}

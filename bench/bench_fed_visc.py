@@ -1,0 +1,528 @@
+"""Does federated VISC work? Vehicles of a new domain train on their own pseudo-labels. Resumable.
+
+``OMP_NUM_THREADS=1 nice -n 5 .venv/bin/python bench/bench_fed_visc.py --work /tmp/fedvisc
+[--base RUN] [--rounds 3] [--prox 0.01 0.1] [--momentum 0.5 0.9] [--quick]``
+
+1. **Base** (domain A): ``--base RUN``, or trained here: ``visc sim --scenario urban-car``
+   drives (seeds 1701-1706), ``visc label`` each, ``visc train flow --supervision visc`` at the
+   training defaults (early stopping on the held-out log of the default split).
+2. **Vehicles** (domain B, ``suburban-car``: another radar profile, another scene): four drives,
+   one per vehicle (seeds 1801-1804), each labelled with ``visc label`` (the labeler's odometry
+   and supervision libraries, which a vehicle runs on its own logs); validation drives (seeds
+   1811-1812) to choose FedProx μ / server momentum and to gate rounds; held-out drives (seeds
+   1821-1823) read only by the final scoring. No seed is used by another bench.
+3. **Arms**, all from the same base, on the same vehicles and drives, ``--rounds`` K each:
+   ``visc`` (each vehicle's local VISC objective on its own shard, FedAvg), ``visc prox μ`` (the
+   same with FedProx's proximal term), ``visc mom β`` (server momentum), ``L_self`` (today's
+   radar-only rounds, :func:`fed_steps.lself_update`) and ``central`` (the same local VISC
+   training on the union of the four vehicles' pairs, the upper reference, with the federated
+   arm's whole budget of local steps: K x vehicles x ``local_steps``, scored after each K-th).
+   Every round follows today's rules (:class:`trainer.federated.RoundRules` defaults, the
+   edge's seed per round and vehicle) and today's gate (``ROUND_GATE``), judged on the
+   validation drives against the latest promoted model: a promoted round is the next round's
+   base, a rejected one is not (as ``visc train round`` does).
+4. **Scoring**: the base and every round of every arm in ONE ``visc eval flow --compare`` on the
+   held-out drives; per round the gate's verdict (validation) and whether a promoted round
+   lowered held-out EPE; the variant chosen on the validation drives; the bytes each vehicle
+   sent (each update's safetensors bytes + its request: key and signed attachment) against the
+   bytes of the raw log and label shard it kept. ``WORK/results.md`` holds the tables.
+
+Every step is skipped when its output exists, so a stopped run resumes. Training runs in this
+process on one thread; ``--quick`` is a minutes-long smoke run of the whole chain.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from fed_steps import (
+    VISC,
+    Combine,
+    RoundOutcome,
+    Weights,
+    aggregate_with,
+    cached_update,
+    compare,
+    drive,
+    lself_update,
+    network_with,
+    run_rounds,
+    say,
+    weights_of,
+    write_aggregate,
+)
+from flow_tables import heavy, label
+
+from edge_agent.federated import round_seed
+from edge_agent.local_training import TrainingPlan
+from edge_agent.local_visc import read_shard_samples, train_visc_locally, visc_update_from_shards
+from edge_agent.radar_frames import RadarPair, log_pairs
+from radarflow.model import RadarFlowNet
+from shared.catalog import ModelRecord, ModelState
+from shared.federated import FedUpdateHeader, LabelQuality, ShardUse, dump_update
+from shared.files import write_text_atomic
+from shared.logs import TopicNames
+from shared.protocol import Signer, generate_keypair
+from shared.transport.keys import fed_update_key
+from shared.transport.messages import encode_attachment
+from trainer.data import find_logs
+from trainer.evaluation.harness import EvalPair, eval_pairs, evaluate, model_predictor
+from trainer.federated import RoundRules, VehicleUpdate
+from trainer.federated.momentum import apply_momentum
+from trainer.federated.rounds import ROUND_GATE
+from trainer.publishing import GateDecision, decide
+from trainer.training import load_model
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Domains, seeds, lengths and round rules of one run (``FULL`` or ``QUICK``)."""
+
+    base_scenario: str
+    base_seeds: tuple[int, ...]
+    base_seconds: float
+    base_steps: int | None  # None: the training defaults (early stopping)
+    scenario: str
+    vehicle_seeds: tuple[int, ...]
+    seconds: float  # each vehicle's drive
+    val_seeds: tuple[int, ...]
+    eval_seeds: tuple[int, ...]
+    eval_seconds: float  # each validation and held-out drive
+    rounds: int
+    local_steps: int
+    max_pairs: int
+
+    def rules(self) -> RoundRules:
+        """Today's round rules but for the local steps and the pair cap (CPU time)."""
+        return RoundRules(local_steps=self.local_steps, max_pairs=self.max_pairs)
+
+
+FULL = Plan("urban-car", tuple(range(1701, 1707)), 12.0, None, "suburban-car",
+            (1801, 1802, 1803, 1804), 20.0, (1811,), (1821, 1822), 10.0, 3, 25, 48)  # fmt: skip
+QUICK = Plan("urban-car", (1701, 1702), 3.0, 6, "suburban-car", (1801, 1802, 1803, 1804), 3.0,
+             (1811,), (1821,), 3.0, 2, 3, 16)  # fmt: skip
+
+
+def labelled(folder: Path, seeds: Sequence[int], seconds: float, scenario: str) -> list[Path]:
+    """Drives ``seeds`` in ``folder``, each with its label shard beside it; their MCAPs."""
+    mcaps = [drive(folder, seed, seconds, scenario) for seed in seeds]
+    for mcap in mcaps:
+        label(mcap)
+    return mcaps
+
+
+def trained_base(work: Path, plan: Plan) -> Path:
+    """The domain-A VISC base, trained here at the training defaults unless it exists."""
+    run = work / "runs" / "base"
+    if (run / "best.json").is_file() and not (run / ".training").exists():
+        return run
+    data = work / "base-data"
+    labelled(data, plan.base_seeds, plan.base_seconds, plan.base_scenario)
+    run.mkdir(parents=True, exist_ok=True)
+    (run / ".training").touch()
+    cmd = [VISC, "train", "flow", "--data", str(data), "--supervision", "visc", "--out",
+           str(run), "--seed", "0", "--device", "cpu", "--log-every", "50"]  # fmt: skip
+    if plan.base_steps is not None:
+        cmd += ["--steps", str(plan.base_steps), "--val-every", str(plan.base_steps),
+                "--batch-size", "4"]  # fmt: skip
+    if (run / "last.json").is_file():
+        cmd.append("--resume")
+    heavy(cmd, run.with_suffix(".log"))
+    (run / ".training").unlink()
+    return run
+
+
+def val_metrics(run: Path, pairs: Sequence[EvalPair], cache: Path) -> dict[str, Any]:
+    """The harness's figures of ``run`` on the validation ``pairs`` (cached in ``cache``)."""
+    if cache.is_file():
+        cached: dict[str, Any] = json.loads(cache.read_text())
+        return cached
+    model, _ = load_model(run)
+    metrics = evaluate(model_predictor(model), pairs).to_dict()
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(cache, json.dumps(metrics, indent=2) + "\n")
+    return metrics
+
+
+def promoted(version: str, metrics: dict[str, Any]) -> ModelRecord:
+    """A promoted catalog record carrying ``metrics``, as the gate reads the latest model."""
+    return ModelRecord("radar-flow", version, ModelState.PROMOTED, "0" * 64, "", metrics, {},
+                       0.0, 0.0)  # fmt: skip
+
+
+class Gate:
+    """Today's round gate (``ROUND_GATE``) on the validation drives, one per arm.
+
+    A round whose aggregate passes against the latest promoted model is promoted: it becomes
+    the latest, and the next round's base (its momentum buffer too).
+    """
+
+    def __init__(self, pairs: Sequence[EvalPair], base_metrics: dict[str, Any]):
+        self.pairs = pairs
+        self.latest = promoted("base", base_metrics)
+        self.latest_round: str | None = None
+        self.verdicts: dict[str, GateDecision] = {}
+
+    def __call__(self, round_id: str, run: Path) -> bool:
+        metrics = val_metrics(run, self.pairs, run / "val.json")
+        verdict = decide(ROUND_GATE, metrics, self.latest)
+        self.verdicts[round_id] = verdict
+        if verdict.passed:
+            self.latest = promoted(round_id, metrics)
+            self.latest_round = round_id
+        return verdict.passed
+
+
+def server_step(work: Path, rules: RoundRules, gate: Gate) -> Combine:
+    """The round runner's aggregate under ``rules``, then their server momentum (FedAvgM).
+
+    The buffer continues from the latest promoted round's (kept beside its checkpoint), and
+    starts at 0 on the base, as the round runner does (:mod:`trainer.federated.momentum`).
+    """
+    average = aggregate_with(rules)
+    momentum = rules.momentum
+    if momentum.identity:
+        return average
+
+    def combine(
+        round_id: str, current: Weights, updates: list[VehicleUpdate]
+    ) -> tuple[Weights, dict[str, Any]]:
+        merged, summary = average(round_id, current, updates)
+        previous, note = None, "on the base: momentum starts at 0"
+        if gate.latest_round is not None:
+            with np.load(work / "runs" / gate.latest_round / "momentum.npz") as kept:
+                previous = {k: kept[k] for k in kept.files}
+            note = f"continues {gate.latest_round}'s buffer"
+        step = apply_momentum(current, merged, momentum, previous,
+                              previous_round=gate.latest_round, note=note)  # fmt: skip
+        (work / "runs" / round_id).mkdir(parents=True, exist_ok=True)
+        np.savez(work / "runs" / round_id / "momentum.npz", **step.buffer)
+        # From a zero buffer the step is the aggregate itself; keeping its very bytes lets the
+        # next round's vehicles share the plain arm's updates (same base, same seeds).
+        new = step.weights if previous is not None else merged
+        return new, {**summary, "momentum": step.to_dict()}
+
+    return combine
+
+
+def visc_update(
+    folder: Path,
+    seed_key: str,
+    vehicle: str,
+    network: RadarFlowNet,
+    shard: Path,
+    rules: RoundRules,
+    mu: float,
+) -> tuple[VehicleUpdate, dict[str, Any]]:
+    """One vehicle's local VISC update on its own label shard (the edge's function), cached.
+
+    The edge's seed of round ``seed_key`` and ``vehicle`` shuffles its batches.
+    """
+
+    def train() -> tuple[Weights, dict[str, Any]]:
+        plan = TrainingPlan(rules.local_steps, rules.learning_rate, rules.batch_pairs,
+                            rules.min_pairs, seed=round_seed(seed_key, vehicle), threads=1,
+                            proximal_mu=mu)  # fmt: skip
+        update = visc_update_from_shards(network, [shard], plan, max_pairs=rules.max_pairs)
+        say(f"{folder.name} {vehicle}: {update.n_pairs} pairs, VISC loss {update.loss_before:.4f} "
+            f"-> {update.loss_after:.4f} in {update.seconds:.1f}s")  # fmt: skip
+        facts = {"vehicle": vehicle, "round": seed_key, "update_dir": str(folder),
+                 "n_pairs": update.n_pairs,
+                 "steps": update.steps, "proximal_mu": mu, "loss_before": update.loss_before,
+                 "loss_after": update.loss_after, "terms": dict(update.terms),
+                 "seconds": round(update.seconds, 2),
+                 "shards": [s.to_json() for s in update.shards],
+                 "label_quality": update.quality.to_json() if update.quality else None,
+                 }  # fmt: skip
+        return {k: v.numpy() for k, v in update.state.items()}, facts
+
+    return cached_update(folder, vehicle, train)
+
+
+@dataclass(frozen=True)
+class FedArm:
+    """One federated arm: its row name, local objective, FedProx μ and server momentum β."""
+
+    name: str
+    objective: str  # "visc" or "self"
+    mu: float = 0.0
+    beta: float = 0.0
+
+    @property
+    def slug(self) -> str:
+        """The arm's part of its round ids (ids allow letters, digits, ``-``, ``_``, ``.``)."""
+        return (
+            self.objective
+            + (f"-prox{self.mu:g}" if self.mu else "")
+            + (f"-mom{self.beta:g}" if self.beta else "")
+        )
+
+
+def run_arm(
+    work: Path,
+    arm: FedArm,
+    plan: Plan,
+    base: RadarFlowNet,
+    gate: Gate,
+    shards: dict[str, Path],
+    pairs: dict[str, list[RadarPair]],
+) -> list[RoundOutcome]:
+    """The arm's rounds under today's rules, gated on the validation drives."""
+    rules = plan.rules()
+
+    def local(round_id: str, vehicle: str, network: RadarFlowNet) -> tuple[VehicleUpdate, Any]:
+        if arm.objective == "self":
+            return lself_update(work / "updates" / round_id, round_id, vehicle, network,
+                                pairs[vehicle], rules, rules.learning_rate)  # fmt: skip
+        # Keyed by what decides the update (round number, μ, the base's weights), not by the
+        # arm: arms whose bases agree share their vehicles' work (momentum's first rounds).
+        k = round_id.rsplit("-r", 1)[1]
+        digest = hashlib.sha256(dump_update(weights_of(network))).hexdigest()[:16]
+        folder = work / "updates" / f"visc-mu{arm.mu:g}-r{k}-{digest}"
+        return visc_update(folder, f"fedvisc-r{k}", vehicle, network, shards[vehicle], rules,
+                           arm.mu)  # fmt: skip
+
+    step = server_step(work, replace(rules, momentum_beta=arm.beta), gate)
+    return run_rounds(work, f"fedvisc-{arm.slug}", plan.rounds, base, list(shards), local, step,
+                      gate)  # fmt: skip
+
+
+def central(
+    work: Path, plan: Plan, base: RadarFlowNet, shards: dict[str, Path], legs: int = 1
+) -> list[tuple[str, Path, dict[str, Any]]]:
+    """The upper reference: the same local VISC training on the union of the vehicles' pairs.
+
+    The same pairs (each vehicle's first ``max_pairs``), objective, optimiser and learning rate,
+    with the federated arm's whole budget of local steps (rounds x vehicles x ``local_steps``),
+    in ``legs`` equal legs, each a checkpoint (a fresh Adam per leg).
+    """
+    rules = plan.rules()
+    samples = [s for path in shards.values()
+               for s in read_shard_samples([path], rules.max_pairs).samples]  # fmt: skip
+    steps = plan.rounds * len(shards) * plan.local_steps // legs
+    out = []
+    current = weights_of(base)
+    for leg in range(1, legs + 1):
+        run = work / "runs" / f"central-{leg}"
+        facts_path = run / "central.json"
+        if (run / "best.json").is_file() and facts_path.is_file():
+            facts = json.loads(facts_path.read_text())
+        else:
+            train_plan = TrainingPlan(steps, rules.learning_rate, rules.batch_pairs,
+                                      rules.min_pairs, seed=leg, threads=1)  # fmt: skip
+            update = train_visc_locally(network_with(base, current), samples, train_plan)
+            facts = {"leg": leg, "steps": steps, "steps_total": steps * leg,
+                     "n_pairs": update.n_pairs, "loss_before": update.loss_before,
+                     "loss_after": update.loss_after,
+                     "seconds": round(update.seconds, 2)}  # fmt: skip
+            write_aggregate(run, base, {k: v.numpy() for k, v in update.state.items()},
+                            {"central_leg": leg, "pairs": update.n_pairs})  # fmt: skip
+            write_text_atomic(facts_path, json.dumps(facts, indent=2) + "\n")
+            say(f"central leg {leg}: {update.n_pairs} pairs, {steps} steps, VISC loss "
+                f"{update.loss_before:.4f} -> {update.loss_after:.4f} "
+                f"in {update.seconds:.0f}s")  # fmt: skip
+        model, _ = load_model(run)
+        current = weights_of(model)
+        out.append((f"central {steps * leg} steps", run, facts))
+    return out
+
+
+def request_bytes(vehicle: str, round_id: str, payload: bytes, facts: dict[str, Any]) -> int:
+    """The bytes of an update's request besides the payload: its key and signed attachment.
+
+    The attachment is what the edge signs: the auth fields and the header's fields (with the
+    shards trained on and their label quality when the update has them). Zenoh's own framing
+    is not counted.
+    """
+    shards = facts.get("shards")
+    quality = facts.get("label_quality")
+    header = FedUpdateHeader(
+        round_id, hashlib.sha256(payload).hexdigest(), len(payload), int(facts["n_pairs"]),
+        float(facts["loss_before"]), float(facts["loss_after"]),
+        shards=tuple(ShardUse(**s) for s in shards) if shards else None,
+        label_quality=LabelQuality(**quality) if quality else None,
+    )  # fmt: skip
+    fields = header.to_fields()
+    key = fed_update_key(vehicle, round_id)
+    private, _ = generate_keypair()
+    attachment = Signer(vehicle, private).attachment(key, payload, fields)
+    return len(key.encode()) + len(encode_attachment(attachment) or b"")
+
+
+def traffic(outcomes: list[RoundOutcome], logs: dict[str, Path], shards: dict[str, Path]
+            ) -> list[dict[str, Any]]:  # fmt: skip
+    """Per vehicle: bytes sent over the arm's rounds against the log and shard it kept."""
+    rows = []
+    for vehicle, mcap in logs.items():
+        payload = request = 0
+        for o in outcomes:
+            (facts,) = [f for f in o.summary["vehicles"] if f["vehicle"] == vehicle]
+            data = (Path(facts["update_dir"]) / f"{vehicle}.safetensors").read_bytes()
+            payload += len(data)
+            request += request_bytes(vehicle, o.round_id, data, facts)
+        rows.append({"vehicle": vehicle, "rounds": len(outcomes), "payload": payload,
+                     "request": request, "log": mcap.stat().st_size,
+                     "shard": shards[vehicle].stat().st_size})  # fmt: skip
+    return rows
+
+
+KEYS = ("epe_m", "epe_static_m", "epe_dynamic_m", "acc_r", "miou")
+
+
+def round_rows(
+    arm: FedArm, outcomes: list[RoundOutcome], gate: Gate, held: dict[str, Any], base: str
+) -> tuple[list[str], str]:
+    """The arm's table rows and the row name of its latest promoted model after K rounds."""
+    lines, latest = [], base
+    for k, o in enumerate(outcomes, start=1):
+        name = f"{arm.name} r{k}"
+        verdict = gate.verdicts[o.round_id]
+        val = json.loads((o.run / "val.json").read_text())["epe_m"]
+        m = held[name]
+        if verdict.passed:
+            lower = m["epe_m"] < held[latest]["epe_m"]
+            effect = f"{'yes' if lower else 'NO'} ({m['epe_m'] - held[latest]['epe_m']:+.4f})"
+            latest = name
+        else:
+            effect = "–"
+        cells = [f"{m[key]:.4f}" if key == "epe_m" else f"{m[key]:.3f}" for key in KEYS]
+        gate_cell = "promoted" if verdict.passed else "rejected: " + verdict.reason.split(":")[0]
+        lines.append(f"| {name} | {val:.4f} | {gate_cell} | " + " | ".join(cells)
+                     + f" | {effect} |")  # fmt: skip
+    return lines, latest
+
+
+def report(
+    held: dict[str, Any],
+    base_name: str,
+    base_val: dict[str, Any],
+    arms: list[tuple[FedArm, list[RoundOutcome], Gate]],
+    legs: list[tuple[str, Path, dict[str, Any]]],
+    sent: list[dict[str, Any]],
+) -> str:
+    """The Markdown results: per arm and round, the choice on validation, fed/central, bytes."""
+    head = ("| model | val EPE m | gate on val (ROUND_GATE) | held-out EPE m | EPE static | "
+            "EPE dyn | AccR | mIoU | promoted: held-out EPE lower than the latest? |")  # fmt: skip
+    b = held[base_name]
+    lines = [head, "| --- | ---: | --- |" + " ---: |" * 5 + " --- |",
+             f"| {base_name} | {base_val['epe_m']:.4f} | (latest promoted) | "
+             + " | ".join(f"{b[k]:.4f}" if k == "epe_m" else f"{b[k]:.3f}" for k in KEYS)
+             + " | – |"]  # fmt: skip
+    finals: dict[str, str] = {}
+    for arm, outcomes, gate in arms:
+        rows, latest = round_rows(arm, outcomes, gate, held, base_name)
+        lines += rows
+        finals[arm.name] = latest
+    for name, run, _facts in legs:
+        m = held[name]
+        val = json.loads((run / "val.json").read_text())["epe_m"]
+        lines.append(f"| {name} | {val:.4f} | – | "
+                     + " | ".join(f"{m[k]:.4f}" if k == "epe_m" else f"{m[k]:.3f}" for k in KEYS)
+                     + " | – |")  # fmt: skip
+    central_name = legs[-1][0]
+    central_epe = held[central_name]["epe_m"]
+    visc_arms = [a for a, _, _ in arms if a.objective == "visc"]
+    val_of = {a.name: g.latest.metrics["epe_m"] for a, _, g in arms}
+    chosen = min(visc_arms, key=lambda a: val_of[a.name])
+    lines += ["", "Latest promoted model of each arm after its rounds, held-out EPE against "
+              f"{central_name} ({central_epe:.4f} m, the upper reference):", ""]  # fmt: skip
+    for arm, outcomes, _ in arms:
+        final = finals[arm.name]
+        last = f"{arm.name} r{len(outcomes)}"
+        mark = " (chosen on the validation drives)" if arm is chosen else ""
+        epe, last_epe = held[final]["epe_m"], held[last]["epe_m"]
+        lines.append(f"- {arm.name}{mark}: {final}, held-out EPE {epe:.4f} = "
+                     f"{epe / central_epe:.3f}× central; its last aggregate "
+                     f"{last_epe:.4f} = {last_epe / central_epe:.3f}×")  # fmt: skip
+    lines += ["", "| vehicle | rounds | update payloads B | requests B (key + signed "
+              "attachment) | sent B | raw log kept B | label shard kept B | sent / log |",
+              "| --- |" + " ---: |" * 7]  # fmt: skip
+    for row in sent:
+        total = row["payload"] + row["request"]
+        lines.append(f"| {row['vehicle']} | {row['rounds']} | {row['payload']:,} | "
+                     f"{row['request']:,} | {total:,} | {row['log']:,} | {row['shard']:,} | "
+                     f"{total / row['log']:.4f} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument("--work", type=Path, default=Path("/tmp/fedvisc"))
+    parser.add_argument("--base", type=Path, help="domain-A VISC run (default: train one)")
+    parser.add_argument("--base-name", default="base (urban-car VISC)", help="its row name")
+    parser.add_argument("--rounds", type=int, help="rounds per arm (default 3; quick 2)")
+    parser.add_argument("--prox", type=float, nargs="*", default=[],
+                        help="FedProx μ candidates (default none)")  # fmt: skip
+    parser.add_argument("--momentum", type=float, nargs="*", default=[0.5, 0.9],
+                        help="server momentum β candidates")  # fmt: skip
+    parser.add_argument("--until", choices=["data", "rounds", "eval"], default="eval")
+    parser.add_argument("--quick", action="store_true", help="tiny drives and rounds (smoke)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    plan = QUICK if args.quick else FULL
+    if args.rounds:
+        plan = replace(plan, rounds=args.rounds)
+    work: Path = args.work
+    work.mkdir(parents=True, exist_ok=True)
+    base_run: Path = args.base or trained_base(work, plan)
+    mcaps = labelled(work / "vehicles", plan.vehicle_seeds, plan.seconds, plan.scenario)
+    for seeds, split in ((plan.val_seeds, "val"), (plan.eval_seeds, "eval")):
+        for seed in seeds:
+            drive(work / split, seed, plan.eval_seconds, plan.scenario)
+    if args.until == "data":
+        return 0
+    rules = plan.rules()
+    logs = {f"car-{seed}": m for seed, m in zip(plan.vehicle_seeds, mcaps, strict=True)}
+    shards = {v: m.with_name(m.name.removesuffix(".mcap") + ".labels.npz") for v, m in logs.items()}
+    radar = TopicNames().radar
+    pairs = {v: log_pairs(m, radar)[: rules.max_pairs] for v, m in logs.items()}
+    say(f"base {base_run}; rules {rules}; radar pairs per vehicle "
+        + ", ".join(f"{v} {len(p)}" for v, p in pairs.items()))  # fmt: skip
+    base, _ = load_model(base_run)
+    val_pairs = eval_pairs(find_logs(work / "val"))
+    base_val = val_metrics(base_run, val_pairs, work / "base.val.json")
+    plain = [FedArm("visc", "visc"), FedArm("L_self (radar only)", "self")]
+    variants = [FedArm(f"visc prox μ {mu:g}", "visc", mu=mu) for mu in args.prox]
+    variants += [FedArm(f"visc momentum β {b:g}", "visc", beta=b) for b in args.momentum]
+
+    def rounds_of(arm: FedArm) -> tuple[FedArm, list[RoundOutcome], Gate]:
+        gate = Gate(val_pairs, base_val)
+        return arm, run_arm(work, arm, plan, base, gate, shards, pairs), gate
+
+    # The plain arms and the reference first, so a run cut short has the comparison that counts.
+    done = [rounds_of(arm) for arm in plain]
+    legs = central(work, plan, base, shards)
+    done += [rounds_of(arm) for arm in variants]
+    for _name, run, _facts in legs:
+        val_metrics(run, val_pairs, run / "val.json")
+    if args.until == "rounds":
+        return 0
+    rows: list[tuple[str, Path]] = [(args.base_name, base_run)]
+    for arm, outcomes, _ in done:
+        rows += [(f"{arm.name} r{k}", o.run) for k, o in enumerate(outcomes, start=1)]
+    rows += [(name, run) for name, run, _ in legs]
+    held = compare(work / "eval-report", rows, work / "eval")["methods"]
+    sent = traffic(done[0][1], logs, shards)
+    text = report(held, args.base_name, base_val, done, legs, sent)
+    text += (f"\nHeld-out: {held[args.base_name]['pairs']} pairs ({plan.scenario} seeds "
+             f"{', '.join(map(str, plan.eval_seeds))}); validation {len(val_pairs)} pairs (seeds "
+             f"{', '.join(map(str, plan.val_seeds))}); vehicles "
+             + ", ".join(f"{v} ({len(p)} radar pairs)" for v, p in pairs.items())
+             + f"; rules {rules}; gate {ROUND_GATE}\n")  # fmt: skip
+    write_text_atomic(work / "results.md", text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    raise SystemExit(main())

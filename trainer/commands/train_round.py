@@ -4,7 +4,9 @@
 [--duration S] [--local-steps N] [--learning-rate LR] [--batch-pairs B] [--min-pairs P]
 [--max-delta-norm D] [--max-pairs M] [--outlier-factor K] [--combiner C] [--trim-fraction F]
 [--clip-norm X] [--clip-factor Y] [--min-cosine Z] [--momentum-beta B] [--server-lr L]
-[--max-accr-drop A] [--max-miou-drop U] [--every S]`` opens a round (the spec signed with the
+[--max-accr-drop A] [--max-miou-drop U] [--every S]`` (the flags from ``--outlier-factor`` to
+``--max-miou-drop`` override the ``[fed_round]`` settings,
+:mod:`trainer.federated.settings`) opens a round (the spec signed with the
 model signing ``KEY``, so vehicles verify it with the ``KEY.pub`` they trust for releases),
 serves it until ``N`` vehicles have sent updates or ``S`` seconds have passed, aggregates the
 updates (bad ones refused; with 3 or more, updates whose delta norm is over ``K`` times the
@@ -51,12 +53,12 @@ EXIT_CODES = {"promoted": 0, "unchanged": 0, "rejected": GateError.exit_code,
               "abandoned": NotFoundError.exit_code, "failed": 1}  # fmt: skip
 
 
-#: trainer.federated.rounds.ROUND_GATE's ``max_regression`` and guards, and the aggregation
-#: defaults of RoundRules (literals so that `visc` starts without numpy; a test keeps them equal).
+#: trainer.federated.rounds.ROUND_GATE's ``max_regression`` and trainer.federated's combiners
+#: (literals so that `visc` starts without numpy; a test keeps them equal).
 ROUND_MAX_REGRESSION: Final = -0.01
-ROUND_MAX_ACCR_DROP: Final = 0.01
-ROUND_MAX_MIOU_DROP: Final = 0.01
 COMBINERS: Final = ("mean", "trimmed_mean", "median")
+#: The flags that override a field of the ``[fed_round]`` settings (default None: the setting's).
+FED_ROUND = "default: [fed_round] setting, VISC_FED_ROUND__{}"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -83,49 +85,38 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help="most pairs a vehicle trains on and is weighted by (the edge's default too)",
     )  # fmt: skip
     p.add_argument(
-        "--outlier-factor", type=float, default=3.0, metavar="K",
-        help="leave out updates whose delta norm is over K x the median (3+ updates; 0 = off)",
-    )  # fmt: skip
-    agg = p.add_argument_group("aggregation (docs/federated.md, 'Robust aggregation')")
-    agg.add_argument(
-        "--combiner", choices=COMBINERS, default="mean",
-        help="mean: FedAvg, pair-weighted; trimmed_mean / median: coordinate-wise, equal weights",
-    )  # fmt: skip
-    agg.add_argument(
-        "--trim-fraction", type=float, default=0.25, metavar="F",
-        help="trimmed_mean drops floor(F x n) values at each end of every coordinate",
-    )  # fmt: skip
-    agg.add_argument(
-        "--clip-norm", type=float, default=0.0, metavar="X",
-        help="scale deltas longer than X down to X (0 = off)",
-    )  # fmt: skip
-    agg.add_argument(
-        "--clip-factor", type=float, default=0.0, metavar="Y",
-        help="scale deltas longer than Y x the median delta norm down to it (0 = off; >= 1)",
-    )  # fmt: skip
-    agg.add_argument(
-        "--min-cosine", type=float, default=0.0, metavar="Z",
+        "--outlier-factor", type=float, metavar="K",
         help=(
-            "leave out updates whose cosine with the coordinate-wise median delta is below Z "
-            "(3+ updates; -1 = off)"
+            "leave out updates whose delta norm is over K x the median (3+ updates; 0 = off; "
+            + FED_ROUND.format("OUTLIER_FACTOR") + ", 3)"
         ),
     )  # fmt: skip
-    agg.add_argument(
-        "--momentum-beta", type=float, default=0.0, metavar="B",
-        help="server momentum (FedAvgM) m = B m_prev + delta; 0 = off",
-    )  # fmt: skip
-    agg.add_argument(
-        "--server-lr", type=float, default=1.0, metavar="L",
-        help="server learning rate: new = base + L m (1: the aggregate itself)",
-    )  # fmt: skip
-    p.add_argument(
-        "--max-accr-drop", type=float, default=ROUND_MAX_ACCR_DROP, metavar="A",
-        help="the gate refuses a candidate whose acc_r falls by more than A (negative: off)",
-    )  # fmt: skip
-    p.add_argument(
-        "--max-miou-drop", type=float, default=ROUND_MAX_MIOU_DROP, metavar="U",
-        help="the gate refuses a candidate whose miou falls by more than U (negative: off)",
-    )  # fmt: skip
+    agg = p.add_argument_group(
+        "aggregation and gate guards (docs/federated.md, 'Robust aggregation'); each flag "
+        "overrides the [fed_round] setting of its name (VISC_FED_ROUND__NAME)"
+    )
+    for flag, kind, metavar, text in (
+        ("--combiner", str, None,
+         "mean: FedAvg, pair-weighted; trimmed_mean / median: coordinate-wise, equal weights "
+         "(mean)"),
+        ("--trim-fraction", float, "F",
+         "trimmed_mean drops floor(F x n) values at each end of every coordinate (0.25)"),
+        ("--clip-norm", float, "X", "scale deltas longer than X down to X (0 = off; 0)"),
+        ("--clip-factor", float, "Y",
+         "scale deltas longer than Y x the median delta norm down to it (0 = off, or >= 1; 0)"),
+        ("--min-cosine", float, "Z",
+         "leave out updates whose cosine with the coordinate-wise median delta is below Z "
+         "(3+ updates; -1 = off; 0)"),
+        ("--momentum-beta", float, "B",
+         "server momentum (FedAvgM) m = B m_prev + delta (0 = off; 0)"),
+        ("--server-lr", float, "L", "server learning rate: new = base + L m (1)"),
+        ("--max-accr-drop", float, "A",
+         "the gate refuses a candidate whose acc_r falls by more than A (negative: off; 0.01)"),
+        ("--max-miou-drop", float, "U",
+         "the gate refuses a candidate whose miou falls by more than U (negative: off; 0.01)"),
+    ):  # fmt: skip
+        agg.add_argument(flag, type=kind, metavar=metavar, help=text,
+                         choices=COMBINERS if flag == "--combiner" else None)  # fmt: skip
     p.add_argument("--every", type=float, metavar="S", help="start a round every S seconds")
     p.add_argument(
         "--round-id", metavar="ID",
@@ -154,9 +145,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 def run(args: argparse.Namespace) -> int:
     """Run one round, or rounds on a schedule until a stop signal."""
     from trainer.federated import RoundRules, RoundRunner
+    from trainer.federated.settings import FedRoundSettings, with_flags
     from trainer.publishing import evaluate_run, read_metrics
 
-    settings = settings_from_args(args)
+    settings = settings_from_args(args, FedRoundSettings)
+    fed = with_flags(settings.fed_round, vars(args))
     if args.connect:
         settings.zenoh.mode = "client"
         settings.zenoh.connect = list(args.connect)
@@ -168,9 +161,9 @@ def run(args: argparse.Namespace) -> int:
         min_updates=args.min_updates, duration_s=args.duration, local_steps=args.local_steps,
         learning_rate=args.learning_rate, batch_pairs=args.batch_pairs,
         min_pairs=args.min_pairs, max_delta_norm=args.max_delta_norm, max_pairs=args.max_pairs,
-        outlier_factor=args.outlier_factor, combiner=args.combiner,
-        trim_fraction=args.trim_fraction, clip_norm=args.clip_norm, clip_factor=args.clip_factor,
-        min_cosine=args.min_cosine, momentum_beta=args.momentum_beta, server_lr=args.server_lr,
+        outlier_factor=fed.outlier_factor, combiner=fed.combiner, trim_fraction=fed.trim_fraction,
+        clip_norm=fed.clip_norm, clip_factor=fed.clip_factor, min_cosine=fed.min_cosine,
+        momentum_beta=fed.momentum_beta, server_lr=fed.server_lr,
     )  # fmt: skip
 
     private_key = load_private_key(args.key)
@@ -201,7 +194,9 @@ def run(args: argparse.Namespace) -> int:
         runner = RoundRunner(
             session, store, catalog, model=args.model, private_key=private_key, rules=rules,
             evaluate=evaluate, work_dir=args.work_dir or settings.data_dir.expanduser() / "fed",
-            gate=round_gate(args), eval_data=eval_name,
+            gate=round_gate(args.gate_metric, args.max_regression, fed.max_accr_drop,
+                            fed.max_miou_drop),
+            eval_data=eval_name,
             ttl_s=args.expires_in, stop=stop, progress=progress,
         )  # fmt: skip
         return run_on_schedule(
@@ -214,17 +209,19 @@ def run(args: argparse.Namespace) -> int:
         )
 
 
-def round_gate(args: argparse.Namespace) -> GateRule:
-    """The gate of the command's rounds: ``--gate-metric`` by ``--max-regression``, with acc_r
-    and miou guarded by ``--max-accr-drop`` and ``--max-miou-drop`` (a negative one: off)."""
+def round_gate(
+    metric: str, max_regression: float, max_accr_drop: float, max_miou_drop: float
+) -> GateRule:
+    """The gate of the command's rounds: ``metric`` by ``max_regression``, with acc_r and miou
+    guarded by the two drops (a negative one: that guard off)."""
     from trainer.publishing import GateRule, MetricGuard
 
     guards = tuple(
-        MetricGuard(metric, drop)
-        for metric, drop in (("acc_r", args.max_accr_drop), ("miou", args.max_miou_drop))
+        MetricGuard(name, drop)
+        for name, drop in (("acc_r", max_accr_drop), ("miou", max_miou_drop))
         if drop >= 0
     )
-    return GateRule(args.gate_metric, args.max_regression, guards)
+    return GateRule(metric, max_regression, guards)
 
 
 def _report(result: RoundResult, as_json: bool) -> int:

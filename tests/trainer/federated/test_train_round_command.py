@@ -17,6 +17,8 @@ import pytest
 
 from edge_agent.settings import EdgeSettings
 from shared.catalog.records import ModelRecord, ModelState
+from shared.config import load_settings
+from shared.errors import ConfigError
 from shared.federated import DEFAULT_MAX_PAIRS
 from shared.protocol import load_private_key
 from shared.releases import write_signing_key
@@ -30,6 +32,8 @@ from trainer.commands.train_round import COMBINERS, register, round_gate
 from trainer.federated import COMBINERS as FEDERATED_COMBINERS
 from trainer.federated import RoundRules
 from trainer.federated.rounds import ROUND_GATE
+from trainer.federated.settings import FedRoundSection, FedRoundSettings, with_flags
+from trainer.fleet.settings import FleetTrainerSettings
 from trainer.publishing import evaluate_run, publish
 from trainer.publishing.gate import decide
 from visc.cli import main
@@ -240,26 +244,46 @@ def test_the_commands_pair_cap_default_is_the_specs_and_the_edges() -> None:
     register(parser.add_subparsers())
     parsed = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m"])
     assert parsed.max_pairs == DEFAULT_MAX_PAIRS == EdgeSettings().fed_max_pairs
-    assert parsed.outlier_factor == RoundRules().outlier_factor
+    assert parsed.outlier_factor is None  # the [fed_round] setting's, RoundRules' default
+    assert FedRoundSection().outlier_factor == RoundRules().outlier_factor
     assert parsed.max_regression == ROUND_GATE.max_regression < 0  # a round must improve
 
 
-def test_the_commands_aggregation_and_gate_defaults_are_the_round_rules() -> None:
+def test_the_fed_round_settings_default_to_the_round_rules_and_the_round_gate() -> None:
+    section, rules = FedRoundSection(), RoundRules()
+    for field in ("combiner", "trim_fraction", "clip_norm", "clip_factor", "outlier_factor",
+                  "min_cosine", "momentum_beta", "server_lr"):  # fmt: skip
+        assert getattr(section, field) == getattr(rules, field), field
+    assert COMBINERS == FEDERATED_COMBINERS
+    gate = round_gate("epe_m", ROUND_GATE.max_regression, section.max_accr_drop,
+                      section.max_miou_drop)  # fmt: skip
+    assert gate == ROUND_GATE  # the command's default gate is the round gate
+    assert [(g.metric, g.max_worsening) for g in round_gate("epe_m", -0.01, -1, 0.05).guards] == [
+        ("miou", 0.05)
+    ]
+
+
+def test_the_environment_sets_the_fed_round_settings_and_a_flag_overrides_them(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv("VISC_FED_ROUND__COMBINER", "median")
+    monkeypatch.setenv("VISC_FED_ROUND__CLIP_FACTOR", "2.5")
+    section = load_settings(FedRoundSettings).fed_round
+    assert (section.combiner, section.clip_factor) == ("median", 2.5)
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())
-    parsed = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m"])
-    rules = RoundRules()
-    for field in ("combiner", "trim_fraction", "clip_norm", "clip_factor", "min_cosine",
-                  "momentum_beta", "server_lr"):  # fmt: skip
-        assert getattr(parsed, field) == getattr(rules, field), field
-    assert COMBINERS == FEDERATED_COMBINERS
-    assert round_gate(parsed) == ROUND_GATE  # the command's default gate is the round gate
-    loose = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m",
-                               "--max-accr-drop", "-1", "--max-miou-drop", "0.05"])  # fmt: skip
-    assert [(g.metric, g.max_worsening) for g in round_gate(loose).guards] == [("miou", 0.05)]
+    args = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m",
+                              "--clip-factor", "4", "--momentum-beta", "0.9"])  # fmt: skip
+    fed = with_flags(section, vars(args))
+    assert (fed.combiner, fed.clip_factor, fed.momentum_beta) == ("median", 4.0, 0.9)
+    assert fed.server_lr == 1.0
+    load_settings(FleetTrainerSettings)  # other services ignore the section
     with pytest.raises(SystemExit):
         parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m",
                            "--combiner", "mode"])  # fmt: skip
+    monkeypatch.setenv("VISC_FED_ROUND__COMBINER", "mode")
+    with pytest.raises(ConfigError, match=r"fed_round\.combiner"):
+        load_settings(FedRoundSettings)
 
 
 def test_a_round_candidate_must_improve_by_the_required_margin() -> None:

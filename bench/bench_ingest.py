@@ -646,6 +646,11 @@ def replica_run(
           f"MB/s; load {os.getloadavg()[0]:.1f}")  # fmt: skip
     split = ", ".join(f"{1000 * c / ref.n_chunks:.2f}" for c in each)
     print(f"[{mode}] CPU per chunk of each replica (ms): {split}")
+    for n in range(replicas):
+        for line in (data / f"replica-{n}" / "ingest.log").read_text().splitlines():
+            if "log_committed" in line or "log_quarantined" in line:
+                timing = " ".join(f for f in line.split() if "_s=" in f)
+                print(f"[{mode}] replica {n}'s own commit timing: {timing}")
     shutil.rmtree(data / "store", ignore_errors=True)
 
 

@@ -124,6 +124,7 @@ class RoundAnswer(_Record):
     object_key: str | None = None
     error: str = ""
     updated_at: str = ""
+    objective: str = Field("self", description="what the vehicle trained with (additive)")
 
     @classmethod
     def of(cls, answer: FedAnswer) -> RoundAnswer:
@@ -134,14 +135,15 @@ class RoundAnswer(_Record):
         )
 
     def describe(self) -> str:
-        """One line: steps, pairs, L_self before and after, bytes sent and where they are
-        stored; or the status and why."""
+        """One line: steps, pairs, the loss (L_self or VISC) before and after, bytes sent and
+        where they are stored; or the status and why."""
         if self.status != "sent":
             return f"{self.status}: {self.error}".rstrip(": ")
         before, after = self.loss_before or 0.0, self.loss_after or 0.0
+        loss = "L_self" if self.objective == "self" else f"{self.objective.upper()} loss"
         return (
             f"trained {self.steps} steps on {self.n_pairs} pairs in {self.train_s or 0:.1f} s, "
-            f"L_self {before:.4f} -> {after:.4f}, delta norm {self.delta_norm or 0:.4f}; "
+            f"{loss} {before:.4f} -> {after:.4f}, delta norm {self.delta_norm or 0:.4f}; "
             f"sent {self.size} bytes, stored at {self.object_key or '?'}"
         )
 

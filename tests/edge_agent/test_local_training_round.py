@@ -15,6 +15,7 @@ import pytest
 from edge_agent.labelling import LogLabelState
 from edge_agent.labelling.records import write_label_state
 from edge_agent.spool import Spool
+from edge_agent.status import RoundAnswer
 from shared.federated import check_update, load_update
 from shared.ids import sha256_file
 from shared.labels import LabelShard, write_shard
@@ -64,6 +65,7 @@ def test_a_visc_round_trains_on_the_spools_label_shards_and_names_them(
     assert a.label_quality is not None
     assert 0 < a.label_quality["labelled_share"] <= 1
     assert "VISC loss" in result.describe()
+    assert "VISC loss" in RoundAnswer.of(a).describe()  # visc edge status's line
     assert a.loss_after is not None
     assert a.loss_before is not None
     assert a.loss_after < a.loss_before
@@ -94,6 +96,7 @@ def test_a_self_round_trains_on_radar_pairs_and_names_no_shards(
     assert a is not None
     assert (a.objective, a.shards, a.label_quality) == ("self", None, None)
     assert "L_self" in result.describe()
+    assert "L_self" in RoundAnswer.of(a).describe()
 
 
 def test_the_shards_travel_with_the_update_and_ingest_checks_their_logs(

@@ -14,6 +14,9 @@ The work is :func:`supervision.label_drive`, the labeler worker's own function, 
 4. writes the shard atomically, then under the spool's lock the ``labelled`` record if the log
    is still there (else it deletes the shard: the deleter took the log meanwhile).
 
+The thread that steps it calls :meth:`SpoolLabeller.lower_priority` first (the agent's
+``labelling`` daemon and ``visc edge label`` do), which adds ``nice`` to that thread only.
+
 A log that cannot be labelled (an ``InvalidInputError``: no radar, unreadable, no trajectory)
 fails at once with its reason; any other error leaves it ``pending`` with the reason until its
 ``max_attempts``-th try, then ``failed``. Failed logs are never retried on their own.

@@ -221,6 +221,27 @@ def test_a_stop_between_stages_leaves_the_log_pending_and_the_next_run_labels_it
     assert (record.status, record.attempts) == ("labelled", 1)
 
 
+def test_a_log_evicted_while_it_is_labelled_leaves_no_shard_behind(
+    labelled: Labelled, tmp_path: Path
+) -> None:
+    spool = _spool(tmp_path / "spool")
+    log = spool.add_file(labelled.drive.mcap).log
+    calls: list[int] = []
+
+    def recording() -> bool:
+        calls.append(1)
+        if len(calls) == 3:  # checked before the extraction: the deleter takes the log now
+            spool.remove(log)
+        return False
+
+    result = SpoolLabeller(spool, SETTINGS, recording=recording).step()
+    assert (result.outcome, result.log) == ("idle", log)
+    assert result.detail == "the log left the spool meanwhile"
+    assert not spool.label_shard_path(log).exists()
+    assert not spool.label_state_path(log).exists()
+    assert spool.usage_bytes() == 0
+
+
 def test_a_log_that_cannot_be_labelled_fails_once_with_its_reason(
     labelled: Labelled, tmp_path: Path
 ) -> None:

@@ -40,7 +40,7 @@ import secrets
 import shutil
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -68,6 +68,7 @@ _CHUNK_SUFFIX: Final = ".chunk"
 _READ_BLOCK: Final = 1 << 20
 _UPLOAD_DEPTH: Final = 4
 _PREFETCH: Final = 8
+_CACHED_CLAIMS: Final = 4096
 
 Span = tuple[int, int]
 
@@ -134,6 +135,7 @@ class StoreStaging:
         self._on_refused = on_refused
         self._lock = threading.Lock()
         self._assembled: dict[str, _Assembled] = {}
+        self._claims: OrderedDict[str, int] = OrderedDict()  # claim key -> log size
 
     # -- chunks ---------------------------------------------------------------------------
 
@@ -173,23 +175,35 @@ class StoreStaging:
     def _claim(
         self, vehicle: str, log: str, log_sha256: str, log_size: int | None, end: int
     ) -> None:
-        """Check the chunk's ``log_size`` against the upload's claim; write it (admitted) first."""
+        """Check the chunk's ``log_size`` against the upload's claim; write it (admitted) first.
+
+        Claims this replica saw are remembered (they are write-once), so a chunk costs no read
+        of its claim; a claim another replica removed meanwhile only means this upload is not
+        admitted again, and the sweep still finds its chunks.
+        """
         key = staged_claim_key(vehicle, log, log_sha256)
-        claimed = self._claimed(key)
-        if claimed is not None:
-            if log_size is not None and claimed != log_size:
+        with self._lock:
+            claimed = self._claims.get(key)
+        if claimed is None:
+            claimed = self._claimed(key)
+        if claimed is None:
+            claimed = log_size if log_size is not None else end
+            self._admit(vehicle, key, claimed)
+            try:
+                self.store.put_bytes(key, claim_bytes(claimed), content_type="application/json")
+            except ObjectExistsError as err:  # another replica claimed it first, another size
                 raise ConflictError(
-                    f"{key}: the upload was started with log_size {claimed}, not {log_size}"
-                )
-            return
-        size = log_size if log_size is not None else end
-        self._admit(vehicle, key, size)
-        try:
-            self.store.put_bytes(key, claim_bytes(size), content_type="application/json")
-        except ObjectExistsError as err:  # another replica claimed it first, with another size
+                    f"{key}: the upload was started with another log_size, not {claimed}"
+                ) from err
+        elif log_size is not None and claimed != log_size:
             raise ConflictError(
-                f"{key}: the upload was started with another log_size, not {size}"
-            ) from err
+                f"{key}: the upload was started with log_size {claimed}, not {log_size}"
+            )
+        with self._lock:
+            self._claims[key] = claimed
+            self._claims.move_to_end(key)
+            while len(self._claims) > _CACHED_CLAIMS:
+                self._claims.popitem(last=False)
 
     def _claimed(self, key: str) -> int | None:
         """The log size a claim object holds (None: no claim)."""
@@ -328,6 +342,8 @@ class StoreStaging:
     def remove_upload(self, vehicle: str, log: str, log_sha256: str) -> None:
         """Delete the upload's chunk objects, then its claim; idempotent (replicas race it)."""
         self.unseal(vehicle, log, log_sha256)
+        with self._lock:
+            self._claims.pop(staged_claim_key(vehicle, log, log_sha256), None)
         self._delete_prefix(staged_upload_prefix(vehicle, log, log_sha256))
 
     def _delete_prefix(self, prefix: str) -> None:
@@ -358,9 +374,14 @@ class StoreStaging:
         cutoff = (time.time() if now is None else now) - older_than_s
         dropped = 0
         for prefix in list(self._uploads()):
+            claim = self.store.head(f"{prefix}{STAGED_CLAIM}")
+            if claim is not None and claim.created.timestamp() >= cutoff:
+                continue  # begun within the bound: no chunk can be older (one read, not N)
             newest = max((info.created.timestamp() for info in self.store.list(prefix)), default=0)
             if newest < cutoff:
                 self._delete_prefix(prefix)
+                with self._lock:
+                    self._claims.pop(f"{prefix}{STAGED_CLAIM}", None)
                 dropped += 1
         return dropped
 

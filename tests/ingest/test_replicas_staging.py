@@ -105,10 +105,13 @@ def test_a_chunk_claiming_another_log_size_than_the_upload_is_a_conflict(
     sha = hashlib.sha256(data).hexdigest()
     assert write(a, data, 0)
     _, chunk, digest = chunks_of(data)[1]
-    with pytest.raises(ConflictError, match=f"log_size {len(data)}, not {len(data) + 1}"):
-        b.write_chunk(
-            "car-a", "drive-1", sha, 1, chunk, digest, chunk_size=CHUNK, log_size=len(data) + 1
-        )
+    for staging in (b, a):  # b reads the claim from the store, a remembers it
+        with pytest.raises(ConflictError, match=f"log_size {len(data)}, not {len(data) + 1}"):
+            staging.write_chunk(
+                "car-a", "drive-1", sha, 1, chunk, digest, chunk_size=CHUNK,
+                log_size=len(data) + 1,
+            )  # fmt: skip
+    assert a.held("car-a", "drive-1", sha, CHUNK) == [0]
 
 
 def test_the_other_replica_assembles_the_log_and_its_sha256_from_the_stored_chunks(

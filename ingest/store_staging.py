@@ -13,14 +13,24 @@ several writers exactly one wins. So a chunk is acknowledged only after its obje
 two replicas that receive the same chunk (a vehicle's query reaches every replica) both answer
 it without conflict, another sha256 for a held range is refused, and a replica killed at any
 point loses no acknowledged chunk: the survivors list the same objects. Nothing of an upload
-lives in a replica's memory or on its disk between requests.
+lives only in a replica's memory or on its disk between requests (a replica remembers the
+claims it saw, which are write-once, to spare a read per chunk).
 
 A commit lists the chunk objects, reads them in offset order into a local file under
 ``scratch`` (each chunk verified against its object's sha256, the whole log hashed on the way),
 and hands that file to the service, which validates it and stores it as the log (a file store on
 the same file system takes it by hard link). When a chunk vanishes meanwhile (another replica
-committed the upload and dropped its chunks, or it was swept), the commit raises
-:class:`~ingest.errors.StagedUploadGoneError`: the service then answers from the catalog.
+committed the upload and dropped its chunks, or it was swept), or one is corrupt in the store
+(then it is dropped, so the vehicle sends it again), the commit raises
+:class:`~ingest.errors.StagedUploadGoneError`: the service then answers from the catalog, or
+the vehicle asks status and goes on. Chunks are read up to ``_PREFETCH`` at once (on S3, GETs
+in parallel).
+
+Why not S3 multipart parts: a part must be at least 5 MiB (chunks are 1 MiB), an open multipart
+upload holds no sha256 per part the next replica could check, and the log must be read whole
+for its validation anyway. Why not rows in the catalog: the store already gives each chunk an
+atomic, durable, write-once, checksummed put, which is exactly the idempotence replicas need;
+a row per chunk beside it would be a second source of truth written in a second step.
 
 Quotas: a new upload (no claim yet) is admitted against its vehicle's open uploads and claimed
 bytes as the store lists them now, and against the scratch disk (the commit assembles the log

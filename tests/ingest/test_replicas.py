@@ -1,5 +1,6 @@
-"""Two real ``visc ingest`` replicas on one router, one shared file store and one catalog
-(``ingest.staging_store``): a SIGKILL of the replica serving an upload loses nothing.
+"""Two real ``visc ingest`` replicas on one router, one shared store and one catalog
+(``ingest.staging_store``; a file store with SQLite, and S3 over HTTP with PostgreSQL): a
+SIGKILL of the replica serving an upload loses nothing.
 
 The vehicle side is the test's uploader with a retry policy over a real Zenoh session. Without
 reply keys its requests go to the queryable the router picks (one replica at a time); with them,
@@ -48,20 +49,25 @@ def endpoint() -> Iterator[str]:
 
 @dataclass(frozen=True)
 class Backend:
-    """The store every replica shares: its settings, and as ``VISC_STORE__*`` variables."""
+    """The store and catalog every replica shares: settings, and as ``VISC_*`` variables."""
 
     store: StoreSettings
     env: dict[str, object]
+    catalog_url: str
 
 
 @pytest.fixture
 def backend(tmp_path: Path) -> Backend:
+    """A file store and a SQLite catalog."""
     root = tmp_path / "store"
-    return Backend(StoreSettings(root=root), {"store__root": root})
+    return Backend(
+        StoreSettings(root=root), {"store__root": root}, f"sqlite:///{tmp_path / 'catalog.sqlite'}"
+    )
 
 
 @pytest.fixture
-def s3_backend(s3_settings: Callable[..., StoreSettings]) -> Backend:
+def s3_backend(s3_settings: Callable[..., StoreSettings], postgres_url: str) -> Backend:
+    """The production path: S3 over HTTP (moto) and PostgreSQL."""
     settings = s3_settings(multipart_threshold=8 << 20, part_size=8 << 20)
     assert settings.s3_access_key is not None
     assert settings.s3_secret_key is not None
@@ -74,22 +80,23 @@ def s3_backend(s3_settings: Callable[..., StoreSettings]) -> Backend:
         "store__s3_secret_key": settings.s3_secret_key.get_secret_value(),
         "store__s3_create_bucket": "true",
     }
-    return Backend(settings, env)
+    return Backend(settings, env, postgres_url)
 
 
-def shared_settings(tmp_path: Path, backend: Backend) -> dict[str, object]:
+def shared_settings(backend: Backend) -> dict[str, object]:
     """What every replica shares: the store, the catalog, stateless staging."""
     return {
         **backend.env,
-        "catalog__url": f"sqlite:///{tmp_path / 'catalog.sqlite'}",
+        "catalog__url": backend.catalog_url,
         "ingest__staging_store": "true",
     }
 
 
-@pytest.fixture(params=["file", "s3"])
+@pytest.fixture(params=["file+sqlite", pytest.param("s3+postgres", marks=pytest.mark.postgres)])
 def shared(request: pytest.FixtureRequest) -> Backend:
     return cast(
-        Backend, request.getfixturevalue("backend" if request.param == "file" else "s3_backend")
+        Backend,
+        request.getfixturevalue("backend" if request.param == "file+sqlite" else "s3_backend"),
     )
 
 
@@ -102,7 +109,7 @@ def replicas_of(tmp_path: Path, endpoint: str, backend: Backend) -> list[IngestP
         process = IngestProcess(
             tmp_path / f"replica-{name}", endpoint, "--reply-key", str(reply_key)
         )
-        process.settings = shared_settings(tmp_path, backend)
+        process.settings = shared_settings(backend)
         started.append(process)
     return started
 
@@ -123,7 +130,7 @@ def provision(tmp_path: Path, backend: Backend, vehicle: str, *, trusted: bool) 
     key_path = tmp_path / f"{vehicle}.key"
     done = visc(
         tmp_path / "operator", "vehicle", "add", vehicle, "--key-out", str(key_path),
-        **shared_settings(tmp_path, backend),
+        **shared_settings(backend),
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     keys = trusted_reply_keys([parse_public_key(str(tmp_path / "ingest.key.pub"))])
@@ -162,8 +169,7 @@ def send_rest_killing(
 
 def assert_stored_once(tmp_path: Path, backend: Backend, log: Path, ref_sha256: str) -> None:
     """One log in the catalog with the edge's sha256, one job, the object, no staged chunk."""
-    url = f"sqlite:///{tmp_path / 'catalog.sqlite'}"
-    with open_catalog(CatalogSettings(url=url)) as catalog:
+    with open_catalog(CatalogSettings(url=backend.catalog_url)) as catalog:
         assert [(r.log_id, r.sha256) for r in catalog.list_logs()] == [("drive-1", ref_sha256)]
         assert len(catalog.list_jobs()) == 1
     with open_store(backend.store) as store:

@@ -44,8 +44,12 @@ INGEST_REPLICAS = 2
 DRIVE_S = 8.0  # per vehicle, recorded in two segments
 SEGMENT_S = 4.0
 FINISHED = {"committed", "quarantined"}
-#: A small, fixed-budget fleet round (the trainer's other settings are its defaults).
-FLEET_ROUND = {"steps": 3, "batch_size": 4, "max_points": 128, "device": "cpu", "seed": 1}
+#: A small, fixed-budget fleet round (the trainer's other settings are its defaults). Log ids,
+#: and so their split hashes, change with every run: at the default held-out fraction (0.2) 3 of
+#: 4 logs are held out about one run in 40 and the round skips as too small; at 0.01 the split's
+#: first-round rule holds out the one log of smallest hash, nearly always alone.
+FLEET_ROUND = {"steps": 3, "batch_size": 4, "max_points": 128, "device": "cpu", "seed": 1,
+               "holdout_fraction": 0.01}  # fmt: skip
 LOOP_TIMEOUT_S = 300.0
 
 

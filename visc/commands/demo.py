@@ -1,7 +1,8 @@
 """``visc demo``: the whole fleet loop on one machine, on the embedded defaults.
 
 Every stage is a real process of the ``visc`` command — router, ingest, simulated vehicles,
-labeler, trainer, model publishing and serving, a vehicle running the published model — talking
+labeler, the fleet trainer (``visc train fleet``: trains on the catalog's labelled logs, gates
+and publishes), model serving, a vehicle running the published model — talking
 over Zenoh on loopback and sharing one data directory (SQLite catalog, file store), so the demo
 exercises exactly the entry points an operator deploys. A stage whose command is not installed
 yet is reported as missing, never faked.
@@ -26,10 +27,8 @@ from typing import Any
 
 from shared.catalog import open_catalog
 from shared.cli import ENTRY_POINT_GROUP, settings_from_args
-from shared.config import child_environment, load_settings
+from shared.config import child_environment
 from shared.errors import GateError
-from shared.labels import SUFFIX as SHARD_SUFFIX
-from shared.store import open_store
 from visc.commands.demo_edge import inference_line, wait_swapped, watching_inference
 from visc.commands.demo_processes import (
     INGEST_KEY,
@@ -40,6 +39,15 @@ from visc.commands.demo_processes import (
     wait_for,
 )
 from visc.commands.demo_round import demo_settings, federated_round
+
+#: The demo's fleet training rounds (``visc train fleet --round-id``): the first trains and
+#: publishes, the second, as the next run of a schedule, finds nothing new and skips.
+FIRST_FLEET_ROUND, SECOND_FLEET_ROUND = "demo-1", "demo-2"
+#: The demo's fleet is a handful of logs (4 with the defaults) whose ids, and so whose hashes,
+#: change with every run. At the fleet's default ``holdout_fraction`` (0.2) the hash rule holds
+#: out 3 of 4 logs about one run in 40, and the round then skips as too small; at 0.01 the
+#: split's first-round rule holds out the one log of smallest hash, nearly always alone.
+DEMO_HOLDOUT_FRACTION = 0.01
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -86,10 +94,10 @@ def run(args: argparse.Namespace) -> int:
         if demo.has("label", "label"):
             demo.run("label", ["label", "--worker", "--until-empty"])
         trained = None
-        if uploaded and demo.has("train", "train"):
-            trained = _train_and_evaluate(demo, args)
-        if trained is not None and demo.has("model", "publish"):
-            _publish_and_deploy(demo, *trained, vehicles, args.seed)
+        if uploaded and demo.has("train", "train") and demo.has("model", "publish"):
+            trained = _train_on_fleet(demo, args)
+        if trained is not None:
+            _deploy(demo, *trained, vehicles, args.seed)
         print(demo.run("status", ["status"]), end="")
     if demo.missing:
         print(f"demo: ran what exists; stages still to be built: {', '.join(demo.missing)}")
@@ -140,37 +148,19 @@ def _spool_done(demo: Demo, vehicle: str) -> bool:
     return bool(logs) and not queue["recording"] and all(x["state"] in finished for x in logs)
 
 
-def _train_and_evaluate(demo: Demo, args: argparse.Namespace) -> tuple[Path, Path]:
-    """Train on the fleet's stored logs, then evaluate on a held-out simulated drive.
+def _train_on_fleet(demo: Demo, args: argparse.Namespace) -> tuple[Path, Path]:
+    """Train on the fleet's stored data with ``visc train fleet``, as a scheduled trainer does.
+
+    The first round (``demo-1``) trains on the catalog's labelled logs, scores the candidate on
+    the fleet's held-out split and on a held-out simulated drive (``--eval-data``, recorded for
+    the federated round's gate), and publishes it; a second run (``demo-2``), as the next tick of
+    a schedule, must skip because nothing new was labelled since.
 
     Returns:
-        The run folder and the held-out drive's folder.
+        The model-signing key and the held-out drive's folder.
     """
-    fleet = demo.work / "fleet-logs"
-    shards = 0
-    with open_store(load_settings(overrides={"data_dir": demo.work}).store) as store:
-        for info in store.list("logs/"):
-            _, vehicle, name = info.key.split("/")
-            (fleet / vehicle).mkdir(parents=True, exist_ok=True)
-            store.get_file(info.key, fleet / vehicle / name)
-        for info in store.list("labels/"):  # labels/{labeler_version}/{vehicle}/{log}.npz
-            *_, vehicle, name = info.key.split("/")
-            if (fleet / vehicle).is_dir():
-                store.get_file(info.key, fleet / vehicle / f"{Path(name).stem}{SHARD_SUFFIX}")
-                shards += 1
-    supervision = "visc" if shards else "self"
-    if supervision == "self":
-        print("demo: train: no label shards (labeler missing): self-supervised training")
-    else:
-        print(f"demo: train: VISC pseudo-labels from {shards} label shards")
-    run_dir = demo.work / "runs" / supervision
-    demo.run(
-        "train",
-        [
-            "train", "flow", "--data", str(fleet), "--supervision", supervision,
-            "--out", str(run_dir), "--steps", str(args.train_steps), "--seed", str(args.seed),
-        ],
-    )  # fmt: skip
+    key = demo.work / "keys" / "model-signing.key"
+    demo.run("model-keygen", ["model", "keygen", "--out", str(key)])
     held_out = demo.work / "held-out"
     demo.run(
         "held-out-drive",
@@ -179,24 +169,56 @@ def _train_and_evaluate(demo: Demo, args: argparse.Namespace) -> tuple[Path, Pat
             "--seed", str(args.seed + 1000), "--out", str(held_out),
         ],
     )  # fmt: skip
-    table = demo.run("evaluate", ["eval", "flow", "--model", str(run_dir), "--data", str(held_out)])
-    print(table, end="")
-    return run_dir, held_out
-
-
-def _publish_and_deploy(
-    demo: Demo, run_dir: Path, held_out: Path, vehicles: list[str], seed: int
-) -> None:
-    """Gate, sign and publish the trained model; serve it; a vehicle fetches, verifies,
-    hot-swaps and runs it on the held-out drive's radar; then the fleet runs a federated round."""
-    key = demo.work / "keys" / "model-signing.key"
-    demo.run("model-keygen", ["model", "keygen", "--out", str(key)])
-    published = demo.run(
-        "publish",
-        ["model", "publish", str(run_dir), "--name", MODEL_NAME, "--key", str(key),
-         "--eval-data", str(held_out)],
+    env = child_environment(
+        {"VISC_TRAINER__FLEET__STEPS": str(args.train_steps),
+         "VISC_TRAINER__FLEET__SEED": str(args.seed),
+         "VISC_TRAINER__FLEET__HOLDOUT_FRACTION": str(DEMO_HOLDOUT_FRACTION)}
     )  # fmt: skip
-    print(f"demo: publish: {published.strip()}")
+    first = _fleet_round(demo, key, held_out, FIRST_FLEET_ROUND, env)
+    summary = first["summary"]
+    print(f"demo: train: {summary['train_logs']} training and {summary['holdout_logs']} "
+          f"held-out fleet logs with {summary['labeler_version']} label shards")  # fmt: skip
+    print(f"demo: train: {first['message']}")
+    if first["outcome"] != "promoted":
+        raise GateError(f"demo: train: fleet round {FIRST_FLEET_ROUND} promoted no model: "
+                        f"{first['message']}")  # fmt: skip
+    print(f"demo: evaluate: held-out drive: {_figures(summary['metrics'])}")
+    again = _fleet_round(demo, key, held_out, SECOND_FLEET_ROUND, env)
+    if again["outcome"] != "skipped":
+        raise GateError(f"demo: train again: round {SECOND_FLEET_ROUND} should have skipped "
+                        f"(nothing new since {FIRST_FLEET_ROUND}): {again['message']}")  # fmt: skip
+    print(f"demo: train again: {again['message']}")
+    return key, held_out
+
+
+def _fleet_round(
+    demo: Demo, key: Path, held_out: Path, round_id: str, env: dict[str, str]
+) -> dict[str, Any]:
+    """One ``visc train fleet --json`` round; its result document."""
+    out = demo.run(
+        f"train-fleet-{round_id}",
+        [
+            "train", "fleet", "--model", MODEL_NAME, "--key", str(key),
+            "--eval-data", str(held_out), "--round-id", round_id, "--json",
+        ],
+        env=env,
+    )  # fmt: skip
+    doc: dict[str, Any] = json.loads(out)
+    return doc
+
+
+def _figures(metrics: dict[str, Any]) -> str:
+    """The harness's figures of the held-out drive, as ``visc eval flow`` names them."""
+    return (
+        f"EPE {metrics['epe_m']:.4f} m, AccS {metrics['acc_s']:.3f}, AccR {metrics['acc_r']:.3f}, "
+        f"RTE {metrics['rte_m']:.4f} m, RAE {metrics['rae_deg']:.3f} deg, mIoU "
+        f"{metrics['miou']:.3f} ({metrics['pairs']} pairs)"
+    )
+
+
+def _deploy(demo: Demo, key: Path, held_out: Path, vehicles: list[str], seed: int) -> None:
+    """Serve the promoted model; a vehicle fetches, verifies, hot-swaps and runs it on the
+    held-out drive's radar; then the fleet runs a federated round."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     demo.start("model-router", ["router", "--listen", endpoint])
     demo.wait_for_event("model-router", "router_started")
@@ -205,7 +227,7 @@ def _publish_and_deploy(
     with closing(open_catalog(demo_settings(demo).catalog)) as db:
         promoted = db.latest_promoted(MODEL_NAME)
     if promoted is None:
-        raise GateError(f"demo: deploy: publishing promoted no {MODEL_NAME}")
+        raise GateError(f"demo: deploy: the fleet round promoted no {MODEL_NAME}")
     vehicle, spool = vehicles[0], demo.work / "spool-model"
     name = f"{vehicle}-model"
     drives = sorted(str(p) for p in held_out.rglob("*.mcap"))

@@ -1,4 +1,5 @@
-"""`visc demo`: the whole fleet loop ending in a federated round, and the pieces that report it."""
+"""`visc demo`: the whole fleet loop, trained by `visc train fleet` and ending in a federated
+round, and the pieces that report it."""
 
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from shared.transport.session import open_session
 from tests.edge_agent.federation import running_model
 from tests.edge_agent.test_status_command import install
 from tests.servers.visc import env_for
+from visc.commands.demo import FIRST_FLEET_ROUND, SECOND_FLEET_ROUND
 from visc.commands.demo_edge import (
     answer_line,
     edge_status,
@@ -34,6 +36,9 @@ from visc.commands.demo_processes import MODEL_NAME, Demo, free_port, stopping_a
 from visc.commands.demo_round import FED_LOCAL_STEPS, ROUND_ABANDONED, left_out, round_line
 
 ROUND = "r-20261213T151551-37ba00b8"
+# The whole demo with 6 s drives: 280 s ran out at a load average of 12 on 2 cores (eight
+# contributors at work), after the round had promoted, while a vehicle was swapping to it.
+DEMO_TIMEOUT_S = 540
 
 
 def sent(round_id: str = ROUND, at: str = "2026-12-13T15:20:00Z") -> FedAnswer:
@@ -159,7 +164,8 @@ def test_waiting_for_a_process_to_exit_gives_its_code_and_keeps_watching_the_oth
 
 
 @pytest.mark.slow
-def test_the_demo_ends_with_a_federated_round_that_is_promoted_or_kept_by_the_gate(
+@pytest.mark.timeout(DEMO_TIMEOUT_S + 60)
+def test_the_demo_trains_with_the_fleet_trainer_and_ends_with_a_federated_round(
     tmp_path: Path,
 ) -> None:
     work = tmp_path / "demo"
@@ -169,11 +175,16 @@ def test_the_demo_ends_with_a_federated_round_that_is_promoted_or_kept_by_the_ga
         env=env_for(tmp_path / "data"),
         capture_output=True,
         text=True,
-        timeout=280,
+        timeout=DEMO_TIMEOUT_S,
         check=False,
     )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     out = result.stdout
+    # `visc train fleet` trained on the stored logs and promoted; its next run found nothing new.
+    assert f"demo: train: round {FIRST_FLEET_ROUND}: " in out
+    assert f"demo: train again: round {SECOND_FLEET_ROUND} skipped: too little new data" in out
+    assert "demo: evaluate: held-out drive: EPE " in out
+    assert not (work / "fleet-logs").exists()  # nothing copied out of the store by hand
     for vehicle in ("sim-car-000", "sim-car-001"):
         assert f"demo: vehicle {vehicle}: trained {FED_LOCAL_STEPS} steps on " in out, out
     with open_catalog(load_settings(overrides={"data_dir": work}).catalog) as catalog:
@@ -186,6 +197,9 @@ def test_the_demo_ends_with_a_federated_round_that_is_promoted_or_kept_by_the_ga
     assert f"demo: round {rid}: 2 vehicles, " in out
     assert len(models) == 2
     base, candidate = models
+    assert base.manifest["training"]["fleet"]["round"] == FIRST_FLEET_ROUND
+    assert base.metrics["fleet_index"] == 1.0
+    assert base.metrics["epe_m"] > 0  # the held-out drive's figure, the round's baseline
     training = candidate.manifest["training"]
     assert training["federated"]["round"] == rid
     assert training["federated"]["base_version"] == base.version

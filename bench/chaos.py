@@ -1,0 +1,70 @@
+"""The whole fleet loop under random ``kill -9``: nothing lost, duplicated or wrongly quarantined.
+
+    python bench/chaos.py --kills 50 [--seed 0] [--catalog-url postgresql://...]
+                          [--max-wall-s 1800] [--keep DIR]
+
+Starts a router, two stateless ingest replicas, two labelling workers and two vehicles
+recording simulated drives, every one a real ``visc`` process on loopback in a temporary folder
+(``--keep DIR``: in DIR, kept for inspection), sends ``--kills`` random ``kill -9`` to them while
+the loop runs, restarting each after a short delay, then lets the loop settle and audits it
+(``tests/chaos/loop.py``, the same loop CI runs with fewer kills). Prints the summary table and
+exits 1 on any violation (each is printed), 0 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the loop lives with the tests (run as a script from anywhere)
+
+from tests.chaos.loop import ChaosConfig, ChaosReport, run_chaos  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--kills", type=int, required=True, help="kill -9 to send")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the kill schedule")
+    parser.add_argument("--catalog-url", help="PostgreSQL DSN (default: a SQLite file)")
+    parser.add_argument("--max-wall-s", type=float, default=1800.0, help="wall-clock cap")
+    parser.add_argument("--keep", type=Path, help="run in this folder and keep it")
+    args = parser.parse_args(argv)
+    if args.kills < 0:
+        parser.error("--kills must be 0 or more")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # the processes share the machine's cores
+    if args.keep is not None:
+        args.keep.mkdir(parents=True, exist_ok=True)
+        return report(run(args, args.keep))
+    with tempfile.TemporaryDirectory(prefix="visc-chaos-") as tmp:
+        return report(run(args, Path(tmp)))
+
+
+def run(args: argparse.Namespace, root: Path) -> ChaosReport:
+    config = ChaosConfig(
+        root=root,
+        kills=args.kills,
+        seed=args.seed,
+        catalog_url=args.catalog_url,
+        max_wall_s=args.max_wall_s,
+    )
+    return run_chaos(config)
+
+
+def report(result: ChaosReport) -> int:
+    config = result.config
+    backend = "PostgreSQL" if config.catalog_url else "SQLite file"
+    print(f"chaos: --kills {config.kills} --seed {config.seed}, catalog {backend}, file store, "
+          f"{platform.node()} ({os.cpu_count()} CPUs), load {os.getloadavg()[0]:.1f}")  # fmt: skip
+    print(result.table())
+    for violation in result.violations:
+        print(f"VIOLATION: {violation}")
+    return 1 if result.violations else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -17,12 +17,13 @@ A segment's :class:`SegmentUncertainty` is the running mean of each over its pai
 segment's sidecar (:class:`edge_agent.state.SpoolLogState`). :func:`uncertainty_score` combines
 the four: each mean is divided by its reference scale (:data:`SCORE_SCALES`) and clipped at
 :data:`SCORE_CLIP`, and the score is the mean of the available ratios (the ego term is left out
-of a segment where the classical estimate never succeeded). The scales are orders of magnitude
-(a Doppler residual or velocity error of 0.5 m/s, L_self of 1, half the points dynamic), a
-first choice that no data has tuned.
+of a segment where the classical estimate never succeeded). The scales are each term's median
+over a simulated fleet's training pool under a trained vehicle model (the upload bench's), so
+a typical segment scores about 1 and the four terms weigh alike. :func:`segment_uncertainty`
+scores a recorded segment after the fact, as live inference would have.
 
-This module imports torch only inside :func:`pair_uncertainty`, so readers of the sidecar
-(``visc edge status``) do not load it.
+This module imports torch only inside :func:`pair_uncertainty` and
+:func:`segment_uncertainty`, so readers of the sidecar (``visc edge status``) do not load it.
 """
 
 from __future__ import annotations
@@ -43,11 +44,14 @@ if TYPE_CHECKING:
 
 UNCERTAINTY_SCHEMA_VERSION = 1
 #: Reference scale of each term: a term's mean divided by it is that term's share of the score.
+#: The medians over the 40 training-pool segments of ``bench/bench_upload_selection.py`` under
+#: its vehicle model (0.41 m/s, 0.24, 0.18, 0.64 m/s, rounded to 0.05), so that a typical
+#: segment scores 1 on each term and the four weigh alike; no held-out drive was read.
 SCORE_SCALES: dict[str, float] = {
-    "static_residual_m_s": 0.5,
-    "l_self": 1.0,
-    "dynamic_share": 0.5,
-    "ego_disagreement_m_s": 0.5,
+    "static_residual_m_s": 0.4,
+    "l_self": 0.25,
+    "dynamic_share": 0.2,
+    "ego_disagreement_m_s": 0.65,
 }
 #: A ratio above this counts as this much, so one wild term cannot drown the other three.
 SCORE_CLIP = 4.0

@@ -134,8 +134,8 @@ def test_the_terms_vanish_for_a_model_that_is_right_on_a_static_scene() -> None:
 
 
 def test_the_score_is_the_mean_of_the_clipped_ratios_of_the_available_terms() -> None:
-    assert uncertainty_score(scored(0.5, 1.0, 0.5)) == pytest.approx(1.0)
-    assert uncertainty_score(scored(0.5, 1.0, 0.5, 1.0)) == pytest.approx(1.25)
+    assert uncertainty_score(scored(0.4, 0.25, 0.2)) == pytest.approx(1.0)  # each at its scale
+    assert uncertainty_score(scored(0.4, 0.25, 0.2, 1.3)) == pytest.approx(1.25)
     assert uncertainty_score(scored(100.0)) == pytest.approx(SCORE_CLIP / 3)
     two = scored(0.2, 1.0, 0.1, 0.4).add(PairUncertainty(0.4, 3.0, 0.3, None), "v2")
     assert (two.pairs, two.ego_pairs, two.model) == (2, 1, "v2")

@@ -236,9 +236,11 @@ def data_folder(work: Path, name: str, segments: list[str], pool_dir: Path) -> P
     return folder
 
 
-def compare(work: Path, rows: list[tuple[str, Path]], eval_data: Path) -> dict[str, Any]:
+def compare(
+    work: Path, rows: list[tuple[str, Path]], eval_data: Path, report_name: str = "report"
+) -> dict[str, Any]:
     """One ``visc eval flow --compare`` of every row (skipped when its report is current)."""
-    out = work / "report"
+    out = work / report_name
     report = out / "eval.json"
     names = [name for name, _ in rows]
     newest = max((run / "best.json").stat().st_mtime for _, run in rows)
@@ -248,9 +250,37 @@ def compare(work: Path, rows: list[tuple[str, Path]], eval_data: Path) -> dict[s
             return doc
     heavy([VISC, "eval", "flow", "--data", str(eval_data), "--no-baseline", "--out", str(out),
            "--compare", *(f"{name}={run}" for name, run in rows)],
-          work / "report.log")  # fmt: skip
+          work / f"{report_name}.log")  # fmt: skip
     result: dict[str, Any] = json.loads(report.read_text())
     return result
+
+
+def scenario_subset(eval_dir: Path, scenario: str) -> Path:
+    """A folder of links to the held-out drives of one scenario (MCAP and truth)."""
+    folder = eval_dir.with_name(f"{eval_dir.name}-{scenario}")
+    if not (folder / SIM_VEHICLE).is_dir():
+        tmp = folder.with_name("." + folder.name)
+        shutil.rmtree(tmp, ignore_errors=True)
+        (tmp / SIM_VEHICLE).mkdir(parents=True)
+        for src in sorted((eval_dir / SIM_VEHICLE).glob(f"{scenario}-s*")):
+            (tmp / SIM_VEHICLE / src.name).symlink_to(src.resolve())
+        tmp.rename(folder)
+    return folder
+
+
+def by_scenario(docs: dict[str, dict[str, Any]], groups: dict[str, list[str]]) -> str:
+    """EPE (all / moving) of each choice on each scenario's held-out drives."""
+    lines = ["| choice | " + " | ".join(f"{s} EPE m | {s} EPE moving" for s in docs) + " |",
+             "| --- |" + " ---: | ---: |" * len(docs)]  # fmt: skip
+    for group, rows in groups.items():
+        cells = []
+        for doc in docs.values():
+            m = doc["methods"]
+            cells += [spread([m[r]["epe_m"] for r in rows]),
+                      spread([m[r]["epe_dynamic_m"] for r in rows])]  # fmt: skip
+        lines.append(f"| {group} | " + " | ".join(cells) + " |")
+    pairs = ", ".join(f"{s} {next(iter(d['methods'].values()))['pairs']}" for s, d in docs.items())
+    return "\n".join([*lines, "", f"Held-out pairs per scenario: {pairs}."]) + "\n"
 
 
 def spread(values: list[float]) -> str:
@@ -312,6 +342,8 @@ def main() -> int:
     parser.add_argument("--train-seeds", type=int, help="seeds of the uncertainty choice (3)")
     parser.add_argument("--until", choices=["label", "vehicle", "score", "train", "eval"],
                         default="eval")  # fmt: skip
+    parser.add_argument("--by-scenario", action="store_true",
+                        help="also score every model per scenario's held-out drives")  # fmt: skip
     parser.add_argument("--trained-only", action="store_true",
                         help="train no more: score the runs already trained")  # fmt: skip
     args = parser.parse_args()
@@ -357,6 +389,12 @@ def main() -> int:
     groups["vehicle model"] = ["vehicle model"]
     doc = compare(work, rows, work / "eval")
     text = results(doc, groups, choices, pool, records, scores)
+    if args.by_scenario:
+        docs = {sc: compare(work, rows, scenario_subset(work / "eval", sc), f"report-{sc}")
+                for sc in sorted({c[0] for c in CONDITIONS})
+                if any((work / "eval" / SIM_VEHICLE).glob(f"{sc}-s*"))}  # fmt: skip
+        text += "\nThe same models on each scenario's held-out drives (one compare each):\n\n"
+        text += by_scenario(docs, groups)
     (work / "results.md").write_text(text)
     print(text)
     return 0

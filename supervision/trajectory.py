@@ -50,10 +50,19 @@ def read_trajectory(path: Path | str) -> Trajectory:
 
 
 def odometry_trajectory(log: DriveLog, odometer: object = None) -> Trajectory:
-    """The best trajectory of the odometry pipeline (fused with an odometer, else VIO)."""
-    from odometry.pipeline import run_odometry
+    """The best trajectory of the odometry pipeline (fused with an odometer, else VIO).
 
-    result = run_odometry(log, odometer=odometer)
+    The VIO's marginal pose covariances are not computed: labels use the poses and the step
+    variances, never those marginals, and they cost a fifth of the VIO's time.
+    """
+    from odometry.pipeline import run_odometry
+    from odometry.settings import OdometrySettings
+
+    settings = OdometrySettings()
+    settings = settings.model_copy(
+        update={"vio": settings.vio.model_copy(update={"covariances": False})}
+    )
+    result = run_odometry(log, settings, odometer=odometer)
     return Trajectory(
         result.t_ns,
         result.trajectories[result.best],

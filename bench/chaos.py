@@ -1,7 +1,7 @@
 """The whole fleet loop under random ``kill -9``: nothing lost, duplicated or wrongly quarantined.
 
     python bench/chaos.py --kills 50 [--seed 0] [--catalog-url postgresql://...]
-                          [--max-wall-s 1800] [--keep DIR]
+                          [--drive-s 6] [--fast] [--max-wall-s 1800] [--keep DIR]
 
 Starts a router, two stateless ingest replicas, two labelling workers and two vehicles
 recording simulated drives, every one a real ``visc`` process on loopback in a temporary folder
@@ -33,6 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--catalog-url", help="PostgreSQL DSN (default: a SQLite file)")
     parser.add_argument("--max-wall-s", type=float, default=1800.0, help="wall-clock cap")
     parser.add_argument("--keep", type=Path, help="run in this folder and keep it")
+    parser.add_argument("--drive-s", type=float, default=6.0, help="drive per edge start")
+    parser.add_argument("--fast", action="store_true", help="record faster than real time")
     args = parser.parse_args(argv)
     if args.kills < 0:
         parser.error("--kills must be 0 or more")
@@ -51,6 +53,8 @@ def run(args: argparse.Namespace, root: Path) -> ChaosReport:
         seed=args.seed,
         catalog_url=args.catalog_url,
         max_wall_s=args.max_wall_s,
+        drive_s=args.drive_s,
+        realtime=not args.fast,
     )
     return run_chaos(config)
 
@@ -58,7 +62,9 @@ def run(args: argparse.Namespace, root: Path) -> ChaosReport:
 def report(result: ChaosReport) -> int:
     config = result.config
     backend = "PostgreSQL" if config.catalog_url else "SQLite file"
-    print(f"chaos: --kills {config.kills} --seed {config.seed}, catalog {backend}, file store, "
+    pace = "real time" if config.realtime else "fast"
+    print(f"chaos: --kills {config.kills} --seed {config.seed}, drives {config.drive_s:g} s "
+          f"({pace}), catalog {backend}, file store, "
           f"{platform.node()} ({os.cpu_count()} CPUs), load {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(result.table())
     for violation in result.violations:

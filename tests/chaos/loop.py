@@ -54,6 +54,10 @@ class ChaosConfig:
     catalog_url: str | None = None  # None: a SQLite file under ``root``
     drive_s: float = 6.0  # each start of a vehicle records one simulated drive this long
     segment_s: float = 2.0
+    #: Record at the drive's pace (a kill of an edge then often cuts a segment, which its
+    #: restart salvages); False: as fast as the simulator runs (the recording is then over in a
+    #: moment, and edge kills land in its uploads or start-up).
+    realtime: bool = True
     pacing: Pacing = field(default_factory=Pacing)
     lease_s: float = 5.0  # a killed worker's job is claimed again this soon
     #: Attempts before a labelling job fails. Each kill of a worker mid-job costs its job one
@@ -148,8 +152,9 @@ class ChaosFleet:
                 catalog.add_vehicle(vehicle, public)
                 edge = part("edge", f"edge-{vehicle}",
                     ["edge", "run", "--vehicle", vehicle, "--spool", str(self.spools[vehicle]),
-                     "--sim", f"{config.drive_s:g}", "--fast", "--private-key", str(key),
-                     "--ingest-key", str(reply_pub), "--connect", self.endpoint],
+                     "--sim", f"{config.drive_s:g}", *([] if config.realtime else ["--fast"]),
+                     "--private-key", str(key), "--ingest-key", str(reply_pub),
+                     "--connect", self.endpoint],
                     edge__segment_s=config.segment_s, edge__request_timeout_s=5,
                     retry__initial_s=0.1, retry__max_delay_s=0.5)  # fmt: skip
                 edge.extra_args = _seed_per_start(config.seed * 1000 + n * 100)

@@ -26,7 +26,11 @@ class SupervisionConfig(BaseModel):
         2, ge=1, description="candidates confirmed in clusters this big"
     )
     flow_preset: Literal["ultrafast", "fast", "medium"] = Field(
-        "medium", description="DIS optical flow preset"
+        "ultrafast",
+        description="DIS optical flow preset; at level 2 'ultrafast' costs 0.4x 'medium' and on "
+        "development urban-car s700-706 and drone s710 gave the same static EPE and masks, "
+        "dynamic EPE -5 % on average (2 of 8 drives 2-4 % worse), optical EPE +3 % on average "
+        "(better on 6 of 8); BENCHMARKS.md, labelling speed",
     )
     flow_finest_scale: int | None = Field(
         2,

@@ -21,6 +21,11 @@
 7. scores every model in ONE ``visc eval flow --compare`` run on the held-out drives and writes
    ``DIR/results.md`` (mean and spread over seeds, what the score picked).
 
+``--with-fleet-data`` also trains on the vehicle model's own drives plus each choice (what a
+fleet that keeps its data would train on: the uploads add to what it has); ``--by-scenario``
+adds one compare per scenario's held-out drives; ``--trained-only`` trains no more and scores
+the runs that are done.
+
 Every step is skipped when its output exists; a choice whose segment list changed (e.g. new
 score scales) gets new run folders (their names carry the list's hash).
 """
@@ -218,19 +223,17 @@ def jobs(choices: dict[str, list[str]], plan: Plan) -> list[tuple[str, int]]:
     return first + [("uncertainty", seed) for seed in range(1, plan.train_seeds)]
 
 
-def data_folder(work: Path, name: str, segments: list[str], pool_dir: Path) -> Path:
-    """A training folder of links to ``segments`` (MCAP, shard, truth), named by their hash."""
-    digest = hashlib.sha256("\n".join(segments).encode()).hexdigest()[:8]
+def data_folder(work: Path, name: str, mcaps: list[Path]) -> Path:
+    """A training folder of links to the drives ``mcaps`` (MCAP, shard, truth), named by the
+    hash of their file names."""
+    digest = hashlib.sha256("\n".join(p.name for p in mcaps).encode()).hexdigest()[:8]
     folder = work / "choices" / f"{name}-{digest}"
-    vehicle = folder / SIM_VEHICLE
-    if not vehicle.is_dir():
+    if not (folder / SIM_VEHICLE).is_dir():
         tmp = folder.with_name("." + folder.name)
         shutil.rmtree(tmp, ignore_errors=True)
         (tmp / SIM_VEHICLE).mkdir(parents=True)
-        for seg in segments:
-            stem = seg.removesuffix(".mcap")
-            for suffix in (".mcap", ".labels.npz", ".gt.npz"):
-                src = pool_dir / SIM_VEHICLE / (stem + suffix)
+        for mcap in mcaps:
+            for src in (mcap, shard_of(mcap), mcap.with_name(mcap.name[:-5] + ".gt.npz")):
                 (tmp / SIM_VEHICLE / src.name).symlink_to(src.resolve())
         tmp.rename(folder)
     return folder
@@ -344,6 +347,8 @@ def main() -> int:
                         default="eval")  # fmt: skip
     parser.add_argument("--by-scenario", action="store_true",
                         help="also score every model per scenario's held-out drives")  # fmt: skip
+    parser.add_argument("--with-fleet-data", action="store_true",
+                        help="also train on the vehicle drives + each choice")  # fmt: skip
     parser.add_argument("--trained-only", action="store_true",
                         help="train no more: score the runs already trained")  # fmt: skip
     args = parser.parse_args()
@@ -375,15 +380,24 @@ def main() -> int:
         return 0
     rows: list[tuple[str, Path]] = [("vehicle model", vehicle_run)]
     groups: dict[str, list[str]] = {}
-    for name, seed in jobs(choices, plan):
-        data = data_folder(work, name, choices[name], work / "pool")
+    pool_dir = work / "pool" / SIM_VEHICLE
+    todo = [(name, seed, False) for name, seed in jobs(choices, plan)]
+    if args.with_fleet_data:  # the fleet's own drives (the vehicle model's) + each choice
+        todo += [(name, seed, True) for name, seed in jobs(choices, plan)
+                 if name != "pool" and (name != "uncertainty" or seed == 0)]  # fmt: skip
+    for name, seed, fleet in todo:
+        mcaps = [pool_dir / seg for seg in choices[name]]
+        row_name = f"fleet+{name}" if fleet else name
+        if fleet:
+            mcaps = [s.mcap for s in vehicle] + mcaps
+        data = data_folder(work, row_name, mcaps)
         run = work / "runs" / f"{data.name}-t{seed}"
         if args.trained_only and not trained(run, plan.steps):
-            say(f"left out {name} t{seed}: not trained (--trained-only)")
+            say(f"left out {row_name} t{seed}: not trained (--trained-only)")
             continue
         train(data, run, plan.steps, seed)
-        rows.append((f"{name} t{seed}", run))
-        groups.setdefault(name.split("-")[0], []).append(f"{name} t{seed}")
+        rows.append((f"{row_name} t{seed}", run))
+        groups.setdefault(row_name.split("-")[0], []).append(f"{row_name} t{seed}")
     if args.until == "train":
         return 0
     groups["vehicle model"] = ["vehicle model"]

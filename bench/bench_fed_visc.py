@@ -1,29 +1,34 @@
 """Does federated VISC work? Vehicles of a new domain train on their own pseudo-labels. Resumable.
 
 ``OMP_NUM_THREADS=1 nice -n 5 .venv/bin/python bench/bench_fed_visc.py --work /tmp/fedvisc
-[--base RUN] [--rounds 3] [--prox 0.01 0.1] [--momentum 0.5 0.9] [--quick]``
+[--base RUN] [--rounds 3] [--prox MU ...] [--momentum 0.5 0.9] [--central-steps N ...] [--quick]``
 
 1. **Base** (domain A): ``--base RUN``, or trained here: ``visc sim --scenario urban-car``
    drives (seeds 1701-1706), ``visc label`` each, ``visc train flow --supervision visc`` at the
    training defaults (early stopping on the held-out log of the default split).
-2. **Vehicles** (domain B, ``suburban-car``: another radar profile, another scene): four drives,
-   one per vehicle (seeds 1801-1804), each labelled with ``visc label`` (the labeler's odometry
-   and supervision libraries, which a vehicle runs on its own logs); validation drives (seeds
-   1811-1812) to choose FedProx μ / server momentum and to gate rounds; held-out drives (seeds
-   1821-1823) read only by the final scoring. No seed is used by another bench.
+2. **Vehicles** (domain B, ``suburban-car``: another radar profile, another scene): four 20 s
+   drives, one per vehicle (seeds 1801-1804), each labelled with ``visc label`` (the labeler's
+   odometry and supervision libraries, which a vehicle runs on its own logs); a 10 s validation
+   drive (seed 1811) to choose FedProx μ / server momentum β and to gate rounds; two 10 s
+   held-out drives (seeds 1821-1822) read only by the final scoring. No seed is used by another
+   bench.
 3. **Arms**, all from the same base, on the same vehicles and drives, ``--rounds`` K each:
-   ``visc`` (each vehicle's local VISC objective on its own shard, FedAvg), ``visc prox μ`` (the
-   same with FedProx's proximal term), ``visc mom β`` (server momentum), ``L_self`` (today's
-   radar-only rounds, :func:`fed_steps.lself_update`) and ``central`` (the same local VISC
-   training on the union of the four vehicles' pairs, the upper reference, with the federated
-   arm's whole budget of local steps: K x vehicles x ``local_steps``, scored after each K-th).
-   Every round follows today's rules (:class:`trainer.federated.RoundRules` defaults, the
-   edge's seed per round and vehicle) and today's gate (``ROUND_GATE``), judged on the
-   validation drives against the latest promoted model: a promoted round is the next round's
-   base, a rejected one is not (as ``visc train round`` does).
+   ``visc`` (each vehicle's local VISC objective on its own shard,
+   :func:`edge_agent.local_visc.visc_update_from_shards`), ``visc prox μ`` (FedProx's proximal
+   term), ``visc momentum β`` (server momentum), ``L_self`` (today's radar-only rounds,
+   :func:`fed_steps.lself_update`) and ``central`` (the same local VISC training on the union of
+   the four vehicles' pairs, the upper reference, with the federated arm's whole budget of local
+   steps: K x vehicles x ``local_steps``; ``--central-steps`` adds others, e.g. K x
+   ``local_steps``, the rounds' sequential steps). Every round follows today's rules
+   (:class:`trainer.federated.RoundRules` defaults, its aggregate and server momentum, the
+   edge's seed per round and vehicle) but for 25 local steps and 48 pairs per vehicle (CPU
+   time), and today's gate (``ROUND_GATE``), judged on the validation drive against the latest
+   promoted model: a promoted round is the next round's base, a rejected one is not (as
+   ``visc train round`` does). Updates are cached by round number, μ and base weights, so arms
+   whose bases agree (momentum's first rounds) share their vehicles' work.
 4. **Scoring**: the base and every round of every arm in ONE ``visc eval flow --compare`` on the
    held-out drives; per round the gate's verdict (validation) and whether a promoted round
-   lowered held-out EPE; the variant chosen on the validation drives; the bytes each vehicle
+   lowered held-out EPE; the variant chosen on the validation drive; the bytes each vehicle
    sent (each update's safetensors bytes + its request: key and signed attachment) against the
    bytes of the raw log and label shard it kept. ``WORK/results.md`` holds the tables.
 
@@ -54,7 +59,6 @@ from fed_steps import (
     compare,
     drive,
     lself_update,
-    network_with,
     run_rounds,
     say,
     weights_of,
@@ -297,43 +301,32 @@ def run_arm(
 
 
 def central(
-    work: Path, plan: Plan, base: RadarFlowNet, shards: dict[str, Path], legs: int = 1
-) -> list[tuple[str, Path, dict[str, Any]]]:
-    """The upper reference: the same local VISC training on the union of the vehicles' pairs.
+    work: Path, plan: Plan, base: RadarFlowNet, shards: dict[str, Path], steps: int
+) -> tuple[str, Path, dict[str, Any]]:
+    """A reference: the same local VISC training for ``steps`` on the union of the vehicles' pairs.
 
-    The same pairs (each vehicle's first ``max_pairs``), objective, optimiser and learning rate,
-    with the federated arm's whole budget of local steps (rounds x vehicles x ``local_steps``),
-    in ``legs`` equal legs, each a checkpoint (a fresh Adam per leg).
+    The same pairs (each vehicle's first ``max_pairs``), objective, optimiser and learning rate
+    as the vehicles, from the same base, in one run. With rounds x vehicles x ``local_steps``
+    steps it has the federated arm's whole budget: the upper reference.
     """
+    run = work / "runs" / f"central-{steps}steps-1"
+    facts_path = run / "central.json"
+    if (run / "best.json").is_file() and facts_path.is_file():
+        return f"central {steps} steps", run, json.loads(facts_path.read_text())
     rules = plan.rules()
     samples = [s for path in shards.values()
                for s in read_shard_samples([path], rules.max_pairs).samples]  # fmt: skip
-    steps = plan.rounds * len(shards) * plan.local_steps // legs
-    out = []
-    current = weights_of(base)
-    for leg in range(1, legs + 1):
-        run = work / "runs" / f"central-{leg}"
-        facts_path = run / "central.json"
-        if (run / "best.json").is_file() and facts_path.is_file():
-            facts = json.loads(facts_path.read_text())
-        else:
-            train_plan = TrainingPlan(steps, rules.learning_rate, rules.batch_pairs,
-                                      rules.min_pairs, seed=leg, threads=1)  # fmt: skip
-            update = train_visc_locally(network_with(base, current), samples, train_plan)
-            facts = {"leg": leg, "steps": steps, "steps_total": steps * leg,
-                     "n_pairs": update.n_pairs, "loss_before": update.loss_before,
-                     "loss_after": update.loss_after,
-                     "seconds": round(update.seconds, 2)}  # fmt: skip
-            write_aggregate(run, base, {k: v.numpy() for k, v in update.state.items()},
-                            {"central_leg": leg, "pairs": update.n_pairs})  # fmt: skip
-            write_text_atomic(facts_path, json.dumps(facts, indent=2) + "\n")
-            say(f"central leg {leg}: {update.n_pairs} pairs, {steps} steps, VISC loss "
-                f"{update.loss_before:.4f} -> {update.loss_after:.4f} "
-                f"in {update.seconds:.0f}s")  # fmt: skip
-        model, _ = load_model(run)
-        current = weights_of(model)
-        out.append((f"central {steps * leg} steps", run, facts))
-    return out
+    train_plan = TrainingPlan(steps, rules.learning_rate, rules.batch_pairs, rules.min_pairs,
+                              seed=1, threads=1)  # fmt: skip
+    update = train_visc_locally(base, samples, train_plan)
+    facts = {"steps": steps, "n_pairs": update.n_pairs, "loss_before": update.loss_before,
+             "loss_after": update.loss_after, "seconds": round(update.seconds, 2)}  # fmt: skip
+    write_aggregate(run, base, {k: v.numpy() for k, v in update.state.items()},
+                    {"central_steps": steps, "pairs": update.n_pairs})  # fmt: skip
+    write_text_atomic(facts_path, json.dumps(facts, indent=2) + "\n")
+    say(f"central: {update.n_pairs} pairs, {steps} steps, VISC loss {update.loss_before:.4f} -> "
+        f"{update.loss_after:.4f} in {update.seconds:.0f}s")  # fmt: skip
+    return f"central {steps} steps", run, facts
 
 
 def request_bytes(vehicle: str, round_id: str, payload: bytes, facts: dict[str, Any]) -> int:
@@ -406,7 +399,7 @@ def report(
     base_name: str,
     base_val: dict[str, Any],
     arms: list[tuple[FedArm, list[RoundOutcome], Gate]],
-    legs: list[tuple[str, Path, dict[str, Any]]],
+    refs: list[tuple[str, Path, dict[str, Any]]],
     sent: list[dict[str, Any]],
 ) -> str:
     """The Markdown results: per arm and round, the choice on validation, fed/central, bytes."""
@@ -422,13 +415,13 @@ def report(
         rows, latest = round_rows(arm, outcomes, gate, held, base_name)
         lines += rows
         finals[arm.name] = latest
-    for name, run, _facts in legs:
+    for name, run, _facts in refs:
         m = held[name]
         val = json.loads((run / "val.json").read_text())["epe_m"]
         lines.append(f"| {name} | {val:.4f} | – | "
                      + " | ".join(f"{m[k]:.4f}" if k == "epe_m" else f"{m[k]:.3f}" for k in KEYS)
                      + " | – |")  # fmt: skip
-    central_name = legs[-1][0]
+    central_name = refs[0][0]
     central_epe = held[central_name]["epe_m"]
     visc_arms = [a for a, _, _ in arms if a.objective == "visc"]
     val_of = {a.name: g.latest.metrics["epe_m"] for a, _, g in arms}
@@ -464,6 +457,8 @@ def main() -> int:
                         help="FedProx μ candidates (default none)")  # fmt: skip
     parser.add_argument("--momentum", type=float, nargs="*", default=[0.5, 0.9],
                         help="server momentum β candidates")  # fmt: skip
+    parser.add_argument("--central-steps", type=int, nargs="*", default=[],
+                        help="more central references, steps each (e.g. K x 25)")  # fmt: skip
     parser.add_argument("--until", choices=["data", "rounds", "eval"], default="eval")
     parser.add_argument("--quick", action="store_true", help="tiny drives and rounds (smoke)")
     args = parser.parse_args()
@@ -500,19 +495,21 @@ def main() -> int:
 
     # The plain arms and the reference first, so a run cut short has the comparison that counts.
     done = [rounds_of(arm) for arm in plain]
-    legs = central(work, plan, base, shards)
+    budget = plan.rounds * len(shards) * plan.local_steps
+    refs = [central(work, plan, base, shards, budget)]
+    refs += [central(work, plan, base, shards, n) for n in args.central_steps if n != budget]
     done += [rounds_of(arm) for arm in variants]
-    for _name, run, _facts in legs:
+    for _name, run, _facts in refs:
         val_metrics(run, val_pairs, run / "val.json")
     if args.until == "rounds":
         return 0
     rows: list[tuple[str, Path]] = [(args.base_name, base_run)]
     for arm, outcomes, _ in done:
         rows += [(f"{arm.name} r{k}", o.run) for k, o in enumerate(outcomes, start=1)]
-    rows += [(name, run) for name, run, _ in legs]
+    rows += [(name, run) for name, run, _ in refs]
     held = compare(work / "eval-report", rows, work / "eval")["methods"]
     sent = traffic(done[0][1], logs, shards)
-    text = report(held, args.base_name, base_val, done, legs, sent)
+    text = report(held, args.base_name, base_val, done, refs, sent)
     text += (f"\nHeld-out: {held[args.base_name]['pairs']} pairs ({plan.scenario} seeds "
              f"{', '.join(map(str, plan.eval_seeds))}); validation {len(val_pairs)} pairs (seeds "
              f"{', '.join(map(str, plan.val_seeds))}); vehicles "

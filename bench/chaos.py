@@ -1,13 +1,15 @@
 """The whole fleet loop under random ``kill -9``: nothing lost, duplicated or wrongly quarantined.
 
-    python bench/chaos.py --kills 50 [--seed 0] [--catalog-url postgresql://...]
+    python bench/chaos.py --kills 50 [--seed 0] [--catalog-url postgresql://... | --postgres-local]
                           [--drive-s 6] [--fast] [--max-wall-s 1800] [--keep DIR]
 
 Starts a router, two stateless ingest replicas, two labelling workers and two vehicles
 recording simulated drives, every one a real ``visc`` process on loopback in a temporary folder
 (``--keep DIR``: in DIR, kept for inspection), sends ``--kills`` random ``kill -9`` to them while
 the loop runs, restarting each after a short delay, then lets the loop settle and audits it
-(``tests/chaos/loop.py``, the same loop CI runs with fewer kills). Prints the summary table and
+(``tests/chaos/loop.py``, the same loop CI runs with fewer kills). The catalog is a SQLite file
+unless ``--catalog-url`` names an empty PostgreSQL database (``--postgres-local``: a throw-away
+local server, as the tests start one). Prints the summary table and
 exits 1 on any violation (each is printed), 0 otherwise.
 """
 
@@ -31,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--kills", type=int, required=True, help="kill -9 to send")
     parser.add_argument("--seed", type=int, default=0, help="seed of the kill schedule")
     parser.add_argument("--catalog-url", help="PostgreSQL DSN (default: a SQLite file)")
+    parser.add_argument(
+        "--postgres-local", action="store_true", help="start a throw-away local PostgreSQL"
+    )
     parser.add_argument("--max-wall-s", type=float, default=1800.0, help="wall-clock cap")
     parser.add_argument("--keep", type=Path, help="run in this folder and keep it")
     parser.add_argument("--drive-s", type=float, default=6.0, help="drive per edge start")
@@ -39,6 +44,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.kills < 0:
         parser.error("--kills must be 0 or more")
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # the processes share the machine's cores
+    if args.postgres_local:
+        from tests.servers.postgres import running_postgres
+
+        with running_postgres() as server:
+            args.catalog_url = server.create_database("visc_chaos")
+            return in_folder(args)
+    return in_folder(args)
+
+
+def in_folder(args: argparse.Namespace) -> int:
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)
         return report(run(args, args.keep))

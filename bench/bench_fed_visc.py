@@ -43,7 +43,7 @@ import hashlib
 import json
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -447,12 +447,28 @@ def report(
     return "\n".join(lines) + "\n"
 
 
+def check_plan(work: Path, plan: Plan) -> None:
+    """Keep ``WORK/plan.json``; refuse a plan other than it but for the number of rounds.
+
+    Rounds and updates are cached by round id, so a work folder holds one plan's rounds only.
+    """
+    path = work / "plan.json"
+    mine = {k: v for k, v in asdict(plan).items() if k != "rounds"}
+    if path.is_file():
+        kept = json.loads(path.read_text())
+        if kept != json.loads(json.dumps(mine)):
+            raise SystemExit(f"{work} holds another plan's rounds ({path}): use another --work")
+        return
+    write_text_atomic(path, json.dumps(mine, indent=2) + "\n")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--work", type=Path, default=Path("/tmp/fedvisc"))
     parser.add_argument("--base", type=Path, help="domain-A VISC run (default: train one)")
     parser.add_argument("--base-name", default="base (urban-car VISC)", help="its row name")
     parser.add_argument("--rounds", type=int, help="rounds per arm (default 3; quick 2)")
+    parser.add_argument("--local-steps", type=int, help="each vehicle's steps a round (25)")
     parser.add_argument("--prox", type=float, nargs="*", default=[],
                         help="FedProx μ candidates (default none)")  # fmt: skip
     parser.add_argument("--momentum", type=float, nargs="*", default=[0.5, 0.9],
@@ -466,8 +482,11 @@ def main() -> int:
     plan = QUICK if args.quick else FULL
     if args.rounds:
         plan = replace(plan, rounds=args.rounds)
+    if args.local_steps:
+        plan = replace(plan, local_steps=args.local_steps)
     work: Path = args.work
     work.mkdir(parents=True, exist_ok=True)
+    check_plan(work, plan)
     base_run: Path = args.base or trained_base(work, plan)
     mcaps = labelled(work / "vehicles", plan.vehicle_seeds, plan.seconds, plan.scenario)
     for seeds, split in ((plan.val_seeds, "val"), (plan.eval_seeds, "eval")):

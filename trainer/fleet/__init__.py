@@ -9,7 +9,6 @@ against the promoted model on the held-out logs, gate and publish, or skip with 
 from trainer.fleet.cache import ObjectCache
 from trainer.fleet.errors import (
     CacheIntegrityError,
-    FleetBaselineError,
     FleetError,
     FleetSettingsError,
 )
@@ -21,7 +20,6 @@ from trainer.fleet.split import FleetSplit, assign, hash_fraction, hash_part, sp
 __all__ = [
     "GATE_METRIC",
     "CacheIntegrityError",
-    "FleetBaselineError",
     "FleetError",
     "FleetJob",
     "FleetLog",

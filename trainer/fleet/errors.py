@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from shared.errors import ConfigError, InvalidInputError, RefusedError, VISCError
+from shared.errors import ConfigError, InvalidInputError, VISCError
 
 
 class FleetError(VISCError):
@@ -15,7 +15,3 @@ class FleetSettingsError(FleetError, ConfigError):
 
 class CacheIntegrityError(FleetError, InvalidInputError):
     """A stored object is not the sha256 the catalog (or the store) holds for it."""
-
-
-class FleetBaselineError(FleetError, RefusedError):
-    """The promoted model cannot be compared on the fleet's held-out split."""

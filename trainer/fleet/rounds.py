@@ -9,7 +9,9 @@ function (:mod:`trainer.fleet.scoring`) and publishes through :func:`trainer.pub
 The gate compares ``fleet_index``: the first fleet model's index is 1.0, and a candidate's is
 the promoted model's index times the ratio of their held-out losses on this round's split. So
 the existing gate (candidate against the promoted model's recorded figure) decides exactly on
-the like-for-like ratio, though the held-out split grows from round to round.
+the like-for-like ratio, though the held-out split grows from round to round. A promoted
+model without an index (promoted by a federated round or ``visc model publish``) starts the
+index again: it counts as 1.0 for this comparison (:func:`publish`'s ``baseline_metrics``).
 
 A round is skipped, with its reason, when the fleet is too small or too little new data was
 labelled since the newest promoted or rejected fleet model's data (its manifest's
@@ -42,7 +44,7 @@ from shared.labels import shard_path
 from shared.store import ObjectStore
 from trainer.data import find_logs
 from trainer.fleet.cache import ObjectCache
-from trainer.fleet.errors import FleetBaselineError, FleetError
+from trainer.fleet.errors import FleetError
 from trainer.fleet.scoring import holdout_loss, promoted_model, warm_start
 from trainer.fleet.selection import FleetLog, new_since, select_fleet
 from trainer.fleet.settings import FleetSection
@@ -187,11 +189,6 @@ class FleetRunner:
             summary["reason"] = reason
             self.progress("fleet_round_skipped", summary)
             return FleetResult(rid, "skipped", f"round {rid} skipped: {reason}", summary)
-        if baseline is not None and GATE_METRIC not in baseline.metrics:
-            raise FleetBaselineError(
-                f"model {self.model} {baseline.version} was not promoted by a fleet round (no "
-                f"{GATE_METRIC} metric), so it cannot be compared on the fleet's held-out split"
-            )
         folder = self.work_dir / "rounds" / rid
         if folder.exists():
             shutil.rmtree(folder)  # a round cut short before: start it again
@@ -282,11 +279,15 @@ class FleetRunner:
             "fleet_holdout_logs": len(holdout), "fleet_holdout_split": job.split.holdout_digest,
             "fleet_train_logs": len(job.split.train),
         }  # fmt: skip
+        baseline_index: dict[str, float] = {}
         if job.baseline is not None:
             base = promoted_model(self.store, job.baseline)
             base_loss, _ = holdout_loss(base, holdout, **score)  # type: ignore[arg-type]
             ratio = loss / base_loss if base_loss > 0 else (1.0 if loss == 0 else float("inf"))
-            metrics[GATE_METRIC] = float(job.baseline.metrics[GATE_METRIC]) * ratio
+            index = job.baseline.metrics.get(GATE_METRIC)
+            if index is None:  # promoted by another path (a federated round, `model publish`)
+                index, baseline_index = 1.0, {GATE_METRIC: 1.0}  # the index starts again
+            metrics[GATE_METRIC] = float(index) * ratio
             metrics |= {"fleet_baseline_loss": base_loss,
                         "fleet_baseline_version": job.baseline.version}  # fmt: skip
         if self.extra_metrics is not None:
@@ -302,7 +303,7 @@ class FleetRunner:
                 rule=GateRule(GATE_METRIC, s.max_regression),
                 training={"eval_data": f"fleet held-out split {job.split.holdout_digest}",
                           "fleet": fleet},
-                ttl_s=self.ttl_s, now=self.now,
+                ttl_s=self.ttl_s, now=self.now, baseline_metrics=baseline_index,
             )  # fmt: skip
         except ModelGateError as err:
             summary["reason"] = str(err)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -102,6 +102,7 @@ def publish(
     training: Mapping[str, Any] | None = None,
     ttl_s: float | None = None,
     now: Callable[[], float] = time.time,
+    baseline_metrics: Mapping[str, Any] | None = None,
 ) -> PublishResult:
     """Sign, store, register and gate checkpoint ``checkpoint`` of run folder ``run``.
 
@@ -118,6 +119,9 @@ def publish(
         training: more fields for the manifest's ``training`` record (e.g. ``eval_data``).
         ttl_s: the release record expires this long after it is issued (default: never).
         now: the clock, epoch seconds.
+        baseline_metrics: figures of the latest promoted model that the caller measured
+            itself, like for like with ``metrics`` (they replace the ones the catalog recorded
+            for it when the gate judges; the catalog's record is unchanged).
 
     Raises:
         ModelGateError: the gate refused the candidate (it is recorded as ``rejected``).
@@ -153,7 +157,10 @@ def publish(
     store.put_bytes(manifest_key, manifest.to_json(), content_type="application/json")
     clean_metrics = dict(manifest.metrics)
     catalog.add_model(name, version, sha, key, clean_metrics, manifest.to_dict())
-    decision = decide(rule, clean_metrics, catalog.latest_promoted(name))
+    latest = catalog.latest_promoted(name)
+    if latest is not None and baseline_metrics:
+        latest = replace(latest, metrics={**latest.metrics, **baseline_metrics})
+    decision = decide(rule, clean_metrics, latest)
     if not decision.passed:
         catalog.set_model_state(name, version, ModelState.REJECTED)
         raise ModelGateError(f"model {name} {version} rejected by the gate: {decision.reason}")

@@ -13,7 +13,8 @@ import pytest
 from shared.catalog import Catalog, ModelState, SplitPart
 from shared.store import ObjectStore
 from tests.trainer.fleet.conftest import MODEL, add_logs, fraction_holding_out, names, runner
-from trainer.fleet import GATE_METRIC, FleetBaselineError
+from trainer.fleet import GATE_METRIC
+from trainer.publishing import publish
 from trainer.training import load_checkpoint
 
 
@@ -111,7 +112,7 @@ def test_new_data_trains_from_the_promoted_model_and_is_gated_on_the_held_out_sp
     assert not trained_logs(work / "rounds" / "r5" / "run") & held
 
 
-def test_a_promoted_model_without_the_fleet_index_is_refused(
+def test_a_promoted_model_without_the_fleet_index_starts_the_index_again(
     catalog: Catalog, file_store: ObjectStore, drive: tuple[Path, Path], private_key: bytes,
     tmp_path: Path,
 ) -> None:  # fmt: skip
@@ -120,13 +121,25 @@ def test_a_promoted_model_without_the_fleet_index_is_refused(
     fraction = fraction_holding_out(logs, 1)
     work = tmp_path / "fleet"
     runner(catalog, file_store, private_key, work, holdout_fraction=fraction).run("r1")
-    promoted = catalog.latest_promoted(MODEL)
-    assert promoted is not None
-    # The same weights under another name, as `visc model publish` would register them.
-    catalog.add_model("other", "v1", promoted.sha256, promoted.object_key, {"epe_m": 0.2})
-    catalog.promote_model("other", "v1")
+    # The first round's weights published under another name, as `visc model publish` (or a
+    # federated round) would: figures of its own, no fleet_index.
+    other = publish(
+        work / "rounds" / "r1" / "run", name="other", private_key=private_key,
+        store=file_store, catalog=catalog, metrics={"epe_m": 0.2},
+    )  # fmt: skip
+    assert GATE_METRIC not in other.record.metrics
     add_logs(catalog, file_store, drive, names(1, start=4))
-    other = runner(catalog, file_store, private_key, work, holdout_fraction=fraction)
-    other.model = "other"
-    with pytest.raises(FleetBaselineError, match="fleet_index"):
-        other.run("r2")
+    fleet = runner(catalog, file_store, private_key, work, holdout_fraction=fraction,
+                   max_regression=10.0)  # fmt: skip
+    fleet.model = "other"
+    result = fleet.run("r2")
+    assert result.outcome == "promoted", result.message
+    latest = catalog.latest_promoted("other")
+    assert latest is not None
+    assert latest.version == result.summary["candidate"]
+    assert latest.metrics["fleet_baseline_version"] == other.record.version
+    ratio = latest.metrics["fleet_loss"] / latest.metrics["fleet_baseline_loss"]
+    assert latest.metrics[GATE_METRIC] == pytest.approx(ratio)
+    # The catalog's record of the model it replaced is unchanged.
+    replaced = [m for m in catalog.list_models("other") if m.version == other.record.version]
+    assert GATE_METRIC not in replaced[0].metrics

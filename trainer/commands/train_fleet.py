@@ -76,14 +76,15 @@ def run(args: argparse.Namespace) -> int:
     from shared.catalog import open_catalog
     from shared.protocol import load_private_key
     from shared.store import open_store
-    from trainer.fleet import FleetRunner, FleetTrainerSettings
+    from trainer.fleet import FleetRunner
     from trainer.publishing import evaluate_run
+    from trainer.settings import TrainerSettings
 
     if args.every is not None and not args.every > 0:
         raise fail(f"train fleet: --every {args.every} must be a positive number of seconds")
     if args.round_id is not None and args.every is not None:
         raise fail("train fleet: --round-id names one round; it cannot go with --every")
-    settings = settings_from_args(args, FleetTrainerSettings)
+    settings = settings_from_args(args, TrainerSettings)
     fleet = settings.trainer.fleet
     if args.from_scratch:
         fleet = fleet.model_copy(update={"start": "scratch"})

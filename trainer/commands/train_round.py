@@ -4,8 +4,8 @@
 [--duration S] [--local-steps N] [--learning-rate LR] [--batch-pairs B] [--min-pairs P]
 [--max-delta-norm D] [--max-pairs M] [--outlier-factor K] [--combiner C] [--trim-fraction F]
 [--clip-norm X] [--clip-factor Y] [--min-cosine Z] [--momentum-beta B] [--server-lr L]
-[--max-accr-drop A] [--max-miou-drop U] [--every S]`` (the flags from ``--outlier-factor`` to
-``--max-miou-drop`` override the ``[fed_round]`` settings,
+[--max-accr-drop A] [--max-miou-drop U] [--objective O] [--proximal-mu MU] [--every S]`` (the
+flags from ``--outlier-factor`` on override the ``[trainer.round]`` settings,
 :mod:`trainer.federated.settings`) opens a round (the spec signed with the
 model signing ``KEY``, so vehicles verify it with the ``KEY.pub`` they trust for releases),
 serves it until ``N`` vehicles have sent updates or ``S`` seconds have passed, aggregates the
@@ -57,8 +57,12 @@ EXIT_CODES = {"promoted": 0, "unchanged": 0, "rejected": GateError.exit_code,
 #: (literals so that `visc` starts without numpy; a test keeps them equal).
 ROUND_MAX_REGRESSION: Final = -0.01
 COMBINERS: Final = ("mean", "trimmed_mean", "median")
-#: The flags that override a field of the ``[fed_round]`` settings (default None: the setting's).
-FED_ROUND = "default: [fed_round] setting, VISC_FED_ROUND__{}"
+#: The flags that override a field of the ``[trainer.round]`` settings (default None: the
+#: setting's).
+FED_ROUND: Final = "default: [trainer.round] setting, VISC_TRAINER__ROUND__{}"
+#: shared.federated.OBJECTIVES (a literal so that `visc` starts without numpy; a test keeps them
+#: equal).
+OBJECTIVES: Final = ("self", "visc")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -93,7 +97,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     )  # fmt: skip
     agg = p.add_argument_group(
         "aggregation and gate guards (docs/federated.md, 'Robust aggregation'); each flag "
-        "overrides the [fed_round] setting of its name (VISC_FED_ROUND__NAME)"
+        "overrides the [trainer.round] setting of its name (VISC_TRAINER__ROUND__NAME)"
     )
     for flag, kind, metavar, text in (
         ("--combiner", str, None,
@@ -114,9 +118,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
          "the gate refuses a candidate whose acc_r falls by more than A (negative: off; 0.01)"),
         ("--max-miou-drop", float, "U",
          "the gate refuses a candidate whose miou falls by more than U (negative: off; 0.01)"),
+        ("--objective", str, None,
+         "what the vehicles train with: self (radar-only L_self on their radar pairs) or visc "
+         "(the full VISC objective on the label shards they made themselves; needs "
+         "edge.labelling.enabled on the vehicles) (self)"),
+        ("--proximal-mu", float, "MU",
+         "FedProx: each local step adds MU/2 ||w - w_base||^2 (0 = off; 0)"),
     ):  # fmt: skip
-        agg.add_argument(flag, type=kind, metavar=metavar, help=text,
-                         choices=COMBINERS if flag == "--combiner" else None)  # fmt: skip
+        choices = {"--combiner": COMBINERS, "--objective": OBJECTIVES}.get(flag)
+        agg.add_argument(flag, type=kind, metavar=metavar, help=text, choices=choices)
     p.add_argument("--every", type=float, metavar="S", help="start a round every S seconds")
     p.add_argument(
         "--round-id", metavar="ID",
@@ -145,11 +155,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 def run(args: argparse.Namespace) -> int:
     """Run one round, or rounds on a schedule until a stop signal."""
     from trainer.federated import RoundRules, RoundRunner
-    from trainer.federated.settings import FedRoundSettings, with_flags
+    from trainer.federated.settings import with_flags
     from trainer.publishing import evaluate_run, read_metrics
+    from trainer.settings import TrainerSettings
 
-    settings = settings_from_args(args, FedRoundSettings)
-    fed = with_flags(settings.fed_round, vars(args))
+    settings = settings_from_args(args, TrainerSettings)
+    fed = with_flags(settings.trainer.round, vars(args))
     if args.connect:
         settings.zenoh.mode = "client"
         settings.zenoh.connect = list(args.connect)
@@ -163,7 +174,8 @@ def run(args: argparse.Namespace) -> int:
         min_pairs=args.min_pairs, max_delta_norm=args.max_delta_norm, max_pairs=args.max_pairs,
         outlier_factor=fed.outlier_factor, combiner=fed.combiner, trim_fraction=fed.trim_fraction,
         clip_norm=fed.clip_norm, clip_factor=fed.clip_factor, min_cosine=fed.min_cosine,
-        momentum_beta=fed.momentum_beta, server_lr=fed.server_lr,
+        momentum_beta=fed.momentum_beta, server_lr=fed.server_lr, objective=fed.objective,
+        proximal_mu=fed.proximal_mu,
     )  # fmt: skip
 
     private_key = load_private_key(args.key)

@@ -1,6 +1,9 @@
-"""``[fed_round]``: how ``visc train round`` combines the updates, steps and gates a round.
+"""``[trainer.round]``: what ``visc train round`` asks the vehicles to train with, how it combines
+their updates, steps and gates a round.
 
-Every field is also a ``VISC_FED_ROUND__<FIELD>`` variable (``VISC_FED_ROUND__COMBINER=median``),
+Every field is also a ``VISC_TRAINER__ROUND__<FIELD>`` variable
+(``VISC_TRAINER__ROUND__COMBINER=median``; the section is part of
+:class:`trainer.settings.TrainerSettings`),
 and the command's flag of the same name (``--combiner``, ``--clip-factor``, ...) overrides both.
 The defaults are :class:`RoundRules`' and :data:`ROUND_GATE`'s; the rules check the values (a bad
 one is a configuration error, exit 2). docs/federated.md, "Robust aggregation", says what each
@@ -14,7 +17,8 @@ from typing import Any, Final
 
 from pydantic import Field
 
-from shared.config import Section, Settings
+from shared.config import Section
+from shared.federated import Objective
 from trainer.federated.robust import Combiner
 from trainer.federated.rounds import ROUND_MAX_ACCR_DROP, ROUND_MAX_MIOU_DROP, RoundRules
 
@@ -22,8 +26,10 @@ _RULES: Final = RoundRules()
 
 
 class FedRoundSection(Section):
-    """The round's aggregation, server momentum and gate guards."""
+    """The round's local objective, aggregation, server momentum and gate guards."""
 
+    objective: Objective = Field(_RULES.objective, description="self (L_self) or visc")
+    proximal_mu: float = Field(_RULES.proximal_mu, ge=0, description="FedProx mu (0 = off)")
     combiner: Combiner = Field(_RULES.combiner, description="mean, trimmed_mean or median")
     trim_fraction: float = Field(_RULES.trim_fraction, description="trimmed_mean's cut per end")
     clip_norm: float = Field(_RULES.clip_norm, description="fixed clip bound (0 = off)")
@@ -34,12 +40,6 @@ class FedRoundSection(Section):
     server_lr: float = Field(_RULES.server_lr, description="server learning rate")
     max_accr_drop: float = Field(ROUND_MAX_ACCR_DROP, description="gate guard (negative = off)")
     max_miou_drop: float = Field(ROUND_MAX_MIOU_DROP, description="gate guard (negative = off)")
-
-
-class FedRoundSettings(Settings):
-    """Common settings plus ``fed_round``."""
-
-    fed_round: FedRoundSection = Field(default_factory=FedRoundSection)
 
 
 def with_flags(section: FedRoundSection, flags: Mapping[str, Any]) -> FedRoundSection:

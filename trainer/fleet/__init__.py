@@ -14,7 +14,7 @@ from trainer.fleet.errors import (
 )
 from trainer.fleet.rounds import GATE_METRIC, FleetJob, FleetResult, FleetRunner, new_round_id
 from trainer.fleet.selection import FleetLog, new_since, select_fleet
-from trainer.fleet.settings import FleetSection, FleetTrainerSettings, TrainerSection
+from trainer.fleet.settings import FleetSection
 from trainer.fleet.split import FleetSplit, assign, hash_fraction, hash_part, split_rule
 
 __all__ = [
@@ -28,9 +28,7 @@ __all__ = [
     "FleetSection",
     "FleetSettingsError",
     "FleetSplit",
-    "FleetTrainerSettings",
     "ObjectCache",
-    "TrainerSection",
     "assign",
     "hash_fraction",
     "hash_part",

@@ -13,12 +13,12 @@ from typing import Literal
 
 from pydantic import Field
 
-from shared.config import Section, Settings
+from shared.config import Section
 from supervision.config import LABELER_VERSION
 from trainer.training.config import DEVICES, Device
 
 GiB = 1 << 30
-__all__ = ["DEVICES", "FleetSection", "FleetTrainerSettings", "TrainerSection"]
+__all__ = ["DEVICES", "FleetSection"]
 
 
 class FleetSection(Section):
@@ -56,15 +56,3 @@ class FleetSection(Section):
     seed: int = 0
     max_points: int = Field(512, ge=8, description="points kept per cloud")
     device: Device = "auto"
-
-
-class TrainerSection(Section):
-    """``[trainer]``: the trainer's sections."""
-
-    fleet: FleetSection = Field(default_factory=FleetSection)
-
-
-class FleetTrainerSettings(Settings):
-    """Common settings plus ``trainer.fleet``."""
-
-    trainer: TrainerSection = Field(default_factory=TrainerSection)

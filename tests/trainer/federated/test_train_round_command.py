@@ -20,6 +20,7 @@ from shared.catalog.records import ModelRecord, ModelState
 from shared.config import load_settings
 from shared.errors import ConfigError
 from shared.federated import DEFAULT_MAX_PAIRS
+from shared.federated import OBJECTIVES as FEDERATED_OBJECTIVES
 from shared.protocol import load_private_key
 from shared.releases import write_signing_key
 from tests.ingest.conftest import Fleet, make_fleet  # noqa: F401 (the fixture)
@@ -28,14 +29,15 @@ from tests.trainer.data.drives import shared_data
 from tests.trainer.federated.test_rounds import fetch_spec_with, local_weights, send
 from tests.trainer.publishing.checkpoints import make_run
 from tests.waiting import wait_until
-from trainer.commands.train_round import COMBINERS, register, round_gate
+from trainer.commands.train_round import COMBINERS, OBJECTIVES, register, round_gate
 from trainer.federated import COMBINERS as FEDERATED_COMBINERS
 from trainer.federated import RoundRules
 from trainer.federated.rounds import ROUND_GATE
-from trainer.federated.settings import FedRoundSection, FedRoundSettings, with_flags
-from trainer.fleet.settings import FleetTrainerSettings
+from trainer.federated.settings import FedRoundSection, with_flags
+from trainer.fleet.settings import FleetSection
 from trainer.publishing import evaluate_run, publish
 from trainer.publishing.gate import decide
+from trainer.settings import TrainerSettings
 from visc.cli import main
 
 
@@ -244,7 +246,7 @@ def test_the_commands_pair_cap_default_is_the_specs_and_the_edges() -> None:
     register(parser.add_subparsers())
     parsed = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m"])
     assert parsed.max_pairs == DEFAULT_MAX_PAIRS == EdgeSettings().fed_max_pairs
-    assert parsed.outlier_factor is None  # the [fed_round] setting's, RoundRules' default
+    assert parsed.outlier_factor is None  # the [trainer.round] setting's, RoundRules' default
     assert FedRoundSection().outlier_factor == RoundRules().outlier_factor
     assert parsed.max_regression == ROUND_GATE.max_regression < 0  # a round must improve
 
@@ -255,6 +257,8 @@ def test_the_fed_round_settings_default_to_the_round_rules_and_the_round_gate() 
                   "min_cosine", "momentum_beta", "server_lr"):  # fmt: skip
         assert getattr(section, field) == getattr(rules, field), field
     assert COMBINERS == FEDERATED_COMBINERS
+    assert OBJECTIVES == FEDERATED_OBJECTIVES
+    assert (section.objective, section.proximal_mu) == (rules.objective, rules.proximal_mu)
     gate = round_gate("epe_m", ROUND_GATE.max_regression, section.max_accr_drop,
                       section.max_miou_drop)  # fmt: skip
     assert gate == ROUND_GATE  # the command's default gate is the round gate
@@ -266,9 +270,12 @@ def test_the_fed_round_settings_default_to_the_round_rules_and_the_round_gate() 
 def test_the_environment_sets_the_fed_round_settings_and_a_flag_overrides_them(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    monkeypatch.setenv("VISC_FED_ROUND__COMBINER", "median")
-    monkeypatch.setenv("VISC_FED_ROUND__CLIP_FACTOR", "2.5")
-    section = load_settings(FedRoundSettings).fed_round
+    monkeypatch.setenv("VISC_TRAINER__ROUND__COMBINER", "median")
+    monkeypatch.setenv("VISC_TRAINER__ROUND__CLIP_FACTOR", "2.5")
+    monkeypatch.setenv("VISC_TRAINER__ROUND__OBJECTIVE", "visc")
+    settings = load_settings(TrainerSettings)
+    section = settings.trainer.round
+    assert settings.trainer.fleet == FleetSection()  # one file, both commands' sections
     assert (section.combiner, section.clip_factor) == ("median", 2.5)
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())
@@ -277,13 +284,16 @@ def test_the_environment_sets_the_fed_round_settings_and_a_flag_overrides_them(
     fed = with_flags(section, vars(args))
     assert (fed.combiner, fed.clip_factor, fed.momentum_beta) == ("median", 4.0, 0.9)
     assert fed.server_lr == 1.0
-    load_settings(FleetTrainerSettings)  # other services ignore the section
+    assert (fed.objective, fed.proximal_mu) == ("visc", 0.0)
+    args = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m",
+                              "--objective", "self", "--proximal-mu", "0.01"])  # fmt: skip
+    assert (with_flags(section, vars(args)).objective, args.proximal_mu) == ("self", 0.01)
     with pytest.raises(SystemExit):
         parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m",
                            "--combiner", "mode"])  # fmt: skip
-    monkeypatch.setenv("VISC_FED_ROUND__COMBINER", "mode")
-    with pytest.raises(ConfigError, match=r"fed_round\.combiner"):
-        load_settings(FedRoundSettings)
+    monkeypatch.setenv("VISC_TRAINER__ROUND__COMBINER", "mode")
+    with pytest.raises(ConfigError, match=r"trainer\.round\.combiner"):
+        load_settings(TrainerSettings)
 
 
 def test_a_round_candidate_must_improve_by_the_required_margin() -> None:

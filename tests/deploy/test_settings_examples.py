@@ -19,11 +19,12 @@ from shared.config import Settings, load_settings
 from shared.errors import ConfigError, InvalidInputError
 from tests.deploy.deployfiles import SETTINGS
 from tests.deploy.test_commands import model_server_settings
+from trainer.settings import TrainerSettings
 
 ROLES: dict[str, type[Settings]] = {
     "ingest.toml": IngestSettings,
     "labeler-worker.toml": LabelerSettings,
-    "trainer.toml": Settings,
+    "trainer.toml": TrainerSettings,
     "model-server.toml": model_server_settings(),
     "edge.toml": EdgeAgentSettings,
 }

@@ -20,6 +20,9 @@ from edge_agent.spool import Spool
 from shared.errors import RefusedError
 from shared.signals import stop_signals
 
+#: supervision.config.SupervisionConfig.flow_preset's values (a test keeps them equal).
+FLOW_PRESETS = ("ultrafast", "fast", "medium")
+
 EXIT_REFUSED = RefusedError.exit_code  # another labeller holds the spool, or recording
 
 
@@ -39,7 +42,10 @@ def add_label_command(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         action="store_true",
         help="label even while a segment is recorded (edge.labelling.while_recording)",
     )
-    label.add_argument("--fast-flow", action="store_true", help="DIS preset 'fast' (as visc label)")
+    label.add_argument(
+        "--flow-preset", choices=FLOW_PRESETS,
+        help="DIS optical-flow preset (default: edge.labelling.supervision.flow_preset)",
+    )  # fmt: skip
     label.add_argument("--json", action="store_true", help="one JSON document at the end")
     label.set_defaults(func=label_command)
 
@@ -51,9 +57,9 @@ def label_command(args: argparse.Namespace) -> int:
     section = settings.edge.labelling
     if args.while_recording:
         section = section.model_copy(update={"while_recording": True})
-    if args.fast_flow:
-        fast = section.supervision.model_copy(update={"flow_preset": "fast"})
-        section = section.model_copy(update={"supervision": fast})
+    if args.flow_preset is not None:
+        flow = section.supervision.model_copy(update={"flow_preset": args.flow_preset})
+        section = section.model_copy(update={"supervision": flow})
     spool = Spool(settings.spool_dir, settings.edge.vehicle, settings.edge.chunk_size)
     stop = threading.Event()
     labeller = SpoolLabeller(spool, section, stop=stop)

@@ -31,6 +31,10 @@ from shared.cli import fail, settings_from_args
 from shared.health import port_number
 from shared.observability import configure_logging, event
 
+#: supervision.config.SupervisionConfig.flow_preset's values (a literal so that `visc` starts
+#: without OpenCV; a test keeps them equal).
+FLOW_PRESETS = ("ultrafast", "fast", "medium")
+
 if TYPE_CHECKING:
     from labeler.settings import LabelerSettings, WorkerSection
     from supervision import SupervisionConfig
@@ -57,7 +61,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         metavar="GT",
         help="ablation only: add the simulator's true image masks (.gt.npz) to the dynamic mask",
     )
-    parser.add_argument("--fast-flow", action="store_true", help="DIS 'fast' optical flow")
+    parser.add_argument(
+        "--flow-preset", choices=FLOW_PRESETS,
+        help="DIS optical-flow preset (default: labeler.supervision.flow_preset, ultrafast)",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
     parser.add_argument("--worker", action="store_true", help="label jobs from the catalog")
     parser.add_argument("--until-empty", action="store_true", help="worker: stop when idle")
@@ -107,10 +114,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def supervision_config(settings: LabelerSettings, args: argparse.Namespace) -> SupervisionConfig:
-    """``labeler.supervision`` of the settings (file, ``VISC_*`` env), ``--fast-flow`` on top."""
+    """``labeler.supervision`` of the settings (file, ``VISC_*`` env), ``--flow-preset`` on top."""
     config = settings.labeler.supervision
-    fast = getattr(args, "fast_flow", False)
-    return config.model_copy(update={"flow_preset": "fast"}) if fast else config
+    preset = getattr(args, "flow_preset", None)
+    return config if preset is None else config.model_copy(update={"flow_preset": preset})
 
 
 def worker_section(settings: LabelerSettings, args: argparse.Namespace) -> WorkerSection:

@@ -79,7 +79,7 @@ def test_an_agent_without_labelling_enabled_has_no_labelling_daemon(
 
 def _label(tmp_path: Path, root: Path, *args: str) -> int:
     base = ["--data-dir", str(tmp_path / "data"), "edge", "label", "--spool", str(root)]
-    return main([*base, "--vehicle", VEHICLE, "--fast-flow", *args])
+    return main([*base, "--vehicle", VEHICLE, *args])
 
 
 def test_visc_edge_label_labels_every_log_and_prints_the_counts(

@@ -40,7 +40,7 @@ def test_label_writes_the_shard_beside_the_log_and_eval_scores_it(
     copied: tuple[Path, Path], drive: Drive, capsys: pytest.CaptureFixture[str]
 ) -> None:
     log, tum = copied
-    assert main(["label", str(log), "--trajectory", str(tum), "--fast-flow", "--json"]) == 0
+    assert main(["label", str(log), "--trajectory", str(tum), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     out = log.with_name("drone-log.labels.npz")
     assert summary["out"] == str(out)
@@ -113,3 +113,22 @@ def test_eval_labels_draws_the_pair_figure(
     assert (h, w) == (2 * 520 + 34, 2 * 520)  # two rows of two panels and a legend
     assert len(np.unique(picture.reshape(-1, 3), axis=0)) > 10  # something was drawn
     assert main([*args, "--figure", str(figure), "--pair", "99999"]) == 3
+
+
+def test_the_flow_preset_flag_offers_the_configs_presets_and_overrides_the_setting() -> None:
+    import argparse
+    import typing
+
+    from edge_agent.commands.label import FLOW_PRESETS as EDGE_PRESETS
+    from labeler.commands.label import FLOW_PRESETS, supervision_config
+    from labeler.settings import LabelerSettings
+    from supervision.config import SupervisionConfig
+
+    presets = typing.get_args(SupervisionConfig.model_fields["flow_preset"].annotation)
+    assert FLOW_PRESETS == EDGE_PRESETS == presets
+    settings = LabelerSettings()
+    default = supervision_config(settings, argparse.Namespace(flow_preset=None))
+    assert default == settings.labeler.supervision
+    medium = supervision_config(settings, argparse.Namespace(flow_preset="medium"))
+    assert medium.flow_preset == "medium"
+    assert medium.config_hash() != default.config_hash()

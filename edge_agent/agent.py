@@ -213,7 +213,7 @@ class EdgeAgent:
     def federated_step(self) -> FedResult:
         """One federated-round step (the first lowers this thread's priority); events for what
         it sent, refused or skipped (each skip reason once per round)."""
-        from edge_agent.federated import lower_thread_priority
+        from edge_agent.priority import lower_thread_priority
 
         assert self.federated is not None  # only in the daemon table when it exists
         if not self._fed_niced:

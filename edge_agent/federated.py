@@ -31,7 +31,6 @@ round, the shards' log ids, sha256 and pair counts and their label-quality figur
 from __future__ import annotations
 
 import hashlib
-import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -106,18 +105,6 @@ class FedResult:
 def round_seed(round_id: str, vehicle: str) -> int:
     """A fixed seed per (round, vehicle): retraining the same pairs gives the same weights."""
     return int.from_bytes(hashlib.sha256(f"{round_id}/{vehicle}".encode()).digest()[:4], "big")
-
-
-def lower_thread_priority(increment: int) -> bool:
-    """Add ``increment`` to the calling thread's niceness (Linux: per thread); False if unable."""
-    if increment <= 0:
-        return False
-    try:
-        tid = threading.get_native_id()
-        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + increment)
-    except (AttributeError, OSError):
-        return False
-    return True
 
 
 class FederatedClient:

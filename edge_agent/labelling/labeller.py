@@ -41,6 +41,7 @@ from edge_agent.labelling.records import (
     spool_labels,
     write_label_state,
 )
+from edge_agent.priority import lower_thread_priority
 from edge_agent.settings import EdgeLabellingSettings
 from edge_agent.spool import Spool
 from shared.errors import InvalidInputError
@@ -219,11 +220,10 @@ class SpoolLabeller:
         """Add ``nice`` to the calling thread's niceness, once per thread (Linux: os.nice is
         per thread, so the agent's other daemons keep theirs); the labelling thread calls it."""
         tid = threading.get_native_id()
-        if tid in self._niced or self.settings.nice <= 0:
+        if tid in self._niced:
             return
-        self._niced.add(tid)
-        with suppress(OSError):
-            os.nice(self.settings.nice)
+        if lower_thread_priority(self.settings.nice):
+            self._niced.add(tid)
 
     def _load_odometer(self) -> Any:
         if not self._odometer_loaded:

@@ -15,8 +15,9 @@ import pytest
 import zenoh
 
 from edge_agent.fed_answers import FedAnswer, FedAnswers
-from edge_agent.federated import FederatedClient, FedResult, lower_thread_priority
+from edge_agent.federated import FederatedClient, FedResult
 from edge_agent.model_runtime import LoadedModel
+from edge_agent.priority import lower_thread_priority
 from edge_agent.spool import Spool
 from shared.federated import RoundSpec, check_update, load_update, sign_round
 from shared.protocol import Signer, generate_keypair

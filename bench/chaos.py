@@ -1,7 +1,8 @@
 """The whole fleet loop under random ``kill -9``: nothing lost, duplicated or wrongly quarantined.
 
     python bench/chaos.py --kills 50 [--seed 0] [--catalog-url postgresql://... | --postgres-local]
-                          [--drive-s 6] [--fast] [--max-wall-s 1800] [--keep DIR]
+                          [--drive-s 6 | --replay-s 30] [--fast] [--max-wall-s 1800]
+                          [--keep DIR]
 
 Starts a router, two stateless ingest replicas, two labelling workers and two vehicles
 recording simulated drives, every one a real ``visc`` process on loopback in a temporary folder
@@ -40,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keep", type=Path, help="run in this folder and keep it")
     parser.add_argument("--drive-s", type=float, default=6.0, help="drive per edge start")
     parser.add_argument("--fast", action="store_true", help="record faster than real time")
+    parser.add_argument(
+        "--replay-s", type=float, help="replay one simulated drive this long at every start"
+    )
     args = parser.parse_args(argv)
     if args.kills < 0:
         parser.error("--kills must be 0 or more")
@@ -70,6 +74,7 @@ def run(args: argparse.Namespace, root: Path) -> ChaosReport:
         max_wall_s=args.max_wall_s,
         drive_s=args.drive_s,
         realtime=not args.fast,
+        replay_s=args.replay_s,
     )
     return run_chaos(config)
 
@@ -78,10 +83,13 @@ def report(result: ChaosReport) -> int:
     config = result.config
     backend = "PostgreSQL" if config.catalog_url else "SQLite file"
     pace = "real time" if config.realtime else "fast"
-    print(f"chaos: --kills {config.kills} --seed {config.seed}, drives {config.drive_s:g} s "
+    drive = f"{config.drive_s:g} s" if config.replay_s is None else f"replay {config.replay_s:g} s"
+    print(f"chaos: --kills {config.kills} --seed {config.seed}, drives {drive} "
           f"({pace}), catalog {backend}, file store, "
           f"{platform.node()} ({os.cpu_count()} CPUs), load {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(result.table())
+    for note in result.audit.unlabellable:
+        print(f"NOTE (cut by a kill, stored once, refused by the labeler): {note}")
     for violation in result.violations:
         print(f"VIOLATION: {violation}")
     return 1 if result.violations else 0

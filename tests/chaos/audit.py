@@ -42,6 +42,10 @@ class Audit:
     duplicated: list[str] = field(default_factory=list)
     wrongly_quarantined: list[str] = field(default_factory=list)
     job_violations: list[str] = field(default_factory=list)
+    #: Segments a kill cut short (salvaged by the restarted edge), stored once, whose labelling
+    #: job ended failed: the labeler's verdict on a fragment too short to label (its odometry
+    #: cannot initialise), not a loss. Listed, not counted as violations.
+    unlabellable: list[str] = field(default_factory=list)
 
     @property
     def violations(self) -> list[str]:
@@ -104,7 +108,9 @@ def audit(spools: dict[str, Path], catalog: Catalog, store: ObjectStore) -> Audi
     stored_keys = {r.object_key for r in logs.values() if r.state == LogState.STORED}
     extra = sorted(set(store.list_keys("logs/")) - stored_keys)
     found.duplicated += [f"{key}: in the store, not a stored catalog log" for key in extra]
-    _check_jobs(found, catalog, store, [w for w, r in logs.items() if r.state == LogState.STORED])
+    stored = [w for w, r in logs.items() if r.state == LogState.STORED]
+    salvaged = {w for w, state in recorded.items() if state.source == "salvage"}
+    _check_jobs(found, catalog, store, stored, salvaged)
     found.staged_left = sum(1 for _ in store.list_keys("staging/"))
     return found
 
@@ -148,21 +154,32 @@ def _check_quarantined(
 
 
 def _check_jobs(
-    found: Audit, catalog: Catalog, store: ObjectStore, stored: list[tuple[str, str]]
+    found: Audit,
+    catalog: Catalog,
+    store: ObjectStore,
+    stored: list[tuple[str, str]],
+    salvaged: set[tuple[str, str]],
 ) -> None:
     jobs = catalog.list_jobs()
     per_log = Counter((j.vehicle_id, j.log_id) for j in jobs)
+    refused = {
+        (j.vehicle_id, j.log_id): j.error
+        for j in jobs
+        if j.state == JobState.FAILED and (j.vehicle_id, j.log_id) in salvaged
+    }
     labels = Counter((r.vehicle_id, r.log_id) for r in catalog.list_labels())
     for where in stored:
         name = "/".join(where)
         if per_log[where] != 1:
             found.job_violations.append(f"{name}: {per_log[where]} labelling jobs")
-        if labels[where] != 1:
+        if labels[where] != (0 if where in refused else 1):
             found.job_violations.append(f"{name}: {labels[where]} labels rows")
     for job in jobs:
         name = f"{job.vehicle_id}/{job.log_id}"
         if (job.vehicle_id, job.log_id) not in stored:
             found.job_violations.append(f"{name}: a job for a log that is not stored")
+        elif (job.vehicle_id, job.log_id) in refused:
+            found.unlabellable.append(f"{name}: {job.error}")
         elif job.state != JobState.DONE:
             found.job_violations.append(f"{name}: job {job.state.value}: {job.error}")
         elif not store.exists(label_key(job.labeler_version, job.vehicle_id, job.log_id)):

@@ -33,7 +33,7 @@ from shared.releases import write_signing_key
 from shared.store import open_store
 from tests.chaos.audit import Audit, audit, settled, spool_queue
 from tests.chaos.supervisor import ROLES, Pacing, Part, Supervisor
-from tests.servers.visc import Process, free_endpoint
+from tests.servers.visc import Process, free_endpoint, visc
 
 VEHICLES = ("chaos-car-a", "chaos-car-b")
 WORKERS = ("chaos-worker-1", "chaos-worker-2")
@@ -58,6 +58,9 @@ class ChaosConfig:
     #: restart salvages); False: as fast as the simulator runs (the recording is then over in a
     #: moment, and edge kills land in its uploads or start-up).
     realtime: bool = True
+    #: Replay one simulated drive this long (made once, before the run) instead of simulating a
+    #: drive at each start: a vehicle then records from the moment it starts, for this long.
+    replay_s: float | None = None
     pacing: Pacing = field(default_factory=Pacing)
     lease_s: float = 5.0  # a killed worker's job is claimed again this soon
     #: Attempts before a labelling job fails. Each kill of a worker mid-job costs its job one
@@ -99,6 +102,7 @@ class ChaosReport:
             ("segments cut by a kill, salvaged", f"{a.salvaged}"),
             ("segments set aside by the edge", f"{a.set_aside}"),
             ("label jobs done once (1 shard, 1 row)", f"{a.jobs_done} ({a.jobs_retried} retried)"),
+            ("cut segments the labeler refused (too short)", f"{len(a.unlabellable)}"),
             ("staged chunks left", f"{a.staged_left}"),
             ("lost", f"{len(a.lost) + (1 if self.timed_out else 0)}"),
             ("duplicated", f"{len(a.duplicated)}"),
@@ -127,6 +131,11 @@ class ChaosFleet:
             "store__root": self.store_settings.root,
         }
         reply_key, reply_pub, _ = write_signing_key(root / "keys" / "ingest.key")
+        source = (
+            ["--sim", f"{config.drive_s:g}"]
+            if config.replay_s is None
+            else ["--replay", str(_simulate(root / "drive", config.replay_s, config.seed))]
+        )
         self.parts: list[Part] = []
         self.edges: dict[str, Part] = {}
 
@@ -152,12 +161,13 @@ class ChaosFleet:
                 catalog.add_vehicle(vehicle, public)
                 edge = part("edge", f"edge-{vehicle}",
                     ["edge", "run", "--vehicle", vehicle, "--spool", str(self.spools[vehicle]),
-                     "--sim", f"{config.drive_s:g}", *([] if config.realtime else ["--fast"]),
+                     *source, *([] if config.realtime else ["--fast"]),
                      "--private-key", str(key), "--ingest-key", str(reply_pub),
                      "--connect", self.endpoint],
                     edge__segment_s=config.segment_s, edge__request_timeout_s=5,
                     retry__initial_s=0.1, retry__max_delay_s=0.5)  # fmt: skip
-                edge.extra_args = _seed_per_start(config.seed * 1000 + n * 100)
+                if config.replay_s is None:
+                    edge.extra_args = _seed_per_start(config.seed * 1000 + n * 100)
                 self.edges[vehicle] = edge
 
     @staticmethod
@@ -189,6 +199,16 @@ class ChaosFleet:
         if len(jobs) < len(stored) or open_jobs:
             return f"labelling: {len(jobs)} jobs for {len(stored)} logs, {len(open_jobs)} open"
         return None
+
+
+def _simulate(out: Path, seconds: float, seed: int) -> Path:
+    """One simulated drive (``visc sim``) for the vehicles to replay, re-stamped at each start."""
+    made = visc(out, "sim", "--seconds", f"{seconds:g}", "--seed", str(seed), "--no-depth",
+                "--out", str(out))  # fmt: skip
+    if made.returncode != 0:
+        raise RuntimeError(f"visc sim failed: {made.stderr[-2000:]}")
+    (log,) = sorted(out.rglob("*.mcap"))
+    return log
 
 
 def _seed_per_start(base: int) -> Callable[[int], list[str]]:

@@ -104,10 +104,12 @@ class Plan:
     rounds: int
     local_steps: int
     max_pairs: int
+    learning_rate: float = RoundRules.learning_rate
 
     def rules(self) -> RoundRules:
         """Today's round rules but for the local steps and the pair cap (CPU time)."""
-        return RoundRules(local_steps=self.local_steps, max_pairs=self.max_pairs)
+        return RoundRules(local_steps=self.local_steps, max_pairs=self.max_pairs,
+                          learning_rate=self.learning_rate)  # fmt: skip
 
 
 FULL = Plan("urban-car", tuple(range(1701, 1707)), 12.0, None, "suburban-car",
@@ -469,6 +471,7 @@ def main() -> int:
     parser.add_argument("--base-name", default="base (urban-car VISC)", help="its row name")
     parser.add_argument("--rounds", type=int, help="rounds per arm (default 3; quick 2)")
     parser.add_argument("--local-steps", type=int, help="each vehicle's steps a round (25)")
+    parser.add_argument("--lr", type=float, help="the vehicles' (and central) learning rate")
     parser.add_argument("--prox", type=float, nargs="*", default=[],
                         help="FedProx μ candidates (default none)")  # fmt: skip
     parser.add_argument("--momentum", type=float, nargs="*", default=[0.5, 0.9],
@@ -484,6 +487,8 @@ def main() -> int:
         plan = replace(plan, rounds=args.rounds)
     if args.local_steps:
         plan = replace(plan, local_steps=args.local_steps)
+    if args.lr:
+        plan = replace(plan, learning_rate=args.lr)
     work: Path = args.work
     work.mkdir(parents=True, exist_ok=True)
     check_plan(work, plan)

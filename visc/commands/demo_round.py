@@ -1,14 +1,17 @@
-"""The last stage of ``visc demo``: a federated round.
+"""The last stage of ``visc demo``: a federated VISC round.
 
 The deploy stage's router and model server stay up, an
 ingest service joins them, and every demo vehicle starts again as a daemon on the spool it drove
-into (``visc edge run --federated``, fast model and round polling), with no sensor source: it
-fetches and installs the published model like any vehicle, then answers the round that
-``visc train round`` opens with its own recorded radar segments (they stay in ``ready/`` after
-upload), so all ``--vehicles`` take part. Daemons rather than one-shot ``visc edge fed-update``
-calls, because they need no ordering (a vehicle that polls before its model is installed, or
-before the round is open, just asks again a second later), they are what a vehicle runs in
-production, and their model polling then shows the fleet picking up the promoted average. The
+into (``visc edge run --federated``, fast model and round polling, ``edge.labelling`` on), with
+no sensor source: it labels its own recorded segments (they stay in ``ready/`` after upload)
+with the labeler's odometry and supervision, fetches and installs the published model like any
+vehicle, then answers the round that ``visc train round --objective visc`` opens by training on
+those label shards with the full VISC objective; only the weights leave it. All ``--vehicles``
+take part (a vehicle still labelling skips a poll and answers at the next). Daemons rather
+than one-shot ``visc edge fed-update`` calls, because they need no ordering (a vehicle that
+polls before its model is installed, or before the round is open, just asks again a second
+later), they are what a vehicle runs in production, and their model polling then shows the fleet
+picking up the promoted average. The
 deploy vehicle's spool is not used: it holds the held-out drive the round is scored on, which no
 vehicle may train on. A round rejected by the gate is a legitimate outcome (the fleet stays on
 the previous version); any other failure fails the demo.
@@ -23,22 +26,25 @@ from contextlib import closing
 from pathlib import Path
 from typing import Any
 
+from edge_agent.status import VehicleStatus
 from shared.catalog import open_catalog
 from shared.config import Settings, child_environment, load_settings
 from shared.errors import GateError, NotFoundError
-from visc.commands.demo_edge import answer_line, edge_status, wait_swapped
+from visc.commands.demo_edge import answer_line, edge_status, round_answer, wait_swapped
 from visc.commands.demo_processes import INGEST_KEY, MODEL_NAME, Demo, tail
 
 # A demo-sized round: the drives are short and the machine small. Each vehicle trains
-# FED_LOCAL_STEPS steps on at most FED_MAX_PAIRS of its radar frame pairs (the round's signed
-# max_pairs; its L_self is measured over them before and after, so they set most of the cost).
+# FED_LOCAL_STEPS steps on at most FED_MAX_PAIRS of its labelled frame pairs (the round's signed
+# max_pairs; its loss is measured over them before and after, so they set most of the cost).
+FED_OBJECTIVE = "visc"
 FED_LOCAL_STEPS = 10
 FED_MIN_PAIRS = 16
 FED_MAX_PAIRS = 64
-# The round's deadline (fewer updates by then and it is abandoned): vehicles start, fetch the
-# model and train at once, ~10 s each on an idle 2-core machine; a wide margin for load.
-FED_DURATION_S = 60.0
-FED_PER_VEHICLE_S = 20.0
+# The round's deadline (fewer updates by then and it is abandoned): vehicles start, label their
+# drives (~0.4 CPU-s per drive-s, BENCHMARKS.md "Labelling speed"), fetch the model and train,
+# ~20 s each on an idle 2-core machine; a wide margin for load.
+FED_DURATION_S = 90.0
+FED_PER_VEHICLE_S = 40.0
 FED_PUBLISH_S = 120.0  # after the deadline: aggregate, evaluate on the held-out drive, publish
 ROUND_PROMOTED, ROUND_REJECTED, ROUND_ABANDONED = 0, GateError.exit_code, NotFoundError.exit_code
 
@@ -51,7 +57,8 @@ def federated_round(
     The round id comes from the demo's ``--seed`` (it seeds each vehicle's local training), so
     the same demo command gives the same round and the same outcome.
     """
-    print("demo: federated round: each vehicle fine-tunes the model on its own radar", flush=True)
+    print("demo: federated VISC round: each vehicle labels its own drives and fine-tunes the "
+          "model on them; only weights leave it", flush=True)  # fmt: skip
     started = time.monotonic()
     with closing(open_catalog(demo_settings(demo).catalog)) as catalog:
         base = catalog.latest_promoted(MODEL_NAME)
@@ -62,7 +69,9 @@ def federated_round(
     # Ingest, the vehicles and the round start together: a vehicle sends only after it has
     # fetched the model and trained, and a request before ingest is up is retried.
     demo.start("round-ingest", [*ingest, "--staging-dir", str(demo.work / "staging")])
-    env = child_environment({"VISC_EDGE__MODEL_POLL_S": "1", "VISC_EDGE__FED_POLL_S": "1"})
+    env = child_environment({"VISC_EDGE__MODEL_POLL_S": "1", "VISC_EDGE__FED_POLL_S": "1",
+                             "VISC_EDGE__LABELLING__ENABLED": "true",
+                             "VISC_EDGE__LABELLING__POLL_S": "1"})  # fmt: skip
     daemons = [f"{vehicle}-fed" for vehicle in vehicles]
     for vehicle, name in zip(vehicles, daemons, strict=True):
         demo.start(
@@ -85,7 +94,8 @@ def federated_round(
             "--eval-data", str(held_out), "--min-updates", str(len(vehicles)),
             "--duration", f"{duration:g}", "--local-steps", str(FED_LOCAL_STEPS),
             "--min-pairs", str(FED_MIN_PAIRS), "--max-pairs", str(FED_MAX_PAIRS),
-            "--round-id", f"demo-s{seed}", "--connect", endpoint, "--json",
+            "--objective", FED_OBJECTIVE, "--round-id", f"demo-s{seed}", "--connect", endpoint,
+            "--json",
         ],
         stdout=result,
     )  # fmt: skip
@@ -106,8 +116,9 @@ def federated_round(
     if doc is None:
         raise GateError(f"federated round: no result in {result}; see {log}\n{tail(log)}")
     for vehicle, spool in spools.items():
-        answer = answer_line(edge_status(demo, vehicle, spool), doc["round"])
-        print(f"demo: vehicle {vehicle}: {answer}")
+        status = edge_status(demo, vehicle, spool)
+        print(f"demo: vehicle {vehicle}: {answer_line(status, doc['round'])}")
+        print(f"demo: vehicle {vehicle}: {kept_line(status, doc['round'])}")
     print(f"demo: round {doc['round']}: {round_line(doc, base.version, base.metrics)}")
     summary = doc["summary"]
     if code == ROUND_REJECTED:
@@ -122,6 +133,23 @@ def federated_round(
     elapsed = time.monotonic() - started
     print(f"demo: federated round: {doc['outcome']} in {elapsed:.1f} s", flush=True)
     demo.stop({*daemons, "round-ingest"})
+
+
+def kept_line(status: VehicleStatus | None, round_id: str) -> str:
+    """What the vehicle sent for the round against what stayed on it (logs, label shards)."""
+    if status is None:
+        return "no status (`visc edge status` failed)"
+    answer = round_answer(status, round_id)
+    sent = answer.size if answer is not None else 0
+    logs = sum(count.bytes for count in status.queue.by_state.values())
+    shards = status.labelling.shard_bytes
+    share = f" ({sent / (logs + shards):.2%} of them)" if logs + shards else ""
+    return (
+        f"sent {sent:,} B of weights for the round{share}; kept {logs:,} B of logs "
+        f"({status.queue.logs}, camera images included) and {shards:,} B of label shards "
+        f"({status.labelling.labelled} logs labelled on board) (the logs were uploaded in the "
+        "demo's upload stage; in the no-upload fleet mode they never are, docs/privacy.md)"
+    )
 
 
 def round_result(path: Path) -> dict[str, Any] | None:

@@ -33,7 +33,13 @@ from visc.commands.demo_edge import (
     watching_inference,
 )
 from visc.commands.demo_processes import MODEL_NAME, Demo, free_port, stopping_all
-from visc.commands.demo_round import FED_LOCAL_STEPS, ROUND_ABANDONED, left_out, round_line
+from visc.commands.demo_round import (
+    FED_LOCAL_STEPS,
+    FED_OBJECTIVE,
+    ROUND_ABANDONED,
+    left_out,
+    round_line,
+)
 
 ROUND = "r-20261213T151551-37ba00b8"
 # The whole demo with 6 s drives: 280 s ran out at a load average of 12 on 2 cores (eight
@@ -186,13 +192,17 @@ def test_the_demo_trains_with_the_fleet_trainer_and_ends_with_a_federated_round(
     assert "demo: evaluate: held-out drive: EPE " in out
     assert not (work / "fleet-logs").exists()  # nothing copied out of the store by hand
     for vehicle in ("sim-car-000", "sim-car-001"):
+        # a federated VISC round: each vehicle trained on the label shards it made on board
         assert f"demo: vehicle {vehicle}: trained {FED_LOCAL_STEPS} steps on " in out, out
+        assert f"demo: vehicle {vehicle}: sent " in out
+        assert "logs labelled on board" in out
     with open_catalog(load_settings(overrides={"data_dir": work}).catalog) as catalog:
         rounds = catalog.list_rounds()
         models = catalog.list_models(MODEL_NAME)
     assert len(rounds) == 1
     summary = rounds[0].summary
     assert summary["aggregate"]["vehicles"] == ["sim-car-000", "sim-car-001"]
+    assert summary["spec"]["objective"] == FED_OBJECTIVE == "visc"
     rid = rounds[0].round_id
     assert f"demo: round {rid}: 2 vehicles, " in out
     assert len(models) == 2

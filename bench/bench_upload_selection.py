@@ -383,8 +383,7 @@ def main() -> int:
     pool_dir = work / "pool" / SIM_VEHICLE
     todo = [(name, seed, False) for name, seed in jobs(choices, plan)]
     if args.with_fleet_data:  # the fleet's own drives (the vehicle model's) + each choice
-        todo += [(name, seed, True) for name, seed in jobs(choices, plan)
-                 if name != "pool" and (name != "uncertainty" or seed == 0)]  # fmt: skip
+        todo += [(name, seed, True) for name, seed in jobs(choices, plan) if name != "pool"]
     for name, seed, fleet in todo:
         mcaps = [pool_dir / seg for seg in choices[name]]
         row_name = f"fleet+{name}" if fleet else name

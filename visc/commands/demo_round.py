@@ -36,15 +36,19 @@ from visc.commands.demo_processes import INGEST_KEY, MODEL_NAME, Demo, tail
 # A demo-sized round: the drives are short and the machine small. Each vehicle trains
 # FED_LOCAL_STEPS steps on at most FED_MAX_PAIRS of its labelled frame pairs (the round's signed
 # max_pairs; its loss is measured over them before and after, so they set most of the cost).
+# FED_LOCAL_STEPS is `visc train round`'s default, 50: chosen for the demo on a validation drive
+# (urban-car seed 9001, not the held-out drive the gate scores) against the 60-step fleet model
+# of a default demo: EPE 0.1979 -> 10 steps 0.1892, 25 steps 0.1921, 50 steps 0.1638 m.
 FED_OBJECTIVE = "visc"
-FED_LOCAL_STEPS = 10
+FED_LOCAL_STEPS = 50
 FED_MIN_PAIRS = 16
 FED_MAX_PAIRS = 64
 # The round's deadline (fewer updates by then and it is abandoned): vehicles start, label their
-# drives (~0.4 CPU-s per drive-s, BENCHMARKS.md "Labelling speed"), fetch the model and train,
-# ~20 s each on an idle 2-core machine; a wide margin for load.
-FED_DURATION_S = 90.0
-FED_PER_VEHICLE_S = 40.0
+# drives (~0.4 CPU-s per drive-s, BENCHMARKS.md "Labelling speed"), fetch the model and train
+# (50 steps on 64 pairs: ~13 CPU-s, BENCHMARKS.md "Local training"), ~35 s each on an idle
+# 2-core machine; a wide margin for load.
+FED_DURATION_S = 120.0
+FED_PER_VEHICLE_S = 60.0
 FED_PUBLISH_S = 120.0  # after the deadline: aggregate, evaluate on the held-out drive, publish
 ROUND_PROMOTED, ROUND_REJECTED, ROUND_ABANDONED = 0, GateError.exit_code, NotFoundError.exit_code
 

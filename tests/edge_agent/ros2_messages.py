@@ -181,8 +181,13 @@ def publish(
     type_hash: str | None = None,
     payload: bytes | None = None,
 ) -> None:
-    """Put one message as rmw_zenoh does: its key, CDR payload and attachment."""
+    """Put one message as rmw_zenoh does: its key, CDR payload and attachment.
+
+    With congestion control ``BLOCK`` (rmw_zenoh's for reliable publishers): under load Zenoh's
+    default drops samples at the publisher, which the edge cannot see or count.
+    """
     digest = type_hash or typestore().hash_rihs01(msgtype)
     data = payload if payload is not None else bytes(typestore().serialize_cdr(msg, msgtype))
     key = topic_key(domain_id, topic, msgtype, digest)
-    session.put(key, data, attachment=attachment(seq, T0 + seq))
+    session.put(key, data, attachment=attachment(seq, T0 + seq),
+                congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip

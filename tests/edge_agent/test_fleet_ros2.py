@@ -153,8 +153,11 @@ def test_rmw_zenoh_samples_are_recorded_and_uploaded(fleet: Fleet) -> None:
         publish(pub, IMU_TOPIC, IMU_TYPE, imu(T0 + 10 * NS, 0), 302)  # rotates the last one
     finally:
         pub.close()
-    wait_until(lambda: len(committed(fleet, vehicle)) >= 2, timeout_s=90.0,
-               message="segments uploaded")  # fmt: skip
+    try:
+        wait_until(lambda: len(committed(fleet, vehicle)) >= 2, timeout_s=90.0,
+                   message="segments uploaded")  # fmt: skip
+    except AssertionError as err:
+        raise AssertionError(f"{err}; the edge said:\n{edge.output()[-4000:]}") from err
     assert edge.terminate() == 0
     check_uploaded(fleet, vehicle)
     assert imu_count(spooled(fleet, vehicle)) == 201

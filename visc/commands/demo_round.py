@@ -38,7 +38,8 @@ from visc.commands.demo_processes import INGEST_KEY, MODEL_NAME, Demo, tail
 # max_pairs; its loss is measured over them before and after, so they set most of the cost).
 # FED_LOCAL_STEPS is `visc train round`'s default, 50: chosen for the demo on a validation drive
 # (urban-car seed 9001, not the held-out drive the gate scores) against the 60-step fleet model
-# of a default demo: EPE 0.1979 -> 10 steps 0.1892, 25 steps 0.1921, 50 steps 0.1638 m.
+# of a default demo: EPE 0.1979 -> 10 steps 0.1892, 25 steps 0.1921, 50 steps 0.1638 m
+# (bench/demo_round_steps.py; BENCHMARKS.md "The demo and scale mode").
 FED_OBJECTIVE = "visc"
 FED_LOCAL_STEPS = 50
 FED_MIN_PAIRS = 16

@@ -124,7 +124,7 @@ class Inference:
             with torch.no_grad():
                 pc1 = torch.from_numpy(subsample(pair.pc1))[None]  # (1, N, 5)
                 pc2 = torch.from_numpy(subsample(pair.pc2))[None]  # (1, M, 5)
-                out = loaded.network(pc1, pc2)
+                out = loaded.network(pc1, pc2, interval=pair.dt_s)
             flow, R, t = out.flow[0], out.R[0].double(), out.t[0].double()  # (N, 3), (3, 3), (3,)
             if not (torch.isfinite(flow).all() and torch.isfinite(R).all()):
                 raise ValueError("non-finite flow or rotation")

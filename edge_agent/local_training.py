@@ -126,7 +126,7 @@ def pair_loss(
 ) -> Tensor:
     """L_self of ``network``'s flow on a batch of pairs (differentiable)."""
     pc1, pc2, mask1, mask2, dt = collate(pairs)
-    out = network(pc1, pc2, mask1, mask2)
+    out = network(pc1, pc2, mask1, mask2, interval=dt)
     result = loss(pc1[..., :3], pc2[..., :3], out.flow, pc1[..., 3], dt, mask1, mask2)
     return result.total
 

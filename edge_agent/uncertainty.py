@@ -189,7 +189,8 @@ def segment_uncertainty(
         pc2 = torch.from_numpy(pair.pc2)[None]  # (1, M, 5)
         try:
             with torch.no_grad():
-                terms = pair_uncertainty(pc1, pc2, network(pc1, pc2), pair.dt_s, loss)
+                out = network(pc1, pc2, interval=pair.dt_s)
+                terms = pair_uncertainty(pc1, pc2, out, pair.dt_s, loss)
         except (LossInputError, RadarInputError):
             continue  # too few points for a term: live inference skips the pair too
         if record is None:

@@ -125,5 +125,5 @@ def collate(samples: Sequence[PairSample], buckets: Sequence[int] = BUCKETS) -> 
 
 def batch_loss(model: torch.nn.Module, objective: VISCObjective, batch: Batch) -> LossResult:
     """The objective on ``model``'s output for ``batch`` (differentiable; the model's mode kept)."""
-    out = model(batch.pc1, batch.pc2, batch.mask1, batch.mask2)
+    out = model(batch.pc1, batch.pc2, batch.mask1, batch.mask2, interval=batch.dt)
     return objective(out, batch.pc1, batch.pc2, batch.targets, batch.mask1, batch.mask2)

@@ -1,0 +1,154 @@
+"""Where flow errors come from, by range and motion: pseudo-labels and models against the truth.
+
+``python bench/arterial_breakdown.py --data DIR [--compare NAME=RUN ...] [--bins 0 20 40 70]
+[--json]``
+
+For every ``<vehicle>/<log>.mcap`` of ``DIR`` with its ``.gt.npz``: the EPE of the VISC label
+shard beside it (``<log>.labels.npz``; the label a VISC run trains on: dynamic flow where the
+labeler gave one, else static flow) and of each model (its best checkpoint, every point, as
+``visc eval flow`` scores it) against simulator truth, per range bin of the frame-1 point
+(metres from the radar) and per truth class (static, moving), with the share of points in each
+bin. Meant for validation or training drives (never to choose anything on evaluation drives).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shared.labels import read_shard
+from supervision.truth import truth_flows
+from trainer.data import find_logs
+from trainer.evaluation import eval_pairs, model_predictor
+from trainer.training import load_model
+
+BINS = (0.0, 20.0, 40.0, 70.0)  # metres; the last bin is open
+
+
+@dataclass(frozen=True)
+class Cell:
+    """EPE of one range bin and truth class, with its point count and share of all points."""
+
+    source: str
+    bin: str
+    motion: str
+    epe_m: float
+    points: int
+    share: float
+
+
+def bin_names(bins: tuple[float, ...]) -> list[str]:
+    """``lo-hi m`` per bin, the last open (``70+ m``)."""
+    edges = [*bins, math.inf]
+    return [
+        f"{lo:g}-{hi:g} m" if hi < math.inf else f"{lo:g}+ m"
+        for lo, hi in itertools.pairwise(edges)
+    ]
+
+
+def binned(
+    source: str,
+    err: NDArray[np.floating],
+    rng: NDArray[np.floating],
+    moving: NDArray[np.bool_],
+    bins: tuple[float, ...] = BINS,
+) -> list[Cell]:
+    """Mean of ``err`` per range bin and motion class (``all``, ``static``, ``moving``)."""
+    which = np.digitize(rng, bins[1:])  # 0 .. len(bins) - 1
+    cells = []
+    total = max(len(err), 1)
+    for b, name in enumerate(bin_names(bins)):
+        in_bin = which == b
+        for motion, mask in (
+            ("all", in_bin),
+            ("static", in_bin & ~moving),
+            ("moving", in_bin & moving),
+        ):
+            n = int(mask.sum())
+            e = float(err[mask].mean()) if n else math.nan
+            cells.append(Cell(source, name, motion, e, n, n / total))
+    return cells
+
+
+def label_errors(data: Path) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Per point of every shard under ``data``: label EPE, range, truly moving."""
+    errs, rngs, moving = [], [], []
+    for files in find_logs(data):
+        shard = read_shard(files.labels)
+        gt = truth_flows(shard, files.mcap.with_name(files.log + ".gt.npz"))
+        a = shard.arrays
+        label = np.where(
+            a["dynamic_flow_valid"][:, None], np.nan_to_num(a["dynamic_flow"]), a["static_flow"]
+        ).astype(np.float64)
+        errs.append(np.linalg.norm(label - gt["flow"], axis=1))
+        rngs.append(np.linalg.norm(a["pc1"][:, :3].astype(np.float64), axis=1))
+        moving.append(gt["dynamic"])
+    return np.concatenate(errs), np.concatenate(rngs), np.concatenate(moving)
+
+
+def model_errors(
+    run: Path, data: Path
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Per point of every pair under ``data``: the model's EPE, range, truly moving."""
+    model, _ = load_model(run)
+    predict = model_predictor(model)
+    errs, rngs, moving = [], [], []
+    for pair in eval_pairs(find_logs(data)):
+        if not len(pair.pc1):
+            continue
+        flow = predict(pair).flow
+        errs.append(np.linalg.norm(np.asarray(flow, np.float64) - pair.flow, axis=1))
+        rngs.append(np.linalg.norm(pair.pc1[:, :3].astype(np.float64), axis=1))
+        moving.append(pair.dynamic)
+    return np.concatenate(errs), np.concatenate(rngs), np.concatenate(moving)
+
+
+def markdown(cells: list[Cell], bins: tuple[float, ...]) -> str:
+    """One row per source and motion class, one column per range bin: ``EPE (share %)``."""
+    names = bin_names(bins)
+    lines = [
+        "| source | motion | " + " | ".join(names) + " |",
+        "| --- | --- | " + " | ".join("---:" for _ in names) + " |",
+    ]
+    keyed = {(c.source, c.motion, c.bin): c for c in cells}
+    for source in dict.fromkeys(c.source for c in cells):
+        for motion in ("all", "static", "moving"):
+            row = [keyed[(source, motion, b)] for b in names]
+            body = " | ".join(f"{c.epe_m:.3f} ({100 * c.share:.1f} %)" for c in row)
+            lines.append(f"| {source} | {motion} | {body} |")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("--data", type=Path, required=True, help="<vehicle>/<log>.mcap + truth")
+    parser.add_argument("--compare", nargs="*", default=[], metavar="NAME=RUN")
+    parser.add_argument("--no-labels", action="store_true", help="models only (no shards)")
+    parser.add_argument("--bins", type=float, nargs="+", default=list(BINS))
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    bins = tuple(args.bins)
+    cells: list[Cell] = []
+    if not args.no_labels:
+        cells += binned("VISC labels", *label_errors(args.data), bins)
+    for spec in args.compare:
+        name, _, run = spec.partition("=")
+        cells += binned(name, *model_errors(Path(run), args.data), bins)
+    if args.json:
+        print(json.dumps([asdict(c) for c in cells], indent=1))
+    else:
+        print(markdown(cells, bins))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -12,16 +12,24 @@ the VIO's, and the best ratio two independent errors of those sizes could fuse t
 ``odo / √(vio² + odo²)``. ``--doppler`` also runs the causal VIO with the radar's Doppler.
 
 ``--calibrate CAL.mcap...`` fits stage (b) for the causal VIO on calibration drives (never
-held-out ones): the VIO step variance scale ``median(e²/w) / 0.455`` over every keyframe
-increment and axis (``e`` its error against the truth, ``w`` the unscaled step model of
-:mod:`odometry.pipeline.vio_steps`), one per Doppler mode (``--doppler``: both), the values
-of ``odometry.pipeline.causal.CAUSAL_STEP_VARIANCE_SCALES``; with ``--odometer``, also
-fused/VIO on those drives at each of ``--scales`` (times the fitted one).
+held-out ones), per Doppler mode (``--doppler``: both): the velocity sigma of the IMU-bridged
+steps (:mod:`odometry.fusion.bridge`), ``1.4826 × median |e_b / dt|`` over every step and axis
+(``e_b`` the bridged step's error against the truth), and the VIO position sigma, the value of
+``--position-sigmas`` whose worst fused/VIO RTE over that mode's calibration drives is smallest
+among those that leave the fused ATE at most the VIO's on each of them (with ``--odometer``,
+the network's translations are fused as in the pipeline); the values of
+``odometry.pipeline.causal.CAUSAL_BRIDGE_VELOCITY_SIGMA_MS`` and ``CAUSAL_POSITION_SIGMA_M``.
+It also prints the step variance scale ``median(e²/w) / 0.455`` (``e`` the VIO increment's
+error, ``w`` the unscaled step model of :mod:`odometry.pipeline.vio_steps`), the values of
+``CAUSAL_STEP_VARIANCE_SCALES`` (the per-frame confidence). Each table row also gives
+``fused_without_network_over_vio``: stage (b) with the network left out (the bridged steps and
+the VIO's positions alone), what the odometer adds.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import subprocess
@@ -47,14 +55,15 @@ def table_rows(path: Path, odometer: Any, doppler: bool) -> dict[str, Any]:
     """The four methods' metrics on one log in the causal setting."""
     from labeler.settings import LabelerSettings
     from odometry.pipeline import run_odometry
-    from odometry.pipeline.causal import causal_settings
+    from odometry.pipeline.causal import causal_fusion, causal_settings
     from odometry.pipeline.evaluation import evaluate
     from shared.config import load_settings
     from shared.logs import read_log
 
     settings = causal_settings(load_settings(LabelerSettings).labeler.odometry, doppler)
     tic = time.perf_counter()
-    result = run_odometry(read_log(path), settings, odometer)
+    log = read_log(path)
+    result = run_odometry(log, settings, odometer)
     metrics = evaluate(result, *_truth(path))
     vio, odo = metrics["vio"].rte_m, metrics["odometer"].rte_m
     return {
@@ -65,6 +74,10 @@ def table_rows(path: Path, odometer: Any, doppler: bool) -> dict[str, Any]:
         "fused_over_vio": round(metrics["fused"].rte_m / vio, 4),
         "odometer_over_vio": round(odo / vio, 3),
         "independent_bound": round(odo / float(np.hypot(vio, odo)), 4),
+        "fused_without_network_over_vio": round(
+            _fused_metrics(result, causal_fusion(log.imu, result.vio, None, settings)[0], path)[0],
+            4,
+        ),
         "init_mode": result.vio.init_mode,
         "seconds": round(time.perf_counter() - tic, 1),
     }
@@ -118,56 +131,107 @@ def unscaled_step_variance(run: dict[str, Any]) -> np.ndarray:
     )
 
 
-def fused_over_vio(run: dict[str, Any], odometer: Any, step_var: np.ndarray) -> float:
-    """Stage (b) with this step variance: fused RTE over the VIO's on the run's log."""
+def _fused_metrics(result: Any, positions: np.ndarray, path: Path) -> tuple[float, float]:
+    """fused/VIO RTE and ATE with these fused keyframe positions (VIO attitudes)."""
     from odometry.pipeline.evaluation import evaluate
-    from odometry.pipeline.run import fuse_with_odometer
     from shared.geometry import interpolate_poses
 
-    result, vio, s = run["result"], run["vio"], run["settings"]
-    fused, _ = fuse_with_odometer(run["drive"], vio, odometer, step_var, s, s.fusion_errors)
+    vio = result.vio
     T = vio.T_world_body.copy()
-    T[:, :3, 3] = fused["fused"]
-    result.trajectories["fused"] = interpolate_poses(vio.t_ns, T, result.t_ns)
-    metrics = evaluate(result, *run["truth"])
-    return metrics["fused"].rte_m / metrics["vio"].rte_m
+    T[:, :3, 3] = positions
+    trajectories = {"vio": result.trajectories["vio"]}
+    trajectories["fused"] = interpolate_poses(vio.t_ns, T, result.t_ns)
+    probe = dataclasses.replace(result, trajectories=trajectories)
+    metrics = evaluate(probe, *_truth(path))
+    return (
+        metrics["fused"].rte_m / metrics["vio"].rte_m,
+        metrics["fused"].ate_m / metrics["vio"].ate_m,
+    )
 
 
 def calibrate(
-    paths: list[Path], odometer: Any, doppler_modes: tuple[bool, ...], multiples: list[float]
+    paths: list[Path],
+    odometer: Any,
+    doppler_modes: tuple[bool, ...],
+    position_sigmas: list[float],
 ) -> dict[str, Any]:
-    """The fitted scale per Doppler mode, per run its NIS at that scale and (with an odometer)
-    fused/VIO."""
+    """Stage (b)'s constants per Doppler mode and, per run, its errors and the sigma grid."""
+    from odometry.fusion import bridged_steps
+    from odometry.pipeline.causal import causal_fusion
+
     runs = calibration_runs(paths, doppler_modes)
     errors = [step_errors(run) for run in runs]
     w = [unscaled_step_variance(run) for run in runs]
-    scales = {}
+    bridged_errors, rates = [], []
+    for run, e in zip(runs, errors, strict=True):
+        vio = run["vio"]
+        bridged, dt = bridged_steps(
+            run["drive"].imu,
+            vio.t_ns,
+            vio.T_world_body,
+            vio.velocity,
+            vio.accel_bias,
+            vio.gyro_bias,
+            run["settings"].vio.imu,
+        )
+        eb = e + bridged - np.diff(vio.positions, axis=0)
+        bridged_errors.append(eb)
+        rates.append(eb / dt[:, None])
+    scales, velocity_sigma, position_sigma = {}, {}, {}
+    networks = [
+        None
+        if odometer is None
+        else odometer.predict(run["drive"].imu, run["vio"].t_ns, run["vio"].T_world_body)
+        for run in runs
+    ]
+    grid: dict[int, dict[str, tuple[float, float]]] = {i: {} for i in range(len(runs))}
     for doppler in doppler_modes:
-        ratios = [
-            (e**2 / wr).ravel()
-            for run, e, wr in zip(runs, errors, w, strict=True)
-            if run["doppler"] == doppler
-        ]
-        scales[doppler] = float(np.median(np.concatenate(ratios)) / _CHI2_1_MEDIAN)
+        mine = [i for i, run in enumerate(runs) if run["doppler"] == doppler]
+        ratios = np.concatenate([(errors[i] ** 2 / w[i]).ravel() for i in mine])
+        scales[doppler] = float(np.median(ratios) / _CHI2_1_MEDIAN)
+        pooled = np.concatenate([np.abs(rates[i]).ravel() for i in mine])
+        velocity_sigma[doppler] = float(1.4826 * np.median(pooled))
+        worst = {}
+        for sigma in position_sigmas:
+            for i in mine:
+                run = runs[i]
+                fused, _ = causal_fusion(
+                    run["drive"].imu,
+                    run["vio"],
+                    networks[i],
+                    run["settings"],
+                    velocity_sigma[doppler],
+                    sigma,
+                )
+                rte, ate = _fused_metrics(run["result"], fused, Path(run["log"]))
+                grid[i][f"{sigma:g}"] = (round(rte, 4), round(ate, 3))
+            # a sigma that leaves the fused ATE above the VIO's on any drive is not a candidate
+            ate_ok = all(grid[i][f"{sigma:g}"][1] <= 1.0 for i in mine)
+            worst[sigma] = max(grid[i][f"{sigma:g}"][0] for i in mine) + (0.0 if ate_ok else 1e3)
+        position_sigma[doppler] = min(position_sigmas, key=lambda x: worst[x])
     rows = []
-    for run, e, wr in zip(runs, errors, w, strict=True):
-        scale = scales[run["doppler"]]
-        nis = e**2 / (scale * wr)
-        row: dict[str, Any] = {
-            "log": run["log"],
-            "doppler": run["doppler"],
-            "steps": len(e),
-            "median_nis": round(float(np.median(nis) / _CHI2_1_MEDIAN), 3),
-            "mean_nis": round(float(np.mean(nis)), 2),
-            "rms_err_mm": round(1e3 * float(np.sqrt(np.mean(e**2))), 3),
-        }
-        if odometer is not None:
-            row["fused_over_vio"] = {
-                f"{m:g}": round(fused_over_vio(run, odometer, m * scale * wr), 4) for m in multiples
+    for i, run in enumerate(runs):
+        e, eb = errors[i], bridged_errors[i]
+        nis = e**2 / (scales[run["doppler"]] * w[i])
+        rows.append(
+            {
+                "log": run["log"],
+                "doppler": run["doppler"],
+                "steps": len(e),
+                "median_nis": round(float(np.median(nis) / _CHI2_1_MEDIAN), 3),
+                "mean_nis": round(float(np.mean(nis)), 2),
+                "vio_step_err_mm": round(1e3 * float(np.linalg.norm(e, axis=1).mean()), 3),
+                "bridged_step_err_mm": round(1e3 * float(np.linalg.norm(eb, axis=1).mean()), 3),
+                "fused_over_vio_rte_ate": grid[i],
             }
-        rows.append(row)
-    fitted = {("doppler" if k else "no_doppler"): round(v, 3) for k, v in scales.items()}
-    return {"scale": fitted, "runs": rows}
+        )
+    mode = {True: "doppler", False: "no_doppler"}
+    return {
+        "step_variance_scale": {mode[k]: round(v, 3) for k, v in scales.items()},
+        "velocity_sigma_ms": {mode[k]: round(v, 4) for k, v in velocity_sigma.items()},
+        "position_sigma_m": {mode[k]: v for k, v in position_sigma.items()},
+        "runs": rows,
+    }
 
 
 def _commit() -> str:
@@ -193,12 +257,16 @@ def _markdown(rows: list[dict[str, Any]]) -> str:
                 f"| {name if i == 0 else ''} | {method} | {m['rte_m']:.5f} | {m['rae_deg']:.4f} "
                 f"| {m['ate_m']:.3f} | {m['drift_pct']:.2f} |"
             )
-    lines += ["", "| drive | fused/VIO RTE | odometer/VIO RTE | independent-error bound |"]
-    lines.append("| --- | --- | --- | --- |")
+    lines += [
+        "",
+        "| drive | fused/VIO RTE | without the network | odometer/VIO RTE | independent bound |",
+    ]
+    lines.append("| --- | --- | --- | --- | --- |")
     for row in (r for r in rows if "failed" not in r):
         name = f"{Path(row['log']).name} ({'Doppler' if row['doppler'] else 'no Doppler'})"
         lines.append(
-            f"| {name} | {row['fused_over_vio']:.3f} | {row['odometer_over_vio']:.2f} "
+            f"| {name} | {row['fused_over_vio']:.3f} | {row['fused_without_network_over_vio']:.3f} "
+            f"| {row['odometer_over_vio']:.2f} "
             f"| {row['independent_bound']:.3f} |"
         )
     return "\n".join(lines)
@@ -213,11 +281,11 @@ def main() -> None:
         "--calibrate", action="store_true", help="the logs are calibration drives: fit stage (b)"
     )
     parser.add_argument(
-        "--scales",
+        "--position-sigmas",
         type=float,
-        nargs="*",
-        default=[0.1, 0.3, 1.0, 3.0, 10.0],
-        help="--calibrate: fused/VIO at these multiples of the fitted scale",
+        nargs="+",
+        default=[0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0],
+        help="--calibrate: the VIO position sigmas (m) tried",
     )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
@@ -232,7 +300,7 @@ def main() -> None:
     modes = (False, True) if args.doppler else (False,)
     header = {"commit": _commit(), "load_before": round(os.getloadavg()[0], 2)}
     if args.calibrate:
-        report = {**header, **calibrate(args.logs, odometer, modes, args.scales)}
+        report = {**header, **calibrate(args.logs, odometer, modes, args.position_sigmas)}
         report["load_after"] = round(os.getloadavg()[0], 2)
         print(json.dumps(report, indent=None if args.json else 2))
         return

@@ -85,30 +85,16 @@ def fuse_inertial(
             f"stage (a): {K} keyframes need (K-1, 3) translations, got {translation.shape}"
         )
     usable = np.ones(K - 1, bool) if usable is None else np.asarray(usable, bool)
-    stream = ImuStream(imu)
-    params = preintegration_params(noise or ImuNoise())
-    g = np.asarray(params.n_gravity, float)
+    dts, rhs, cov_pv = kinematic_terms(imu, t_ns, T_world_body, accel_bias, gyro_bias, noise)
     I3, Z3 = np.eye(3), np.zeros((3, 3))
     take_p = np.hstack([I3, Z3])  # p from x = [p; v]
     graph = gtsam.GaussianFactorGraph()
     x0 = np.concatenate([T_world_body[0, :3, 3], velocity0])
     graph.add(_whitened([(S(0), np.eye(6))], x0, np.diag(_PRIOR_SIGMAS**2)))
     for i in range(K - 1):
-        bias = gtsam.imuBias.ConstantBias(accel_bias[i], gyro_bias[i])
-        pim = stream.preintegrate(params, int(t_ns[i]), int(t_ns[i + 1]), bias)
-        dt = pim.deltaTij()
-        R = T_world_body[i, :3, :3]
-        cov9 = np.asarray(pim.preintMeasCov())[:9, :9]  # rotation, position, velocity (body i)
-        Rb = np.kron(np.eye(2), R)
-        cov_pv = Rb @ cov9[3:9, 3:9] @ Rb.T + np.eye(6) * 1e-12
-        rhs = np.concatenate(
-            [
-                0.5 * g * dt**2 + R @ np.asarray(pim.deltaPij()),
-                g * dt + R @ np.asarray(pim.deltaVij()),
-            ]
-        )
+        dt = dts[i]
         A_i = -np.block([[I3, dt * I3], [Z3, I3]])  # -[p_i + v_i dt; v_i]
-        graph.add(_whitened([(S(i), A_i), (S(i + 1), np.eye(6))], rhs, cov_pv))
+        graph.add(_whitened([(S(i), A_i), (S(i + 1), np.eye(6))], rhs[i], cov_pv[i]))
         if usable[i]:
             graph.add(
                 _whitened([(S(i + 1), take_p), (S(i), -take_p)], translation[i], covariance[i])
@@ -116,3 +102,42 @@ def fuse_inertial(
     solution = graph.optimize()
     x = np.array([solution.at(S(i)) for i in range(K)])
     return InertialTrack(np.asarray(t_ns, np.int64), x[:, :3], x[:, 3:])
+
+
+def kinematic_terms(
+    imu: ImuSeries,
+    t_ns: np.ndarray,
+    T_world_body: np.ndarray,
+    accel_bias: np.ndarray,
+    gyro_bias: np.ndarray,
+    noise: ImuNoise | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The IMU's kinematics between consecutive keyframes, in the world frame.
+
+    Per step ``i`` (attitude ``R_i`` and bias from keyframe ``i``): ``dt`` (K - 1,), the
+    right-hand side ``[½ g dt² + R_i Δp_i; g dt + R_i Δv_i]`` (K - 1, 6) of
+    ``p_{i+1} − p_i − v_i dt`` and ``v_{i+1} − v_i``, and its covariance (K - 1, 6, 6).
+    """
+    stream = ImuStream(imu)
+    params = preintegration_params(noise or ImuNoise())
+    g = np.asarray(params.n_gravity, float)
+    K = len(t_ns)
+    dts = np.zeros(K - 1)
+    rhs = np.zeros((K - 1, 6))
+    cov = np.zeros((K - 1, 6, 6))
+    for i in range(K - 1):
+        bias = gtsam.imuBias.ConstantBias(accel_bias[i], gyro_bias[i])
+        pim = stream.preintegrate(params, int(t_ns[i]), int(t_ns[i + 1]), bias)
+        dt = pim.deltaTij()
+        R = T_world_body[i, :3, :3]
+        cov9 = np.asarray(pim.preintMeasCov())[:9, :9]  # rotation, position, velocity (body i)
+        Rb = np.kron(np.eye(2), R)
+        cov[i] = Rb @ cov9[3:9, 3:9] @ Rb.T + np.eye(6) * 1e-12
+        rhs[i] = np.concatenate(
+            [
+                0.5 * g * dt**2 + R @ np.asarray(pim.deltaPij()),
+                g * dt + R @ np.asarray(pim.deltaVij()),
+            ]
+        )
+        dts[i] = dt
+    return dts, rhs, cov

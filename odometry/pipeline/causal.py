@@ -8,11 +8,23 @@ back end's fixed-lag smoother solved at every keyframe and reported as it stood 
 (``VioParams.causal_output``, no hindsight pass), optionally without Doppler, and stage (b)'s
 VIO step variance scaled by a factor fitted for this VIO against ground truth on calibration
 drives only (``python bench/bench_odometry_causal.py --calibrate LOGS``).
+
+Stage (b) for this VIO is :func:`causal_fusion` (:mod:`odometry.fusion.bridge`): the causal
+VIO's reported positions jump where a window solve moves the keyframes before it, so each step
+is bridged by the IMU from the VIO's velocity at the step's start, the network's translation
+averaged in where it agrees, and the VIO's positions anchor the track over seconds.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
+from odometry.fusion import bridged_steps, fuse_bridged
 from odometry.settings import OdometrySettings
+from odometry.vio import VioTrajectory
+from shared.logs import ImuSeries
 
 # Fitted against ground truth on calibration drives only (vibrating car seed 13 and drone seed 23,
 # 30 s each), never on held-out ones, per Doppler mode (the causal VIO's increments are 17x its
@@ -20,6 +32,13 @@ from odometry.settings import OdometrySettings
 # bench/bench_odometry_causal.py --calibrate --doppler LOGS --odometer ODO` (BENCHMARKS.md,
 # "Causal odometry (the paper's Table III)").
 CAUSAL_STEP_VARIANCE_SCALES = {False: 17.2, True: 2.6}  # use_doppler -> multiplier of W
+# Stage (b)'s two constants per Doppler mode, fitted against ground truth on the same
+# calibration drives by `python bench/bench_odometry_causal.py --calibrate --doppler LOGS
+# --odometer ODO`: the bridged step's velocity error (m/s; 1.4826 × the median absolute error
+# per axis over every step) and the std of a VIO position against the bridged track (m; the
+# grid value with the smallest worst fused/VIO RTE over the calibration drives).
+CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {False: 0.0119, True: 0.0071}  # use_doppler -> m/s
+CAUSAL_POSITION_SIGMA_M = {False: 0.2, True: 0.01}  # use_doppler -> m
 
 
 def causal_settings(settings: OdometrySettings, use_doppler: bool = True) -> OdometrySettings:
@@ -42,3 +61,52 @@ def causal_settings(settings: OdometrySettings, use_doppler: bool = True) -> Odo
             "vio_step_variance_scale": CAUSAL_STEP_VARIANCE_SCALES[use_doppler],
         }
     )
+
+
+def causal_fusion(
+    imu: ImuSeries,
+    vio: VioTrajectory,
+    network: Any,
+    settings: OdometrySettings,
+    velocity_sigma_ms: float | None = None,
+    position_sigma_m: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stage (b) for the causal VIO: fused keyframe positions (K, 3) and the variance of each
+    fused increment (K - 1, 3).
+
+    ``network`` is the odometer's output on the VIO's keyframes
+    (:class:`odometry.odometer.OdometerOutput`; None: the bridged steps alone); ``settings``
+    give the Doppler mode (which constants) and the IMU noise model; the two sigmas, when
+    given, replace the fitted constants (the calibration's grid).
+    """
+    use_doppler = settings.use_doppler
+    if velocity_sigma_ms is None:
+        velocity_sigma_ms = CAUSAL_BRIDGE_VELOCITY_SIGMA_MS[use_doppler]
+    if position_sigma_m is None:
+        position_sigma_m = CAUSAL_POSITION_SIGMA_M[use_doppler]
+    bridged, dt = bridged_steps(
+        imu,
+        vio.t_ns,
+        vio.T_world_body,
+        vio.velocity,
+        vio.accel_bias,
+        vio.gyro_bias,
+        settings.vio.imu,
+    )
+    sigma = velocity_sigma_ms * dt
+    bridged_var = np.repeat(sigma[:, None] ** 2, 3, axis=1)
+    if network is None:
+        translation, variance = np.zeros_like(bridged), np.full_like(bridged, np.inf)
+    else:
+        translation = network.translation
+        variance = np.einsum("kii->ki", network.covariance)
+        variance = np.where(network.usable[:, None], variance, np.inf)
+    track, step_var = fuse_bridged(
+        vio.positions,
+        bridged,
+        bridged_var,
+        translation,
+        variance,
+        position_sigma_m,
+    )
+    return track.position, step_var

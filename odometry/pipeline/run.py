@@ -16,6 +16,7 @@ import gtsam
 import numpy as np
 
 from odometry.fusion import fuse_inertial, fuse_positions, match_covariances
+from odometry.pipeline.causal import causal_fusion
 from odometry.pipeline.errors import OdometryInputError
 from odometry.pipeline.features import log_images, track_images
 from odometry.pipeline.radar_inputs import radar_evidence
@@ -196,6 +197,9 @@ def fuse_with_odometer(
         out.usable,
         settings.vio.imu,
     )
+    if settings.vio.causal_output:  # the paper's causal setting: its own stage (b)
+        fused_position, fused_var = causal_fusion(log.imu, vio, out, settings)
+        return {"odometer": track.position, "fused": fused_position}, fused_var
     W = step_var[:, :, None] * np.eye(3)
     gamma = np.where(out.usable[:, None, None], out.covariance, np.eye(3) * 1e2)
     if errors == "random_walk":

@@ -5,13 +5,18 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
+from odometry.odometer import Odometer
 from odometry.odometer.checkpoint import save_checkpoint
 from odometry.odometer.model import InertialOdometer, OdometerConfig
-from odometry.pipeline.causal import CAUSAL_STEP_VARIANCE_SCALES, causal_settings
+from odometry.pipeline import run_odometry
+from odometry.pipeline.causal import CAUSAL_STEP_VARIANCE_SCALES, causal_fusion, causal_settings
 from odometry.settings import OdometrySettings
+from shared.geometry import interpolate_poses
+from shared.logs import read_log
 from visc.cli import main
 
 KEYS = {"rte_m", "rae_deg", "ate_m", "drift_pct"}
@@ -61,3 +66,23 @@ def test_causal_eval_with_an_odometer_adds_odometer_and_fused(
     assert all(set(row) >= KEYS for row in doc.values())
     # an untrained network: covariance matching leaves the causal VIO's increments in charge
     assert doc["fused"]["rte_m"] <= 1.05 * doc["vio"]["rte_m"]
+
+
+def test_the_causal_pipeline_fuses_with_the_bridged_stage_b(sim_log: tuple[Path, Path]) -> None:
+    mcap, _ = sim_log
+    torch.manual_seed(0)
+    odometer = Odometer(InertialOdometer(OdometerConfig()))
+    log = read_log(mcap)
+    settings = causal_settings(OdometrySettings(), use_doppler=False)
+    result = run_odometry(log, settings, odometer)
+    vio = result.vio
+    network = odometer.predict(log.imu, vio.t_ns, vio.T_world_body)
+    positions, step_var = causal_fusion(log.imu, vio, network, settings)
+    T = vio.T_world_body.copy()
+    T[:, :3, 3] = positions
+    assert np.allclose(result.trajectories["fused"], interpolate_poses(vio.t_ns, T, result.t_ns))
+    assert step_var.shape == (len(vio.t_ns) - 1, 3) and (step_var > 0).all()
+    # an untrained network's translations are far off the bridged steps: gated out, so the
+    # fused track is the bridged one without it
+    alone, _ = causal_fusion(log.imu, vio, None, settings)
+    assert np.abs(positions - alone).max() < 1e-3

@@ -24,7 +24,7 @@ from gtsam.symbol_shorthand import B, L, V, X
 
 from odometry.vio.params import VioParams
 from odometry.vio.records import FeatureFrame
-from odometry.vio.triangulation import triangulate, triangulate_tracks
+from odometry.vio.triangulation import triangulate_tracks
 
 _LANDMARK_PRIOR_SIGMA_M = 1e3  # keeps a landmark determinate if all its views go bad
 
@@ -121,15 +121,37 @@ class VisualInertialGraph:
             if len(track.keys) >= p.min_track_length:
                 actions.append(track)
         trying = [a for a in actions if isinstance(a, _Track)]
-        views = [np.array([poses[j] for j in t.keys]) @ self.T_body_camera for t in trying]
+        cameras: dict[int, np.ndarray] = {}  # keyframe -> T_world_camera, once per keyframe
+        for t in trying:
+            for j in t.keys:
+                if j not in cameras:
+                    cameras[j] = poses[j] @ self.T_body_camera
+        views = [np.array([cameras[j] for j in t.keys]) for t in trying]
         points = triangulate_tracks(views, [np.array(t.xy) for t in trying], p)
-        tried = iter(zip(views, points, strict=True))
+        windowed = self._windowed(trying, views, points)
+        tried = iter(zip(points, windowed, strict=True))
         for action in actions:
             if isinstance(action, _Track):
                 used += self._try_landmark(action, *next(tried))
             else:
                 self._project(action[0], k, action[1], action[2])
         return used
+
+    def _windowed(
+        self, tracks: list[_Track], T_wc: list[np.ndarray], points: list[np.ndarray | None]
+    ) -> list[tuple[np.ndarray, bool]]:
+        """Per pending track: which of its views are still inside the causal window (and
+        after its last restart), and whether those alone triangulate well (only asked of the
+        tracks whose every view triangulated), all tracks solved together."""
+        oldest = max(self.now_s - 0.8 * self.params.window_s, self.causal_from_s)
+        recent = [np.array([self.key_times[k] >= oldest for k in t.keys]) for t in tracks]
+        ask = [i for i, r in enumerate(recent) if points[i] is not None and r.sum() >= 2]
+        xy = [np.array(tracks[i].xy)[recent[i]] for i in ask]
+        solved = triangulate_tracks([T_wc[i][recent[i]] for i in ask], xy, self.params)
+        good = [False] * len(tracks)
+        for i, point in zip(ask, solved, strict=True):
+            good[i] = point is not None
+        return list(zip(recent, good, strict=True))
 
     def _project(self, landmark: int, k: int, xy: np.ndarray, causal: bool) -> None:
         self.landmark_factors.setdefault(landmark, []).append(self.all_factors.size())
@@ -149,20 +171,17 @@ class VisualInertialGraph:
         )
         self.n_projections += 1
 
-    def _try_landmark(self, track: _Track, T_wc: np.ndarray, point: np.ndarray | None) -> int:
+    def _try_landmark(
+        self, track: _Track, point: np.ndarray | None, windowed: tuple[np.ndarray, bool]
+    ) -> int:
         """Bind a pending track to a new landmark at ``point`` (its triangulation from its
-        views' cameras ``T_wc``; None: not well conditioned). Every view goes to the whole-log
-        solve; the causal window gets the landmark only if its views inside the window
-        triangulate well by themselves (else it would be nearly indeterminate there)."""
+        views; None: not well conditioned). Every view goes to the whole-log solve; the causal
+        window gets the landmark only if its views inside the window (``windowed``: which
+        views, and whether they triangulate well by themselves, :meth:`_windowed`) do (else
+        it would be nearly indeterminate there)."""
         if point is None:
             return 0
-        xy = np.array(track.xy)
-        # views still inside the window (and after its last restart)
-        oldest = max(self.now_s - 0.8 * self.params.window_s, self.causal_from_s)
-        recent = np.array([self.key_times[k] >= oldest for k in track.keys])
-        causal = (
-            recent.sum() >= 2 and triangulate(T_wc[recent], xy[recent], self.params) is not None
-        )
+        recent, causal = windowed
         j = self.n_landmarks
         self.n_landmarks += 1
         if causal:

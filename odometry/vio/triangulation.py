@@ -31,31 +31,44 @@ def triangulate_tracks(
     T_world_camera: Sequence[np.ndarray], xy: Sequence[np.ndarray], params: VioParams
 ) -> list[np.ndarray | None]:
     """:func:`triangulate` of each track ``i`` (``T_world_camera[i]`` (n_i, 4, 4), ``xy[i]``
-    (n_i, 2)), tracks of equal length solved together."""
-    out: list[np.ndarray | None] = [None] * len(xy)
-    by_length: dict[int, list[int]] = {}
-    for i, views in enumerate(xy):
-        by_length.setdefault(len(views), []).append(i)
-    for group in by_length.values():
-        T = np.stack([T_world_camera[i] for i in group])
-        points, ok = triangulate_many(T, np.stack([xy[i] for i in group]), params)
-        for i, point, good in zip(group, points, ok, strict=True):
-            out[i] = point if good else None
-    return out
+    (n_i, 2)), all tracks solved together: each is padded at its front to the longest, and the
+    padding views count for nothing (the same bytes as the track alone)."""
+    if not len(xy):
+        return []
+    lengths = np.array([len(views) for views in xy])
+    n = int(lengths.max())
+    valid = np.arange(n)[None, :] >= (n - lengths)[:, None]  # (m, n): real views at the end
+    T = np.repeat(np.repeat(np.eye(4)[None, None], len(xy), axis=0), n, axis=1)
+    T[valid] = np.concatenate([np.asarray(t, float).reshape(-1, 4, 4) for t in T_world_camera])
+    obs = np.zeros((len(xy), n, 2))
+    obs[valid] = np.concatenate([np.asarray(v, float).reshape(-1, 2) for v in xy])
+    points, ok = triangulate_many(T, obs, params, valid)
+    return [point if good else None for point, good in zip(points, ok, strict=True)]
 
 
 def triangulate_many(
-    T_world_camera: np.ndarray, xy: np.ndarray, params: VioParams
+    T_world_camera: np.ndarray,
+    xy: np.ndarray,
+    params: VioParams,
+    valid: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Points (m, 3) of ``m`` tracks of ``n`` views each (``T_world_camera`` (m, n, 4, 4),
-    ``xy`` (m, n, 2)) and whether each is well conditioned (m,), as :func:`triangulate`."""
+    ``xy`` (m, n, 2)) and whether each is well conditioned (m,), as :func:`triangulate`.
+
+    ``valid`` (m, n): which views are real (None: all). The views that are not must come
+    before every real one of their track (its last view is the reference) and count for
+    nothing: they add exact zeros to the sums and are skipped by every check.
+    """
     R = T_world_camera[..., :3, :3]
     c = T_world_camera[..., :3, 3]
     rays = np.einsum("mnij,mnj->mni", R, np.concatenate([xy, np.ones((*xy.shape[:2], 1))], 2))
     d = rays / np.linalg.norm(rays, axis=2, keepdims=True)
-    cos_max = np.min(np.einsum("mni,mi->mn", d, d[:, -1]), axis=1)
+    cos = np.einsum("mni,mi->mn", d, d[:, -1])
+    cos_max = np.min(cos if valid is None else np.where(valid, cos, np.inf), axis=1)
     ok = ~(cos_max > np.cos(MIN_PARALLAX_RAD))
     P = np.eye(3) - d[..., :, None] * d[..., None, :]  # (m, n, 3, 3)
+    if valid is not None:
+        P[~valid] = 0.0
     A = P.sum(axis=1)
     b = np.einsum("mnij,mnj->mi", P, c)
     points = np.zeros((len(xy), 3))
@@ -65,9 +78,11 @@ def triangulate_many(
     ok[idx[~solvable]] = False
     local = np.einsum("mnji,mnj->mni", R, points[:, None] - c)  # camera coordinates
     z = local[..., 2]
-    ok &= ~np.any(z < MIN_DEPTH_M, axis=1)
+    near = z < MIN_DEPTH_M
+    ok &= ~np.any(near if valid is None else near & valid, axis=1)
     ok &= ~(np.linalg.norm(points - c[:, -1], axis=1) > params.max_landmark_distance)
     with np.errstate(divide="ignore", invalid="ignore"):
         err = np.linalg.norm(local[..., :2] / z[..., None] - xy, axis=2)
-    ok &= ~np.any(err > params.outlier_threshold, axis=1)
+    off = err > params.outlier_threshold
+    ok &= ~np.any(off if valid is None else off & valid, axis=1)
     return points, ok

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from odometry.vio.params import VioParams
-from odometry.vio.triangulation import triangulate, triangulate_tracks
+from odometry.vio.triangulation import triangulate, triangulate_many, triangulate_tracks
 
 
 def _cameras(centres: np.ndarray) -> np.ndarray:
@@ -58,3 +58,23 @@ def test_tracks_solved_together_match_each_solved_alone() -> None:
         assert (a is None) == (b is None)
         if a is not None and b is not None:
             np.testing.assert_array_equal(a, b)
+
+
+def test_padding_views_count_for_nothing() -> None:
+    """Views marked not valid, before a track's real ones, change no byte of its point or its
+    verdict, even where they alone would fail every check (behind, off, no parallax)."""
+    params = VioParams()
+    T = _cameras(np.array([[0.0, 0, 0], [0.5, 0, 0], [1.0, 0.1, 0]]))
+    point = np.array([1.0, -0.5, 8.0])
+    xy = _views(T, point)
+    alone, ok_alone = triangulate_many(T[None], xy[None], params)
+    pad = _cameras(np.array([[3.0, 2.0, 20.0], [-4.0, 1.0, 30.0]]))  # the point is behind both
+    padded_T = np.concatenate([pad, T])[None]
+    padded_xy = np.concatenate([np.array([[5.0, -3.0], [0.0, 0.0]]), xy])[None]
+    valid = np.array([[False, False, True, True, True]])
+    got, ok = triangulate_many(padded_T, padded_xy, params, valid)
+    assert ok_alone[0]
+    assert ok[0]
+    np.testing.assert_array_equal(got, alone)
+    _, ok_unmasked = triangulate_many(padded_T, padded_xy, params)
+    assert not ok_unmasked[0]  # the same views, counted, would refuse the track

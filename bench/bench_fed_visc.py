@@ -4,7 +4,7 @@
 [--base RUN] [--rounds 3] [--server-lr ETA ...] [--prox MU ...] [--pair MU:ETA ...]
 [--momentum 0.5 0.9] [--central-steps N ...] [--central-budget N] [--retry-steps N ...]
 [--retry-lr LR ...] [--reference NAME=RUN ...] [--stop-after N] [--until data|rounds|eval]
-[--quick]``
+[--local-steps N] [--lr LR] [--max-pairs N] [--batch N] [--quick]``
 
 1. **Base** (domain A): ``--base RUN``, or trained here: ``visc sim --scenario urban-car``
    drives (seeds 1701-1706), ``visc label`` each, ``visc train flow --supervision visc`` at the
@@ -45,9 +45,12 @@
 vehicles train N steps / at rate LR in a round after a rejected one (the round then repeats
 the work from the same base). ``--stop-after N`` ends an arm after N rejected rounds in a row
 (the gate has stopped promoting; ``--rounds`` caps it). ``--central-budget`` sets the first
-central reference's steps; ``--reference NAME=RUN`` scores other runs beside it (e.g. ``visc
-train flow --supervision visc`` at its defaults on the vehicles' drives, as a user would train
-centrally).
+central reference's steps (0: none); ``--reference NAME=RUN`` scores other runs beside it
+(e.g. ``visc train flow --supervision visc`` at its defaults on the vehicles' drives, as a user
+would train centrally).
+
+``--local-steps``, ``--lr``, ``--max-pairs`` and ``--batch`` set every vehicle's round recipe
+(and the central references'): a plan of its own, so a work folder of its own (``plan.json``).
 
 Every step is skipped when its output exists, so a stopped run resumes. Training runs in this
 process on one thread; ``--quick`` is a minutes-long smoke run of the whole chain.
@@ -60,7 +63,7 @@ import hashlib
 import json
 import os
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -135,6 +138,7 @@ class Plan:
     local_steps: int
     max_pairs: int
     learning_rate: float = RoundRules.learning_rate
+    batch_pairs: int = RoundRules.batch_pairs
 
     @property
     def val_tag(self) -> str:
@@ -146,9 +150,10 @@ class Plan:
         return run / f"val{self.val_tag}.json"
 
     def rules(self) -> RoundRules:
-        """Today's round rules but for the local steps and the pair cap (CPU time)."""
+        """Today's round rules but for the local steps, pair cap, learning rate and batch."""
         return RoundRules(local_steps=self.local_steps, max_pairs=self.max_pairs,
-                          learning_rate=self.learning_rate)  # fmt: skip
+                          learning_rate=self.learning_rate,
+                          batch_pairs=self.batch_pairs)  # fmt: skip
 
 
 FULL = Plan("urban-car", tuple(range(1701, 1707)), 12.0, None, "suburban-car",
@@ -621,12 +626,15 @@ def check_plan(work: Path, plan: Plan) -> None:
     """Keep ``WORK/plan.json``; refuse a plan other than it but for the number of rounds.
 
     Rounds and updates are cached by round id, so a work folder holds one plan's rounds only.
+    A field the kept plan lacks (added since it was written) holds its default there.
     """
     path = work / "plan.json"
     free = ("rounds", "val_seeds")  # rounds and validation caches carry the validation tag
     mine = {k: v for k, v in asdict(plan).items() if k != "rounds"}
     if path.is_file():
-        kept = {k: v for k, v in json.loads(path.read_text()).items() if k not in free}
+        added = {f.name: f.default for f in fields(Plan) if f.default is not MISSING}
+        kept = {k: v for k, v in {**added, **json.loads(path.read_text())}.items()
+                if k not in free}  # fmt: skip
         if kept != {k: v for k, v in json.loads(json.dumps(mine)).items() if k not in free}:
             raise SystemExit(f"{work} holds another plan's rounds ({path}): use another --work")
         return
@@ -641,6 +649,8 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, help="rounds per arm (default 3; quick 2)")
     parser.add_argument("--local-steps", type=int, help="each vehicle's steps a round (25)")
     parser.add_argument("--lr", type=float, help="the vehicles' (and central) learning rate")
+    parser.add_argument("--max-pairs", type=int, help="each vehicle's pair cap (48)")
+    parser.add_argument("--batch", type=int, help="the vehicles' (and central) batch (4)")
     parser.add_argument("--prox", type=float, nargs="*", default=[],
                         help="FedProx μ candidates, server lr 1 (default none)")  # fmt: skip
     parser.add_argument("--server-lr", type=float, nargs="*", default=[],
@@ -657,7 +667,8 @@ def main() -> int:
         "--central-budget",
         type=int,
         metavar="N",
-        help="the first central reference's steps (K x vehicles x steps)",
+        help="the first central reference's steps (K x vehicles x steps; 0: none, the first "
+        "--reference is the reference instead)",
     )
     parser.add_argument("--retry-steps", type=int, nargs="*", default=[],
                         help="arms at the default server lr: steps after a rejection")  # fmt: skip
@@ -689,10 +700,16 @@ def main() -> int:
         plan = replace(plan, local_steps=args.local_steps)
     if args.lr:
         plan = replace(plan, learning_rate=args.lr)
+    if args.max_pairs:
+        plan = replace(plan, max_pairs=args.max_pairs)
+    if args.batch:
+        plan = replace(plan, batch_pairs=args.batch)
     if args.val_seeds:
         plan = replace(plan, val_seeds=tuple(args.val_seeds))
     if set(plan.val_seeds) & set(plan.eval_seeds):
         parser.error(f"--val-seeds must not name a held-out drive {plan.eval_seeds}")
+    if args.central_budget == 0 and not args.reference:
+        parser.error("--central-budget 0 needs a --reference to compare with")
     work: Path = args.work
     work.mkdir(parents=True, exist_ok=True)
     check_plan(work, plan)
@@ -760,8 +777,10 @@ def main() -> int:
 
     # The plain arms and the reference first, so a run cut short has the comparison that counts.
     done = [rounds_of(arm) for arm in plain]
-    budget = args.central_budget or plan.rounds * len(shards) * plan.local_steps
-    refs = [central(work, plan, base, shards, budget)]
+    budget = args.central_budget
+    if budget is None:
+        budget = plan.rounds * len(shards) * plan.local_steps
+    refs = [central(work, plan, base, shards, budget)] if budget else []
     refs += [central(work, plan, base, shards, n) for n in args.central_steps if n != budget]
     refs += [(name, run, {}) for name, run in args.reference]
     done += [rounds_of(arm) for arm in variants]

@@ -4,12 +4,15 @@ and caches beside the default drive's, and only those drives' logs."""
 from __future__ import annotations
 
 import importlib
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
 from types import ModuleType
 
 import pytest
+
+from trainer.federated import RoundRules
 
 BENCH = Path(__file__).resolve().parents[2] / "bench"
 
@@ -71,3 +74,32 @@ def test_a_missing_validation_drive_is_refused(bench: ModuleType, tmp_path: Path
     drives(tmp_path, [1811])
     with pytest.raises(SystemExit, match="1812"):
         bench.validation_logs(tmp_path, (1811, 1812))
+
+
+def test_a_work_folder_of_a_plan_written_before_the_batch_field_still_opens(
+    bench: ModuleType, tmp_path: Path
+) -> None:
+    bench.check_plan(tmp_path, bench.FULL)
+    kept = json.loads((tmp_path / "plan.json").read_text())
+    del kept["batch_pairs"]  # as every work folder written before --batch
+    (tmp_path / "plan.json").write_text(json.dumps(kept))
+    bench.check_plan(tmp_path, bench.FULL)
+    with pytest.raises(SystemExit, match="another plan"):
+        bench.check_plan(tmp_path, replace(bench.FULL, batch_pairs=8))
+
+
+def test_the_round_recipe_of_a_plan_reaches_the_rules_the_vehicles_train_with(
+    bench: ModuleType,
+) -> None:
+    assert bench.FULL.rules() == RoundRules(local_steps=25, max_pairs=48)
+    plan = replace(bench.FULL, local_steps=100, max_pairs=256, learning_rate=1e-3, batch_pairs=8)
+    rules = plan.rules()
+    assert (rules.local_steps, rules.max_pairs, rules.learning_rate, rules.batch_pairs) == (
+        100,
+        256,
+        1e-3,
+        8,
+    )
+    assert replace(rules, local_steps=25, max_pairs=48, learning_rate=1e-4, batch_pairs=4) == (
+        RoundRules(local_steps=25, max_pairs=48)
+    )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
@@ -66,33 +67,51 @@ def clean_points(frame: RadarFrame) -> np.ndarray:
 
 
 class Images:
-    """Decoded grayscale images and their texture masks, cached by index (undecodable → None).
+    """Decoded grayscale images and their texture masks by index (undecodable → None), the
+    ``keep`` most recently used kept.
 
-    Each image is decoded once however many pairs use it.
+    Consecutive radar pairs share an image, so each is decoded once however many pairs use it,
+    while a long log's decoded images (and masks) do not all stay in memory at once.
     """
 
-    def __init__(self, log: DriveLog, gradient_min: float = 4.0, window_px: int = 15) -> None:
+    def __init__(
+        self, log: DriveLog, gradient_min: float = 4.0, window_px: int = 15, keep: int = 4
+    ) -> None:
         self._log = log
         self._gradient_min, self._window = gradient_min, window_px
-        self._cache: dict[int, np.ndarray | None] = {}
-        self._texture: dict[int, np.ndarray | None] = {}
+        self._keep = keep
+        self._cache: OrderedDict[int, np.ndarray | None] = OrderedDict()
+        self._texture: OrderedDict[int, np.ndarray | None] = OrderedDict()
+        self.decoded = 0  # decodes so far (a dropped image asked again is decoded again)
 
     def gray(self, k: int) -> np.ndarray | None:
         if k not in self._cache:
             try:
-                self._cache[k] = self._log.images[k].decode(grayscale=True)
+                image: np.ndarray | None = self._log.images[k].decode(grayscale=True)
             except LogError:
-                self._cache[k] = None
+                image = None
+            self.decoded += 1
+            _remember(self._cache, k, image, self._keep)
+        self._cache.move_to_end(k)
         return self._cache[k]
 
     def texture(self, k: int) -> np.ndarray | None:
         """(H, W) bool: pixels with some image gradient within ``window_px`` (None: no image)."""
         if k not in self._texture:
             gray = self.gray(k)
-            self._texture[k] = (
-                None if gray is None else texture_mask(gray, self._gradient_min, self._window)
-            )
+            mask = None if gray is None else texture_mask(gray, self._gradient_min, self._window)
+            _remember(self._texture, k, mask, self._keep)
+        self._texture.move_to_end(k)
         return self._texture[k]
+
+
+def _remember(
+    cache: OrderedDict[int, np.ndarray | None], k: int, value: np.ndarray | None, keep: int
+) -> None:
+    """Put ``value`` at ``k`` in ``cache``, dropping the least recently used past ``keep``."""
+    cache[k] = value
+    while len(cache) > keep:
+        cache.popitem(last=False)
 
 
 def texture_mask(gray: np.ndarray, gradient_min: float, window_px: int) -> np.ndarray:

@@ -1,0 +1,40 @@
+"""The labeler's decoded-image cache: each image decoded once while it is in use, and only the
+most recently used kept."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shared.logs import read_log
+from supervision.sources import Images
+from tests.supervision.drives import Drive
+
+
+def test_an_image_in_use_is_decoded_once_and_equals_a_fresh_decode(drive: Drive) -> None:
+    log = read_log(drive.mcap)
+    images = Images(log, keep=2)
+    for k in (0, 1, 1, 0, 1):  # two consecutive pairs' images, asked again and again
+        got = images.gray(k)
+        assert got is not None
+        np.testing.assert_array_equal(got, log.images[k].decode(grayscale=True))
+    assert images.texture(0) is not None
+    assert images.texture(1) is not None
+    assert images.decoded == 2
+
+
+def test_only_the_most_recently_used_images_stay(drive: Drive) -> None:
+    log = read_log(drive.mcap)
+    images = Images(log, keep=2)
+    for k in range(5):
+        images.texture(k)
+    assert images.decoded == 5
+    images.gray(4)
+    images.gray(3)
+    assert images.decoded == 5  # the last two are kept
+    images.gray(0)
+    assert images.decoded == 6  # an older one was dropped: decoded again
+    first = Images(log).texture(0)
+    again = images.texture(0)
+    assert first is not None
+    assert again is not None
+    np.testing.assert_array_equal(again, first)

@@ -4,6 +4,7 @@
     .venv/bin/python bench/bench_model.py --feat-dim 96 --cost-k 24   # default vs a candidate
     .venv/bin/python bench/bench_model.py --threads 4 --train-batch 16
     .venv/bin/python bench/bench_model.py --rigid-prior doppler   # default vs its Doppler prior
+    .venv/bin/python bench/bench_model.py --rigid-prior checked   # default vs the checked prior
 
 Today's default :class:`~radarflow.model.ModelConfig` is always measured. Any of ``--hidden``,
 ``--feat-dim``, ``--cost-k``, ``--local-k``, ``--encoder-k`` / ``--encoder-radius`` (one entry

@@ -3,6 +3,7 @@
 The edge agent imports this package alone for inference (DESIGN §2).
 """
 
+from radarflow.model.choice import checked_prior, choose_rigid, doppler_residual
 from radarflow.model.config import RIGID_PRIORS, SCHEMA_VERSION, ModelConfig
 from radarflow.model.errors import ModelConfigError, ModelInputError
 from radarflow.model.features import POINT_FIELDS, normalize_points
@@ -19,8 +20,11 @@ __all__ = [
     "ModelInputError",
     "RadarFlowNet",
     "build_model",
+    "checked_prior",
+    "choose_rigid",
     "count_parameters",
     "doppler_prior",
+    "doppler_residual",
     "normalize_points",
     "rigid_fit",
     "rigid_flow",

@@ -19,12 +19,12 @@ SCHEMA_VERSION = 1
 _TUPLE_FIELDS = {"encoder_k": int, "encoder_radius": float}
 
 #: The rigid motions the network can take (``ModelConfig.rigid_prior``).
-RIGID_PRIORS = ("none", "doppler")
+RIGID_PRIORS = ("none", "doppler", "checked", "checked-radial")
 
 # Fields added after schema 1's first manifests, written only when they differ from their
 # default: a default configuration's dict (and every manifest holding one) keeps its bytes, and
 # a manifest without them reads as the default, which is what it was trained as.
-_ADDED_FIELDS = frozenset({"rigid_prior", "frame_interval_s"})
+_ADDED_FIELDS = frozenset({"rigid_prior", "frame_interval_s", "prior_margin", "doppler_static_mps"})
 
 
 @dataclass(frozen=True)
@@ -55,10 +55,22 @@ class ModelConfig:
             yaw by alignment; the classical baseline's), computed from the clouds at inference;
             the network keeps its segmentation, and a dynamic point takes that rigid flow plus
             its coarse flow's departure from the Kabsch fit (its motion relative to the
-            network's own ego-motion estimate). No parameter is added: any checkpoint's weights
-            run with either value.
+            network's own ego-motion estimate). ``"checked"``: per pair, the network's own
+            rigid motion unless the Doppler-plus-alignment transform aligns frame 1's
+            Doppler-static points with frame 2 better by more than ``prior_margin``
+            (:mod:`radarflow.model.choice`), then as ``"doppler"``; a point whose radial
+            velocity the chosen motion explains within ``doppler_static_mps`` is static too.
+            ``"checked-radial"``: as ``"checked"``, and a dynamic point moves radially by its
+            Doppler residual times the interval (tangentially as the network's coarse flow
+            relative to its own rigid fit).
+            No parameter is added: any checkpoint's weights run with every value.
         frame_interval_s: the frame interval the Doppler prior assumes when the caller passes
             none (the simulator's and raflow-demo's radars run at 10 Hz).
+        prior_margin: the checked priors only: the share of the network's alignment cost the
+            classical transform must save to replace it (chosen on training data: the simulated
+            training drives' 99th percentile is 0.026; docs/real-radar.md).
+        doppler_static_mps: the checked priors only: a point with ``|v_r + d · v|`` below this
+            under the chosen rigid motion is static whatever its static score (m/s; 0: off).
     """
 
     xyz_scale: float = 10.0
@@ -75,6 +87,8 @@ class ModelConfig:
     weight_floor: float = 1e-3
     rigid_prior: str = "none"
     frame_interval_s: float = 0.1
+    prior_margin: float = 0.05
+    doppler_static_mps: float = 0.5
 
     def __post_init__(self) -> None:
         problems = []
@@ -94,6 +108,10 @@ class ModelConfig:
             problems.append(f"rigid_prior must be one of {RIGID_PRIORS}")
         if not self.frame_interval_s > 0:
             problems.append("frame_interval_s must be positive")
+        if not 0.0 <= self.prior_margin < 1.0:
+            problems.append("prior_margin must lie in [0, 1)")
+        if not self.doppler_static_mps >= 0:
+            problems.append("doppler_static_mps must be >= 0")
         if problems:
             raise ModelConfigError(f"ModelConfig {self!r}: " + "; ".join(problems))
 

@@ -80,7 +80,7 @@ def doppler_velocity(points: NDArray[np.floating], config: DopplerConfig) -> Ego
     return EgoEstimate(np.asarray(ego.v_radar, dtype=np.float64), ego.inliers)
 
 
-def _align_cost(src: FloatArray, dst: FloatArray, cap: float) -> float:
+def align_cost(src: FloatArray, dst: FloatArray, cap: float) -> float:
     """Mean of ``min(d², cap²)``, ``d`` the distance of each ``src`` point to its nearest ``dst``.
 
     Summed axis by axis in the order ``.sum(-1)`` adds them (bit-identical to it), without the
@@ -111,7 +111,7 @@ def pair_transform(
                 for yaw in grid:
                     R_12 = so3_exp(np.array([0.0, 0.0, np.radians(yaw)]))
                     T = se3_inv(se3(R_12, t_12))  # T_21 candidate
-                    cost = _align_cost(src @ T[:3, :3].T + T[:3, 3], dst, config.align_cap_m)
+                    cost = align_cost(src @ T[:3, :3].T + T[:3, 3], dst, config.align_cap_m)
                     if cost < best:
                         best, best_yaw, best_R = cost, float(yaw), R_12
     return se3_inv(se3(best_R, t_12)), ego

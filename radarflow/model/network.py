@@ -9,7 +9,10 @@ clouds ... sent to two heads to infer the radar rigid transformation and coarse 
 4. a rigid head: weighted Kabsch of ``p -> p + coarse_flow`` with the static scores as weights,
    or, with ``ModelConfig.rigid_prior == "doppler"``, the classical Doppler-plus-alignment
    transform of the two clouds (:func:`~radarflow.model.rigid.doppler_prior`), a dynamic point
-   then taking that rigid flow plus its coarse flow's departure from the Kabsch fit;
+   then taking that rigid flow plus its coarse flow's departure from the Kabsch fit; with
+   ``"checked"``, that transform only on the pairs where it aligns the clouds clearly better
+   (:mod:`radarflow.model.choice`), and a point the chosen motion's Doppler explains static
+   (``"checked-radial"``: a dynamic point's radial motion is the one its Doppler measures);
 5. points judged static (score above the threshold) take the rigid flow ``(R - I) p + t``.
 
 Inputs may be padded to a bucket size; masks mark the real points and every neighbourhood,
@@ -23,6 +26,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from radarflow.model.choice import checked_prior, doppler_motion, doppler_residual
 from radarflow.model.config import ModelConfig
 from radarflow.model.errors import ModelInputError
 from radarflow.model.features import normalize_points
@@ -76,6 +80,38 @@ def _pad(x: Tensor, length: int) -> Tensor:
         return x
     pad = x.new_zeros((x.shape[0], length - x.shape[1], *x.shape[2:]))
     return torch.cat([x, pad], dim=1)
+
+
+def _checked(
+    cfg: ModelConfig,
+    pc1: Tensor,
+    pc2: Tensor,
+    mask1: Tensor,
+    mask2: Tensor,
+    dt: Tensor,
+    xyz1: Tensor,
+    real: Tensor,
+    coarse: Tensor,
+    rigid: Tensor,
+    R: Tensor,
+    t: Tensor,
+) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """The checked priors: ``(R, t)``, rigid flow, dynamic flow and the Doppler-static points.
+
+    Per pair the classical transform replaces the network's ``(R, t)`` only where it aligns
+    clearly better (:func:`~radarflow.model.choice.checked_prior`); there a dynamic point keeps
+    its coarse flow's departure from the network's own rigid flow on top of the classical one.
+    With ``"checked-radial"`` the radial part of that motion is the point's Doppler residual.
+    """
+    R, t, use = checked_prior(pc1, pc2, mask1, mask2, dt, R, t, cfg.prior_margin)
+    u = use[:, None, None]
+    chosen = torch.where(u, rigid_flow(xyz1, R, t) * real, rigid)  # (B, L, 3)
+    resid = doppler_residual(pc1, R, t, dt)  # (B, L), m/s
+    if cfg.rigid_prior == "checked-radial":
+        moving = doppler_motion(xyz1, chosen, coarse - rigid, resid, dt) * real
+    else:
+        moving = torch.where(u, chosen + coarse - rigid, coarse)
+    return R, t, chosen, moving, resid.abs() < cfg.doppler_static_mps
 
 
 class RadarFlowNet(nn.Module):
@@ -150,18 +186,26 @@ class RadarFlowNet(nn.Module):
         R, t = rigid_fit(xyz1, xyz1 + coarse, score + cfg.weight_floor, mask1_l)
         rigid = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
         moving = coarse  # (B, L, 3), the flow of points judged dynamic
-        if cfg.rigid_prior == "doppler":
-            # The coarse flow carries the network's own ego-motion; a dynamic point keeps only
-            # its motion relative to that (coarse - rigid) on top of the Doppler ego-motion.
+        is_static = score > cfg.static_threshold  # (B, L)
+        if cfg.rigid_prior != "none":
             dt = torch.as_tensor(
                 cfg.frame_interval_s if interval is None else interval, dtype=torch.float64
             ).expand(B)
-            R, t = doppler_prior(_pad(pc1, L), _pad(pc2, L), mask1_l, mask[B:], dt)
-            prior = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
-            moving, rigid = prior + coarse - rigid, prior
+            p1, p2 = _pad(pc1, L), _pad(pc2, L)
+            if cfg.rigid_prior == "doppler":
+                R, t = doppler_prior(p1, p2, mask1_l, mask[B:], dt)
+                prior = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
+                # The coarse flow carries the network's own ego-motion; under the Doppler
+                # transform a dynamic point keeps only its motion relative to that.
+                moving, rigid = prior + coarse - rigid, prior
+            else:
+                R, t, rigid, moving, doppler_static = _checked(
+                    cfg, p1, p2, mask1_l, mask[B:], dt, xyz1, real, coarse, rigid, R, t
+                )
+                is_static = is_static | doppler_static
 
         # 5. Points judged static take the rigid flow.
-        is_static = (score > cfg.static_threshold) & mask1_l  # (B, L)
+        is_static = is_static & mask1_l  # (B, L)
         flow = torch.where(is_static[..., None], rigid, moving)  # (B, L, 3)
         return FlowOutput(
             flow=flow[:, :N],

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from radarflow.model import RIGID_PRIORS
 from shared.cli import fail
 from trainer.realradar import FinetuneConfig, finetune
 from trainer.training.config import DEVICES
@@ -46,7 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--device", choices=DEVICES, default="auto")
     p.add_argument(
         "--rigid-prior",
-        choices=("none", "doppler"),
+        choices=RIGID_PRIORS,
         help="the model's rigid motion for this run (default: the init checkpoint's)",
     )
     p.set_defaults(func=run)

@@ -24,6 +24,7 @@ import torch
 
 from radarflow.losses import SelfSupervisedConfig, SelfSupervisedLoss
 from radarflow.model import RadarFlowNet
+from radarflow.model.doppler import align_cost
 from shared.geometry import rotation_angle
 from shared.metrics import class_iou, flow_metrics, miou, transform_metrics
 from trainer.evaluation import (
@@ -225,9 +226,7 @@ def motion_subsets(pairs: Sequence[RealPair]) -> dict[str, list[int]]:
 def _align_cost(pair: RealPair, T_21: np.ndarray, cap: float) -> float:
     """Mean truncated squared nearest-neighbour distance from ``T_21 pc1`` to ``pc2`` (m²)."""
     src = pair.pc1[:, :3].astype(np.float64) @ T_21[:3, :3].T + T_21[:3, 3]
-    dst = pair.pc2[:, :3].astype(np.float64)
-    d2 = ((src[:, None, :] - dst[None, :, :]) ** 2).sum(-1).min(axis=1)
-    return float(np.minimum(d2, cap * cap).mean())
+    return align_cost(src, pair.pc2[:, :3].astype(np.float64), cap)
 
 
 def label_check(pairs: Sequence[RealPair], cap_m: float = 1.0) -> dict[str, float | int]:

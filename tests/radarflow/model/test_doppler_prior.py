@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from radarflow.model import ModelConfig, ModelConfigError, build_model, rigid_flow
-from radarflow.model.doppler import DopplerConfig, _align_cost, pair_transform
+from radarflow.model.doppler import DopplerConfig, align_cost, pair_transform
 from shared.geometry import se3, se3_inv, so3_exp, static_flow
 from trainer.evaluation import classical_flow
 
@@ -149,4 +149,4 @@ def test_the_alignment_cost_is_bit_identical_to_the_summed_form() -> None:
         src, dst = rng.normal(0, 5, (n, 3)), rng.normal(0, 5, (m, 3))
         d2 = ((src[:, None, :] - dst[None, :, :]) ** 2).sum(-1).min(axis=1)
         for cap in (0.5, 1.0, 100.0):
-            assert _align_cost(src, dst, cap) == float(np.minimum(d2, cap * cap).mean())
+            assert align_cost(src, dst, cap) == float(np.minimum(d2, cap * cap).mean())

@@ -8,6 +8,7 @@ import io
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from radarflow.model import build_model
@@ -79,3 +80,23 @@ def test_the_command_with_zero_steps_saves_the_init_weights_under_the_prior(
     assert best.step == 0
     before = load_checkpoint(init, "best").weights
     assert all(torch.equal(before[k], best.weights[k]) for k in before)
+
+
+@pytest.mark.parametrize("prior", ["checked", "checked-radial"])
+def test_a_run_trained_with_a_checked_prior_learns_and_saves_it(tmp_path: Path, prior: str) -> None:
+    train = write_pairs(tmp_path / "train", range(3))
+    val = write_pairs(tmp_path / "val", range(10, 12))
+    init = tiny_run(tmp_path / "init")
+    out = tmp_path / "ft"
+    argv = ["train", "real", "--init", str(init), "--data", str(train), "--val", str(val)]
+    argv += ["--out", str(out), "--steps", "2", "--batch-size", "2", "--val-every", "2"]
+    assert main([*argv, "--device", "cpu", "--rigid-prior", prior]) == 0
+    last = load_checkpoint(out, "last")
+    assert last.model_config == dataclasses.replace(TINY, rigid_prior=prior)
+    before = load_checkpoint(init, "best").weights
+    assert any(not torch.equal(before[k], last.weights[k]) for k in before)  # it trained
+    model, _ = load_model(out, "last")
+    pair = read_pairs(val)[0]
+    pred = real_model_predictor(model)(pair)
+    assert np.isfinite(pred.flow).all()
+    assert pred.flow.shape == (len(pair.pc1), 3)

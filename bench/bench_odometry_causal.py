@@ -16,8 +16,8 @@ held-out ones), per Doppler mode (``--doppler``: both): the velocity sigma of th
 steps (:mod:`odometry.fusion.bridge`), ``1.4826 × median |e_b / dt|`` over every step and axis
 (``e_b`` the bridged step's error against the truth), and the VIO position sigma, the value of
 ``--position-sigmas`` whose worst fused/VIO RTE over that mode's calibration drives is smallest
-among those that leave the fused ATE at most the VIO's on each of them (with ``--odometer``,
-the network's translations are fused as in the pipeline); the values of
+among those that leave the fused ATE at most the VIO's on each of them (if none does, among
+all; with ``--odometer``, the network's translations are fused as in the pipeline); the values of
 ``odometry.pipeline.causal.CAUSAL_BRIDGE_VELOCITY_SIGMA_MS`` and ``CAUSAL_POSITION_SIGMA_M``.
 It also prints the step variance scale ``median(e²/w) / 0.455`` (``e`` the VIO increment's
 error, ``w`` the unscaled step model of :mod:`odometry.pipeline.vio_steps`), the values of

@@ -195,3 +195,29 @@ def test_a_model_whose_motion_is_trusted_gives_todays_flow_where_it_calls_points
     v = -(T[:3, :3].T @ T[:3, 3]) / DT  # the radar velocity the network's motion implies
     resid = pc1[dynamic.numpy(), 3] + d @ v
     np.testing.assert_allclose((own * d).sum(axis=1), resid * DT, atol=1e-4)
+
+
+@pytest.mark.parametrize("rigid_prior", ["checked", "checked-radial"])
+def test_a_padded_batch_gives_each_pair_what_it_gets_alone(rigid_prior: str) -> None:
+    (a1, a2, _), (b1, b2, _) = _turning_pair(9), _turning_pair(10, n=60)
+    b2[:, 0] += 100.0  # pair b keeps the network's motion, pair a takes the classical one
+    _, model = _plain_and_checked(rigid_prior, seed=2)
+    pc1, pc2 = torch.zeros(2, 80, 5), torch.zeros(2, 80, 5)
+    pc1[0], pc2[0] = torch.from_numpy(a1), torch.from_numpy(a2)
+    pc1[1, :60], pc2[1, :60] = torch.from_numpy(b1), torch.from_numpy(b2)
+    mask = torch.zeros(2, 80, dtype=torch.bool)
+    mask[0], mask[1, :60] = True, True
+    with torch.no_grad():
+        both = model(pc1, pc2, mask, mask, interval=torch.tensor([DT, DT]))
+        alone = [model(torch.from_numpy(p1)[None], torch.from_numpy(p2)[None], interval=DT)
+                 for p1, p2 in ((a1, a2), (b1, b2))]  # fmt: skip
+    for i, (out, n) in enumerate(zip(alone, (80, 60), strict=True)):
+        torch.testing.assert_close(both.R[i], out.R[0], atol=1e-5, rtol=0)
+        torch.testing.assert_close(both.flow[i, :n], out.flow[0], atol=1e-4, rtol=0)
+        assert torch.equal(both.is_static[i, :n], out.is_static[0])
+    assert torch.all(both.flow[1, 60:] == 0)
+    assert not both.is_static[1, 60:].any()
+    T_a = pair_transform(a1, a2, DT, DopplerConfig())[0]
+    np.testing.assert_allclose(both.R[0].numpy(), T_a[:3, :3], atol=1e-6)  # the classical one
+    T_b = pair_transform(b1, b2, DT, DopplerConfig())[0]
+    assert not np.allclose(both.R[1].numpy(), T_b[:3, :3], atol=1e-4)  # the network's own

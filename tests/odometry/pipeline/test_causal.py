@@ -81,7 +81,8 @@ def test_the_causal_pipeline_fuses_with_the_bridged_stage_b(sim_log: tuple[Path,
     T = vio.T_world_body.copy()
     T[:, :3, 3] = positions
     assert np.allclose(result.trajectories["fused"], interpolate_poses(vio.t_ns, T, result.t_ns))
-    assert step_var.shape == (len(vio.t_ns) - 1, 3) and (step_var > 0).all()
+    assert step_var.shape == (len(vio.t_ns) - 1, 3)
+    assert (step_var > 0).all()
     # an untrained network's translations are far off the bridged steps: gated out, so the
     # fused track is the bridged one without it
     alone, _ = causal_fusion(log.imu, vio, None, settings)

@@ -9,6 +9,11 @@ inflates far less than wall time): reading the log, the odometry pipeline (radar
 front end, VIO, IMU baseline, the rest) and supervision extraction (of which DIS optical flow).
 The logs are labelled exactly as the worker labels them. Prints a Markdown table (``--json``:
 one object) with the load average before and after.
+
+``--compare CHECKOUT [--rounds 2]`` measures another checkout of the repository (e.g. an older
+commit in ``git worktree add /tmp/old COMMIT``, imported from there through ``PYTHONPATH`` with
+this virtual environment) and this one, each in its own process, alternating ``--rounds``
+times, and prints one column per run.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -96,12 +102,55 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def compare(logs: list[Path], other: Path, rounds: int, repeat: int) -> list[dict[str, Any]]:
+    """Alternating runs of ``other``'s code and this checkout's, each a fresh process."""
+    script = Path(__file__).resolve()
+    here = script.parents[1]
+    runs = []
+    for i in range(rounds):
+        for name, code in (("before", other), ("after", here)):
+            env = {**os.environ, "PYTHONPATH": str(code), "OMP_NUM_THREADS": "1"}
+            paths = [str(p.resolve()) for p in logs]
+            cmd = [sys.executable, str(script), *paths, "--repeat", str(repeat), "--json"]
+            out = subprocess.run(cmd, env=env, cwd=code, check=True, capture_output=True, text=True)
+            runs.append({"code": name, "checkout": str(code), "round": i + 1,
+                         **json.loads(out.stdout)})  # fmt: skip
+    return runs
+
+
+def compare_markdown(runs: list[dict[str, Any]]) -> str:
+    """One column per run of :func:`compare`."""
+    order = [name for name, _, _ in STAGES]
+    order.insert(order.index("supervision"), "  odometry, the rest")
+    order.append("  supervision without DIS")
+    heads = [f"{run['code']}, run {run['round']}" for run in runs]
+    lines = [
+        f"{runs[0]['drive_s']:.1f} s of drive per run; before = {runs[0]['checkout']}",
+        "",
+        "| stage | " + " | ".join(heads) + " |",
+        "| --- " * (len(runs) + 1) + "|",
+    ]
+    for name in order:
+        cells = " | ".join(f"{run['stages'][name]:.3f}" for run in runs)
+        lines.append(f"| {name.strip()} | {cells} |")
+    cells = " | ".join(f"**{run['cpu_per_drive_s']:.3f}**" for run in runs)
+    lines.append(f"| **all (label_drive)** | {cells} |")
+    lines.append("| load average before | " + " | ".join(r["load_before"] for r in runs) + " |")
+    return "\n".join(lines)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("logs", type=Path, nargs="+")
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--compare", type=Path, help="another checkout, alternating with this")
+    parser.add_argument("--rounds", type=int, default=2, help="alternations of --compare")
     args = parser.parse_args()
+    if args.compare is not None:
+        runs = compare(args.logs, args.compare.resolve(), args.rounds, args.repeat)
+        print(json.dumps(runs, indent=2) if args.json else compare_markdown(runs))
+        return 0
     cv2.setNumThreads(1)
     load_before = " ".join(f"{x:.2f}" for x in os.getloadavg())
     result = measure(args.logs, args.repeat)

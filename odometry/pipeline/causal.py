@@ -30,13 +30,15 @@ from shared.logs import ImuSeries
 # 30 s each), never on held-out ones, per Doppler mode (the causal VIO's increments are 17x its
 # hindsight noise model's median without Doppler, 2.6x with it): `python
 # bench/bench_odometry_causal.py --calibrate --doppler LOGS --odometer ODO` (BENCHMARKS.md,
-# "Causal odometry (the paper's Table III)").
+# "Causal odometry (the paper's Table III)"). Stage (b) no longer uses it (causal_fusion); it
+# sets the VIO step variance of the per-frame confidence.
 CAUSAL_STEP_VARIANCE_SCALES = {False: 17.2, True: 2.6}  # use_doppler -> multiplier of W
 # Stage (b)'s two constants per Doppler mode, fitted against ground truth on the same
 # calibration drives by `python bench/bench_odometry_causal.py --calibrate --doppler LOGS
 # --odometer ODO`: the bridged step's velocity error (m/s; 1.4826 × the median absolute error
 # per axis over every step) and the std of a VIO position against the bridged track (m; the
-# grid value with the smallest worst fused/VIO RTE over the calibration drives).
+# grid value with the smallest worst fused/VIO RTE over the calibration drives among those
+# that leave the fused ATE at most the VIO's on each).
 CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {False: 0.0119, True: 0.0071}  # use_doppler -> m/s
 CAUSAL_POSITION_SIGMA_M = {False: 0.2, True: 0.01}  # use_doppler -> m
 

@@ -4,7 +4,7 @@
 [--base RUN] [--rounds 3] [--server-lr ETA ...] [--prox MU ...] [--pair MU:ETA ...]
 [--momentum 0.5 0.9] [--central-steps N ...] [--central-budget N] [--retry-steps N ...]
 [--retry-lr LR ...] [--reference NAME=RUN ...] [--stop-after N] [--until data|rounds|eval]
-[--local-steps N] [--lr LR] [--max-pairs N] [--batch N] [--quick]``
+[--local-steps N] [--lr LR] [--max-pairs N] [--batch N] [--jobs N] [--quick]``
 
 1. **Base** (domain A): ``--base RUN``, or trained here: ``visc sim --scenario urban-car``
    drives (seeds 1701-1706), ``visc label`` each, ``visc train flow --supervision visc`` at the
@@ -51,6 +51,8 @@ would train centrally).
 
 ``--local-steps``, ``--lr``, ``--max-pairs`` and ``--batch`` set every vehicle's round recipe
 (and the central references'): a plan of its own, so a work folder of its own (``plan.json``).
+``--jobs N`` trains N vehicles of a round at a time (forked processes, one thread each; the
+same updates as one at a time).
 
 Every step is skipped when its output exists, so a stopped run resumes. Training runs in this
 process on one thread; ``--quick`` is a minutes-long smoke run of the whole chain.
@@ -350,8 +352,10 @@ def run_arm(
     gate: Gate,
     shards: dict[str, Path],
     pairs: dict[str, list[RadarPair]],
+    jobs: int = 1,
 ) -> list[RoundOutcome]:
-    """The arm's rounds under today's rules, gated on the validation drives."""
+    """The arm's rounds under today's rules, gated on the validation drives (``jobs``
+    vehicles training at a time)."""
     rules = plan.rules()
 
     def local(round_id: str, vehicle: str, network: RadarFlowNet) -> tuple[VehicleUpdate, Any]:
@@ -380,7 +384,7 @@ def run_arm(
         return (late if k >= arm.lr_from else early)(round_id, current, updates)
 
     return run_rounds(work, arm.prefix(plan), plan.rounds, base, list(shards), local, step,
-                      gate)  # fmt: skip
+                      gate, jobs)  # fmt: skip
 
 
 def central(
@@ -689,6 +693,8 @@ def main() -> int:
                         "never a held-out seed)")  # fmt: skip
     parser.add_argument("--plain", nargs="*", choices=["visc", "self"], default=["visc", "self"],
                         help="plain arms: FedAvg (visc), L_self (default both)")  # fmt: skip
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="vehicles training at a time, a process each (default 1)")  # fmt: skip
     parser.add_argument("--until", choices=["data", "rounds", "eval"], default="eval")
     parser.add_argument("--quick", action="store_true", help="tiny drives and rounds (smoke)")
     args = parser.parse_args()
@@ -768,7 +774,8 @@ def main() -> int:
         k = 1 if args.stop_after else plan.rounds
         while True:
             gate = Gate(val_pairs, base_val, plan)
-            outcomes = run_arm(work, arm, replace(plan, rounds=k), base, gate, shards, pairs)
+            outcomes = run_arm(work, arm, replace(plan, rounds=k), base, gate, shards, pairs,
+                               args.jobs)  # fmt: skip
             tail = outcomes[-args.stop_after :] if args.stop_after else []
             stalled = len(tail) == args.stop_after and not any(o.accepted for o in tail)
             if k >= plan.rounds or stalled:

@@ -9,6 +9,7 @@ stopped bench resumes.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import shutil
 import subprocess
 import sys
@@ -175,6 +176,38 @@ def aggregate_with(rules: RoundRules) -> Combine:
     return combine
 
 
+#: The round whose vehicles the worker processes of :func:`answers` train: (round id, its
+#: base, the local step). Set before the pool forks, so the workers inherit it (nothing pickled).
+_ROUND: tuple[str, RadarFlowNet, LocalStep] | None = None
+
+
+def _answer(vehicle: str) -> tuple[VehicleUpdate, dict[str, Any]]:
+    if _ROUND is None:
+        raise RuntimeError("answers() sets the round before its workers fork")
+    round_id, network, local = _ROUND
+    return local(round_id, vehicle, network)
+
+
+def answers(
+    round_id: str, network: RadarFlowNet, vehicles: list[str], local: LocalStep, jobs: int = 1
+) -> list[tuple[VehicleUpdate, dict[str, Any]]]:
+    """Each vehicle's answer to the round, in ``vehicles``' order, ``jobs`` vehicles at a time.
+
+    With ``jobs`` > 1 the vehicles train in forked processes (one thread each): the updates are
+    the same as one at a time, since a vehicle's training reads no state another one leaves
+    (its batches come from its own seeded shuffle) and each caches its own files.
+    """
+    if jobs <= 1 or len(vehicles) <= 1:
+        return [local(round_id, vehicle, network) for vehicle in vehicles]
+    global _ROUND
+    _ROUND = (round_id, network, local)
+    try:
+        with multiprocessing.get_context("fork").Pool(min(jobs, len(vehicles))) as pool:
+            return pool.map(_answer, vehicles, chunksize=1)
+    finally:
+        _ROUND = None
+
+
 def run_rounds(
     work: Path,
     prefix: str,
@@ -184,10 +217,12 @@ def run_rounds(
     local: LocalStep,
     combine: Combine,
     accept: Accept | None = None,
+    jobs: int = 1,
 ) -> list[RoundOutcome]:
     """``rounds`` rounds ``{prefix}-r{k}``, each from the latest accepted aggregate (or the base).
 
-    Each vehicle answers with ``local``, ``combine`` makes the aggregate, written as a ``best``
+    Each vehicle answers with ``local`` (``jobs`` at a time, :func:`answers`), ``combine``
+    makes the aggregate, written as a ``best``
     checkpoint in ``WORK/runs/{round}`` with ``round.json`` beside it. ``accept`` (default: every
     round) decides whether the aggregate is the next round's base, as a gate's promotion does.
     """
@@ -201,9 +236,9 @@ def run_rounds(
             summary = json.loads(summary_path.read_text())
         else:
             network = network_with(base, current)
-            answers = [local(round_id, vehicle, network) for vehicle in vehicles]
-            merged, agg = combine(round_id, current, [u for u, _ in answers])
-            summary = {"round": round_id, "aggregate": agg, "vehicles": [f for _, f in answers]}
+            answered = answers(round_id, network, vehicles, local, jobs)
+            merged, agg = combine(round_id, current, [u for u, _ in answered])
+            summary = {"round": round_id, "aggregate": agg, "vehicles": [f for _, f in answered]}
             write_aggregate(run, base, merged,
                             {"federated_round": round_id, "pairs": agg.get("pairs")})  # fmt: skip
             summary_path.write_text(json.dumps(summary, indent=2) + "\n")

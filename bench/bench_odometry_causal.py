@@ -14,16 +14,19 @@ the VIO's, and the best ratio two independent errors of those sizes could fuse t
 ``--calibrate CAL.mcap...`` fits stage (b) for the causal VIO on calibration drives (never
 held-out ones), per Doppler mode (``--doppler``: both): the velocity sigma of the IMU-bridged
 steps (:mod:`odometry.fusion.bridge`), ``1.4826 × median |e_b / dt|`` over every step and axis
-(``e_b`` the bridged step's error against the truth), and the VIO position sigma, the value of
-``--position-sigmas`` whose worst fused/VIO RTE over that mode's calibration drives is smallest
-among those that leave the fused ATE at most the VIO's on each of them (if none does, among
-all; with ``--odometer``, the network's translations are fused as in the pipeline); the values of
-``odometry.pipeline.causal.CAUSAL_BRIDGE_VELOCITY_SIGMA_MS`` and ``CAUSAL_POSITION_SIGMA_M``.
+(``e_b`` the bridged step's error against the truth), and the VIO position sigma of the causal
+(forward-only) filter, the value of ``--position-sigmas`` whose worst fused/VIO RTE over that
+mode's calibration drives is smallest among those that leave the fused ATE at most
+``--ate-tolerance`` times the VIO's on each of them (if none does, the one with the smallest
+worst ATE ratio; with ``--odometer``, the network's translations are fused as in the pipeline);
+the values of ``odometry.pipeline.causal.CAUSAL_BRIDGE_VELOCITY_SIGMA_MS`` and
+``CAUSAL_POSITION_SIGMA_M``.
 It also prints the step variance scale ``median(e²/w) / 0.455`` (``e`` the VIO increment's
 error, ``w`` the unscaled step model of :mod:`odometry.pipeline.vio_steps`), the values of
 ``CAUSAL_STEP_VARIANCE_SCALES`` (the per-frame confidence). Each table row also gives
 ``fused_without_network_over_vio``: stage (b) with the network left out (the bridged steps and
-the VIO's positions alone), what the odometer adds.
+the VIO's positions alone), what the odometer adds, and ``fused_smoothed_over_vio``: stage (b)
+with the backward pass added (hindsight, not causal: what the causal filter gives up).
 """
 
 from __future__ import annotations
@@ -66,6 +69,8 @@ def table_rows(path: Path, odometer: Any, doppler: bool) -> dict[str, Any]:
     result = run_odometry(log, settings, odometer)
     metrics = evaluate(result, *_truth(path))
     vio, odo = metrics["vio"].rte_m, metrics["odometer"].rte_m
+    network = odometer.predict(log.imu, result.vio.t_ns, result.vio.T_world_body)
+    smoothed = causal_fusion(log.imu, result.vio, network, settings, smooth=True)[0]
     return {
         "log": str(path),
         "doppler": doppler,
@@ -78,6 +83,7 @@ def table_rows(path: Path, odometer: Any, doppler: bool) -> dict[str, Any]:
             _fused_metrics(result, causal_fusion(log.imu, result.vio, None, settings)[0], path)[0],
             4,
         ),
+        "fused_smoothed_over_vio": round(_fused_metrics(result, smoothed, path)[0], 4),
         "init_mode": result.vio.init_mode,
         "seconds": round(time.perf_counter() - tic, 1),
     }
@@ -149,11 +155,23 @@ def _fused_metrics(result: Any, positions: np.ndarray, path: Path) -> tuple[floa
     )
 
 
+def pick_position_sigma(
+    worst_rte: dict[float, float], worst_ate: dict[float, float], ate_tolerance: float
+) -> float:
+    """The sigma with the smallest worst fused/VIO RTE among those whose worst fused/VIO ATE
+    is at most ``ate_tolerance``; if there is none, the one with the smallest worst ATE."""
+    ok = [s for s in worst_rte if worst_ate[s] <= ate_tolerance]
+    if not ok:
+        return min(worst_ate, key=lambda s: worst_ate[s])
+    return min(ok, key=lambda s: worst_rte[s])
+
+
 def calibrate(
     paths: list[Path],
     odometer: Any,
     doppler_modes: tuple[bool, ...],
     position_sigmas: list[float],
+    ate_tolerance: float = 1.1,
 ) -> dict[str, Any]:
     """Stage (b)'s constants per Doppler mode and, per run, its errors and the sigma grid."""
     from odometry.fusion import bridged_steps
@@ -191,7 +209,7 @@ def calibrate(
         scales[doppler] = float(np.median(ratios) / _CHI2_1_MEDIAN)
         pooled = np.concatenate([np.abs(rates[i]).ravel() for i in mine])
         velocity_sigma[doppler] = float(1.4826 * np.median(pooled))
-        worst = {}
+        worst_rte, worst_ate = {}, {}
         for sigma in position_sigmas:
             for i in mine:
                 run = runs[i]
@@ -205,10 +223,9 @@ def calibrate(
                 )
                 rte, ate = _fused_metrics(run["result"], fused, Path(run["log"]))
                 grid[i][f"{sigma:g}"] = (round(rte, 4), round(ate, 3))
-            # a sigma that leaves the fused ATE above the VIO's on any drive is not a candidate
-            ate_ok = all(grid[i][f"{sigma:g}"][1] <= 1.0 for i in mine)
-            worst[sigma] = max(grid[i][f"{sigma:g}"][0] for i in mine) + (0.0 if ate_ok else 1e3)
-        position_sigma[doppler] = min(position_sigmas, key=lambda x: worst[x])
+            worst_rte[sigma] = max(grid[i][f"{sigma:g}"][0] for i in mine)
+            worst_ate[sigma] = max(grid[i][f"{sigma:g}"][1] for i in mine)
+        position_sigma[doppler] = pick_position_sigma(worst_rte, worst_ate, ate_tolerance)
     rows = []
     for i, run in enumerate(runs):
         e, eb = errors[i], bridged_errors[i]
@@ -259,14 +276,15 @@ def _markdown(rows: list[dict[str, Any]]) -> str:
             )
     lines += [
         "",
-        "| drive | fused/VIO RTE | without the network | odometer/VIO RTE | independent bound |",
+        "| drive | fused/VIO RTE | without the network | smoothed (hindsight) | odometer/VIO RTE "
+        "| independent bound |",
     ]
-    lines.append("| --- | --- | --- | --- | --- |")
+    lines.append("| --- | --- | --- | --- | --- | --- |")
     for row in (r for r in rows if "failed" not in r):
         name = f"{Path(row['log']).name} ({'Doppler' if row['doppler'] else 'no Doppler'})"
         lines.append(
             f"| {name} | {row['fused_over_vio']:.3f} | {row['fused_without_network_over_vio']:.3f} "
-            f"| {row['odometer_over_vio']:.2f} "
+            f"| {row['fused_smoothed_over_vio']:.3f} | {row['odometer_over_vio']:.2f} "
             f"| {row['independent_bound']:.3f} |"
         )
     return "\n".join(lines)
@@ -287,6 +305,12 @@ def main() -> None:
         default=[0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0],
         help="--calibrate: the VIO position sigmas (m) tried",
     )
+    parser.add_argument(
+        "--ate-tolerance",
+        type=float,
+        default=1.1,
+        help="--calibrate: the largest fused/VIO ATE a position sigma may leave on any drive",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -300,7 +324,10 @@ def main() -> None:
     modes = (False, True) if args.doppler else (False,)
     header = {"commit": _commit(), "load_before": round(os.getloadavg()[0], 2)}
     if args.calibrate:
-        report = {**header, **calibrate(args.logs, odometer, modes, args.position_sigmas)}
+        report = {
+            **header,
+            **calibrate(args.logs, odometer, modes, args.position_sigmas, args.ate_tolerance),
+        }
         report["load_after"] = round(os.getloadavg()[0], 2)
         print(json.dumps(report, indent=None if args.json else 2))
         return

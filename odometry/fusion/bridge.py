@@ -8,9 +8,12 @@ the IMU measures the motion between two keyframes well for a tenth of a second. 
 increment is bridged from the state the VIO had at the step's start (velocity, attitude, bias)
 with the IMU's preintegration, ``v_k dt + ½ g dt² + R_k Δp_k``; where the learned odometer's
 translation agrees with it within ``gate`` σ (per axis) the two are averaged by information.
-A Kalman filter and RTS smoother propagates with those increments and updates with the VIO's
+A Kalman filter propagates with those increments (``P ← P + W``) and updates with the VIO's
 positions (:func:`odometry.fusion.fuse_positions`, independent errors), so the fused track
-follows the VIO over seconds and the bridged steps from frame to frame.
+follows the VIO over seconds and the bridged steps from frame to frame. It runs forward only
+by default: each fused position from the data up to its keyframe's time (causal, no lag), as
+the paper's loose fusion runs. ``smooth=True`` adds the backward (RTS) pass over the whole log,
+a hindsight variant kept for comparison; the causal setting does not use it.
 """
 
 from __future__ import annotations
@@ -57,6 +60,7 @@ def fuse_bridged(
     network_var: np.ndarray,
     position_sigma_m: float,
     gate: float = DEFAULT_GATE,
+    smooth: bool = False,
 ) -> tuple[FusedTrack, np.ndarray]:
     """Fuse bridged increments (and the network's where they agree) with the VIO's positions.
 
@@ -70,6 +74,8 @@ def fuse_bridged(
             and jumps).
         gate: a network axis off the bridged one by more than ``gate`` σ of both is left out
             there.
+        smooth: also run the backward (RTS) pass: each position then depends on the whole
+            log (hindsight). False (the default): forward filter only, causal.
 
     Returns:
         The fused track and the variance of each fused increment (K - 1, 3).
@@ -93,4 +99,5 @@ def fuse_bridged(
     inertial = vio_position[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(step, axis=0)])
     W = step_var[:, :, None] * np.eye(3)
     R = np.repeat(np.eye(3)[None] * position_sigma_m**2, K, axis=0)
-    return fuse_positions(inertial, vio_position, W, R, errors="independent"), step_var
+    fused = fuse_positions(inertial, vio_position, W, R, smooth=smooth, errors="independent")
+    return fused, step_var

@@ -12,7 +12,10 @@ drives only (``python bench/bench_odometry_causal.py --calibrate LOGS``).
 Stage (b) for this VIO is :func:`causal_fusion` (:mod:`odometry.fusion.bridge`): the causal
 VIO's reported positions jump where a window solve moves the keyframes before it, so each step
 is bridged by the IMU from the VIO's velocity at the step's start, the network's translation
-averaged in where it agrees, and the VIO's positions anchor the track over seconds.
+averaged in where it agrees, and the VIO's positions anchor the track over seconds through a
+forward Kalman filter. Every fused position is computed from the data up to its keyframe's
+time (no lag beyond the VIO's own, and the IMU sample at or after the keyframe that
+preintegration interpolates to), so the fused track is causal like the VIO it fuses.
 """
 
 from __future__ import annotations
@@ -33,13 +36,14 @@ from shared.logs import ImuSeries
 # "Causal odometry (the paper's Table III)"). Stage (b) no longer uses it (causal_fusion); it
 # sets the VIO step variance of the per-frame confidence.
 CAUSAL_STEP_VARIANCE_SCALES = {False: 17.2, True: 2.6}  # use_doppler -> multiplier of W
-# Stage (b)'s two constants per Doppler mode, fitted against ground truth on the same
-# calibration drives by `python bench/bench_odometry_causal.py --calibrate --doppler LOGS
-# --odometer ODO`: the bridged step's velocity error (m/s; 1.4826 × the median absolute error
-# per axis over every step) and the std of a VIO position against the bridged track (m; the
-# grid value with the smallest worst fused/VIO RTE over the calibration drives among those
-# that leave the fused ATE at most the VIO's on each).
-CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {False: 0.0119, True: 0.0071}  # use_doppler -> m/s
+# Stage (b)'s two constants per Doppler mode, for its forward (causal) filter, fitted against
+# ground truth on calibration drives only (car 13 and drone 23, clear and with smoke 0.5, 30 s
+# each) by `python bench/bench_odometry_causal.py --calibrate --doppler LOGS --odometer ODO`:
+# the bridged step's velocity error (m/s; 1.4826 × the median absolute error per axis over
+# every step) and the std of a VIO position against the bridged track (m; the grid value with
+# the smallest worst fused/VIO RTE over the calibration drives among those that leave the fused
+# ATE at most 1.1 × the VIO's on each).
+CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {False: 0.0136, True: 0.0067}  # use_doppler -> m/s
 CAUSAL_POSITION_SIGMA_M = {False: 0.2, True: 0.01}  # use_doppler -> m
 
 
@@ -72,6 +76,7 @@ def causal_fusion(
     settings: OdometrySettings,
     velocity_sigma_ms: float | None = None,
     position_sigma_m: float | None = None,
+    smooth: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Stage (b) for the causal VIO: fused keyframe positions (K, 3) and the variance of each
     fused increment (K - 1, 3).
@@ -79,7 +84,10 @@ def causal_fusion(
     ``network`` is the odometer's output on the VIO's keyframes
     (:class:`odometry.odometer.OdometerOutput`; None: the bridged steps alone); ``settings``
     give the Doppler mode (which constants) and the IMU noise model; the two sigmas, when
-    given, replace the fitted constants (the calibration's grid).
+    given, replace the fitted constants (the calibration's grid). The filter runs forward only:
+    each fused position from the data up to its keyframe (causal, no lag); ``smooth`` True adds
+    the backward pass over the whole log (hindsight, for comparison only; ``--causal`` and the
+    pipeline never use it).
     """
     use_doppler = settings.use_doppler
     if velocity_sigma_ms is None:
@@ -110,5 +118,6 @@ def causal_fusion(
         translation,
         variance,
         position_sigma_m,
+        smooth=smooth,
     )
     return track.position, step_var

@@ -48,10 +48,15 @@ def test_the_jumps_of_a_causal_vio_are_bridged_and_its_positions_still_anchor() 
     assert _step_error(track.position, truth) < 0.4 * _step_error(vio, truth)
     assert np.allclose(var, 0.002**2)
     # over a minute the bridged steps alone would drift (3.4 m here); the VIO's positions hold
-    # the fused track to them within a few of their sigmas
+    # the fused track to them (forward only, it lags a growing velocity error: 1.23 m at most
+    # here, against 1.0 with the backward pass)
     chained = truth[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(bridged, 0)])
     assert np.linalg.norm(chained[-1] - truth[-1]) > 2.0
-    assert np.abs(track.position - vio).max() < 1.0
+    assert np.abs(track.position - vio).max() < 1.5
+    smoothed, _ = fuse_bridged(
+        vio, bridged, np.full((K - 1, 3), 0.002**2), none, none, 0.2, smooth=True
+    )
+    assert np.abs(smoothed.position - vio).max() < 1.0
 
 
 def test_a_network_is_averaged_in_where_it_agrees_and_left_out_where_it_does_not() -> None:
@@ -87,3 +92,46 @@ def test_bridged_fusion_refuses_mismatched_or_non_positive_inputs() -> None:
     zeros = np.zeros((len(drive.gt_t_ns), 3))
     with pytest.raises(FusionInputError, match="keyframes"):
         bridged_steps(drive.imu, drive.gt_t_ns, drive.gt_poses, zeros[:-1], zeros, zeros)
+
+
+def _jumpy_vio(seed: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Truth, a causal VIO's jumpy positions and noisy bridged increments over 20 s."""
+    truth = _truth(20.0)
+    K = len(truth)
+    rng = np.random.default_rng(seed)
+    jumps = rng.normal(0, 0.1, truth.shape) * (rng.random((K, 1)) < 0.1)
+    vio = truth + np.cumsum(jumps + rng.normal(0, 0.001, truth.shape), axis=0)
+    bridged = np.diff(truth, axis=0) + rng.normal(0, 0.002, (K - 1, 3))
+    return truth, vio, bridged
+
+
+def test_each_fused_position_is_unchanged_when_later_data_is_appended() -> None:
+    _, vio, bridged = _jumpy_vio()
+    K = len(vio)
+    var = np.full((K - 1, 3), 0.002**2)
+    net = bridged + 0.001  # a network that agrees: averaged in, so it takes part too
+    full, full_var = fuse_bridged(vio, bridged, var, net, var, 0.2)
+    for n in (2, 17, K // 2, K - 1):
+        head, head_var = fuse_bridged(
+            vio[:n], bridged[: n - 1], var[: n - 1], net[: n - 1], var[: n - 1], 0.2
+        )
+        assert np.array_equal(head.position, full.position[:n])
+        assert np.array_equal(head.covariance, full.covariance[:n])
+        assert np.array_equal(head_var, full_var[: n - 1])
+
+
+def test_the_smoothed_variant_uses_later_data_and_the_default_does_not() -> None:
+    truth, vio, bridged = _jumpy_vio(2)
+    K = len(vio)
+    var, none = np.full((K - 1, 3), 0.002**2), np.full((K - 1, 3), np.inf)
+    causal, _ = fuse_bridged(vio, bridged, var, none, none, 0.2)
+    smoothed, _ = fuse_bridged(vio, bridged, var, none, none, 0.2, smooth=True)
+    # the last position has no later data: both agree there, and only there
+    assert np.allclose(causal.position[-1], smoothed.position[-1])
+    assert np.abs(causal.position[:-10] - smoothed.position[:-10]).max() > 1e-3
+    head, _ = fuse_bridged(
+        vio[:100], bridged[:99], var[:99], none[:99], none[:99], 0.2, smooth=True
+    )
+    assert np.abs(head.position - smoothed.position[:100]).max() > 1e-3
+    # forward only, it still bridges the jumps: its steps far nearer the truth's than the VIO's
+    assert _step_error(causal.position, truth) < 0.4 * _step_error(vio, truth)

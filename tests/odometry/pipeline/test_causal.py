@@ -2,21 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import torch
 
-from odometry.odometer import Odometer
+from odometry.odometer import Odometer, OdometerOutput
 from odometry.odometer.checkpoint import save_checkpoint
 from odometry.odometer.model import InertialOdometer, OdometerConfig
 from odometry.pipeline import run_odometry
 from odometry.pipeline.causal import CAUSAL_STEP_VARIANCE_SCALES, causal_fusion, causal_settings
 from odometry.settings import OdometrySettings
 from shared.geometry import interpolate_poses
-from shared.logs import read_log
+from shared.logs import ImuSeries, read_log
 from visc.cli import main
 
 KEYS = {"rte_m", "rae_deg", "ate_m", "drift_pct"}
@@ -68,16 +70,24 @@ def test_causal_eval_with_an_odometer_adds_odometer_and_fused(
     assert doc["fused"]["rte_m"] <= 1.05 * doc["vio"]["rte_m"]
 
 
-def test_the_causal_pipeline_fuses_with_the_bridged_stage_b(sim_log: tuple[Path, Path]) -> None:
+@pytest.fixture(scope="module")
+def causal_run(sim_log: tuple[Path, Path]) -> tuple[ImuSeries, Odometer, OdometrySettings, Any]:
+    """The causal pipeline on the 5 s drive with an untrained odometer, run once."""
     mcap, _ = sim_log
     torch.manual_seed(0)
     odometer = Odometer(InertialOdometer(OdometerConfig()))
     log = read_log(mcap)
     settings = causal_settings(OdometrySettings(), use_doppler=False)
-    result = run_odometry(log, settings, odometer)
+    return log.imu, odometer, settings, run_odometry(log, settings, odometer)
+
+
+def test_the_causal_pipeline_fuses_with_the_bridged_stage_b(
+    causal_run: tuple[ImuSeries, Odometer, OdometrySettings, Any],
+) -> None:
+    imu, odometer, settings, result = causal_run
     vio = result.vio
-    network = odometer.predict(log.imu, vio.t_ns, vio.T_world_body)
-    positions, step_var = causal_fusion(log.imu, vio, network, settings)
+    network = odometer.predict(imu, vio.t_ns, vio.T_world_body)
+    positions, step_var = causal_fusion(imu, vio, network, settings)
     T = vio.T_world_body.copy()
     T[:, :3, 3] = positions
     assert np.allclose(result.trajectories["fused"], interpolate_poses(vio.t_ns, T, result.t_ns))
@@ -85,5 +95,47 @@ def test_the_causal_pipeline_fuses_with_the_bridged_stage_b(sim_log: tuple[Path,
     assert (step_var > 0).all()
     # an untrained network's translations are far off the bridged steps: gated out, so the
     # fused track is the bridged one without it
-    alone, _ = causal_fusion(log.imu, vio, None, settings)
+    alone, _ = causal_fusion(imu, vio, None, settings)
     assert np.abs(positions - alone).max() < 1e-3
+
+
+def test_a_causal_fused_position_does_not_change_when_later_data_is_appended(
+    causal_run: tuple[ImuSeries, Odometer, OdometrySettings, Any],
+) -> None:
+    imu, _, settings, result = causal_run
+    vio = result.vio
+    full, full_var = causal_fusion(imu, vio, None, settings)
+    smoothed, _ = causal_fusion(imu, vio, None, settings, smooth=True)
+    # a network 1 mm off the causal track's steps, sure to 1 mm: averaged in everywhere, so the
+    # check covers the path with a network too
+    steps = np.diff(full, axis=0) + 0.001
+    S = len(steps)
+    sure = OdometerOutput(
+        vio.t_ns, steps, np.repeat(np.eye(3)[None] * 1e-6, S, 0), np.ones(S, bool)
+    )
+    full_net, _ = causal_fusion(imu, vio, sure, settings)
+    assert np.abs(full_net - full).max() > 0.0
+    K = len(vio.t_ns)
+    for n in (2, K // 3, K - 1):
+        # the log as it stood at keyframe n - 1's time: its keyframes, and the IMU up to the
+        # first sample at or after it (preintegration interpolates to the keyframe's time)
+        upto = np.arange(len(imu.t_ns)) <= np.searchsorted(imu.t_ns, vio.t_ns[n - 1])
+        imu_n = ImuSeries(imu.t_ns[upto], imu.accel[upto], imu.gyro[upto])
+        head = dataclasses.replace(
+            vio,
+            t_ns=vio.t_ns[:n],
+            T_world_body=vio.T_world_body[:n],
+            velocity=vio.velocity[:n],
+            accel_bias=vio.accel_bias[:n],
+            gyro_bias=vio.gyro_bias[:n],
+            covariance=vio.covariance[:n],
+        )
+        positions, step_var = causal_fusion(imu_n, head, None, settings)
+        assert np.array_equal(positions, full[:n])
+        assert np.array_equal(step_var, full_var[: n - 1])
+        sure_n = OdometerOutput(
+            vio.t_ns[:n], steps[: n - 1], sure.covariance[: n - 1], sure.usable[: n - 1]
+        )
+        assert np.array_equal(causal_fusion(imu_n, head, sure_n, settings)[0], full_net[:n])
+    # the hindsight variant moves earlier positions with later data (it is not causal)
+    assert np.abs(smoothed[: K - 5] - full[: K - 5]).max() > 1e-6

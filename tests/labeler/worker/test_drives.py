@@ -166,6 +166,8 @@ def test_a_mismatched_predecessor_falls_back_to_the_segments_own_start(
     wrong = dataclasses.replace(good, end_ns=good.end_ns - 400_000_000)
     store.delete(key)
     store.put_bytes(key, wrong.to_json())
+    caplog.clear()  # only the second step's records (the first's reach caplog where an earlier
+    # test in this process left the logger at INFO)
     with caplog.at_level(logging.INFO, logger="visc.labeler.worker"):
         outcome = worker.step()
     lookups = [r for r in caplog.records if r.getMessage() == "label_prior"]

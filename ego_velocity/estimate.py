@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ego_velocity.errors import RadarInputError
+from shared.geometry import solve_each
 
 
 @dataclass(frozen=True)
@@ -93,17 +94,17 @@ def estimate_ego_velocity(
     if prior is not None:
         best = np.abs(A @ np.asarray(prior, float) - b) < threshold
     rng = np.random.default_rng(seed)
-    for _ in range(iterations):
-        pick = rng.choice(len(idx), 3, replace=False)
-        try:
-            v = np.linalg.solve(A[pick], b[pick])
-        except np.linalg.LinAlgError:
-            continue
-        if prior is not None and np.linalg.norm(v - prior) > prior_radius:
-            continue
-        inl = np.abs(A @ v - b) < threshold
-        if inl.sum() > best.sum():
-            best = inl
+    picks = np.array([rng.choice(len(idx), 3, replace=False) for _ in range(iterations)], int)
+    # every draw's model at once; the first with the most inliers wins, as drawn one by one
+    models, solvable = solve_each(A[picks.reshape(-1, 3)], b[picks.reshape(-1, 3)])
+    if prior is not None:
+        solvable &= ~(np.linalg.norm(models - prior, axis=1) > prior_radius)
+    if solvable.any():
+        inliers_of = np.abs(A @ models[solvable].T - b[:, None]) < threshold  # (N, draws)
+        counts = inliers_of.sum(axis=0)
+        top = int(np.argmax(counts))
+        if counts[top] > best.sum():
+            best = inliers_of[:, top]
     for _ in range(2):  # refit and re-select
         if best.sum() < 3:
             return None

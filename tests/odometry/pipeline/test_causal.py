@@ -66,7 +66,7 @@ def test_causal_eval_with_an_odometer_adds_odometer_and_fused(
     doc = json.loads(capsys.readouterr().out)
     assert set(doc) == {"imu", "vio", "odometer", "fused"}
     assert all(set(row) >= KEYS for row in doc.values())
-    # an untrained network: covariance matching leaves the causal VIO's increments in charge
+    # an untrained network is gated out of stage (b): the fused track is the bridged one
     assert doc["fused"]["rte_m"] <= 1.05 * doc["vio"]["rte_m"]
 
 

@@ -1,7 +1,9 @@
 """One of four vehicles attacks a trained federated VISC round: held-out EPE against the honest
 round's, and whether the attacker is named in the round summary. Resumable.
 
-``OMP_NUM_THREADS=1 nice -n 5 .venv/bin/python bench/bench_fed_attacks.py --work W --base RUN``
+``OMP_NUM_THREADS=1 nice -n 5 .venv/bin/python bench/bench_fed_attacks.py --work W --base RUN
+[--local-steps N] [--lr LR] [--max-pairs N] [--batch N]`` (the vehicles' recipe, as
+``bench_fed_visc.py`` takes it; a work folder holds one recipe's updates)
 
 ``W`` is a ``bench/bench_fed_visc.py`` work folder (its four suburban-car vehicles' drives and
 label shards in ``W/vehicles``, its held-out drives in ``W/eval``) and ``RUN`` its base. Under
@@ -34,6 +36,7 @@ import os
 import re
 import sys
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -177,11 +180,17 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--work", type=Path, required=True, help="a bench_fed_visc.py work folder")
     parser.add_argument("--base", type=Path, required=True, help="its domain-A base run")
+    parser.add_argument("--local-steps", type=int, help="each vehicle's steps a round (25)")
+    parser.add_argument("--lr", type=float, help="the vehicles' learning rate (1e-4)")
+    parser.add_argument("--max-pairs", type=int, help="each vehicle's pair cap (48)")
+    parser.add_argument("--batch", type=int, help="the vehicles' batch (4)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     work: Path = args.work
     out = work / "attacks"
-    rules = FULL.rules()
+    recipe = {"local_steps": args.local_steps, "learning_rate": args.lr,
+              "max_pairs": args.max_pairs, "batch_pairs": args.batch}  # fmt: skip
+    rules = replace(FULL, **{k: v for k, v in recipe.items() if v is not None}).rules()
     shards = {f"car-{s}": work / "vehicles" / f"s{s}" / f"{FULL.scenario}-s{s}-000.labels.npz"
               for s in FULL.vehicle_seeds}  # fmt: skip
     missing = [str(p) for p in shards.values() if not p.is_file()]

@@ -139,8 +139,10 @@ class Plan:
     rounds: int
     local_steps: int
     max_pairs: int
-    learning_rate: float = RoundRules.learning_rate
-    batch_pairs: int = RoundRules.batch_pairs
+    # the bench's recipe before --lr/--batch (every table up to 2026-12-21's, and old work
+    # folders' plan.json): RoundRules' defaults then, kept so those commands give those rounds
+    learning_rate: float = 1e-4
+    batch_pairs: int = 4
 
     @property
     def val_tag(self) -> str:
@@ -458,9 +460,10 @@ def traffic(outcomes: list[RoundOutcome], logs: dict[str, Path], shards: dict[st
 def todays(arm: FedArm) -> bool:
     """Whether ``arm`` runs today's round defaults (η ``server_lr`` from round 2, nothing else)."""
     rules = RoundRules()
+    lr_from = 2 if rules.server_lr != 1.0 else 1  # at η 1 the "from round 2" is no change
     return (arm.objective, arm.server_lr, arm.lr_from, arm.mu, arm.beta, arm.retry_steps,
-            arm.retry_lr) == ("visc", rules.server_lr, 2, rules.proximal_mu, rules.momentum_beta,
-                              0, 0.0)  # fmt: skip
+            arm.retry_lr) == ("visc", rules.server_lr, lr_from, rules.proximal_mu,
+                              rules.momentum_beta, 0, 0.0)  # fmt: skip
 
 
 def plain_arm(arms: list[tuple[FedArm, list[RoundOutcome], Gate]]) -> tuple[FedArm, Gate]:
@@ -746,7 +749,7 @@ def main() -> int:
     variants += [FedArm(f"visc prox μ {mu:g} + server lr η {lr:g}", "visc", mu=mu, server_lr=lr)
                  for mu, lr in args.pair]  # fmt: skip
     variants += [FedArm(f"visc momentum β {b:g}", "visc", beta=b) for b in args.momentum]
-    eta = RoundRules().server_lr
+    eta = 1.5  # the retry arms were measured at the server rate of their day (RoundRules then)
     variants += [
         FedArm(
             f"visc η {eta:g} from r2, {n} local steps after a rejection",

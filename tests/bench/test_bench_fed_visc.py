@@ -91,7 +91,9 @@ def test_a_work_folder_of_a_plan_written_before_the_batch_field_still_opens(
 def test_the_round_recipe_of_a_plan_reaches_the_rules_the_vehicles_train_with(
     bench: ModuleType,
 ) -> None:
-    assert bench.FULL.rules() == RoundRules(local_steps=25, max_pairs=48)
+    # the bench's own recipe, whatever the rules' defaults: its old tables stay reproducible
+    assert bench.FULL.rules() == RoundRules(local_steps=25, max_pairs=48, learning_rate=1e-4,
+                                            batch_pairs=4)  # fmt: skip
     plan = replace(bench.FULL, local_steps=100, max_pairs=256, learning_rate=1e-3, batch_pairs=8)
     rules = plan.rules()
     assert (rules.local_steps, rules.max_pairs, rules.learning_rate, rules.batch_pairs) == (
@@ -101,5 +103,5 @@ def test_the_round_recipe_of_a_plan_reaches_the_rules_the_vehicles_train_with(
         8,
     )
     assert replace(rules, local_steps=25, max_pairs=48, learning_rate=1e-4, batch_pairs=4) == (
-        RoundRules(local_steps=25, max_pairs=48)
+        bench.FULL.rules()
     )

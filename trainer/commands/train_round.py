@@ -76,9 +76,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     scores.add_argument("--metrics", type=Path, help="JSON object of figures (tests, dry runs)")
     p.add_argument("--min-updates", type=int, default=2, help="updates needed to aggregate")
     p.add_argument("--duration", type=float, default=600.0, metavar="S", help="round length")
-    p.add_argument("--local-steps", type=int, default=50, help="training steps per vehicle")
-    p.add_argument("--learning-rate", type=float, default=1e-4, help="vehicles' Adam rate")
-    p.add_argument("--batch-pairs", type=int, default=4, help="radar frame pairs per step")
+    # RoundRules' defaults as literals (importing it would pull numpy into every visc start);
+    # a test keeps them equal
+    p.add_argument("--local-steps", type=int, default=100, help="training steps per vehicle")
+    p.add_argument("--learning-rate", type=float, default=1e-3, help="vehicles' Adam rate")
+    p.add_argument("--batch-pairs", type=int, default=8, help="radar frame pairs per step")
     p.add_argument("--min-pairs", type=int, default=16, help="pairs a vehicle must train on")
     p.add_argument(
         "--max-delta-norm", type=float, default=10.0, help="largest L2 distance from the base"
@@ -115,7 +117,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         ("--momentum-beta", float, "B",
          "server momentum (FedAvgM) m = B m_prev + delta (0 = off; 0)"),
         ("--server-lr", float, "L",
-         "server learning rate on a base that is a round's aggregate: new = base + L m (1.5)"),
+         "server learning rate on a base that is a round's aggregate: new = base + L m (1)"),
         ("--first-server-lr", float, "L1",
          "server learning rate on any other base, e.g. the first round after central training "
          "(1)"),

@@ -117,9 +117,14 @@ class RoundRules:
 
     min_updates: int = 2
     duration_s: float = 600.0
-    local_steps: int = 50
-    learning_rate: float = 1e-4
-    batch_pairs: int = 4
+    #: Each vehicle's local recipe trains as `visc train flow` does at its defaults (lr 1e-3,
+    #: batch 8, every pair up to max_pairs) for about four local epochs of a 20 s drive. Chosen
+    #: on the validation drives of bench/bench_fed_visc.py (BENCHMARKS.md, "Federated VISC",
+    #: 2026-12-21): 100 steps beat 200 at the same compute, and the recipe beat 50 steps at lr
+    #: 1e-4 with batch 4 by far (validation EPE 0.059 against 0.147-0.151).
+    local_steps: int = 100
+    learning_rate: float = 1e-3
+    batch_pairs: int = 8
     min_pairs: int = 16
     max_delta_norm: float = 10.0
     max_pairs: int = DEFAULT_MAX_PAIRS
@@ -133,9 +138,9 @@ class RoundRules:
     momentum_beta: float = 0.0
     #: The server learning rate of a round on a round's aggregate, and of a round on any other
     #: base (the first after central training: its step carries the domain shift, and a rate
-    #: above 1 overshoots it). Chosen on the validation drive of bench/bench_fed_visc.py
-    #: (BENCHMARKS.md, "Federated VISC"): 1.5 from the second round beat 1 by 1.4 %.
-    server_lr: float = 1.5
+    #: above 1 overshoots it). FedAvg's step (1) with the local recipe above: every one of 10
+    #: rounds promoted on validation (1.5 had been chosen for the earlier, 10x smaller recipe).
+    server_lr: float = 1.0
     first_server_lr: float = 1.0
     #: What the vehicles train with ("self": radar-only L_self; "visc": the VISC objective on
     #: their own label shards) and FedProx's mu (0 = off); both signed in the spec.

@@ -42,11 +42,14 @@ from visc.commands.demo_processes import INGEST_KEY, MODEL_NAME, Demo, tail
 # a default demo (bench/demo_round_steps.py; BENCHMARKS.md "The demo and scale mode"): 10 steps
 # pass on 2 of 6, 25 on 0, 50 on 5 (AccR -0.017 to +0.064: that model's errors sit around AccR's
 # 0.1 m, so its AccR moves by whole frames), 75 and 100 on all 6; 100 is the best on every
-# drive (EPE -30 to -37 %, AccR +0.26 to +0.36, mIoU +0.06 to +0.11). It is twice `visc train
-# round`'s default of 50 because the demo's fleet model is short-trained (60 steps), not a
-# converged one.
+# drive (EPE -30 to -37 %, AccR +0.26 to +0.36, mIoU +0.06 to +0.11). That choice was made at
+# lr 1e-4 with batch 4 (`visc train round`'s defaults then); the demo keeps them, since the
+# rules' defaults moved (lr 1e-3, batch 8: chosen for full-length drives) without a re-check on
+# these validation drives.
 FED_OBJECTIVE = "visc"
 FED_LOCAL_STEPS = 100
+FED_LEARNING_RATE = 1e-4
+FED_BATCH_PAIRS = 4
 FED_MIN_PAIRS = 16
 FED_MAX_PAIRS = 64
 # The round's deadline (fewer updates by then and it is abandoned): vehicles start, label their
@@ -104,6 +107,7 @@ def federated_round(
             "train", "round", "--model", MODEL_NAME, "--key", str(key),
             "--eval-data", str(held_out), "--min-updates", str(len(vehicles)),
             "--duration", f"{duration:g}", "--local-steps", str(FED_LOCAL_STEPS),
+            "--learning-rate", f"{FED_LEARNING_RATE:g}", "--batch-pairs", str(FED_BATCH_PAIRS),
             "--min-pairs", str(FED_MIN_PAIRS), "--max-pairs", str(FED_MAX_PAIRS),
             "--objective", FED_OBJECTIVE, "--round-id", f"demo-s{seed}", "--connect", endpoint,
             "--json",

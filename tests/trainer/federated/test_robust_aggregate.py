@@ -166,4 +166,4 @@ def test_aggregation_rules_are_checked_and_reach_the_round_rules() -> None:
         RoundRules(server_lr=0.0)
     with pytest.raises(RoundRulesError, match="server learning rate"):
         RoundRules(first_server_lr=11.0)
-    assert (RoundRules().momentum.lr, RoundRules().first_momentum.lr) == (1.5, 1.0)
+    assert (RoundRules().momentum.lr, RoundRules().first_momentum.lr) == (1.0, 1.0)

@@ -246,6 +246,9 @@ def test_the_commands_pair_cap_default_is_the_specs_and_the_edges() -> None:
     register(parser.add_subparsers())
     parsed = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m"])
     assert parsed.max_pairs == DEFAULT_MAX_PAIRS == EdgeSettings().fed_max_pairs
+    rules = RoundRules()
+    assert (parsed.local_steps, parsed.learning_rate, parsed.batch_pairs) == (
+        rules.local_steps, rules.learning_rate, rules.batch_pairs)  # fmt: skip
     assert parsed.outlier_factor is None  # the [trainer.round] setting's, RoundRules' default
     assert FedRoundSection().outlier_factor == RoundRules().outlier_factor
     assert parsed.max_regression == ROUND_GATE.max_regression < 0  # a round must improve
@@ -283,7 +286,7 @@ def test_the_environment_sets_the_fed_round_settings_and_a_flag_overrides_them(
                               "--clip-factor", "4", "--momentum-beta", "0.9"])  # fmt: skip
     fed = with_flags(section, vars(args))
     assert (fed.combiner, fed.clip_factor, fed.momentum_beta) == ("median", 4.0, 0.9)
-    assert (fed.server_lr, fed.first_server_lr) == (1.5, 1.0)  # chosen on validation
+    assert (fed.server_lr, fed.first_server_lr) == (1.0, 1.0)  # chosen on validation
     assert (fed.objective, fed.proximal_mu) == ("visc", 0.0)
     args = parser.parse_args(["round", "--model", MODEL, "--key", "k", "--metrics", "m",
                               "--objective", "self", "--proximal-mu", "0.01"])  # fmt: skip

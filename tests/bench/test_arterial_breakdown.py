@@ -3,23 +3,18 @@ each bin's share of the points."""
 
 from __future__ import annotations
 
-import importlib
 import math
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
 
-BENCH = Path(__file__).resolve().parents[2] / "bench"
+from tests.bench.modules import bench_module
 
 
 @pytest.fixture(scope="module")
 def bench() -> ModuleType:
-    if str(BENCH) not in sys.path:
-        sys.path.insert(0, str(BENCH))
-    return importlib.import_module("arterial_breakdown")
+    return bench_module("arterial_breakdown")
 
 
 def test_bins_are_named_with_the_last_open(bench: ModuleType) -> None:

@@ -3,9 +3,6 @@ default aggregation names the attacker of each that it can tell apart from an ho
 
 from __future__ import annotations
 
-import importlib
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -13,9 +10,9 @@ import pytest
 
 from shared.federated import dump_update
 from shared.ids import sha256_bytes
+from tests.bench.modules import bench_module
 from trainer.federated import RoundRules, VehicleUpdate, aggregate
 
-BENCH = Path(__file__).resolve().parents[2] / "bench"
 Weights = dict[str, np.ndarray]
 #: Large enough that the round's hard cap never decides: the screens must.
 NO_CAP = 1e9
@@ -23,9 +20,7 @@ NO_CAP = 1e9
 
 @pytest.fixture(scope="module")
 def bench() -> ModuleType:
-    if str(BENCH) not in sys.path:
-        sys.path.insert(0, str(BENCH))  # the benches import each other by module name
-    return importlib.import_module("bench_fed_attacks")
+    return bench_module("bench_fed_attacks")
 
 
 def flat(base: Weights, weights: Weights) -> np.ndarray:

@@ -3,25 +3,20 @@ and caches beside the default drive's, and only those drives' logs."""
 
 from __future__ import annotations
 
-import importlib
 import json
-import sys
 from dataclasses import replace
 from pathlib import Path
 from types import ModuleType
 
 import pytest
 
+from tests.bench.modules import bench_module
 from trainer.federated import RoundRules
-
-BENCH = Path(__file__).resolve().parents[2] / "bench"
 
 
 @pytest.fixture(scope="module")
 def bench() -> ModuleType:
-    if str(BENCH) not in sys.path:
-        sys.path.insert(0, str(BENCH))  # the benches import each other by module name
-    return importlib.import_module("bench_fed_visc")
+    return bench_module("bench_fed_visc")
 
 
 def test_the_default_validation_drive_keeps_its_round_ids_and_caches(bench: ModuleType) -> None:

@@ -3,8 +3,6 @@ for every subset one vehicle short, and reads a file store's rounds on the base 
 
 from __future__ import annotations
 
-import importlib
-import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -14,16 +12,13 @@ import pytest
 from shared.federated import dump_update
 from shared.ids import sha256_bytes
 from shared.store import FileStore
+from tests.bench.modules import bench_module
 from trainer.federated.robust import cosines_to_median
-
-BENCH = Path(__file__).resolve().parents[2] / "bench"
 
 
 @pytest.fixture(scope="module")
 def bench() -> ModuleType:
-    if str(BENCH) not in sys.path:
-        sys.path.insert(0, str(BENCH))  # the benches import each other by module name
-    return importlib.import_module("fed_cosines")
+    return bench_module("fed_cosines")
 
 
 def round_of_four() -> tuple[dict[str, np.ndarray], dict[str, dict[str, np.ndarray]]]:

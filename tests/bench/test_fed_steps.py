@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import importlib
 import os
-import sys
-from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -13,16 +10,13 @@ import numpy as np
 import pytest
 
 from radarflow.model import ModelConfig, RadarFlowNet, build_model
+from tests.bench.modules import bench_module
 from trainer.federated import VehicleUpdate
-
-BENCH = Path(__file__).resolve().parents[2] / "bench"
 
 
 @pytest.fixture(scope="module")
 def steps() -> ModuleType:
-    if str(BENCH) not in sys.path:
-        sys.path.insert(0, str(BENCH))  # the benches import each other by module name
-    return importlib.import_module("fed_steps")
+    return bench_module("fed_steps")
 
 
 def shifted(round_id: str, vehicle: str, network: RadarFlowNet) -> tuple[VehicleUpdate, Any]:

@@ -3,7 +3,6 @@ trains at ``visc train flow``'s defaults when asked and knows when an early-stop
 
 from __future__ import annotations
 
-import importlib
 import json
 import subprocess
 import sys
@@ -12,16 +11,13 @@ from types import ModuleType
 
 import pytest
 
+from tests.bench.modules import bench_module
 from trainer.training.config import TrainConfig
-
-BENCH = Path(__file__).resolve().parents[2] / "bench"
 
 
 @pytest.fixture(scope="module")
 def bench() -> ModuleType:
-    if str(BENCH) not in sys.path:
-        sys.path.insert(0, str(BENCH))
-    return importlib.import_module("flow_tables")
+    return bench_module("flow_tables")
 
 
 def write_run(run: Path, step: int, history: list[tuple[int, float]], **budget: int) -> None:

@@ -806,7 +806,9 @@ def main() -> int:
         rows += [(f"{arm.name} r{k}", o.run) for k, o in enumerate(outcomes, start=1)]
     rows += [(name, run) for name, run, _ in refs]
     held = compare(work / f"eval-report{plan.val_tag}", rows, work / "eval")["methods"]
-    sent = traffic(done[0][1], logs, shards)
+    # the bytes of the first VISC arm (a radar-only arm's updates are not kept as files)
+    visc_arms = [outcomes for arm, outcomes, _ in done if arm.objective == "visc"]
+    sent = traffic(visc_arms[0], logs, shards) if visc_arms else []
     text = report(held, args.base_name, base_val, done, refs, sent)
     text += (f"\nHeld-out: {held[args.base_name]['pairs']} pairs ({plan.scenario} seeds "
              f"{', '.join(map(str, plan.eval_seeds))}); validation {len(val_pairs)} pairs (seeds "

@@ -23,10 +23,6 @@ from odometry.vio.records import VioTrajectory
 from shared.logs import ImuSeries
 
 MIN_SCANS = 20
-#: seconds per block of the standard error's block estimate: the VIO's velocity error drifts
-#: over seconds (chosen on development drives urban-car 32-35, campus-drone 42-46: 1 s blocks
-#: still claimed 1.3 ms on urban-car 32, 3.9 ms off; 2-5 s say 1.7-2.0 ms)
-BLOCK_S = 3.0
 
 
 def estimate_radar_offset(
@@ -89,7 +85,7 @@ def estimate_radar_offset(
         r = measured[sel] - predicted(s[sel] - shift_ns * 1e-9)
         return np.asarray(np.einsum("kij,kj->ki", whiten[sel], r))
 
-    fit = fit_shift(residuals, bound_ns, times_s=s, block_s=BLOCK_S)
+    fit = fit_shift(residuals, bound_ns, times_s=s)  # blocks of BLOCK_S seconds
     h = 0.05
     accel = (predicted(s + h) - predicted(s - h)) / (2 * h)
     excitation = float(np.sqrt(np.mean((accel**2).sum(axis=1))))

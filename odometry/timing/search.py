@@ -27,6 +27,11 @@ Residuals = Callable[[float, np.ndarray | None], np.ndarray]
 COARSE_STEP_NS = 1_000_000.0
 FINE_STEP_NS = 100_000.0
 _OUTLIER_FACTOR = 9.0  # squared-norm cut: 9 × the median (about 3 σ for a block's norm)
+#: seconds per block of the standard error's block estimate: the radar offset's reference, the
+#: VIO's velocity, drifts over seconds (chosen on development drives urban-car 32-35,
+#: campus-drone 42-46: 1 s blocks still claimed 1.3 ms on urban-car 32, 3.9 ms off; 2-5 s say
+#: 1.7-2.0 ms)
+BLOCK_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -57,7 +62,7 @@ def fit_shift(
     bound_ns: float,
     nuisance: int = 0,
     times_s: np.ndarray | None = None,
-    block_s: float = 3.0,
+    block_s: float = BLOCK_S,
 ) -> ShiftFit:
     """Minimise ``residuals(shift, keep)`` over ``[-bound_ns, bound_ns]``.
 

@@ -29,7 +29,7 @@ from supervision.dynamic import (
     with_own_radial,
 )
 from supervision.errors import NoRadarError, SupervisionError, TrajectoryDivergedError
-from supervision.optical import DenseFlow, dense_flow, in_image, project
+from supervision.optical import DenseFlow, dense_flow, finest_factor, in_image, project
 from supervision.rigid import pair_transform, radar_poses, radar_velocities, rigid_flow
 from supervision.segmenter import Segmenter
 from supervision.sources import Camera, Images, Rig, clean_points, rig_of
@@ -284,14 +284,23 @@ def _camera_view(
     if g1 is None or g2 is None or g1.shape != g2.shape:
         return None
     tex1, tex2 = images.texture(i1), images.texture(i2)
-    if tex1 is None or tex2 is None or min(tex1.mean(), tex2.mean()) < config.min_textured_share:
+    share1, share2 = images.textured_share(i1), images.textured_share(i2)
+    if tex1 is None or tex2 is None or share1 is None or share2 is None:
+        return None
+    if min(share1, share2) < config.min_textured_share:
         return None  # blinded (smoke, glare): no optical evidence, rigid and Doppler only
     T_w_r, T_w_c = poses.T_w_r, poses.T_w_c
     geom = PairGeometry(
         T_w_r[k], T_w_r[k + 1], T_w_c[i1], T_w_c[i2], np.asarray(cam.K, np.float64),
         t1, t2, int(cam.t_ns[i1]), int(cam.t_ns[i2]), poses.v_radar[k],
     )  # fmt: skip
-    flow = dense_flow(g1, g2, config.fb_max_px, config.flow_preset, config.flow_finest_scale)
+    preset, finest = config.flow_preset, config.flow_finest_scale
+    factor = finest_factor(g1.shape, preset, finest)
+    s1, s2 = images.shrunk(i1, factor), images.shrunk(i2, factor)
+    if s1 is None or s2 is None:
+        return None
+    size = None if factor == 1 else (g1.shape[1], g1.shape[0])
+    flow = dense_flow(s1, s2, config.fb_max_px, preset, finest, image_size=size)
     return geom, replace(flow, texture1=tex1, texture2=tex2)
 
 

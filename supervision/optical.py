@@ -1,8 +1,20 @@
-"""Dense optical flow between two camera frames and the projection of radar points into them."""
+"""Dense optical flow between two camera frames and the projection of radar points into them.
+
+DIS computes its flow at its finest pyramid level (``finest_scale`` 2: a quarter of the image's
+width) and then resizes it to the full image, bilinearly. The labeler reads the flow only at the
+projected radar points, so here DIS runs on the images shrunk to that level (the same level
+images it builds itself: one area-average resize) and the full-resolution field is evaluated at
+the sampled pixels only (:func:`resized_at`, the same arithmetic as ``cv2.resize``): the values
+are those of DIS on the full images, bit for bit, without the full-size upsampling.
+"""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
 
 import cv2
 import numpy as np
@@ -11,16 +23,26 @@ from shared.geometry import transform_points
 
 MIN_DEPTH_M = 0.5
 
+#: (N,) row and column indices → (N, C) float32 values of a field at those pixels.
+PixelValues = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
 
 @dataclass(frozen=True, eq=False)
 class DenseFlow:
-    """Flow image 1 → 2 and 2 → 1 (H, W, 2) px; the forward–backward check is made per sample."""
+    """Flow image 1 → 2 and 2 → 1 in pixels of the image; the forward–backward check is made
+    per sample.
+
+    ``forward`` and ``backward`` are (h, w, 2) fields: the image's own resolution when
+    ``image_size`` is None, else the image (``image_size`` = (W, H)) shrunk by ``W // w``,
+    resized bilinearly where sampled (as ``cv2.resize`` to (W, H) would, times that factor).
+    """
 
     forward: np.ndarray
     backward: np.ndarray
     fb_max_px: float
     texture1: np.ndarray | None = None  # (H, W) bool: where image 1 has texture (None: all)
     texture2: np.ndarray | None = None
+    image_size: tuple[int, int] | None = None
 
     def sample(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flow (N, 2) at pixels ``uv`` (nearest pixel) and whether it is valid (N,).
@@ -29,17 +51,17 @@ class DenseFlow:
         (bilinear) brings it back within ``fb_max_px``, and both ends are textured. Checking
         only the sampled pixels, not the whole image, is what makes this cheap.
         """
-        h, w = self.forward.shape[:2]
+        w, h = self._size()
         ij = np.round(uv).astype(np.int64)
         inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
         out = np.full((len(uv), 2), np.nan)
         ok = np.zeros(len(uv), bool)
         x, y = ij[inside, 0], ij[inside, 1]
-        fwd = self.forward[y, x].astype(np.float64)
+        fwd = self._values(self.forward)(y, x).astype(np.float64)
         out[inside] = fwd
         x2, y2 = x + fwd[:, 0], y + fwd[:, 1]
         lands = (x2 >= 0) & (x2 < w) & (y2 >= 0) & (y2 < h)
-        back = bilinear(self.backward, x2[lands], y2[lands])
+        back = _bilinear(self._values(self.backward), w, h, x2[lands], y2[lands])
         closes = np.zeros(len(x), bool)
         closes[lands] = np.linalg.norm(fwd[lands] + back, axis=1) < self.fb_max_px
         if self.texture1 is not None:
@@ -51,20 +73,112 @@ class DenseFlow:
         ok[np.flatnonzero(inside)] = closes
         return out, ok
 
+    def _size(self) -> tuple[int, int]:
+        if self.image_size is not None:
+            return self.image_size
+        return self.forward.shape[1], self.forward.shape[0]
+
+    def _values(self, field: np.ndarray) -> PixelValues:
+        if self.image_size is None:
+            return lambda y, x: field[y, x]
+        w, h = self.image_size
+        factor = np.float32(w // field.shape[1])
+        return lambda y, x: resized_at(field, w, h, x, y) * factor
+
 
 def bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """(N, C) values of an (H, W, C) image at float pixels (edges clamped, as cv2.remap)."""
     h, w = image.shape[:2]
+    return _bilinear(lambda yi, xi: image[yi, xi], w, h, x, y)
+
+
+def _bilinear(at: PixelValues, w: int, h: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """:func:`bilinear` of the (h, w) field whose pixels ``at`` gives."""
     x0 = np.clip(np.floor(x).astype(np.int64), 0, w - 1)
     y0 = np.clip(np.floor(y).astype(np.int64), 0, h - 1)
     x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
     ax, ay = (x - x0)[:, None], (y - y0)[:, None]
-    top = image[y0, x0] * (1 - ax) + image[y0, x1] * ax
-    bottom = image[y1, x0] * (1 - ax) + image[y1, x1] * ax
+    corners = at(np.concatenate([y0, y0, y1, y1]), np.concatenate([x0, x1, x0, x1]))
+    v00, v01, v10, v11 = np.split(corners, 4)  # one lookup: each costs a few array operations
+    top = v00 * (1 - ax) + v01 * ax
+    bottom = v10 * (1 - ax) + v11 * ax
     return np.asarray(top * (1 - ay) + bottom * ay, np.float64)
 
 
+def resized_at(
+    field: np.ndarray, width: int, height: int, x: np.ndarray, y: np.ndarray
+) -> np.ndarray:
+    """(N, C) float32: ``cv2.resize(field, (width, height), interpolation=cv2.INTER_LINEAR)`` at
+    the integer pixels (``y``, ``x``), without resizing the rest.
+
+    The arithmetic is OpenCV's for float images: source coordinate ``(d + 0.5) / scale - 0.5``
+    in float32, a horizontal pass (taps clamped to the edge, the weight of a tap before the
+    first column or past the last moved onto it) then a vertical one (taps clamped, weights
+    kept), each product and sum rounded to float32.
+    """
+    x0, x1, a0, a1 = _taps(width, field.shape[1], x, clamp_weights=True)
+    y0, y1, b0, b1 = _taps(height, field.shape[0], y, clamp_weights=False)
+    f32 = np.float32
+
+    def row(yi: np.ndarray) -> np.ndarray:
+        return (field[yi, x0] * a0).astype(f32) + (field[yi, x1] * a1).astype(f32)
+
+    return (row(y0) * b0).astype(f32) + (row(y1) * b1).astype(f32)
+
+
+def _taps(
+    n_dst: int, n_src: int, d: np.ndarray, clamp_weights: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Source taps (N,), (N,) and their float32 weights (N, 1), (N, 1) of destination ``d``."""
+    f = ((d + 0.5) * (1.0 / (n_dst / n_src)) - 0.5).astype(np.float32)
+    s = np.floor(f).astype(np.int64)
+    f = (f - s).astype(np.float32)
+    if clamp_weights:
+        edge = (s < 0) | (s >= n_src - 1)
+        f[edge] = 0
+        s = np.where(s < 0, 0, np.minimum(s, n_src - 1))
+    s0, s1 = np.clip(s, 0, n_src - 1), np.clip(s + 1, 0, n_src - 1)
+    return s0, s1, (np.float32(1) - f)[:, None], f[:, None]
+
+
 PRESETS = {"ultrafast": 0, "fast": 1, "medium": 2}  # cv2.DISOPTICAL_FLOW_PRESET_*
+
+
+def _dis(preset: str, finest_scale: int | None) -> Any:  # cv2.DISOpticalFlow
+    dis = cv2.DISOpticalFlow_create(PRESETS[preset])  # type: ignore[attr-defined]
+    if finest_scale is not None:
+        dis.setFinestScale(finest_scale)
+    return dis
+
+
+def finest_factor(shape: tuple[int, ...], preset: str, finest_scale: int | None) -> int:
+    """By how much DIS shrinks an image of ``shape`` (H, W) for its finest level: ``2 **
+    finest_scale`` where the shrunk image gives DIS the same pyramid (sides divisible by it,
+    enough levels above it), else 1 (then DIS runs on the full image)."""
+    return _finest_factor(int(shape[0]), int(shape[1]), preset, finest_scale)
+
+
+@lru_cache(maxsize=16)
+def _finest_factor(h: int, w: int, preset: str, finest_scale: int | None) -> int:
+    dis = _dis(preset, finest_scale)
+    scale = int(dis.getFinestScale())
+    factor = 2**scale
+    if scale == 0 or h % factor or w % factor:
+        return 1
+    patch = int(dis.getPatchSize())  # DIS's coarsest level: widest motion a quarter of the image
+    coarsest = min(
+        int(math.log(max(w, h) / (4.0 * patch)) / math.log(2.0) + 0.5),
+        int(math.log(min(w, h) / patch) / math.log(2.0)),
+    )
+    return factor if coarsest >= scale else 1
+
+
+def shrink(gray: np.ndarray, factor: int) -> np.ndarray:
+    """The image DIS computes its finest level on (area average; ``factor`` 1: itself)."""
+    if factor == 1:
+        return gray
+    h, w = gray.shape[:2]
+    return cv2.resize(gray, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
 
 
 def dense_flow(
@@ -73,14 +187,25 @@ def dense_flow(
     fb_max_px: float,
     preset: str = "medium",
     finest_scale: int | None = None,
+    image_size: tuple[int, int] | None = None,
 ) -> DenseFlow:
-    """DIS optical flow both ways (``finest_scale``: the preset's finest pyramid level if None)."""
-    dis = cv2.DISOpticalFlow_create(PRESETS[preset])  # type: ignore[attr-defined]
-    if finest_scale is not None:
-        dis.setFinestScale(finest_scale)
-    fwd = dis.calc(gray1, gray2, None)  # (H, W, 2) float32
-    bwd = dis.calc(gray2, gray1, None)
-    return DenseFlow(fwd, bwd, fb_max_px)
+    """DIS optical flow both ways (``finest_scale``: the preset's finest pyramid level if None).
+
+    ``image_size`` (W, H): ``gray1`` and ``gray2`` are images of that size already shrunk by
+    :func:`shrink` with their :func:`finest_factor` (the caller keeps them for the next pair);
+    None: they are the full images (shrunk here when DIS allows).
+    """
+    if image_size is None:
+        factor = finest_factor(gray1.shape, preset, finest_scale)
+        if factor == 1:
+            dis = _dis(preset, finest_scale)
+            fwd = dis.calc(gray1, gray2, None)  # (H, W, 2) float32
+            return DenseFlow(fwd, dis.calc(gray2, gray1, None), fb_max_px)
+        h, w = gray1.shape[:2]
+        gray1, gray2, image_size = shrink(gray1, factor), shrink(gray2, factor), (w, h)
+    dis = _dis(preset, 0)
+    fwd = dis.calc(gray1, gray2, None)  # (h, w, 2) float32, the finest level's
+    return DenseFlow(fwd, dis.calc(gray2, gray1, None), fb_max_px, image_size=image_size)
 
 
 def project(K: np.ndarray, T_cam_x: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

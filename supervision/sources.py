@@ -12,6 +12,7 @@ from shared.geometry import se3_inv
 from shared.logs import BODY_FRAME, DriveLog, LogError, RadarFrame
 from shared.logs.transforms import resolve
 from supervision.errors import SupervisionError
+from supervision.optical import shrink
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,11 +68,11 @@ def clean_points(frame: RadarFrame) -> np.ndarray:
 
 
 class Images:
-    """Decoded grayscale images and their texture masks by index (undecodable → None), the
-    ``keep`` most recently used kept.
+    """Decoded grayscale images, their texture masks and their copies shrunk for the optical
+    flow by index (undecodable → None), the ``keep`` most recently used kept.
 
-    Consecutive radar pairs share an image, so each is decoded once however many pairs use it,
-    while a long log's decoded images (and masks) do not all stay in memory at once.
+    Consecutive radar pairs share an image, so each is decoded (masked, shrunk) once however
+    many pairs use it, while a long log's decoded images do not all stay in memory at once.
     """
 
     def __init__(
@@ -82,6 +83,8 @@ class Images:
         self._keep = keep
         self._cache: OrderedDict[int, np.ndarray | None] = OrderedDict()
         self._texture: OrderedDict[int, np.ndarray | None] = OrderedDict()
+        self._shrunk: OrderedDict[int, np.ndarray | None] = OrderedDict()
+        self._shares: dict[int, float] = {}  # textured share of each image (a float each)
         self.decoded = 0  # decodes so far (a dropped image asked again is decoded again)
 
     def gray(self, k: int) -> np.ndarray | None:
@@ -103,6 +106,26 @@ class Images:
             _remember(self._texture, k, mask, self._keep)
         self._texture.move_to_end(k)
         return self._texture[k]
+
+    def textured_share(self, k: int) -> float | None:
+        """The share of image ``k``'s pixels that :meth:`texture` marks (None: no image)."""
+        if k not in self._shares:
+            mask = self.texture(k)
+            if mask is None:
+                return None
+            self._shares[k] = float(mask.mean())
+        return self._shares[k]
+
+    def shrunk(self, k: int, factor: int) -> np.ndarray | None:
+        """Image ``k`` shrunk by ``factor`` (:func:`supervision.optical.shrink`; the one factor
+        a log's images are asked at)."""
+        if factor == 1:
+            return self.gray(k)
+        if k not in self._shrunk:
+            gray = self.gray(k)
+            _remember(self._shrunk, k, None if gray is None else shrink(gray, factor), self._keep)
+        self._shrunk.move_to_end(k)
+        return self._shrunk[k]
 
 
 def _remember(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from supervision.optical import DenseFlow, bilinear, dense_flow
+from supervision.optical import DenseFlow, bilinear, dense_flow, finest_factor, resized_at
 
 
 def _textured(shape: tuple[int, int], seed: int) -> np.ndarray:
@@ -43,3 +43,50 @@ def test_bilinear_matches_opencv_remap_inside_the_image() -> None:
     mx, my = x.astype(np.float32)[None], y.astype(np.float32)[None]
     ref = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
     np.testing.assert_allclose(bilinear(img, x, y), ref, atol=1e-2)
+
+
+def _full_dis(g1: np.ndarray, g2: np.ndarray, preset: int, finest: int) -> DenseFlow:
+    """DIS on the full images, as the labeler ran it before the finest-level shortcut."""
+    dis = cv2.DISOpticalFlow_create(preset)  # type: ignore[attr-defined]
+    dis.setFinestScale(finest)
+    return DenseFlow(dis.calc(g1, g2, None), dis.calc(g2, g1, None), fb_max_px=1.0)
+
+
+def test_flow_at_the_finest_level_samples_exactly_as_dis_on_the_full_images() -> None:
+    big = _textured((560, 760), 2)
+    g1 = np.ascontiguousarray(big[40:520, 60:700])  # 640 x 480, the simulator's camera
+    warped = cv2.warpAffine(big, np.array([[1.01, 0.02, -9.0], [-0.01, 1.0, 4.0]]), (760, 560))
+    g2 = np.ascontiguousarray(warped[40:520, 60:700])
+    rng = np.random.default_rng(3)
+    uv = np.column_stack([rng.uniform(-20, 660, 3000), rng.uniform(-20, 500, 3000)])
+    for preset, name, finest in ((0, "ultrafast", 2), (2, "medium", 1), (2, "medium", 2)):
+        assert finest_factor(g1.shape, name, finest) == 2**finest
+        fast = dense_flow(g1, g2, 1.0, name, finest)
+        assert fast.forward.shape == (480 >> finest, 640 >> finest, 2)  # never upsampled
+        flow, ok = fast.sample(uv)
+        ref_flow, ref_ok = _full_dis(g1, g2, preset, finest).sample(uv)
+        assert ok.sum() > 1000
+        np.testing.assert_array_equal(ok, ref_ok)
+        np.testing.assert_array_equal(flow, ref_flow)
+
+
+def test_resized_at_is_opencv_bilinear_resize_at_every_pixel() -> None:
+    rng = np.random.default_rng(4)
+    for src, dst in (((30, 40), (120, 160)), ((120, 188), (480, 752)), ((60, 80), (120, 160))):
+        field = rng.normal(0.0, 5.0, (*src, 2)).astype(np.float32)
+        ref = cv2.resize(field, dst[::-1], interpolation=cv2.INTER_LINEAR)
+        y, x = np.mgrid[0 : dst[0], 0 : dst[1]]
+        got = resized_at(field, dst[1], dst[0], x.ravel(), y.ravel()).reshape(ref.shape)
+        np.testing.assert_array_equal(got, ref)
+
+
+def test_images_dis_cannot_shrink_exactly_run_at_full_size() -> None:
+    assert finest_factor((480, 640), "ultrafast", 2) == 4
+    assert finest_factor((480, 642), "ultrafast", 2) == 1  # not divisible by 4
+    assert finest_factor((480, 640), "ultrafast", 0) == 1
+    assert finest_factor((40, 48), "ultrafast", 2) == 1  # too small for DIS's levels above 2
+    g1 = _textured((482, 642), 5)
+    g2 = np.roll(g1, 2, axis=1)
+    flow = dense_flow(g1, g2, 1.0, "ultrafast", 2)
+    assert flow.image_size is None
+    assert flow.forward.shape == (482, 642, 2)

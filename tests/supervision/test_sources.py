@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from shared.logs import read_log
-from supervision.sources import Images
+from supervision.optical import shrink
+from supervision.sources import Images, texture_mask
 from tests.supervision.drives import Drive
 
 
@@ -38,3 +39,17 @@ def test_only_the_most_recently_used_images_stay(drive: Drive) -> None:
     assert first is not None
     assert again is not None
     np.testing.assert_array_equal(again, first)
+
+
+def test_shrunk_copies_and_textured_shares_are_made_once_per_image(drive: Drive) -> None:
+    log = read_log(drive.mcap)
+    images = Images(log, keep=2)
+    for k in (0, 1, 1, 0):
+        small = images.shrunk(k, 4)
+        gray = log.images[k].decode(grayscale=True)
+        assert small is not None
+        np.testing.assert_array_equal(small, shrink(gray, 4))
+        mask = texture_mask(gray, 4.0, 15)
+        assert images.textured_share(k) == float(mask.mean())
+    assert images.decoded == 2
+    assert images.shrunk(0, 1) is images.gray(0)  # factor 1: the image itself

@@ -1,7 +1,8 @@
 """Sensor time offsets found from the data (issue 16): the camera-IMU offset (VINS' ``td``) from
-the camera's rotation against the gyro, the radar-IMU offset from the radar's Doppler
-ego-velocity against a Doppler-free VIO's velocity, and the log re-stamped by both before the
-labeler's odometry and extraction (:func:`compensate_time_offsets`).
+the camera's rotation against the gyro, the radar-IMU offset from changes of the radar's
+Doppler ego-velocity against the IMU's integrated with a Doppler-free VIO's attitude and biases
+(:mod:`odometry.timing.inertial`), and the log re-stamped by both before the labeler's odometry
+and extraction (:func:`compensate_time_offsets`).
 
 Every name is imported on first use, so that :mod:`odometry.settings` can hold
 :class:`TimeOffsetSettings` without loading the pipeline (which imports the settings).

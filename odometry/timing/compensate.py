@@ -2,12 +2,13 @@
 
 :func:`compensate_time_offsets` is the labeler's one call before odometry and extraction. The
 camera-IMU offset comes first (the front end's features against the gyro); the camera's stamps
-corrected by it, a Doppler-free VIO gives the velocity the radar's Doppler is aligned with.
-The radar's offset needs the camera's: where that is not observable, the VIO's velocity is
-on an unknown clock and the radar's is not estimated either. The re-stamped log keeps the
-radar's stamps (the label shard's pair stamps stay the log's, so shards still match the log
-and its truth) and moves the others onto the radar's clock: the IMU (and GNSS) by ``+tr``, the
-images by ``tr − td``. An offset the data cannot tell is not applied.
+corrected by it (where it is observable), a Doppler-free VIO gives the attitude and biases with
+which the IMU's velocity changes are integrated, and the radar's Doppler is aligned with those
+(:mod:`odometry.timing.radar`; the VIO's velocity, which follows the camera's clock, is not
+used, so the radar's offset is estimated also where the camera's is not). The re-stamped log
+keeps the radar's stamps (the label shard's pair stamps stay the log's, so shards still match
+the log and its truth) and moves the others onto the radar's clock: the IMU (and GNSS) by
+``+tr``, the images by ``tr − td``. An offset the data cannot tell is not applied.
 """
 
 from __future__ import annotations
@@ -66,12 +67,6 @@ def estimate_time_offsets(log: DriveLog, settings: OdometrySettings) -> TimeOffs
         period_ns,
     )  # fmt: skip
     camera = estimate_camera_offset(frames, log.imu, calibration.T_body_camera, bound, max_std)
-    if not camera.observable:
-        # the VIO's velocity would carry the camera's unknown offset: on development drive
-        # urban-car 36 (camera +50 ms, not observable) the radar's estimate was 13.9 ms off
-        # with a standard error of 0.9 ms
-        unknown = "the camera's offset is not known, so neither is the VIO's clock"
-        return TimeOffsets(camera, unobservable(unknown))
     td = camera.applied_ns()
     in_imu_time = [FeatureFrame(f.t_ns - td, f.track_ids, f.xy) for f in frames]
     vio_params = settings.vio.model_copy(update={"covariances": False})
@@ -88,6 +83,7 @@ def estimate_time_offsets(log: DriveLog, settings: OdometrySettings) -> TimeOffs
         radar = estimate_radar_offset(
             np.array([f.t_ns for f in log.radar], np.int64), evidence.ego, vio, log.imu,
             calibration.T_body_radar, bound, max_std, settings.doppler_sigma_floor,
+            gravity=settings.vio.imu.gravity,
         )  # fmt: skip
     return TimeOffsets(camera, radar)
 

@@ -19,7 +19,7 @@ class OffsetEstimate:
             bound and ``std_ns`` within the caller's limit.
         samples: residual blocks used (frame pairs, radar scans) after outlier rejection.
         excitation: RMS of what carries the information (change of angular rate between frame
-            pairs, rad/s; acceleration in the radar frame, m/s²).
+            pairs, rad/s; change of acceleration between scan pairs, m/s²).
         reason: why it is not observable ("" when it is).
     """
 

@@ -81,6 +81,18 @@ def cruising(t: np.ndarray) -> np.ndarray:
     return np.tile([5.0, 0.0, 0.0], (len(t), 1))
 
 
+def moving_imu(velocity: Rate, seconds: float, hz: float = 100.0, seed: int = 0) -> ImuSeries:
+    """IMU samples at their true times on a level rig that does not turn and moves with the
+    world ``velocity``: the accelerometer reads its acceleration plus gravity (and white noise
+    of 0.017 m/s², the simulator's at 100 Hz)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, seconds, 1.0 / hz)
+    h = 1e-4
+    accel = (velocity(t + h) - velocity(t - h)) / (2 * h) + np.array([0.0, 0.0, 9.81])
+    accel = accel + rng.normal(0.0, 0.017, accel.shape)
+    return ImuSeries(T0_NS + np.round(t * 1e9).astype(np.int64), accel, np.zeros((len(t), 3)))
+
+
 def vio(velocity: Rate, seconds: float) -> VioTrajectory:
     """Keyframes at 10 Hz in IMU time, level and facing +x, with the given world velocity."""
     t = np.arange(0.0, seconds, 0.1)

@@ -10,17 +10,23 @@ Each log (ground truth: the ``.gt.npz`` beside it) runs once through ``run_odome
 the causal VIO drifts enough for the odometer to help: ``odometer/vio``, the odometer's RTE over
 the VIO's, and the best ratio two independent errors of those sizes could fuse to,
 ``odo / √(vio² + odo²)``. ``--doppler`` also runs the causal VIO with the radar's Doppler.
+``--lag S`` is stage (b)'s fixed lag (default ``odometry.pipeline.causal.CAUSAL_LAG_S``; 0:
+none, each fused position from the data up to its keyframe's time): each row gives it as
+``lag_s`` with the latency it had (``lag_median_s``: the median time from a keyframe to the
+solve its state was taken from), the ratio at lag 0 from the same VIO run
+(``fused_lag0_over_vio``) and the fixed-lag VIO's own positions over the published ones
+(``vio_lagged_over_vio``: what the lag alone gives the VIO).
 
 ``--calibrate CAL.mcap...`` fits stage (b) for the causal VIO on calibration drives (never
-held-out ones), per Doppler mode (``--doppler``: both): the velocity sigma of the IMU-bridged
-steps (:mod:`odometry.fusion.bridge`), ``1.4826 × median |e_b / dt|`` over every step and axis
-(``e_b`` the bridged step's error against the truth), and the VIO position sigma of the causal
-(forward-only) filter, the value of ``--position-sigmas`` whose worst fused/VIO RTE over that
-mode's calibration drives is smallest among those that leave the fused ATE at most
-``--ate-tolerance`` times the VIO's on each of them (if none does, the one with the smallest
-worst ATE ratio; with ``--odometer``, the network's translations are fused as in the pipeline);
-the values of ``odometry.pipeline.causal.CAUSAL_BRIDGE_VELOCITY_SIGMA_MS`` and
-``CAUSAL_POSITION_SIGMA_M``.
+held-out ones), per Doppler mode (``--doppler``: both) at the ``--lag`` given: the velocity
+sigma of the IMU-bridged steps (:mod:`odometry.fusion.bridge`), ``1.4826 × median |e_b / dt|``
+over every step and axis (``e_b`` the bridged step's error against the truth), and the VIO
+position sigma of the causal (forward-only) filter, the value of ``--position-sigmas`` whose
+worst fused/VIO RTE over that mode's calibration drives is smallest among those that leave the
+fused ATE at most ``--ate-tolerance`` times the VIO's on each of them (if none does, the one
+with the smallest worst ATE ratio; with ``--odometer``, the network's translations are fused as
+in the pipeline); the values of ``odometry.pipeline.causal.CAUSAL_BRIDGE_VELOCITY_SIGMA_MS``
+and ``CAUSAL_POSITION_SIGMA_M``.
 It also prints the step variance scale ``median(e²/w) / 0.455`` (``e`` the VIO increment's
 error, ``w`` the unscaled step model of :mod:`odometry.pipeline.vio_steps`), the values of
 ``CAUSAL_STEP_VARIANCE_SCALES`` (the per-frame confidence). Each table row also gives
@@ -54,8 +60,8 @@ def _truth(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return load_ground_truth(path.with_name(path.name.removesuffix(".mcap") + ".gt.npz"))
 
 
-def table_rows(path: Path, odometer: Any, doppler: bool) -> dict[str, Any]:
-    """The four methods' metrics on one log in the causal setting."""
+def table_rows(path: Path, odometer: Any, doppler: bool, lag_s: float) -> dict[str, Any]:
+    """The four methods' metrics on one log in the causal setting, stage (b) at ``lag_s``."""
     from labeler.settings import LabelerSettings
     from odometry.pipeline import run_odometry
     from odometry.pipeline.causal import causal_fusion, causal_settings
@@ -63,7 +69,7 @@ def table_rows(path: Path, odometer: Any, doppler: bool) -> dict[str, Any]:
     from shared.config import load_settings
     from shared.logs import read_log
 
-    settings = causal_settings(load_settings(LabelerSettings).labeler.odometry, doppler)
+    settings = causal_settings(load_settings(LabelerSettings).labeler.odometry, doppler, lag_s)
     tic = time.perf_counter()
     log = read_log(path)
     result = run_odometry(log, settings, odometer)
@@ -71,9 +77,15 @@ def table_rows(path: Path, odometer: Any, doppler: bool) -> dict[str, Any]:
     vio, odo = metrics["vio"].rte_m, metrics["odometer"].rte_m
     network = odometer.predict(log.imu, result.vio.t_ns, result.vio.T_world_body)
     smoothed = causal_fusion(log.imu, result.vio, network, settings, smooth=True)[0]
+    lagged = result.vio.lagged
+    at_time = dataclasses.replace(result.vio, lagged=None)
+    lag0 = causal_fusion(log.imu, at_time, network, settings)[0]
+    latency = 0.0 if lagged is None else float(np.median(lagged.solved_ns - result.vio.t_ns))
     return {
         "log": str(path),
         "doppler": doppler,
+        "lag_s": lag_s,
+        "lag_median_s": round(latency / 1e9, 3),
         "path_m": round(metrics["vio"].path_m, 1),
         "methods": {k: metrics[k].to_dict() for k in METHODS},
         "fused_over_vio": round(metrics["fused"].rte_m / vio, 4),
@@ -84,12 +96,18 @@ def table_rows(path: Path, odometer: Any, doppler: bool) -> dict[str, Any]:
             4,
         ),
         "fused_smoothed_over_vio": round(_fused_metrics(result, smoothed, path)[0], 4),
+        "fused_lag0_over_vio": round(_fused_metrics(result, lag0, path)[0], 4),
+        "vio_lagged_over_vio": None
+        if lagged is None
+        else round(_fused_metrics(result, lagged.positions, path)[0], 4),
         "init_mode": result.vio.init_mode,
         "seconds": round(time.perf_counter() - tic, 1),
     }
 
 
-def calibration_runs(paths: list[Path], doppler_modes: tuple[bool, ...]) -> list[dict[str, Any]]:
+def calibration_runs(
+    paths: list[Path], doppler_modes: tuple[bool, ...], lag_s: float
+) -> list[dict[str, Any]]:
     """The causal VIO on each calibration log, with what the step model needs."""
     from labeler.settings import LabelerSettings
     from odometry.pipeline import run_odometry
@@ -104,7 +122,7 @@ def calibration_runs(paths: list[Path], doppler_modes: tuple[bool, ...]) -> list
         log = read_log(path)
         gt_t, gt_T = _truth(path)
         for doppler in doppler_modes:
-            settings = causal_settings(base, doppler)
+            settings = causal_settings(base, doppler, lag_s)
             result = run_odometry(log, settings)
             runs.append(
                 {
@@ -172,25 +190,21 @@ def calibrate(
     doppler_modes: tuple[bool, ...],
     position_sigmas: list[float],
     ate_tolerance: float = 1.1,
+    lag_s: float = 0.0,
 ) -> dict[str, Any]:
-    """Stage (b)'s constants per Doppler mode and, per run, its errors and the sigma grid."""
+    """Stage (b)'s constants per Doppler mode at ``lag_s`` and, per run, its errors and the
+    sigma grid."""
     from odometry.fusion import bridged_steps
-    from odometry.pipeline.causal import causal_fusion
+    from odometry.pipeline.causal import causal_fusion, stage_b_states
 
-    runs = calibration_runs(paths, doppler_modes)
+    runs = calibration_runs(paths, doppler_modes, lag_s)
     errors = [step_errors(run) for run in runs]
     w = [unscaled_step_variance(run) for run in runs]
     bridged_errors, rates = [], []
     for run, e in zip(runs, errors, strict=True):
         vio = run["vio"]
         bridged, dt = bridged_steps(
-            run["drive"].imu,
-            vio.t_ns,
-            vio.T_world_body,
-            vio.velocity,
-            vio.accel_bias,
-            vio.gyro_bias,
-            run["settings"].vio.imu,
+            run["drive"].imu, vio.t_ns, *stage_b_states(vio), run["settings"].vio.imu
         )
         eb = e + bridged - np.diff(vio.positions, axis=0)
         bridged_errors.append(eb)
@@ -244,6 +258,7 @@ def calibrate(
         )
     mode = {True: "doppler", False: "no_doppler"}
     return {
+        "lag_s": lag_s,
         "step_variance_scale": {mode[k]: round(v, 3) for k, v in scales.items()},
         "velocity_sigma_ms": {mode[k]: round(v, 4) for k, v in velocity_sigma.items()},
         "position_sigma_m": {mode[k]: v for k, v in position_sigma.items()},
@@ -276,14 +291,17 @@ def _markdown(rows: list[dict[str, Any]]) -> str:
             )
     lines += [
         "",
-        "| drive | fused/VIO RTE | without the network | smoothed (hindsight) | odometer/VIO RTE "
-        "| independent bound |",
+        "| drive | lag s | fused/VIO RTE | at lag 0 | fixed-lag VIO/VIO | without the network "
+        "| smoothed (hindsight) | odometer/VIO RTE | independent bound |",
     ]
-    lines.append("| --- | --- | --- | --- | --- | --- |")
+    lines.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for row in (r for r in rows if "failed" not in r):
         name = f"{Path(row['log']).name} ({'Doppler' if row['doppler'] else 'no Doppler'})"
+        lagged = row["vio_lagged_over_vio"]
         lines.append(
-            f"| {name} | {row['fused_over_vio']:.3f} | {row['fused_without_network_over_vio']:.3f} "
+            f"| {name} | {row['lag_median_s']:g} | {row['fused_over_vio']:.3f} "
+            f"| {row['fused_lag0_over_vio']:.3f} | {'–' if lagged is None else f'{lagged:.3f}'} "
+            f"| {row['fused_without_network_over_vio']:.3f} "
             f"| {row['fused_smoothed_over_vio']:.3f} | {row['odometer_over_vio']:.2f} "
             f"| {row['independent_bound']:.3f} |"
         )
@@ -297,6 +315,12 @@ def main() -> None:
     parser.add_argument("--doppler", action="store_true", help="also the causal VIO with Doppler")
     parser.add_argument(
         "--calibrate", action="store_true", help="the logs are calibration drives: fit stage (b)"
+    )
+    parser.add_argument(
+        "--lag",
+        type=float,
+        default=None,
+        help="stage (b)'s fixed lag, s (default: odometry.pipeline.causal.CAUSAL_LAG_S; 0: none)",
     )
     parser.add_argument(
         "--position-sigmas",
@@ -322,11 +346,16 @@ def main() -> None:
     from shared.errors import VISCError
 
     modes = (False, True) if args.doppler else (False,)
+    from odometry.pipeline.causal import CAUSAL_LAG_S
+
+    lag_s = CAUSAL_LAG_S if args.lag is None else args.lag
     header = {"commit": _commit(), "load_before": round(os.getloadavg()[0], 2)}
     if args.calibrate:
         report = {
             **header,
-            **calibrate(args.logs, odometer, modes, args.position_sigmas, args.ate_tolerance),
+            **calibrate(
+                args.logs, odometer, modes, args.position_sigmas, args.ate_tolerance, lag_s
+            ),
         }
         report["load_after"] = round(os.getloadavg()[0], 2)
         print(json.dumps(report, indent=None if args.json else 2))
@@ -337,7 +366,7 @@ def main() -> None:
     for path in args.logs:
         for doppler in modes:
             try:
-                row = table_rows(path, odometer, doppler)
+                row = table_rows(path, odometer, doppler, lag_s)
             except VISCError as err:  # a causal VIO that diverges or cannot start is a result
                 row = {"log": str(path), "doppler": doppler, "failed": str(err)}
             rows.append(row)

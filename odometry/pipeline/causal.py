@@ -13,9 +13,17 @@ Stage (b) for this VIO is :func:`causal_fusion` (:mod:`odometry.fusion.bridge`):
 VIO's reported positions jump where a window solve moves the keyframes before it, so each step
 is bridged by the IMU from the VIO's velocity at the step's start, the network's translation
 averaged in where it agrees, and the VIO's positions anchor the track over seconds through a
-forward Kalman filter. Every fused position is computed from the data up to its keyframe's
+forward Kalman filter.
+
+**Lag.** With ``lag_s`` 0 every fused position is computed from the data up to its keyframe's
 time (no lag beyond the VIO's own, and the IMU sample at or after the keyframe that
-preintegration interpolates to), so the fused track is causal like the VIO it fuses.
+preintegration interpolates to), so the fused track is causal like the VIO it fuses. With a
+lag (``VioParams.causal_lag_s``, :data:`CAUSAL_LAG_S` by default), stage (b) takes each
+keyframe's state as the same fixed-lag window re-solved it up to that lag later
+(``VioTrajectory.lagged``): velocity, bias, attitude and the anchoring position. Each fused
+position then uses the data up to its keyframe's time plus the lag (a fixed-lag estimate, still
+causal: nothing later than that), while the VIO row stays what the VIO published at each
+keyframe's own time.
 """
 
 from __future__ import annotations
@@ -36,24 +44,53 @@ from shared.logs import ImuSeries
 # "Causal odometry (the paper's Table III)"). Stage (b) no longer uses it (causal_fusion); it
 # sets the VIO step variance of the per-frame confidence.
 CAUSAL_STEP_VARIANCE_SCALES = {False: 17.2, True: 2.6}  # use_doppler -> multiplier of W
-# Stage (b)'s two constants per Doppler mode, for its forward (causal) filter, fitted against
-# ground truth on calibration drives only (car 13 and drone 23, clear and with smoke 0.5, 30 s
-# each) by `python bench/bench_odometry_causal.py --calibrate --doppler LOGS --odometer ODO`:
-# the bridged step's velocity error (m/s; 1.4826 × the median absolute error per axis over
-# every step) and the std of a VIO position against the bridged track (m; the grid value with
-# the smallest worst fused/VIO RTE over the calibration drives among those that leave the fused
-# ATE at most 1.1 × the VIO's on each).
-CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {False: 0.0136, True: 0.0067}  # use_doppler -> m/s
-CAUSAL_POSITION_SIGMA_M = {False: 0.2, True: 0.01}  # use_doppler -> m
+# The fixed lag stage (b) runs with by default (s): the causal window's length
+# (VioParams.window_s), so each keyframe's state is the window's last solve before it leaves
+# (no longer lag exists). Chosen on calibration drives only: fused/VIO fell with every lag
+# tried, 0.5 to 1.0 s, and was flat beyond (BENCHMARKS.md, "Causal odometry (the paper's
+# Table III)"); 0 stays available (causal_settings(..., lag_s=0.0)).
+CAUSAL_LAG_S = 1.0
+# Stage (b)'s two constants per Doppler mode and lag (s), for its forward (causal) filter,
+# fitted against ground truth on calibration drives only (car 13 and drone 23, clear and with
+# smoke 0.5) by `python bench/bench_odometry_causal.py --calibrate --doppler --lag S LOGS
+# --odometer ODO`: the bridged step's velocity error (m/s; 1.4826 × the median absolute error
+# per axis over every step) and the std of a VIO position against the bridged track (m; the
+# grid value with the smallest worst fused/VIO RTE over the calibration drives among those
+# that leave the fused ATE at most 1.1 × the VIO's on each). A lag without its own fit uses
+# the nearest fitted lag's.
+CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {  # (use_doppler, lag_s) -> m/s
+    (False, 0.0): 0.0136,
+    (True, 0.0): 0.0067,
+    (False, 1.0): 0.0122,
+    (True, 1.0): 0.0048,
+}
+CAUSAL_POSITION_SIGMA_M = {  # (use_doppler, lag_s) -> m
+    (False, 0.0): 0.2,
+    (True, 0.0): 0.01,
+    (False, 1.0): 0.2,
+    (True, 1.0): 0.05,
+}
 
 
-def causal_settings(settings: OdometrySettings, use_doppler: bool = True) -> OdometrySettings:
+def fitted_constant(
+    table: dict[tuple[bool, float], float], use_doppler: bool, lag_s: float
+) -> float:
+    """``table``'s value for this Doppler mode at the fitted lag nearest ``lag_s``."""
+    lags = [lag for doppler, lag in table if doppler == use_doppler]
+    return table[(use_doppler, min(lags, key=lambda lag: abs(lag - lag_s)))]
+
+
+def causal_settings(
+    settings: OdometrySettings, use_doppler: bool = True, lag_s: float = CAUSAL_LAG_S
+) -> OdometrySettings:
     """``settings`` with a causal fixed-lag VIO (one window solve per keyframe, each keyframe
     as solved at its own time) and its stage (b) step variance; ``use_doppler`` False drops
-    the radar's velocity factors (the paper's visual-inertial VIO)."""
+    the radar's velocity factors (the paper's visual-inertial VIO); ``lag_s`` above 0 also
+    records each keyframe as re-solved up to that lag later, which stage (b) then uses."""
     vio = settings.vio.model_copy(
         update={
             "causal_output": True,
+            "causal_lag_s": lag_s,
             "update_every": 1,
             "final_batch_iterations": 0,
             "retriangulation_passes": 0,
@@ -67,6 +104,14 @@ def causal_settings(settings: OdometrySettings, use_doppler: bool = True) -> Odo
             "vio_step_variance_scale": CAUSAL_STEP_VARIANCE_SCALES[use_doppler],
         }
     )
+
+
+def stage_b_states(vio: VioTrajectory) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The keyframe states stage (b) runs on, (T_world_body, velocity, accel_bias, gyro_bias):
+    the VIO's fixed-lag re-solve where it recorded one (``vio.lagged``), else its published
+    states."""
+    src = vio if vio.lagged is None else vio.lagged
+    return src.T_world_body, src.velocity, src.accel_bias, src.gyro_bias
 
 
 def causal_fusion(
@@ -83,26 +128,21 @@ def causal_fusion(
 
     ``network`` is the odometer's output on the VIO's keyframes
     (:class:`odometry.odometer.OdometerOutput`; None: the bridged steps alone); ``settings``
-    give the Doppler mode (which constants) and the IMU noise model; the two sigmas, when
-    given, replace the fitted constants (the calibration's grid). The filter runs forward only:
-    each fused position from the data up to its keyframe (causal, no lag); ``smooth`` True adds
-    the backward pass over the whole log (hindsight, for comparison only; ``--causal`` and the
-    pipeline never use it).
+    give the Doppler mode and lag (which constants) and the IMU noise model; the two sigmas,
+    when given, replace the fitted constants (the calibration's grid). Where the VIO recorded
+    fixed-lag states (``vio.lagged``) they are used (:func:`stage_b_states`). The filter runs
+    forward only: each fused position from the data up to its keyframe's time plus the lag;
+    ``smooth`` True adds the backward pass over the whole log (hindsight, for comparison only;
+    ``--causal`` and the pipeline never use it).
     """
     use_doppler = settings.use_doppler
+    lag_s = 0.0 if vio.lagged is None else vio.lagged.lag_s
     if velocity_sigma_ms is None:
-        velocity_sigma_ms = CAUSAL_BRIDGE_VELOCITY_SIGMA_MS[use_doppler]
+        velocity_sigma_ms = fitted_constant(CAUSAL_BRIDGE_VELOCITY_SIGMA_MS, use_doppler, lag_s)
     if position_sigma_m is None:
-        position_sigma_m = CAUSAL_POSITION_SIGMA_M[use_doppler]
-    bridged, dt = bridged_steps(
-        imu,
-        vio.t_ns,
-        vio.T_world_body,
-        vio.velocity,
-        vio.accel_bias,
-        vio.gyro_bias,
-        settings.vio.imu,
-    )
+        position_sigma_m = fitted_constant(CAUSAL_POSITION_SIGMA_M, use_doppler, lag_s)
+    T, velocity, accel_bias, gyro_bias = stage_b_states(vio)
+    bridged, dt = bridged_steps(imu, vio.t_ns, T, velocity, accel_bias, gyro_bias, settings.vio.imu)
     sigma = velocity_sigma_ms * dt
     bridged_var = np.repeat(sigma[:, None] ** 2, 3, axis=1)
     if network is None:
@@ -112,7 +152,7 @@ def causal_fusion(
         variance = np.einsum("kii->ki", network.covariance)
         variance = np.where(network.usable[:, None], variance, np.inf)
     track, step_var = fuse_bridged(
-        vio.positions,
+        T[:, :3, 3],
         bridged,
         bridged_var,
         translation,

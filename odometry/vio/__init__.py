@@ -17,6 +17,7 @@ from odometry.vio.records import (
     VIO_SCHEMA_VERSION,
     DegradedInterval,
     FeatureFrame,
+    LaggedStates,
     VelocityMeasurement,
     VioTrajectory,
 )
@@ -31,6 +32,7 @@ __all__ = [
     "ImuNoise",
     "ImuStream",
     "InitializationError",
+    "LaggedStates",
     "PriorSigmas",
     "StatePrior",
     "VelocityMeasurement",

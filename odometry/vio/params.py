@@ -169,6 +169,15 @@ class VioParams(BaseModel):
             "hindsight pass or marginals: a VINS-Fusion-style odometer, the paper's setting"
         ),
     )
+    causal_lag_s: float = Field(
+        0.0,
+        ge=0,
+        description=(
+            "with causal_output: also record each keyframe as the window re-solved it up to "
+            "this many seconds later (VioTrajectory.lagged; a fixed-lag estimate, at most "
+            "window_s; 0: none)"
+        ),
+    )
     final_batch_iterations: int = Field(
         20, ge=0, description="Levenberg–Marquardt iterations of the hindsight pass (0: none)"
     )

@@ -127,6 +127,35 @@ class DegradedInterval:
 
 
 @dataclass(frozen=True, eq=False)
+class LaggedStates:
+    """Each keyframe's state as the causal fixed-lag smoother re-solved it up to ``lag_s`` later.
+
+    A VINS-style odometer publishes each keyframe as its window solved it at that keyframe's
+    time; the same window goes on re-solving the keyframe, with the measurements of the next
+    keyframes, until it leaves the window. These are the keyframes as the last of those solves
+    within ``lag_s`` had them (a fixed-lag estimate: known ``lag_s`` after the keyframe).
+
+    Attributes:
+        lag_s: the stated lag, seconds.
+        solved_ns: (K,) the time of the keyframe whose solve gave each state (at most
+            ``lag_s`` after the keyframe; less at the log's end or where the window restarted).
+        T_world_body: (K, 4, 4); velocity: (K, 3) world, m/s; accel_bias, gyro_bias: (K, 3).
+    """
+
+    lag_s: float
+    solved_ns: np.ndarray
+    T_world_body: np.ndarray
+    velocity: np.ndarray
+    accel_bias: np.ndarray
+    gyro_bias: np.ndarray
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(K, 3) body positions in the world frame."""
+        return self.T_world_body[:, :3, 3]
+
+
+@dataclass(frozen=True, eq=False)
 class VioTrajectory:
     """The back end's estimate at its keyframes (a subset of the camera frames).
 
@@ -144,6 +173,8 @@ class VioTrajectory:
             gravity from the accelerometer), ``moving`` (vision-IMU alignment) or ``prior``
             (a state carried from the previous segment, ``odometry.vio.prior``).
         stats: counts and timings of the solve (keyframes, factors, seconds).
+        lagged: with ``VioParams.causal_output`` and a ``causal_lag_s`` above zero, each
+            keyframe as re-solved up to that lag later (:class:`LaggedStates`); else None.
     """
 
     t_ns: np.ndarray
@@ -156,6 +187,7 @@ class VioTrajectory:
     init_mode: InitMode = "static"
     stats: dict[str, float] = field(default_factory=dict)
     schema_version: int = VIO_SCHEMA_VERSION
+    lagged: LaggedStates | None = None
 
     def __len__(self) -> int:
         return len(self.t_ns)

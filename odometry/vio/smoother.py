@@ -34,6 +34,7 @@ from odometry.vio.initialization import (
     velocity_state,
     window_gyro_bias,
 )
+from odometry.vio.lagged import FixedLagRecorder
 from odometry.vio.noise import ImuNoiseProfile
 from odometry.vio.params import VioParams
 from odometry.vio.prior import StatePrior, add_carried_priors, carried_start
@@ -172,6 +173,11 @@ def estimate_trajectory(
     # causal_output: each keyframe's state from data up to it (the window's solve at it, or the
     # IMU's prediction between solves), as a VINS-style odometer publishes it
     causal = {first: (init.T_world_body[0], np.asarray(init.velocity[0]), bias)}
+    # and, with a lag, each keyframe as the window re-solves it up to that lag later
+    lagged = None
+    if params.causal_output and params.causal_lag_s > 0:
+        lagged = FixedLagRecorder(params.causal_lag_s, [f.t_ns for f in keyframes])
+        lagged.published(first, *causal[first])
     for k in range(first + 1, len(keyframes)):
         a, b = keyframes[k - 1], keyframes[k]
         step_params = profile.params(a.t_ns, b.t_ns) if profile is not None else pim_params
@@ -202,11 +208,16 @@ def estimate_trajectory(
         if in_window or ((k - first) % params.update_every and k != len(keyframes) - 1):
             state = gtsam.NavState(pose, v)  # predicted; the next smoother step corrects it
             causal[k] = (poses[k], np.asarray(v), bias)
+            if lagged is not None:
+                lagged.published(k, *causal[k])
             continue
         window_estimate = graph.update()
         state = gtsam.NavState(window_estimate.atPose3(X(k)), window_estimate.atVector(V(k)))
         bias = window_estimate.atConstantBias(B(k))
         causal[k] = (state.pose().matrix(), np.asarray(state.velocity()), bias)
+        if lagged is not None:
+            lagged.published(k, *causal[k])
+            lagged.solved(k, window_estimate, first)
         for j in range(max(first, k - params.max_track_length), k + 1):
             if window_estimate.exists(X(j)):
                 poses[j] = window_estimate.atPose3(X(j)).matrix()
@@ -266,6 +277,7 @@ def estimate_trajectory(
             "error_final": float(full.error(result)),
             **stats,
         },
+        lagged=None if lagged is None else lagged.states(keys),
     )
     T = trajectory.T_world_body
     check_divergence(trajectory.t_ns, T[:, :3, 3], trajectory.velocity, source)

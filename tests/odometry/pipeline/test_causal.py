@@ -15,8 +15,21 @@ from odometry.odometer import Odometer, OdometerOutput
 from odometry.odometer.checkpoint import save_checkpoint
 from odometry.odometer.model import InertialOdometer, OdometerConfig
 from odometry.pipeline import run_odometry
-from odometry.pipeline.causal import CAUSAL_STEP_VARIANCE_SCALES, causal_fusion, causal_settings
+from odometry.pipeline.causal import (
+    CAUSAL_BRIDGE_VELOCITY_SIGMA_MS as VELOCITY_SIGMAS,
+)
+from odometry.pipeline.causal import (
+    CAUSAL_LAG_S,
+    CAUSAL_STEP_VARIANCE_SCALES,
+    causal_fusion,
+    causal_settings,
+    fitted_constant,
+)
+from odometry.pipeline.causal import (
+    CAUSAL_POSITION_SIGMA_M as POSITION_SIGMAS,
+)
 from odometry.settings import OdometrySettings
+from odometry.vio import LaggedStates, VioTrajectory
 from shared.geometry import interpolate_poses
 from shared.logs import ImuSeries, read_log
 from visc.cli import main
@@ -29,6 +42,8 @@ def test_causal_settings_make_a_fixed_lag_vio_and_keep_the_rest() -> None:
     causal = causal_settings(base, use_doppler=False)
     assert causal.vio.causal_output
     assert causal.vio.update_every == 1
+    assert causal.vio.causal_lag_s == CAUSAL_LAG_S
+    assert causal_settings(base, lag_s=0.0).vio.causal_lag_s == 0.0
     assert causal.vio.final_batch_iterations == 0
     assert not causal.vio.covariances
     assert not causal.use_doppler
@@ -66,6 +81,7 @@ def test_causal_eval_with_an_odometer_adds_odometer_and_fused(
     doc = json.loads(capsys.readouterr().out)
     assert set(doc) == {"imu", "vio", "odometer", "fused"}
     assert all(set(row) >= KEYS for row in doc.values())
+    assert doc["fused"]["lag_s"] == CAUSAL_LAG_S  # the fused row says its fixed lag
     # an untrained network is gated out of stage (b): the fused track is the bridged one
     assert doc["fused"]["rte_m"] <= 1.05 * doc["vio"]["rte_m"]
 
@@ -99,11 +115,37 @@ def test_the_causal_pipeline_fuses_with_the_bridged_stage_b(
     assert np.abs(positions - alone).max() < 1e-3
 
 
+def _head(vio: VioTrajectory, n: int) -> VioTrajectory:
+    """``vio``'s first ``n`` keyframes (and their lagged states, if any)."""
+    lagged = vio.lagged
+    if lagged is not None:
+        lagged = LaggedStates(
+            lagged.lag_s,
+            lagged.solved_ns[:n],
+            lagged.T_world_body[:n],
+            lagged.velocity[:n],
+            lagged.accel_bias[:n],
+            lagged.gyro_bias[:n],
+        )
+    return dataclasses.replace(
+        vio,
+        t_ns=vio.t_ns[:n],
+        T_world_body=vio.T_world_body[:n],
+        velocity=vio.velocity[:n],
+        accel_bias=vio.accel_bias[:n],
+        gyro_bias=vio.gyro_bias[:n],
+        covariance=vio.covariance[:n],
+        lagged=lagged,
+    )
+
+
+@pytest.mark.parametrize("lagged", [True, False], ids=["fixed-lag", "lag-0"])
 def test_a_causal_fused_position_does_not_change_when_later_data_is_appended(
-    causal_run: tuple[ImuSeries, Odometer, OdometrySettings, Any],
+    causal_run: tuple[ImuSeries, Odometer, OdometrySettings, Any], lagged: bool
 ) -> None:
     imu, _, settings, result = causal_run
-    vio = result.vio
+    vio = result.vio if lagged else dataclasses.replace(result.vio, lagged=None)
+    assert (vio.lagged is not None) == lagged
     full, full_var = causal_fusion(imu, vio, None, settings)
     smoothed, _ = causal_fusion(imu, vio, None, settings, smooth=True)
     # a network 1 mm off the causal track's steps, sure to 1 mm: averaged in everywhere, so the
@@ -117,19 +159,12 @@ def test_a_causal_fused_position_does_not_change_when_later_data_is_appended(
     assert np.abs(full_net - full).max() > 0.0
     K = len(vio.t_ns)
     for n in (2, K // 3, K - 1):
-        # the log as it stood at keyframe n - 1's time: its keyframes, and the IMU up to the
-        # first sample at or after it (preintegration interpolates to the keyframe's time)
+        # the log as it stood at keyframe n - 1's time (plus the lag, for the lagged states):
+        # its keyframes, and the IMU up to the first sample at or after it (preintegration
+        # interpolates to the keyframe's time)
         upto = np.arange(len(imu.t_ns)) <= np.searchsorted(imu.t_ns, vio.t_ns[n - 1])
         imu_n = ImuSeries(imu.t_ns[upto], imu.accel[upto], imu.gyro[upto])
-        head = dataclasses.replace(
-            vio,
-            t_ns=vio.t_ns[:n],
-            T_world_body=vio.T_world_body[:n],
-            velocity=vio.velocity[:n],
-            accel_bias=vio.accel_bias[:n],
-            gyro_bias=vio.gyro_bias[:n],
-            covariance=vio.covariance[:n],
-        )
+        head = _head(vio, n)
         positions, step_var = causal_fusion(imu_n, head, None, settings)
         assert np.array_equal(positions, full[:n])
         assert np.array_equal(step_var, full_var[: n - 1])
@@ -139,3 +174,44 @@ def test_a_causal_fused_position_does_not_change_when_later_data_is_appended(
         assert np.array_equal(causal_fusion(imu_n, head, sure_n, settings)[0], full_net[:n])
     # the hindsight variant moves earlier positions with later data (it is not causal)
     assert np.abs(smoothed[: K - 5] - full[: K - 5]).max() > 1e-6
+
+
+def test_stage_b_runs_on_the_fixed_lag_states_with_the_constants_of_its_lag(
+    causal_run: tuple[ImuSeries, Odometer, OdometrySettings, Any],
+) -> None:
+    imu, _, settings, result = causal_run
+    vio, lag = result.vio, result.vio.lagged
+    assert lag is not None
+    assert lag.lag_s == CAUSAL_LAG_S == settings.vio.causal_lag_s
+    assert (lag.solved_ns > vio.t_ns)[: len(vio.t_ns) // 2].all()  # re-solved after their time
+    v_sigma = fitted_constant(VELOCITY_SIGMAS, False, lag.lag_s)
+    p_sigma = fitted_constant(POSITION_SIGMAS, False, lag.lag_s)
+    # the same as the lagged states handed in as the published ones, at the lag's constants
+    as_published = dataclasses.replace(
+        vio,
+        T_world_body=lag.T_world_body,
+        velocity=lag.velocity,
+        accel_bias=lag.accel_bias,
+        gyro_bias=lag.gyro_bias,
+        lagged=None,
+    )
+    fused, _ = causal_fusion(imu, vio, None, settings)
+    handed, _ = causal_fusion(imu, as_published, None, settings, v_sigma, p_sigma)
+    assert np.array_equal(fused, handed)
+    # without lagged states: the published ones, at lag 0's constants
+    at_time = dataclasses.replace(vio, lagged=None)
+    v0, p0 = VELOCITY_SIGMAS[(False, 0.0)], POSITION_SIGMAS[(False, 0.0)]
+    plain, _ = causal_fusion(imu, at_time, None, settings)
+    assert np.array_equal(plain, causal_fusion(imu, at_time, None, settings, v0, p0)[0])
+    assert np.abs(plain - fused).max() > 1e-6
+
+
+def test_a_lag_without_its_own_fit_takes_the_nearest_fitted_lags_constants() -> None:
+    table = {(False, 0.0): 1.0, (False, 1.0): 2.0, (True, 0.0): 3.0}
+    assert fitted_constant(table, False, 0.0) == 1.0
+    assert fitted_constant(table, False, 0.4) == 1.0
+    assert fitted_constant(table, False, 0.7) == 2.0
+    assert fitted_constant(table, False, 3.0) == 2.0
+    assert fitted_constant(table, True, 1.0) == 3.0
+    assert set(VELOCITY_SIGMAS) == set(POSITION_SIGMAS)
+    assert {lag for _, lag in VELOCITY_SIGMAS} == {0.0, CAUSAL_LAG_S}

@@ -14,7 +14,7 @@ from rich.table import Table
 from labeler.commands.odometry import _odometer
 from labeler.settings import LabelerSettings
 from odometry.pipeline import run_odometry
-from odometry.pipeline.causal import causal_settings
+from odometry.pipeline.causal import CAUSAL_LAG_S, causal_settings
 from odometry.pipeline.evaluation import MethodMetrics, evaluate, load_ground_truth
 from odometry.pipeline.plot import plot_trajectories
 from shared.cli import settings_from_args
@@ -43,6 +43,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
             "the paper's setting: a causal fixed-lag VIO (each pose from the data up to its "
             "time, as VINS-Fusion runs) and the stage (b) fitted for it; the rows imu, vio, "
             "odometer and fused are then all of that run"
+        ),
+    )
+    parser.add_argument(
+        "--lag",
+        type=float,
+        default=CAUSAL_LAG_S,
+        help=(
+            "with --causal: stage (b)'s fixed lag in seconds, each keyframe's VIO state as its "
+            "window re-solved it up to this much later (the fused row's lag_s in --json; 0: "
+            "none, every fused pose from the data up to its time)"
         ),
     )
     parser.add_argument(
@@ -87,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     odometer = _odometer(args.odometer)
     odometry = settings.labeler.odometry
     if args.causal:
-        odometry = causal_settings(odometry, use_doppler=not args.without_doppler)
+        odometry = causal_settings(odometry, not args.without_doppler, args.lag)
     result = run_odometry(log, odometry, odometer, args.fusion_errors)
     window = None
     if args.window is not None:
@@ -115,7 +125,10 @@ def run(args: argparse.Namespace) -> int:
         gt = interpolate_poses(gt_t, gt_T, result.t_ns)
         plot_trajectories(args.plot, f"{args.log.name}", gt, tracks)
     if args.json:
-        print(json.dumps({k: v.to_dict() for k, v in metrics.items()}, indent=2))
+        doc: dict[str, dict[str, float | int]] = {k: v.to_dict() for k, v in metrics.items()}
+        if args.causal and "fused" in doc:
+            doc["fused"]["lag_s"] = odometry.vio.causal_lag_s
+        print(json.dumps(doc, indent=2))
     else:
         render(metrics, str(args.log))
     return 0

@@ -5,10 +5,10 @@ camera-IMU and radar-IMU offsets as the labeler does with ``labeler.odometry.tim
 enabled (:func:`odometry.timing.estimate_time_offsets`, default settings) and prints each
 estimate, its standard error, whether it is applied and its error against the truth, and the
 seconds it took. ``--labels ZERO.mcap OFFSET.mcap`` instead labels a drive twice simulated
-(without and with offsets: same seed, the data are the same, only the stamps differ): the zero
-drive as the labeler does today, the offset drive without and with compensation, and scores the
-three shards against their truth (``supervision.evaluate_shard``, what ``visc eval labels``
-prints). Run it with ``nice -n 5`` and ``OMP_NUM_THREADS=1`` beside other work.
+(without and with offsets: same seed, the data are the same, only the stamps differ): each
+drive without and with compensation, and scores the four shards against their truth
+(``supervision.evaluate_shard``, what ``visc eval labels`` prints). Run it with ``nice -n 5``
+and ``OMP_NUM_THREADS=1`` beside other work.
 
 Logs: ``visc sim --scenario S --seconds 30 --seed N --no-depth --camera-offset-ms=C
 --radar-offset-ms=R`` (development seeds: urban-car 32-36, campus-drone 42-46).
@@ -55,7 +55,8 @@ def estimate_row(log: Path) -> dict[str, Any]:
 
 
 def label_rows(zero: Path, offset: Path) -> list[dict[str, Any]]:
-    """The zero drive's labels, and the offset drive's without and with compensation."""
+    """The zero drive's labels without and with compensation (what turning it on costs a log
+    without offsets), and the offset drive's without and with it."""
     from odometry.settings import OdometrySettings
     from odometry.timing import TimeOffsetSettings, compensate_time_offsets
     from shared.logs import read_log
@@ -66,6 +67,7 @@ def label_rows(zero: Path, offset: Path) -> list[dict[str, Any]]:
     rows = []
     for name, path, settings in (
         ("zero offsets", zero, OdometrySettings()),
+        ("zero offsets, compensated", zero, on),
         ("offsets, not compensated", offset, OdometrySettings()),
         ("offsets, compensated", offset, on),
     ):

@@ -1,7 +1,7 @@
 """Where flow errors come from, by range and motion: pseudo-labels and models against the truth.
 
 ``python bench/arterial_breakdown.py --data DIR [--compare NAME=RUN ...] [--bins 0 20 40 70]
-[--json]``
+[--inference manifest|refined ...] [--summary] [--json]``
 
 For every ``<vehicle>/<log>.mcap`` of ``DIR`` with its ``.gt.npz``: the EPE of the VISC label
 shard beside it (``<log>.labels.npz``; the label a VISC run trains on: dynamic flow where the
@@ -9,6 +9,13 @@ labeler gave one, else static flow) and of each model (its best checkpoint, ever
 ``visc eval flow`` scores it) against simulator truth, per range bin of the frame-1 point
 (metres from the radar) and per truth class (static, moving), with the share of points in each
 bin. Meant for validation or training drives (never to choose anything on evaluation drives).
+
+``--inference`` scores each model under each setting named: ``manifest`` (its configuration as
+trained) and ``refined`` (:func:`radarflow.model.refined_inference`: the same weights with the
+Doppler-refined rigid fit and the checked-radial prior); rows are named ``NAME (setting)`` when
+more than one is given. ``--summary`` prints, instead of the bins, the harness's pooled figures
+(EPE all/static/moving, RTE, RAE, mIoU: what ``visc eval flow`` reports) per model and setting
+beside the classical baseline, with each model's best step.
 """
 
 from __future__ import annotations
@@ -23,10 +30,18 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from radarflow.model import RadarFlowNet, build_model, refined_inference
 from shared.labels import read_shard
 from supervision.truth import truth_flows
 from trainer.data import find_logs
-from trainer.evaluation import eval_pairs, model_predictor
+from trainer.evaluation import (
+    BASELINE,
+    EvalPair,
+    baseline_predictor,
+    eval_pairs,
+    evaluate,
+    model_predictor,
+)
 from trainer.training import load_model
 
 BINS = (0.0, 20.0, 40.0, 70.0)  # metres; the last bin is open
@@ -93,14 +108,26 @@ def label_errors(data: Path) -> tuple[NDArray[np.float64], NDArray[np.float64], 
     return np.concatenate(errs), np.concatenate(rngs), np.concatenate(moving)
 
 
+INFERENCE = ("manifest", "refined")
+
+
+def model_under(run: Path, inference: str) -> tuple[RadarFlowNet, int]:
+    """The best checkpoint of ``run`` under an ``INFERENCE`` setting, and its step."""
+    model, ckpt = load_model(run)
+    if inference == "refined":
+        weights = model.state_dict()
+        model = build_model(refined_inference(model.config))
+        model.load_state_dict(weights)
+    return model.eval(), ckpt.step
+
+
 def model_errors(
-    run: Path, data: Path
+    model: RadarFlowNet, pairs: list[EvalPair]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-    """Per point of every pair under ``data``: the model's EPE, range, truly moving."""
-    model, _ = load_model(run)
+    """Per point of every pair: the model's EPE, range, truly moving."""
     predict = model_predictor(model)
     errs, rngs, moving = [], [], []
-    for pair in eval_pairs(find_logs(data)):
+    for pair in pairs:
         if not len(pair.pc1):
             continue
         flow = predict(pair).flow
@@ -126,6 +153,19 @@ def markdown(cells: list[Cell], bins: tuple[float, ...]) -> str:
     return "\n".join(lines)
 
 
+SUMMARY_HEAD = (
+    "| source | best step | EPE m | EPE static | EPE dyn | RTE m | RAE deg | mIoU |\n"
+    "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+)
+
+
+def summary_row(name: str, step: int | None, m: dict[str, float | int]) -> str:
+    """One ``--summary`` row from :class:`trainer.evaluation.EvalMetrics`'s dict."""
+    figures = ("epe_m", "epe_static_m", "epe_dynamic_m", "rte_m", "rae_deg", "miou")
+    body = " | ".join(f"{float(m[k]):.4f}" for k in figures)
+    return f"| {name} | {'' if step is None else step} | {body} |"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawTextHelpFormatter
@@ -134,15 +174,33 @@ def main() -> int:
     parser.add_argument("--compare", nargs="*", default=[], metavar="NAME=RUN")
     parser.add_argument("--no-labels", action="store_true", help="models only (no shards)")
     parser.add_argument("--bins", type=float, nargs="+", default=list(BINS))
+    parser.add_argument("--inference", nargs="+", choices=INFERENCE, default=["manifest"])
+    parser.add_argument("--summary", action="store_true", help="pooled figures, no bins")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     bins = tuple(args.bins)
+    pairs = eval_pairs(find_logs(args.data))
+    models = []
+    for spec in args.compare:
+        name, _, run = spec.partition("=")
+        for setting in args.inference:
+            label = name if len(args.inference) == 1 else f"{name} ({setting})"
+            models.append((label, *model_under(Path(run), setting)))
+    if args.summary:
+        rows: dict[str, tuple[int | None, dict[str, float | int]]] = {
+            n: (step, evaluate(model_predictor(m), pairs).to_dict()) for n, m, step in models
+        }
+        rows[BASELINE] = (None, evaluate(baseline_predictor(), pairs).to_dict())
+        if args.json:
+            print(json.dumps({n: {"best_step": s, **m} for n, (s, m) in rows.items()}, indent=1))
+        else:
+            print("\n".join([SUMMARY_HEAD, *(summary_row(n, s, m) for n, (s, m) in rows.items())]))
+        return 0
     cells: list[Cell] = []
     if not args.no_labels:
         cells += binned("VISC labels", *label_errors(args.data), bins)
-    for spec in args.compare:
-        name, _, run = spec.partition("=")
-        cells += binned(name, *model_errors(Path(run), args.data), bins)
+    for name, model, _ in models:
+        cells += binned(name, *model_errors(model, pairs), bins)
     if args.json:
         print(json.dumps([asdict(c) for c in cells], indent=1))
     else:

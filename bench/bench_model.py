@@ -5,13 +5,16 @@
     .venv/bin/python bench/bench_model.py --threads 4 --train-batch 16
     .venv/bin/python bench/bench_model.py --rigid-prior doppler   # default vs its Doppler prior
     .venv/bin/python bench/bench_model.py --rigid-prior checked   # default vs the checked prior
+    .venv/bin/python bench/bench_model.py --refined   # default vs issue 17's inference setting
 
 Today's default :class:`~radarflow.model.ModelConfig` is always measured. Any of ``--hidden``,
 ``--feat-dim``, ``--cost-k``, ``--local-k``, ``--encoder-k`` / ``--encoder-radius`` (one entry
 per encoder scale, so their length is the encoder's depth), ``--rigid-prior`` makes a candidate
-that differs from the default in those fields; both are timed in one run, interleaved repeat by
-repeat so that load from other processes falls on both alike, and the candidate/default ratios
-are printed.
+that differs from the default in those fields; ``--refined`` puts the candidate (the default
+when no other flag is given) under :func:`radarflow.model.refined_inference` (the
+Doppler-refined rigid fit and the checked-radial prior; same weights); both are timed in one
+run, interleaved repeat by repeat so that load from other processes falls on both alike, and the
+candidate/default ratios are printed.
 
 Inference: median wall time of one frame pair (batch 1) under ``torch.inference_mode``, after a
 warm-up, for each point count, and the median CPU time of the calling thread (which leaves out
@@ -36,7 +39,7 @@ from typing import Any
 import torch
 
 from radarflow.losses import SupervisionTargets, VISCObjective
-from radarflow.model import ModelConfig, build_model, count_parameters
+from radarflow.model import ModelConfig, build_model, count_parameters, refined_inference
 
 # Candidate flags: ModelConfig field -> (type, nargs).
 KNOBS: dict[str, tuple[type, str | None]] = {
@@ -154,14 +157,15 @@ def candidate(args: argparse.Namespace) -> ModelConfig | None:
         value = getattr(args, name)
         if value is not None:
             changes[name] = tuple(value) if nargs else value
-    if not changes:
+    if not changes and not args.refined:
         return None
     base = ModelConfig()
     if "encoder_k" in changes and "encoder_radius" not in changes:
         # A depth change without radii: continue the default's doubling radii.
         depth = len(changes["encoder_k"])
         changes["encoder_radius"] = tuple(base.encoder_radius[0] * 2**i for i in range(depth))
-    return dataclasses.replace(base, **changes)
+    config = dataclasses.replace(base, **changes)
+    return refined_inference(config) if args.refined else config
 
 
 def differences(config: ModelConfig) -> str:
@@ -187,6 +191,9 @@ def main() -> None:
         parser.add_argument(
             "--" + name.replace("_", "-"), type=kind, nargs=nargs, help="candidate's " + name
         )
+    parser.add_argument(
+        "--refined", action="store_true", help="candidate under issue 17's inference setting"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object only")
     args = parser.parse_args()
 

@@ -4,10 +4,11 @@ The edge agent imports this package alone for inference (DESIGN §2).
 """
 
 from radarflow.model.choice import checked_prior, choose_rigid, doppler_residual
-from radarflow.model.config import RIGID_PRIORS, SCHEMA_VERSION, ModelConfig
+from radarflow.model.config import RIGID_PRIORS, SCHEMA_VERSION, ModelConfig, refined_inference
 from radarflow.model.errors import ModelConfigError, ModelInputError
 from radarflow.model.features import POINT_FIELDS, normalize_points
 from radarflow.model.network import FlowOutput, RadarFlowNet, build_model, count_parameters
+from radarflow.model.refine import refine_rigid
 from radarflow.model.rigid import doppler_prior, rigid_fit, rigid_flow
 
 __all__ = [
@@ -26,6 +27,8 @@ __all__ = [
     "doppler_prior",
     "doppler_residual",
     "normalize_points",
+    "refine_rigid",
+    "refined_inference",
     "rigid_fit",
     "rigid_flow",
 ]

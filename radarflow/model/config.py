@@ -21,10 +21,20 @@ _TUPLE_FIELDS = {"encoder_k": int, "encoder_radius": float}
 #: The rigid motions the network can take (``ModelConfig.rigid_prior``).
 RIGID_PRIORS = ("none", "doppler", "checked", "checked-radial")
 
-# Fields added after schema 1's first manifests, written only when they differ from their
-# default: a default configuration's dict (and every manifest holding one) keeps its bytes, and
-# a manifest without them reads as the default, which is what it was trained as.
-_ADDED_FIELDS = frozenset({"rigid_prior", "frame_interval_s", "prior_margin", "doppler_static_mps"})
+# Fields added after schema 1's first manifests, with the value every manifest written before
+# them was trained as. Each is written only where it differs from that value, and a manifest
+# without it reads as that value: every earlier manifest keeps its bytes and its meaning, also
+# where a field's default moves later.
+_ADDED_FIELDS: dict[str, object] = {
+    "rigid_prior": "none",
+    "frame_interval_s": 0.1,
+    "prior_margin": 0.05,
+    "doppler_static_mps": 0.5,
+    "prior_in_training": True,
+    "doppler_refine": False,
+    "refine_sigma_m": 0.1,
+    "refine_sigma_mps": 0.25,
+}
 
 
 @dataclass(frozen=True)
@@ -71,6 +81,14 @@ class ModelConfig:
             training drives' 99th percentile is 0.026; docs/real-radar.md).
         doppler_static_mps: the checked priors only: a point with ``|v_r + d · v|`` below this
             under the chosen rigid motion is static whatever its static score (m/s; 0: off).
+        prior_in_training: whether the prior and the refinement also run in training mode
+            (``nn.Module.train()``; on, the default: as every manifest with a prior was
+            trained). Off: they run at inference only (validation and every deployed use),
+            and a training step is the plain network's.
+        doppler_refine: refine the rigid head's Kabsch fit jointly with the Doppler of the same
+            weighted points (:mod:`radarflow.model.refine`), before any prior's check.
+        refine_sigma_m: the refinement's scale of a point's flow residual, metres.
+        refine_sigma_mps: the refinement's scale of a point's Doppler residual, m/s.
     """
 
     xyz_scale: float = 10.0
@@ -89,6 +107,10 @@ class ModelConfig:
     frame_interval_s: float = 0.1
     prior_margin: float = 0.05
     doppler_static_mps: float = 0.5
+    prior_in_training: bool = True
+    doppler_refine: bool = False
+    refine_sigma_m: float = 0.1
+    refine_sigma_mps: float = 0.25
 
     def __post_init__(self) -> None:
         problems = []
@@ -112,6 +134,8 @@ class ModelConfig:
             problems.append("prior_margin must lie in [0, 1)")
         if not self.doppler_static_mps >= 0:
             problems.append("doppler_static_mps must be >= 0")
+        if not (self.refine_sigma_m > 0 and self.refine_sigma_mps > 0):
+            problems.append("refine_sigma_m and refine_sigma_mps must be positive")
         if problems:
             raise ModelConfigError(f"ModelConfig {self!r}: " + "; ".join(problems))
 
@@ -121,18 +145,22 @@ class ModelConfig:
         return max(*self.encoder_k, self.local_k)
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dict, with ``schema_version``; added fields only where not default."""
+        """A JSON-ready dict, with ``schema_version``; added fields only off their legacy value."""
         out: dict[str, Any] = {"schema_version": SCHEMA_VERSION}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if f.name in _ADDED_FIELDS and value == f.default:
+            if f.name in _ADDED_FIELDS and value == _ADDED_FIELDS[f.name]:
                 continue
             out[f.name] = list(value) if isinstance(value, tuple) else value
         return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ModelConfig:
-        """Rebuild from :meth:`to_dict`'s output; unknown keys or versions are refused."""
+        """Rebuild from :meth:`to_dict`'s output; unknown keys or versions are refused.
+
+        An added field the dict lacks takes its legacy value (what that manifest was trained as),
+        not today's default.
+        """
         values = dict(data)
         version = values.pop("schema_version", None)
         if version != SCHEMA_VERSION:
@@ -143,6 +171,8 @@ class ModelConfig:
         unknown = sorted(set(values) - known)
         if unknown:
             raise ModelConfigError(f"ModelConfig: unknown keys {unknown}")
+        for name, legacy in _ADDED_FIELDS.items():
+            values.setdefault(name, legacy)
         try:
             for name, kind in _TUPLE_FIELDS.items():
                 if name in values:
@@ -150,3 +180,18 @@ class ModelConfig:
             return cls(**values)
         except (TypeError, ValueError) as err:
             raise ModelConfigError(f"ModelConfig: cannot build from {dict(data)!r}") from err
+
+
+def refined_inference(config: ModelConfig) -> ModelConfig:
+    """``config`` with issue 17's inference setting: the Doppler-refined rigid fit and the
+    checked-radial prior, at inference only (training steps stay the plain network's).
+
+    Chosen on the realistic radar's validation drive (arterial-car s104) with the weights that
+    ``visc train flow`` trains at its defaults (BENCHMARKS, "Radar scene flow on the realistic
+    radar"): EPE 0.057 -> 0.021 m (oracle), 0.076 -> 0.037 (VISC), 0.055 -> 0.032 (self).
+    Training with the prior on did worse at equal steps (oracle, 300 steps: 0.047 against
+    0.034 m under this setting).
+    """
+    return dataclasses.replace(
+        config, rigid_prior="checked-radial", doppler_refine=True, prior_in_training=False
+    )

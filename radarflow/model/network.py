@@ -15,6 +15,10 @@ clouds ... sent to two heads to infer the radar rigid transformation and coarse 
    (``"checked-radial"``: a dynamic point's radial motion is the one its Doppler measures);
 5. points judged static (score above the threshold) take the rigid flow ``(R - I) p + t``.
 
+With ``ModelConfig.doppler_refine`` the rigid head's fit is refined jointly with the Doppler of
+its weighted points (:mod:`radarflow.model.refine`) before step 4's priors; with
+``prior_in_training`` off, the refinement and the prior run only in eval mode.
+
 Inputs may be padded to a bucket size; masks mark the real points and every neighbourhood,
 pooling and the Kabsch weights honour them. The module knows nothing about training.
 """
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -31,6 +36,7 @@ from radarflow.model.config import ModelConfig
 from radarflow.model.errors import ModelInputError
 from radarflow.model.features import normalize_points
 from radarflow.model.layers import CostVolume, SetConv, fill_invalid, knn
+from radarflow.model.refine import refine_rigid
 from radarflow.model.rigid import doppler_prior, rigid_fit, rigid_flow
 
 
@@ -114,6 +120,44 @@ def _checked(
     return R, t, chosen, moving, resid.abs() < cfg.doppler_static_mps
 
 
+def refined(
+    cfg: ModelConfig,
+    pc1: Tensor,
+    coarse: Tensor,
+    weights: Tensor,
+    mask1: Tensor,
+    R: Tensor,
+    t: Tensor,
+    dt: Tensor,
+) -> tuple[Tensor, Tensor]:
+    """The rigid head's ``(R, t)`` refined with the Doppler, per batch element (no gradient)."""
+    a = pc1.detach().to("cpu", torch.float64).numpy()
+    f = coarse.detach().to("cpu", torch.float64).numpy()
+    w = weights.detach().to("cpu", torch.float64).numpy()
+    k = mask1.detach().cpu().numpy()
+    Rn = R.detach().to("cpu", torch.float64).numpy()
+    tn = t.detach().to("cpu", torch.float64).numpy()
+    dts = dt.detach().to("cpu", torch.float64).numpy()
+    Rs, ts = [], []
+    for b in range(len(a)):
+        xyz = a[b][k[b], :3]
+        Rb, tb = refine_rigid(
+            xyz,
+            xyz + f[b][k[b]],
+            a[b][k[b], 3],
+            w[b][k[b]],
+            Rn[b],
+            tn[b],
+            float(dts[b]),
+            cfg.refine_sigma_m,
+            cfg.refine_sigma_mps,
+        )
+        Rs.append(Rb)
+        ts.append(tb)
+    R_out = torch.from_numpy(np.stack(Rs)).to(device=pc1.device, dtype=pc1.dtype)
+    return R_out, torch.from_numpy(np.stack(ts)).to(device=pc1.device, dtype=pc1.dtype)
+
+
 class RadarFlowNet(nn.Module):
     """The radar scene-flow network; build it with :func:`build_model`."""
 
@@ -181,23 +225,28 @@ class RadarFlowNet(nn.Module):
         logit = self.static_head(h)[..., 0] * real[..., 0]  # (B, L)
         score = torch.sigmoid(logit) * real[..., 0]  # (B, L)
 
-        # 4. Rigid head: weighted Kabsch on the static score (weights zero at padding), then,
-        # with the Doppler prior, the Doppler-plus-alignment transform of the clouds instead.
+        # 4. Rigid head: weighted Kabsch on the static score (weights zero at padding), refined
+        # with the Doppler where asked, then, with the Doppler prior, the Doppler-plus-alignment
+        # transform of the clouds instead.
         R, t = rigid_fit(xyz1, xyz1 + coarse, score + cfg.weight_floor, mask1_l)
-        rigid = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
         moving = coarse  # (B, L, 3), the flow of points judged dynamic
         is_static = score > cfg.static_threshold  # (B, L)
-        if cfg.rigid_prior != "none":
-            dt = torch.as_tensor(
-                cfg.frame_interval_s if interval is None else interval, dtype=torch.float64
-            ).expand(B)
-            p1, p2 = _pad(pc1, L), _pad(pc2, L)
+        prior = cfg.prior_in_training or not self.training
+        dt = torch.as_tensor(
+            cfg.frame_interval_s if interval is None else interval, dtype=torch.float64
+        ).expand(B)
+        p1 = _pad(pc1, L)
+        if cfg.doppler_refine and prior:
+            R, t = refined(cfg, p1, coarse, score + cfg.weight_floor, mask1_l, R, t, dt)
+        rigid = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
+        if cfg.rigid_prior != "none" and prior:
+            p2 = _pad(pc2, L)
             if cfg.rigid_prior == "doppler":
                 R, t = doppler_prior(p1, p2, mask1_l, mask[B:], dt)
-                prior = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
+                classical = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
                 # The coarse flow carries the network's own ego-motion; under the Doppler
                 # transform a dynamic point keeps only its motion relative to that.
-                moving, rigid = prior + coarse - rigid, prior
+                moving, rigid = classical + coarse - rigid, classical
             else:
                 R, t, rigid, moving, doppler_static = _checked(
                     cfg, p1, p2, mask1_l, mask[B:], dt, xyz1, real, coarse, rigid, R, t

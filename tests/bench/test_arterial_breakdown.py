@@ -4,12 +4,16 @@ each bin's share of the points."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
+import torch
 
+from radarflow.model import ModelConfig, build_model, refined_inference
 from tests.bench.modules import bench_module
+from trainer.training.checkpoint import save_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -47,3 +51,32 @@ def test_markdown_has_a_row_per_source_and_class(bench: ModuleType) -> None:
     assert len(rows) == 2 + 2 * 3
     assert rows[2] == "| a | all | 1.000 (50.0 %) | 2.000 (50.0 %) |"
     assert rows[4] == "| a | moving | 1.000 (50.0 %) | nan (0.0 %) |"
+
+
+def test_a_run_scored_refined_keeps_its_weights_under_the_refined_setting(
+    bench: ModuleType, tmp_path: Path
+) -> None:
+    config = ModelConfig(hidden=8, feat_dim=16, encoder_k=(4, 8), cost_k=8, local_k=4)
+    torch.manual_seed(0)
+    model = build_model(config)
+    manifest = {"model_config": config.to_dict(), "train_config": {}, "step": 7}
+    save_checkpoint(tmp_path, "best", model, torch.optim.Adam(model.parameters()), manifest)
+    plain, step = bench.model_under(tmp_path, "manifest")
+    refined, _ = bench.model_under(tmp_path, "refined")
+    assert step == 7
+    assert plain.config == config
+    assert refined.config == refined_inference(config)
+    for name, value in model.state_dict().items():
+        assert torch.equal(refined.state_dict()[name], value)
+    assert not refined.training
+
+
+def test_a_summary_row_prints_the_pooled_figures_in_table_order(bench: ModuleType) -> None:
+    m = {"epe_m": 0.05, "epe_static_m": 0.02, "epe_dynamic_m": 0.2, "rte_m": 0.01}
+    m |= {"rae_deg": 0.03, "miou": 0.8}
+    row = bench.summary_row("oracle (refined)", 1125, m)
+    assert (
+        row == "| oracle (refined) | 1125 | 0.0500 | 0.0200 | 0.2000 | 0.0100 | 0.0300 | 0.8000 |"
+    )
+    assert bench.summary_row("classical", None, m).startswith("| classical |  | 0.0500 |")
+    assert row.count("|") == bench.SUMMARY_HEAD.splitlines()[0].count("|")

@@ -78,6 +78,9 @@ def test_compensation_is_off_by_default_and_reports_what_it_found(offset_log: Dr
         if estimate.observable:
             assert abs(estimate.offset_ns - (20e6 if estimate is offsets.camera else 30e6)) < 2e6
     assert log.radar == offset_log.radar
+    # the radar's reference is the IMU, not the VIO's camera-clocked velocity: it is estimated
+    # whether or not the camera's offset is known
+    assert offsets.radar.samples > 0, offsets.radar.reason
     record = offsets.to_json()
     assert set(record) >= {"camera_imu", "radar_imu", "radar_camera_ms", "schema_version"}
 

@@ -8,8 +8,8 @@ For each drive and trait set (:data:`SETS`: ``clear``, ``lines``, ``gyro-bias``,
 writes the same bytes), then runs ``bench_odometry.py LOG --core -1 --json`` (the labeler's
 default odometry) in a child process twice: with the radar's Doppler and without
 (``VISC_LABELER__ODOMETRY__USE_DOPPLER=false``). Each row gives the VIO's start (its kind, the
-time of its first pose and that time less the first motion of the truth; a start before the
-first motion is a standstill start), VIO RTE and ATE, IMU-only ATE, and VIO RTE and ATE over
+time of its first pose and that time less the first motion of the truth, negative for a start
+before it), VIO RTE and ATE, IMU-only ATE, and VIO RTE and ATE over
 those of the clear drive of the same scenario, seed and Doppler setting. The child's CPU
 seconds are in the JSON (``cpu_s``). Held-out seeds are the default (urban-car 601,
 campus-drone 611): never used to tune anything.
@@ -60,7 +60,7 @@ class TraitRow:
     first_motion_s: float
     init_mode: str = "failed"
     vio_start_s: float | None = None
-    start_after_motion_s: float | None = None  # None: started before the first motion
+    start_after_motion_s: float | None = None  # negative: started before the first motion
     vio_rte_m: float | None = None
     vio_ate_m: float | None = None
     imu_ate_m: float | None = None
@@ -78,9 +78,9 @@ def first_motion_s(t_ns: np.ndarray, velocity: np.ndarray, start_ns: int) -> flo
     return (at - start_ns) / 1e9
 
 
-def start_after_motion(vio_start_s: float, motion_s: float) -> float | None:
-    """Seconds from the first motion to the VIO's first pose; None for a start before it."""
-    return None if vio_start_s < motion_s else round(vio_start_s - motion_s, 2)
+def start_after_motion(vio_start_s: float, motion_s: float) -> float:
+    """Seconds from the first motion to the VIO's first pose (negative: before it)."""
+    return round(vio_start_s - motion_s, 2)
 
 
 def with_clear_ratios(rows: list[TraitRow]) -> list[TraitRow]:
@@ -167,7 +167,7 @@ def markdown(rows: list[TraitRow]) -> str:
             failed = f"| {r.drive} | {r.traits} | {doppler} | **failed** ({error}) |"
             lines.append(failed + 5 * " – |")
             continue
-        after = "standstill" if r.start_after_motion_s is None else f"{r.start_after_motion_s:.2f}"
+        after = "–" if r.start_after_motion_s is None else f"{r.start_after_motion_s:+.2f}"
         ratio = "–" if r.rte_vs_clear is None else f"{r.rte_vs_clear:.2f} / {r.ate_vs_clear:.2f}"
         lines.append(
             f"| {r.drive} | {r.traits} | {doppler} "

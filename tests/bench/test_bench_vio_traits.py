@@ -31,10 +31,8 @@ def test_first_motion_is_the_first_truth_sample_faster_than_the_threshold(
     assert bench.first_motion_s(t, np.zeros_like(v), start) == pytest.approx(4.9)
 
 
-def test_a_start_before_the_first_motion_is_a_standstill_and_a_later_one_is_timed(
-    bench: ModuleType,
-) -> None:
-    assert bench.start_after_motion(0.0, 2.1) is None
+def test_a_start_is_timed_from_the_first_motion_negative_before_it(bench: ModuleType) -> None:
+    assert bench.start_after_motion(0.0, 2.1) == pytest.approx(-2.1)
     assert bench.start_after_motion(3.25, 2.1) == pytest.approx(1.15)
     assert bench.start_after_motion(0.0, 0.0) == pytest.approx(0.0)
 
@@ -43,7 +41,7 @@ def test_each_row_is_divided_by_the_clear_row_of_its_drive_and_doppler_setting(
     bench: ModuleType,
 ) -> None:
     def row(drive: str, traits: str, doppler: bool, rte: float, ate: float) -> object:
-        return bench.TraitRow(drive, traits, doppler, 2.0, "static", 0.0, None, rte, ate, 0.1)
+        return bench.TraitRow(drive, traits, doppler, 2.0, "static", 0.0, -2.0, rte, ate, 0.1)
 
     rows = [
         row("urban-car-601", "clear", True, 0.001, 0.02),
@@ -59,10 +57,10 @@ def test_each_row_is_divided_by_the_clear_row_of_its_drive_and_doppler_setting(
     assert out[4] == rows[4]  # no clear drive of its own: no ratio
     table = bench.markdown(out).splitlines()
     assert len(table) == 2 + len(rows)
-    assert "| urban-car-601 | lens | no | static, 0.00 s | standstill | 1.00 | 0.200 |" in table[5]
+    assert "| urban-car-601 | lens | no | static, 0.00 s | -2.00 | 1.00 | 0.200 |" in table[5]
     assert table[5].endswith("| 0.50 / 2.00 |")
     late = replace(out[4], init_mode="moving", vio_start_s=1.5, start_after_motion_s=1.5)
-    assert "| moving, 1.50 s | 1.50 |" in bench.markdown([late])
+    assert "| moving, 1.50 s | +1.50 |" in bench.markdown([late])
 
 
 def test_a_drive_that_cannot_start_is_a_failed_row_with_its_error(bench: ModuleType) -> None:

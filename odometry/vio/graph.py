@@ -24,7 +24,7 @@ from gtsam.symbol_shorthand import B, L, V, X
 
 from odometry.vio.params import VioParams
 from odometry.vio.records import FeatureFrame
-from odometry.vio.triangulation import triangulate_tracks
+from odometry.vio.triangulation import triangulate_indexed
 
 _LANDMARK_PRIOR_SIGMA_M = 1e3  # keeps a landmark determinate if all its views go bad
 
@@ -50,6 +50,7 @@ class VisualInertialGraph:
         lm.setMaxIterations(params.window_iterations)
         self.smoother = gtsam.BatchFixedLagSmoother(params.window_s, lm)
         self.all_factors = gtsam.NonlinearFactorGraph()
+        self.factors: list[gtsam.NonlinearFactor] = []  # all_factors' factors, in its order
         self.new_factors = gtsam.NonlinearFactorGraph()
         self.new_values = gtsam.Values()
         self.timestamps: dict[int, float] = {}
@@ -79,6 +80,7 @@ class VisualInertialGraph:
         if causal:
             self.new_factors.add(factor)
         self.all_factors.add(factor)
+        self.factors.append(factor)
 
     def insert(self, key: int, value: Any, t_s: float) -> None:
         """Queue a new variable stamped ``t_s`` (seconds since the first keyframe)."""
@@ -121,14 +123,7 @@ class VisualInertialGraph:
             if len(track.keys) >= p.min_track_length:
                 actions.append(track)
         trying = [a for a in actions if isinstance(a, _Track)]
-        cameras: dict[int, np.ndarray] = {}  # keyframe -> T_world_camera, once per keyframe
-        for t in trying:
-            for j in t.keys:
-                if j not in cameras:
-                    cameras[j] = poses[j] @ self.T_body_camera
-        views = [np.array([cameras[j] for j in t.keys]) for t in trying]
-        points = triangulate_tracks(views, [np.array(t.xy) for t in trying], p)
-        windowed = self._windowed(trying, views, points)
+        points, windowed = self._triangulated(trying, poses)
         tried = iter(zip(points, windowed, strict=True))
         for action in actions:
             if isinstance(action, _Track):
@@ -137,24 +132,43 @@ class VisualInertialGraph:
                 self._project(action[0], k, action[1], action[2])
         return used
 
-    def _windowed(
-        self, tracks: list[_Track], T_wc: list[np.ndarray], points: list[np.ndarray | None]
-    ) -> list[tuple[np.ndarray, bool]]:
-        """Per pending track: which of its views are still inside the causal window (and
-        after its last restart), and whether those alone triangulate well (only asked of the
-        tracks whose every view triangulated), all tracks solved together."""
+    def _triangulated(
+        self, tracks: list[_Track], poses: dict[int, np.ndarray]
+    ) -> tuple[list[np.ndarray | None], list[tuple[np.ndarray, bool]]]:
+        """Each pending track's triangulation from all its views (None: not well conditioned)
+        and which of its views are still inside the causal window (and after its last
+        restart), with whether those alone triangulate well (asked only of the tracks whose
+        every view triangulated). All tracks are solved together from one array of the
+        cameras of the keyframes they were seen from, each camera pose computed once."""
+        if not tracks:
+            return [], []
+        keys = np.array([j for t in tracks for j in t.keys])
+        frames = np.unique(keys)
+        cameras = np.array([poses[int(j)] @ self.T_body_camera for j in frames])
+        rows = np.searchsorted(frames, keys)
+        lengths = np.array([len(t.keys) for t in tracks])
+        xy = np.array([obs for t in tracks for obs in t.xy], float)
+        points = triangulate_indexed(cameras, rows, lengths, xy, self.params)
         oldest = max(self.now_s - 0.8 * self.params.window_s, self.causal_from_s)
-        recent = [np.array([self.key_times[k] >= oldest for k in t.keys]) for t in tracks]
-        ask = [i for i, r in enumerate(recent) if points[i] is not None and r.sum() >= 2]
-        xy = [np.array(tracks[i].xy)[recent[i]] for i in ask]
-        solved = triangulate_tracks([T_wc[i][recent[i]] for i in ask], xy, self.params)
+        recent_frames = np.array([self.key_times[int(j)] >= oldest for j in frames])
+        recent_views = recent_frames[rows]
+        track_of_view = np.repeat(np.arange(len(tracks)), lengths)
+        counts = np.bincount(track_of_view, weights=recent_views, minlength=len(tracks))
+        asked = np.array([p is not None for p in points]) & (counts >= 2)
+        ask = np.flatnonzero(asked)
+        take = asked[track_of_view] & recent_views
+        solved = triangulate_indexed(
+            cameras, rows[take], counts[ask].astype(int), xy[take], self.params
+        )
         good = [False] * len(tracks)
         for i, point in zip(ask, solved, strict=True):
             good[i] = point is not None
-        return list(zip(recent, good, strict=True))
+        ends = np.cumsum(lengths).tolist()
+        recent = [recent_views[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+        return points, list(zip(recent, good, strict=True))
 
     def _project(self, landmark: int, k: int, xy: np.ndarray, causal: bool) -> None:
-        self.landmark_factors.setdefault(landmark, []).append(self.all_factors.size())
+        self.landmark_factors.setdefault(landmark, []).append(len(self.factors))
         self.landmark_views.setdefault(landmark, []).append((k, np.asarray(xy, float)))
         self.add(
             gtsam.GenericProjectionFactorCal3_S2(
@@ -187,7 +201,7 @@ class VisualInertialGraph:
         if causal:
             self.insert(L(j), point, self.now_s)
         self.values.insert(L(j), point)
-        self.landmark_factors[j] = [self.all_factors.size()]
+        self.landmark_factors[j] = [len(self.factors)]
         self.add(gtsam.PriorFactorPoint3(L(j), point, self.landmark_prior), causal)
         for k, obs, inside in zip(track.keys, track.xy, recent, strict=True):
             self._project(j, k, obs, causal and bool(inside))
@@ -242,16 +256,16 @@ class VisualInertialGraph:
         many landmarks were left out. A landmark on a moving object or a mistracked feature
         would otherwise pull the whole solution."""
         drop: set[int] = set()
-        limit = self.params.outlier_threshold
-        errors = self.reprojection_errors(values)
+        ids, counts, errors = self._errors(values)
+        medians = group_medians(counts, errors)
+        kept = dict(zip(ids, (medians <= self.params.outlier_threshold).tolist(), strict=True))
         for j, idx in self.landmark_factors.items():
-            errs = errors.get(j, np.zeros(0))
-            if not len(errs) or not np.isfinite(errs).all() or np.median(errs) > limit:
+            if not kept.get(j, False):  # no views, a view not finite, or a bad median
                 drop.update(idx)
         graph = gtsam.NonlinearFactorGraph()
-        for i in range(self.all_factors.size()):
+        for i, factor in enumerate(self.factors):
             if i not in drop:
-                graph.add(self.all_factors.at(i))
+                graph.add(factor)
         for record in self.velocity_records:
             graph.add(_velocity_prior(*record, values.atPose3(X(record[0])).rotation().matrix()))
         removed = sum(1 for idx in self.landmark_factors.values() if idx[0] in drop)
@@ -261,11 +275,17 @@ class VisualInertialGraph:
         """Per landmark, the norm of each of its projection factors' error at ``values`` (in
         the order of ``landmark_views``), as gtsam's factors give it: a point at or behind a
         camera errs by ``2√2`` (their cheirality value), computed for all views at once."""
+        ids, counts, err = self._errors(values)
+        return dict(zip(ids, np.split(err, np.cumsum(counts)[:-1]), strict=True))
+
+    def _errors(self, values: gtsam.Values) -> tuple[list[int], np.ndarray, np.ndarray]:
+        """:meth:`reprojection_errors` flat: the landmarks with views, how many each has, and
+        every view's error, landmark after landmark."""
         ids = [j for j, views in self.landmark_views.items() if views]
         if not ids:
-            return {}
+            return [], np.zeros(0, int), np.zeros(0)
         views = [self.landmark_views[j] for j in ids]
-        counts = [len(v) for v in views]
+        counts = np.array([len(v) for v in views])
         frames = np.array([k for v in views for k, _ in v])
         xy = np.array([obs for v in views for _, obs in v])
         points = np.array([values.atPoint3(L(j)) for j in ids])
@@ -278,8 +298,7 @@ class VisualInertialGraph:
         z = local[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             err = np.linalg.norm(local[:, :2] / z[:, None] - xy, axis=1)
-        err = np.where(z > 0, err, 2.0 * np.sqrt(2.0))
-        return dict(zip(ids, np.split(err, np.cumsum(counts)[:-1]), strict=True))
+        return ids, counts, np.where(z > 0, err, 2.0 * np.sqrt(2.0))
 
     def retriangulated(self, values: gtsam.Values) -> gtsam.Values:
         """``values`` with every landmark re-triangulated from the poses in ``values`` where it
@@ -289,11 +308,18 @@ class VisualInertialGraph:
         only reproject badly at the sweep's poses."""
         out = gtsam.Values(values)
         kept = [j for j in self.landmark_views if out.exists(L(j))]
-        frames = {k for j in kept for k, _ in self.landmark_views[j]}
-        T_wc = {k: values.atPose3(X(k)).matrix() @ self.T_body_camera for k in frames}
-        cameras = [np.array([T_wc[k] for k, _ in self.landmark_views[j]]) for j in kept]
-        xy = [np.array([obs for _, obs in self.landmark_views[j]]) for j in kept]
-        for j, point in zip(kept, triangulate_tracks(cameras, xy, self.params), strict=True):
+        if not kept:
+            return out
+        keys = np.array([k for j in kept for k, _ in self.landmark_views[j]])
+        frames = np.unique(keys)
+        cameras = np.array(
+            [values.atPose3(X(int(k))).matrix() @ self.T_body_camera for k in frames]
+        )
+        lengths = np.array([len(self.landmark_views[j]) for j in kept])
+        xy = np.array([obs for j in kept for _, obs in self.landmark_views[j]])
+        rows = np.searchsorted(frames, keys)
+        points = triangulate_indexed(cameras, rows, lengths, xy, self.params)
+        for j, point in zip(kept, points, strict=True):
             if point is not None:
                 out.update(L(j), point)
         return out
@@ -325,6 +351,20 @@ class VisualInertialGraph:
         values.insert(B(k), bias)
         stamps = {X(k): t_s, V(k): t_s, B(k): t_s}
         self.smoother.update(graph, values, stamps)  # type: ignore[arg-type]
+
+
+def group_medians(counts: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The median of each group of ``values`` (groups of ``counts`` consecutive entries, each
+    at least one), ``inf`` where a group holds a value that is not finite: ``np.median``'s
+    value for every finite group (the middle entry, or the mean of the two middle ones),
+    every group at once."""
+    counts = np.asarray(counts)
+    group = np.repeat(np.arange(len(counts)), counts)
+    finite = np.bincount(group, weights=~np.isfinite(values), minlength=len(counts)) == 0
+    ordered = values[np.lexsort((values, group))]
+    first = np.cumsum(counts) - counts
+    low, high = ordered[first + (counts - 1) // 2], ordered[first + counts // 2]
+    return np.where(finite, (low + high) / 2, np.inf)
 
 
 def _velocity_prior(

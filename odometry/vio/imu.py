@@ -60,6 +60,7 @@ class ImuStream:
         self.gyro = imu.gyro[keep][first]
         dt = np.diff(self.t_ns)
         self.period_ns = int(np.median(dt))
+        self._since_start = (self.t_ns - self.t_ns[0]).astype(np.float64)  # for interpolation
 
     @property
     def start_ns(self) -> int:
@@ -88,9 +89,11 @@ class ImuStream:
         hi = np.searchsorted(self.t_ns, t1_ns, side="left")
         cuts = np.concatenate([[t0_ns], self.t_ns[lo:hi], [t1_ns]]).astype(np.int64)
         rel = (cuts - self.t_ns[0]).astype(np.float64)
-        base = (self.t_ns - self.t_ns[0]).astype(np.float64)
-        acc = np.stack([np.interp(rel, base, self.accel[:, i]) for i in range(3)], -1)
-        gyr = np.stack([np.interp(rel, base, self.gyro[:, i]) for i in range(3)], -1)
+        # the samples that bracket the cuts are enough: np.interp gives the same bytes
+        near = slice(lo - 1, hi + 1)
+        base, accel, gyro = self._since_start[near], self.accel[near], self.gyro[near]
+        acc = np.stack([np.interp(rel, base, accel[:, i]) for i in range(3)], -1)
+        gyr = np.stack([np.interp(rel, base, gyro[:, i]) for i in range(3)], -1)
         dt = np.diff(cuts) * 1e-9
         keep = dt > 0
         acc_mid = 0.5 * (acc[1:] + acc[:-1])

@@ -35,13 +35,32 @@ def triangulate_tracks(
     padding views count for nothing (the same bytes as the track alone)."""
     if not len(xy):
         return []
+    cameras = np.concatenate([np.asarray(t, float).reshape(-1, 4, 4) for t in T_world_camera])
     lengths = np.array([len(views) for views in xy])
+    flat_xy = np.concatenate([np.asarray(v, float).reshape(-1, 2) for v in xy])
+    return triangulate_indexed(cameras, np.arange(len(cameras)), lengths, flat_xy, params)
+
+
+def triangulate_indexed(
+    cameras: np.ndarray,
+    rows: np.ndarray,
+    lengths: np.ndarray,
+    xy: np.ndarray,
+    params: VioParams,
+) -> list[np.ndarray | None]:
+    """:func:`triangulate_tracks` of tracks given flat: track ``i``'s views are the next
+    ``lengths[i]`` entries of ``rows`` (indices into ``cameras`` (K, 4, 4)) and of ``xy``
+    (N, 2), tracks one after another. Tracks that share keyframes share their cameras, so
+    no per-track array is built (the same bytes as :func:`triangulate_tracks`)."""
+    if not len(lengths):
+        return []
+    lengths = np.asarray(lengths)
     n = int(lengths.max())
     valid = np.arange(n)[None, :] >= (n - lengths)[:, None]  # (m, n): real views at the end
-    T = np.repeat(np.repeat(np.eye(4)[None, None], len(xy), axis=0), n, axis=1)
-    T[valid] = np.concatenate([np.asarray(t, float).reshape(-1, 4, 4) for t in T_world_camera])
-    obs = np.zeros((len(xy), n, 2))
-    obs[valid] = np.concatenate([np.asarray(v, float).reshape(-1, 2) for v in xy])
+    T = np.repeat(np.repeat(np.eye(4)[None, None], len(lengths), axis=0), n, axis=1)
+    T[valid] = cameras[rows]
+    obs = np.zeros((len(lengths), n, 2))
+    obs[valid] = xy
     points, ok = triangulate_many(T, obs, params, valid)
     return [point if good else None for point, good in zip(points, ok, strict=True)]
 

@@ -8,7 +8,7 @@ import numpy as np
 from gtsam.symbol_shorthand import L, X
 
 from odometry.vio import FeatureFrame, VioParams
-from odometry.vio.graph import VisualInertialGraph
+from odometry.vio.graph import VisualInertialGraph, group_medians
 from shared.geometry import se3_inv, transform_points
 from tests.labeler.synthetic import T_BODY_CAMERA
 
@@ -87,3 +87,20 @@ def test_reprojection_errors_are_the_projection_factors_errors() -> None:
     limit = graph.params.outlier_threshold
     assert dropped == sum(np.median(e) > limit for e in errors.values())
     assert 1 <= dropped < 4  # the one behind the cameras among them
+
+
+def test_group_medians_are_numpys_medians_and_inf_where_not_finite() -> None:
+    rng = np.random.default_rng(11)
+    counts = rng.integers(1, 9, 300)  # odd and even groups, single views
+    values = rng.exponential(0.01, int(counts.sum()))
+    values[rng.integers(0, len(values), 20)] = 2.0 * np.sqrt(2.0)  # behind a camera
+    values[5] = np.nan
+    values[-1] = np.inf
+    groups = np.split(values, np.cumsum(counts)[:-1])
+    got = group_medians(counts, values)
+    for g, m in zip(groups, got, strict=True):
+        if np.isfinite(g).all():
+            assert m == np.median(g)
+        else:
+            assert m == np.inf
+    assert np.isinf(got).sum() == 2

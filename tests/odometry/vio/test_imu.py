@@ -55,6 +55,32 @@ def test_interval_outside_the_imu_span_is_an_input_error() -> None:
         stream.pieces(stream.start_ns - 1, stream.end_ns)
 
 
+def test_pieces_interpolate_as_over_the_whole_series() -> None:
+    """Integration steps built from the samples around an interval are, to the byte, those
+    interpolated over the whole series: at sample times, between them, at the series' ends,
+    an empty interval."""
+    rng = np.random.default_rng(2)
+    t = np.cumsum(rng.integers(2_000_000, 8_000_000, 400)).astype(np.int64)
+    stream = ImuStream(ImuSeries(t, rng.normal(0, 3, (400, 3)), rng.normal(0, 0.5, (400, 3))))
+    base = (t - t[0]).astype(np.float64)
+    inner = [(int(t[5]), int(t[40])), (int(t[5]) + 1, int(t[40]) - 1), (int(t[100]),) * 2]
+    cases = [(int(t[0]), int(t[-1])), (int(t[0]), int(t[3]) + 7), *inner]
+    starts, spans = rng.integers(t[0], t[300], 50), t[:50] - t[0]  # spans from 0 to ~0.25 s
+    cases += [(int(a), int(a + b)) for a, b in zip(starts, spans, strict=True)]
+    for t0, t1 in cases:
+        lo = np.searchsorted(t, t0, side="right")
+        hi = np.searchsorted(t, t1, side="left")
+        cuts = np.concatenate([[t0], t[lo:hi], [t1]]).astype(np.int64)
+        rel = (cuts - t[0]).astype(np.float64)
+        acc = np.stack([np.interp(rel, base, stream.accel[:, i]) for i in range(3)], -1)
+        gyr = np.stack([np.interp(rel, base, stream.gyro[:, i]) for i in range(3)], -1)
+        keep = np.diff(cuts) > 0
+        dt, a, g = stream.pieces(t0, t1)
+        np.testing.assert_array_equal(dt, (np.diff(cuts) * 1e-9)[keep])
+        np.testing.assert_array_equal(a, (0.5 * (acc[1:] + acc[:-1]))[keep])
+        np.testing.assert_array_equal(g, (0.5 * (gyr[1:] + gyr[:-1]))[keep])
+
+
 def test_stream_rejects_backwards_time_and_too_few_samples() -> None:
     with pytest.raises(VioInputError, match="at least 2"):
         ImuStream(ImuSeries.empty())

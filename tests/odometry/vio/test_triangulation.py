@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from odometry.vio.params import VioParams
-from odometry.vio.triangulation import triangulate, triangulate_many, triangulate_tracks
+from odometry.vio.triangulation import (
+    triangulate,
+    triangulate_indexed,
+    triangulate_many,
+    triangulate_tracks,
+)
 
 
 def _cameras(centres: np.ndarray) -> np.ndarray:
@@ -78,3 +83,35 @@ def test_padding_views_count_for_nothing() -> None:
     np.testing.assert_array_equal(got, alone)
     _, ok_unmasked = triangulate_many(padded_T, padded_xy, params)
     assert not ok_unmasked[0]  # the same views, counted, would refuse the track
+
+
+def test_tracks_given_by_shared_camera_rows_match_tracks_given_alone() -> None:
+    """Tracks that index one array of keyframe cameras (as the graph passes them) get the
+    same bytes and verdicts as the same tracks with their own camera arrays."""
+    rng = np.random.default_rng(5)
+    params = VioParams()
+    keyframes = _cameras(np.column_stack([np.linspace(0, 2.0, 12), np.zeros((12, 2))]))
+    rows, views, cameras = [], [], []
+    for i in range(30):
+        n = 3 + i % 5
+        start = int(rng.integers(0, 12 - n + 1))
+        idx = np.arange(start, start + n)
+        point = rng.uniform([-5, -2, 2], [5, 2, 80])
+        xy = _views(keyframes[idx], point) + rng.normal(0, 0.004 * (i % 4 == 0), (n, 2))
+        rows.append(idx)
+        views.append(xy)
+        cameras.append(keyframes[idx])
+    lengths = np.array([len(r) for r in rows])
+    indexed = triangulate_indexed(
+        keyframes, np.concatenate(rows), lengths, np.concatenate(views), params
+    )
+    alone = triangulate_tracks(cameras, views, params)
+    assert sum(p is None for p in alone) not in (0, len(alone))  # both outcomes exercised
+    for a, b in zip(indexed, alone, strict=True):
+        assert (a is None) == (b is None)
+        if a is not None and b is not None:
+            np.testing.assert_array_equal(a, b)
+    assert (
+        triangulate_indexed(keyframes, np.zeros(0, int), np.zeros(0, int), np.zeros((0, 2)), params)
+        == []
+    )

@@ -74,6 +74,12 @@ class LossConfig:
         opt_normalisation: units of L_opt's errors: ``"metric"`` (pixel error × depth / focal
             length, metres²; the default, docs/training.md), ``"focal"`` or ``"pixels"``.
         self_supervised: L_self's weights and constants.
+        dyn_needs_optical: L_dyn only on the points that also have an optical-flow target (the
+            camera saw and tracked them); the others' dynamic flow, from Doppler and range
+            alone, is left to L_self. Off by default (and absent from a manifest while off).
+            On the realistic radar's validation drive (arterial-car s104, VISC, 300 steps,
+            seed 0, scored under ``radarflow.model.refined_inference``) it took the moving-point
+            EPE 0.168 -> 0.132 m (BENCHMARKS, realistic radar).
     """
 
     lambda_opt: float = 0.1
@@ -82,6 +88,7 @@ class LossConfig:
     min_depth: float = 0.1
     opt_normalisation: OpticalNormalisation = "metric"
     self_supervised: SelfSupervisedConfig = field(default_factory=SelfSupervisedConfig)
+    dyn_needs_optical: bool = False
 
     def __post_init__(self) -> None:
         if min(self.lambda_opt, self.trans_weight, self.seg_weight) < 0 or self.min_depth <= 0:
@@ -90,8 +97,12 @@ class LossConfig:
             raise LossConfigError(f"{self!r}: opt_normalisation not in {OPTICAL_NORMALISATIONS}")
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dict with ``schema_version``."""
-        return {"schema_version": SCHEMA_VERSION, **dataclasses.asdict(self)}
+        """A JSON-ready dict with ``schema_version``; ``dyn_needs_optical`` only when on (a
+        default configuration keeps its bytes)."""
+        out = {"schema_version": SCHEMA_VERSION, **dataclasses.asdict(self)}
+        if not self.dyn_needs_optical:
+            del out["dyn_needs_optical"]
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> LossConfig:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor, nn
 
 from radarflow.losses.config import LossConfig
@@ -68,6 +69,11 @@ class FlowLoss(nn.Module):
         zero = flow.new_zeros(())
         dyn = zero
         if dyn_flow is not None and dyn_selected is not None:
+            if self.config.dyn_needs_optical:
+                seen = (
+                    torch.zeros_like(dyn_selected) if optical_selected is None else optical_selected
+                )
+                dyn_selected = dyn_selected & seen
             dyn = self.dynamic(coarse_flow, dyn_flow, dyn_selected, weights)
         opt = zero
         if optical_flow is not None and optical_selected is not None:

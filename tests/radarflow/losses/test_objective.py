@@ -153,3 +153,45 @@ def test_bad_loss_configs_are_refused(data: dict[str, object]) -> None:
     with pytest.raises(LossConfigError) as info:
         LossConfig.from_dict(data)
     assert isinstance(info.value, ConfigError)
+
+
+def test_l_dyn_that_needs_optical_flow_leaves_out_the_movers_the_camera_did_not_track() -> None:
+    scene = make_scene(batch=2, seed=3)
+    xyz1, xyz2 = scene.pc1[..., :3], scene.pc2[..., :3]
+    target, ok = _optical(xyz1, scene.flow)
+    seen = scene.dynamic & ok
+    seen[:, ::2] = False  # every other point loses its optical-flow target
+    coarse = scene.flow + 0.1 * torch.randn_like(scene.flow)
+    common = {
+        "flow": scene.flow,
+        "coarse_flow": coarse,
+        "pc1": xyz1,
+        "pc2": xyz2,
+        "radial_velocity": scene.pc1[..., 3],
+        "dt": scene.dt,
+        "dyn_flow": scene.flow,
+        "optical_flow": target,
+        "optical_selected": seen,
+        "K": K,
+        "T_cam_radar": T_CAM_RADAR,
+    }
+    needs = FlowLoss(LossConfig(dyn_needs_optical=True))
+    plain = FlowLoss()
+    assert seen.any()
+    assert (scene.dynamic & ~seen).any()
+    only_seen = plain(**common, dyn_selected=seen).terms["dyn"]
+    every = plain(**common, dyn_selected=scene.dynamic).terms["dyn"]
+    assert needs(**common, dyn_selected=scene.dynamic).terms["dyn"].item() == pytest.approx(
+        only_seen.item(), rel=1e-6
+    )
+    assert every.item() != pytest.approx(only_seen.item(), rel=1e-3)
+    no_camera = {**common, "optical_flow": None, "optical_selected": None}
+    assert needs(**no_camera, dyn_selected=scene.dynamic).terms["dyn"].item() == 0.0
+
+
+def test_dyn_needs_optical_is_written_only_when_on() -> None:
+    assert "dyn_needs_optical" not in LossConfig().to_dict()
+    on = LossConfig(dyn_needs_optical=True)
+    assert on.to_dict()["dyn_needs_optical"] is True
+    assert LossConfig.from_dict(json.loads(json.dumps(on.to_dict()))) == on
+    assert LossConfig.from_dict(LossConfig().to_dict()) == LossConfig()

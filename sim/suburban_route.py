@@ -20,18 +20,21 @@ LEAD_OUT = 250.0  # path beyond the ego's end: road and traffic ahead stay in vi
 START_STILL_S = 2.0
 SPEED_RANGE = (5.0, 15.0)  # m/s, cruise speeds (issue 17: real drives at 5-15 m/s)
 STOP_SHARE = 0.15
+STOP_HOLD = (2.0, 5.0)  # s
 
 
 @dataclass(frozen=True)
 class RouteSpeeds:
     """How the ego drives a route: cruise speeds, share of legs ending in a stop, acceleration.
 
-    Speeds in m/s, the acceleration bound in m/s².
+    Speeds in m/s, the acceleration bound in m/s², ``stop_hold`` the range of a stop's length
+    in seconds (drawn uniformly).
     """
 
     cruise: tuple[float, float] = SPEED_RANGE
     stop_share: float = STOP_SHARE
     accel: float = 1.8
+    stop_hold: tuple[float, float] = STOP_HOLD
 
 
 #: ``suburban-car``'s drive.
@@ -53,7 +56,7 @@ def _profile(rng: np.random.Generator, seconds: float, speeds: RouteSpeeds) -> P
     prof.hold(START_STILL_S)
     while prof.t < seconds + 3.0:
         if prof.v > 4.0 and rng.random() < speeds.stop_share:
-            prof.change(0.0).hold(float(rng.uniform(2.0, 5.0)))
+            prof.change(0.0).hold(float(rng.uniform(*speeds.stop_hold)))
         prof.change(float(rng.uniform(*speeds.cruise))).hold(float(rng.uniform(2.0, 7.0)))
     return prof
 

@@ -14,7 +14,7 @@ from sim import make_config, simulate_drive
 from sim.arterial import ARTERIAL_SPEEDS
 from sim.arterial_radar import ARTERIAL_RADAR_CHANGES
 from sim.config import SCENARIOS, SUBURBAN_RADAR
-from sim.radar import REAL
+from sim.radar import GHOST, REAL
 from sim.suburban_route import START_STILL_S, plan_suburban
 
 NOISE_FREE = {
@@ -35,15 +35,46 @@ def test_the_scenario_is_registered_with_its_own_radar_and_given_fields_win() ->
     assert make_config(scenario="suburban-car").radar.model_dump().items() >= SUBURBAN_RADAR.items()
 
 
-def test_the_ego_cruises_without_stopping_after_its_start() -> None:
-    route = plan_suburban(np.random.default_rng(5), 60.0, ARTERIAL_SPEEDS)
-    t = np.arange(0.0, 60.0, 0.1)
-    _, v, a, _ = route.profile.evaluate(t)
-    assert (v[t < START_STILL_S] == 0.0).all()
-    moving = t > START_STILL_S + 6.0  # once up to speed (1.8 m/s² from rest)
-    assert v[moving].min() >= ARTERIAL_SPEEDS.cruise[0] - 1e-9
-    assert v.max() <= ARTERIAL_SPEEDS.cruise[1] + 1e-9
-    assert np.abs(a).max() <= ARTERIAL_SPEEDS.accel + 1e-6
+def _standing_runs(v: np.ndarray, dt: float) -> list[float]:
+    """Lengths (s) of the runs of standing samples that start and end inside ``v``."""
+    still = np.concatenate([[False], v < 0.05, [False]]).astype(np.int8)
+    starts, ends = np.flatnonzero(np.diff(still) == 1), np.flatnonzero(np.diff(still) == -1)
+    return [(b - a) * dt for a, b in zip(starts, ends, strict=True) if a > 0 and b < len(v)]
+
+
+def test_the_ego_stands_as_long_as_the_wltc_medium_phase_over_long_drives() -> None:
+    dt, shares, stops = 0.1, [], []
+    for seed in range(200):
+        route = plan_suburban(np.random.default_rng(seed), 600.0, ARTERIAL_SPEEDS)
+        t = np.arange(START_STILL_S + dt, 600.0, dt)
+        _, v, a, _ = route.profile.evaluate(t)
+        shares.append(float(np.mean(v < 0.05)))
+        stops += _standing_runs(v, dt)
+        assert v.max() <= ARTERIAL_SPEEDS.cruise[1] + 1e-9
+        assert np.abs(a).max() <= ARTERIAL_SPEEDS.accel + 1e-6
+    # WLTC class 3b medium phase: 49 of 434 s standing; 200 drives give it within 0.004 (1 sd)
+    assert abs(np.mean(shares) - 49 / 434) < 0.015
+    lo, hi = ARTERIAL_SPEEDS.stop_hold
+    assert len(stops) > 100
+    # a stop is its hold plus the last and first instants of the speed changes around it
+    assert min(stops) >= lo - 1e-9
+    assert max(stops) <= hi + 1.0
+
+
+def test_the_ego_slows_below_its_cruise_speeds_only_to_stop_or_start() -> None:
+    t = np.arange(0.0, 600.0, 0.1)
+    slow_seen = 0
+    for seed in range(20):
+        route = plan_suburban(np.random.default_rng(seed), 600.0, ARTERIAL_SPEEDS)
+        _, v, _, _ = route.profile.evaluate(t)
+        assert (v[t < START_STILL_S] == 0.0).all()
+        standing = t[v < 0.05]
+        # the longest change to or from a stop: 16.5 m/s at 2.5 m/s² braking, 12.4 s
+        slow = t[(v < ARTERIAL_SPEEDS.cruise[0]) & (v >= 0.05)]
+        gaps = np.abs(slow[:, None] - standing[None, :]).min(axis=1)
+        assert gaps.max() <= 12.5
+        slow_seen += len(slow)
+    assert slow_seen > 0
 
 
 def _drive(out: Path, seed: int) -> tuple[Path, Path]:
@@ -91,3 +122,20 @@ def test_noise_free_points_stay_inside_the_sensors_field_of_view_and_range(
     assert r.max() <= c.max_range_m + c.range_resolution_m + 0.01  # a range twin, one cell on
     assert np.abs(az).max() <= c.fov_azimuth_deg + 0.1
     assert np.abs(el - c.elevation_boresight_deg).max() <= c.fov_elevation_deg + 0.2
+
+
+def test_a_quarter_of_strong_detections_return_by_the_road_below_the_ground(
+    arterial: tuple[Path, Path],
+) -> None:
+    truth = load_truth(arterial[1])
+    offsets, kind = truth["radar_offsets"], truth["radar_kind"]
+    pts = truth["radar_points"][:, :3].astype(np.float64)
+    ghosts = 0
+    for k in range(truth.radar_frames):
+        rows = np.arange(offsets[k], offsets[k + 1])
+        mirrored = rows[kind[rows] == GHOST]
+        T = truth["radar_pose"][k]
+        z_world = pts[mirrored] @ T[2, :3] + T[2, 3]
+        assert (z_world < 0.0).all()  # the suburban road is the plane z = 0
+        ghosts += len(mirrored)
+    assert ghosts >= 5 * truth.radar_frames  # at the former 3 %: 36 in these 20 frames

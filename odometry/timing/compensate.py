@@ -61,6 +61,7 @@ def estimate_time_offsets(log: DriveLog, settings: OdometrySettings) -> TimeOffs
         raise OdometryInputError(str(err)) from err
     bound = settings.time_offsets.bound_ms * 1e6
     max_std = settings.time_offsets.max_std_ms * 1e6
+    radar_max_std = settings.time_offsets.radar_max_std_ms * 1e6
     images, period_ns = log_images(log)
     frames = track_images(
         images, calibration, settings.vio.keyframe_interval_s, settings.tracker, None, source,
@@ -82,7 +83,7 @@ def estimate_time_offsets(log: DriveLog, settings: OdometrySettings) -> TimeOffs
         evidence = radar_evidence(log.radar, log.imu, calibration)
         radar = estimate_radar_offset(
             np.array([f.t_ns for f in log.radar], np.int64), evidence.ego, vio, log.imu,
-            calibration.T_body_radar, bound, max_std, settings.doppler_sigma_floor,
+            calibration.T_body_radar, bound, radar_max_std, settings.doppler_sigma_floor,
             gravity=settings.vio.imu.gravity,
         )  # fmt: skip
     return TimeOffsets(camera, radar)

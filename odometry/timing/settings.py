@@ -27,6 +27,14 @@ class TimeOffsetSettings(BaseModel):
     max_std_ms: float = Field(
         1.0,
         gt=0,
-        description="an estimate whose standard error is above this is not applied (too little "
-        "rotation for the camera, too little acceleration for the radar)",
+        description="a camera-IMU estimate whose standard error is above this is not applied "
+        "(too little rotation)",
+    )
+    radar_max_std_ms: float = Field(
+        4.0,
+        gt=0,
+        description="a radar-IMU estimate whose standard error is above this is not applied (too "
+        "little change of acceleration); its own limit: the radar's standard error is a "
+        "conservative block estimate, 1.4-3.4 ms on the development drones whose errors were "
+        "within 1.71 ms, and their labels need the radar's offset applied",
     )

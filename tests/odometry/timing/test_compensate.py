@@ -15,6 +15,7 @@ from odometry.timing import (
     TimeOffsetSettings,
     apply_time_offsets,
     compensate_time_offsets,
+    estimate_time_offsets,
 )
 from shared.labels import read_shard
 from shared.logs import DriveLog, read_log
@@ -83,6 +84,18 @@ def test_compensation_is_off_by_default_and_reports_what_it_found(offset_log: Dr
     assert offsets.radar.samples > 0, offsets.radar.reason
     record = offsets.to_json()
     assert set(record) >= {"camera_imu", "radar_imu", "radar_camera_ms", "schema_version"}
+
+
+def test_each_sensor_is_judged_by_its_own_standard_error_limit(offset_log: DriveLog) -> None:
+    strict = TimeOffsetSettings(enabled=True, max_std_ms=1e-3, radar_max_std_ms=1e3)
+    offsets = estimate_time_offsets(offset_log, OdometrySettings(time_offsets=strict))
+    assert not offsets.camera.observable
+    assert offsets.camera.reason
+    # the 4 s drive's radar estimate has a standard error far above the camera's 1 µs limit,
+    # yet within its own: it is applied
+    assert offsets.radar.observable, offsets.radar.reason
+    assert offsets.radar.std_ns > strict.max_std_ms * 1e6
+    assert TimeOffsetSettings().radar_max_std_ms > TimeOffsetSettings().max_std_ms
 
 
 def test_visc_label_compensates_when_enabled_and_says_what_it_applied(

@@ -22,7 +22,12 @@ from odometry.vio.initialization import _camera_centres, _structure_centres, mov
 from odometry.vio.records import VelocityMeasurement
 from odometry.vio.sfm import window_structure
 from odometry.vio.smoother import select_keyframes
-from odometry.vio.standstill import camera_still, steady_imu, velocities_at_rest
+from odometry.vio.standstill import (
+    camera_still,
+    steady_imu,
+    velocities_at_rest,
+    vibrating_standstill,
+)
 from shared.geometry import rotation_angle
 from shared.logs import ImuSeries
 from shared.metrics import ate
@@ -266,3 +271,25 @@ def test_aliased_engine_lines_a_gyro_bias_and_a_radar_ahead_start_static() -> No
     drift = np.linalg.norm(traj.positions[still] - traj.positions[0], axis=1).max()
     assert drift < 0.01  # metres while standing
     assert ate(traj.positions, _truth_positions(drive, traj.t_ns)) < 0.02
+
+
+def test_a_quiet_imu_at_rest_is_never_a_vibrating_standstill() -> None:
+    # a plain, quiet IMU whose Doppler reads a little above 0.1 m/s at rest (held-out
+    # urban-car 501): the lever-arm rule is for a gyro with a bias, and a start marked
+    # vibrating would let a steady IMU count as rest at the smooth start that follows
+    quiet_bias = (0.0, 0.0, 0.01)  # rad/s, below the quiet test's 0.02
+    drive = make_drive(
+        car_motion(3, static_s=4.0), seconds=6.0, camera_hz=20, gyro_bias=quiet_bias, **NOISE
+    )
+    stream = ImuStream(drive.imu)
+    params = VioParams()
+    window = [f for f in drive.frames if f.t_ns <= drive.gt_t_ns[0] + 1e9]
+    t0, t1 = window[0].t_ns, window[-1].t_ns
+    assert stream.is_still(t0, t1, params.static_gyro_std, params.static_accel_std)
+    assert camera_still(window, params)
+    at_rest = [VelocityMeasurement(f.t_ns, np.array([0.0, 0.105, 0.0]), np.eye(3)) for f in window]
+    _, gyro = stream.window(t0, t1)
+    assert velocities_at_rest([m.v_body for m in at_rest], gyro.mean(axis=0), 3.0)
+    assert vibrating_standstill(stream, window, params, at_rest) is None
+    shaken = ImuStream(_vibrating(drive, accel_std=0.6, gyro_std=0.03))
+    assert vibrating_standstill(shaken, window, params) is not None

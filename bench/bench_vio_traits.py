@@ -196,11 +196,13 @@ def main() -> None:
     )
     parser.add_argument("--sets", nargs="+", choices=list(SETS), default=list(SETS))
     parser.add_argument("--seconds", type=float, default=20.0)
-    parser.add_argument("--no-doppler-only", action="store_true", help="skip the Doppler runs")
+    parser.add_argument(
+        "--doppler", choices=["both", "yes", "no"], default="both", help="which runs (both)"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     drives = args.drive or [("urban-car", 601), ("campus-drone", 611)]
-    dopplers = (False,) if args.no_doppler_only else (True, False)
+    dopplers = {"both": (True, False), "yes": (True,), "no": (False,)}[args.doppler]
     rows = []
     for scenario, seed in drives:
         for name in args.sets:

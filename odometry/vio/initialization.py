@@ -7,15 +7,12 @@ that vibrates, whose mean rate is then the gyro bias.
 Moving start, VINS-style. The gyro bias comes first (``window_gyro_bias``): up-to-scale
 structure from vision alone (``odometry.vio.sfm``) and the bias that makes the gyro's rotations
 agree with its rotations (``odometry.vio.gyro_bias``). With the bias-corrected gyro rotations
-trusted, the camera path follows up to scale from the bearings alone: with ``d_kj`` the unit
-bearing of landmark ``j`` in keyframe ``k`` (body-0 frame), ``d_kj × (L_j − ĉ_k) = 0`` is linear
-in the centres ``ĉ`` and landmarks ``L``; the landmarks are eliminated and the centres are the
-null vector (reweighted by 1/depth² so the residuals are angles). Where that solve is ambiguous
-at every window length (a second translation direction nearly as cheap: a drone along a
-corridor, or shaken by rotor lines), the path is the window's visual structure instead (its
-essential-matrix/PnP centres; ``camera_path="structure"``).
-The IMU then ties scale ``s``, the first velocity ``v0`` and gravity ``g0`` to it:
-``s ĉ_k = v0 t_k + ½ g0 t_k² + Δp_k + (ΔR_k − I) t_bc``, with body-velocity measurements
+trusted, the camera path follows up to scale from
+the bearings alone: with ``d_kj`` the unit bearing of landmark ``j`` in keyframe ``k`` (body-0
+frame), ``d_kj × (L_j − ĉ_k) = 0`` is linear in the centres ``ĉ`` and landmarks ``L``; the
+landmarks are eliminated and the centres are the null vector (reweighted by 1/depth² so the
+residuals are angles). The IMU then ties scale ``s``, the first velocity ``v0`` and gravity ``g0``
+to it: ``s ĉ_k = v0 t_k + ½ g0 t_k² + Δp_k + (ΔR_k − I) t_bc``, with body-velocity measurements
 (radar Doppler) adding ``v0 + g0 t_k = ΔR_k v_k − Δv_k``. When the vehicle accelerates little,
 the scale from this closed form is weak (a constant acceleration is indistinguishable from a
 tilt of gravity), so the window is re-solved by a visual-inertial bundle adjustment from several
@@ -27,7 +24,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import gtsam
 import numpy as np
@@ -44,7 +41,6 @@ if TYPE_CHECKING:
     from odometry.vio.prior import PriorSigmas
 
 __all__ = [
-    "CameraPath",
     "InitialState",
     "feature_motion",
     "moving_state",
@@ -54,8 +50,6 @@ __all__ = [
     "window_gyro_bias",
 ]
 
-#: where a moving start's up-to-scale camera path comes from (:func:`moving_state`)
-CameraPath = Literal["bearings", "structure"]
 _MAX_INIT_LANDMARKS = 60
 #: starting speeds (m/s) of the window refinement when the closed-form scale is unreliable
 _SPEED_HYPOTHESES_MS = (2.0, 6.0, 15.0, 0.7)
@@ -166,12 +160,9 @@ def moving_state(
     params: VioParams,
     velocities: Sequence[VelocityMeasurement] = (),
     gyro_bias: np.ndarray | None = None,
-    camera_path: CameraPath = "bearings",
 ) -> InitialState | None:
     """Align the keyframes ``indices`` (a window) with the IMU, preintegrated about
-    ``gyro_bias`` (None: zero); None when ill-conditioned. ``camera_path`` is where the up-to-scale
-    camera path comes from: the bearings with the gyro's rotations, or the window's visual
-    structure (for windows whose bearing solve is ambiguous)."""
+    ``gyro_bias`` (None: zero); None when ill-conditioned."""
     if len(indices) < 4:
         return None
     frames = [keyframes[i] for i in indices]
@@ -190,10 +181,7 @@ def moving_state(
     Rk, dpk, dvk, t = np.array(R), np.array(dp), np.array(dv), np.array(tk)
     R_bc, t_bc = T_body_camera[:3, :3], T_body_camera[:3, 3]
 
-    if camera_path == "bearings":
-        centres = _camera_centres(frames, Rk @ R_bc, params.min_track_length)
-    else:
-        centres = _structure_centres(frames, R_bc, params.moving_init_min_parallax)
+    centres = _camera_centres(frames, Rk @ R_bc, params.min_track_length)
     if centres is None:
         return None
     # IMU: s ĉ_k = v0 t_k + ½ g0 t_k² + Δp_k + (ΔR_k − I) t_bc  (camera centre, body-0 frame)
@@ -322,29 +310,6 @@ def _camera_centres(
         scale = np.median(np.abs(depth))
         weight = 1.0 / np.maximum(np.abs(depth) / scale, 0.05) ** 2
     return c
-
-
-def _structure_centres(
-    frames: Sequence[FeatureFrame], R_body_camera: np.ndarray, min_parallax: float
-) -> np.ndarray | None:
-    """Camera centres (K, 3) up to scale (``ĉ_0 = 0``, unit path) from the window's visual
-    structure (``odometry.vio.sfm``: essential matrix, triangulation, PnP), in body-0 axes.
-
-    The bearing solve of :func:`_camera_centres` needs its null vector well separated (no
-    second direction nearly as cheap); a drone flying along a corridor, or a camera shaken by
-    rotor lines, often does not give that, while the structure, placed frame by frame, still
-    does. Where both work the bearing solve is the better start (it uses every track with the
-    gyro's rotations), so this is the second choice. None when the structure fails or the path
-    is too short to carry a scale."""
-    structure = window_structure(frames, min_parallax)
-    if structure is None:
-        return None
-    c = structure.c_k @ R_body_camera.T
-    c = c - c[0]
-    path = float(np.linalg.norm(np.diff(c, axis=0), axis=1).sum())
-    if not np.isfinite(path) or path < 1e-9:
-        return None
-    return c / path
 
 
 def _reduced_system(

@@ -27,7 +27,6 @@ from odometry.vio.errors import InitializationError, VioInputError
 from odometry.vio.graph import VisualInertialGraph
 from odometry.vio.imu import ImuStream, preintegration_params
 from odometry.vio.initialization import (
-    CameraPath,
     InitialState,
     moving_state,
     static_start,
@@ -420,26 +419,22 @@ def _moving_start(
     while it fails up to ``max_init_window_s``. VINS-style: the gyro bias comes first from the
     window's visual rotations; a small one is what the zero-bias alignment always absorbed (and
     within the structure's own error), so it is used only above ``moving_init_min_gyro_bias``
-    (a real, uncalibrated gyro). The camera path comes from the bearings first, at every
-    length; only where they fail at all of them, from the window's visual structure (a drone
-    along a corridor, or shaken by rotor lines, leaves the bearing solve ambiguous)."""
+    (a real, uncalibrated gyro)."""
     t = np.array([f.t_ns for f in keyframes], np.int64)
-    paths: tuple[CameraPath, ...] = ("bearings", "structure")
-    for path in paths:
-        length = params.moving_init_window_s
-        while length <= params.max_init_window_s + 1e-9:
-            idx = [j for j in range(i, len(t)) if t[j] <= t[i] + int(length * 1e9)]
-            bias = window_gyro_bias(stream, keyframes, idx, T_body_camera, params)
-            if bias is not None and np.linalg.norm(bias) <= params.moving_init_min_gyro_bias:
-                bias = None
-            state = moving_state(
-                stream, pim_params, keyframes, idx, T_body_camera, params, velocities, bias, path
-            )
-            if state is not None:
-                return state
-            if idx[-1] == len(t) - 1:
-                break
-            length *= 2
+    length = params.moving_init_window_s
+    while length <= params.max_init_window_s + 1e-9:
+        idx = [j for j in range(i, len(t)) if t[j] <= t[i] + int(length * 1e9)]
+        bias = window_gyro_bias(stream, keyframes, idx, T_body_camera, params)
+        if bias is not None and np.linalg.norm(bias) <= params.moving_init_min_gyro_bias:
+            bias = None
+        state = moving_state(
+            stream, pim_params, keyframes, idx, T_body_camera, params, velocities, bias
+        )
+        if state is not None:
+            return state
+        if idx[-1] == len(t) - 1:
+            break
+        length *= 2
     return None
 
 

@@ -17,8 +17,6 @@ from odometry.vio import (
     estimate_trajectory,
 )
 from odometry.vio.gyro_bias import gyro_bias_from_rotations
-from odometry.vio.imu import preintegration_params
-from odometry.vio.initialization import _camera_centres, _structure_centres, moving_state
 from odometry.vio.records import VelocityMeasurement
 from odometry.vio.sfm import window_structure
 from odometry.vio.smoother import select_keyframes
@@ -173,37 +171,6 @@ def test_structure_rotations_give_the_gyro_bias() -> None:
     bias, rms = gyro_bias_from_rotations(ImuStream(drive.imu), frames, structure.R_c0_ck, R_bc)
     assert np.abs(bias - BIAS).max() < 5e-3  # from vision alone; the smoother refines it
     assert rms < 0.01
-
-
-def test_a_window_whose_bearing_solve_is_ambiguous_starts_from_its_visual_structure() -> None:
-    # drone seed 0's first 3 s: the bearings with the gyro's rotations leave two translation
-    # directions nearly as cheap, so that solve refuses; the essential-matrix/PnP structure
-    # still places every frame, and the alignment and window refinement start from it (the
-    # smoother's second choice, after the bearings at every window length)
-    drive = make_drive(
-        drone_motion(0), seconds=3.0, camera_hz=10, max_features=40, gyro_bias=BIAS, **NOISE
-    )
-    frames, stream = drive.frames, ImuStream(drive.imu)
-    R_bc, t_bc = drive.T_body_camera[:3, :3], drive.T_body_camera[:3, 3]
-    rotations = np.einsum("ij,njk->nik", drive.gt_poses[0, :3, :3].T, drive.gt_poses[:, :3, :3])
-    assert _camera_centres(frames, rotations @ R_bc, FAST.min_track_length) is None
-    centres = _structure_centres(frames, R_bc, FAST.moving_init_min_parallax)
-    assert centres is not None
-    camera = np.einsum("nij,j->ni", drive.gt_poses[:, :3, :3], t_bc) + drive.gt_poses[:, :3, 3]
-    truth = (camera - camera[0]) @ drive.gt_poses[0, :3, :3]  # body-0 axes
-    scale = float(np.sum(truth * centres) / np.sum(centres * centres))
-    path = float(np.linalg.norm(np.diff(truth, axis=0), axis=1).sum())
-    assert np.linalg.norm(scale * centres - truth, axis=1).max() < 0.03 * path
-    pim = preintegration_params(FAST.imu)
-    window = list(range(len(frames)))
-    args = (stream, pim, frames, window, drive.T_body_camera, FAST, (), np.array(BIAS))
-    assert moving_state(*args) is None  # from the bearings
-    state = moving_state(*args, camera_path="structure")
-    assert state is not None
-    assert state.mode == "moving"
-    assert ate(state.T_world_body[:, :3, 3], drive.gt_poses[:, :3, 3]) < 0.01 * path
-    speed = np.linalg.norm(state.velocity, axis=1).mean()
-    assert speed == pytest.approx(np.linalg.norm(drive.gt_v, axis=1).mean(), rel=0.05)
 
 
 def test_start_is_searched_for_beyond_the_first_20_seconds() -> None:

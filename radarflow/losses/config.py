@@ -79,7 +79,8 @@ class LossConfig:
             alone, is left to L_self. Off by default (and absent from a manifest while off).
             On the realistic radar's validation drive (arterial-car s104, VISC, 300 steps,
             seed 0, scored under ``radarflow.model.refined_inference``) it took the moving-point
-            EPE 0.168 -> 0.132 m (BENCHMARKS, realistic radar).
+            EPE 0.168 -> 0.132 m; on urban-car's s104 the same runs got worse (0.302 -> 0.318
+            m), so it stays off (BENCHMARKS, realistic radar).
     """
 
     lambda_opt: float = 0.1

@@ -12,10 +12,11 @@ the VIO's, and the best ratio two independent errors of those sizes could fuse t
 ``odo / √(vio² + odo²)``. ``--doppler`` also runs the causal VIO with the radar's Doppler.
 ``--lag S`` is stage (b)'s fixed lag (default ``odometry.pipeline.causal.CAUSAL_LAG_S``; 0:
 none, each fused position from the data up to its keyframe's time): each row gives it as
-``lag_s`` with the latency it had (``lag_median_s``: the median time from a keyframe to the
-solve its state was taken from), the ratio at lag 0 from the same VIO run
-(``fused_lag0_over_vio``) and the fixed-lag VIO's own positions over the published ones
-(``vio_lagged_over_vio``: what the lag alone gives the VIO).
+``lag_s`` with the causal window's length (``window_s``, the lag where it is longer than
+``VioParams.window_s``; ``window_keyframes``: the keyframes it holds) and the latency it had
+(``lag_median_s``: the median time from a keyframe to the solve its state was taken from),
+the ratio at lag 0 from the same VIO run (``fused_lag0_over_vio``) and the fixed-lag VIO's own
+positions over the published ones (``vio_lagged_over_vio``: what the lag alone gives the VIO).
 
 ``--calibrate CAL.mcap...`` fits stage (b) for the causal VIO on calibration drives (never
 held-out ones), per Doppler mode (``--doppler``: both) at the ``--lag`` given: the velocity
@@ -85,6 +86,8 @@ def table_rows(path: Path, odometer: Any, doppler: bool, lag_s: float) -> dict[s
         "log": str(path),
         "doppler": doppler,
         "lag_s": lag_s,
+        "window_s": settings.vio.window_s,
+        "window_keyframes": _window_keyframes(result.vio.t_ns, settings.vio.window_s),
         "lag_median_s": round(latency / 1e9, 3),
         "path_m": round(metrics["vio"].path_m, 1),
         "methods": {k: metrics[k].to_dict() for k in METHODS},
@@ -103,6 +106,12 @@ def table_rows(path: Path, odometer: Any, doppler: bool, lag_s: float) -> dict[s
         "init_mode": result.vio.init_mode,
         "seconds": round(time.perf_counter() - tic, 1),
     }
+
+
+def _window_keyframes(t_ns: np.ndarray, window_s: float) -> int:
+    """The median number of keyframes a causal window of ``window_s`` holds."""
+    ends = np.searchsorted(t_ns, t_ns + round(window_s * 1e9), side="right")
+    return int(np.median((ends - np.arange(len(t_ns)))[ends < len(t_ns)]))
 
 
 def calibration_runs(

@@ -45,10 +45,13 @@ from shared.logs import ImuSeries
 # sets the VIO step variance of the per-frame confidence.
 CAUSAL_STEP_VARIANCE_SCALES = {False: 17.2, True: 2.6}  # use_doppler -> multiplier of W
 # The fixed lag stage (b) runs with by default (s): the causal window's length
-# (VioParams.window_s), so each keyframe's state is the window's last solve before it leaves
-# (no longer lag exists). Chosen on calibration drives only: fused/VIO fell with every lag
-# tried, 0.5 to 1.0 s, and was flat beyond (BENCHMARKS.md, "Causal odometry (the paper's
-# Table III)"); 0 stays available (causal_settings(..., lag_s=0.0)).
+# (VioParams.window_s, 1 s: 11 keyframes at 10 Hz), so each keyframe's state is the window's
+# last solve before it leaves. Chosen on calibration drives only: fused/VIO fell with every lag
+# tried, 0.5 to 1.0 s, and was flat beyond. A longer lag lengthens the causal window with it
+# (causal_settings): 1.5 s (16 keyframes) has its own fit and is no default, as on the
+# calibration drives its worst fused/VIO without Doppler was no lower (0.472 against 0.465;
+# better on the cars, worse on the drones; 2 s: 0.609) (BENCHMARKS.md, "Causal odometry (the
+# paper's Table III)"); 0 stays available (causal_settings(..., lag_s=0.0)).
 CAUSAL_LAG_S = 1.0
 # Stage (b)'s two constants per Doppler mode and lag (s), for its forward (causal) filter,
 # fitted against ground truth on calibration drives only (car 13 and drone 23, clear and with
@@ -63,12 +66,16 @@ CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {  # (use_doppler, lag_s) -> m/s
     (True, 0.0): 0.0067,
     (False, 1.0): 0.0122,
     (True, 1.0): 0.0048,
+    (False, 1.5): 0.0127,
+    (True, 1.5): 0.0043,
 }
 CAUSAL_POSITION_SIGMA_M = {  # (use_doppler, lag_s) -> m
     (False, 0.0): 0.2,
     (True, 0.0): 0.01,
     (False, 1.0): 0.2,
     (True, 1.0): 0.05,
+    (False, 1.5): 1.0,
+    (True, 1.5): 0.3,
 }
 
 
@@ -86,11 +93,15 @@ def causal_settings(
     """``settings`` with a causal fixed-lag VIO (one window solve per keyframe, each keyframe
     as solved at its own time) and its stage (b) step variance; ``use_doppler`` False drops
     the radar's velocity factors (the paper's visual-inertial VIO); ``lag_s`` above 0 also
-    records each keyframe as re-solved up to that lag later, which stage (b) then uses."""
+    records each keyframe as re-solved up to that lag later, which stage (b) then uses. The
+    causal window is ``settings.vio.window_s`` or, for a longer lag, the lag (a keyframe
+    leaves the window after its length, so no longer lag exists); the hindsight labeler's
+    window is untouched."""
     vio = settings.vio.model_copy(
         update={
             "causal_output": True,
             "causal_lag_s": lag_s,
+            "window_s": max(settings.vio.window_s, lag_s),
             "update_every": 1,
             "final_batch_iterations": 0,
             "retriangulation_passes": 0,

@@ -54,6 +54,22 @@ def test_causal_settings_make_a_fixed_lag_vio_and_keep_the_rest() -> None:
     assert not base.vio.causal_output  # the labeler's own VIO keeps its hindsight
 
 
+def test_a_lag_longer_than_the_window_lengthens_the_causal_window_only(
+    sim_log: tuple[Path, Path],
+) -> None:
+    base = OdometrySettings()
+    assert causal_settings(base, lag_s=0.5).vio.window_s == base.vio.window_s
+    long = causal_settings(base, use_doppler=False, lag_s=base.vio.window_s + 1.0)
+    assert long.vio.window_s == long.vio.causal_lag_s == base.vio.window_s + 1.0
+    assert OdometrySettings().vio.window_s == base.vio.window_s  # the labeler's stays
+    vio = run_odometry(read_log(sim_log[0]), long).vio
+    assert vio.lagged is not None
+    latency_s = (vio.lagged.solved_ns - vio.t_ns) / 1e9
+    # re-solved later than the default window keeps a keyframe, never later than the lag
+    assert latency_s.max() > base.vio.window_s + 0.05
+    assert latency_s.max() <= long.vio.causal_lag_s + 0.002
+
+
 def test_causal_eval_has_todays_keys_and_differs_from_the_hindsight_vio(
     sim_log: tuple[Path, Path], capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -214,4 +230,4 @@ def test_a_lag_without_its_own_fit_takes_the_nearest_fitted_lags_constants() -> 
     assert fitted_constant(table, False, 3.0) == 2.0
     assert fitted_constant(table, True, 1.0) == 3.0
     assert set(VELOCITY_SIGMAS) == set(POSITION_SIGMAS)
-    assert {lag for _, lag in VELOCITY_SIGMAS} == {0.0, CAUSAL_LAG_S}
+    assert {lag for _, lag in VELOCITY_SIGMAS} == {0.0, CAUSAL_LAG_S, 1.5}

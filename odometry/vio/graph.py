@@ -15,6 +15,7 @@ estimate of every variable as it leaves the window, for the hindsight solve of t
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -49,8 +50,7 @@ class VisualInertialGraph:
         lm = gtsam.LevenbergMarquardtParams()
         lm.setMaxIterations(params.window_iterations)
         self.smoother = gtsam.BatchFixedLagSmoother(params.window_s, lm)
-        self.all_factors = gtsam.NonlinearFactorGraph()
-        self.factors: list[gtsam.NonlinearFactor] = []  # all_factors' factors, in its order
+        self.factors: list[gtsam.NonlinearFactor] = []  # every factor ever added, in order
         self.new_factors = gtsam.NonlinearFactorGraph()
         self.new_values = gtsam.Values()
         self.timestamps: dict[int, float] = {}
@@ -69,7 +69,7 @@ class VisualInertialGraph:
         self.feature_noise = gtsam.noiseModel.Robust.Create(huber, base)
         self.landmark_prior = gtsam.noiseModel.Isotropic.Sigma(3, _LANDMARK_PRIOR_SIGMA_M)
         self.tracks: dict[int, _Track] = {}
-        self.landmark_factors: dict[int, list[int]] = {}  # landmark -> indices in all_factors
+        self.landmark_factors: dict[int, list[int]] = {}  # landmark -> indices in factors
         self.landmark_views: dict[int, list[tuple[int, np.ndarray]]] = {}  # -> (keyframe, xy)
         self.velocity_records: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         self.n_landmarks = 0
@@ -79,7 +79,6 @@ class VisualInertialGraph:
         """Queue a factor for the whole-log solve and, if ``causal``, for the next window step."""
         if causal:
             self.new_factors.add(factor)
-        self.all_factors.add(factor)
         self.factors.append(factor)
 
     def insert(self, key: int, value: Any, t_s: float) -> None:
@@ -143,9 +142,7 @@ class VisualInertialGraph:
         if not tracks:
             return [], []
         keys = np.array([j for t in tracks for j in t.keys])
-        frames = np.unique(keys)
-        cameras = np.array([poses[int(j)] @ self.T_body_camera for j in frames])
-        rows = np.searchsorted(frames, keys)
+        frames, cameras, rows = self._cameras(keys, lambda j: poses[j])
         lengths = np.array([len(t.keys) for t in tracks])
         xy = np.array([obs for t in tracks for obs in t.xy], float)
         points = triangulate_indexed(cameras, rows, lengths, xy, self.params)
@@ -311,18 +308,23 @@ class VisualInertialGraph:
         if not kept:
             return out
         keys = np.array([k for j in kept for k, _ in self.landmark_views[j]])
-        frames = np.unique(keys)
-        cameras = np.array(
-            [values.atPose3(X(int(k))).matrix() @ self.T_body_camera for k in frames]
-        )
+        _, cameras, rows = self._cameras(keys, lambda k: values.atPose3(X(k)).matrix())
         lengths = np.array([len(self.landmark_views[j]) for j in kept])
         xy = np.array([obs for j in kept for _, obs in self.landmark_views[j]])
-        rows = np.searchsorted(frames, keys)
         points = triangulate_indexed(cameras, rows, lengths, xy, self.params)
         for j, point in zip(kept, points, strict=True):
             if point is not None:
                 out.update(L(j), point)
         return out
+
+    def _cameras(
+        self, keys: np.ndarray, T_world_body: Callable[[int], np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The distinct keyframes of ``keys`` (sorted), their ``T_world_camera`` (each computed
+        once) and each key's row in them: the flat camera array of :func:`triangulate_indexed`."""
+        frames = np.unique(keys)
+        cameras = np.array([T_world_body(int(k)) @ self.T_body_camera for k in frames])
+        return frames, cameras, np.searchsorted(frames, keys)
 
     def _restart(self) -> None:
 

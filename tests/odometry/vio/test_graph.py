@@ -78,7 +78,7 @@ def test_reprojection_errors_are_the_projection_factors_errors() -> None:
     errors = graph.reprojection_errors(values)
     assert sorted(errors) == [0, 1, 2, 3]
     for j, idx in graph.landmark_factors.items():
-        factors = [graph.all_factors.at(i) for i in idx[1:]]
+        factors = [graph.factors[i] for i in idx[1:]]
         want = [np.linalg.norm(f.unwhitenedError(values)) for f in factors]  # type: ignore[attr-defined]
         np.testing.assert_allclose(errors[j], want, rtol=1e-9, atol=1e-12)
     assert np.allclose(errors[3], 2.0 * np.sqrt(2.0))

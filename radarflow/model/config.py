@@ -21,6 +21,9 @@ _TUPLE_FIELDS = {"encoder_k": int, "encoder_radius": float}
 #: The rigid motions the network can take (``ModelConfig.rigid_prior``).
 RIGID_PRIORS = ("none", "doppler", "checked", "checked-radial")
 
+#: The named inference settings (:func:`with_inference`; ``visc train flow --inference``).
+INFERENCES = ("plain", "refined")
+
 # Fields added after schema 1's first manifests, with the value every manifest written before
 # them was trained as. Each is written only where it differs from that value, and a manifest
 # without it reads as that value: every earlier manifest keeps its bytes and its meaning, also
@@ -195,3 +198,29 @@ def refined_inference(config: ModelConfig) -> ModelConfig:
     return dataclasses.replace(
         config, rigid_prior="checked-radial", doppler_refine=True, prior_in_training=False
     )
+
+
+def plain_inference(config: ModelConfig) -> ModelConfig:
+    """``config`` with the network's own rigid fit and no prior or refinement: the setting of
+    every manifest written before the refined one (its manifest keeps those legacy bytes)."""
+    return dataclasses.replace(
+        config, rigid_prior="none", doppler_refine=False, prior_in_training=True
+    )
+
+
+def with_inference(config: ModelConfig, name: str) -> ModelConfig:
+    """``config`` under the named inference setting (one of :data:`INFERENCES`)."""
+    if name == "plain":
+        return plain_inference(config)
+    if name == "refined":
+        return refined_inference(config)
+    raise ModelConfigError(f"inference {name!r} is not one of {INFERENCES}")
+
+
+def inference_name(config: ModelConfig) -> str:
+    """Which named setting ``config`` is under: ``plain``, ``refined``, or ``custom`` (any other
+    combination of the prior, the refinement and ``prior_in_training``)."""
+    for name in INFERENCES:
+        if with_inference(config, name) == config:
+            return name
+    return "custom"

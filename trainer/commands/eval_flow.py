@@ -6,6 +6,8 @@ scores several, with the classical radar baseline (Doppler ego-velocity + rigid 
 in the same run. ``--out DIR`` writes ``eval.json`` and ``eval.md``. ``--figure OUT.png`` (with
 ``--model``) draws one pair from above, frame 1 warped by the prediction and by the truth
 (``--pair K``: the K-th pair of the data folder; default the pair with the most moving points).
+``--inference plain|refined`` scores the same weights under another inference setting than the
+one their manifest carries (``manifest``, the default).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import json
 import sys
 from pathlib import Path
 
+from radarflow.model import INFERENCES, RadarFlowNet, build_model, inference_name, with_inference
 from shared.cli import fail
 from trainer.data import find_logs
 from trainer.evaluation import (
@@ -46,6 +49,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--out", type=Path, help="write eval.json and eval.md here")
     p.add_argument("--figure", type=Path, help="with --model: draw one pair to this PNG")
     p.add_argument("--pair", type=int, help="--figure: pair index (default: most movers)")
+    p.add_argument(
+        "--inference",
+        choices=("manifest", *INFERENCES),
+        default="manifest",
+        help="score every model under this inference setting (default: its manifest's)",
+    )
     p.set_defaults(func=run)
 
 
@@ -61,6 +70,15 @@ def _models(args: argparse.Namespace) -> list[tuple[str, Path]]:
     return out
 
 
+def _under(model: RadarFlowNet, inference: str) -> RadarFlowNet:
+    """``model`` (the same weights) under ``inference``; itself for ``manifest``."""
+    if inference == "manifest":
+        return model
+    out = build_model(with_inference(model.config, inference))
+    out.load_state_dict(model.state_dict())
+    return out.eval()
+
+
 def _figure(args: argparse.Namespace, pairs: list[EvalPair]) -> int:
     if args.model is None:
         raise fail("eval flow: --figure needs --model")
@@ -68,6 +86,7 @@ def _figure(args: argparse.Namespace, pairs: list[EvalPair]) -> int:
     if not 0 <= k < len(pairs):
         raise fail(f"eval flow: --pair {k} is not in 0..{len(pairs) - 1}")
     model, ckpt = load_model(args.model)
+    model = _under(model, args.inference)
     prediction = model_predictor(model, args.device)(pairs[k])
     name = str(ckpt.manifest["train_config"]["supervision"])
     print(flow_figure(pairs[k], prediction, args.figure, name))
@@ -84,10 +103,12 @@ def run(args: argparse.Namespace) -> int:
     meta: dict[str, object] = {"data": str(args.data), "models": {}}
     for name, where in models:
         model, ckpt = load_model(where)
+        model = _under(model, args.inference)
         meta["models"][name] = {  # type: ignore[index]
             "checkpoint": str(ckpt.path),
             "step": ckpt.step,
             "supervision": ckpt.manifest["train_config"]["supervision"],
+            "inference": inference_name(model.config),
         }
         rows.append((name, evaluate(model_predictor(model, args.device), pairs)))
     with_baseline = args.compare is not None and not args.no_baseline

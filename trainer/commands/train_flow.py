@@ -3,9 +3,14 @@
 ``visc train flow --data DIR --supervision {visc,self,depth,oracle} --out RUN [--steps N |
 --epochs E | --patience P --min-delta D --min-steps N --max-steps N --max-minutes M]
 [--batch-size B] [--lr LR] [--seed S] [--resume] [--device D] [--lambda-opt L]
-[--opt-normalisation {metric,focal,pixels}]``. Without ``--steps``/``--epochs`` it trains until
-validation on the held-out logs stops improving (early stopping). Distributed:
+[--opt-normalisation {metric,focal,pixels}] [--inference {plain,refined}]``. Without
+``--steps``/``--epochs`` it trains until validation on the held-out logs stops improving (early
+stopping). Distributed:
 ``torchrun --nproc-per-node 2 -m visc train flow ...`` (gloo on CPU, NCCL on CUDA).
+``--inference`` is the model's inference setting (``radarflow.model.with_inference``; default
+``trainer.training.INFERENCE``; with ``--resume`` the run's own): the manifest carries it, so
+validation and every later scorer of the run (``visc eval flow``, the gate, fine-tuning, the edge,
+federated rounds) run the model under it.
 """
 
 from __future__ import annotations
@@ -16,9 +21,10 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from radarflow.losses import OPTICAL_NORMALISATIONS, LossConfig, LossConfigError
+from radarflow.model import INFERENCES
 from shared.cli import fail
 from trainer.data import SUPERVISIONS
-from trainer.training import TrainConfig, train
+from trainer.training import INFERENCE, TrainConfig, model_config_for, train
 from trainer.training.config import DEVICES, MAX_STEPS, MIN_DELTA, MIN_STEPS, PATIENCE
 
 # Early-stopping flags: they mean nothing beside a fixed budget.
@@ -60,6 +66,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         default="metric",
         help="units of L_opt's errors: metric (px * depth / focal, m²; default), focal, pixels",
     )
+    p.add_argument(
+        "--inference",
+        choices=INFERENCES,
+        help=f"the model's inference setting, carried by its manifest (default {INFERENCE}; "
+        "with --resume: the run's own)",
+    )
     p.set_defaults(func=run)
 
 
@@ -95,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
         )
     except LossConfigError as err:
         raise fail(f"train flow: {err}") from err
-    result = train(config, loss_config=loss_config)
+    model_config = None if args.inference is None else model_config_for(args.inference)
+    result = train(config, model_config, loss_config=loss_config)
     print(
         f"done: {result.step} steps ({result.stop_reason}), "
         f"best validation loss {result.best_val:.4f}, {result.out}"

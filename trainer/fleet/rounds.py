@@ -50,7 +50,7 @@ from trainer.fleet.selection import FleetLog, new_since, select_fleet
 from trainer.fleet.settings import FleetSection
 from trainer.fleet.split import FleetSplit, assign
 from trainer.publishing import GateRule, ModelGateError, PublishResult, publish
-from trainer.training import TrainConfig, load_model, train
+from trainer.training import TrainConfig, load_model, model_config_for, train
 from trainer.training.process_group import join_process_group
 
 Outcome = Literal["promoted", "unchanged", "rejected", "skipped"]
@@ -252,7 +252,7 @@ class FleetRunner:
             **({} if s.steps is not None else stopping),
         )  # fmt: skip
         if not warm or baseline is None:
-            return config, ModelConfig()
+            return config, model_config_for()  # a new model: visc train flow's default
         model = promoted_model(self.store, baseline)
         model_config = model.config
         warm_start(model, model_config, config, self.loss_config)

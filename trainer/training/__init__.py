@@ -7,12 +7,13 @@ from trainer.training.checkpoint import (
     manifest_path,
     save_checkpoint,
 )
-from trainer.training.config import TrainConfig
+from trainer.training.config import INFERENCE, TrainConfig, model_config_for
 from trainer.training.errors import CheckpointError, CheckpointNotFoundError, TrainConfigError
 from trainer.training.loop import TrainResult, train, validate
 from trainer.training.step import optimizer_step
 
 __all__ = [
+    "INFERENCE",
     "Checkpoint",
     "CheckpointError",
     "CheckpointNotFoundError",
@@ -22,6 +23,7 @@ __all__ = [
     "load_checkpoint",
     "load_model",
     "manifest_path",
+    "model_config_for",
     "optimizer_step",
     "save_checkpoint",
     "train",

@@ -6,6 +6,7 @@ from typing import Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from radarflow.model import ModelConfig, with_inference
 from trainer.data import BUCKETS, Supervision
 from trainer.training.stopping import EarlyStopping
 
@@ -16,6 +17,10 @@ PATIENCE = 4
 MIN_DELTA = 0.01
 MIN_STEPS = 200
 MAX_STEPS = 2000
+# The inference setting a new run's model is built under (``visc train flow --inference``):
+# its manifest carries it, so every scorer of the run uses it. Chosen on validation drives only
+# (BENCHMARKS, "Radar flow training at its defaults").
+INFERENCE = "refined"
 Device = Literal["auto", "cpu", "cuda"]
 DEVICES: tuple[str, ...] = get_args(Device)  # the --device choices of the training commands
 # Fields a resumed run may change; every other field must equal the checkpoint's.
@@ -96,3 +101,10 @@ class TrainConfig(BaseModel):
         """Fields (other than :data:`RESUMABLE_CHANGES`) where ``other`` differs."""
         a, b = self.model_dump(), other.model_dump()
         return sorted(k for k in a if k not in RESUMABLE_CHANGES and a[k] != b[k])
+
+
+def model_config_for(inference: str | None = None) -> ModelConfig:
+    """The default model under ``inference`` (one of ``radarflow.model.INFERENCES``; None:
+    :data:`INFERENCE`), as ``visc train flow`` builds a new run's; an unknown name raises
+    ``ModelConfigError``."""
+    return with_inference(ModelConfig(), INFERENCE if inference is None else inference)

@@ -10,6 +10,10 @@ How long: ``steps`` or ``epochs`` fix the budget; with neither, the run stops wh
 stops improving (:class:`~trainer.training.stopping.EarlyStopping`: patience, a minimum and a cap
 in steps, optionally wall time). Either way ``best`` is the checkpoint of the lowest validation
 loss, and the last progress line says why the run stopped.
+
+The model's inference setting (``radarflow.model.INFERENCES``; default
+:data:`~trainer.training.config.INFERENCE`) is part of its config, so the manifest carries it and
+validation (eval mode) scores what every later user of the checkpoint runs.
 """
 
 from __future__ import annotations
@@ -28,10 +32,10 @@ from torch.utils.data import DistributedSampler
 
 from radarflow.data import batch_loss
 from radarflow.losses import LossConfig, VISCObjective
-from radarflow.model import ModelConfig, RadarFlowNet, build_model, count_parameters
+from radarflow.model import ModelConfig, RadarFlowNet, build_model, count_parameters, inference_name
 from trainer.data import PairDataset, PairSample, collate, find_logs, split_by_log
-from trainer.training.checkpoint import load_checkpoint, save_checkpoint
-from trainer.training.config import TrainConfig
+from trainer.training.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from trainer.training.config import TrainConfig, model_config_for
 from trainer.training.errors import CheckpointNotFoundError, TrainConfigError
 from trainer.training.process_group import join_process_group
 from trainer.training.step import optimizer_step
@@ -83,13 +87,24 @@ def validate(
     return total / max(count, 1)
 
 
+def _resume_point(out: Path) -> Checkpoint:
+    try:
+        return load_checkpoint(out, "last")
+    except CheckpointNotFoundError as err:
+        raise TrainConfigError(f"--resume: {err}") from err
+
+
 def train(
     config: TrainConfig,
     model_config: ModelConfig | None = None,
     loss_config: LossConfig | None = None,
     stream: TextIO | None = None,
 ) -> TrainResult:
-    """Run (or resume) the training described by ``config``; see the module docstring."""
+    """Run (or resume) the training described by ``config``; see the module docstring.
+
+    ``model_config`` None: a resumed run keeps its checkpoint's, a new run takes
+    :func:`~trainer.training.config.model_config_for`'s default (its inference setting).
+    """
     stream = stream or sys.stdout
     out = Path(config.out)
 
@@ -136,9 +151,12 @@ def train(
         total_steps = config.max_steps
     val_every = config.val_every or per_epoch
 
-    # -- model, objective, optimizer (seeded: the same seed gives the same run)
+    # -- model, objective, optimizer (seeded: the same seed gives the same run); no model
+    # config given: a resumed run's own, a new run's the default (its inference setting)
+    resumed = _resume_point(out) if config.resume else None
+    if model_config is None:
+        model_config = resumed.model_config if resumed is not None else model_config_for()
     torch.manual_seed(config.seed)
-    model_config = model_config or ModelConfig()
     loss_config = loss_config or LossConfig()
     raw_model: RadarFlowNet = build_model(model_config).to(device)
     objective = VISCObjective(loss_config).to(device)
@@ -149,11 +167,8 @@ def train(
     history: list[tuple[int, float]] = []
 
     # -- resume: weights, optimizer state, step and best validation loss of `last`
-    if config.resume:
-        try:
-            ckpt = load_checkpoint(out, "last")
-        except CheckpointNotFoundError as err:
-            raise TrainConfigError(f"--resume: {err}") from err
+    if resumed is not None:
+        ckpt = resumed
         saved = TrainConfig.model_validate(ckpt.manifest["train_config"])
         changed = saved.differences(config)
         if ckpt.model_config != model_config:
@@ -183,7 +198,8 @@ def train(
     say(
         f"train {config.supervision}: {len(train_set)} pairs from {len(train_logs)} logs, "
         f"val {len(val_set)} pairs from {len(val_logs) or len(train_logs)} logs, "
-        f"{count_parameters(raw_model)} parameters, {world} process(es) on {device}, "
+        f"{count_parameters(raw_model)} parameters ({inference_name(model_config)} inference), "
+        f"{world} process(es) on {device}, "
         f"{budget}"
     )
 

@@ -1,7 +1,8 @@
 """Regenerate the scene-flow tables of BENCHMARKS.md (paper Tables I and II), resumably.
 
 ``python bench/flow_tables.py --work DIR [--scenario S] [--conditions clear smoke0.5 ...]
-[--steps N | --defaults] [--methods self visc ...] [--jobs 2] [--quick]``
+[--steps N | --defaults] [--methods self visc ...] [--jobs 2] [--quick]
+[--score-under manifest plain refined]``
 
 1. simulates drives of the scenario (default urban-car) with fixed seeds for every condition
    (training seeds and disjoint evaluation seeds, recorded with that condition's smoke),
@@ -13,6 +14,10 @@
    per condition, on the drives recorded in that smoke (their supervision degrades with it),
 4. runs one ``visc eval flow --compare ...`` per condition on its evaluation drives,
 5. writes the Markdown tables to ``DIR/tables.md``.
+
+``--score-under manifest plain refined`` scores the same trained models once per inference
+setting (``visc eval flow --inference``; ``manifest``, the default, as trained: since effd977
+``visc train flow`` trains under ``refined`` by default).
 
 ``--defaults`` trains as a user does: no ``--steps``, ``--epochs``, ``--val-every`` or
 ``--batch-size``, so ``visc train flow`` stops early at its own defaults. Every scenario but
@@ -54,6 +59,7 @@ LABELS = {
 }
 METHODS = ("self", "depth", "oracle", "visc")  # the tables' row order
 SCENARIOS = ("urban-car", "suburban-car", "arterial-car")
+INFERENCES = ("manifest", "plain", "refined")  # visc eval flow --inference
 
 
 @dataclass(frozen=True)
@@ -210,9 +216,19 @@ def train_all(
         return {k: f.result() for k, f in done.items()}
 
 
-def evaluate(work: Path, condition: str, runs: dict[str, Path]) -> Path:
-    """One side-by-side ``visc eval flow --compare`` on the condition's evaluation drives."""
-    report = work / "reports" / condition
+def report_dir(work: Path, condition: str, inference: str = "manifest") -> Path:
+    """Where one condition's evaluation under ``inference`` goes (``manifest``: as trained, the
+    folder it always had)."""
+    name = condition if inference == "manifest" else f"{condition}-{inference}"
+    return work / "reports" / name
+
+
+def evaluate(
+    work: Path, condition: str, runs: dict[str, Path], inference: str = "manifest"
+) -> Path:
+    """One side-by-side ``visc eval flow --compare`` on the condition's evaluation drives, every
+    model under ``inference`` (``visc eval flow --inference``; ``manifest``: as trained)."""
+    report = report_dir(work, condition, inference)
     js = report / "eval.json"
     newest = max((r / "best.json").stat().st_mtime for r in runs.values())
     if js.is_file() and js.stat().st_mtime > newest:
@@ -221,8 +237,8 @@ def evaluate(work: Path, condition: str, runs: dict[str, Path]) -> Path:
     report.parent.mkdir(parents=True, exist_ok=True)
     heavy(
         [VISC, "eval", "flow", "--compare", *compare, "--data", str(work / condition / "eval"),
-         "--out", str(report)],
-        work / "reports" / f"{condition}.log",
+         "--out", str(report), "--inference", inference],
+        report.with_suffix(".log"),
     )  # fmt: skip
     return js
 
@@ -235,8 +251,11 @@ def table(js: Path, condition: str, plan: Plan, seconds: float) -> str:
         ("acc_s", "AccS"), ("acc_r", "AccR"), ("rte_m", "RTE m"), ("rae_deg", "RAE °"),
         ("miou", "mIoU"),
     ]  # fmt: skip
+    models = report.get("models", {})
+    under = sorted({str(v.get("inference", "?")) for v in models.values()})
     lines = [
-        f"#### {condition} (smoke {SMOKE[condition]})",
+        f"#### {condition} (smoke {SMOKE[condition]})"
+        + (f", models under {' / '.join(under)} inference" if under else ""),
         "",
         "| method | " + " | ".join(h for _, h in cols) + " |",
         "| --- | " + " | ".join("---:" for _ in cols) + " |",
@@ -247,7 +266,7 @@ def table(js: Path, condition: str, plan: Plan, seconds: float) -> str:
             f"| {name} | " + " | ".join(f"{m.get(k, float('nan')):.3f}" for k, _ in cols) + " |"
         )
     pairs = next(iter(report["methods"].values()))["pairs"]
-    steps = {n: v["step"] for n, v in report.get("models", {}).items()}
+    steps = {n: v["step"] for n, v in models.items()}
     lines += [
         "",
         f"{pairs} evaluation pairs (seeds {', '.join(map(str, plan.eval_seeds))}, smoke "
@@ -338,6 +357,13 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1, help="trainings at once")
     parser.add_argument("--quick", action="store_true", help="tiny drives and runs (test)")
     parser.add_argument("--until", choices=["sim", "label", "train", "eval"], default="eval")
+    parser.add_argument(
+        "--score-under",
+        nargs="+",
+        choices=INFERENCES,
+        default=["manifest"],
+        help="score the trained models under each inference setting (default: as trained)",
+    )
     args = parser.parse_args()
     plan = plan_of(args.quick, args.steps, args.defaults)
     scenario = args.scenario
@@ -368,9 +394,10 @@ def main() -> int:
         runs = {m: trained_runs[f"{'clear' if m in SHARED else c}/{m}"] for m in methods}
         if args.until == "train":
             continue
-        t0 = time.perf_counter()
-        js = evaluate(root, c, runs)
-        sections.append(table(js, c, plan, time.perf_counter() - t0))
+        for inference in args.score_under:
+            t0 = time.perf_counter()
+            js = evaluate(root, c, runs, inference)
+            sections.append(table(js, c, plan, time.perf_counter() - t0))
         sections += ["Training:", "", training_table({LABELS[m]: r for m, r in runs.items()})]
         (root / "tables.md").write_text("\n".join(sections))
         say(f"wrote {root / 'tables.md'} ({c})")

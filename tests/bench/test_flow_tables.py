@@ -105,3 +105,23 @@ def test_heavy_writes_the_output_to_the_log_and_raises_on_failure(
     assert cpu >= 0.0
     with pytest.raises(subprocess.CalledProcessError):
         bench.heavy([sys.executable, "-c", "raise SystemExit(3)"], log)
+
+
+def test_each_inference_setting_gets_its_report_folder_and_table_caption(
+    bench: ModuleType, tmp_path: Path
+) -> None:
+    assert bench.report_dir(tmp_path, "clear") == tmp_path / "reports" / "clear"
+    assert bench.report_dir(tmp_path, "clear", "plain") == tmp_path / "reports" / "clear-plain"
+    metrics = {"epe_m": 0.05, "pairs": 357}
+    report = {
+        "order": ["VISC (label shards)"],
+        "methods": {"VISC (label shards)": metrics},
+        "models": {"VISC (label shards)": {"step": 450, "inference": "plain"}},
+    }
+    js = tmp_path / "eval.json"
+    js.write_text(json.dumps(report))
+    lines = bench.table(js, "clear", bench.FULL, 0.0).splitlines()
+    assert lines[0] == "#### clear (smoke 0.0), models under plain inference"
+    assert lines[4].startswith("| VISC (label shards) | 0.050 |")
+    assert "357 evaluation pairs" in lines[6]
+    assert "VISC 450" in lines[6]

@@ -7,7 +7,11 @@
     .venv/bin/python bench/bench_model.py --rigid-prior checked   # default vs the checked prior
     .venv/bin/python bench/bench_model.py --refined   # default vs issue 17's inference setting
 
-Today's default :class:`~radarflow.model.ModelConfig` is always measured. Any of ``--hidden``,
+The plain default :class:`~radarflow.model.ModelConfig` (the 49,028-parameter network without
+prior or refinement: issue 17's reference, "today's default configuration") is always measured
+as ``default``; ``visc train flow`` builds its runs under ``--refined``'s setting by default since
+effd977 (``trainer.training.INFERENCE``), so ``--refined`` alone times what a run trained at
+the defaults costs against that reference. Any of ``--hidden``,
 ``--feat-dim``, ``--cost-k``, ``--local-k``, ``--encoder-k`` / ``--encoder-radius`` (one entry
 per encoder scale, so their length is the encoder's depth), ``--rigid-prior`` makes a candidate
 that differs from the default in those fields; ``--refined`` puts the candidate (the default

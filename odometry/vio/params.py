@@ -178,6 +178,16 @@ class VioParams(BaseModel):
             "window_s; 0: none)"
         ),
     )
+    window_outlier_threshold: float = Field(
+        0.0,
+        ge=0,
+        description=(
+            "after each window solve, a landmark whose median reprojection error over its "
+            "views in the window exceeds this (normalised) leaves the window, VINS-Fusion's "
+            "outlier rejection (features on moving objects); 0: off (the hindsight labeler, "
+            "which prunes by outlier_threshold after its whole-log solve)"
+        ),
+    )
     final_batch_iterations: int = Field(
         20, ge=0, description="Levenberg–Marquardt iterations of the hindsight pass (0: none)"
     )

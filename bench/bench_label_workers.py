@@ -18,7 +18,10 @@ as in production. Prints a Markdown table (``--json``: one object).
 ``--compare CHECKOUT`` measures one worker of another checkout of the repository (e.g. an older
 commit in ``git worktree add /tmp/old COMMIT``; its packages are imported from there through
 ``PYTHONPATH``, with this virtual environment) against one worker of this one, alternating
-``--repeat`` times on fresh queues of the same logs, instead of the 1-vs-2 runs.
+``--repeat`` times on fresh queues of the same logs, instead of the 1-vs-2 runs. After each
+such run a worker of the same code is started on an empty queue: its CPU seconds are the
+process's start (imports, settings, catalog and store), paid once per worker process and not per
+job, and the table gives the CPU per drive second without it beside the one with it.
 """
 
 from __future__ import annotations
@@ -149,15 +152,17 @@ def markdown(result: dict[str, Any]) -> str:
 def compare_rows(result: dict[str, Any]) -> list[str]:
     """The table of a ``--compare`` run: one worker per row, in the order run."""
     lines = [
-        "| code | run | wall s | wall s per drive s | CPU s | CPU s per drive s | jobs done |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| code | run | wall s | wall s per drive s | CPU s | CPU s per drive s "
+        "| start CPU s | CPU s per drive s without the start | jobs done | load after |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     drive = result["drive_s"]
     for run in result["compare"]:
-        wall, cpu = run["wall_s"], run["cpu_s"]
+        wall, cpu, start = run["wall_s"], run["cpu_s"], run["start_cpu_s"]
         lines.append(
             f"| {run['code']} | {run['repeat']} | {wall:.1f} | {wall / drive:.3f} "
-            f"| {cpu:.1f} | {cpu / drive:.3f} | {run['jobs']['done']} |"
+            f"| {cpu:.1f} | {cpu / drive:.3f} | {start:.2f} | {(cpu - start) / drive:.3f} "
+            f"| {run['jobs']['done']} | {run['load_after']} |"
         )
     return lines
 
@@ -171,7 +176,11 @@ def compare(tmp: Path, logs: list[Path], other: Path, repeat: int) -> list[dict[
             build_queue(data, logs)
             run = run_workers(data, 1, code)
             load = " ".join(f"{x:.2f}" for x in os.getloadavg())
-            runs.append({"code": name, "repeat": i + 1, "load_after": load, **run})
+            empty = tmp / f"start-{i}-{len(runs)}"
+            build_queue(empty, [])
+            start = run_workers(empty, 1, code)["cpu_s"]
+            runs.append({"code": name, "repeat": i + 1, "load_after": load, "start_cpu_s": start,
+                         **run})  # fmt: skip
     return runs
 
 

@@ -104,6 +104,11 @@ def table_rows(path: Path, odometer: Any, doppler: bool, lag_s: float) -> dict[s
         if lagged is None
         else round(_fused_metrics(result, lagged.positions, path)[0], 4),
         "init_mode": result.vio.init_mode,
+        # the causal window's landmarks rejected as outliers, its restarts after a runaway
+        # solve (each keyframe is still scored) and all its restarts
+        "window_outliers": result.vio.stats.get("window_outliers", 0.0),
+        "diverged_steps": result.vio.stats.get("diverged_steps", 0.0),
+        "window_restarts": result.vio.stats.get("window_restarts", 0.0),
         "seconds": round(time.perf_counter() - tic, 1),
     }
 

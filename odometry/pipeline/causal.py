@@ -53,6 +53,16 @@ CAUSAL_STEP_VARIANCE_SCALES = {False: 17.2, True: 2.6}  # use_doppler -> multipl
 # better on the cars, worse on the drones; 2 s: 0.609) (BENCHMARKS.md, "Causal odometry (the
 # paper's Table III)"); 0 stays available (causal_settings(..., lag_s=0.0)).
 CAUSAL_LAG_S = 1.0
+# The causal window's outlier rejection (VioParams.window_outlier_threshold, normalised image
+# units; 0.012 is 6 px at f = 500, the hindsight solve's own pruning bound outlier_threshold).
+# Without the radar (no Doppler, so no moving-point mask in the front end) features on the
+# lead car and on oncoming traffic stay in the window and pull it off: on 60 s development car
+# drives (seeds 11-13) the causal VIO lost the track after 20-40 s (VIO RTE 0.29-0.86 m per
+# keyframe step, ATE 39-68 m) and with it held (0.029-0.059 m, ATE 0.6-2.7 m). Chosen on those
+# drives only, by the worst VIO RTE over them (0.004: 0.062, 0.006: 0.072, 0.012: 0.059;
+# BENCHMARKS.md, "Causal odometry (the paper's Table III)"). The hindsight labeler keeps it
+# off: its whole-log solve prunes such landmarks itself.
+CAUSAL_WINDOW_OUTLIER_THRESHOLD = 0.012
 # Stage (b)'s two constants per Doppler mode and lag (s), for its forward (causal) filter,
 # fitted against ground truth on calibration drives only (car 13 and drone 23, clear and with
 # smoke 0.5) by `python bench/bench_odometry_causal.py --calibrate --doppler --lag S LOGS
@@ -91,7 +101,8 @@ def causal_settings(
     settings: OdometrySettings, use_doppler: bool = True, lag_s: float = CAUSAL_LAG_S
 ) -> OdometrySettings:
     """``settings`` with a causal fixed-lag VIO (one window solve per keyframe, each keyframe
-    as solved at its own time) and its stage (b) step variance; ``use_doppler`` False drops
+    as solved at its own time, landmarks that reproject badly leaving the window after each
+    solve) and its stage (b) step variance; ``use_doppler`` False drops
     the radar's velocity factors (the paper's visual-inertial VIO); ``lag_s`` above 0 also
     records each keyframe as re-solved up to that lag later, which stage (b) then uses. The
     causal window is ``settings.vio.window_s`` or, for a longer lag, the lag (a keyframe
@@ -106,6 +117,7 @@ def causal_settings(
             "final_batch_iterations": 0,
             "retriangulation_passes": 0,
             "covariances": False,
+            "window_outlier_threshold": CAUSAL_WINDOW_OUTLIER_THRESHOLD,
         }
     )
     return settings.model_copy(

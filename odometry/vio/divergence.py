@@ -8,6 +8,7 @@ names the failure where it happens, with the time and the size of the divergence
 
 from __future__ import annotations
 
+import gtsam
 import numpy as np
 
 from odometry.vio.errors import DivergedError
@@ -16,6 +17,27 @@ from odometry.vio.errors import DivergedError
 #: top speed (~70 m/s) and a racing multirotor's (~50 m/s); the development drives peak at
 #: 13.2 m/s (urban-car seed 14) and 3.0 m/s (campus-drone seed 23), 7.5× and 33× below it.
 MAX_SPEED_MS = 100.0
+
+
+#: A causal window's solve whose IMU bias estimate leaves these has run away (m/s², rad/s):
+#: VINS-Fusion's failure-detection bounds, 30-100x the simulator's and a MEMS IMU's biases.
+MAX_ACCEL_BIAS = 2.5
+MAX_GYRO_BIAS = 1.0
+
+
+def runaway(velocity: np.ndarray, bias: gtsam.imuBias.ConstantBias) -> bool:
+    """Whether one solved state (world velocity, ``gtsam.imuBias.ConstantBias``) left what a
+    vehicle and its IMU can do: faster than :data:`MAX_SPEED_MS`, non-finite, or a bias beyond
+    :data:`MAX_ACCEL_BIAS` / :data:`MAX_GYRO_BIAS`."""
+    ba, bg = np.asarray(bias.accelerometer()), np.asarray(bias.gyroscope())
+    values = np.concatenate([np.asarray(velocity, float), ba, bg])
+    if not np.all(np.isfinite(values)):
+        return True
+    return bool(
+        np.linalg.norm(velocity) > MAX_SPEED_MS
+        or np.linalg.norm(ba) > MAX_ACCEL_BIAS
+        or np.linalg.norm(bg) > MAX_GYRO_BIAS
+    )
 
 
 def check_divergence(

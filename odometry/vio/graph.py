@@ -23,6 +23,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, L, V, X
 
+from odometry.vio.divergence import MAX_SPEED_MS, runaway
 from odometry.vio.params import VioParams
 from odometry.vio.records import FeatureFrame
 from odometry.vio.triangulation import triangulate_indexed
@@ -74,6 +75,9 @@ class VisualInertialGraph:
         self.velocity_records: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         self.n_landmarks = 0
         self.n_projections = 0
+        self.window_outliers: set[int] = set()  # landmarks the window rejected
+        self.runaways = 0  # causal window restarts after a runaway solve
+        self._to_remove: list[int] = []  # the window's factor slots to remove at its next step
 
     def add(self, factor: gtsam.NonlinearFactor, causal: bool = True) -> None:
         """Queue a factor for the whole-log solve and, if ``causal``, for the next window step."""
@@ -216,16 +220,63 @@ class VisualInertialGraph:
         go on in the whole-log graph only, so nothing measured is lost for the final solve.
         """
         self.values.insert_or_assign(self.new_values)
+        remove, self._to_remove = self._to_remove, []
         try:
-            self.smoother.update(self.new_factors, self.new_values, self.timestamps)  # type: ignore[arg-type]
+            self.smoother.update(self.new_factors, self.new_values, self.timestamps, remove)  # type: ignore[arg-type]
         except RuntimeError:
             self._restart()
         self.new_factors = gtsam.NonlinearFactorGraph()
         self.new_values = gtsam.Values()
         self.timestamps = {}
         estimate = self.smoother.calculateEstimate()
+        if self.params.causal_output and self._ran_away(estimate):
+            estimate = self._reinitialise()
         self.values.insert_or_assign(estimate)
+        if self.params.window_outlier_threshold > 0:
+            self._reject_window_outliers(estimate)
         return estimate
+
+    def _reject_window_outliers(self, estimate: gtsam.Values) -> None:
+        """VINS-Fusion's outlier rejection in the causal window: each landmark the window
+        holds whose median reprojection error over its views there, at the window's
+        ``estimate``, exceeds ``window_outlier_threshold`` (a feature on a moving object, or a
+        mistracked one) has its projection factors removed at the next step, and its track's
+        later views stay out of the window; the whole-log graph keeps them all."""
+        ids, views = [], []
+        solved = estimate.keys()  # a gtsam.Values is no dict: it iterates no keys itself
+        for key in solved:
+            symbol = gtsam.Symbol(key)
+            j = int(symbol.index())
+            if symbol.chr() != ord("l") or j in self.window_outliers:
+                continue
+            seen = [v for v in self.landmark_views.get(j, []) if estimate.exists(X(v[0]))]
+            if seen:
+                ids.append(j)
+                views.append(seen)
+        if not ids:
+            return
+        counts, errors = self._view_errors(estimate, ids, views)
+        medians = group_medians(counts, errors)
+        bad = {
+            j
+            for j, m in zip(ids, medians.tolist(), strict=True)
+            if m > self.params.window_outlier_threshold
+        }
+        if not bad:
+            return
+        self.window_outliers |= bad
+        for track in self.tracks.values():
+            if track.landmark in bad:
+                track.causal = False
+        keys = {L(j) for j in bad}
+        factors = self.smoother.getFactors()
+        for i in range(factors.size()):
+            factor = factors.at(i)
+            if (
+                isinstance(factor, gtsam.GenericProjectionFactorCal3_S2)
+                and factor.keys()[1] in keys
+            ):
+                self._to_remove.append(i)
 
     def add_velocity(
         self,
@@ -281,7 +332,14 @@ class VisualInertialGraph:
         ids = [j for j, views in self.landmark_views.items() if views]
         if not ids:
             return [], np.zeros(0, int), np.zeros(0)
-        views = [self.landmark_views[j] for j in ids]
+        counts, err = self._view_errors(values, ids, [self.landmark_views[j] for j in ids])
+        return ids, counts, err
+
+    def _view_errors(
+        self, values: gtsam.Values, ids: list[int], views: list[list[tuple[int, np.ndarray]]]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """How many ``views`` (keyframe, xy) each landmark of ``ids`` has, and each view's
+        reprojection error at ``values``, landmark after landmark (as :meth:`_errors`)."""
         counts = np.array([len(v) for v in views])
         frames = np.array([k for v in views for k, _ in v])
         xy = np.array([obs for v in views for _, obs in v])
@@ -295,7 +353,7 @@ class VisualInertialGraph:
         z = local[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             err = np.linalg.norm(local[:, :2] / z[:, None] - xy, axis=1)
-        return ids, counts, np.where(z > 0, err, 2.0 * np.sqrt(2.0))
+        return counts, np.where(z > 0, err, 2.0 * np.sqrt(2.0))
 
     def retriangulated(self, values: gtsam.Values) -> gtsam.Values:
         """``values`` with every landmark re-triangulated from the poses in ``values`` where it
@@ -326,9 +384,33 @@ class VisualInertialGraph:
         cameras = np.array([T_world_body(int(k)) @ self.T_body_camera for k in frames])
         return frames, cameras, np.searchsorted(frames, keys)
 
-    def _restart(self) -> None:
+    def _ran_away(self, estimate: gtsam.Values) -> bool:
+        """Whether the window's solve of the newest keyframe left what a vehicle and its IMU
+        can do (:func:`odometry.vio.divergence.runaway`), or moved it from where it was
+        queued (the IMU's prediction) faster than a vehicle drives over one keyframe step."""
+        k = self.latest
+        if not estimate.exists(V(k)) or not self.values.exists(X(k)):
+            return False
+        if runaway(estimate.atVector(V(k)), estimate.atConstantBias(B(k))):
+            return True
+        if k - 1 not in self.key_times:
+            return False
+        step_s = self.key_times[k] - self.key_times[k - 1]
+        moved = estimate.atPose3(X(k)).translation() - self.values.atPose3(X(k)).translation()
+        return bool(np.linalg.norm(moved) > MAX_SPEED_MS * step_s)
 
+    def _reinitialise(self) -> gtsam.Values:
+        """A causal odometer cannot refuse the drive afterwards: after a runaway solve it
+        restarts its window at the newest keyframe from that keyframe's state as queued (the
+        IMU's prediction; ``values`` still holds it) and goes on, as VINS-Fusion resets on a
+        detected failure; the window's new estimate."""
+        self.runaways += 1
+        self._restart()
+        return self.smoother.calculateEstimate()
+
+    def _restart(self) -> None:
         self.restarts += 1
+        self._to_remove = []
         k, t_s = self.latest, self.key_times[self.latest]
         self.causal_from_s = t_s
         lm = gtsam.LevenbergMarquardtParams()

@@ -70,11 +70,13 @@ CAUSAL_WINDOW_OUTLIER_THRESHOLD = 0.012
 # per axis over every step) and the std of a VIO position against the bridged track (m; the
 # grid value with the smallest worst fused/VIO RTE over the calibration drives among those
 # that leave the fused ATE at most 1.1 × the VIO's on each). A lag without its own fit uses
-# the nearest fitted lag's.
+# the nearest fitted lag's. The no-Doppler lag-1 pair was refitted after the causal window's
+# outlier rejection (CAUSAL_WINDOW_OUTLIER_THRESHOLD; was 0.0122 m/s, 0.2 m); the Doppler pair
+# came out the same; the lag-0 and lag-1.5 pairs are from before it.
 CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {  # (use_doppler, lag_s) -> m/s
     (False, 0.0): 0.0136,
     (True, 0.0): 0.0067,
-    (False, 1.0): 0.0122,
+    (False, 1.0): 0.0081,
     (True, 1.0): 0.0048,
     (False, 1.5): 0.0127,
     (True, 1.5): 0.0043,
@@ -82,7 +84,7 @@ CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {  # (use_doppler, lag_s) -> m/s
 CAUSAL_POSITION_SIGMA_M = {  # (use_doppler, lag_s) -> m
     (False, 0.0): 0.2,
     (True, 0.0): 0.01,
-    (False, 1.0): 0.2,
+    (False, 1.0): 0.02,
     (True, 1.0): 0.05,
     (False, 1.5): 1.0,
     (True, 1.5): 0.3,

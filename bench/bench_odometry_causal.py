@@ -284,7 +284,13 @@ def _commit() -> str:
     out = subprocess.run(
         ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
     )
-    return out.stdout.strip()
+    return out.stdout.strip() or _export_commit()
+
+
+def _export_commit() -> str:
+    """The commit an export (``git archive``, no ``.git``) names in its ``COMMIT`` file."""
+    marker = ROOT / "COMMIT"
+    return marker.read_text().strip() if marker.is_file() else ""
 
 
 def _markdown(rows: list[dict[str, Any]]) -> str:

@@ -9,7 +9,8 @@ Each log (ground truth: the ``.gt.npz`` beside it) runs once through ``run_odome
 ``fused`` with RTE, RAE, ATE and drift, the ratio fused/VIO RTE (the paper's 0.66), and whether
 the causal VIO drifts enough for the odometer to help: ``odometer/vio``, the odometer's RTE over
 the VIO's, and the best ratio two independent errors of those sizes could fuse to,
-``odo / √(vio² + odo²)``. ``--doppler`` also runs the causal VIO with the radar's Doppler.
+``odo / √(vio² + odo²)``. ``--doppler`` also runs the causal VIO with the radar's Doppler
+(``--doppler-only``: that alone).
 ``--lag S`` is stage (b)'s fixed lag (default ``odometry.pipeline.causal.CAUSAL_LAG_S``; 0:
 none, each fused position from the data up to its keyframe's time): each row gives it as
 ``lag_s`` with the causal window's length (``window_s``, the lag where it is longer than
@@ -355,6 +356,9 @@ def main() -> None:
         default=1.1,
         help="--calibrate: the largest fused/VIO ATE a position sigma may leave on any drive",
     )
+    parser.add_argument(
+        "--doppler-only", action="store_true", help="only the causal VIO with Doppler"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -366,6 +370,8 @@ def main() -> None:
     from shared.errors import VISCError
 
     modes = (False, True) if args.doppler else (False,)
+    if args.doppler_only:
+        modes = (True,)
     from odometry.pipeline.causal import CAUSAL_LAG_S
 
     lag_s = CAUSAL_LAG_S if args.lag is None else args.lag

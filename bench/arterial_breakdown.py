@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from radarflow.model import RadarFlowNet, build_model, refined_inference
-from shared.labels import read_shard
+from shared.labels import LabelShard, read_shard
 from supervision.truth import truth_flows
 from trainer.data import find_logs
 from trainer.evaluation import (
@@ -92,19 +92,30 @@ def binned(
     return cells
 
 
+def shard_errors(
+    shard: LabelShard, truth: Path
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Per point of one shard: the label's EPE against ``truth`` (the label a VISC run trains
+    on: dynamic flow where given, else static flow), its range, truly moving."""
+    gt = truth_flows(shard, truth)
+    a = shard.arrays
+    label = np.where(
+        a["dynamic_flow_valid"][:, None], np.nan_to_num(a["dynamic_flow"]), a["static_flow"]
+    ).astype(np.float64)
+    err = np.linalg.norm(label - gt["flow"], axis=1)
+    rng = np.linalg.norm(a["pc1"][:, :3].astype(np.float64), axis=1)
+    return err, rng, gt["dynamic"]
+
+
 def label_errors(data: Path) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Per point of every shard under ``data``: label EPE, range, truly moving."""
     errs, rngs, moving = [], [], []
     for files in find_logs(data):
         shard = read_shard(files.labels)
-        gt = truth_flows(shard, files.mcap.with_name(files.log + ".gt.npz"))
-        a = shard.arrays
-        label = np.where(
-            a["dynamic_flow_valid"][:, None], np.nan_to_num(a["dynamic_flow"]), a["static_flow"]
-        ).astype(np.float64)
-        errs.append(np.linalg.norm(label - gt["flow"], axis=1))
-        rngs.append(np.linalg.norm(a["pc1"][:, :3].astype(np.float64), axis=1))
-        moving.append(gt["dynamic"])
+        err, rng, mov = shard_errors(shard, files.mcap.with_name(files.log + ".gt.npz"))
+        errs.append(err)
+        rngs.append(rng)
+        moving.append(mov)
     return np.concatenate(errs), np.concatenate(rngs), np.concatenate(moving)
 
 

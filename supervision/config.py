@@ -11,6 +11,37 @@ from pydantic import BaseModel, ConfigDict, Field
 LABELER_VERSION = "v1"
 
 
+class TrackConfig(BaseModel):
+    """Movers tracked across frames (:mod:`supervision.tracking`): velocities for the points
+    without an optical-flow target."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    enabled: bool = Field(
+        True,
+        description="fit tracked movers' velocities over frames (arterial-car training drives: "
+        "moving-point label EPE 0.235 -> 0.11 m; bench/bench_track_labels.py)",
+    )
+    window: int = Field(3, ge=1, description="frames either side of a frame in its fit")
+    gate_m: float = Field(3.0, gt=0, description="largest centroid prediction error to link")
+    centroid_sigma_m: float = Field(0.5, gt=0, description="std of a cluster's centroid")
+    vr_sigma_mps: float = Field(
+        0.3, gt=0, description="std of a point's radial velocity in the fit (limbs, extent)"
+    )
+    vertical_sigma_mps: float = Field(0.1, gt=0, description="prior toward no vertical motion")
+    min_frames: int = Field(3, ge=2, description="fewest frames of a track in a fit")
+    max_sigma_m: float = Field(0.15, gt=0, description="largest displacement std labelled")
+    max_residual_mps: float | None = Field(
+        None, gt=0, description="largest RMS Doppler residual of a fit labelled (None: any)"
+    )
+    robust_centroids: bool = Field(
+        False, description="reweight every row (else only the Doppler rows) against outliers"
+    )
+    optical_min_speed_mps: float | None = Field(
+        None, gt=0, description="tracks this fast also replace the camera's flow (None: never)"
+    )
+
+
 class SupervisionConfig(BaseModel):
     """How pseudo-labels are made from a log and a trajectory."""
 
@@ -76,6 +107,7 @@ class SupervisionConfig(BaseModel):
         True, description="a cluster-filled flow keeps the point's own line-of-sight motion"
     )
     cluster_outlier_m: float = Field(0.3, gt=0, description="points off the cluster median")
+    track: TrackConfig = Field(default_factory=TrackConfig, description="movers over frames")
 
     def config_hash(self) -> str:
         """A short stable hash of the settings."""

@@ -33,6 +33,7 @@ from supervision.optical import DenseFlow, dense_flow, finest_factor, in_image, 
 from supervision.rigid import pair_transform, radar_poses, radar_velocities, rigid_flow
 from supervision.segmenter import Segmenter
 from supervision.sources import Camera, Images, Rig, clean_points, rig_of
+from supervision.tracking import tracked_pairs
 from supervision.trajectory import Trajectory, odometry_trajectory
 
 CLUSTER_FILL_CONFIDENCE = 0.5
@@ -88,6 +89,12 @@ def label_log(
     pairs = [
         _label_pair(log, rig, images, poses, k, median_dt, conf, config, segmenter) for k in ks
     ]
+    if config.track.enabled:  # movers the camera misses: velocities fitted over frames
+        at = np.array(ks)
+        T_w_r, v = poses.T_w_r, poses.v_radar
+        pairs = tracked_pairs(
+            pairs, T_w_r[at], T_w_r[at + 1], v[at], config.track, config.cluster_radius_m
+        )
     tag = config.config_hash() + (f"-{segmenter.name}" if segmenter is not None else "")
     path = Path(log_path)
     return LabelShard.from_pairs(

@@ -25,6 +25,7 @@ from supervision import (
     evaluate_shard,
     label_log,
 )
+from supervision.config import TrackConfig
 from tests.labeler.logs import no_images, rewritten_log
 from tests.supervision.drives import Drive, with_blinded_images, without_movers
 
@@ -81,7 +82,8 @@ def test_log_without_images_gets_camera_blind_rigid_only_labels(
 ) -> None:
     log = read_log(drive.mcap)
     path = rewritten_log(log, tmp_path / "blind.mcap", image=no_images)
-    blind = label_log(path, drive.trajectory(), FAST)
+    radial_only = FAST.model_copy(update={"track": TrackConfig(enabled=False)})
+    blind = label_log(path, drive.trajectory(), radial_only)
     a = blind.arrays
     assert len(blind) == len(log.radar) - 1
     assert np.all(a["pair_flags"] & int(CAMERA_BLIND))

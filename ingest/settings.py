@@ -10,6 +10,7 @@ from pathlib import Path
 
 from pydantic import Field, field_validator, model_validator
 
+from shared.catalog import DEFAULT_LABELER_VERSION
 from shared.config import MiB, Section, Settings
 from shared.errors import InvalidInputError
 from shared.ids import validate_id
@@ -128,7 +129,9 @@ class IngestSection(Section):
     )
     metrics_port: int | None = Field(9464, ge=0, le=65535, description="None = no endpoint")
     metrics_host: str = "127.0.0.1"
-    labeler_version: str = "v1"
+    labeler_version: str = Field(
+        DEFAULT_LABELER_VERSION, description="the labeler version of the jobs a stored log queues"
+    )
     router: bool = Field(False, description="embed a Zenoh router listening on zenoh.listen")
     replica_id: str | None = Field(
         None,

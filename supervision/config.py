@@ -8,7 +8,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-LABELER_VERSION = "v1"
+LABELER_VERSION = "v2"
+"""The labels' version (a shard's key and header; the catalog's default jobs name it too:
+``shared.catalog.DEFAULT_LABELER_VERSION``). v2 (2026-12-21): tracked movers' dynamic flow."""
 
 
 class TrackConfig(BaseModel):

@@ -38,6 +38,7 @@ from shared.labels import read_shard, write_shard
 from shared.logs import TopicNames
 from shared.store import FileStore, label_key, log_key
 from supervision import SupervisionConfig
+from supervision.config import LABELER_VERSION
 from supervision.drive import DriveLabels, label_segment
 from tests.supervision.drives import Drive
 
@@ -50,7 +51,7 @@ def _fields(record: logging.LogRecord) -> dict[str, Any]:
     return fields
 
 
-VERSION = "v1"
+VERSION = LABELER_VERSION
 FAST = SupervisionConfig(flow_preset="fast")
 
 

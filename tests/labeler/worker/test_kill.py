@@ -17,6 +17,7 @@ from labeler.worker.drives import end_state_key
 from shared.catalog import Catalog, Job, JobState, LogRecord, open_catalog
 from shared.config import CatalogSettings
 from shared.store import FileStore, label_key, log_key
+from supervision.config import LABELER_VERSION
 from tests.servers.visc import Process
 from tests.supervision.drives import Drive
 from tests.waiting import wait_until
@@ -81,14 +82,14 @@ def test_a_killed_workers_job_is_finished_once_by_another_after_its_lease_expire
         second.kill()
 
     job = _job(catalog)
-    key = label_key("v1", VEHICLE, LOG_ID)
+    key = label_key(LABELER_VERSION, VEHICLE, LOG_ID)
     assert (job.attempts, job.lease_owner) == (2, "w-second")
     assert job.error is not None
     assert "lease of w-killed expired on attempt 1" in job.error
     assert job.result is not None
     assert job.result["key"] == key
     # the shard and the drive state carried to the log's next segment, each written once
-    end_state = end_state_key("v1", VEHICLE, LOG_ID)
+    end_state = end_state_key(LABELER_VERSION, VEHICLE, LOG_ID)
     assert sorted(store.list_keys("labels/")) == sorted([key, end_state])
     assert [r.object_key for r in catalog.list_labels()] == [key]
     counts = json.loads(second.output().strip().splitlines()[-1])

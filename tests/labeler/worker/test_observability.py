@@ -25,6 +25,7 @@ from shared.health import HealthServer, catalog_check, store_check
 from shared.labels import LabelShard
 from shared.store import FileStore
 from supervision import SupervisionConfig, label_log
+from supervision.config import LABELER_VERSION
 from tests.labeler.worker.jobs import queue_log
 from tests.servers.health import get, served_port
 from tests.servers.visc import Process, visc
@@ -91,7 +92,7 @@ def test_a_real_job_and_a_bad_log_show_in_the_metrics_events_and_endpoint(
     first = claims[0].fields  # type: ignore[attr-defined]
     assert (first["attempt"], first["max_attempts"]) == (1, 2)
     assert (first["labeler_version"], first["worker_id"], first["vehicle_id"]) == (
-        "v1", "w-obs", VEHICLE,
+        LABELER_VERSION, "w-obs", VEHICLE,
     )  # fmt: skip
     assert isinstance(first["job_id"], int)
 

@@ -18,6 +18,7 @@ from shared.labels import CAMERA_BLIND, NO_DYNAMIC, RADAR_GAP, LabelShard, read_
 from shared.logs import read_log
 from shared.store import FileStore, label_key, log_key
 from supervision import SupervisionConfig, label_log
+from supervision.config import LABELER_VERSION
 from tests.labeler.logs import no_images, rewritten_log
 from tests.labeler.worker.jobs import queue_log
 from tests.supervision.drives import Drive, with_blinded_images, without_movers
@@ -63,14 +64,14 @@ def test_worker_claims_labels_stores_and_completes_a_job(
     worker = _worker(catalog, store, drive)
     outcome = worker.step()
     assert outcome.status == Status.DONE, outcome.error
-    key = label_key("v1", VEHICLE, "drone-log-1")
+    key = label_key(LABELER_VERSION, VEHICLE, "drone-log-1")
     assert outcome.key == key
     store.get_file(key, tmp_path / "back.npz")
     shard = read_shard(tmp_path / "back.npz")
     assert shard.log_id == "drone-log-1"
     assert shard.vehicle_id == VEHICLE
     assert len(shard) > 10
-    record = catalog.get_labels(VEHICLE, "drone-log-1", "v1")
+    record = catalog.get_labels(VEHICLE, "drone-log-1", LABELER_VERSION)
     assert record is not None
     assert record.object_key == key
     assert record.quality["pairs"] == len(shard)
@@ -194,6 +195,6 @@ def test_logs_missing_things_give_flagged_labels_or_a_clear_failure_never_a_cras
         "no-movers": NO_DYNAMIC,
     }
     for name, flag in expect.items():
-        store.get_file(label_key("v1", VEHICLE, name), tmp_path / f"{name}.npz")
+        store.get_file(label_key(LABELER_VERSION, VEHICLE, name), tmp_path / f"{name}.npz")
         flags = read_shard(tmp_path / f"{name}.npz").arrays["pair_flags"]
         assert np.any(flags & int(flag)), name

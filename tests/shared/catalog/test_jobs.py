@@ -32,7 +32,7 @@ def test_enqueue_is_idempotent_per_log_and_labeler_version(catalog: Catalog) -> 
     assert first.state == JobState.QUEUED
     assert (first.attempts, first.max_attempts) == (0, 3)
     assert catalog.enqueue_job("car-1", "log-0000") == first
-    other = catalog.enqueue_job("car-1", "log-0000", labeler_version="v2", max_attempts=5)
+    other = catalog.enqueue_job("car-1", "log-0000", labeler_version="v-next", max_attempts=5)
     assert other.job_id != first.job_id
     assert other.max_attempts == 5
     assert len(catalog.list_jobs()) == 2

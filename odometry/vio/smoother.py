@@ -245,6 +245,9 @@ def estimate_trajectory(
     degraded += _blind_intervals(keyframes[first:], blind[first:], fallback)
     degraded.sort(key=lambda d: d.start_ns)
     stats = {} if prior is None else {"prior_used": float(init.carried is not None)}
+    if params.causal_output:  # the window's outliers and its restarts after a runaway solve
+        stats["window_outliers"] = float(len(graph.window_outliers))
+        stats["diverged_steps"] = float(graph.runaways)
     if not params.causal_output:
         causal = {
             k: (result.atPose3(X(k)).matrix(), result.atVector(V(k)), result.atConstantBias(B(k)))

@@ -37,6 +37,7 @@ _ADDED_FIELDS: dict[str, object] = {
     "doppler_refine": False,
     "refine_sigma_m": 0.1,
     "refine_sigma_mps": 0.25,
+    "doppler_segments": False,
 }
 
 
@@ -92,6 +93,10 @@ class ModelConfig:
             weighted points (:mod:`radarflow.model.refine`), before any prior's check.
         refine_sigma_m: the refinement's scale of a point's flow residual, metres.
         refine_sigma_mps: the refinement's scale of a point's Doppler residual, m/s.
+        doppler_segments: the checked priors only: the Doppler alone segments (a point is static
+            exactly where the chosen motion explains its radial velocity within
+            ``doppler_static_mps``); off, a point is static where either the static head or the
+            Doppler says so, so a head that calls a mover static overrules the Doppler.
     """
 
     xyz_scale: float = 10.0
@@ -114,6 +119,7 @@ class ModelConfig:
     doppler_refine: bool = False
     refine_sigma_m: float = 0.1
     refine_sigma_mps: float = 0.25
+    doppler_segments: bool = False
 
     def __post_init__(self) -> None:
         problems = []
@@ -193,10 +199,19 @@ def refined_inference(config: ModelConfig) -> ModelConfig:
     ``visc train flow`` trains at its defaults (BENCHMARKS, "Radar scene flow on the realistic
     radar"): EPE 0.057 -> 0.021 m (oracle), 0.076 -> 0.037 (VISC), 0.055 -> 0.032 (self).
     Training with the prior on did worse at equal steps (oracle, 300 steps: 0.047 against
-    0.034 m under this setting).
+    0.034 m under this setting). The Doppler alone segments (``doppler_segments``): with the
+    head's static calls also counted, a head that calls movers static hid them (the demo's
+    federated round raised its head's precision and lost movers under the OR: validation drives
+    urban-car 9001-9002, mIoU 0.86 -> 0.77 and 0.82 -> 0.74; with the Doppler alone 0.95 and 0.91
+    for base and round alike, EPE 0.033 -> 0.028 and 0.031 -> 0.026 m); urban-car s104 at the
+    default VISC run: mIoU 0.81 -> 0.95, EPE 0.0845 -> 0.0851 m (docs/benchmarks-history.md).
     """
     return dataclasses.replace(
-        config, rigid_prior="checked-radial", doppler_refine=True, prior_in_training=False
+        config,
+        rigid_prior="checked-radial",
+        doppler_refine=True,
+        prior_in_training=False,
+        doppler_segments=True,
     )
 
 
@@ -204,7 +219,11 @@ def plain_inference(config: ModelConfig) -> ModelConfig:
     """``config`` with the network's own rigid fit and no prior or refinement: the setting of
     every manifest written before the refined one (its manifest keeps those legacy bytes)."""
     return dataclasses.replace(
-        config, rigid_prior="none", doppler_refine=False, prior_in_training=True
+        config,
+        rigid_prior="none",
+        doppler_refine=False,
+        prior_in_training=True,
+        doppler_segments=False,
     )
 
 

@@ -251,7 +251,7 @@ class RadarFlowNet(nn.Module):
                 R, t, rigid, moving, doppler_static = _checked(
                     cfg, p1, p2, mask1_l, mask[B:], dt, xyz1, real, coarse, rigid, R, t
                 )
-                is_static = is_static | doppler_static
+                is_static = doppler_static if cfg.doppler_segments else is_static | doppler_static
 
         # 5. Points judged static take the rigid flow.
         is_static = is_static & mask1_l  # (B, L)

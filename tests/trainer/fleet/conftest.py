@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from shared.catalog import Catalog, LogRecord, open_catalog
+from shared.catalog import DEFAULT_LABELER_VERSION, Catalog, LogRecord, open_catalog
 from shared.config import CatalogSettings, StoreSettings
 from shared.ids import sha256_file
 from shared.labels import LabelShard, read_shard, write_shard
@@ -77,7 +77,7 @@ def add_logs(
     store: ObjectStore,
     drive: tuple[Path, Path],
     names: Sequence[tuple[str, str]],
-    labeler_version: str = "v1",
+    labeler_version: str = DEFAULT_LABELER_VERSION,
 ) -> None:
     """Store and register each ``(vehicle, log)`` with labels of ``labeler_version``."""
     mcap, shard_file = drive

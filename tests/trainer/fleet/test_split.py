@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.catalog import Catalog, CatalogNotFoundError, SplitPart
+from shared.catalog import DEFAULT_LABELER_VERSION, Catalog, CatalogNotFoundError, SplitPart
 from shared.store import ObjectStore
 from tests.trainer.fleet.conftest import add_logs, fraction_holding_out, names
 from trainer.fleet import assign, hash_fraction, hash_part, select_fleet, split_rule
@@ -20,7 +20,7 @@ def test_the_split_is_by_hash_recorded_and_never_changes(
     logs = names(6)
     add_logs(catalog, file_store, drive, logs)
     fraction = fraction_holding_out(logs, 2)
-    fleet = select_fleet(catalog, "v1")
+    fleet = select_fleet(catalog, DEFAULT_LABELER_VERSION)
     first = assign(catalog, fleet, fraction)
     assert len(first.holdout) == 2
     assert len(first.train) == 4
@@ -36,7 +36,7 @@ def test_the_split_is_by_hash_recorded_and_never_changes(
     )
     # A later round with a larger fraction keeps every recorded side; new logs get the new rule.
     add_logs(catalog, file_store, drive, names(2, start=6))
-    again = assign(catalog, select_fleet(catalog, "v1"), 0.99)
+    again = assign(catalog, select_fleet(catalog, DEFAULT_LABELER_VERSION), 0.99)
     assert {f.name for f in first.holdout} <= {f.name for f in again.holdout}
     assert {f.name for f in first.train} <= {f.name for f in again.train}
     rules = {(r.vehicle_id, r.log_id): r.rule for r in catalog.list_split()}
@@ -53,7 +53,10 @@ def test_selection_takes_stored_logs_with_labels_of_the_version(
     add_logs(catalog, file_store, drive, names(3))
     add_logs(catalog, file_store, drive, [("car-c", "log-old")], labeler_version="v0")
     catalog.quarantine_log("car-b", "log-000", ["test: bad"])
-    assert [f.name for f in select_fleet(catalog, "v1")] == ["car-a/log-001", "car-b/log-002"]
+    assert [f.name for f in select_fleet(catalog, DEFAULT_LABELER_VERSION)] == [
+        "car-a/log-001",
+        "car-b/log-002",
+    ]
     assert [f.name for f in select_fleet(catalog, "v0")] == ["car-c/log-old"]
 
 
@@ -66,7 +69,7 @@ def test_a_fleet_with_no_log_below_the_fraction_holds_out_its_smallest_hash(
     catalog: Catalog, file_store: ObjectStore, drive: tuple[Path, Path]
 ) -> None:
     add_logs(catalog, file_store, drive, names(3))
-    fleet = select_fleet(catalog, "v1")
+    fleet = select_fleet(catalog, DEFAULT_LABELER_VERSION)
     split = assign(catalog, fleet, 1e-12)  # no log hashes below this
     smallest = min(fleet, key=lambda f: hash_fraction(f.name))
     assert split.holdout == (smallest,)
@@ -74,6 +77,6 @@ def test_a_fleet_with_no_log_below_the_fraction_holds_out_its_smallest_hash(
     assert rules[smallest.log_id] == FIRST_RULE
     # From then on the hash rule alone decides: a new log is trained on.
     add_logs(catalog, file_store, drive, names(1, start=3))
-    again = assign(catalog, select_fleet(catalog, "v1"), 1e-12)
+    again = assign(catalog, select_fleet(catalog, DEFAULT_LABELER_VERSION), 1e-12)
     assert again.holdout == (smallest,)
     assert len(again.train) == 3

@@ -72,7 +72,7 @@ def test_plain_writes_the_legacy_manifest_and_refined_trains_the_same_weights(
     assert set(plain["model_config"]) == LEGACY_KEYS  # an old reader reads it as before
     assert inference_name(load_model(tmp_path / "plain")[0].config) == "plain"
     assert set(refined["model_config"]) - LEGACY_KEYS == {
-        "rigid_prior", "doppler_refine", "prior_in_training"
+        "rigid_prior", "doppler_refine", "prior_in_training", "doppler_segments"
     }  # fmt: skip
     # Training steps are the plain network's under either setting: the same weights...
     a = load_file(str(tmp_path / "plain" / "last.safetensors"))

@@ -63,45 +63,90 @@ def _huber(r: np.ndarray) -> np.ndarray:
 
 def _fit(
     U: np.ndarray, d: np.ndarray, tau: np.ndarray, M: np.ndarray, settings: TrackConfig
-) -> tuple[np.ndarray, float, float]:
+) -> _Solved | None:
     """Robust weighted least squares of the object's position at the reference time and its
     velocity from the Doppler rows ``U v = d`` (rays (n, 3), values (n,)) and the centroid rows
-    ``p + tau_j v = M_j`` ((f,), (f, 3)), with the vertical prior; (v, std of v, Doppler RMS).
+    ``p + tau_j v = M_j`` ((f,), (f, 3)), with the vertical prior (None: singular).
 
     Only the Doppler rows are reweighted (unless ``robust_centroids``): a centroid that
     contradicts the Doppler is the evidence against a velocity the Doppler of a walker's
-    limbs, seen from a moving radar, would otherwise invent.
+    limbs, seen from a moving radar, would otherwise invent. The centroid rows' sums do not
+    change between passes unless they are reweighted too, so they are taken once (the same
+    arithmetic, in the same order, as taking them each pass).
     """
     sv, sc, sz = settings.vr_sigma_mps, settings.centroid_sigma_m, settings.vertical_sigma_mps
+    robust = settings.robust_centroids
     wd = np.full(len(d), sv**-2)
     wc = np.full(M.shape, sc**-2)
+    eps = 1e-9 * np.eye(6)
+    cent = _centroid_terms(tau, M, wc)
     x = np.zeros(6)
     A = np.eye(6)
+    rd = rc = np.zeros(0)
     for it in range(REWEIGHTS + 1):
+        if robust and it:
+            cent = _centroid_terms(tau, M, wc)
+        diag_c, diag_t, diag_t2, sum_c, sum_t = cent
         A = np.zeros((6, 6))
         A[3:, 3:] = (U * wd[:, None]).T @ U
-        A[:3, :3] = np.diag(wc.sum(axis=0))
-        A[:3, 3:] = A[3:, :3] = np.diag(tau @ wc)
-        A[3:, 3:] += np.diag((tau**2) @ wc)
+        A[:3, :3] = diag_c
+        A[:3, 3:] = A[3:, :3] = diag_t
+        A[3:, 3:] += diag_t2
         A[5, 5] += sz**-2
-        A += 1e-9 * np.eye(6)
-        b = np.concatenate([(wc * M).sum(axis=0), U.T @ (wd * d) + tau @ (wc * M)])
+        A += eps
+        b = np.concatenate([sum_c, U.T @ (wd * d) + sum_t])
         try:
             x = np.linalg.solve(A, b)
         except np.linalg.LinAlgError:
-            return np.full(3, np.nan), np.inf, np.inf
+            return None
         rd = (U @ x[3:] - d) / sv
-        rc = (x[:3] + tau[:, None] * x[3:] - M) / sc
         if it < REWEIGHTS:
             wd = sv**-2 * _huber(rd)
-            if settings.robust_centroids:
+            if robust:
+                rc = (x[:3] + tau[:, None] * x[3:] - M) / sc
                 wc = sc**-2 * _huber(rc)
-    chi2 = float(np.sum(wd * sv**2 * rd**2) + np.sum(wc * sc**2 * rc**2) + (x[5] / sz) ** 2)
-    dof = max(len(d) + M.size + 1 - 6, 1)
-    cov = np.linalg.inv(A)[3:, 3:] * max(1.0, chi2 / dof)
-    rms = float(np.sqrt(np.mean((rd * sv) ** 2))) if len(d) else np.inf
-    std = float(np.sqrt(max(np.linalg.eigvalsh(cov).max(), 0.0)))
-    return x[3:], std, rms if np.isfinite(rms) else np.inf
+    rc = (x[:3] + tau[:, None] * x[3:] - M) / sc
+    return _Solved(x, A, rd, rc, wd, wc, len(d), M.size)
+
+
+def _centroid_terms(tau: np.ndarray, M: np.ndarray, wc: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The centroid rows' parts of the normal equations (diagonals and right-hand sides)."""
+    return (
+        np.diag(wc.sum(axis=0)),
+        np.diag(tau @ wc),
+        np.diag((tau**2) @ wc),
+        (wc * M).sum(axis=0),
+        tau @ (wc * M),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class _Solved:
+    """What one fit's last pass left: the solution, its normal matrix, the normalised
+    residuals and the weights; :meth:`stats` turns them into the fit's velocity, its std and
+    the Doppler RMS (taken only for the fits that are kept)."""
+
+    x: np.ndarray
+    A: np.ndarray
+    rd: np.ndarray
+    rc: np.ndarray
+    wd: np.ndarray
+    wc: np.ndarray
+    n_doppler: int
+    n_centroid: int
+
+    def stats(self, settings: TrackConfig) -> tuple[np.ndarray, float, float]:
+        """(v, std of v, Doppler RMS)."""
+        sv, sc, sz = settings.vr_sigma_mps, settings.centroid_sigma_m, settings.vertical_sigma_mps
+        x, rd, rc = self.x, self.rd, self.rc
+        chi2 = float(
+            np.sum(self.wd * sv**2 * rd**2) + np.sum(self.wc * sc**2 * rc**2) + (x[5] / sz) ** 2
+        )
+        dof = max(self.n_doppler + self.n_centroid + 1 - 6, 1)
+        cov = np.linalg.inv(self.A)[3:, 3:] * max(1.0, chi2 / dof)
+        rms = float(np.sqrt(np.mean((rd * sv) ** 2))) if self.n_doppler else np.inf
+        std = float(np.sqrt(max(np.linalg.eigvalsh(cov).max(), 0.0)))
+        return x[3:], std, rms if np.isfinite(rms) else np.inf
 
 
 def _associate(
@@ -142,12 +187,15 @@ def track_velocities(frames: Sequence[MoverFrame], settings: TrackConfig) -> lis
 
     A cluster whose track holds fewer than ``min_frames`` frames in its window is unsolved.
     Two passes: the first associates by each cluster's own Doppler velocity, the second by the
-    track fits of the first.
+    track fits of the first. A fit of the second pass over the same frames' clusters as the
+    first's is the first's (the same rows): it is not solved again, and only the second pass's
+    fits are turned into stds and residuals.
     """
     cents = [f.centroids() for f in frames]
     groups = [_clusters(f, len(c)) for f, c in zip(frames, cents, strict=True)]
     vel = [_single_frame(g, settings) for g in groups]
-    fits: list[TrackFit] = []
+    solved: list[dict[tuple[tuple[int, int], ...], _Solved | None]] = [{} for _ in frames]
+    final: list[list[_Solved | bool | None]] = []
     for _ in range(2):
         nxt = [
             _associate(cents[k], cents[k + 1], vel[k], vel[k + 1],
@@ -156,23 +204,44 @@ def track_velocities(frames: Sequence[MoverFrame], settings: TrackConfig) -> lis
             for k in range(len(frames) - 1)
         ]  # fmt: skip
         prv = [{j: i for i, j in m.items()} for m in nxt]
-        fits = []
+        final = []
         for k, frame in enumerate(frames):
-            v_k = np.full((len(cents[k]), 3), np.nan)
-            s_k = np.full(len(cents[k]), np.inf)
-            r_k = np.full(len(cents[k]), np.inf)
+            fits_k: list[_Solved | bool | None] = []
             for c in range(len(cents[k])):
-                members = _members(k, c, nxt, prv, settings.window)
+                members = tuple(_members(k, c, nxt, prv, settings.window))
                 if len(members) < settings.min_frames:
+                    fits_k.append(False)
                     continue
-                U = np.concatenate([groups[j][cj][0] for j, cj in members])
-                d = np.concatenate([groups[j][cj][1] for j, cj in members])
-                tau = np.array([frames[j].t_s - frame.t_s for j, _ in members])
-                M = np.array([cents[j][cj] for j, cj in members])
-                v_k[c], s_k[c], r_k[c] = _fit(U, d, tau, M, settings)
-            fits.append(TrackFit(v_k, s_k, r_k))
-        vel = [f.velocity for f in fits]
-    return fits
+                if members not in solved[k]:
+                    U = np.concatenate([groups[j][cj][0] for j, cj in members])
+                    d = np.concatenate([groups[j][cj][1] for j, cj in members])
+                    tau = np.array([frames[j].t_s - frame.t_s for j, _ in members])
+                    M = np.array([cents[j][cj] for j, cj in members])
+                    solved[k][members] = _fit(U, d, tau, M, settings)
+                fits_k.append(solved[k][members])
+            final.append(fits_k)
+        vel = [_velocities(fits_k) for fits_k in final]
+    return [_track_fit(fits_k, settings) for fits_k in final]
+
+
+def _velocities(fits: list[_Solved | bool | None]) -> np.ndarray:
+    """(C, 3) each cluster's fitted velocity (NaN where unsolved)."""
+    v = np.full((len(fits), 3), np.nan)
+    for c, fit in enumerate(fits):
+        if isinstance(fit, _Solved):
+            v[c] = fit.x[3:]
+    return v
+
+
+def _track_fit(fits: list[_Solved | bool | None], settings: TrackConfig) -> TrackFit:
+    """One frame's :class:`TrackFit` (False: too short a track; None: a singular fit)."""
+    v = np.full((len(fits), 3), np.nan)
+    s = np.full(len(fits), np.inf)
+    r = np.full(len(fits), np.inf)
+    for c, fit in enumerate(fits):
+        if isinstance(fit, _Solved):
+            v[c], s[c], r[c] = fit.stats(settings)
+    return TrackFit(v, s, r)
 
 
 def _clusters(frame: MoverFrame, n: int) -> list[tuple[np.ndarray, np.ndarray]]:

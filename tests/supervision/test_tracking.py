@@ -156,3 +156,86 @@ def test_label_log_with_tracks_changes_only_movers_without_an_optical_target(
     # the walkers of this 2.5 s drone drive are not where tracks help (BENCHMARKS.md,
     # "Pseudo-labels of tracked movers"): their labels stay of the same order
     assert after["dynamic_epe_m"] <= 2 * before["dynamic_epe_m"]
+
+
+def _reference_fit(
+    U: np.ndarray, d: np.ndarray, tau: np.ndarray, M: np.ndarray, s: TrackConfig
+) -> tuple[np.ndarray, float, float]:
+    """The fit as e53f274 wrote it (every pass's normal equations built in full)."""
+    from supervision.tracking import REWEIGHTS, _huber
+
+    sv, sc, sz = s.vr_sigma_mps, s.centroid_sigma_m, s.vertical_sigma_mps
+    wd, wc = np.full(len(d), sv**-2), np.full(M.shape, sc**-2)
+    x, A = np.zeros(6), np.eye(6)
+    rd = rc = np.zeros(0)
+    for it in range(REWEIGHTS + 1):
+        A = np.zeros((6, 6))
+        A[3:, 3:] = (U * wd[:, None]).T @ U
+        A[:3, :3] = np.diag(wc.sum(axis=0))
+        A[:3, 3:] = A[3:, :3] = np.diag(tau @ wc)
+        A[3:, 3:] += np.diag((tau**2) @ wc)
+        A[5, 5] += sz**-2
+        A += 1e-9 * np.eye(6)
+        b = np.concatenate([(wc * M).sum(axis=0), U.T @ (wd * d) + tau @ (wc * M)])
+        x = np.linalg.solve(A, b)
+        rd = (U @ x[3:] - d) / sv
+        rc = (x[:3] + tau[:, None] * x[3:] - M) / sc
+        if it < REWEIGHTS:
+            wd = sv**-2 * _huber(rd)
+            if s.robust_centroids:
+                wc = sc**-2 * _huber(rc)
+    chi2 = float(np.sum(wd * sv**2 * rd**2) + np.sum(wc * sc**2 * rc**2) + (x[5] / sz) ** 2)
+    cov = np.linalg.inv(A)[3:, 3:] * max(1.0, chi2 / max(len(d) + M.size + 1 - 6, 1))
+    rms = float(np.sqrt(np.mean((rd * sv) ** 2)))
+    return x[3:], float(np.sqrt(max(np.linalg.eigvalsh(cov).max(), 0.0))), rms
+
+
+def _reference_velocities(frames: list[MoverFrame], s: TrackConfig) -> list[tuple[np.ndarray, ...]]:
+    """track_velocities as e53f274 wrote it: every cluster solved afresh in both passes."""
+    from supervision.tracking import _associate, _clusters, _members, _single_frame
+
+    cents = [f.centroids() for f in frames]
+    groups = [_clusters(f, len(c)) for f, c in zip(frames, cents, strict=True)]
+    vel = [_single_frame(g, s) for g in groups]
+    out: list[tuple[np.ndarray, ...]] = []
+    for _ in range(2):
+        nxt = [
+            _associate(cents[k], cents[k + 1], vel[k], vel[k + 1],
+                       frames[k + 1].t_s - frames[k].t_s, s.gate_m)
+            if frames[k + 1].link else {}
+            for k in range(len(frames) - 1)
+        ]  # fmt: skip
+        prv = [{j: i for i, j in m.items()} for m in nxt]
+        out = []
+        for k, frame in enumerate(frames):
+            v = np.full((len(cents[k]), 3), np.nan)
+            sd, r = np.full(len(cents[k]), np.inf), np.full(len(cents[k]), np.inf)
+            for c in range(len(cents[k])):
+                mem = _members(k, c, nxt, prv, s.window)
+                if len(mem) < s.min_frames:
+                    continue
+                v[c], sd[c], r[c] = _reference_fit(
+                    np.concatenate([groups[j][cj][0] for j, cj in mem]),
+                    np.concatenate([groups[j][cj][1] for j, cj in mem]),
+                    np.array([frames[j].t_s - frame.t_s for j, _ in mem]),
+                    np.array([cents[j][cj] for j, cj in mem]),
+                    s,
+                )
+            out.append((v, sd, r))
+        vel = [o[0] for o in out]
+    return out
+
+
+def test_fits_not_solved_again_are_bit_for_bit_those_of_solving_every_cluster_each_pass() -> None:
+    cars = [ONCOMING, CROSSING, (np.array([12.0, 6.0, 0.0]), np.array([4.0, 1.0, 0.0]))]
+    frames = [_frame(k, cars, seed=5) for k in range(14)]
+    frames[7] = MoverFrame(**{**frames[7].__dict__, "link": False})  # a break in the tracks
+    noisy = TrackConfig(enabled=True, gate_m=1.0)  # loose Doppler, tight gate: links change
+    for settings in (EXACT, noisy, noisy.model_copy(update={"robust_centroids": True})):
+        fits = track_velocities(frames, settings)
+        reference = _reference_velocities(frames, settings)
+        assert any(np.isfinite(f.std).any() for f in fits)
+        for fit, (v, sd, r) in zip(fits, reference, strict=True):
+            np.testing.assert_array_equal(fit.velocity, v)
+            np.testing.assert_array_equal(fit.std, sd)
+            np.testing.assert_array_equal(fit.residual, r)

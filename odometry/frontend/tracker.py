@@ -39,6 +39,16 @@ class TrackerParams(BaseModel):
     )
     pyramid_levels: int = Field(3, ge=0)
     fb_threshold_px: float = Field(1.0, gt=0, description="forward–backward error allowed")
+    backward_levels: int | None = Field(
+        None,
+        ge=0,
+        description=(
+            "pyramid levels of the backward track, started at each feature's previous position "
+            "(the answer a consistent track gives back) instead of searched for from its new "
+            "one; None: the forward track's levels and no start (the default). 0 costs about a "
+            "third of the backward track and changes trajectories: opt-in, not the labeler's"
+        ),
+    )
     ransac_threshold_px: float = Field(1.0, gt=0, description="epipolar distance allowed")
     redetect_below: float = Field(
         0.85, gt=0, le=1, description="detect new corners when fewer than this share remain"
@@ -172,7 +182,11 @@ class KltTracker:
             "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
         }
         fwd, st1, _ = cv2.calcOpticalFlowPyrLK(prev, image, pts, None, **lk)
-        back, st2, _ = cv2.calcOpticalFlowPyrLK(image, prev, fwd, None, **lk)
+        if p.backward_levels is None:
+            back, st2, _ = cv2.calcOpticalFlowPyrLK(image, prev, fwd, None, **lk)
+        else:  # a consistent track leads back to where it started: begin there, few levels
+            lk |= {"maxLevel": p.backward_levels, "flags": cv2.OPTFLOW_USE_INITIAL_FLOW}
+            back, st2, _ = cv2.calcOpticalFlowPyrLK(image, prev, fwd, pts.copy(), **lk)
         h, w = image.shape
         b = p.border_px / p.downscale
         ok = (st1.ravel() == 1) & (st2.ravel() == 1)

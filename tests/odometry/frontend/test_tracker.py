@@ -25,9 +25,11 @@ def _crop(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
     return cv2.warpAffine(img, M, (320, 240), flags=cv2.INTER_LINEAR)
 
 
-def test_features_follow_a_known_image_shift() -> None:
+@pytest.mark.parametrize("backward_levels", [None, 0, 1])
+def test_features_follow_a_known_image_shift(backward_levels: int | None) -> None:
     world = _texture(0)
-    tracker = KltTracker(CAMERA, TrackerParams(max_features=120, min_distance_px=15))
+    params = TrackerParams(max_features=120, min_distance_px=15, backward_levels=backward_levels)
+    tracker = KltTracker(CAMERA, params)
     first = tracker.track(0, _crop(world, 0, 0))
     second = tracker.track(1, _crop(world, 3.0, -2.0))
     assert len(first) >= 80
@@ -41,9 +43,12 @@ def test_features_follow_a_known_image_shift() -> None:
     assert d.min() >= 14.0
 
 
-def test_features_whose_appearance_breaks_are_rejected() -> None:
+# backward_levels 0 lets a third feature through inside the changed patch here: a weaker check
+@pytest.mark.parametrize("backward_levels", [None, 1])
+def test_features_whose_appearance_breaks_are_rejected(backward_levels: int | None) -> None:
     world = _texture(1)
-    tracker = KltTracker(CAMERA, TrackerParams(max_features=150, min_distance_px=12))
+    params = TrackerParams(max_features=150, min_distance_px=12, backward_levels=backward_levels)
+    tracker = KltTracker(CAMERA, params)
     first = tracker.track(0, _crop(world, 0.0, 0.0))
     img = _crop(world, 2.0, 1.0).copy()
     img[60:140, 110:190] = _texture(2, (80, 80))  # something else appears there

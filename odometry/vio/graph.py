@@ -29,6 +29,14 @@ from odometry.vio.records import FeatureFrame
 from odometry.vio.triangulation import triangulate_indexed
 
 _LANDMARK_PRIOR_SIGMA_M = 1e3  # keeps a landmark determinate if all its views go bad
+# An indeterminate causal window step (a landmark left with views that carry no information,
+# a keyframe whose marginal is ill-conditioned) is solved again with a weak prior on every
+# state the window holds, at its estimate, before the window restarts; the sigmas are these
+# times (0.1 rad, 1 m) per pose, 1 m/s per velocity, (0.1 m/s², 0.01 rad/s) per bias and 10 m
+# per landmark. Chosen on development drives (urban-car 11-13, smoke 0.5, vibrating, 60 s):
+# at 1 every indeterminate step solved (no restart left), at 10 most still failed. The
+# paper's setting only: the hindsight sweep restarts as before (its bytes are unchanged).
+CAUSAL_STEADYING_SCALE = 1.0
 
 
 @dataclass(eq=False)
@@ -77,6 +85,7 @@ class VisualInertialGraph:
         self.n_projections = 0
         self.window_outliers: set[int] = set()  # landmarks the window rejected
         self.runaways = 0  # causal window restarts after a runaway solve
+        self.steadied = 0  # indeterminate causal steps solved again with weak priors
         self._to_remove: list[int] = []  # the window's factor slots to remove at its next step
 
     def add(self, factor: gtsam.NonlinearFactor, causal: bool = True) -> None:
@@ -216,15 +225,18 @@ class VisualInertialGraph:
         """Run one smoother step with everything queued; the window's estimate.
 
         If the window's linear system turns out indeterminate (a degenerate stretch), the
-        causal smoother restarts from the newest keyframe with loose priors; its landmarks
-        go on in the whole-log graph only, so nothing measured is lost for the final solve.
+        causal setting first solves the step again with weak priors on the window's states
+        (:meth:`_steadied`); otherwise, or if that fails too, the smoother restarts from the
+        newest keyframe with loose priors; its landmarks go on in the whole-log graph only,
+        so nothing measured is lost for the final solve.
         """
         self.values.insert_or_assign(self.new_values)
         remove, self._to_remove = self._to_remove, []
         try:
             self.smoother.update(self.new_factors, self.new_values, self.timestamps, remove)  # type: ignore[arg-type]
         except RuntimeError:
-            self._restart()
+            if not (self.params.causal_output and self._steadied()):
+                self._restart()
         self.new_factors = gtsam.NonlinearFactorGraph()
         self.new_values = gtsam.Values()
         self.timestamps = {}
@@ -407,6 +419,40 @@ class VisualInertialGraph:
         self.runaways += 1
         self._restart()
         return self.smoother.calculateEstimate()
+
+    def _steadied(self) -> bool:
+        """Solve an indeterminate window step again (gtsam's smoother already holds what the
+        step queued) with a weak prior on every state the window holds, at its estimate, so
+        the window keeps its keyframes, landmarks and velocity; whether that solved (else the
+        window restarts). A restart leaves a window without landmarks and with a loose
+        velocity prior: in smoke the causal VIO then took a scale-like velocity error (on
+        development car 12 smoke: keyframe RTE 0.18 m with six restarts, 0.064 m steadied)."""
+        if CAUSAL_STEADYING_SCALE <= 0:
+            return False
+        estimate = self.smoother.calculateEstimate()
+        s = CAUSAL_STEADYING_SCALE
+        pose = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, 0.1 * s), np.full(3, s)])
+        vel = gtsam.noiseModel.Isotropic.Sigma(3, s)
+        bias = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, 0.1 * s), np.full(3, 0.01 * s)])
+        point = gtsam.noiseModel.Isotropic.Sigma(3, 10.0 * s)
+        graph = gtsam.NonlinearFactorGraph()
+        keys = estimate.keys()  # a gtsam.Values is no dict: it iterates no keys itself
+        for key in keys:
+            c = gtsam.Symbol(key).chr()
+            if c == ord("x"):
+                graph.add(gtsam.PriorFactorPose3(key, estimate.atPose3(key), pose))
+            elif c == ord("v"):
+                graph.add(gtsam.PriorFactorVector(key, estimate.atVector(key), vel))
+            elif c == ord("b"):
+                graph.add(gtsam.PriorFactorConstantBias(key, estimate.atConstantBias(key), bias))
+            elif c == ord("l"):
+                graph.add(gtsam.PriorFactorPoint3(key, estimate.atPoint3(key), point))
+        try:
+            self.smoother.update(graph, gtsam.Values(), {})
+        except RuntimeError:
+            return False
+        self.steadied += 1
+        return True
 
     def _restart(self) -> None:
         self.restarts += 1

@@ -6,7 +6,9 @@
 Each stage function that ``label_drive`` calls is wrapped with a CPU clock
 (``time.process_time``: user + system of this process, which other load on a shared machine
 inflates far less than wall time): reading the log, the odometry pipeline (radar evidence, KLT
-front end, VIO, IMU baseline, the rest) and supervision extraction (of which DIS optical flow).
+front end, VIO, IMU baseline, the rest) and supervision extraction (of which DIS optical flow
+and the tracked movers' fit, :func:`supervision.tracking.tracked_pairs`; "supervision without
+DIS" includes the latter).
 The logs are labelled exactly as the worker labels them. Prints a Markdown table (``--json``:
 one object) with the load average before and after.
 
@@ -45,6 +47,7 @@ STAGES: tuple[tuple[str, Any, str], ...] = (
     ("  IMU baseline", odometry_run, "imu_baseline"),
     ("supervision", drive_module, "label_log"),
     ("  DIS optical flow", extract_module, "dense_flow"),
+    ("  tracked movers", extract_module, "tracked_pairs"),
 )
 
 

@@ -20,8 +20,6 @@ from shared.labels import LabelShard
 from shared.logs import read_log
 from supervision.config import SupervisionConfig
 from supervision.extract import label_log
-from supervision.optical import finest_factor
-from supervision.sources import Images
 from supervision.trajectory import odometry_run
 
 if TYPE_CHECKING:
@@ -93,23 +91,16 @@ def label_segment(
     from odometry.vio import end_state
 
     settings = settings or OdometrySettings()
-    config = config or SupervisionConfig()
     drive = read_log(path)
-    trajectory = result = images = None
+    trajectory = result = None
     if len(drive.radar) >= 2:  # fewer: label_log says NoRadarError, before any odometry
         drive, _ = compensate_time_offsets(drive, settings)  # off unless time_offsets.enabled
         if between is not None:
             between(STAGES[0])
-        # the front end decodes the images first: the extraction keeps what it needs of them
-        images = Images(drive, config.texture_gradient_min, config.texture_window_px)
-        preset, finest = config.flow_preset, config.flow_finest_scale
-        handing = images.handing(drive, lambda shape: finest_factor(shape, preset, finest))
-        trajectory, result = odometry_run(handing, odometer, prior, settings)
+        trajectory, result = odometry_run(drive, odometer, prior, settings)
     if between is not None:
         between(STAGES[1])
-    shard = label_log(
-        path, trajectory, config, log=drive, log_id=log_id, vehicle_id=vehicle_id, images=images
-    )
+    shard = label_log(path, trajectory, config, log=drive, log_id=log_id, vehicle_id=vehicle_id)
     if result is None:
         return DriveLabels(shard, None, False)
     used = bool(result.vio.stats.get("prior_used", 0.0))

@@ -50,7 +50,6 @@ def label_log(
     log: DriveLog | None = None,
     log_id: str | None = None,
     vehicle_id: str | None = None,
-    images: Images | None = None,
 ) -> LabelShard:
     """Label every consecutive radar frame pair of a log that the trajectory covers.
 
@@ -62,9 +61,6 @@ def label_log(
         log: the log already read (then ``log_path`` only names it).
         log_id: the shard's log id (default: the file name without ``.mcap``).
         vehicle_id: the shard's vehicle id (default: the log's folder name).
-        images: the log's decoded-image cache, made with this ``config``'s texture settings
-            (None: a fresh one; :func:`supervision.label_segment` hands over the front end's
-            decodes through it).
 
     Raises:
         NoRadarError: fewer than two radar frames.
@@ -88,7 +84,7 @@ def label_log(
         )
     median_dt = float(np.median(np.diff(radar_t)))
     conf = traj.confidence_at(radar_t)
-    images = images or Images(log, config.texture_gradient_min, config.texture_window_px)
+    images = Images(log, config.texture_gradient_min, config.texture_window_px)
     poses = _poses(traj, rig, radar_t)
     pairs = [
         _label_pair(log, rig, images, poses, k, median_dt, conf, config, segmenter) for k in ks
@@ -291,8 +287,8 @@ def _camera_view(
     i2 = _nearest_image(cam, t2, config.max_camera_gap_s)
     if i1 is None or i2 is None or i1 == i2:
         return None
-    shape1, shape2 = images.shape(i1), images.shape(i2)
-    if shape1 is None or shape2 is None or shape1 != shape2:
+    g1, g2 = images.gray(i1), images.gray(i2)
+    if g1 is None or g2 is None or g1.shape != g2.shape:
         return None
     tex1, tex2 = images.texture(i1), images.texture(i2)
     share1, share2 = images.textured_share(i1), images.textured_share(i2)
@@ -306,11 +302,11 @@ def _camera_view(
         t1, t2, int(cam.t_ns[i1]), int(cam.t_ns[i2]), poses.v_radar[k],
     )  # fmt: skip
     preset, finest = config.flow_preset, config.flow_finest_scale
-    factor = finest_factor(shape1, preset, finest)
+    factor = finest_factor(g1.shape, preset, finest)
     s1, s2 = images.shrunk(i1, factor), images.shrunk(i2, factor)
     if s1 is None or s2 is None:
         return None
-    size = None if factor == 1 else (shape1[1], shape1[0])
+    size = None if factor == 1 else (g1.shape[1], g1.shape[0])
     flow = dense_flow(s1, s2, config.fb_max_px, preset, finest, image_size=size)
     return geom, replace(flow, texture1=tex1, texture2=tex2)
 

@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from shared.geometry import se3_inv
-from shared.logs import BODY_FRAME, DriveLog, ImageFrame, LogError, RadarFrame
-from shared.logs.pixels import MAX_IMAGE_PIXELS
+from shared.logs import BODY_FRAME, DriveLog, LogError, RadarFrame
 from shared.logs.transforms import resolve
 from supervision.errors import SupervisionError
 from supervision.optical import shrink
@@ -75,10 +73,6 @@ class Images:
 
     Consecutive radar pairs share an image, so each is decoded (masked, shrunk) once however
     many pairs use it, while a long log's decoded images do not all stay in memory at once.
-    An image decoded before, by the KLT front end of a log from :meth:`handing`, is not decoded
-    again: what the extraction needs of it (its texture mask, bit-packed, its textured share and
-    its copy shrunk for the optical flow, about 57 KB of a 640 × 480 image's 307 KB) was taken
-    from that decode, and each is handed out once (asked again later, the image is decoded).
     """
 
     def __init__(
@@ -91,41 +85,7 @@ class Images:
         self._texture: OrderedDict[int, np.ndarray | None] = OrderedDict()
         self._shrunk: OrderedDict[int, np.ndarray | None] = OrderedDict()
         self._shares: dict[int, float] = {}  # textured share of each image (a float each)
-        self._shapes: dict[int, tuple[int, int]] = {}  # (H, W) of the images handed over
-        self._packed: dict[int, np.ndarray] = {}  # handed-over texture masks, bit-packed
-        self._small: dict[int, tuple[int, np.ndarray]] = {}  # handed-over (factor, shrunk)
         self.decoded = 0  # decodes so far (a dropped image asked again is decoded again)
-
-    def handing(self, log: DriveLog, factor_of: Callable[[tuple[int, int]], int]) -> DriveLog:
-        """``log`` (this one's log, or its images re-stamped) whose images' grayscale decodes
-        also hand this cache what it will need of them (:meth:`take`; ``factor_of``: the flow's
-        shrink factor for an image shape), for a front end that decodes them first."""
-
-        def take(k: int, gray: np.ndarray) -> None:
-            self.take(k, gray, factor_of((int(gray.shape[0]), int(gray.shape[1]))))
-
-        images: list[ImageFrame] = [_Handing(im.t_ns, im.format, im.data, im.frame_id, k, take)
-                                    for k, im in enumerate(log.images)]  # fmt: skip
-        return replace(log, images=images)
-
-    def take(self, k: int, gray: np.ndarray, factor: int) -> None:
-        """Keep image ``k``'s texture mask (bit-packed), textured share and copy shrunk by
-        ``factor`` from a decode made elsewhere (``factor`` 1: nothing, the flow needs the
-        image itself)."""
-        if factor == 1 or gray.ndim != 2 or k in self._shapes:
-            return
-        mask = texture_mask(gray, self._gradient_min, self._window)
-        self._shapes[k] = (int(gray.shape[0]), int(gray.shape[1]))
-        self._packed[k] = np.packbits(mask)
-        self._shares.setdefault(k, float(mask.mean()))
-        self._small[k] = (factor, shrink(gray, factor))
-
-    def shape(self, k: int) -> tuple[int, ...] | None:
-        """(H, W) of image ``k`` (None: undecodable), without decoding one handed over."""
-        if k in self._shapes:
-            return self._shapes[k]
-        gray = self.gray(k)
-        return None if gray is None else gray.shape
 
     def gray(self, k: int) -> np.ndarray | None:
         if k not in self._cache:
@@ -141,13 +101,8 @@ class Images:
     def texture(self, k: int) -> np.ndarray | None:
         """(H, W) bool: pixels with some image gradient within ``window_px`` (None: no image)."""
         if k not in self._texture:
-            packed = self._packed.pop(k, None)
-            mask: np.ndarray | None = None
-            if packed is not None:
-                h, w = self._shapes[k]
-                mask = np.unpackbits(packed, count=h * w).reshape(h, w).view(bool)
-            elif (gray := self.gray(k)) is not None:
-                mask = texture_mask(gray, self._gradient_min, self._window)
+            gray = self.gray(k)
+            mask = None if gray is None else texture_mask(gray, self._gradient_min, self._window)
             _remember(self._texture, k, mask, self._keep)
         self._texture.move_to_end(k)
         return self._texture[k]
@@ -167,29 +122,10 @@ class Images:
         if factor == 1:
             return self.gray(k)
         if k not in self._shrunk:
-            kept = self._small.pop(k, None)
-            if kept is not None and kept[0] == factor:
-                small: np.ndarray | None = kept[1]
-            else:
-                gray = self.gray(k)
-                small = None if gray is None else shrink(gray, factor)
-            _remember(self._shrunk, k, small, self._keep)
+            gray = self.gray(k)
+            _remember(self._shrunk, k, None if gray is None else shrink(gray, factor), self._keep)
         self._shrunk.move_to_end(k)
         return self._shrunk[k]
-
-
-@dataclass(frozen=True, eq=False)
-class _Handing(ImageFrame):
-    """An image whose grayscale decodes are also handed on (``hand(index, gray)``)."""
-
-    index: int = -1
-    hand: Callable[[int, np.ndarray], None] | None = None
-
-    def decode(self, grayscale: bool = False, max_pixels: int = MAX_IMAGE_PIXELS) -> np.ndarray:
-        image = super().decode(grayscale, max_pixels)
-        if grayscale and self.hand is not None:
-            self.hand(self.index, image)
-        return image
 
 
 def _remember(

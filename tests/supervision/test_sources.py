@@ -53,36 +53,3 @@ def test_shrunk_copies_and_textured_shares_are_made_once_per_image(drive: Drive)
         assert images.textured_share(k) == float(mask.mean())
     assert images.decoded == 2
     assert images.shrunk(0, 1) is images.gray(0)  # factor 1: the image itself
-
-
-def test_images_a_front_end_decoded_are_not_decoded_again_and_give_the_same_masks(
-    drive: Drive,
-) -> None:
-    log = read_log(drive.mcap)
-    fresh = Images(log, keep=2)
-    images = Images(log, keep=4)
-    handing = images.handing(log, lambda shape: 4)
-    assert [im.t_ns for im in handing.images] == [im.t_ns for im in log.images]
-    for k in (0, 2):  # a front end decodes some images first (and in colour: nothing handed)
-        handing.images[k].decode(grayscale=True)
-    handing.images[1].decode()
-    for k in (0, 1, 2, 0):
-        assert images.shape(k) == log.images[k].decode(grayscale=True).shape
-        for got, want in (
-            (images.texture(k), fresh.texture(k)),
-            (images.shrunk(k, 4), fresh.shrunk(k, 4)),
-        ):
-            assert got is not None
-            assert want is not None
-            assert got.dtype == want.dtype
-            np.testing.assert_array_equal(got, want)
-        assert images.textured_share(k) == fresh.textured_share(k)
-    assert images.decoded == 1  # image 1 only: 0 and 2 were handed over
-    small = Images(log, keep=1)
-    small.take(0, log.images[0].decode(grayscale=True), 4)
-    for k in (0, 1, 0):  # handed out once: image 0 asked again after it was dropped is decoded
-        got, want = small.texture(k), fresh.texture(k)
-        assert got is not None
-        assert want is not None
-        np.testing.assert_array_equal(got, want)
-    assert small.decoded == 2

@@ -32,7 +32,7 @@ from odometry.vio.initialization import (
     static_start,
     static_state,
     velocity_state,
-    window_rotations,
+    window_gyro_bias,
 )
 from odometry.vio.lagged import FixedLagRecorder
 from odometry.vio.noise import ImuNoiseProfile
@@ -54,7 +54,7 @@ from odometry.vio.standstill import (
 )
 from shared.logs import ImuSeries
 
-_INIT_STEP_NS = 500_000_000  # a start is tried at keyframes this far apart
+_INIT_STEP_NS = 1_000_000_000  # a start is tried at keyframes this far apart
 
 
 def select_keyframes(frames: Sequence[FeatureFrame], interval_s: float) -> list[int]:
@@ -329,7 +329,7 @@ def _initialise(
     velocities: Sequence[VelocityMeasurement],
     source: str,
 ) -> InitialState:
-    """The first start the log allows, trying a start every half second over the whole log.
+    """The first start the log allows, trying a start every second over the whole log.
 
     At the first keyframe: a standstill (a quiet IMU, or a still camera over a vibrating but
     steady IMU), else measured velocities, else a moving vision–IMU alignment. At later ones
@@ -427,14 +427,12 @@ def _moving_start(
     length = params.moving_init_window_s
     while length <= params.max_init_window_s + 1e-9:
         idx = [j for j in range(i, len(t)) if t[j] <= t[i] + int(length * 1e9)]
-        found = window_rotations(stream, keyframes, idx, T_body_camera, params)
-        bias = None if found is None else found.gyro_bias
+        bias = window_gyro_bias(stream, keyframes, idx, T_body_camera, params)
         if bias is not None and np.linalg.norm(bias) <= params.moving_init_min_gyro_bias:
             bias = None
-        args = (stream, pim_params, keyframes, idx, T_body_camera, params, velocities, bias)
-        state = moving_state(*args)  # the bearings with the gyro's rotations
-        if state is None and found is not None:
-            state = moving_state(*args, found)  # else the structure's path and rotations
+        state = moving_state(
+            stream, pim_params, keyframes, idx, T_body_camera, params, velocities, bias
+        )
         if state is not None:
             return state
         if idx[-1] == len(t) - 1:

@@ -16,6 +16,7 @@ from shared.geometry import se3_inv, transform_points
 from shared.metrics import ate
 from tests.labeler.synthetic import T_BODY_CAMERA, SyntheticDrive, car_motion, make_drive
 from tests.odometry.vio.noise import NOISE
+from tests.odometry.vio.test_causal_output import CAUSAL
 
 LATERAL = 0.2  # m per keyframe: the mover also drifts sideways, which no static point does
 STATIC = np.array(
@@ -124,15 +125,6 @@ def test_runaway_states_are_too_fast_non_finite_or_beyond_an_imus_bias() -> None
     assert runaway(np.array([np.nan, 0.0, 0.0]), ok)
     assert runaway(np.zeros(3), gtsam.imuBias.ConstantBias(np.array([3.0, 0, 0]), np.zeros(3)))
     assert runaway(np.zeros(3), gtsam.imuBias.ConstantBias(np.zeros(3), np.array([0, 0, 1.5])))
-
-
-CAUSAL = VioParams(
-    causal_output=True,
-    update_every=1,
-    final_batch_iterations=0,
-    retriangulation_passes=0,
-    covariances=False,
-)
 
 
 def _with_crossing_vehicle(drive: SyntheticDrive) -> list[FeatureFrame]:

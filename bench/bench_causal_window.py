@@ -82,7 +82,7 @@ def runs(path: Path, thresholds: list[float], mask: bool, lag_s: float, trace: i
     return out
 
 
-_STATS = ("window_restarts", "window_outliers", "diverged_steps")
+_STATS = ("window_restarts", "window_outliers", "diverged_steps", "window_steadied")
 
 
 def _trace(vio: Any, G: np.ndarray, keep: np.ndarray, every: int) -> list[list[float]]:

@@ -106,10 +106,12 @@ def table_rows(path: Path, odometer: Any, doppler: bool, lag_s: float) -> dict[s
         else round(_fused_metrics(result, lagged.positions, path)[0], 4),
         "init_mode": result.vio.init_mode,
         # the causal window's landmarks rejected as outliers, its restarts after a runaway
-        # solve (each keyframe is still scored) and all its restarts
+        # solve (each keyframe is still scored), all its restarts and its indeterminate steps
+        # solved again with weak priors instead of a restart
         "window_outliers": result.vio.stats.get("window_outliers", 0.0),
         "diverged_steps": result.vio.stats.get("diverged_steps", 0.0),
         "window_restarts": result.vio.stats.get("window_restarts", 0.0),
+        "window_steadied": result.vio.stats.get("window_steadied", 0.0),
         "seconds": round(time.perf_counter() - tic, 1),
     }
 

@@ -248,6 +248,7 @@ def estimate_trajectory(
     if params.causal_output:  # the window's outliers and its restarts after a runaway solve
         stats["window_outliers"] = float(len(graph.window_outliers))
         stats["diverged_steps"] = float(graph.runaways)
+        stats["window_steadied"] = float(graph.steadied)
     if not params.causal_output:
         causal = {
             k: (result.atPose3(X(k)).matrix(), result.atVector(V(k)), result.atConstantBias(B(k)))

@@ -85,6 +85,9 @@ def test_a_lag_records_later_solves_and_leaves_the_published_states_as_they_were
     lag = lagged_runs[0]
     assert plain.lagged is None
     assert lag.lagged is not None
+    # a causal run reports its window's outliers, runaway restarts and steadied steps
+    assert {"window_outliers", "diverged_steps", "window_steadied"} <= set(plain.stats)
+    assert plain.stats["window_steadied"] == 0.0  # a clean drive has no indeterminate step
     # the published (lag 0) states are the same bytes: the recorder only reads the window
     assert np.array_equal(lag.T_world_body, plain.T_world_body)
     assert np.array_equal(lag.velocity, plain.velocity)

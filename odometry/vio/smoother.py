@@ -249,7 +249,7 @@ def estimate_trajectory(
         stats["window_outliers"] = float(len(graph.window_outliers))
         stats["diverged_steps"] = float(graph.runaways)
         stats["window_steadied"] = float(graph.steadied)
-    if not params.causal_output:
+    else:
         causal = {
             k: (result.atPose3(X(k)).matrix(), result.atVector(V(k)), result.atConstantBias(B(k)))
             for k in keys

@@ -17,6 +17,13 @@ from shared.geometry import se3_inv, solve_each, transform_points
 
 PRIOR_SIGMA_M = 20.0
 ITERATIONS = 4
+#: metres: a solved displacement's std at which its label's confidence falls to 1/e
+CONFIDENCE_SCALE_M = 0.5
+
+
+def displacement_confidence(sigma_m: np.ndarray) -> np.ndarray:
+    """A dynamic-flow label's confidence from its displacement's std over the pair, metres."""
+    return np.exp(-sigma_m / CONFIDENCE_SCALE_M)
 
 
 @dataclass(frozen=True, eq=False)

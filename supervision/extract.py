@@ -22,6 +22,7 @@ from supervision.config import LABELER_VERSION, SupervisionConfig
 from supervision.dynamic import (
     PairGeometry,
     cluster_robust,
+    displacement_confidence,
     doppler_cluster_solve,
     flow_from_displacement,
     radial_displacement,
@@ -235,7 +236,7 @@ def _label_pair(
         if config.own_radial_fill and fill.any():
             D[fill] = with_own_radial(geom, xyz[idx[fill]], v_r[idx[fill]], D[fill])
         dyn_flow[idx[ok]] = flow_from_displacement(geom, xyz[idx[ok]], D[ok])
-        c = np.where(own, np.exp(-sigma / 0.5), CLUSTER_FILL_CONFIDENCE)
+        c = np.where(own, displacement_confidence(sigma), CLUSTER_FILL_CONFIDENCE)
         c = np.where(radial, RADIAL_ONLY_CONFIDENCE, c)
         point_conf[idx] = np.where(ok, c, NO_FLOW_CONFIDENCE)
         scale = (f2.t_ns - f1.t_ns) / max(geom.tc2_ns - geom.tc1_ns, 1)

@@ -23,7 +23,12 @@ import numpy as np
 
 from shared.labels import LabelPair
 from supervision.config import TrackConfig
-from supervision.dynamic import PairGeometry, flow_from_displacement, with_own_radial
+from supervision.dynamic import (
+    PairGeometry,
+    displacement_confidence,
+    flow_from_displacement,
+    with_own_radial,
+)
 from supervision.motion import radius_clusters
 
 REWEIGHTS = 2  # robust passes after the first solve
@@ -309,8 +314,8 @@ def tracked_pairs(
     track is at least ``optical_min_speed_mps`` fast, when set: large image motion) whose
     cluster's fitted displacement over the pair has a std of at most ``max_sigma_m`` (and
     whose points' Doppler it fits to ``max_residual_mps`` RMS, when set). Each keeps its own
-    line-of-sight motion (its ``v_r``); its confidence is ``exp(-std / 0.5 m)``, as the
-    camera's own solves.
+    line-of-sight motion (its ``v_r``); its confidence is the camera's own solves' rule
+    (:func:`~supervision.dynamic.displacement_confidence` of the std).
 
     Args:
         pairs: one log's pairs in time order.
@@ -357,7 +362,7 @@ def tracked_pairs(
         valid = pair.dynamic_flow_valid.copy()
         valid[s] = True
         conf = pair.point_confidence.copy()
-        conf[s] = np.exp(-sigma[take] / 0.5)
+        conf[s] = displacement_confidence(sigma[take])
         out.append(
             replace(pair, dynamic_flow=flow, dynamic_flow_valid=valid, point_confidence=conf)
         )

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from radarflow.model import RadarFlowNet, build_model, refined_inference
+from radarflow.model import RadarFlowNet, rebuilt, refined_inference
 from shared.labels import LabelShard, read_shard
 from supervision.truth import truth_flows
 from trainer.data import find_logs
@@ -126,9 +126,7 @@ def model_under(run: Path, inference: str) -> tuple[RadarFlowNet, int]:
     """The best checkpoint of ``run`` under an ``INFERENCE`` setting, and its step."""
     model, ckpt = load_model(run)
     if inference == "refined":
-        weights = model.state_dict()
-        model = build_model(refined_inference(model.config))
-        model.load_state_dict(weights)
+        model = rebuilt(model, refined_inference(model.config))
     return model.eval(), ckpt.step
 
 

@@ -16,7 +16,13 @@ from radarflow.model.config import (
 )
 from radarflow.model.errors import ModelConfigError, ModelInputError
 from radarflow.model.features import POINT_FIELDS, normalize_points
-from radarflow.model.network import FlowOutput, RadarFlowNet, build_model, count_parameters
+from radarflow.model.network import (
+    FlowOutput,
+    RadarFlowNet,
+    build_model,
+    count_parameters,
+    rebuilt,
+)
 from radarflow.model.refine import refine_rigid
 from radarflow.model.rigid import doppler_prior, rigid_fit, rigid_flow
 
@@ -39,6 +45,7 @@ __all__ = [
     "inference_name",
     "normalize_points",
     "plain_inference",
+    "rebuilt",
     "refine_rigid",
     "refined_inference",
     "rigid_fit",

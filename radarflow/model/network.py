@@ -273,6 +273,14 @@ def build_model(config: ModelConfig | None = None) -> RadarFlowNet:
     return RadarFlowNet(config if config is not None else ModelConfig())
 
 
+def rebuilt(model: RadarFlowNet, config: ModelConfig) -> RadarFlowNet:
+    """``model``'s weights in a network built under ``config`` (another inference setting or
+    rigid prior: the parameters are the same), in ``model``'s train/eval mode."""
+    out = build_model(config)
+    out.load_state_dict(model.state_dict())
+    return out.train(model.training)
+
+
 def count_parameters(model: nn.Module, trainable_only: bool = True) -> int:
     """The number of (trainable) parameters of ``model``."""
     return sum(p.numel() for p in model.parameters() if p.requires_grad or not trainable_only)

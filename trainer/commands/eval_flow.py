@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-from radarflow.model import INFERENCES, RadarFlowNet, build_model, inference_name, with_inference
+from radarflow.model import INFERENCES, RadarFlowNet, inference_name, rebuilt, with_inference
 from shared.cli import fail
 from trainer.data import find_logs
 from trainer.evaluation import (
@@ -74,9 +74,7 @@ def _under(model: RadarFlowNet, inference: str) -> RadarFlowNet:
     """``model`` (the same weights) under ``inference``; itself for ``manifest``."""
     if inference == "manifest":
         return model
-    out = build_model(with_inference(model.config, inference))
-    out.load_state_dict(model.state_dict())
-    return out.eval()
+    return rebuilt(model, with_inference(model.config, inference)).eval()
 
 
 def _figure(args: argparse.Namespace, pairs: list[EvalPair]) -> int:

@@ -25,7 +25,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 
 from radarflow.losses import LossConfig, VISCObjective
-from radarflow.model import RadarFlowNet, build_model, count_parameters
+from radarflow.model import RadarFlowNet, count_parameters, rebuilt
 from trainer.data import PairDataset, collate, find_logs, split_by_log
 from trainer.realradar.objective import RealObjective, real_batch
 from trainer.realradar.pairs import RealPair, read_pairs
@@ -161,9 +161,7 @@ def with_rigid_prior(model: RadarFlowNet, rigid_prior: str | None) -> RadarFlowN
     """``model`` with ``ModelConfig.rigid_prior`` set (the same weights); itself when None/same."""
     if rigid_prior is None or rigid_prior == model.config.rigid_prior:
         return model
-    out = build_model(dataclasses.replace(model.config, rigid_prior=rigid_prior))
-    out.load_state_dict(model.state_dict())
-    return out.train(model.training)
+    return rebuilt(model, dataclasses.replace(model.config, rigid_prior=rigid_prior))
 
 
 def select_best(

@@ -32,6 +32,7 @@ import numpy as np
 from arterial_breakdown import model_under
 from numpy.typing import NDArray
 
+from radarflow.model import RadarFlowNet
 from shared.labels import LabelShard, read_shard
 from supervision.truth import truth_flows
 from trainer.data import find_logs
@@ -111,10 +112,10 @@ def pair_origins(shards: list[LabelShard]) -> dict[bytes, NDArray[np.int8]]:
 
 
 def model_moving(
-    model: object, pairs: list[EvalPair], keyed: dict[bytes, NDArray[np.int8]]
+    model: RadarFlowNet, pairs: list[EvalPair], keyed: dict[bytes, NDArray[np.int8]]
 ) -> Moving:
     """The truly moving points of every pair, the model's flow against the truth."""
-    predict = model_predictor(model)  # type: ignore[arg-type]
+    predict = model_predictor(model)
     errs, xyz, static, origin = [], [], [], []
     for pair in pairs:
         m = pair.dynamic

@@ -48,9 +48,7 @@ def parse_variant(spec: str) -> tuple[str, TrackConfig]:
     return name, TrackConfig(**fields)
 
 
-def drive_rows(
-    mcap: Path, variants: list[tuple[str, TrackConfig]], bins: tuple[float, ...]
-) -> dict[str, dict[str, Any]]:
+def drive_rows(mcap: Path, variants: list[tuple[str, TrackConfig]]) -> dict[str, dict[str, Any]]:
     """Per variant (and ``base``) the per-point arrays of one drive."""
     stem = mcap.name.removesuffix(".mcap")
     log = read_log(mcap)
@@ -120,7 +118,7 @@ def main() -> int:
     per: dict[str, list[dict[str, Any]]] = {}
     for data in args.data:
         for files in find_logs(data):
-            for name, row in drive_rows(files.mcap, variants, bins).items():
+            for name, row in drive_rows(files.mcap, variants).items():
                 per.setdefault(name, []).append(row)
     table = {name: summarise(rows, bins) for name, rows in per.items()}
     if args.json:

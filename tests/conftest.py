@@ -84,3 +84,14 @@ def s3_settings(s3_server: S3Server) -> Callable[..., StoreSettings]:
         return s3_server.settings(bucket, **values)
 
     return make
+
+
+@pytest.fixture(scope="session")
+def worker_id(request: pytest.FixtureRequest) -> str:
+    """This process's xdist worker name ("gw0", ...), or "master" without xdist.
+
+    The same value as pytest-xdist's own fixture, defined here so that files whose fixtures
+    share work between workers also run under ``-p no:xdist``.
+    """
+    workerinput: dict[str, Any] = getattr(request.config, "workerinput", {})
+    return str(workerinput.get("workerid", "master"))

@@ -5,8 +5,10 @@
 For every ``<vehicle>/<log>.gt.npz`` under ``DIR`` (the simulator's truth: each radar frame's
 points, their moving flags and the radar's poses) and each model (the best checkpoint of
 ``RUN``), every consecutive frame pair is run through the network as the vehicle runs it, under
-three settings of the same weights: its manifest's, the same without ``doppler_refine``, and
-``plain`` (``radarflow.model.plain_inference``). Per setting, over the pairs whose true radar
+four settings of the same weights: its manifest's, the same with the refinement started from
+the rigid head's fit alone (``refine_classical_start`` off, the refinement before 2026-12-21
+15:30 UTC), the same without ``doppler_refine``, and ``plain``
+(``radarflow.model.plain_inference``). Per setting, over the pairs whose true radar
 speed is under ``--slow`` m/s and over the others: the median error of the network's rigid
 speed ``|t| / dt`` against the truth's (m/s), the median share of points it calls static, and
 the median share of points whose static/moving call is right. A diagnosis for validation and
@@ -47,10 +49,11 @@ def pair_rows(model: RadarFlowNet, truth: Path) -> tuple[np.ndarray, np.ndarray]
 
 
 def settings(model: RadarFlowNet) -> dict[str, RadarFlowNet]:
-    """The three settings of ``model``'s weights this bench compares."""
+    """The four settings of ``model``'s weights this bench compares."""
     cfg = model.config
     return {
         "manifest": model,
+        "single start": rebuilt(model, dataclasses.replace(cfg, refine_classical_start=False)),
         "without doppler_refine": rebuilt(model, dataclasses.replace(cfg, doppler_refine=False)),
         "plain": rebuilt(model, plain_inference(cfg)),
     }

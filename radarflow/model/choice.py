@@ -19,12 +19,20 @@ radial part of their motion (the network keeps the tangential part).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 from numpy.typing import NDArray
 from torch import Tensor
 
-from radarflow.model.doppler import DopplerConfig, FloatArray, align_cost, pair_transform
+from radarflow.model.doppler import (
+    DopplerConfig,
+    EgoEstimate,
+    FloatArray,
+    align_cost,
+    pair_transform,
+)
 from shared.geometry import se3
 
 
@@ -35,6 +43,7 @@ def choose_rigid(
     T_net: FloatArray,
     margin: float,
     config: DopplerConfig,
+    fit: tuple[FloatArray, EgoEstimate] | None = None,
 ) -> tuple[FloatArray, bool]:
     """``T_21`` (4, 4) to trust for one pair, and whether it is the classical one.
 
@@ -45,8 +54,9 @@ def choose_rigid(
         T_net: the network's ``T_21``.
         margin: share of the network's alignment cost the classical transform must save.
         config: the Doppler fit's constants.
+        fit: this pair's :func:`~radarflow.model.doppler.pair_transform` when already made.
     """
-    T_dop, ego = pair_transform(pc1, pc2, dt, config)
+    T_dop, ego = pair_transform(pc1, pc2, dt, config) if fit is None else fit
     src = np.asarray(pc1, np.float64)[ego.inliers, :3]
     if len(src) < 3 or not len(pc2):  # no Doppler fit to check against: keep the network's
         return T_net, False
@@ -68,6 +78,7 @@ def checked_prior(
     t_net: Tensor,
     margin: float,
     config: DopplerConfig | None = None,
+    fits: Sequence[tuple[FloatArray, EgoEstimate]] | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Per batch element, :func:`choose_rigid` on its real points (numpy, no gradient).
 
@@ -81,6 +92,7 @@ def checked_prior(
         t_net: its translations (B, 3).
         margin: see :func:`choose_rigid`.
         config: the Doppler fit's constants (the baseline's when None).
+        fits: per batch element its :func:`classical_fits` entry when already made.
 
     Returns:
         The chosen ``R`` (B, 3, 3) and ``t`` (B, 3) in ``pc1``'s dtype and device (the
@@ -95,7 +107,15 @@ def checked_prior(
     Rn = R_net.detach().to("cpu", torch.float64).numpy()
     tn = t_net.detach().to("cpu", torch.float64).numpy()
     chosen = [
-        choose_rigid(a1[b][k1[b]], a2[b][k2[b]], float(dts[b]), se3(Rn[b], tn[b]), margin, cfg)
+        choose_rigid(
+            a1[b][k1[b]],
+            a2[b][k2[b]],
+            float(dts[b]),
+            se3(Rn[b], tn[b]),
+            margin,
+            cfg,
+            None if fits is None else fits[b],
+        )
         for b in range(len(a1))
     ]
     T = torch.from_numpy(np.stack([c[0] for c in chosen])).to(device=pc1.device, dtype=pc1.dtype)
@@ -103,6 +123,34 @@ def checked_prior(
     R = torch.where(use[:, None, None], T[:, :3, :3], R_net)
     t = torch.where(use[:, None], T[:, :3, 3], t_net)
     return R, t, use
+
+
+def classical_fits(
+    pc1: Tensor,
+    pc2: Tensor,
+    mask1: Tensor,
+    mask2: Tensor,
+    interval: Tensor,
+    config: DopplerConfig | None = None,
+) -> list[tuple[FloatArray, EgoEstimate]]:
+    """Per batch element the classical ``T_21`` and its Doppler fit
+    (:func:`~radarflow.model.doppler.pair_transform` on the real points), made once for the
+    refinement's second start and the checked prior alike (the yaw search is the costly part).
+
+    Args:
+        pc1: frame-1 points (B, N, 5).
+        pc2: frame-2 points (B, M, 5).
+        mask1: (B, N) bool, True for real points.
+        mask2: (B, M) bool.
+        interval: (B,) frame intervals in seconds.
+        config: the Doppler fit's constants (the baseline's when None).
+    """
+    cfg = config or DopplerConfig()
+    a1 = pc1.detach().to("cpu", torch.float64).numpy()
+    a2 = pc2.detach().to("cpu", torch.float64).numpy()
+    k1, k2 = mask1.detach().cpu().numpy(), mask2.detach().cpu().numpy()
+    dts = interval.detach().to("cpu", torch.float64).numpy()
+    return [pair_transform(a1[b][k1[b]], a2[b][k2[b]], float(dts[b]), cfg) for b in range(len(a1))]
 
 
 def doppler_residual(pc1: Tensor, R: Tensor, t: Tensor, interval: Tensor) -> Tensor:

@@ -38,6 +38,10 @@ _ADDED_FIELDS: dict[str, object] = {
     "refine_sigma_m": 0.1,
     "refine_sigma_mps": 0.25,
     "doppler_segments": False,
+    # Not what earlier refined manifests ran (they refined from the head's fit alone): the
+    # second start is a fix of the refinement at inference (training steps never run it), so
+    # they read with it on; off is written and kept only to measure the single start.
+    "refine_classical_start": True,
 }
 
 
@@ -97,6 +101,12 @@ class ModelConfig:
             exactly where the chosen motion explains its radial velocity within
             ``doppler_static_mps``); off, a point is static where either the static head or the
             Doppler says so, so a head that calls a mover static overrules the Doppler.
+        refine_classical_start: with ``doppler_refine``: the refinement also starts from the
+            classical Doppler-plus-alignment motion (:mod:`radarflow.model.doppler`) and keeps
+            whichever refined motion has the lower joint cost
+            (:func:`~radarflow.model.refine.refine_best`); off, it starts from the rigid head's
+            fit alone, which a weak head leaves far off at a standstill (docs/training.md; off
+            only to measure that).
     """
 
     xyz_scale: float = 10.0
@@ -120,6 +130,7 @@ class ModelConfig:
     refine_sigma_m: float = 0.1
     refine_sigma_mps: float = 0.25
     doppler_segments: bool = False
+    refine_classical_start: bool = True
 
     def __post_init__(self) -> None:
         problems = []
@@ -212,6 +223,7 @@ def refined_inference(config: ModelConfig) -> ModelConfig:
         doppler_refine=True,
         prior_in_training=False,
         doppler_segments=True,
+        refine_classical_start=True,
     )
 
 
@@ -224,6 +236,7 @@ def plain_inference(config: ModelConfig) -> ModelConfig:
         doppler_refine=False,
         prior_in_training=True,
         doppler_segments=False,
+        refine_classical_start=True,
     )
 
 

@@ -16,7 +16,8 @@ clouds ... sent to two heads to infer the radar rigid transformation and coarse 
 5. points judged static (score above the threshold) take the rigid flow ``(R - I) p + t``.
 
 With ``ModelConfig.doppler_refine`` the rigid head's fit is refined jointly with the Doppler of
-its weighted points (:mod:`radarflow.model.refine`) before step 4's priors; with
+its weighted points (:mod:`radarflow.model.refine`; with ``refine_classical_start`` also from the
+classical motion, the lower joint cost kept) before step 4's priors; with
 ``prior_in_training`` off, the refinement and the prior run only in eval mode.
 
 Inputs may be padded to a bucket size; masks mark the real points and every neighbourhood,
@@ -31,12 +32,18 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from radarflow.model.choice import checked_prior, doppler_motion, doppler_residual
+from radarflow.model.choice import (
+    checked_prior,
+    classical_fits,
+    doppler_motion,
+    doppler_residual,
+)
 from radarflow.model.config import ModelConfig
+from radarflow.model.doppler import EgoEstimate, FloatArray
 from radarflow.model.errors import ModelInputError
 from radarflow.model.features import normalize_points
 from radarflow.model.layers import CostVolume, SetConv, fill_invalid, knn
-from radarflow.model.refine import refine_rigid
+from radarflow.model.refine import refine_best
 from radarflow.model.rigid import doppler_prior, rigid_fit, rigid_flow
 
 
@@ -101,6 +108,7 @@ def _checked(
     rigid: Tensor,
     R: Tensor,
     t: Tensor,
+    fits: list[tuple[FloatArray, EgoEstimate]] | None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """The checked priors: ``(R, t)``, rigid flow, dynamic flow and the Doppler-static points.
 
@@ -109,7 +117,7 @@ def _checked(
     its coarse flow's departure from the network's own rigid flow on top of the classical one.
     With ``"checked-radial"`` the radial part of that motion is the point's Doppler residual.
     """
-    R, t, use = checked_prior(pc1, pc2, mask1, mask2, dt, R, t, cfg.prior_margin)
+    R, t, use = checked_prior(pc1, pc2, mask1, mask2, dt, R, t, cfg.prior_margin, fits=fits)
     u = use[:, None, None]
     chosen = torch.where(u, rigid_flow(xyz1, R, t) * real, rigid)  # (B, L, 3)
     resid = doppler_residual(pc1, R, t, dt)  # (B, L), m/s
@@ -129,8 +137,11 @@ def refined(
     R: Tensor,
     t: Tensor,
     dt: Tensor,
+    fits: list[tuple[FloatArray, EgoEstimate]] | None = None,
 ) -> tuple[Tensor, Tensor]:
-    """The rigid head's ``(R, t)`` refined with the Doppler, per batch element (no gradient)."""
+    """The rigid head's ``(R, t)`` refined with the Doppler, per batch element (no gradient);
+    with ``fits`` (:func:`~radarflow.model.choice.classical_fits`) also from each pair's
+    classical motion where its Doppler fit has inliers, keeping the lower joint cost."""
     a = pc1.detach().to("cpu", torch.float64).numpy()
     f = coarse.detach().to("cpu", torch.float64).numpy()
     w = weights.detach().to("cpu", torch.float64).numpy()
@@ -141,13 +152,15 @@ def refined(
     Rs, ts = [], []
     for b in range(len(a)):
         xyz = a[b][k[b], :3]
-        Rb, tb = refine_rigid(
+        starts = [(Rn[b], tn[b])]
+        if fits is not None and fits[b][1].inliers.sum() >= 3:
+            starts.append((fits[b][0][:3, :3], fits[b][0][:3, 3]))
+        Rb, tb, _ = refine_best(
             xyz,
             xyz + f[b][k[b]],
             a[b][k[b], 3],
             w[b][k[b]],
-            Rn[b],
-            tn[b],
+            starts,
             float(dts[b]),
             cfg.refine_sigma_m,
             cfg.refine_sigma_mps,
@@ -235,12 +248,14 @@ class RadarFlowNet(nn.Module):
         dt = torch.as_tensor(
             cfg.frame_interval_s if interval is None else interval, dtype=torch.float64
         ).expand(B)
-        p1 = _pad(pc1, L)
+        p1, p2 = _pad(pc1, L), _pad(pc2, L)
+        fits = None  # the classical motion per pair, made once for the refinement and the check
+        if cfg.doppler_refine and cfg.refine_classical_start and prior:
+            fits = classical_fits(p1, p2, mask1_l, mask[B:], dt)
         if cfg.doppler_refine and prior:
-            R, t = refined(cfg, p1, coarse, score + cfg.weight_floor, mask1_l, R, t, dt)
+            R, t = refined(cfg, p1, coarse, score + cfg.weight_floor, mask1_l, R, t, dt, fits)
         rigid = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
         if cfg.rigid_prior != "none" and prior:
-            p2 = _pad(pc2, L)
             if cfg.rigid_prior == "doppler":
                 R, t = doppler_prior(p1, p2, mask1_l, mask[B:], dt)
                 classical = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
@@ -249,7 +264,7 @@ class RadarFlowNet(nn.Module):
                 moving, rigid = classical + coarse - rigid, classical
             else:
                 R, t, rigid, moving, doppler_static = _checked(
-                    cfg, p1, p2, mask1_l, mask[B:], dt, xyz1, real, coarse, rigid, R, t
+                    cfg, p1, p2, mask1_l, mask[B:], dt, xyz1, real, coarse, rigid, R, t, fits
                 )
                 is_static = doppler_static if cfg.doppler_segments else is_static | doppler_static
 

@@ -15,9 +15,19 @@ about the rotation. :func:`refine_rigid` minimises both together,
 on a rotation increment and ``t`` from the network's ``(R, t)``, in float64 numpy per pair,
 without gradient. Replacing only the translation by the Doppler's made the static EPE no better:
 the Kabsch rotation and translation are coupled, so both must move.
+
+Cauchy's cost has more than one minimum. A weakly trained network's coarse flow at a near
+standstill can be 2.7 m/s off, and the steps from its fit then stop 1.6 m/s off, where the
+Doppler rows of the static world are all far out on Cauchy's flat tail (docs/training.md).
+:func:`refine_best` therefore also starts from other motions (the classical Doppler one,
+``ModelConfig.refine_classical_start``) and keeps the refined motion of lowest joint cost
+(:func:`joint_cost`): no threshold to choose, and where both starts reach the same minimum the
+network's start is kept.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -90,3 +100,62 @@ def refine_rigid(
             return R, t
         R, t = so3_exp(step[:3]) @ R, t + step[3:]
     return R, t
+
+
+def _residuals(
+    xyz: FloatArray, target: FloatArray, v_r: FloatArray, R: FloatArray, t: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """The flow residuals' norms (N,) in metres and the Doppler residuals (N,) in m/s."""
+    rng = np.linalg.norm(xyz, axis=1, keepdims=True)
+    d = np.where(rng > 1e-6, xyz / np.maximum(rng, 1e-6), 0.0)
+    r_f = np.linalg.norm(xyz @ R.T + t - target, axis=1)
+    return r_f, v_r - d @ (R.T @ t) / dt
+
+
+def joint_cost(
+    xyz: FloatArray,
+    target: FloatArray,
+    v_r: FloatArray,
+    weights: FloatArray,
+    R: FloatArray,
+    t: FloatArray,
+    dt: float,
+    sigma_m: float,
+    sigma_mps: float,
+) -> float:
+    """The objective :func:`refine_rigid` descends, ``Σ w ρ(r_f/σ_f) + Σ w ρ(r_v/σ_v)`` with
+    Cauchy's ``ρ(r) = log(1 + r²)``, at ``(R, t)`` (arguments as :func:`refine_rigid`'s)."""
+    r_f, r_v = _residuals(xyz, target, v_r, R, t, dt)
+    w = np.asarray(weights, np.float64)
+    cost = w * (np.log1p((r_f / sigma_m) ** 2) + np.log1p((r_v / sigma_mps) ** 2))
+    return float(cost.sum())
+
+
+def refine_best(
+    xyz: FloatArray,
+    target: FloatArray,
+    v_r: FloatArray,
+    weights: FloatArray,
+    starts: Sequence[tuple[FloatArray, FloatArray]],
+    dt: float,
+    sigma_m: float,
+    sigma_mps: float,
+) -> tuple[FloatArray, FloatArray, int]:
+    """:func:`refine_rigid` from each ``(R, t)`` of ``starts``; the lowest :func:`joint_cost`.
+
+    Returns:
+        The refined ``R`` and ``t`` of the best start and its index in ``starts`` (the first of
+        equal costs, so list the network's own fit first). With one start: that start refined.
+    """
+    best: tuple[FloatArray, FloatArray, int] | None = None
+    best_cost = np.inf
+    for k, (R0, t0) in enumerate(starts):
+        R, t = refine_rigid(xyz, target, v_r, weights, R0, t0, dt, sigma_m, sigma_mps)
+        if len(starts) == 1:
+            return R, t, 0
+        cost = joint_cost(xyz, target, v_r, weights, R, t, dt, sigma_m, sigma_mps)
+        if best is None or cost < best_cost:
+            best, best_cost = (R, t, k), cost
+    if best is None:
+        raise ValueError("refine_best needs at least one start")
+    return best

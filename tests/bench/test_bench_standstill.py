@@ -1,5 +1,5 @@
 """``bench/bench_standstill.py`` splits a model's rigid speed and segmentation by the truth's
-speed, and compares three settings of the same weights."""
+speed, and compares four settings of the same weights."""
 
 from __future__ import annotations
 
@@ -39,6 +39,8 @@ def test_the_settings_share_the_weights_and_differ_in_inference(bench: ModuleTyp
     model = build_model(refined_inference(ModelConfig())).eval()
     settings = bench.settings(model)
     assert settings["manifest"] is model
+    assert model.config.refine_classical_start
+    assert not settings["single start"].config.refine_classical_start
     assert not settings["without doppler_refine"].config.doppler_refine
     assert inference_name(settings["plain"].config) == "plain"
     for other in settings.values():

@@ -42,8 +42,9 @@ from shared.logs import ImuSeries
 # hindsight noise model's median without Doppler, 2.6x with it): `python
 # bench/bench_odometry_causal.py --calibrate --doppler LOGS --odometer ODO` (BENCHMARKS.md,
 # "Causal odometry (the paper's Table III)"). Stage (b) no longer uses it (causal_fusion); it
-# sets the VIO step variance of the per-frame confidence.
-CAUSAL_STEP_VARIANCE_SCALES = {False: 17.2, True: 2.6}  # use_doppler -> multiplier of W
+# sets the VIO step variance of the per-frame confidence. Refitted at 6fb9744 (2026-12-21, after
+# the causal window's outlier rejection and steadying; were 17.2 and 2.6).
+CAUSAL_STEP_VARIANCE_SCALES = {False: 11.6, True: 3.35}  # use_doppler -> multiplier of W
 # The fixed lag stage (b) runs with by default (s): the causal window's length
 # (VioParams.window_s, 1 s: 11 keyframes at 10 Hz), so each keyframe's state is the window's
 # last solve before it leaves. Chosen on calibration drives only: fused/VIO fell with every lag
@@ -70,13 +71,15 @@ CAUSAL_WINDOW_OUTLIER_THRESHOLD = 0.012
 # per axis over every step) and the std of a VIO position against the bridged track (m; the
 # grid value with the smallest worst fused/VIO RTE over the calibration drives among those
 # that leave the fused ATE at most 1.1 × the VIO's on each). A lag without its own fit uses
-# the nearest fitted lag's. The no-Doppler lag-1 pair was refitted after the causal window's
-# outlier rejection (CAUSAL_WINDOW_OUTLIER_THRESHOLD; was 0.0122 m/s, 0.2 m); the Doppler pair
-# came out the same; the lag-0 and lag-1.5 pairs are from before it.
+# the nearest fitted lag's. The lag-0 and lag-1 pairs were refitted at 6fb9744 (2026-12-21,
+# today's causal window: its outlier rejection and the steadying of an indeterminate step) on
+# the same calibration drives: without Doppler lag 1 (0.0081 m/s, 0.02 m) -> (0.0078, 0.2),
+# lag 0 (0.0136, 0.2) -> (0.0099, 0.2); the Doppler pairs came out the same. The lag-1.5 pairs
+# are from before the outlier rejection.
 CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {  # (use_doppler, lag_s) -> m/s
-    (False, 0.0): 0.0136,
+    (False, 0.0): 0.0099,
     (True, 0.0): 0.0067,
-    (False, 1.0): 0.0081,
+    (False, 1.0): 0.0078,
     (True, 1.0): 0.0048,
     (False, 1.5): 0.0127,
     (True, 1.5): 0.0043,
@@ -84,7 +87,7 @@ CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {  # (use_doppler, lag_s) -> m/s
 CAUSAL_POSITION_SIGMA_M = {  # (use_doppler, lag_s) -> m
     (False, 0.0): 0.2,
     (True, 0.0): 0.01,
-    (False, 1.0): 0.02,
+    (False, 1.0): 0.2,
     (True, 1.0): 0.05,
     (False, 1.5): 1.0,
     (True, 1.5): 0.3,

@@ -252,9 +252,7 @@ class FleetRunner:
             **({} if s.steps is not None else stopping),
         )  # fmt: skip
         if not warm or baseline is None:
-            # A new model: plain, not visc train flow's refined default, until the demo and the
-            # federated round are checked with it (issue 17; docs/training.md)
-            return config, model_config_for("plain")
+            return config, model_config_for()  # a new model: visc train flow's default (refined)
         model = promoted_model(self.store, baseline)
         model_config = model.config
         warm_start(model, model_config, config, self.loss_config)

@@ -1,7 +1,7 @@
 """Fleet rounds on SQLite and PostgreSQL, with the file store and the S3 endpoint: a round
-promotes a model trained on the stored data and never on the held-out logs, a round with
-nothing new skips with its reason, a too-small fleet skips, new data trains from the promoted
-model and is gated against it on the held-out split."""
+promotes a model trained on the stored data (a new one under the refined inference) and never
+on the held-out logs, a round with nothing new skips with its reason, a too-small fleet skips,
+new data trains from the promoted model and is gated against it on the held-out split."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from radarflow.model import ModelConfig, inference_name
 from shared.catalog import Catalog, ModelState, SplitPart
 from shared.store import ObjectStore
 from tests.trainer.fleet.conftest import MODEL, add_logs, fraction_holding_out, names, runner
@@ -45,6 +46,9 @@ def test_a_round_promotes_and_a_second_with_nothing_new_skips(
     assert len(held) == 1
     used = trained_logs(tmp_path / "fleet" / "rounds" / "round-1" / "run")
     assert used == {log for _v, log in logs} - held  # the held-out log was never trained on
+    # A new model is built as visc train flow builds one: under the refined inference.
+    manifest = load_checkpoint(tmp_path / "fleet" / "rounds" / "round-1" / "run", "best").manifest
+    assert inference_name(ModelConfig.from_dict(manifest["model_config"])) == "refined"
 
     events: list[tuple[str, dict[str, Any]]] = []
     fleet.progress = lambda name, fields: events.append((name, dict(fields)))

@@ -6,9 +6,10 @@
 Each stage function that ``label_drive`` calls is wrapped with a CPU clock
 (``time.process_time``: user + system of this process, which other load on a shared machine
 inflates far less than wall time): reading the log, the odometry pipeline (radar evidence, KLT
-front end, VIO, IMU baseline, the rest) and supervision extraction (of which DIS optical flow
-and the tracked movers' fit, :func:`supervision.tracking.tracked_pairs`; "supervision without
-DIS" includes the latter).
+front end, VIO, IMU baseline, the rest) and supervision extraction (of which DIS optical flow,
+the tracked movers' fit, :func:`supervision.tracking.tracked_pairs`, and the images' texture
+masks, :func:`supervision.sources.texture_mask`; "supervision without DIS" includes the last
+two).
 The logs are labelled exactly as the worker labels them. Prints a Markdown table (``--json``:
 one object) with the load average before and after.
 
@@ -35,6 +36,7 @@ import cv2
 import odometry.pipeline.run as odometry_run
 import supervision.drive as drive_module
 import supervision.extract as extract_module
+import supervision.sources as sources_module
 from shared.logs import read_log
 
 #: (stage, module, attribute): what is timed, in the order of the table.
@@ -48,6 +50,7 @@ STAGES: tuple[tuple[str, Any, str], ...] = (
     ("supervision", drive_module, "label_log"),
     ("  DIS optical flow", extract_module, "dense_flow"),
     ("  tracked movers", extract_module, "tracked_pairs"),
+    ("  texture masks", sources_module, "texture_mask"),
 )
 
 

@@ -113,7 +113,8 @@ class Images:
             mask = self.texture(k)
             if mask is None:
                 return None
-            self._shares[k] = float(mask.mean())
+            # the mask's mean, counted by OpenCV (the same float, without a float64 pass)
+            self._shares[k] = cv2.countNonZero(mask.view(np.uint8)) / mask.size
         return self._shares[k]
 
     def shrunk(self, k: int, factor: int) -> np.ndarray | None:
@@ -142,8 +143,10 @@ def texture_mask(gray: np.ndarray, gradient_min: float, window_px: int) -> np.nd
     ``gradient_min`` (3×3 Sobel units). A smoke-blinded or overexposed stretch is flat, and flat
     image gives zero flow where the scene moved, which would look like a moving object."""
     smooth = cv2.GaussianBlur(gray, (5, 5), 0)
-    gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)
+    # 16-bit integer gradients as float: the integers OpenCV's float Sobel of an 8-bit image
+    # gives too, at a fraction of its cost
+    gx = cv2.Sobel(smooth, cv2.CV_16S, 1, 0, ksize=3).astype(np.float32)
+    gy = cv2.Sobel(smooth, cv2.CV_16S, 0, 1, ksize=3).astype(np.float32)
     strong = (cv2.magnitude(gx, gy) > gradient_min).astype(np.uint8)
     kernel = np.ones((window_px, window_px), np.uint8)
     return cv2.dilate(strong, kernel).astype(bool)

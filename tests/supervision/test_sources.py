@@ -3,6 +3,7 @@ most recently used kept."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from shared.logs import read_log
@@ -53,3 +54,23 @@ def test_shrunk_copies_and_textured_shares_are_made_once_per_image(drive: Drive)
         assert images.textured_share(k) == float(mask.mean())
     assert images.decoded == 2
     assert images.shrunk(0, 1) is images.gray(0)  # factor 1: the image itself
+
+
+def _float_sobel_mask(gray: np.ndarray, gradient_min: float, window_px: int) -> np.ndarray:
+    """The texture mask as first written: OpenCV's float Sobel of the smoothed image."""
+    smooth = cv2.GaussianBlur(gray, (5, 5), 0)
+    gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)
+    strong = (cv2.magnitude(gx, gy) > gradient_min).astype(np.uint8)
+    return cv2.dilate(strong, np.ones((window_px, window_px), np.uint8)).astype(bool)
+
+
+def test_texture_mask_equals_the_float_sobel_mask_at_any_gradient(drive: Drive) -> None:
+    log = read_log(drive.mcap)
+    rng = np.random.default_rng(3)
+    noise = rng.integers(0, 256, (120, 160), dtype=np.uint8)  # the steepest gradients there are
+    ramp = np.tile(np.arange(160, dtype=np.uint8), (120, 1))  # a gradient at a threshold
+    for gray in (log.images[0].decode(grayscale=True), noise, ramp):
+        for gradient_min in (0.0, 4.0, 8.0, 17.3, 900.0):
+            mask = texture_mask(gray, gradient_min, 7)
+            np.testing.assert_array_equal(mask, _float_sobel_mask(gray, gradient_min, 7))

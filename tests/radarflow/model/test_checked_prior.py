@@ -21,6 +21,7 @@ from radarflow.model import (
     doppler_residual,
     rigid_flow,
 )
+from radarflow.model.choice import classical_fits
 from radarflow.model.doppler import DopplerConfig, pair_transform
 from shared.geometry import se3, se3_inv, so3_exp, static_flow
 
@@ -110,6 +111,14 @@ def test_the_batch_check_keeps_the_networks_tensors_and_their_gradient() -> None
     assert t_net.grad is not None
     assert torch.all(R_net.grad[0] == 1)  # trusted: the network's own tensor
     assert torch.all(R_net.grad[1] == 0)  # replaced: no gradient through the classical one
+    # The classical fits made once beforehand (as the refinement's second start shares them)
+    # give the same choice, bit for bit.
+    fits = classical_fits(pc1, pc2, mask, mask, torch.full((2,), DT))
+    np.testing.assert_allclose(fits[1][0], T_b, atol=1e-6)  # (a float32 interval here)
+    again = checked_prior(pc1, pc2, mask, mask, torch.full((2,), DT), R_net, t_net, 0.05, fits=fits)
+    assert torch.equal(again[0], R)
+    assert torch.equal(again[1], t)
+    assert torch.equal(again[2], use)
 
 
 def test_the_doppler_residual_is_each_points_own_radial_velocity() -> None:

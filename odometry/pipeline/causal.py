@@ -64,6 +64,19 @@ CAUSAL_LAG_S = 1.0
 # BENCHMARKS.md, "Causal odometry (the paper's Table III)"). The hindsight labeler keeps it
 # off: its whole-log solve prunes such landmarks itself.
 CAUSAL_WINDOW_OUTLIER_THRESHOLD = 0.012
+# The causal window's prior on the accelerometer bias at its start (m/s² per axis; the
+# labeler's, VioParams.imu.accel_bias_prior_sigma, is 0.1), per Doppler mode (absent: the
+# settings' own). Without Doppler nothing but this prior tells the horizontal accelerometer bias
+# from a tilt, so the window moved the two together where its visual scale was off: on
+# development car 11 smoke it took a 1.5° pitch error and a 0.27 m/s² bias (the truth's 0.02)
+# in a 2.6 m/s² stop (a 10 % scale error times the deceleration), and that bias then pulled the
+# speed 14-24 % low at cruise. Chosen on development drives only (urban-car 11-16, smoke 0.5,
+# vibrating, 60 s; the simulator's biases are 0.003-0.065 m/s² there): worst fused/VIO 0.734
+# -> 0.569 (car 11 smoke; every drive <= 0.66), worst fused RTE 0.058 -> 0.030 m, mean 0.021
+# -> 0.019 m; the VIO alone worse on car 12, 13 and 16 smoke (0.060 -> 0.077, 0.023 -> 0.039,
+# 0.066 -> 0.093 m) and better on car 11 (0.079 -> 0.050); one value tried (0.05; the previous
+# session's 0.03 / 0.05 on car 11-13 were as mixed per drive). Not with Doppler (not measured).
+CAUSAL_ACCEL_BIAS_PRIOR_SIGMA = {False: 0.05}  # use_doppler -> m/s²
 # Stage (b)'s two constants per Doppler mode and lag (s), for its forward (causal) filter,
 # fitted against ground truth on calibration drives only (car 13 and drone 23, clear and with
 # smoke 0.5) by `python bench/bench_odometry_causal.py --calibrate --doppler --lag S LOGS
@@ -112,9 +125,15 @@ def causal_settings(
     records each keyframe as re-solved up to that lag later, which stage (b) then uses. The
     causal window is ``settings.vio.window_s`` or, for a longer lag, the lag (a keyframe
     leaves the window after its length, so no longer lag exists); the hindsight labeler's
-    window is untouched."""
+    window is untouched. Without Doppler the window's start also holds the accelerometer bias
+    tighter (:data:`CAUSAL_ACCEL_BIAS_PRIOR_SIGMA`)."""
+    imu = settings.vio.imu
+    if use_doppler in CAUSAL_ACCEL_BIAS_PRIOR_SIGMA:
+        sigma = CAUSAL_ACCEL_BIAS_PRIOR_SIGMA[use_doppler]
+        imu = imu.model_copy(update={"accel_bias_prior_sigma": sigma})
     vio = settings.vio.model_copy(
         update={
+            "imu": imu,
             "causal_output": True,
             "causal_lag_s": lag_s,
             "window_s": max(settings.vio.window_s, lag_s),

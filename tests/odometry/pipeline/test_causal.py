@@ -16,14 +16,15 @@ from odometry.odometer.checkpoint import save_checkpoint
 from odometry.odometer.model import InertialOdometer, OdometerConfig
 from odometry.pipeline import run_odometry
 from odometry.pipeline.causal import (
-    CAUSAL_BRIDGE_VELOCITY_SIGMA_MS as VELOCITY_SIGMAS,
-)
-from odometry.pipeline.causal import (
+    CAUSAL_ACCEL_BIAS_PRIOR_SIGMA,
     CAUSAL_LAG_S,
     CAUSAL_STEP_VARIANCE_SCALES,
     causal_fusion,
     causal_settings,
     fitted_constant,
+)
+from odometry.pipeline.causal import (
+    CAUSAL_BRIDGE_VELOCITY_SIGMA_MS as VELOCITY_SIGMAS,
 )
 from odometry.pipeline.causal import (
     CAUSAL_POSITION_SIGMA_M as POSITION_SIGMAS,
@@ -50,7 +51,11 @@ def test_causal_settings_make_a_fixed_lag_vio_and_keep_the_rest() -> None:
     assert causal_settings(base).use_doppler
     assert causal.vio_step_variance_scale == CAUSAL_STEP_VARIANCE_SCALES[False]
     assert causal.tracker == base.tracker
-    assert causal.vio.imu == base.vio.imu
+    # without Doppler the window's start holds the accelerometer bias tighter, nothing else
+    sigma = CAUSAL_ACCEL_BIAS_PRIOR_SIGMA[False]
+    assert causal.vio.imu == base.vio.imu.model_copy(update={"accel_bias_prior_sigma": sigma})
+    assert sigma < base.vio.imu.accel_bias_prior_sigma
+    assert causal_settings(base).vio.imu == base.vio.imu
     assert not base.vio.causal_output  # the labeler's own VIO keeps its hindsight
 
 

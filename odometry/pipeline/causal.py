@@ -43,8 +43,9 @@ from shared.logs import ImuSeries
 # bench/bench_odometry_causal.py --calibrate --doppler LOGS --odometer ODO` (BENCHMARKS.md,
 # "Causal odometry (the paper's Table III)"). Stage (b) no longer uses it (causal_fusion); it
 # sets the VIO step variance of the per-frame confidence. Refitted at 6fb9744 (2026-12-21, after
-# the causal window's outlier rejection and steadying; were 17.2 and 2.6).
-CAUSAL_STEP_VARIANCE_SCALES = {False: 11.6, True: 3.35}  # use_doppler -> multiplier of W
+# the causal window's outlier rejection and steadying; were 17.2 and 2.6), the no-Doppler one
+# again at c6e5672 (its accelerometer-bias prior; 11.6 at 6fb9744).
+CAUSAL_STEP_VARIANCE_SCALES = {False: 10.2, True: 3.35}  # use_doppler -> multiplier of W
 # The fixed lag stage (b) runs with by default (s): the causal window's length
 # (VioParams.window_s, 1 s: 11 keyframes at 10 Hz), so each keyframe's state is the window's
 # last solve before it leaves. Chosen on calibration drives only: fused/VIO fell with every lag
@@ -73,9 +74,10 @@ CAUSAL_WINDOW_OUTLIER_THRESHOLD = 0.012
 # speed 14-24 % low at cruise. Chosen on development drives only (urban-car 11-16, smoke 0.5,
 # vibrating, 60 s; the simulator's biases are 0.003-0.065 m/s² there): worst fused/VIO 0.734
 # -> 0.569 (car 11 smoke; every drive <= 0.66), worst fused RTE 0.058 -> 0.030 m, mean 0.021
-# -> 0.019 m; the VIO alone worse on car 12, 13 and 16 smoke (0.060 -> 0.077, 0.023 -> 0.039,
-# 0.066 -> 0.093 m) and better on car 11 (0.079 -> 0.050); one value tried (0.05; the previous
-# session's 0.03 / 0.05 on car 11-13 were as mixed per drive). Not with Doppler (not measured).
+# -> 0.019 m (stage (b) at 6fb9744's pair); the VIO alone worse on car 12, 13 and 16 smoke
+# (0.060 -> 0.077, 0.023 -> 0.039, 0.066 -> 0.093 m) and better on car 11 (0.079 -> 0.050); one
+# value tried (0.05; the previous session's 0.03 / 0.05 on car 11-13 were as mixed per drive).
+# Not with Doppler (not measured).
 CAUSAL_ACCEL_BIAS_PRIOR_SIGMA = {False: 0.05}  # use_doppler -> m/s²
 # Stage (b)'s two constants per Doppler mode and lag (s), for its forward (causal) filter,
 # fitted against ground truth on calibration drives only (car 13 and drone 23, clear and with
@@ -86,21 +88,24 @@ CAUSAL_ACCEL_BIAS_PRIOR_SIGMA = {False: 0.05}  # use_doppler -> m/s²
 # that leave the fused ATE at most 1.1 × the VIO's on each). A lag without its own fit uses
 # the nearest fitted lag's. The lag-0 and lag-1 pairs were refitted at 6fb9744 (2026-12-21,
 # today's causal window: its outlier rejection and the steadying of an indeterminate step) on
-# the same calibration drives: without Doppler lag 1 (0.0081 m/s, 0.02 m) -> (0.0078, 0.2),
-# lag 0 (0.0136, 0.2) -> (0.0099, 0.2); the Doppler pairs came out the same. The lag-1.5 pairs
-# are from before the outlier rejection.
+# the same calibration drives, the Doppler pairs coming out the same, and the no-Doppler pairs
+# again at c6e5672 (CAUSAL_ACCEL_BIAS_PRIOR_SIGMA): lag 1 (0.0081 m/s, 0.02 m) -> (0.0078, 0.2)
+# at 6fb9744 -> (0.0077, 1.0), lag 0 (0.0136, 0.2) -> (0.0099, 0.2) -> (0.0096, 0.5). 1.0 m is
+# the grid's largest: every sigma tried left the fused ATE within 1.1x the VIO's on the 30 s
+# calibration drives (on the 60 s development drives it is 0.9-2.0x). The lag-1.5 pairs are
+# from before the outlier rejection.
 CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {  # (use_doppler, lag_s) -> m/s
-    (False, 0.0): 0.0099,
+    (False, 0.0): 0.0096,
     (True, 0.0): 0.0067,
-    (False, 1.0): 0.0078,
+    (False, 1.0): 0.0077,
     (True, 1.0): 0.0048,
     (False, 1.5): 0.0127,
     (True, 1.5): 0.0043,
 }
 CAUSAL_POSITION_SIGMA_M = {  # (use_doppler, lag_s) -> m
-    (False, 0.0): 0.2,
+    (False, 0.0): 0.5,
     (True, 0.0): 0.01,
-    (False, 1.0): 0.2,
+    (False, 1.0): 1.0,
     (True, 1.0): 0.05,
     (False, 1.5): 1.0,
     (True, 1.5): 0.3,

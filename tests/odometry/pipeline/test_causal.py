@@ -168,7 +168,6 @@ def test_a_causal_fused_position_does_not_change_when_later_data_is_appended(
     vio = result.vio if lagged else dataclasses.replace(result.vio, lagged=None)
     assert (vio.lagged is not None) == lagged
     full, full_var = causal_fusion(imu, vio, None, settings)
-    smoothed, _ = causal_fusion(imu, vio, None, settings, smooth=True)
     # a network 1 mm off the causal track's steps, sure to 1 mm: averaged in everywhere, so the
     # check covers the path with a network too
     steps = np.diff(full, axis=0) + 0.001
@@ -193,8 +192,12 @@ def test_a_causal_fused_position_does_not_change_when_later_data_is_appended(
             vio.t_ns[:n], steps[: n - 1], sure.covariance[: n - 1], sure.usable[: n - 1]
         )
         assert np.array_equal(causal_fusion(imu_n, head, sure_n, settings)[0], full_net[:n])
-    # the hindsight variant moves earlier positions with later data (it is not causal)
-    assert np.abs(smoothed[: K - 5] - full[: K - 5]).max() > 1e-6
+    # the hindsight variant moves earlier positions with later data (it is not causal); with
+    # VIO positions held at 2 cm, so that later ones carry weight whatever the fitted sigma
+    sigmas = (0.01, 0.02)
+    forward, _ = causal_fusion(imu, vio, None, settings, *sigmas)
+    smoothed, _ = causal_fusion(imu, vio, None, settings, *sigmas, smooth=True)
+    assert np.abs(smoothed[: K - 5] - forward[: K - 5]).max() > 1e-6
 
 
 def test_stage_b_runs_on_the_fixed_lag_states_with_the_constants_of_its_lag(

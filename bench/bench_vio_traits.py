@@ -11,8 +11,9 @@ default odometry) in a child process twice: with the radar's Doppler and without
 time of its first pose and that time less the first motion of the truth, negative for a start
 before it), VIO RTE and ATE, IMU-only ATE, and VIO RTE and ATE over
 those of the clear drive of the same scenario, seed and Doppler setting. The child's CPU
-seconds are in the JSON (``cpu_s``). Held-out seeds are the default (urban-car 601,
-campus-drone 611): never used to tune anything.
+seconds are in the JSON (``cpu_s``); each row also goes to stderr as one JSON line when measured,
+so a long run that stops early keeps what it measured. Held-out seeds are the default
+(urban-car 601, campus-drone 611): never used to tune anything.
 """
 
 from __future__ import annotations
@@ -209,6 +210,7 @@ def main() -> None:
             log = drive_log(args.root, scenario, seed, name, args.seconds)
             for doppler in dopplers:
                 rows.append(measure(log, f"{scenario}-{seed}", name, doppler))
+                print(json.dumps(asdict(rows[-1])), file=sys.stderr, flush=True)  # progress
     rows = with_clear_ratios(rows)
     if args.json:
         print(json.dumps([asdict(r) for r in rows], indent=2))

@@ -71,7 +71,7 @@ CAUSAL_WINDOW_OUTLIER_THRESHOLD = 0.012
 # from a tilt, so the window moved the two together where its visual scale was off: on
 # development car 11 smoke it took a 1.5° pitch error and a 0.27 m/s² bias (the truth's 0.02)
 # in a 2.6 m/s² stop (a 10 % scale error times the deceleration), and that bias then pulled the
-# speed 14-24 % low at cruise. Chosen on development drives only (urban-car 11-16, smoke 0.5,
+# speed 11-24 % low at cruise. Chosen on development drives only (urban-car 11-16, smoke 0.5,
 # vibrating, 60 s; the simulator's biases are 0.003-0.065 m/s² there): worst fused/VIO 0.734
 # -> 0.569 (car 11 smoke; every drive <= 0.66), worst fused RTE 0.058 -> 0.030 m, mean 0.021
 # -> 0.019 m (stage (b) at 6fb9744's pair); the VIO alone worse on car 12, 13 and 16 smoke

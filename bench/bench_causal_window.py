@@ -12,7 +12,11 @@ VIO of :func:`odometry.pipeline.causal.causal_settings` once per threshold. Per 
 RTE of the published keyframe steps (m; ``rte_m``) and of the fixed-lag states
 (``lagged_rte_m``), the ATE after rigid alignment, the window's restarts, outliers and
 diverged steps, and the CPU seconds; with ``--trace S`` also every S-th keyframe's body-frame
-velocity error, position error (aligned at the first keyframe) and accelerometer bias.
+velocity error, position error (aligned at the first keyframe), accelerometer bias and tilt
+error (the angle between the estimated and the true body z axes, degrees: a tilt the
+accelerometer's horizontal bias can stand in for). ``--accel-bias-prior`` replaces the causal
+setting's accelerometer-bias prior at the window's start
+(``odometry.pipeline.causal.CAUSAL_ACCEL_BIAS_PRIOR_SIGMA``; 0.1: the labeler's).
 """
 
 from __future__ import annotations
@@ -33,7 +37,14 @@ def _truth(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return load_ground_truth(path.with_name(path.name.removesuffix(".mcap") + ".gt.npz"))
 
 
-def runs(path: Path, thresholds: list[float], mask: bool, lag_s: float, trace: int) -> list[Any]:
+def runs(
+    path: Path,
+    thresholds: list[float],
+    mask: bool,
+    lag_s: float,
+    trace: int,
+    accel_bias_prior: float | None = None,
+) -> list[Any]:
     """One row per threshold on ``path``."""
     from labeler.settings import LabelerSettings
     from odometry.pipeline.causal import causal_settings
@@ -46,6 +57,9 @@ def runs(path: Path, thresholds: list[float], mask: bool, lag_s: float, trace: i
     from shared.metrics import ate, relative_pose_errors
 
     base = causal_settings(load_settings(LabelerSettings).labeler.odometry, False, lag_s)
+    if accel_bias_prior is not None:
+        imu = base.vio.imu.model_copy(update={"accel_bias_prior_sigma": accel_bias_prior})
+        base = base.model_copy(update={"vio": base.vio.model_copy(update={"imu": imu})})
     log = read_log(path)
     calibration = log.calibration
     radar = None
@@ -70,6 +84,7 @@ def runs(path: Path, thresholds: list[float], mask: bool, lag_s: float, trace: i
             "log": str(path),
             "mask": mask,
             "threshold": threshold,
+            "accel_bias_prior": params.imu.accel_bias_prior_sigma,
             "rte_m": round(float(np.mean(relative_pose_errors(G, E).rte_m)), 4),
             "lagged_rte_m": round(float(np.mean(relative_pose_errors(G, lagged).rte_m)), 4),
             "ate_m": round(ate(E[:, :3, 3], G[:, :3, 3]), 3),
@@ -87,7 +102,8 @@ _STATS = ("window_restarts", "window_outliers", "diverged_steps", "window_steadi
 
 def _trace(vio: Any, G: np.ndarray, keep: np.ndarray, every: int) -> list[list[float]]:
     """Every ``every``-th keyframe: time (s), true speed, body-frame velocity error (3), the
-    position error with the track aligned at its first keyframe, the accelerometer bias (3)."""
+    position error with the track aligned at its first keyframe, the accelerometer bias (3),
+    the tilt error (degrees)."""
     E = vio.T_world_body[keep]
     P = (G[0] @ np.linalg.inv(E[0]) @ E)[:, :3, 3]
     t = (vio.t_ns[keep] - vio.t_ns[keep][0]) / 1e9
@@ -96,13 +112,15 @@ def _trace(vio: Any, G: np.ndarray, keep: np.ndarray, every: int) -> list[list[f
     gvb = np.einsum("kji,kj->ki", G[:, :3, :3], gv)
     vb = np.einsum("kji,kj->ki", E[:, :3, :3], vio.velocity[keep])
     ba = vio.accel_bias[keep]
+    cos_tilt = np.clip(np.einsum("ki,ki->k", E[:, :3, 2], G[:, :3, 2]), -1.0, 1.0)
+    tilt = np.degrees(np.arccos(cos_tilt))
     rows = []
     for i in range(1, len(t), every):
         err = float(np.linalg.norm(P[i] - G[i, :3, 3]))
         rows.append(
             [
                 round(float(x), 3)
-                for x in (t[i], np.linalg.norm(gvb[i]), *(vb[i] - gvb[i]), err, *ba[i])
+                for x in (t[i], np.linalg.norm(gvb[i]), *(vb[i] - gvb[i]), err, *ba[i], tilt[i])
             ]
         )
     return rows
@@ -115,11 +133,18 @@ def main() -> None:
     parser.add_argument("--mask", action="store_true", help="the radar's moving-point mask")
     parser.add_argument("--lag", type=float, default=1.0, help="the causal lag (s)")
     parser.add_argument("--trace", type=int, default=0, help="every S-th keyframe's errors")
+    parser.add_argument(
+        "--accel-bias-prior",
+        type=float,
+        default=None,
+        help="the window start's accelerometer-bias prior, m/s² (default: the causal setting's)",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     for path in args.logs:
-        for row in runs(path, args.thresholds, args.mask, args.lag, args.trace):
+        rows = runs(path, args.thresholds, args.mask, args.lag, args.trace, args.accel_bias_prior)
+        for row in rows:
             print(json.dumps(row) if args.json else row, flush=True)
 
 

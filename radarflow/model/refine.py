@@ -43,6 +43,12 @@ ITERATIONS = 3
 MIN_WEIGHT = 3.0
 
 
+def _lines_of_sight(xyz: FloatArray) -> FloatArray:
+    """Unit vectors (N, 3) from the radar to each point (zero at the origin)."""
+    rng = np.linalg.norm(xyz, axis=1, keepdims=True)
+    return np.where(rng > 1e-6, xyz / np.maximum(rng, 1e-6), 0.0)
+
+
 def _cauchy(r: FloatArray) -> FloatArray:
     """IRLS weights of Cauchy's ρ for residuals already divided by their scale."""
     return 1.0 / (1.0 + r * r)
@@ -79,8 +85,7 @@ def refine_rigid(
     w = np.asarray(weights, np.float64)
     if len(xyz) < 3 or not w.sum() >= MIN_WEIGHT or not dt > 0:
         return R, t
-    rng = np.linalg.norm(xyz, axis=1, keepdims=True)
-    d = np.where(rng > 1e-6, xyz / np.maximum(rng, 1e-6), 0.0)  # (N, 3) lines of sight
+    d = _lines_of_sight(xyz)
     eye = np.broadcast_to(np.eye(3), (len(xyz), 3, 3))
     for _ in range(ITERATIONS):
         Rp = xyz @ R.T
@@ -106,8 +111,7 @@ def _residuals(
     xyz: FloatArray, target: FloatArray, v_r: FloatArray, R: FloatArray, t: FloatArray, dt: float
 ) -> tuple[FloatArray, FloatArray]:
     """The flow residuals' norms (N,) in metres and the Doppler residuals (N,) in m/s."""
-    rng = np.linalg.norm(xyz, axis=1, keepdims=True)
-    d = np.where(rng > 1e-6, xyz / np.maximum(rng, 1e-6), 0.0)
+    d = _lines_of_sight(xyz)
     r_f = np.linalg.norm(xyz @ R.T + t - target, axis=1)
     return r_f, v_r - d @ (R.T @ t) / dt
 

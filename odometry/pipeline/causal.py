@@ -44,8 +44,9 @@ from shared.logs import ImuSeries
 # "Causal odometry (the paper's Table III)"). Stage (b) no longer uses it (causal_fusion); it
 # sets the VIO step variance of the per-frame confidence. Refitted at 6fb9744 (2026-12-21, after
 # the causal window's outlier rejection and steadying; were 17.2 and 2.6), the no-Doppler one
-# again at c6e5672 (its accelerometer-bias prior; 11.6 at 6fb9744).
-CAUSAL_STEP_VARIANCE_SCALES = {False: 10.2, True: 3.35}  # use_doppler -> multiplier of W
+# again at c6e5672 (its accelerometer-bias prior; 11.6 at 6fb9744) and on 60 s versions of the
+# same calibration drives at 71ac52d (10.2 on the 30 s ones).
+CAUSAL_STEP_VARIANCE_SCALES = {False: 18.3, True: 3.35}  # use_doppler -> multiplier of W
 # The fixed lag stage (b) runs with by default (s): the causal window's length
 # (VioParams.window_s, 1 s: 11 keyframes at 10 Hz), so each keyframe's state is the window's
 # last solve before it leaves. Chosen on calibration drives only: fused/VIO fell with every lag
@@ -90,22 +91,24 @@ CAUSAL_ACCEL_BIAS_PRIOR_SIGMA = {False: 0.05}  # use_doppler -> m/s²
 # today's causal window: its outlier rejection and the steadying of an indeterminate step) on
 # the same calibration drives, the Doppler pairs coming out the same, and the no-Doppler pairs
 # again at c6e5672 (CAUSAL_ACCEL_BIAS_PRIOR_SIGMA): lag 1 (0.0081 m/s, 0.02 m) -> (0.0078, 0.2)
-# at 6fb9744 -> (0.0077, 1.0), lag 0 (0.0136, 0.2) -> (0.0099, 0.2) -> (0.0096, 0.5). 1.0 m is
-# the grid's largest: every sigma tried left the fused ATE within 1.1x the VIO's on the 30 s
-# calibration drives (on the 60 s development drives it is 0.9-2.0x). The lag-1.5 pairs are
-# from before the outlier rejection.
+# at 6fb9744 -> (0.0077, 1.0), lag 0 (0.0136, 0.2) -> (0.0099, 0.2) -> (0.0096, 0.5); on the
+# 30 s drives every sigma tried passed the 1.1x ATE rule, and the 1.0 m it gave left the fused
+# ATE above the VIO's on 12 of 14 held-out 60 s drives. So the no-Doppler pairs were refitted
+# at 71ac52d on 60 s versions of the same calibration drives (same seeds and commands, as long
+# as the held-out drives; the same rule): lag 1 (0.0119 m/s, 0.2 m), lag 0 (0.0134, 0.1). The
+# lag-1.5 pairs are from before the outlier rejection.
 CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {  # (use_doppler, lag_s) -> m/s
-    (False, 0.0): 0.0096,
+    (False, 0.0): 0.0134,
     (True, 0.0): 0.0067,
-    (False, 1.0): 0.0077,
+    (False, 1.0): 0.0119,
     (True, 1.0): 0.0048,
     (False, 1.5): 0.0127,
     (True, 1.5): 0.0043,
 }
 CAUSAL_POSITION_SIGMA_M = {  # (use_doppler, lag_s) -> m
-    (False, 0.0): 0.5,
+    (False, 0.0): 0.1,
     (True, 0.0): 0.01,
-    (False, 1.0): 1.0,
+    (False, 1.0): 0.2,
     (True, 1.0): 0.05,
     (False, 1.5): 1.0,
     (True, 1.5): 0.3,

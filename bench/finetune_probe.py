@@ -1,11 +1,12 @@
 """Fine-tune a trained run a few hundred steps with one change, to test a cause cheaply.
 
 ``python bench/finetune_probe.py --run RUN --out OUT [--steps 300] [--lr 1e-4]
-[--loss '{"seg_weight": 0}'] [--dyn-labels all|tracked|moving] [--truth-tracked] [--data DIR]``
+[--loss '{"seg_weight": 0}'] [--dyn-labels all|tracked|moving] [--truth-tracked] [--data DIR]
+[--seed 1]``
 
 Starts from ``RUN``'s best weights and Adam state, on the training logs of its own split (the
 run's ``--data``, seed and validation share: never its validation logs), batch size, gradient
-clip and ``max_points`` as it trained; shuffled by seed 1. Changes, one at a time:
+clip and ``max_points`` as it trained; shuffled by ``--seed`` (1). Changes, one at a time:
 
 - ``--lr``: the step size (default the run's);
 - ``--loss``: LossConfig fields over the run's (``self_supervised`` merged field by field);
@@ -90,6 +91,7 @@ def probe(
     dyn_labels: str,
     truth_tracked: bool,
     data: Path | None = None,
+    seed: int = SEED,
 ) -> dict[str, Any]:
     """Fine-tune and write ``out``; returns what was done (CPU and wall seconds included)."""
     model, ckpt = load_model(run)
@@ -110,12 +112,13 @@ def probe(
             group["lr"] = lr
     model.train()
     t0, c0 = time.perf_counter(), time.process_time()
-    for idx in batches(len(ds), tc.batch_size, steps):
+    for idx in batches(len(ds), tc.batch_size, steps, seed):
         loss = batch_loss(model, objective, collate([ds[i] for i in idx]))
         optimizer_step(optimizer, loss.total, model.parameters(), tc.grad_clip)
     done = {
         "from": str(run),
         "steps": steps,
+        "seed": seed,
         "lr": optimizer.param_groups[0]["lr"],
         "loss": override,
         "dyn_labels": dyn_labels,
@@ -143,6 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--dyn-labels", choices=DYN_LABELS, default="all")
     parser.add_argument("--truth-tracked", action="store_true")
     parser.add_argument("--data", type=Path, default=None, help="default: the run's --data")
+    parser.add_argument("--seed", type=int, default=SEED, help="the shuffle's")
     args = parser.parse_args(argv)
     done = probe(
         args.run,
@@ -153,6 +157,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.dyn_labels,
         args.truth_tracked,
         args.data,
+        args.seed,
     )
     print(json.dumps(done, indent=1))
     return 0

@@ -33,6 +33,7 @@ from radarflow.model.doppler import (
     align_cost,
     pair_transform,
 )
+from radarflow.model.rigid import real_points
 from shared.geometry import se3
 
 
@@ -92,7 +93,8 @@ def checked_prior(
         t_net: its translations (B, 3).
         margin: see :func:`choose_rigid`.
         config: the Doppler fit's constants (the baseline's when None).
-        fits: per batch element its :func:`classical_fits` entry when already made.
+        fits: per batch element its :func:`~radarflow.model.rigid.classical_fits` entry when
+            already made.
 
     Returns:
         The chosen ``R`` (B, 3, 3) and ``t`` (B, 3) in ``pc1``'s dtype and device (the
@@ -100,57 +102,26 @@ def checked_prior(
         bool, True where the classical transform was taken.
     """
     cfg = config or DopplerConfig()
-    a1 = pc1.detach().to("cpu", torch.float64).numpy()
-    a2 = pc2.detach().to("cpu", torch.float64).numpy()
-    k1, k2 = mask1.detach().cpu().numpy(), mask2.detach().cpu().numpy()
-    dts = interval.detach().to("cpu", torch.float64).numpy()
+    p1, p2, dts = real_points(pc1, pc2, mask1, mask2, interval)
     Rn = R_net.detach().to("cpu", torch.float64).numpy()
     tn = t_net.detach().to("cpu", torch.float64).numpy()
     chosen = [
         choose_rigid(
-            a1[b][k1[b]],
-            a2[b][k2[b]],
+            p1[b],
+            p2[b],
             float(dts[b]),
             se3(Rn[b], tn[b]),
             margin,
             cfg,
             None if fits is None else fits[b],
         )
-        for b in range(len(a1))
+        for b in range(len(p1))
     ]
     T = torch.from_numpy(np.stack([c[0] for c in chosen])).to(device=pc1.device, dtype=pc1.dtype)
     use = torch.tensor([c[1] for c in chosen], dtype=torch.bool, device=pc1.device)
     R = torch.where(use[:, None, None], T[:, :3, :3], R_net)
     t = torch.where(use[:, None], T[:, :3, 3], t_net)
     return R, t, use
-
-
-def classical_fits(
-    pc1: Tensor,
-    pc2: Tensor,
-    mask1: Tensor,
-    mask2: Tensor,
-    interval: Tensor,
-    config: DopplerConfig | None = None,
-) -> list[tuple[FloatArray, EgoEstimate]]:
-    """Per batch element the classical ``T_21`` and its Doppler fit
-    (:func:`~radarflow.model.doppler.pair_transform` on the real points), made once for the
-    refinement's second start and the checked prior alike (the yaw search is the costly part).
-
-    Args:
-        pc1: frame-1 points (B, N, 5).
-        pc2: frame-2 points (B, M, 5).
-        mask1: (B, N) bool, True for real points.
-        mask2: (B, M) bool.
-        interval: (B,) frame intervals in seconds.
-        config: the Doppler fit's constants (the baseline's when None).
-    """
-    cfg = config or DopplerConfig()
-    a1 = pc1.detach().to("cpu", torch.float64).numpy()
-    a2 = pc2.detach().to("cpu", torch.float64).numpy()
-    k1, k2 = mask1.detach().cpu().numpy(), mask2.detach().cpu().numpy()
-    dts = interval.detach().to("cpu", torch.float64).numpy()
-    return [pair_transform(a1[b][k1[b]], a2[b][k2[b]], float(dts[b]), cfg) for b in range(len(a1))]
 
 
 def doppler_residual(pc1: Tensor, R: Tensor, t: Tensor, interval: Tensor) -> Tensor:

@@ -34,7 +34,6 @@ from torch import Tensor, nn
 
 from radarflow.model.choice import (
     checked_prior,
-    classical_fits,
     doppler_motion,
     doppler_residual,
 )
@@ -44,7 +43,7 @@ from radarflow.model.errors import ModelInputError
 from radarflow.model.features import normalize_points
 from radarflow.model.layers import CostVolume, SetConv, fill_invalid, knn
 from radarflow.model.refine import refine_best
-from radarflow.model.rigid import doppler_prior, rigid_fit, rigid_flow
+from radarflow.model.rigid import classical_fits, doppler_prior, rigid_fit, rigid_flow
 
 
 @dataclass(frozen=True)
@@ -140,7 +139,7 @@ def refined(
     fits: list[tuple[FloatArray, EgoEstimate]] | None = None,
 ) -> tuple[Tensor, Tensor]:
     """The rigid head's ``(R, t)`` refined with the Doppler, per batch element (no gradient);
-    with ``fits`` (:func:`~radarflow.model.choice.classical_fits`) also from each pair's
+    with ``fits`` (:func:`~radarflow.model.rigid.classical_fits`) also from each pair's
     classical motion where its Doppler fit has inliers, keeping the lower joint cost."""
     a = pc1.detach().to("cpu", torch.float64).numpy()
     f = coarse.detach().to("cpu", torch.float64).numpy()

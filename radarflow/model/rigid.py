@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from radarflow.model.doppler import DopplerConfig, pair_transform
+from radarflow.model.doppler import DopplerConfig, EgoEstimate, FloatArray, pair_transform
 from shared.geometry import kabsch
 
 
@@ -75,13 +75,44 @@ def doppler_prior(
         interval: (B,) frame intervals in seconds.
         config: the fit's constants (the baseline's when None).
     """
-    cfg = config or DopplerConfig()
+    fits = classical_fits(pc1, pc2, mask1, mask2, interval, config)
+    T = np.stack([T for T, _ in fits])  # (B, 4, 4)
+    T_t = torch.from_numpy(T).to(device=pc1.device, dtype=pc1.dtype)
+    return T_t[:, :3, :3], T_t[:, :3, 3]
+
+
+def real_points(
+    pc1: Tensor, pc2: Tensor, mask1: Tensor, mask2: Tensor, interval: Tensor
+) -> tuple[list[FloatArray], list[FloatArray], FloatArray]:
+    """Per batch element its real points of each frame in float64 numpy, and the intervals (B,)."""
     a1 = pc1.detach().to("cpu", torch.float64).numpy()
     a2 = pc2.detach().to("cpu", torch.float64).numpy()
     k1, k2 = mask1.detach().cpu().numpy(), mask2.detach().cpu().numpy()
     dts = interval.detach().to("cpu", torch.float64).numpy()
-    T = np.stack(
-        [pair_transform(a1[b][k1[b]], a2[b][k2[b]], float(dts[b]), cfg)[0] for b in range(len(a1))]
-    )  # (B, 4, 4)
-    T_t = torch.from_numpy(T).to(device=pc1.device, dtype=pc1.dtype)
-    return T_t[:, :3, :3], T_t[:, :3, 3]
+    real1 = [a[k] for a, k in zip(a1, k1, strict=True)]
+    return real1, [a[k] for a, k in zip(a2, k2, strict=True)], dts
+
+
+def classical_fits(
+    pc1: Tensor,
+    pc2: Tensor,
+    mask1: Tensor,
+    mask2: Tensor,
+    interval: Tensor,
+    config: DopplerConfig | None = None,
+) -> list[tuple[FloatArray, EgoEstimate]]:
+    """Per batch element the classical ``T_21`` and its Doppler fit
+    (:func:`~radarflow.model.doppler.pair_transform` on the real points), made once for the
+    refinement's second start and the checked prior alike (the yaw search is the costly part).
+
+    Args:
+        pc1: frame-1 points (B, N, 5).
+        pc2: frame-2 points (B, M, 5).
+        mask1: (B, N) bool, True for real points.
+        mask2: (B, M) bool.
+        interval: (B,) frame intervals in seconds.
+        config: the Doppler fit's constants (the baseline's when None).
+    """
+    cfg = config or DopplerConfig()
+    p1, p2, dts = real_points(pc1, pc2, mask1, mask2, interval)
+    return [pair_transform(a, b, float(dt), cfg) for a, b, dt in zip(p1, p2, dts, strict=True)]

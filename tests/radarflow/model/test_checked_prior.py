@@ -21,8 +21,8 @@ from radarflow.model import (
     doppler_residual,
     rigid_flow,
 )
-from radarflow.model.choice import classical_fits
 from radarflow.model.doppler import DopplerConfig, pair_transform
+from radarflow.model.rigid import classical_fits
 from shared.geometry import se3, se3_inv, so3_exp, static_flow
 
 TINY = ModelConfig(hidden=8, feat_dim=16, encoder_k=(4, 8), cost_k=8, local_k=4)

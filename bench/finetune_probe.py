@@ -11,7 +11,8 @@ clip and ``max_points`` as it trained; shuffled by ``--seed`` (1). Changes, one 
 - ``--lr``: the step size (default the run's);
 - ``--loss``: LossConfig fields over the run's (``self_supervised`` merged field by field);
 - ``--dyn-labels``: L_dyn's targets: ``all`` (the shards'), ``tracked`` (only the dynamic flows
-  without an optical-flow target: the radar-tracked movers; the camera-solved ones keep L_opt),
+  without an optical-flow target: the radar-tracked movers, ``radarflow.data.with_dyn_labels``,
+  as ``visc train flow --dyn-labels tracked``; the camera-solved ones keep L_opt),
   ``moving`` (a diagnosis: only on the truly moving points, by the simulator truth);
 - ``--truth-tracked`` (a diagnosis): the tracked movers' dynamic flows replaced by the truth.
 
@@ -34,7 +35,7 @@ import numpy as np
 import torch
 from mover_fit import Truthed, log_pairs
 
-from radarflow.data import PairSample, batch_loss, collate
+from radarflow.data import PairSample, batch_loss, collate, with_dyn_labels
 from radarflow.losses import LossConfig, VISCObjective
 from trainer.data import PairDataset, find_logs, split_by_log
 from trainer.training import TrainConfig
@@ -53,20 +54,17 @@ def loss_config(base: dict[str, Any], override: dict[str, Any]) -> LossConfig:
 
 def relabelled(t: Truthed, dyn_labels: str, truth_tracked: bool) -> PairSample:
     """``t``'s sample with L_dyn's targets changed as ``--dyn-labels``/``--truth-tracked`` say."""
-    tg = t.sample.targets
+    sample = with_dyn_labels(t.sample, "tracked") if dyn_labels == "tracked" else t.sample
+    tg = sample.targets
     if tg is None:
-        return t.sample
-    keep = tg.dyn_valid.copy()
+        return sample
+    keep = tg.dyn_valid & t.moving if dyn_labels == "moving" else tg.dyn_valid
     flow = tg.dyn_flow.copy()
-    if dyn_labels == "moving":
-        keep &= t.moving
-    elif dyn_labels == "tracked":
-        keep &= ~tg.optical_valid
     if truth_tracked:
         tracked = tg.dyn_valid & ~tg.optical_valid & t.moving
         flow[tracked] = t.flow[tracked]
     targets = dataclasses.replace(tg, dyn_valid=keep, dyn_flow=flow.astype(np.float32))
-    return dataclasses.replace(t.sample, targets=targets)
+    return dataclasses.replace(sample, targets=targets)
 
 
 def batches(n: int, size: int, steps: int, seed: int = SEED) -> list[list[int]]:

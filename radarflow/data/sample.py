@@ -8,11 +8,15 @@ read shards through them.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shared.labels import RADAR_GAP, LabelPair, LabelShard
+
+DynLabels = Literal["all", "tracked"]
+DYN_LABELS: tuple[str, ...] = get_args(DynLabels)  # the --dyn-labels choices
 
 
 @dataclass(frozen=True)
@@ -87,3 +91,18 @@ def shard_samples(shard: LabelShard, log: str | None = None) -> list[PairSample]
     """Every pair of ``shard`` as a sample of log ``log`` (the shard's own log id by default)."""
     name = shard.log_id if log is None else log
     return [sample_from_label(p, name, i) for i, p in enumerate(shard.pairs())]
+
+
+def with_dyn_labels(sample: PairSample, dyn_labels: DynLabels) -> PairSample:
+    """``sample`` with L_dyn's targets chosen by their origin.
+
+    ``all``: the shard's dynamic flows, unchanged. ``tracked``: only the dynamic flows of points
+    without an optical-flow target (the radar-tracked movers); the camera-solved ones are
+    dropped from L_dyn and keep their L_opt target. Every other target is unchanged.
+    """
+    tg = sample.targets
+    if dyn_labels == "all" or tg is None:
+        return sample
+    keep = tg.dyn_valid & ~tg.optical_valid
+    flow = np.where(keep[:, None], tg.dyn_flow, 0.0).astype(np.float32)
+    return replace(sample, targets=replace(tg, dyn_valid=keep, dyn_flow=flow))

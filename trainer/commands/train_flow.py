@@ -3,14 +3,17 @@
 ``visc train flow --data DIR --supervision {visc,self,depth,oracle} --out RUN [--steps N |
 --epochs E | --patience P --min-delta D --min-steps N --max-steps N --max-minutes M]
 [--batch-size B] [--lr LR] [--seed S] [--resume] [--device D] [--lambda-opt L]
-[--opt-normalisation {metric,focal,pixels}] [--inference {plain,refined}]``. Without
+[--opt-normalisation {metric,focal,pixels}] [--inference {plain,refined}]
+[--dyn-labels {all,tracked}] [--lr-drop FACTOR]``. Without
 ``--steps``/``--epochs`` it trains until validation on the held-out logs stops improving (early
 stopping). Distributed:
 ``torchrun --nproc-per-node 2 -m visc train flow ...`` (gloo on CPU, NCCL on CUDA).
 ``--inference`` is the model's inference setting (``radarflow.model.with_inference``; default
 ``trainer.training.INFERENCE``; with ``--resume`` the run's own): the manifest carries it, so
 validation and every later scorer of the run (``visc eval flow``, the gate, fine-tuning, the edge,
-federated rounds) run the model under it.
+federated rounds) run the model under it. Opt-in, default off (issue 17): ``--dyn-labels tracked``
+keeps L_dyn on the radar-tracked movers only; ``--lr-drop F`` goes on once from ``best`` at
+``lr * F`` when patience ends the run (``trainer.training.TrainConfig``).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from radarflow.data import DYN_LABELS
 from radarflow.losses import OPTICAL_NORMALISATIONS, LossConfig, LossConfigError
 from radarflow.model import INFERENCES
 from shared.cli import fail
@@ -28,7 +32,7 @@ from trainer.training import INFERENCE, TrainConfig, model_config_for, train
 from trainer.training.config import DEVICES, MAX_STEPS, MIN_DELTA, MIN_STEPS, PATIENCE
 
 # Early-stopping flags: they mean nothing beside a fixed budget.
-_STOPPING = ("patience", "min_delta", "min_steps", "max_steps", "max_minutes")
+_STOPPING = ("patience", "min_delta", "min_steps", "max_steps", "max_minutes", "lr_drop")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -72,6 +76,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help=f"the model's inference setting, carried by its manifest (default {INFERENCE}; "
         "with --resume: the run's own)",
     )
+    p.add_argument(
+        "--dyn-labels",
+        choices=DYN_LABELS,
+        default="all",
+        help="L_dyn's targets: all (default) or tracked (the radar-tracked movers' only)",
+    )
+    stop.add_argument(
+        "--lr-drop",
+        type=float,
+        help="when patience ends the run, go on once from best at lr times this (default: stop)",
+    )
     p.set_defaults(func=run)
 
 
@@ -98,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
             log_every=args.log_every,
             device=args.device,
             resume=args.resume,
+            dyn_labels=args.dyn_labels,
         )
     except ValidationError as err:
         raise fail(f"train flow: {err}") from err

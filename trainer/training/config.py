@@ -6,6 +6,7 @@ from typing import Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from radarflow.data import DynLabels
 from radarflow.model import ModelConfig, with_inference
 from trainer.data import BUCKETS, Supervision
 from trainer.training.stopping import EarlyStopping
@@ -28,6 +29,9 @@ RESUMABLE_CHANGES = frozenset(
     {"steps", "epochs", "device", "log_every", "resume"}
     | {"patience", "min_delta", "min_steps", "max_steps", "max_minutes"}
 )
+# Opt-in fields (issue 17): a manifest names them only when they are not their default, so the
+# manifests of runs that do not use them keep their bytes.
+OPT_IN = {"dyn_labels": "all", "lr_drop": None}
 
 
 class TrainConfig(BaseModel):
@@ -56,6 +60,12 @@ class TrainConfig(BaseModel):
         log_every: steps between progress lines.
         device: ``auto`` (CUDA when present), ``cpu`` or ``cuda``.
         resume: continue the run in ``out`` from its ``last`` checkpoint.
+        dyn_labels: L_dyn's targets (``visc`` supervision): ``all`` (the shards'), ``tracked``
+            (only the radar-tracked movers': :func:`radarflow.data.with_dyn_labels`), in
+            training and validation alike.
+        lr_drop: with early stopping, when patience ends the run, go on once from the ``best``
+            checkpoint (its weights and Adam state) at its learning rate times ``lr_drop`` until
+            patience ends it again (or the cap); None: stop at once.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -82,6 +92,8 @@ class TrainConfig(BaseModel):
     log_every: int = Field(10, ge=1)
     device: Device = "auto"
     resume: bool = False
+    dyn_labels: DynLabels = "all"
+    lr_drop: float | None = Field(None, gt=0, lt=1)
 
     @model_validator(mode="after")
     def _version(self) -> TrainConfig:
@@ -89,7 +101,14 @@ class TrainConfig(BaseModel):
             raise ValueError(f"schema_version {self.schema_version} is not {SCHEMA_VERSION}")
         if self.min_steps > self.max_steps:
             raise ValueError(f"min_steps {self.min_steps} exceeds max_steps {self.max_steps}")
+        if self.lr_drop is not None and (self.steps is not None or self.epochs is not None):
+            raise ValueError("lr_drop applies to early stopping, not beside steps/epochs")
         return self
+
+    def manifest_dump(self) -> dict[str, object]:
+        """The fields as a manifest stores them (:data:`OPT_IN` fields only when set)."""
+        dump = self.model_dump(mode="json")
+        return {k: v for k, v in dump.items() if k not in OPT_IN or v != OPT_IN[k]}
 
     def early_stopping(self) -> EarlyStopping | None:
         """The early-stopping rule, or None when ``steps`` or ``epochs`` fixes the budget."""

@@ -14,6 +14,11 @@ loss, and the last progress line says why the run stopped.
 The model's inference setting (``radarflow.model.INFERENCES``; default
 :data:`~trainer.training.config.INFERENCE`) is part of its config, so the manifest carries it and
 validation (eval mode) scores what every later user of the checkpoint runs.
+
+Opt-in (issue 17; default off, and then absent from the manifest): ``dyn_labels`` ``tracked``
+keeps L_dyn on the radar-tracked movers only (training and validation pairs alike), and
+``lr_drop`` goes on once after early stopping from ``best`` at a lower learning rate: the step
+count keeps rising (the manifest's ``lr_drop`` says at which step it restarted from which).
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DistributedSampler
 
-from radarflow.data import batch_loss
+from radarflow.data import batch_loss, with_dyn_labels
 from radarflow.losses import LossConfig, VISCObjective
 from radarflow.model import ModelConfig, RadarFlowNet, build_model, count_parameters, inference_name
 from trainer.data import PairDataset, PairSample, collate, find_logs, split_by_log
@@ -135,6 +140,11 @@ def train(
         if val_logs
         else train_set
     )
+    if config.dyn_labels != "all":
+        train_set, val_set = (
+            PairDataset([with_dyn_labels(s, config.dyn_labels) for s in d.samples], d.max_points)
+            for d in (train_set, val_set)
+        )
     if len(train_set) == 0:
         raise TrainConfigError(f"{config.data}: no training pairs")
     data_summary = {"train": train_set.summary(), "val": val_set.summary(), "world": world}
@@ -165,6 +175,7 @@ def train(
     )
     step, best_val = 0, math.inf
     history: list[tuple[int, float]] = []
+    drop: dict[str, float] | None = None  # the lr drop once made: at_step, from_step, lr
 
     # -- resume: weights, optimizer state, step and best validation loss of `last`
     if resumed is not None:
@@ -181,6 +192,7 @@ def train(
         optimizer.load_state_dict(ckpt.optimizer)
         step, best_val = ckpt.step, float(ckpt.manifest["best_val"])
         history = [(int(s), float(v)) for s, v in ckpt.manifest["history"]]
+        drop = ckpt.manifest.get("lr_drop")
         say(f"resumed {ckpt.path} at step {step}")
     model: torch.nn.Module = DistributedDataParallel(raw_model) if distributed else raw_model
 
@@ -207,7 +219,7 @@ def train(
         manifest = {
             "model_config": model_config.to_dict(),
             "loss_config": loss_config.to_dict(),
-            "train_config": config.model_dump(mode="json"),
+            "train_config": config.manifest_dump(),
             "step": step,
             "epoch": step // per_epoch,
             "val_loss": val,
@@ -215,11 +227,18 @@ def train(
             "history": history,
             "data": data_summary,
         }
+        if drop is not None:
+            manifest["lr_drop"] = drop
         save_checkpoint(out, name, raw_model, optimizer, manifest)
+
+    def since_drop() -> list[tuple[int, float]]:  # after an lr drop: its best and what followed
+        if drop is None:
+            return history
+        return [h for h in history if h[0] == drop["from_step"] or h[0] > drop["at_step"]]
 
     def why_stop() -> str | None:
         if stopping is not None and history:
-            reason = stopping.reason(history, step)
+            reason = stopping.reason(since_drop(), step)
             if reason is not None:
                 return reason
         if step >= total_steps:
@@ -234,12 +253,29 @@ def train(
             dist.broadcast(late, src=0)
         return bool(late.item())
 
+    def drop_lr(stop: str | None) -> str | None:
+        """Once, when patience ends the run: go on from ``best`` at ``lr * lr_drop``."""
+        nonlocal drop
+        if stop is None or config.lr_drop is None or drop is not None or stopping is None:
+            return stop
+        if not stopping.out_of_patience(history, step):
+            return stop
+        best = load_checkpoint(out, "best")
+        raw_model.load_state_dict(best.weights)
+        optimizer.load_state_dict(best.optimizer)
+        for group in optimizer.param_groups:
+            group["lr"] *= config.lr_drop
+        lr = float(optimizer.param_groups[0]["lr"])
+        drop = {"at_step": step, "from_step": best.step, "lr": lr}
+        say(f"lr drop at step {step} ({stop}): from best (step {best.step}) at lr {lr:g}")
+        return why_stop()
+
     # -- the loop
     model.train()
     epoch, batches = -1, []
     t0, pairs_seen = time.perf_counter(), 0
     deadline = time.monotonic() + 60.0 * (config.max_minutes or 0.0)
-    stop = why_stop()  # a resumed run that had already stopped stays stopped
+    stop = drop_lr(why_stop())  # a resumed run that had already stopped stays stopped
     while stop is None:
         if step // per_epoch != epoch:
             epoch = step // per_epoch
@@ -269,7 +305,7 @@ def train(
             say(f"val step {step} loss {val:.4f}{' (best)' if improved else ''}")
             if distributed:
                 dist.barrier()
-            stop = why_stop()
+            stop = drop_lr(why_stop())
             if stop is None and out_of_time():
                 stop = f"reached the cap of {config.max_minutes:g} minutes"
 

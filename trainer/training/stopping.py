@@ -38,6 +38,10 @@ class EarlyStopping:
                 since += 1
         return since, best_step, best
 
+    def out_of_patience(self, history: Sequence[tuple[int, float]], step: int) -> bool:
+        """Whether patience (not the cap) ends the run after ``step``."""
+        return step >= self.min_steps and bool(history) and self.stale(history)[0] >= self.patience
+
     def reason(self, history: Sequence[tuple[int, float]], step: int) -> str | None:
         """Why the run stops after ``step`` given ``history`` ``[(step, loss)]``, or None."""
         since, best_step, best = self.stale(history)

@@ -169,3 +169,23 @@ def test_the_command_trains_with_both_options(
     fixed = build_parser().parse_args([*argv[:8], "--steps", "3", "--lr-drop", "0.5"])
     with pytest.raises(ConfigError, match="--lr-drop apply to early stopping"):
         fixed.func(fixed)
+
+
+def test_a_run_resumed_after_the_drop_goes_on_as_an_unbroken_one(
+    sim_data: Path, tmp_path: Path
+) -> None:
+    straight = train(_config(sim_data, tmp_path / "a", lr_drop=0.25), SMALL, stream=io.StringIO())
+    plain_stop = straight.history[-1][0]
+    last_a = load_checkpoint(tmp_path / "a", "last")
+    broken = _config(
+        sim_data, tmp_path / "b", lr_drop=0.25, max_steps=last_a.manifest["lr_drop"]["at_step"] + 1
+    )
+    train(broken, SMALL, stream=io.StringIO())
+    resumed = train(
+        broken.model_copy(update={"max_steps": 30, "resume": True}), SMALL, stream=io.StringIO()
+    )
+    assert resumed.history == straight.history
+    assert resumed.step == plain_stop
+    last_b = load_checkpoint(tmp_path / "b", "last")
+    assert last_b.manifest["lr_drop"] == last_a.manifest["lr_drop"]
+    assert all(torch.equal(last_a.weights[k], last_b.weights[k]) for k in last_a.weights)

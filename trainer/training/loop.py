@@ -258,8 +258,8 @@ def train(
         nonlocal drop
         if stop is None or config.lr_drop is None or drop is not None or stopping is None:
             return stop
-        if not stopping.out_of_patience(history, step):
-            return stop
+        if not stopping.out_of_patience(history, step) or step >= total_steps:
+            return stop  # the cap leaves no step for it (a resume with a higher cap drops)
         best = load_checkpoint(out, "best")
         raw_model.load_state_dict(best.weights)
         optimizer.load_state_dict(best.optimizer)

@@ -189,3 +189,18 @@ def test_a_run_resumed_after_the_drop_goes_on_as_an_unbroken_one(
     last_b = load_checkpoint(tmp_path / "b", "last")
     assert last_b.manifest["lr_drop"] == last_a.manifest["lr_drop"]
     assert all(torch.equal(last_a.weights[k], last_b.weights[k]) for k in last_a.weights)
+
+
+def test_no_drop_at_the_cap_and_a_resume_with_a_higher_cap_drops(
+    sim_data: Path, tmp_path: Path
+) -> None:
+    plain = train(_config(sim_data, tmp_path / "plain"), SMALL, stream=io.StringIO())
+    stream = io.StringIO()
+    capped = _config(sim_data, tmp_path / "run", lr_drop=0.25, max_steps=plain.step)
+    assert train(capped, SMALL, stream=stream).history == plain.history
+    assert "lr drop" not in stream.getvalue()
+    stream = io.StringIO()
+    again = capped.model_copy(update={"max_steps": 30, "resume": True})
+    resumed = train(again, SMALL, stream=stream)
+    assert f"lr drop at step {plain.step}" in stream.getvalue()
+    assert resumed.step > plain.step

@@ -14,42 +14,21 @@ from torch.utils.data import DistributedSampler
 
 from radarflow.data import PairSample, batch_loss, collate, with_dyn_labels
 from radarflow.losses import LossConfig, VISCObjective
-from radarflow.model import ModelConfig, build_model
+from radarflow.model import build_model
 from shared.errors import ConfigError
+from tests.trainer.training.runs import SMALL, tiny_config
 from trainer.data import PairDataset, find_logs, split_by_log
 from trainer.training import TrainConfig, load_checkpoint, train, validate
 from trainer.training.config import OPT_IN
 from trainer.training.step import optimizer_step
 from visc.cli import build_parser
 
-SMALL = ModelConfig(encoder_k=(4, 8), hidden=8, feat_dim=16, cost_k=8, local_k=4)
 # The train_config fields every manifest held before the opt-in fields existed (schema 1).
 FIELDS = {
     "schema_version", "data", "supervision", "out", "steps", "epochs", "patience", "min_delta",
     "min_steps", "max_steps", "max_minutes", "batch_size", "lr", "weight_decay", "grad_clip",
     "seed", "val_fraction", "val_every", "max_points", "log_every", "device", "resume",
 }  # fmt: skip
-
-
-def _config(data: Path, out: Path, **fields: object) -> TrainConfig:
-    values: dict[str, object] = {
-        "data": str(data),
-        "supervision": "visc",
-        "out": str(out),
-        "batch_size": 4,
-        "lr": 3e-3,
-        "seed": 3,
-        "val_fraction": 0.5,
-        "val_every": 1,
-        "max_points": 64,
-        "log_every": 1,
-        "device": "cpu",
-        "patience": 1,
-        "min_steps": 0,
-        "max_steps": 30,
-    }
-    values.update(fields)
-    return TrainConfig.model_validate(values)
 
 
 def test_tracked_keeps_exactly_the_dynamic_flows_without_an_optical_target(sim_data: Path) -> None:
@@ -75,7 +54,7 @@ def test_tracked_keeps_exactly_the_dynamic_flows_without_an_optical_target(sim_d
 def test_the_loop_trains_on_the_tracked_targets_only(sim_data: Path, tmp_path: Path) -> None:
     runs = {  # 512 points: the first 64 of each cloud carry no dynamic flow here
         d: train(
-            _config(sim_data, tmp_path / d, steps=2, dyn_labels=d, max_points=512),
+            tiny_config(sim_data, tmp_path / d, steps=2, dyn_labels=d, max_points=512),
             SMALL,
             stream=io.StringIO(),
         )
@@ -87,7 +66,7 @@ def test_the_loop_trains_on_the_tracked_targets_only(sim_data: Path, tmp_path: P
 
 
 def test_defaults_write_the_manifest_fields_of_before(sim_data: Path, tmp_path: Path) -> None:
-    config = _config(sim_data, tmp_path / "run", steps=2)
+    config = tiny_config(sim_data, tmp_path / "run", steps=2)
     train(config, SMALL, stream=io.StringIO())
     text = (tmp_path / "run" / "last.json").read_text()
     manifest = json.loads(text)
@@ -101,10 +80,10 @@ def test_defaults_write_the_manifest_fields_of_before(sim_data: Path, tmp_path: 
 def test_the_lr_drop_goes_on_once_from_best_at_the_lower_rate(
     sim_data: Path, tmp_path: Path
 ) -> None:
-    plain = train(_config(sim_data, tmp_path / "plain"), SMALL, stream=io.StringIO())
+    plain = train(tiny_config(sim_data, tmp_path / "plain"), SMALL, stream=io.StringIO())
     assert plain.step < 30  # patience ended it
     stream = io.StringIO()
-    dropped = train(_config(sim_data, tmp_path / "drop", lr_drop=0.25), SMALL, stream=stream)
+    dropped = train(tiny_config(sim_data, tmp_path / "drop", lr_drop=0.25), SMALL, stream=stream)
     # Until the drop it is the plain run; then it goes on from the plain run's best.
     assert dropped.history[: len(plain.history)] == plain.history
     assert dropped.step > plain.step
@@ -119,12 +98,12 @@ def test_the_lr_drop_goes_on_once_from_best_at_the_lower_rate(
 
 def test_the_lr_drop_needs_early_stopping(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="lr_drop"):
-        _config(tmp_path, tmp_path / "run", steps=3, lr_drop=0.1)
+        tiny_config(tmp_path, tmp_path / "run", steps=3, lr_drop=0.1)
 
 
 def test_after_the_drop_the_next_step_starts_from_best(sim_data: Path, tmp_path: Path) -> None:
-    plain = train(_config(sim_data, tmp_path / "plain"), SMALL, stream=io.StringIO())
-    capped = _config(sim_data, tmp_path / "drop", lr_drop=0.25, max_steps=plain.step + 1)
+    plain = train(tiny_config(sim_data, tmp_path / "plain"), SMALL, stream=io.StringIO())
+    capped = tiny_config(sim_data, tmp_path / "drop", lr_drop=0.25, max_steps=plain.step + 1)
     dropped = train(capped, SMALL, stream=io.StringIO())
     assert dropped.step == plain.step + 1
     # By hand: best's weights and Adam state, the lower rate, the loop's batch of that step.
@@ -174,10 +153,11 @@ def test_the_command_trains_with_both_options(
 def test_a_run_resumed_after_the_drop_goes_on_as_an_unbroken_one(
     sim_data: Path, tmp_path: Path
 ) -> None:
-    straight = train(_config(sim_data, tmp_path / "a", lr_drop=0.25), SMALL, stream=io.StringIO())
+    config = tiny_config(sim_data, tmp_path / "a", lr_drop=0.25)
+    straight = train(config, SMALL, stream=io.StringIO())
     plain_stop = straight.history[-1][0]
     last_a = load_checkpoint(tmp_path / "a", "last")
-    broken = _config(
+    broken = tiny_config(
         sim_data, tmp_path / "b", lr_drop=0.25, max_steps=last_a.manifest["lr_drop"]["at_step"] + 1
     )
     train(broken, SMALL, stream=io.StringIO())
@@ -194,9 +174,9 @@ def test_a_run_resumed_after_the_drop_goes_on_as_an_unbroken_one(
 def test_no_drop_at_the_cap_and_a_resume_with_a_higher_cap_drops(
     sim_data: Path, tmp_path: Path
 ) -> None:
-    plain = train(_config(sim_data, tmp_path / "plain"), SMALL, stream=io.StringIO())
+    plain = train(tiny_config(sim_data, tmp_path / "plain"), SMALL, stream=io.StringIO())
     stream = io.StringIO()
-    capped = _config(sim_data, tmp_path / "run", lr_drop=0.25, max_steps=plain.step)
+    capped = tiny_config(sim_data, tmp_path / "run", lr_drop=0.25, max_steps=plain.step)
     assert train(capped, SMALL, stream=stream).history == plain.history
     assert "lr drop" not in stream.getvalue()
     stream = io.StringIO()

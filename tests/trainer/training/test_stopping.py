@@ -8,35 +8,20 @@ from pathlib import Path
 
 import pytest
 
-from radarflow.model import ModelConfig
 from shared.errors import ConfigError
+from tests.trainer.training.runs import SMALL, tiny_config
 from trainer.training import TrainConfig, load_checkpoint, train
 from trainer.training.stopping import EarlyStopping
 from visc.cli import build_parser
 
-SMALL = ModelConfig(encoder_k=(4, 8), hidden=8, feat_dim=16, cost_k=8, local_k=4)
 RULE = EarlyStopping(patience=2, min_delta=0.01, min_steps=0, max_steps=100)
 
 
 def _config(data: Path, out: Path, **fields: object) -> TrainConfig:
-    values: dict[str, object] = {
-        "data": str(data),
-        "supervision": "oracle",
-        "out": str(out),
-        "batch_size": 4,
-        "lr": 3e-3,
-        "seed": 3,
-        "val_fraction": 0.5,
-        "val_every": 1,
-        "max_points": 64,
-        "log_every": 1,
-        "device": "cpu",
-        "patience": 2,
-        "min_steps": 0,
-        "max_steps": 40,
-    }
+    """This file's tiny run: oracle labels, patience 2, up to 40 steps."""
+    values: dict[str, object] = {"supervision": "oracle", "patience": 2, "max_steps": 40}
     values.update(fields)
-    return TrainConfig.model_validate(values)
+    return tiny_config(data, out, **values)
 
 
 def test_the_rule_stops_after_patience_validations_without_a_significant_fall() -> None:

@@ -103,15 +103,8 @@ def classical_fits(
 ) -> list[tuple[FloatArray, EgoEstimate]]:
     """Per batch element the classical ``T_21`` and its Doppler fit
     (:func:`~radarflow.model.doppler.pair_transform` on the real points), made once for the
-    refinement's second start and the checked prior alike (the yaw search is the costly part).
-
-    Args:
-        pc1: frame-1 points (B, N, 5).
-        pc2: frame-2 points (B, M, 5).
-        mask1: (B, N) bool, True for real points.
-        mask2: (B, M) bool.
-        interval: (B,) frame intervals in seconds.
-        config: the Doppler fit's constants (the baseline's when None).
+    refinement's second start, the checked prior and :func:`doppler_prior` alike (the yaw
+    search is the costly part); arguments as :func:`doppler_prior`'s.
     """
     cfg = config or DopplerConfig()
     p1, p2, dts = real_points(pc1, pc2, mask1, mask2, interval)

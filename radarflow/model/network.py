@@ -32,11 +32,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from radarflow.model.choice import (
-    checked_prior,
-    doppler_motion,
-    doppler_residual,
-)
+from radarflow.model.choice import checked_prior, doppler_motion, doppler_residual
 from radarflow.model.config import ModelConfig
 from radarflow.model.doppler import EgoEstimate, FloatArray
 from radarflow.model.errors import ModelInputError
@@ -256,7 +252,7 @@ class RadarFlowNet(nn.Module):
         rigid = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
         if cfg.rigid_prior != "none" and prior:
             if cfg.rigid_prior == "doppler":
-                R, t = doppler_prior(p1, p2, mask1_l, mask[B:], dt)
+                R, t = doppler_prior(p1, p2, mask1_l, mask[B:], dt, fits=fits)
                 classical = rigid_flow(xyz1, R, t) * real  # (B, L, 3)
                 # The coarse flow carries the network's own ego-motion; under the Doppler
                 # transform a dynamic point keeps only its motion relative to that.

@@ -10,6 +10,8 @@ transform of :mod:`radarflow.model.doppler`, per batch element.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 from torch import Tensor
@@ -61,6 +63,7 @@ def doppler_prior(
     mask2: Tensor,
     interval: Tensor,
     config: DopplerConfig | None = None,
+    fits: Sequence[tuple[FloatArray, EgoEstimate]] | None = None,
 ) -> tuple[Tensor, Tensor]:
     """``(R, t)`` of ``T_21`` per batch element from :func:`radarflow.model.doppler.pair_transform`.
 
@@ -74,8 +77,10 @@ def doppler_prior(
         mask2: (B, M) bool.
         interval: (B,) frame intervals in seconds.
         config: the fit's constants (the baseline's when None).
+        fits: the batch's :func:`classical_fits` when already made (then ``config`` is unused).
     """
-    fits = classical_fits(pc1, pc2, mask1, mask2, interval, config)
+    if fits is None:
+        fits = classical_fits(pc1, pc2, mask1, mask2, interval, config)
     T = np.stack([T for T, _ in fits])  # (B, 4, 4)
     T_t = torch.from_numpy(T).to(device=pc1.device, dtype=pc1.dtype)
     return T_t[:, :3, :3], T_t[:, :3, 3]

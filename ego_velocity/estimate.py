@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ego_velocity.draws import minimal_draws
 from ego_velocity.errors import RadarInputError
 from shared.geometry import solve_each
 
@@ -93,8 +94,8 @@ def estimate_ego_velocity(
     best: np.ndarray = np.zeros(len(idx), bool)
     if prior is not None:
         best = np.abs(A @ np.asarray(prior, float) - b) < threshold
-    rng = np.random.default_rng(seed)
-    picks = np.array([rng.choice(len(idx), 3, replace=False) for _ in range(iterations)], int)
+    # rng.choice(len(idx), 3, replace=False) drawn ``iterations`` times from default_rng(seed)
+    picks = minimal_draws(seed, len(idx), iterations)
     # every draw's model at once; the first with the most inliers wins, as drawn one by one
     models, solvable = solve_each(A[picks.reshape(-1, 3)], b[picks.reshape(-1, 3)])
     if prior is not None:

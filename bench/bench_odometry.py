@@ -63,8 +63,12 @@ def _single_core(core: int) -> None:
     torch.set_num_threads(1)
 
 
-def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> dict[str, Any]:
-    """Time the stages on one log; metrics and a plot when the truth is there."""
+def bench_log(
+    path: Path, odometer: Any, gt: Path | None, plot: Path | None, causal: bool = False
+) -> dict[str, Any]:
+    """Time the stages on one log; metrics and a plot when the truth is there. ``causal``: the
+    paper's causal setting (:func:`odometry.pipeline.causal.causal_settings`, with or without
+    Doppler as the settings' ``use_doppler`` says), as ``visc eval odometry --causal`` runs."""
     from labeler.settings import LabelerSettings
     from odometry.pipeline import run_odometry
     from odometry.pipeline.evaluation import evaluate, load_ground_truth
@@ -78,6 +82,10 @@ def bench_log(path: Path, odometer: Any, gt: Path | None, plot: Path | None) -> 
     tic = time.perf_counter()
     # The same settings as `visc odometry`: VISC_CONFIG file and VISC_* environment variables.
     settings = load_settings(LabelerSettings).labeler.odometry
+    if causal:
+        from odometry.pipeline.causal import causal_settings
+
+        settings = causal_settings(settings, use_doppler=settings.use_doppler)
     result = run_odometry(log, settings, odometer=odometer)
     run_s = time.perf_counter() - tic
     row: dict[str, Any] = {
@@ -168,6 +176,11 @@ def main() -> None:
     parser.add_argument("--gt", type=Path, help="ground truth (only with one log)")
     parser.add_argument("--plot", type=Path, help="folder for trajectory PNGs")
     parser.add_argument("--core", type=int, default=0, help="CPU core to pin to (-1: none)")
+    parser.add_argument(
+        "--causal",
+        action="store_true",
+        help="the paper's causal VIO (visc eval odometry --causal; Doppler as the settings say)",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     if args.simulate is not None:
@@ -195,7 +208,8 @@ def main() -> None:
         tmp = tempfile.TemporaryDirectory()
         config = make_config(scenario="urban-car", seconds=60.0, seed=101, depth={"enabled": False})
         logs = [simulate_drive(config, Path(tmp.name)).mcap]
-    rows = [bench_log(p, odometer, args.gt if len(logs) == 1 else None, args.plot) for p in logs]
+    gt = args.gt if len(logs) == 1 else None
+    rows = [bench_log(p, odometer, gt, args.plot, args.causal) for p in logs]
     if args.json:
         print(json.dumps(rows, indent=2))
     else:

@@ -7,13 +7,15 @@ For each drive and trait set (:data:`SETS`: ``clear``, ``lines``, ``gyro-bias``,
 ``DIR/<scenario>-<seed>-<set>/`` unless a log is already there (``bench_odometry.py --simulate``
 writes the same bytes), then runs ``bench_odometry.py LOG --core -1 --json`` (the labeler's
 default odometry) in a child process twice: with the radar's Doppler and without
-(``VISC_LABELER__ODOMETRY__USE_DOPPLER=false``). Each row gives the VIO's start (its kind, the
-time of its first pose and that time less the first motion of the truth, negative for a start
-before it), VIO RTE and ATE, IMU-only ATE, and VIO RTE and ATE over
-those of the clear drive of the same scenario, seed and Doppler setting. The child's CPU
-seconds are in the JSON (``cpu_s``); each row also goes to stderr as one JSON line when measured,
-so a long run that stops early keeps what it measured. Held-out seeds are the default
-(urban-car 601, campus-drone 611): never used to tune anything.
+(``VISC_LABELER__ODOMETRY__USE_DOPPLER=false``); ``--causal`` runs the paper's causal VIO
+instead (``bench_odometry.py --causal``, what ``visc eval odometry --causal [--without-doppler]``
+runs), whose IMU-only row is dead-reckoned from the causal VIO's first state (its start's).
+Each row gives the VIO's start (its kind, the time of its first pose and that time less the
+first motion of the truth, negative for a start before it), VIO RTE and ATE, IMU-only ATE, and
+VIO RTE and ATE over those of the clear drive of the same scenario, seed and Doppler setting.
+The child's CPU seconds are in the JSON (``cpu_s``); each row also goes to stderr as one JSON
+line when measured, so a long run that stops early keeps what it measured. Held-out seeds are
+the default (urban-car 601, campus-drone 611): never used to tune anything.
 """
 
 from __future__ import annotations
@@ -116,15 +118,17 @@ def drive_log(root: Path, scenario: str, seed: int, name: str, seconds: float) -
     return simulate(folder, scenario, seed, 0.0, seconds, False, (), SETS[name])
 
 
-def measure(log: Path, drive: str, traits: str, doppler: bool) -> TraitRow:
-    """``bench_odometry.py LOG --core -1 --json`` in a child with Doppler on or off; a child
-    that fails gives a ``failed`` row with its error's last line."""
+def measure(log: Path, drive: str, traits: str, doppler: bool, causal: bool = False) -> TraitRow:
+    """``bench_odometry.py LOG --core -1 --json`` (``--causal``: the paper's causal VIO) in a
+    child with Doppler on or off; a child that fails gives a ``failed`` row with its error's
+    last line."""
     env = {**os.environ, "VISC_LABELER__ODOMETRY__USE_DOPPLER": str(doppler).lower()}
     env.setdefault("OMP_NUM_THREADS", "1")
     truth = _truth(log)
     motion = first_motion_s(truth["body_t_ns"], truth["body_velocity"], int(truth["start_ns"]))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     cmd = [sys.executable, str(BENCH / "bench_odometry.py"), str(log), "--core", "-1", "--json"]
+    cmd += ["--causal"] if causal else []
     done = subprocess.run(cmd, env=env, check=False, capture_output=True, text=True)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = round((after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime), 1)
@@ -200,6 +204,9 @@ def main() -> None:
     parser.add_argument(
         "--doppler", choices=["both", "yes", "no"], default="both", help="which runs (both)"
     )
+    parser.add_argument(
+        "--causal", action="store_true", help="the paper's causal VIO, not the labeler's"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     drives = args.drive or [("urban-car", 601), ("campus-drone", 611)]
@@ -209,7 +216,7 @@ def main() -> None:
         for name in args.sets:
             log = drive_log(args.root, scenario, seed, name, args.seconds)
             for doppler in dopplers:
-                rows.append(measure(log, f"{scenario}-{seed}", name, doppler))
+                rows.append(measure(log, f"{scenario}-{seed}", name, doppler, args.causal))
                 print(json.dumps(asdict(rows[-1])), file=sys.stderr, flush=True)  # progress
     rows = with_clear_ratios(rows)
     if args.json:

@@ -90,3 +90,38 @@ def test_the_sets_are_bench_odometry_trait_names(bench: ModuleType) -> None:
     assert set(bench.SETS) >= {"clear", "lines", "gyro-bias", "imu", "sparse", "lens"}
     assert all(set(traits) <= names for traits in bench.SETS.values())
     assert bench.SETS["rolling-blur"] == ("rolling", "blur")
+
+
+def test_bench_odometry_causal_runs_the_papers_causal_vio_with_the_settings_doppler(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    import odometry.pipeline
+    import shared.logs
+    from odometry.settings import OdometrySettings
+
+    odometry_bench = bench_module("bench_odometry")
+    seen: list[OdometrySettings] = []
+
+    class RanError(Exception):
+        pass
+
+    def run(log: object, settings: OdometrySettings, odometer: object = None) -> None:
+        seen.append(settings)
+        raise RanError
+
+    class Log:
+        duration_s = 1.0
+
+    monkeypatch.setattr(shared.logs, "read_log", lambda path: Log())
+    monkeypatch.setattr(odometry.pipeline, "run_odometry", run)
+    monkeypatch.setenv("VISC_LABELER__ODOMETRY__USE_DOPPLER", "false")
+    for causal in (False, True):
+        with pytest.raises(RanError):
+            odometry_bench.bench_log(tmp_path / "x.mcap", None, None, None, causal)
+    labeler, causal_run = seen
+    assert not labeler.vio.causal_output
+    assert labeler.vio.final_batch_iterations > 0
+    assert causal_run.vio.causal_output
+    assert causal_run.vio.final_batch_iterations == 0
+    assert not causal_run.use_doppler
+    assert causal_run.vio.imu.accel_bias_prior_sigma == 0.05  # the no-Doppler window's prior

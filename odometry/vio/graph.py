@@ -15,6 +15,7 @@ estimate of every variable as it leaves the window, for the hindsight solve of t
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -41,14 +42,37 @@ CAUSAL_STEADYING_SCALE = 1.0
 
 @dataclass(eq=False)
 class _Track:
-    """Observations of a track not yet (or no longer) bound to a landmark, and its landmark."""
+    """Observations of a track not yet (or no longer) bound to a landmark (as indices into
+    the graph's observation store, :class:`_Observations`), and its landmark."""
 
-    keys: list[int] = field(default_factory=list)
-    xy: list[np.ndarray] = field(default_factory=list)
+    views: list[int] = field(default_factory=list)
     landmark: int | None = None
     observations: int = 0  # of the current landmark
     last_s: float = 0.0  # when the current landmark was last seen
     causal: bool = True  # whether the causal window solves the current landmark
+
+
+class _Observations:
+    """Every keyframe's feature observations, in one growing pair of arrays: a pending track
+    names its views by index, so the pending tracks' views are gathered by one indexing of
+    these arrays instead of an array built from thousands of small ones at every keyframe."""
+
+    def __init__(self) -> None:
+        self.xy = np.zeros((1024, 2))
+        self.key = np.zeros(1024, np.int64)
+        self.size = 0
+
+    def add(self, k: int, xy: np.ndarray) -> int:
+        """Store keyframe ``k``'s observations ``xy`` (N, 2); the index of the first."""
+        start, end = self.size, self.size + len(xy)
+        if end > len(self.key):
+            grown = max(end, 2 * len(self.key))
+            self.xy = np.concatenate([self.xy, np.zeros((grown - len(self.key), 2))])
+            self.key = np.concatenate([self.key, np.zeros(grown - len(self.key), np.int64)])
+        self.xy[start:end] = xy
+        self.key[start:end] = k
+        self.size = end
+        return start
 
 
 class VisualInertialGraph:
@@ -78,6 +102,8 @@ class VisualInertialGraph:
         self.feature_noise = gtsam.noiseModel.Robust.Create(huber, base)
         self.landmark_prior = gtsam.noiseModel.Isotropic.Sigma(3, _LANDMARK_PRIOR_SIGMA_M)
         self.tracks: dict[int, _Track] = {}
+        self.observations = _Observations()
+        self._cameras_at: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # k -> (pose, camera)
         self.landmark_factors: dict[int, list[int]] = {}  # landmark -> indices in factors
         self.landmark_views: dict[int, list[tuple[int, np.ndarray]]] = {}  # -> (keyframe, xy)
         self.velocity_records: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -113,13 +139,14 @@ class VisualInertialGraph:
         stale = t_s - 0.5 * p.window_s  # a landmark unseen this long may leave the window
         # in frame order: a pending track to try, or (landmark, xy, causal) to project
         actions: list[_Track | tuple[int, np.ndarray, bool]] = []
+        view = self.observations.add(k, frame.xy)
         for tid, xy in zip(frame.track_ids.tolist(), frame.xy, strict=True):
             track = self.tracks.setdefault(tid, _Track())
             if track.landmark is not None and (
                 track.observations >= p.max_track_length or (track.causal and track.last_s < stale)
             ):
                 track.landmark, track.observations = None, 0  # split: a fresh landmark
-                track.keys, track.xy = [], []
+                track.views = []
             if track.landmark is not None:
                 actions.append((track.landmark, xy, track.causal))
                 track.observations += 1
@@ -127,12 +154,13 @@ class VisualInertialGraph:
                 if track.causal:
                     self.timestamps[L(track.landmark)] = t_s
                 used += 1
+                view += 1
                 continue
-            track.keys.append(k)
-            track.xy.append(xy)
-            if len(track.keys) > p.max_track_length:
-                del track.keys[0], track.xy[0]
-            if len(track.keys) >= p.min_track_length:
+            track.views.append(view)
+            view += 1
+            if len(track.views) > p.max_track_length:
+                del track.views[0]
+            if len(track.views) >= p.min_track_length:
                 actions.append(track)
         trying = [a for a in actions if isinstance(a, _Track)]
         points, windowed = self._triangulated(trying, poses)
@@ -154,10 +182,12 @@ class VisualInertialGraph:
         cameras of the keyframes they were seen from, each camera pose computed once."""
         if not tracks:
             return [], []
-        keys = np.array([j for t in tracks for j in t.keys])
-        frames, cameras, rows = self._cameras(keys, lambda j: poses[j])
-        lengths = np.array([len(t.keys) for t in tracks])
-        xy = np.array([obs for t in tracks for obs in t.xy], float)
+        views = np.fromiter(itertools.chain.from_iterable(t.views for t in tracks), np.int64)
+        keys, xy = self.observations.key[views], self.observations.xy[views]
+        frames = np.unique(keys)
+        cameras = np.array([self._camera(j, poses[j]) for j in frames.tolist()])
+        rows = np.searchsorted(frames, keys)
+        lengths = np.fromiter((len(t.views) for t in tracks), np.int64, len(tracks))
         points = triangulate_indexed(cameras, rows, lengths, xy, self.params)
         oldest = max(self.now_s - 0.8 * self.params.window_s, self.causal_from_s)
         recent_frames = np.array([self.key_times[int(j)] >= oldest for j in frames])
@@ -176,6 +206,16 @@ class VisualInertialGraph:
         ends = np.cumsum(lengths).tolist()
         recent = [recent_views[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
         return points, list(zip(recent, good, strict=True))
+
+    def _camera(self, k: int, T_world_body: np.ndarray) -> np.ndarray:
+        """``T_world_camera`` of keyframe ``k`` at pose ``T_world_body``, kept while the pose
+        is the same array (the smoother hands a new array when it moves a keyframe, and
+        changes none in place): most pending views are of keyframes the window let go."""
+        known = self._cameras_at.get(k)
+        if known is None or known[0] is not T_world_body:
+            known = (T_world_body, T_world_body @ self.T_body_camera)
+            self._cameras_at[k] = known
+        return known[1]
 
     def _project(self, landmark: int, k: int, xy: np.ndarray, causal: bool) -> None:
         self.landmark_factors.setdefault(landmark, []).append(len(self.factors))
@@ -213,12 +253,13 @@ class VisualInertialGraph:
         self.values.insert(L(j), point)
         self.landmark_factors[j] = [len(self.factors)]
         self.add(gtsam.PriorFactorPoint3(L(j), point, self.landmark_prior), causal)
-        for k, obs, inside in zip(track.keys, track.xy, recent, strict=True):
-            self._project(j, k, obs, causal and bool(inside))
-        n = len(track.keys)
+        store = self.observations
+        for view, inside in zip(track.views, recent.tolist(), strict=True):
+            self._project(j, int(store.key[view]), store.xy[view], causal and inside)
+        n = len(track.views)
         track.landmark, track.observations, track.last_s = j, n, self.now_s
         track.causal = causal
-        track.keys, track.xy = [], []
+        track.views = []
         return n
 
     def update(self) -> gtsam.Values:

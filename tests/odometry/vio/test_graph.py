@@ -104,3 +104,31 @@ def test_group_medians_are_numpys_medians_and_inf_where_not_finite() -> None:
         else:
             assert m == np.inf
     assert np.isinf(got).sum() == 2
+
+
+def test_pending_tracks_keep_every_view_and_triangulate_at_the_poses_handed_last() -> None:
+    # 150 features seen from a standstill (no parallax: they stay pending) for 8 keyframes,
+    # more observations than the graph's store first holds, then from a moving camera
+    rng = np.random.default_rng(3)
+    n = 150
+    points = np.c_[rng.uniform(8, 30, n), rng.uniform(-6, 6, n), rng.uniform(-1, 2, n)]
+    truth = [np.eye(4) for _ in range(8)] + _poses(4, 1.0)[1:]
+    astray = np.eye(4)
+    astray[1, 3] = 10.0  # where the standstill was believed to be until the car moved
+    graph = VisualInertialGraph(VioParams(), T_BODY_CAMERA)
+    frames = []
+    for k, T in enumerate(truth):
+        pc = transform_points(se3_inv(T @ T_BODY_CAMERA), points)
+        frames.append(pc[:, :2] / pc[:, 2:])
+        frame = FeatureFrame(k * 100_000_000, np.arange(n, dtype=np.int64), frames[-1])
+        believed = {j: (astray if k < 8 else truth[j]).copy() for j in range(k + 1)}
+        graph.observe(k, k * 0.1, frame, believed)
+    assert graph.observations.size == n * len(truth) > 1024
+    assert graph.n_landmarks > n // 2
+    for j in range(graph.n_landmarks):
+        track = next(t for t in graph.tracks.values() if t.landmark == j)
+        i = next(i for i, t in graph.tracks.items() if t is track)
+        assert np.allclose(graph.values.atPoint3(L(j)), points[i], atol=1e-6)
+        views = graph.landmark_views[j]
+        assert [k for k, _ in views] == list(range(len(views)))
+        assert all(np.array_equal(xy, frames[k][i]) for k, xy in views)

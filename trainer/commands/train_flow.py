@@ -4,16 +4,18 @@
 --epochs E | --patience P --min-delta D --min-steps N --max-steps N --max-minutes M]
 [--batch-size B] [--lr LR] [--seed S] [--resume] [--device D] [--lambda-opt L]
 [--opt-normalisation {metric,focal,pixels}] [--inference {plain,refined}]
-[--dyn-labels {all,tracked}] [--lr-drop FACTOR]``. Without
-``--steps``/``--epochs`` it trains until validation on the held-out logs stops improving (early
-stopping). Distributed:
+[--dyn-labels {all,tracked}] [--lr-drop FACTOR [--drop-steps N]
+[--drop-dyn-labels {all,tracked}]]``. Without ``--steps``/``--epochs`` it trains until
+validation on the held-out logs stops improving (early stopping). Distributed:
 ``torchrun --nproc-per-node 2 -m visc train flow ...`` (gloo on CPU, NCCL on CUDA).
 ``--inference`` is the model's inference setting (``radarflow.model.with_inference``; default
 ``trainer.training.INFERENCE``; with ``--resume`` the run's own): the manifest carries it, so
 validation and every later scorer of the run (``visc eval flow``, the gate, fine-tuning, the edge,
 federated rounds) run the model under it. Opt-in, default off (issue 17): ``--dyn-labels tracked``
 keeps L_dyn on the radar-tracked movers only; ``--lr-drop F`` goes on once from ``best`` at
-``lr * F`` when patience ends the run (``trainer.training.TrainConfig``).
+``lr * F`` when patience ends the run; ``--drop-steps N`` makes that phase N steps (after
+patience or the cap), ``best`` its own lowest validation, with L_dyn on ``--drop-dyn-labels``
+(``trainer.training.TrainConfig``).
 """
 
 from __future__ import annotations
@@ -32,7 +34,16 @@ from trainer.training import INFERENCE, TrainConfig, model_config_for, train
 from trainer.training.config import DEVICES, MAX_STEPS, MIN_DELTA, MIN_STEPS, PATIENCE
 
 # Early-stopping flags: they mean nothing beside a fixed budget.
-_STOPPING = ("patience", "min_delta", "min_steps", "max_steps", "max_minutes", "lr_drop")
+_STOPPING = (
+    "patience",
+    "min_delta",
+    "min_steps",
+    "max_steps",
+    "max_minutes",
+    "lr_drop",
+    "drop_steps",
+    "drop_dyn_labels",
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -86,6 +97,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "--lr-drop",
         type=float,
         help="when patience ends the run, go on once from best at lr times this (default: stop)",
+    )
+    stop.add_argument(
+        "--drop-steps",
+        type=int,
+        help="with --lr-drop: that phase is this many steps, after patience or the cap, and best "
+        "is its own lowest validation (default: until patience)",
+    )
+    stop.add_argument(
+        "--drop-dyn-labels",
+        choices=DYN_LABELS,
+        help="with --drop-steps: L_dyn's targets after the drop (default: --dyn-labels')",
     )
     p.set_defaults(func=run)
 

@@ -27,11 +27,11 @@ DEVICES: tuple[str, ...] = get_args(Device)  # the --device choices of the train
 # Fields a resumed run may change; every other field must equal the checkpoint's.
 RESUMABLE_CHANGES = frozenset(
     {"steps", "epochs", "device", "log_every", "resume"}
-    | {"patience", "min_delta", "min_steps", "max_steps", "max_minutes"}
+    | {"patience", "min_delta", "min_steps", "max_steps", "max_minutes", "drop_steps"}
 )
 # Opt-in fields (issue 17): a manifest names them only when they are not their default, so the
 # manifests of runs that do not use them keep their bytes.
-OPT_IN = {"dyn_labels": "all", "lr_drop": None}
+OPT_IN = {"dyn_labels": "all", "lr_drop": None, "drop_steps": None, "drop_dyn_labels": None}
 
 
 class TrainConfig(BaseModel):
@@ -66,6 +66,13 @@ class TrainConfig(BaseModel):
         lr_drop: with early stopping, when patience ends the run, go on once from the ``best``
             checkpoint (its weights and Adam state) at its learning rate times ``lr_drop`` until
             patience ends it again (or the cap); None: stop at once.
+        drop_steps: with ``lr_drop``, the phase after the drop is a fixed budget of this many
+            steps instead (neither patience nor the cap ends it), and the drop is made when
+            patience or the cap ends the first phase; ``best`` is then the lowest validation
+            of the phase after the drop (its losses are under ``drop_dyn_labels``). None: the
+            drop phase runs until patience or the cap.
+        drop_dyn_labels: with ``drop_steps``, L_dyn's targets after the drop (training and
+            validation), as ``dyn_labels``; None: ``dyn_labels``'.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -94,6 +101,8 @@ class TrainConfig(BaseModel):
     resume: bool = False
     dyn_labels: DynLabels = "all"
     lr_drop: float | None = Field(None, gt=0, lt=1)
+    drop_steps: int | None = Field(None, ge=1)
+    drop_dyn_labels: DynLabels | None = None
 
     @model_validator(mode="after")
     def _version(self) -> TrainConfig:
@@ -103,7 +112,16 @@ class TrainConfig(BaseModel):
             raise ValueError(f"min_steps {self.min_steps} exceeds max_steps {self.max_steps}")
         if self.lr_drop is not None and (self.steps is not None or self.epochs is not None):
             raise ValueError("lr_drop applies to early stopping, not beside steps/epochs")
+        if self.drop_steps is not None and self.lr_drop is None:
+            raise ValueError("drop_steps needs lr_drop")
+        if self.drop_dyn_labels is not None and self.drop_steps is None:
+            raise ValueError("drop_dyn_labels needs drop_steps")
         return self
+
+    @property
+    def labels_after_drop(self) -> DynLabels:
+        """L_dyn's targets after the lr drop."""
+        return self.dyn_labels if self.drop_dyn_labels is None else self.drop_dyn_labels
 
     def manifest_dump(self) -> dict[str, object]:
         """The fields as a manifest stores them (:data:`OPT_IN` fields only when set)."""

@@ -19,6 +19,8 @@ Opt-in (issue 17; default off, and then absent from the manifest): ``dyn_labels`
 keeps L_dyn on the radar-tracked movers only (training and validation pairs alike), and
 ``lr_drop`` goes on once after early stopping from ``best`` at a lower learning rate: the step
 count keeps rising (the manifest's ``lr_drop`` says at which step it restarted from which).
+With ``drop_steps`` that phase is a fixed budget (made after patience or the cap) whose own
+lowest validation is ``best``, and ``drop_dyn_labels`` names L_dyn's targets in it.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DistributedSampler
 
-from radarflow.data import batch_loss, with_dyn_labels
+from radarflow.data import DynLabels, batch_loss, with_dyn_labels
 from radarflow.losses import LossConfig, VISCObjective
 from radarflow.model import ModelConfig, RadarFlowNet, build_model, count_parameters, inference_name
 from trainer.data import PairDataset, PairSample, collate, find_logs, split_by_log
@@ -140,11 +142,18 @@ def train(
         if val_logs
         else train_set
     )
-    if config.dyn_labels != "all":
-        train_set, val_set = (
-            PairDataset([with_dyn_labels(s, config.dyn_labels) for s in d.samples], d.max_points)
-            for d in (train_set, val_set)
+    base_sets = (train_set, val_set)
+
+    def labelled(labels: DynLabels) -> tuple[PairDataset, PairDataset]:  # L_dyn's targets
+        if labels == "all":
+            return base_sets
+        train_l, val_l = (
+            PairDataset([with_dyn_labels(s, labels) for s in d.samples], d.max_points)
+            for d in base_sets
         )
+        return train_l, val_l
+
+    train_set, val_set = labelled(config.dyn_labels)
     if len(train_set) == 0:
         raise TrainConfigError(f"{config.data}: no training pairs")
     data_summary = {"train": train_set.summary(), "val": val_set.summary(), "world": world}
@@ -193,6 +202,10 @@ def train(
         step, best_val = ckpt.step, float(ckpt.manifest["best_val"])
         history = [(int(s), float(v)) for s, v in ckpt.manifest["history"]]
         drop = ckpt.manifest.get("lr_drop")
+        if drop is not None:
+            train_set, val_set = labelled(config.labels_after_drop)
+            if config.drop_steps is not None:
+                total_steps = int(drop["at_step"]) + config.drop_steps
         say(f"resumed {ckpt.path} at step {step}")
     model: torch.nn.Module = DistributedDataParallel(raw_model) if distributed else raw_model
 
@@ -237,6 +250,9 @@ def train(
         return [h for h in history if h[0] == drop["from_step"] or h[0] > drop["at_step"]]
 
     def why_stop() -> str | None:
+        if drop is not None and config.drop_steps is not None:  # a fixed budget after the drop
+            done = step >= total_steps
+            return f"the {config.drop_steps} steps after the lr drop are done" if done else None
         if stopping is not None and history:
             reason = stopping.reason(since_drop(), step)
             if reason is not None:
@@ -254,11 +270,14 @@ def train(
         return bool(late.item())
 
     def drop_lr(stop: str | None) -> str | None:
-        """Once, when patience ends the run: go on from ``best`` at ``lr * lr_drop``."""
-        nonlocal drop
+        """Once, when patience (with ``drop_steps`` also the cap) ends the run: go on from
+        ``best`` at ``lr * lr_drop``."""
+        nonlocal drop, total_steps, best_val, train_set, val_set
         if stop is None or config.lr_drop is None or drop is not None or stopping is None:
             return stop
-        if not stopping.out_of_patience(history, step) or step >= total_steps:
+        if config.drop_steps is None and (
+            not stopping.out_of_patience(history, step) or step >= total_steps
+        ):
             return stop  # the cap leaves no step for it (a resume with a higher cap drops)
         best = load_checkpoint(out, "best")
         raw_model.load_state_dict(best.weights)
@@ -268,6 +287,10 @@ def train(
         lr = float(optimizer.param_groups[0]["lr"])
         drop = {"at_step": step, "from_step": best.step, "lr": lr}
         say(f"lr drop at step {step} ({stop}): from best (step {best.step}) at lr {lr:g}")
+        if config.drop_steps is not None:  # its own budget, labels and best
+            total_steps, best_val = step + config.drop_steps, math.inf
+            train_set, val_set = labelled(config.labels_after_drop)
+            say(f"then {config.drop_steps} steps, L_dyn on {config.labels_after_drop} labels")
         return why_stop()
 
     # -- the loop
@@ -309,6 +332,9 @@ def train(
             if stop is None and out_of_time():
                 stop = f"reached the cap of {config.max_minutes:g} minutes"
 
-    best_step = min(history, key=lambda h: h[1])[0] if history else step
+    ranked = history
+    if drop is not None and config.drop_steps is not None:
+        ranked = [h for h in history if h[0] > drop["at_step"]]
+    best_step = min(ranked, key=lambda h: h[1])[0] if ranked else step
     say(f"stopped at step {step}: {stop}; best validation loss {best_val:.4f} at step {best_step}")
     return TrainResult(out, step, best_val, history, stop or "")

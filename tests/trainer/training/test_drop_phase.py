@@ -1,0 +1,126 @@
+"""The lr drop's fixed phase (``drop_steps``) and its own L_dyn targets (``drop_dyn_labels``)."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from radarflow.data import DynLabels, with_dyn_labels
+from radarflow.losses import LossConfig, VISCObjective
+from tests.trainer.training.runs import SMALL, tiny_config
+from trainer.data import PairDataset, find_logs, split_by_log
+from trainer.training import load_checkpoint, load_model, train, validate
+from visc.cli import build_parser
+
+
+def _val_set(sim_data: Path, labels: DynLabels) -> PairDataset:
+    config = tiny_config(sim_data, sim_data, max_points=512)
+    _, val_logs = split_by_log(find_logs(sim_data), config.val_fraction, config.seed)
+    base = PairDataset.from_logs(val_logs, "visc", config.max_points)
+    return PairDataset([with_dyn_labels(s, labels) for s in base.samples], base.max_points)
+
+
+def test_the_drop_phase_is_its_fixed_budget_with_its_own_best(
+    sim_data: Path, tmp_path: Path
+) -> None:
+    plain = train(tiny_config(sim_data, tmp_path / "plain"), SMALL, stream=io.StringIO())
+    stream = io.StringIO()
+    config = tiny_config(sim_data, tmp_path / "drop", lr_drop=0.25, drop_steps=4)
+    dropped = train(config, SMALL, stream=stream)
+    assert dropped.history[: len(plain.history)] == plain.history
+    assert dropped.step == plain.step + 4
+    assert dropped.stop_reason == "the 4 steps after the lr drop are done"
+    after = dropped.history[len(plain.history) :]
+    assert [s for s, _ in after] == [plain.step + k for k in (1, 2, 3, 4)]
+    # best is the phase's own lowest validation, even above the first phase's best.
+    best = load_checkpoint(tmp_path / "drop", "best")
+    low = min(after, key=lambda h: h[1])
+    assert (best.step, best.manifest["val_loss"]) == (low[0], pytest.approx(low[1]))
+    assert dropped.best_val == pytest.approx(low[1])
+    assert f"best validation loss {low[1]:.4f} at step {low[0]}" in stream.getvalue()
+
+
+def test_the_cap_also_makes_the_drop_and_leaves_its_budget(sim_data: Path, tmp_path: Path) -> None:
+    capped = tiny_config(sim_data, tmp_path / "run", lr_drop=0.25, drop_steps=3, max_steps=2)
+    result = train(capped, SMALL, stream=io.StringIO())
+    assert result.step == 5
+    last = load_checkpoint(tmp_path / "run", "last")
+    assert last.manifest["lr_drop"]["at_step"] == 2
+    assert last.manifest["train_config"]["drop_steps"] == 3
+
+
+def test_after_the_drop_l_dyn_takes_the_drop_labels(sim_data: Path, tmp_path: Path) -> None:
+    runs = {
+        d: train(
+            tiny_config(
+                sim_data,
+                tmp_path / d,
+                lr_drop=0.25,
+                drop_steps=2,
+                drop_dyn_labels=d,
+                max_steps=3,
+                max_points=512,  # the first 64 points of each cloud carry no dynamic flow here
+            ),
+            SMALL,
+            stream=io.StringIO(),
+        )
+        for d in ("all", "tracked")
+    }
+    at = load_checkpoint(tmp_path / "all", "last").manifest["lr_drop"]["at_step"]
+    before = [h for h in runs["all"].history if h[0] <= at]
+    assert before == [h for h in runs["tracked"].history if h[0] <= at]
+    assert runs["all"].history[len(before) :] != runs["tracked"].history[len(before) :]
+    # The last validation is the objective on the tracked labels of the validation logs.
+    model, last = load_model(tmp_path / "tracked", "last")
+    val = validate(
+        model, VISCObjective(LossConfig()), _val_set(sim_data, "tracked"), 4, torch.device("cpu")
+    )
+    assert last.manifest["val_loss"] == pytest.approx(val, rel=1e-6)
+    assert last.manifest["train_config"]["drop_dyn_labels"] == "tracked"
+
+
+def test_a_run_resumed_in_the_drop_phase_goes_on_as_an_unbroken_one(
+    sim_data: Path, tmp_path: Path
+) -> None:
+    fields = {"lr_drop": 0.25, "drop_dyn_labels": "tracked", "max_steps": 3}
+    straight = train(
+        tiny_config(sim_data, tmp_path / "a", drop_steps=4, **fields), SMALL, stream=io.StringIO()
+    )
+    broken = tiny_config(sim_data, tmp_path / "b", drop_steps=1, **fields)
+    train(broken, SMALL, stream=io.StringIO())
+    again = broken.model_copy(update={"drop_steps": 4, "resume": True})
+    resumed = train(again, SMALL, stream=io.StringIO())
+    assert resumed.history == straight.history
+    assert resumed.best_val == straight.best_val
+    a, b = load_checkpoint(tmp_path / "a", "last"), load_checkpoint(tmp_path / "b", "last")
+    assert all(torch.equal(a.weights[k], b.weights[k]) for k in a.weights)
+    assert (
+        load_checkpoint(tmp_path / "a", "best").step == load_checkpoint(tmp_path / "b", "best").step
+    )
+
+
+def test_the_drop_fields_need_the_drop(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="drop_steps needs lr_drop"):
+        tiny_config(tmp_path, tmp_path / "run", drop_steps=3)
+    with pytest.raises(ValueError, match="drop_dyn_labels needs drop_steps"):
+        tiny_config(tmp_path, tmp_path / "run", lr_drop=0.5, drop_dyn_labels="tracked")
+
+
+def test_the_command_takes_the_drop_phase(
+    sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["train", "flow", "--data", str(sim_data), "--supervision", "visc"]
+    argv += ["--out", str(tmp_path / "run"), "--device", "cpu", "--max-points", "64"]
+    argv += ["--batch-size", "4", "--val-every", "1", "--patience", "1", "--min-steps", "0"]
+    argv += ["--max-steps", "2", "--seed", "3", "--val-fraction", "0.5", "--lr-drop", "0.5"]
+    args = build_parser().parse_args([*argv, "--drop-steps", "2", "--drop-dyn-labels", "tracked"])
+    assert args.func(args) == 0
+    manifest = json.loads((tmp_path / "run" / "last.json").read_text())
+    assert manifest["step"] == 4
+    assert manifest["train_config"]["drop_steps"] == 2
+    assert manifest["train_config"]["drop_dyn_labels"] == "tracked"
+    assert "the 2 steps after the lr drop are done" in capsys.readouterr().out

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -32,13 +33,18 @@ class RadarEvidence:
     ego: tuple[EgoVelocity | None, ...]
     velocities: tuple[VelocityMeasurement, ...]
 
+    @cached_property
+    def _times(self) -> np.ndarray:
+        """(S,) the scans' stamps (gathered once, not for every image)."""
+        return np.array([f.t_ns for f in self.frames])
+
     def dynamic_mask(
         self, t_ns: int, calibration: Calibration, max_dt_ns: int = 60_000_000
     ) -> np.ndarray | None:
         """(H, W) bool mask of the moving radar points nearest in time to ``t_ns``, or None."""
         if not self.frames:
             return None
-        times = np.array([f.t_ns for f in self.frames])
+        times = self._times
         k = int(np.argmin(np.abs(times - t_ns)))
         ego = self.ego[k]
         if ego is None or abs(int(times[k]) - t_ns) > max_dt_ns:

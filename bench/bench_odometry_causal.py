@@ -206,7 +206,7 @@ def calibrate(
     odometer: Any,
     doppler_modes: tuple[bool, ...],
     position_sigmas: list[float],
-    ate_tolerance: float = 1.1,
+    ate_tolerance: float = 1.0,
     lag_s: float = 0.0,
 ) -> dict[str, Any]:
     """Stage (b)'s constants per Doppler mode at ``lag_s`` and, per run, its errors and the
@@ -349,14 +349,17 @@ def main() -> None:
         "--position-sigmas",
         type=float,
         nargs="+",
-        default=[0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0],
+        default=[0.005, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1, 0.2, 0.5, 1.0],
         help="--calibrate: the VIO position sigmas (m) tried",
     )
     parser.add_argument(
         "--ate-tolerance",
         type=float,
-        default=1.1,
-        help="--calibrate: the largest fused/VIO ATE a position sigma may leave on any drive",
+        default=1.0,
+        help=(
+            "--calibrate: the largest fused/VIO ATE a position sigma may leave on any drive "
+            "(1.0: stage (b) never worse than the VIO in ATE there; 1.1 until 2026-12-21)"
+        ),
     )
     parser.add_argument(
         "--doppler-only", action="store_true", help="only the causal VIO with Doppler"

@@ -45,8 +45,9 @@ from shared.logs import ImuSeries
 # sets the VIO step variance of the per-frame confidence. Refitted at 6fb9744 (2026-12-21, after
 # the causal window's outlier rejection and steadying; were 17.2 and 2.6), the no-Doppler one
 # again at c6e5672 (its accelerometer-bias prior; 11.6 at 6fb9744) and on 60 s versions of the
-# same calibration drives at 71ac52d (10.2 on the 30 s ones).
-CAUSAL_STEP_VARIANCE_SCALES = {False: 18.3, True: 3.35}  # use_doppler -> multiplier of W
+# same calibration drives at 71ac52d (10.2 on the 30 s ones), and for the 2 s no-Doppler
+# window (CAUSAL_WINDOW_S) on those 60 s drives (18.3 at 71ac52d).
+CAUSAL_STEP_VARIANCE_SCALES = {False: 14.89, True: 3.35}  # use_doppler -> multiplier of W
 # The fixed lag stage (b) runs with by default (s): the causal window's length
 # (VioParams.window_s, 1 s: 11 keyframes at 10 Hz), so each keyframe's state is the window's
 # last solve before it leaves. Chosen on calibration drives only: fused/VIO fell with every lag
@@ -80,13 +81,29 @@ CAUSAL_WINDOW_OUTLIER_THRESHOLD = 0.012
 # value tried (0.05; the previous session's 0.03 / 0.05 on car 11-13 were as mixed per drive).
 # Not with Doppler (not measured).
 CAUSAL_ACCEL_BIAS_PRIOR_SIGMA = {False: 0.05}  # use_doppler -> m/s²
+# The causal window's length without Doppler (s; absent: the settings' window_s, 1 s, as with
+# Doppler). In a 1 s window (11 keyframes at 10 Hz, about 10 m at cruise) a car at constant
+# speed gives the IMU nothing to fix the visual scale by, so the scale walks: on development
+# car 11 smoke the speed fell to 0.88 of the truth's over 25-40 s, on car 12 smoke it rose to
+# 1.11 by the end. VINS-Fusion's 10 keyframes span more than 1 s (a keyframe needs parallax).
+# Chosen on development drives only (urban-car 11-16, smoke 0.5, vibrating, 60 s; stage (b) at
+# 7bd8dbd's constants), 1 / 2 / 3 s: VIO RTE mean 0.0567 / 0.0526 / 0.0548 m, VIO ATE mean
+# 2.10 / 1.70 / 1.74 m, worst fused/VIO 0.584 / 0.509 / 0.540; per drive mixed at 2 s (car 11
+# 0.050 -> 0.035 m, 13 0.039 -> 0.029, 16 0.093 -> 0.063; car 12 0.077 -> 0.084, 14 0.043 ->
+# 0.056, 15 0.038 -> 0.048). Three LM iterations per step in the 1 s window instead: mean
+# 0.0510 m, ATE 1.99 m, worst 0.613 (car 11 0.046 m, ATE 3.6 m). On the 60 s calibration
+# drives the mean VIO step error goes 25.4 -> 21.9 mm (car 13), 40.0 -> 29.3 (car 13 smoke),
+# 9.1 -> 9.9 (drone 23), 6.4 -> 6.4 (drone 23 smoke). The lag stays CAUSAL_LAG_S (a keyframe's
+# state is then the window's solve 1 s after its time, while it is still inside).
+CAUSAL_WINDOW_S = {False: 2.0}  # use_doppler -> s
 # Stage (b)'s two constants per Doppler mode and lag (s), for its forward (causal) filter,
 # fitted against ground truth on calibration drives only (car 13 and drone 23, clear and with
 # smoke 0.5) by `python bench/bench_odometry_causal.py --calibrate --doppler --lag S LOGS
 # --odometer ODO`: the bridged step's velocity error (m/s; 1.4826 × the median absolute error
 # per axis over every step) and the std of a VIO position against the bridged track (m; the
 # grid value with the smallest worst fused/VIO RTE over the calibration drives among those
-# that leave the fused ATE at most 1.1 × the VIO's on each). A lag without its own fit uses
+# that leave the fused ATE at most 1.0 × the VIO's on each, 1.1 × until the 2 s window; if none
+# does, the one with the smallest worst ATE ratio). A lag without its own fit uses
 # the nearest fitted lag's. The lag-0 and lag-1 pairs were refitted at 6fb9744 (2026-12-21,
 # today's causal window: its outlier rejection and the steadying of an indeterminate step) on
 # the same calibration drives, the Doppler pairs coming out the same, and the no-Doppler pairs
@@ -95,20 +112,29 @@ CAUSAL_ACCEL_BIAS_PRIOR_SIGMA = {False: 0.05}  # use_doppler -> m/s²
 # 30 s drives every sigma tried passed the 1.1x ATE rule, and the 1.0 m it gave left the fused
 # ATE above the VIO's on 12 of 14 held-out 60 s drives. So the no-Doppler pairs were refitted
 # at 71ac52d on 60 s versions of the same calibration drives (same seeds and commands, as long
-# as the held-out drives; the same rule): lag 1 (0.0119 m/s, 0.2 m), lag 0 (0.0134, 0.1). The
-# lag-1.5 pairs are from before the outlier rejection.
+# as the held-out drives; the same rule): lag 1 (0.0119 m/s, 0.2 m), lag 0 (0.0134, 0.1).
+# That left the fused ATE above the VIO's on 11 of 14 held-out drives (at most 1.50x), and on
+# development car 11-16 smoke on 5 of 6 (1.07-1.47x). So with the 2 s no-Doppler window
+# (CAUSAL_WINDOW_S) the no-Doppler pairs were refitted on the same 60 s calibration drives by
+# the rule at 1.0 × (never worse than the VIO in ATE there) on a finer grid (0.005-1 m; at the
+# old grid's 0.01 / 0.02 car 13 smoke had RTE 0.672 / ATE 1.011): lag 1 (0.0103 m/s, 0.015 m;
+# worst fused/VIO RTE 0.647, car 13 smoke, its ATE 0.999x); at lag 0 no sigma keeps every
+# calibration drive's ATE within 1.0x (car 13 smoke 1.014x at 0.005 m, the smallest), so the
+# rule's fallback gives (0.0123, 0.005). On the development drives (car 11-16 smoke) lag 1 at
+# (0.0103, 0.015) gives fused/VIO RTE 0.35-0.65 and ATE 0.82-1.004x. The lag-1.5 pairs are
+# from before the outlier rejection (and at a 1.5 s window; without Doppler it is now 2 s).
 CAUSAL_BRIDGE_VELOCITY_SIGMA_MS = {  # (use_doppler, lag_s) -> m/s
-    (False, 0.0): 0.0134,
+    (False, 0.0): 0.0123,
     (True, 0.0): 0.0067,
-    (False, 1.0): 0.0119,
+    (False, 1.0): 0.0103,
     (True, 1.0): 0.0048,
     (False, 1.5): 0.0127,
     (True, 1.5): 0.0043,
 }
 CAUSAL_POSITION_SIGMA_M = {  # (use_doppler, lag_s) -> m
-    (False, 0.0): 0.1,
+    (False, 0.0): 0.005,
     (True, 0.0): 0.01,
-    (False, 1.0): 0.2,
+    (False, 1.0): 0.015,
     (True, 1.0): 0.05,
     (False, 1.5): 1.0,
     (True, 1.5): 0.3,
@@ -132,9 +158,11 @@ def causal_settings(
     the radar's velocity factors (the paper's visual-inertial VIO); ``lag_s`` above 0 also
     records each keyframe as re-solved up to that lag later, which stage (b) then uses. The
     causal window is ``settings.vio.window_s`` or, for a longer lag, the lag (a keyframe
-    leaves the window after its length, so no longer lag exists); the hindsight labeler's
+    leaves the window after its length, so no longer lag exists; without Doppler at least
+    :data:`CAUSAL_WINDOW_S`); the hindsight labeler's
     window is untouched. Without Doppler the window's start also holds the accelerometer bias
-    tighter (:data:`CAUSAL_ACCEL_BIAS_PRIOR_SIGMA`)."""
+    tighter (:data:`CAUSAL_ACCEL_BIAS_PRIOR_SIGMA`) and the window is longer
+    (:data:`CAUSAL_WINDOW_S`)."""
     imu = settings.vio.imu
     if use_doppler in CAUSAL_ACCEL_BIAS_PRIOR_SIGMA:
         sigma = CAUSAL_ACCEL_BIAS_PRIOR_SIGMA[use_doppler]
@@ -144,7 +172,7 @@ def causal_settings(
             "imu": imu,
             "causal_output": True,
             "causal_lag_s": lag_s,
-            "window_s": max(settings.vio.window_s, lag_s),
+            "window_s": max(CAUSAL_WINDOW_S.get(use_doppler, settings.vio.window_s), lag_s),
             "update_every": 1,
             "final_batch_iterations": 0,
             "retriangulation_passes": 0,

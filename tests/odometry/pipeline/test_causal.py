@@ -19,6 +19,7 @@ from odometry.pipeline.causal import (
     CAUSAL_ACCEL_BIAS_PRIOR_SIGMA,
     CAUSAL_LAG_S,
     CAUSAL_STEP_VARIANCE_SCALES,
+    CAUSAL_WINDOW_S,
     causal_fusion,
     causal_settings,
     fitted_constant,
@@ -56,6 +57,9 @@ def test_causal_settings_make_a_fixed_lag_vio_and_keep_the_rest() -> None:
     assert causal.vio.imu == base.vio.imu.model_copy(update={"accel_bias_prior_sigma": sigma})
     assert sigma < base.vio.imu.accel_bias_prior_sigma
     assert causal_settings(base).vio.imu == base.vio.imu
+    # and its window is longer; with Doppler it is the settings' own
+    assert causal.vio.window_s == CAUSAL_WINDOW_S[False] > base.vio.window_s
+    assert causal_settings(base).vio.window_s == base.vio.window_s
     assert not base.vio.causal_output  # the labeler's own VIO keeps its hindsight
 
 

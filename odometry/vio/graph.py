@@ -140,10 +140,14 @@ class VisualInertialGraph:
         # in frame order: a pending track to try, or (landmark, xy, causal) to project
         actions: list[_Track | tuple[int, np.ndarray, bool]] = []
         view = self.observations.add(k, frame.xy)
+        tracks, stamps = self.tracks, self.timestamps
+        longest, shortest = p.max_track_length, p.min_track_length
         for tid, xy in zip(frame.track_ids.tolist(), frame.xy, strict=True):
-            track = self.tracks.setdefault(tid, _Track())
+            track = tracks.get(tid)
+            if track is None:  # (not setdefault: that would build a track for every feature)
+                track = tracks[tid] = _Track()
             if track.landmark is not None and (
-                track.observations >= p.max_track_length or (track.causal and track.last_s < stale)
+                track.observations >= longest or (track.causal and track.last_s < stale)
             ):
                 track.landmark, track.observations = None, 0  # split: a fresh landmark
                 track.views = []
@@ -152,22 +156,24 @@ class VisualInertialGraph:
                 track.observations += 1
                 track.last_s = t_s
                 if track.causal:
-                    self.timestamps[L(track.landmark)] = t_s
+                    stamps[L(track.landmark)] = t_s
                 used += 1
                 view += 1
                 continue
             track.views.append(view)
             view += 1
-            if len(track.views) > p.max_track_length:
+            if len(track.views) > longest:
                 del track.views[0]
-            if len(track.views) >= p.min_track_length:
+            if len(track.views) >= shortest:
                 actions.append(track)
         trying = [a for a in actions if isinstance(a, _Track)]
         points, windowed = self._triangulated(trying, poses)
         tried = iter(zip(points, windowed, strict=True))
         for action in actions:
             if isinstance(action, _Track):
-                used += self._try_landmark(action, *next(tried))
+                point, recent = next(tried)
+                if point is not None:  # (most pending tracks do not triangulate yet)
+                    used += self._try_landmark(action, point, recent)
             else:
                 self._project(action[0], k, action[1], action[2])
         return used

@@ -166,7 +166,11 @@ def trained(run: Path, steps: int | None) -> bool:
     step = int(manifest["step"])
     if steps is not None:
         return step >= steps
-    stopping = TrainConfig.model_validate(manifest["train_config"]).early_stopping()
+    config = TrainConfig.model_validate(manifest["train_config"])
+    if config.drop_steps is not None:  # done once the drop phase's budget is (issue 17)
+        drop = manifest.get("lr_drop")
+        return drop is not None and step >= int(drop["at_step"]) + config.drop_steps
+    stopping = config.early_stopping()
     history = [(int(s), float(v)) for s, v in manifest["history"]]
     return stopping is not None and stopping.reason(history, step) is not None
 

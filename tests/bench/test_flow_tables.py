@@ -20,13 +20,27 @@ def bench() -> ModuleType:
     return bench_module("flow_tables")
 
 
-def write_run(run: Path, step: int, history: list[tuple[int, float]], **budget: int) -> None:
+def write_run(
+    run: Path,
+    step: int,
+    history: list[tuple[int, float]],
+    drop: dict[str, float] | None = None,
+    **budget: float,
+) -> None:
     """A run folder's manifests as the trainer writes them (the fields the bench reads)."""
-    config = TrainConfig(data="d", supervision="visc", out=str(run), **budget)
+    config = TrainConfig.model_validate(
+        {"data": "d", "supervision": "visc", "out": str(run), **budget}
+    )
     run.mkdir(parents=True)
     best = min(history, key=lambda h: h[1])[0]
     for name, at in (("last", step), ("best", best)):
-        manifest = {"step": at, "history": history, "train_config": config.model_dump(mode="json")}
+        manifest: dict[str, object] = {
+            "step": at,
+            "history": history,
+            "train_config": config.model_dump(mode="json"),
+        }
+        if drop is not None:
+            manifest["lr_drop"] = drop
         (run / f"{name}.json").write_text(json.dumps(manifest))
 
 
@@ -125,3 +139,15 @@ def test_each_inference_setting_gets_its_report_folder_and_table_caption(
     assert lines[4].startswith("| VISC (label shards) | 0.050 |")
     assert "357 evaluation pairs" in lines[6]
     assert "VISC 450" in lines[6]
+
+
+def test_a_run_with_a_drop_phase_is_done_only_after_it(bench: ModuleType, tmp_path: Path) -> None:
+    stale = [(100, 1.0), (200, 0.5), (300, 0.6), (400, 0.6), (500, 0.55), (600, 0.7)]
+    phase = {"lr_drop": 0.1, "drop_steps": 300}
+    write_run(tmp_path / "before", 600, stale, None, **phase)  # patience ran out, no drop yet
+    assert not bench.trained(tmp_path / "before", None)
+    drop = {"at_step": 600, "from_step": 200, "lr": 1e-4}
+    write_run(tmp_path / "during", 700, [*stale, (700, 0.4)], drop, **phase)
+    assert not bench.trained(tmp_path / "during", None)
+    write_run(tmp_path / "after", 900, [*stale, (700, 0.4), (900, 0.45)], drop, **phase)
+    assert bench.trained(tmp_path / "after", None)

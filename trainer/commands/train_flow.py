@@ -11,11 +11,15 @@ validation on the held-out logs stops improving (early stopping). Distributed:
 ``--inference`` is the model's inference setting (``radarflow.model.with_inference``; default
 ``trainer.training.INFERENCE``; with ``--resume`` the run's own): the manifest carries it, so
 validation and every later scorer of the run (``visc eval flow``, the gate, fine-tuning, the edge,
-federated rounds) run the model under it. Opt-in, default off (issue 17): ``--dyn-labels tracked``
-keeps L_dyn on the radar-tracked movers only; ``--lr-drop F`` goes on once from ``best`` at
-``lr * F`` when patience ends the run; ``--drop-steps N`` makes that phase N steps (after
-patience or the cap), ``best`` its own lowest validation, with L_dyn on ``--drop-dyn-labels``
-(``trainer.training.TrainConfig``).
+federated rounds) run the model under it. ``--dyn-labels tracked`` keeps L_dyn on the
+radar-tracked movers only (default off); ``--lr-drop F`` goes on once from ``best`` at ``lr * F``
+when the run stops; ``--drop-steps N`` makes that phase N steps (after patience or the cap),
+``best`` its own lowest validation, with L_dyn on ``--drop-dyn-labels``
+(``trainer.training.TrainConfig``). Under early stopping the command's default is that phase
+(issue 17; ``trainer.training.config.LR_DROP``, ``DROP_STEPS``, ``DROP_DYN_LABELS``): ``--lr-drop
+0.1 --drop-steps 300 --drop-dyn-labels tracked`` (``all`` beside a ``--supervision`` other than
+``visc``: the oracle's labels are the truth); ``--no-lr-drop`` stops at once (the default
+before; a run trained so resumes only with it).
 """
 
 from __future__ import annotations
@@ -31,8 +35,19 @@ from radarflow.model import INFERENCES
 from shared.cli import fail
 from trainer.data import SUPERVISIONS
 from trainer.training import INFERENCE, TrainConfig, model_config_for, train
-from trainer.training.config import DEVICES, MAX_STEPS, MIN_DELTA, MIN_STEPS, PATIENCE
+from trainer.training.config import (
+    DEVICES,
+    DROP_DYN_LABELS,
+    DROP_STEPS,
+    LR_DROP,
+    MAX_STEPS,
+    MIN_DELTA,
+    MIN_STEPS,
+    PATIENCE,
+)
 
+# The drop phase's defaults under early stopping.
+_DROP = {"lr_drop": LR_DROP, "drop_steps": DROP_STEPS, "drop_dyn_labels": DROP_DYN_LABELS}
 # Early-stopping flags: they mean nothing beside a fixed budget.
 _STOPPING = (
     "patience",
@@ -96,18 +111,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     stop.add_argument(
         "--lr-drop",
         type=float,
-        help="when patience ends the run, go on once from best at lr times this (default: stop)",
+        help=f"when the run stops, go on once from best at lr times this (default {LR_DROP})",
+    )
+    stop.add_argument(
+        "--no-lr-drop",
+        action="store_true",
+        help="stop when patience or the cap ends the run (no drop phase)",
     )
     stop.add_argument(
         "--drop-steps",
         type=int,
-        help="with --lr-drop: that phase is this many steps, after patience or the cap, and best "
-        "is its own lowest validation (default: until patience)",
+        help="the drop phase's steps, after patience or the cap; best is its own lowest "
+        f"validation (default {DROP_STEPS})",
     )
     stop.add_argument(
         "--drop-dyn-labels",
         choices=DYN_LABELS,
-        help="with --drop-steps: L_dyn's targets after the drop (default: --dyn-labels')",
+        help=f"L_dyn's targets in the drop phase (default {DROP_DYN_LABELS} under visc "
+        "supervision, else all)",
     )
     p.set_defaults(func=run)
 
@@ -118,6 +139,12 @@ def run(args: argparse.Namespace) -> int:
     if given and (args.steps is not None or args.epochs is not None):
         flags = ", ".join("--" + k.replace("_", "-") for k in given)
         raise fail(f"train flow: {flags} apply to early stopping, not beside --steps/--epochs")
+    fixed = args.steps is not None or args.epochs is not None
+    if args.no_lr_drop and any(k in given for k in _DROP):
+        raise fail("train flow: --no-lr-drop beside --lr-drop/--drop-steps/--drop-dyn-labels")
+    if not fixed and not args.no_lr_drop:  # the oracle's camera-seen labels are the truth: kept
+        labels = DROP_DYN_LABELS if args.supervision == "visc" else "all"
+        given = {**_DROP, "drop_dyn_labels": labels, **given}
     try:
         config = TrainConfig(
             data=str(args.data),

@@ -29,6 +29,14 @@ RESUMABLE_CHANGES = frozenset(
     {"steps", "epochs", "device", "log_every", "resume"}
     | {"patience", "min_delta", "min_steps", "max_steps", "max_minutes", "drop_steps"}
 )
+# ``visc train flow``'s drop phase under early stopping (issue 17; ``--no-lr-drop`` turns it
+# off): when the first phase stops, 300 steps from its best at a tenth of the rate, L_dyn on the
+# radar-tracked movers only (``visc`` supervision; the oracle's labels are the truth and stay).
+# Chosen on the validation drive arterial-car s104 only (BENCHMARKS, "Radar scene flow on the
+# realistic radar"). TrainConfig's own defaults stay off (a manifest without them: no drop).
+LR_DROP = 0.1
+DROP_STEPS = 300
+DROP_DYN_LABELS: DynLabels = "tracked"
 # Opt-in fields (issue 17): a manifest names them only when they are not their default, so the
 # manifests of runs that do not use them keep their bytes.
 OPT_IN = {"dyn_labels": "all", "lr_drop": None, "drop_steps": None, "drop_dyn_labels": None}

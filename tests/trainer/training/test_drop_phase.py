@@ -11,6 +11,7 @@ import torch
 
 from radarflow.data import DynLabels, with_dyn_labels
 from radarflow.losses import LossConfig, VISCObjective
+from shared.errors import ConfigError
 from tests.trainer.training.runs import SMALL, tiny_config
 from trainer.data import PairDataset, find_logs, split_by_log
 from trainer.training import load_checkpoint, load_model, train, validate
@@ -124,3 +125,39 @@ def test_the_command_takes_the_drop_phase(
     assert manifest["train_config"]["drop_steps"] == 2
     assert manifest["train_config"]["drop_dyn_labels"] == "tracked"
     assert "the 2 steps after the lr drop are done" in capsys.readouterr().out
+
+
+def _cli_manifest(sim_data: Path, run: Path, supervision: str, *extra: str) -> dict[str, object]:
+    argv = ["train", "flow", "--data", str(sim_data), "--supervision", supervision]
+    argv += ["--out", str(run), "--device", "cpu", "--max-points", "64", "--batch-size", "4"]
+    argv += ["--val-every", "1", "--seed", "3", "--val-fraction", "0.5", *extra]
+    if "--steps" not in extra:  # early stopping
+        argv += ["--patience", "1", "--min-steps", "0", "--max-steps", "2"]
+    args = build_parser().parse_args(argv)
+    assert args.func(args) == 0
+    manifest: dict[str, object] = json.loads((run / "last.json").read_text())
+    return manifest
+
+
+def test_the_command_drops_by_default_under_early_stopping(sim_data: Path, tmp_path: Path) -> None:
+    visc = _cli_manifest(sim_data, tmp_path / "visc", "visc", "--drop-steps", "1")
+    got = visc["train_config"]
+    assert isinstance(got, dict)
+    assert (got["lr_drop"], got["drop_steps"], got["drop_dyn_labels"]) == (0.1, 1, "tracked")
+    assert visc["step"] == 3
+    # The oracle's camera-seen dynamic labels are the truth: its drop phase keeps them.
+    oracle = _cli_manifest(sim_data, tmp_path / "oracle", "oracle", "--drop-steps", "1")
+    assert isinstance(oracle["train_config"], dict)
+    assert oracle["train_config"]["drop_dyn_labels"] == "all"
+
+
+def test_no_lr_drop_writes_the_manifest_of_before(sim_data: Path, tmp_path: Path) -> None:
+    plain = _cli_manifest(sim_data, tmp_path / "plain", "visc", "--no-lr-drop")
+    fixed = _cli_manifest(sim_data, tmp_path / "fixed", "visc", "--steps", "2")
+    for manifest in (plain, fixed):
+        assert isinstance(manifest["train_config"], dict)
+        assert not {"lr_drop", "drop_steps", "drop_dyn_labels"} & set(manifest["train_config"])
+        assert "lr_drop" not in manifest
+    both = ["--no-lr-drop", "--lr-drop", "0.5"]
+    with pytest.raises(ConfigError, match="--no-lr-drop beside"):
+        _cli_manifest(sim_data, tmp_path / "both", "visc", *both)

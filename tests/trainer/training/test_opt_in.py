@@ -139,7 +139,8 @@ def test_the_command_trains_with_both_options(
     argv += ["--out", str(tmp_path / "run"), "--device", "cpu", "--max-points", "64"]
     argv += ["--batch-size", "4", "--val-every", "1", "--patience", "1", "--min-steps", "0"]
     argv += ["--max-steps", "30", "--seed", "3", "--val-fraction", "0.5"]
-    args = build_parser().parse_args([*argv, "--dyn-labels", "tracked", "--lr-drop", "0.5"])
+    both = ["--dyn-labels", "tracked", "--lr-drop", "0.5", "--drop-steps", "2"]
+    args = build_parser().parse_args([*argv, *both])
     assert args.func(args) == 0
     manifest = json.loads((tmp_path / "run" / "last.json").read_text())
     assert manifest["train_config"]["dyn_labels"] == "tracked"

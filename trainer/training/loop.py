@@ -220,6 +220,10 @@ def train(
         )
         if config.max_minutes is not None:
             budget += f" or {config.max_minutes:g} minutes"
+        if config.lr_drop is not None:
+            budget += f"; then once from best at lr x {config.lr_drop:g}"
+            if config.drop_steps is not None:
+                budget += f", {config.drop_steps} steps, L_dyn on {config.labels_after_drop} labels"
     say(
         f"train {config.supervision}: {len(train_set)} pairs from {len(train_logs)} logs, "
         f"val {len(val_set)} pairs from {len(val_logs) or len(train_logs)} logs, "

@@ -43,6 +43,7 @@ def test_the_drop_phase_is_its_fixed_budget_with_its_own_best(
     assert (best.step, best.manifest["val_loss"]) == (low[0], pytest.approx(low[1]))
     assert dropped.best_val == pytest.approx(low[1])
     assert f"best validation loss {low[1]:.4f} at step {low[0]}" in stream.getvalue()
+    assert "then once from best at lr x 0.25, 4 steps, L_dyn on all labels" in stream.getvalue()
 
 
 def test_the_cap_also_makes_the_drop_and_leaves_its_budget(sim_data: Path, tmp_path: Path) -> None:

@@ -15,6 +15,7 @@ from shared.errors import ConfigError
 from tests.trainer.training.runs import SMALL, tiny_config
 from trainer.data import PairDataset, find_logs, split_by_log
 from trainer.training import load_checkpoint, load_model, train, validate
+from trainer.training.errors import TrainConfigError
 from visc.cli import build_parser
 
 
@@ -131,9 +132,10 @@ def test_the_command_takes_the_drop_phase(
 def _cli_manifest(sim_data: Path, run: Path, supervision: str, *extra: str) -> dict[str, object]:
     argv = ["train", "flow", "--data", str(sim_data), "--supervision", supervision]
     argv += ["--out", str(run), "--device", "cpu", "--max-points", "64", "--batch-size", "4"]
-    argv += ["--val-every", "1", "--seed", "3", "--val-fraction", "0.5", *extra]
-    if "--steps" not in extra:  # early stopping
+    argv += ["--val-every", "1", "--seed", "3", "--val-fraction", "0.5"]
+    if "--steps" not in extra:  # early stopping; a flag repeated in ``extra`` wins
         argv += ["--patience", "1", "--min-steps", "0", "--max-steps", "2"]
+    argv += extra
     args = build_parser().parse_args(argv)
     assert args.func(args) == 0
     manifest: dict[str, object] = json.loads((run / "last.json").read_text())
@@ -162,3 +164,14 @@ def test_no_lr_drop_writes_the_manifest_of_before(sim_data: Path, tmp_path: Path
     both = ["--no-lr-drop", "--lr-drop", "0.5"]
     with pytest.raises(ConfigError, match="--no-lr-drop beside"):
         _cli_manifest(sim_data, tmp_path / "both", "visc", *both)
+
+
+def test_a_run_of_before_resumes_with_no_lr_drop_only(sim_data: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    before = _cli_manifest(sim_data, run, "visc", "--no-lr-drop")
+    assert before["step"] == 2
+    with pytest.raises(TrainConfigError, match=r"differs in \['drop_dyn_labels', 'lr_drop'\]"):
+        _cli_manifest(sim_data, run, "visc", "--resume", "--max-steps", "3")
+    more = ["--resume", "--no-lr-drop", "--max-steps", "3", "--patience", "5"]
+    again = _cli_manifest(sim_data, run, "visc", *more)
+    assert again["step"] == 3

@@ -14,10 +14,9 @@ works after the drive, so every estimate uses past and future measurements alike
 
 from __future__ import annotations
 
-import functools
 import itertools
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import gtsam
 import numpy as np
@@ -32,9 +31,8 @@ from odometry.vio.initialization import (
     moving_state,
     static_start,
     static_state,
-    velocity_disagreement,
     velocity_state,
-    window_rotations,
+    window_gyro_bias,
 )
 from odometry.vio.lagged import FixedLagRecorder
 from odometry.vio.noise import ImuNoiseProfile
@@ -56,10 +54,7 @@ from odometry.vio.standstill import (
 )
 from shared.logs import ImuSeries
 
-_INIT_STEP_NS = 500_000_000  # a start is tried at keyframes this far apart
-#: a moving start is taken only where the start from the middle of its window, solved on its
-#: own, agrees with it on the body velocities both windows hold, to this share of the speed
-_MAX_START_DISAGREEMENT = 0.15
+_INIT_STEP_NS = 1_000_000_000  # a start is tried at keyframes this far apart
 
 
 def select_keyframes(frames: Sequence[FeatureFrame], interval_s: float) -> list[int]:
@@ -335,7 +330,7 @@ def _initialise(
     velocities: Sequence[VelocityMeasurement],
     source: str,
 ) -> InitialState:
-    """The first start the log allows, trying a start every half second over the whole log.
+    """The first start the log allows, trying a start every second over the whole log.
 
     At the first keyframe: a standstill (a quiet IMU, or a still camera over a vibrating but
     steady IMU), else measured velocities, else a moving vision–IMU alignment. At later ones
@@ -343,11 +338,8 @@ def _initialise(
     """
     t = np.array([f.t_ns for f in keyframes], np.int64)
     start = 0
-    solved: dict[int, InitialState | None] = {}  # moving starts by keyframe, each solved once
     while True:
-        state = _start_at(
-            stream, pim_params, keyframes, start, T_body_camera, params, velocities, solved
-        )
+        state = _start_at(stream, pim_params, keyframes, start, T_body_camera, params, velocities)
         if state is not None:
             return state
         nxt = int(np.searchsorted(t, t[start] + _INIT_STEP_NS))
@@ -370,14 +362,11 @@ def _start_at(
     T_body_camera: np.ndarray,
     params: VioParams,
     velocities: Sequence[VelocityMeasurement],
-    solved: dict[int, InitialState | None] | None = None,
 ) -> InitialState | None:
-    """A start at keyframe ``i`` (the order of :func:`_initialise`), or None; ``solved`` holds
-    the moving starts already solved (by keyframe), so a search solves each once."""
-    moving = functools.partial(_confirmed_moving_start, solved={} if solved is None else solved)
-    tries: tuple[Callable[..., InitialState | None], ...] = (_still_start, _velocity_start, moving)
+    """A start at keyframe ``i`` (the order of :func:`_initialise`), or None."""
+    tries = (_still_start, _velocity_start, _moving_start)
     if i > 0:
-        tries = (moving, _still_start, _velocity_start)
+        tries = (_moving_start, _still_start, _velocity_start)
     for attempt in tries:
         state = attempt(stream, pim_params, keyframes, i, T_body_camera, params, velocities)
         if state is not None:
@@ -421,43 +410,6 @@ def _velocity_start(
     return velocity_state(stream, keyframes, i, params.init_window_s, velocities)
 
 
-def _confirmed_moving_start(
-    stream: ImuStream,
-    pim_params: gtsam.PreintegrationCombinedParams,
-    keyframes: Sequence[FeatureFrame],
-    i: int,
-    T_body_camera: np.ndarray,
-    params: VioParams,
-    velocities: Sequence[VelocityMeasurement],
-    solved: dict[int, InitialState | None],
-) -> InitialState | None:
-    """The moving start at keyframe ``i`` where the start from the middle of its window agrees
-    with it (:data:`_MAX_START_DISAGREEMENT`). A scale the IMU cannot pin down lands each
-    window in its own wrong minimum, while the right one is the same from either window; the
-    second window shares only half the first's frames, so it cannot simply inherit its error."""
-
-    def at(k: int) -> InitialState | None:
-        if k not in solved:
-            solved[k] = _moving_start(
-                stream, pim_params, keyframes, k, T_body_camera, params, velocities
-            )
-        return solved[k]
-
-    state = at(i)
-    if state is None:
-        return None
-    t = np.array([f.t_ns for f in keyframes], np.int64)
-    first, last = t[state.window[0]], t[state.window[-1]]
-    middle = int(np.searchsorted(t, first + (last - first) // 2))
-    later = at(middle) if middle < len(t) else None
-    if later is None:
-        return None
-    disagreement = velocity_disagreement(state, later)
-    if disagreement is None or disagreement > _MAX_START_DISAGREEMENT:
-        return None
-    return state
-
-
 def _moving_start(
     stream: ImuStream,
     pim_params: gtsam.PreintegrationCombinedParams,
@@ -476,14 +428,12 @@ def _moving_start(
     length = params.moving_init_window_s
     while length <= params.max_init_window_s + 1e-9:
         idx = [j for j in range(i, len(t)) if t[j] <= t[i] + int(length * 1e9)]
-        found = window_rotations(stream, keyframes, idx, T_body_camera, params)
-        bias = None if found is None else found.gyro_bias
+        bias = window_gyro_bias(stream, keyframes, idx, T_body_camera, params)
         if bias is not None and np.linalg.norm(bias) <= params.moving_init_min_gyro_bias:
             bias = None
-        args = (stream, pim_params, keyframes, idx, T_body_camera, params, velocities, bias)
-        state = moving_state(*args)  # the bearings with the gyro's rotations
-        if state is None and found is not None:
-            state = moving_state(*args, found)  # else the structure's path and rotations
+        state = moving_state(
+            stream, pim_params, keyframes, idx, T_body_camera, params, velocities, bias
+        )
         if state is not None:
             return state
         if idx[-1] == len(t) - 1:

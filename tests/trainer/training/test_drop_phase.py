@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
 
 import pytest
@@ -12,11 +11,10 @@ import torch
 from radarflow.data import DynLabels, with_dyn_labels
 from radarflow.losses import LossConfig, VISCObjective
 from shared.errors import ConfigError
-from tests.trainer.training.runs import SMALL, tiny_config
+from tests.trainer.training.runs import SMALL, tiny_command, tiny_config
 from trainer.data import PairDataset, find_logs, split_by_log
 from trainer.training import load_checkpoint, load_model, train, validate
 from trainer.training.errors import TrainConfigError
-from visc.cli import build_parser
 
 
 def _val_set(sim_data: Path, labels: DynLabels) -> PairDataset:
@@ -116,62 +114,45 @@ def test_the_drop_fields_need_the_drop(tmp_path: Path) -> None:
 def test_the_command_takes_the_drop_phase(
     sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    argv = ["train", "flow", "--data", str(sim_data), "--supervision", "visc"]
-    argv += ["--out", str(tmp_path / "run"), "--device", "cpu", "--max-points", "64"]
-    argv += ["--batch-size", "4", "--val-every", "1", "--patience", "1", "--min-steps", "0"]
-    argv += ["--max-steps", "2", "--seed", "3", "--val-fraction", "0.5", "--lr-drop", "0.5"]
-    args = build_parser().parse_args([*argv, "--drop-steps", "2", "--drop-dyn-labels", "tracked"])
-    assert args.func(args) == 0
-    manifest = json.loads((tmp_path / "run" / "last.json").read_text())
+    drop = ["--lr-drop", "0.5", "--drop-steps", "2", "--drop-dyn-labels", "tracked"]
+    manifest = tiny_command(sim_data, tmp_path / "run", "visc", *drop)
     assert manifest["step"] == 4
+    assert isinstance(manifest["train_config"], dict)
     assert manifest["train_config"]["drop_steps"] == 2
     assert manifest["train_config"]["drop_dyn_labels"] == "tracked"
     assert "the 2 steps after the lr drop are done" in capsys.readouterr().out
 
 
-def _cli_manifest(sim_data: Path, run: Path, supervision: str, *extra: str) -> dict[str, object]:
-    argv = ["train", "flow", "--data", str(sim_data), "--supervision", supervision]
-    argv += ["--out", str(run), "--device", "cpu", "--max-points", "64", "--batch-size", "4"]
-    argv += ["--val-every", "1", "--seed", "3", "--val-fraction", "0.5"]
-    if "--steps" not in extra:  # early stopping; a flag repeated in ``extra`` wins
-        argv += ["--patience", "1", "--min-steps", "0", "--max-steps", "2"]
-    argv += extra
-    args = build_parser().parse_args(argv)
-    assert args.func(args) == 0
-    manifest: dict[str, object] = json.loads((run / "last.json").read_text())
-    return manifest
-
-
 def test_the_command_drops_by_default_under_early_stopping(sim_data: Path, tmp_path: Path) -> None:
-    visc = _cli_manifest(sim_data, tmp_path / "visc", "visc", "--drop-steps", "1")
+    visc = tiny_command(sim_data, tmp_path / "visc", "visc", "--drop-steps", "1")
     got = visc["train_config"]
     assert isinstance(got, dict)
     assert (got["lr_drop"], got["drop_steps"], got["drop_dyn_labels"]) == (0.1, 1, "tracked")
     assert visc["step"] == 3
     # The oracle's camera-seen dynamic labels are the truth: its drop phase keeps them.
-    oracle = _cli_manifest(sim_data, tmp_path / "oracle", "oracle", "--drop-steps", "1")
+    oracle = tiny_command(sim_data, tmp_path / "oracle", "oracle", "--drop-steps", "1")
     assert isinstance(oracle["train_config"], dict)
     assert oracle["train_config"]["drop_dyn_labels"] == "all"
 
 
 def test_no_lr_drop_writes_the_manifest_of_before(sim_data: Path, tmp_path: Path) -> None:
-    plain = _cli_manifest(sim_data, tmp_path / "plain", "visc", "--no-lr-drop")
-    fixed = _cli_manifest(sim_data, tmp_path / "fixed", "visc", "--steps", "2")
+    plain = tiny_command(sim_data, tmp_path / "plain", "visc", "--no-lr-drop")
+    fixed = tiny_command(sim_data, tmp_path / "fixed", "visc", "--steps", "2")
     for manifest in (plain, fixed):
         assert isinstance(manifest["train_config"], dict)
         assert not {"lr_drop", "drop_steps", "drop_dyn_labels"} & set(manifest["train_config"])
         assert "lr_drop" not in manifest
     both = ["--no-lr-drop", "--lr-drop", "0.5"]
     with pytest.raises(ConfigError, match="--no-lr-drop beside"):
-        _cli_manifest(sim_data, tmp_path / "both", "visc", *both)
+        tiny_command(sim_data, tmp_path / "both", "visc", *both)
 
 
 def test_a_run_of_before_resumes_with_no_lr_drop_only(sim_data: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
-    before = _cli_manifest(sim_data, run, "visc", "--no-lr-drop")
+    before = tiny_command(sim_data, run, "visc", "--no-lr-drop")
     assert before["step"] == 2
     with pytest.raises(TrainConfigError, match=r"differs in \['drop_dyn_labels', 'lr_drop'\]"):
-        _cli_manifest(sim_data, run, "visc", "--resume", "--max-steps", "3")
+        tiny_command(sim_data, run, "visc", "--resume", "--max-steps", "3")
     more = ["--resume", "--no-lr-drop", "--max-steps", "3", "--patience", "5"]
-    again = _cli_manifest(sim_data, run, "visc", *more)
+    again = tiny_command(sim_data, run, "visc", *more)
     assert again["step"] == 3

@@ -16,12 +16,11 @@ from radarflow.data import PairSample, batch_loss, collate, with_dyn_labels
 from radarflow.losses import LossConfig, VISCObjective
 from radarflow.model import build_model
 from shared.errors import ConfigError
-from tests.trainer.training.runs import SMALL, tiny_config
+from tests.trainer.training.runs import SMALL, tiny_command, tiny_config
 from trainer.data import PairDataset, find_logs, split_by_log
 from trainer.training import TrainConfig, load_checkpoint, train, validate
 from trainer.training.config import OPT_IN
 from trainer.training.step import optimizer_step
-from visc.cli import build_parser
 
 # The train_config fields every manifest held before the opt-in fields existed (schema 1).
 FIELDS = {
@@ -132,23 +131,15 @@ def test_after_the_drop_the_next_step_starts_from_best(sim_data: Path, tmp_path:
     assert dropped.history[-1] == (plain.step + 1, pytest.approx(val, rel=1e-6))
 
 
-def test_the_command_trains_with_both_options(
-    sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    argv = ["train", "flow", "--data", str(sim_data), "--supervision", "visc"]
-    argv += ["--out", str(tmp_path / "run"), "--device", "cpu", "--max-points", "64"]
-    argv += ["--batch-size", "4", "--val-every", "1", "--patience", "1", "--min-steps", "0"]
-    argv += ["--max-steps", "30", "--seed", "3", "--val-fraction", "0.5"]
-    both = ["--dyn-labels", "tracked", "--lr-drop", "0.5", "--drop-steps", "2"]
-    args = build_parser().parse_args([*argv, *both])
-    assert args.func(args) == 0
-    manifest = json.loads((tmp_path / "run" / "last.json").read_text())
+def test_the_command_trains_with_both_options(sim_data: Path, tmp_path: Path) -> None:
+    both = ["--max-steps", "30", "--dyn-labels", "tracked", "--lr-drop", "0.5", "--drop-steps", "2"]
+    manifest = tiny_command(sim_data, tmp_path / "run", "visc", *both)
+    assert isinstance(manifest["train_config"], dict)
     assert manifest["train_config"]["dyn_labels"] == "tracked"
     assert manifest["train_config"]["lr_drop"] == 0.5
     assert "lr_drop" in manifest
-    fixed = build_parser().parse_args([*argv[:8], "--steps", "3", "--lr-drop", "0.5"])
     with pytest.raises(ConfigError, match="--lr-drop apply to early stopping"):
-        fixed.func(fixed)
+        tiny_command(sim_data, tmp_path / "fixed", "visc", "--steps", "3", "--lr-drop", "0.5")
 
 
 def test_a_run_resumed_after_the_drop_goes_on_as_an_unbroken_one(

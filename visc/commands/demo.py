@@ -20,12 +20,13 @@ import json
 import shutil
 import subprocess
 import time
+from collections.abc import Sequence
 from contextlib import closing
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-from shared.catalog import open_catalog
+from shared.catalog import LogRecord, SplitPart, open_catalog
 from shared.cli import ENTRY_POINT_GROUP, settings_from_args
 from shared.config import child_environment
 from shared.errors import GateError
@@ -43,11 +44,16 @@ from visc.commands.demo_round import demo_settings, federated_round
 #: The demo's fleet training rounds (``visc train fleet --round-id``): the first trains and
 #: publishes, the second, as the next run of a schedule, finds nothing new and skips.
 FIRST_FLEET_ROUND, SECOND_FLEET_ROUND = "demo-1", "demo-2"
-#: The demo's fleet is a handful of logs (4 with the defaults) whose ids, and so whose hashes,
-#: change with every run. At the fleet's default ``holdout_fraction`` (0.2) the hash rule holds
-#: out 3 of 4 logs about one run in 40, and the round then skips as too small; at 0.01 the
-#: split's first-round rule holds out the one log of smallest hash, nearly always alone.
+#: The demo's fleet is a handful of logs (4 with the defaults) whose ids carry the wall clock
+#: (``<vehicle>-<UTC second>-<seq>``), and so whose hashes, change with every run: the hash
+#: rule would hold out a different log each run, training on a different 3 of 4, and the same
+#: command would give another model (held-out drive EPE 0.0317 m holding out sim-car-001's
+#: second segment, 0.0789 m holding out sim-car-000's first). So the demo records the split
+#: itself before the first round (:func:`pinned_split`, by position, never by id); the trainer
+#: keeps recorded sides. The fraction stays small for any log the demo did not pin.
 DEMO_HOLDOUT_FRACTION = 0.01
+#: The rule recorded beside the demo's pinned sides.
+PINNED_RULE = "visc demo: the first vehicle's first segment held out (log ids carry the clock)"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -95,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
             demo.run("label", ["label", "--worker", "--until-empty"])
         trained = None
         if uploaded and demo.has("train", "train") and demo.has("model", "publish"):
-            trained = _train_on_fleet(demo, args)
+            trained = _train_on_fleet(demo, vehicles, args)
         if trained is not None:
             _deploy(demo, *trained, vehicles, args.seed)
         print(demo.run("status", ["status"]), end="")
@@ -148,13 +154,14 @@ def _spool_done(demo: Demo, vehicle: str) -> bool:
     return bool(logs) and not queue["recording"] and all(x["state"] in finished for x in logs)
 
 
-def _train_on_fleet(demo: Demo, args: argparse.Namespace) -> tuple[Path, Path]:
+def _train_on_fleet(demo: Demo, vehicles: list[str], args: argparse.Namespace) -> tuple[Path, Path]:
     """Train on the fleet's stored data with ``visc train fleet``, as a scheduled trainer does.
 
-    The first round (``demo-1``) trains on the catalog's labelled logs, scores the candidate on
-    the fleet's held-out split and on a held-out simulated drive (``--eval-data``, recorded for
-    the federated round's gate), and publishes it; a second run (``demo-2``), as the next tick of
-    a schedule, must skip because nothing new was labelled since.
+    The split is pinned first (:func:`pinned_split`), so the same command trains on the same
+    logs. The first round (``demo-1``) trains on the catalog's labelled logs, scores the
+    candidate on the fleet's held-out split and on a held-out simulated drive (``--eval-data``,
+    recorded for the federated round's gate), and publishes it; a second run (``demo-2``), as
+    the next tick of a schedule, must skip because nothing new was labelled since.
 
     Returns:
         The model-signing key and the held-out drive's folder.
@@ -174,6 +181,9 @@ def _train_on_fleet(demo: Demo, args: argparse.Namespace) -> tuple[Path, Path]:
          "VISC_TRAINER__FLEET__SEED": str(args.seed),
          "VISC_TRAINER__FLEET__HOLDOUT_FRACTION": str(DEMO_HOLDOUT_FRACTION)}
     )  # fmt: skip
+    with closing(open_catalog(demo_settings(demo).catalog)) as db:
+        logs = [log for vehicle in vehicles for log in db.list_logs(vehicle_id=vehicle)]
+        db.record_split(pinned_split(logs, vehicles), PINNED_RULE)
     first = _fleet_round(demo, key, held_out, FIRST_FLEET_ROUND, env)
     summary = first["summary"]
     print(f"demo: train: {summary['train_logs']} training and {summary['holdout_logs']} "
@@ -189,6 +199,26 @@ def _train_on_fleet(demo: Demo, args: argparse.Namespace) -> tuple[Path, Path]:
                         f"(nothing new since {FIRST_FLEET_ROUND}): {again['message']}")  # fmt: skip
     print(f"demo: train again: {again['message']}")
     return key, held_out
+
+
+def pinned_split(
+    logs: Sequence[LogRecord], vehicles: Sequence[str]
+) -> list[tuple[str, str, SplitPart]]:
+    """Every log's side by its place in the fleet, not its id: the first vehicle's earliest
+    segment is held out, every other log trains.
+
+    A vehicle's segments are ordered by their first message's stamp (one drive re-timed to
+    the wall clock, so the order is the drive's); vehicles in ``vehicles``' order.
+    """
+    rank = {vehicle: i for i, vehicle in enumerate(vehicles)}
+    ordered = sorted(
+        (log for log in logs if log.vehicle_id in rank),
+        key=lambda log: (rank[log.vehicle_id], log.start_ns, log.log_id),
+    )
+    return [
+        (log.vehicle_id, log.log_id, SplitPart.HOLDOUT if i == 0 else SplitPart.TRAIN)
+        for i, log in enumerate(ordered)
+    ]
 
 
 def _fleet_round(

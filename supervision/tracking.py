@@ -287,9 +287,19 @@ def _single_frame(groups: list[tuple[np.ndarray, np.ndarray]], settings: TrackCo
 
 
 def mover_frame(
-    pair: LabelPair, T_w_r1: np.ndarray, v_radar: np.ndarray, radius_m: float, link: bool
+    pair: LabelPair,
+    T_w_r1: np.ndarray,
+    v_radar: np.ndarray,
+    radius_m: float,
+    link: bool,
+    t0_ns: int = 0,
 ) -> tuple[MoverFrame, np.ndarray]:
-    """The dynamic points of a pair's first frame as a :class:`MoverFrame`, and their indices."""
+    """The dynamic points of a pair's first frame as a :class:`MoverFrame`, and their indices.
+
+    Its time is in seconds since ``t0_ns`` (the log's first pair): taken from integer
+    nanoseconds, so the tracks do not depend on where the clock stood (seconds since the epoch
+    in a float64 keep only about 0.24 us).
+    """
     idx = np.flatnonzero(pair.dynamic)
     xyz = pair.pc1[idx, :3].astype(np.float64)
     u = xyz / np.maximum(np.linalg.norm(xyz, axis=1), 1e-6)[:, None]
@@ -297,7 +307,7 @@ def mover_frame(
     doppler = pair.pc1[idx, 3].astype(np.float64) + u @ v_radar
     points = xyz @ R.T + T_w_r1[:3, 3]
     labels = radius_clusters(points, radius_m)
-    return MoverFrame(pair.t1_ns * 1e-9, points, u @ R.T, doppler, labels, link), idx
+    return MoverFrame((pair.t1_ns - t0_ns) * 1e-9, points, u @ R.T, doppler, labels, link), idx
 
 
 def tracked_pairs(
@@ -325,9 +335,10 @@ def tracked_pairs(
         radius_m: the cluster radius (the mask's).
     """
     frames, index = [], []
+    t0_ns = pairs[0].t1_ns if pairs else 0
     for p, pair in enumerate(pairs):
         link = p > 0 and pairs[p - 1].t2_ns == pair.t1_ns
-        f, idx = mover_frame(pair, T_w_r1[p], v_radar[p], radius_m, link)
+        f, idx = mover_frame(pair, T_w_r1[p], v_radar[p], radius_m, link, t0_ns)
         frames.append(f)
         index.append(idx)
     fits = track_velocities(frames, settings)

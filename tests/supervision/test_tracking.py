@@ -105,12 +105,18 @@ def _pair(k: int, optical_on_first: bool) -> tuple[LabelPair, np.ndarray, np.nda
     return pair, T1, T2
 
 
-def test_tracked_pairs_give_movers_without_an_optical_target_their_true_flow() -> None:
-    built = [_pair(k, optical_on_first=True) for k in range(10)]
-    pairs = [b[0] for b in built]
+def drive_pairs(
+    optical_on_first: bool, n: int = 10
+) -> tuple[list[LabelPair], np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` consecutive pairs of the test scene, their poses (T1, T2) and radar velocities."""
+    built = [_pair(k, optical_on_first) for k in range(n)]
     T1 = np.array([b[1] for b in built])
     T2 = np.array([b[2] for b in built])
-    v = np.tile(V_EGO, (10, 1))
+    return [b[0] for b in built], T1, T2, np.tile(V_EGO, (n, 1))
+
+
+def test_tracked_pairs_give_movers_without_an_optical_target_their_true_flow() -> None:
+    pairs, T1, T2, v = drive_pairs(optical_on_first=True)
     out = tracked_pairs(pairs, T1, T2, v, EXACT, radius_m=2.5)
     old, new = pairs[8], out[8]  # the car 7 m ahead, 4 m to the right: 28° off the ray
     xyz = old.pc1[:, :3].astype(np.float64)

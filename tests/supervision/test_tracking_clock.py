@@ -8,18 +8,14 @@ import dataclasses
 import numpy as np
 
 from supervision.tracking import tracked_pairs
-from tests.supervision.test_tracking import EXACT, V_EGO, _pair
+from tests.supervision.test_tracking import EXACT, drive_pairs
 
 # 2026-12-21 20:04:34 UTC in nanoseconds since the epoch: seconds there keep ~0.24 us in a float64.
 WALL_CLOCK_NS = 1_797_883_474_934_043_538
 
 
 def test_tracked_pairs_are_the_same_bits_whatever_the_clock_offset() -> None:
-    built = [_pair(k, optical_on_first=False) for k in range(10)]
-    pairs = [b[0] for b in built]
-    T1 = np.array([b[1] for b in built])
-    T2 = np.array([b[2] for b in built])
-    v = np.tile(V_EGO, (10, 1))
+    pairs, T1, T2, v = drive_pairs(optical_on_first=False)
     shifted = [
         dataclasses.replace(p, t1_ns=p.t1_ns + WALL_CLOCK_NS, t2_ns=p.t2_ns + WALL_CLOCK_NS)
         for p in pairs

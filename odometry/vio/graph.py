@@ -190,9 +190,7 @@ class VisualInertialGraph:
             return [], []
         views = np.fromiter(itertools.chain.from_iterable(t.views for t in tracks), np.int64)
         keys, xy = self.observations.key[views], self.observations.xy[views]
-        frames = np.unique(keys)
-        cameras = np.array([self._camera(j, poses[j]) for j in frames.tolist()])
-        rows = np.searchsorted(frames, keys)
+        frames, cameras, rows = self._cameras(keys, lambda j: self._camera(j, poses[j]))
         lengths = np.fromiter((len(t.views) for t in tracks), np.int64, len(tracks))
         points = triangulate_indexed(cameras, rows, lengths, xy, self.params)
         oldest = max(self.now_s - 0.8 * self.params.window_s, self.causal_from_s)
@@ -425,7 +423,10 @@ class VisualInertialGraph:
         if not kept:
             return out
         keys = np.array([k for j in kept for k, _ in self.landmark_views[j]])
-        _, cameras, rows = self._cameras(keys, lambda k: values.atPose3(X(k)).matrix())
+        T_body_camera = self.T_body_camera
+        _, cameras, rows = self._cameras(
+            keys, lambda k: values.atPose3(X(k)).matrix() @ T_body_camera
+        )
         lengths = np.array([len(self.landmark_views[j]) for j in kept])
         xy = np.array([obs for j in kept for _, obs in self.landmark_views[j]])
         points = triangulate_indexed(cameras, rows, lengths, xy, self.params)
@@ -435,12 +436,12 @@ class VisualInertialGraph:
         return out
 
     def _cameras(
-        self, keys: np.ndarray, T_world_body: Callable[[int], np.ndarray]
+        self, keys: np.ndarray, T_world_camera: Callable[[int], np.ndarray]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The distinct keyframes of ``keys`` (sorted), their ``T_world_camera`` (each computed
+        """The distinct keyframes of ``keys`` (sorted), their ``T_world_camera`` (each asked for
         once) and each key's row in them: the flat camera array of :func:`triangulate_indexed`."""
         frames = np.unique(keys)
-        cameras = np.array([T_world_body(int(k)) @ self.T_body_camera for k in frames])
+        cameras = np.array([T_world_camera(k) for k in frames.tolist()])
         return frames, cameras, np.searchsorted(frames, keys)
 
     def _ran_away(self, estimate: gtsam.Values) -> bool:

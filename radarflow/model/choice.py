@@ -15,6 +15,12 @@ geometry, not on a Doppler F-test (measured: docs/real-radar.md).
 implies. A point whose measured radial velocity the rigid motion explains is static; for the
 others the residual is their own radial velocity, which :func:`doppler_motion` takes as the
 radial part of their motion (the network keeps the tangential part).
+
+:func:`frame2_supported` is the geometric check of a single point's own motion: whether it puts
+the point nearer to frame 2 than the rigid flow does. ``"checked-frame2"`` asks it only on the
+pairs where the classical transform replaced the network's: there the network's flow has failed
+the pair's frame-2 check already, so a motion of a point's own is kept only where frame 2
+supports it (measured on real and simulated training pairs: docs/real-radar.md).
 """
 
 from __future__ import annotations
@@ -169,3 +175,27 @@ def doppler_motion(
     tangential = relative - (relative * d).sum(-1, keepdim=True) * d
     radial = (residual * interval.to(xyz.dtype)[:, None])[..., None] * d
     return rigid + tangential + radial
+
+
+def frame2_supported(
+    xyz1: Tensor, moving: Tensor, rigid: Tensor, xyz2: Tensor, mask2: Tensor
+) -> Tensor:
+    """(B, N) bool: ``xyz1 + moving`` lies strictly nearer to a real frame-2 point than
+    ``xyz1 + rigid`` (Euclidean distance to the nearest one; no gradient).
+
+    A point whose moving flow equals its rigid flow is not supported (ties go to the rigid flow).
+
+    Args:
+        xyz1: frame-1 points (B, N, 3).
+        moving: the flow of a point judged dynamic (B, N, 3).
+        rigid: the chosen rigid flow (B, N, 3).
+        xyz2: frame-2 points (B, M, 3).
+        mask2: (B, M) bool, True for real frame-2 points.
+    """
+    q, far = xyz2.detach(), ~mask2[:, None, :]  # (B, 1, M)
+
+    def nearest(points: Tensor) -> Tensor:
+        d2 = ((points.detach()[:, :, None, :] - q[:, None, :, :]) ** 2).sum(-1)  # (B, N, M)
+        return d2.masked_fill(far, float("inf")).amin(-1)
+
+    return nearest(xyz1 + moving) < nearest(xyz1 + rigid)

@@ -19,7 +19,7 @@ SCHEMA_VERSION = 1
 _TUPLE_FIELDS = {"encoder_k": int, "encoder_radius": float}
 
 #: The rigid motions the network can take (``ModelConfig.rigid_prior``).
-RIGID_PRIORS = ("none", "doppler", "checked", "checked-radial")
+RIGID_PRIORS = ("none", "doppler", "checked", "checked-radial", "checked-frame2")
 
 #: The named inference settings (:func:`with_inference`; ``visc train flow --inference``).
 INFERENCES = ("plain", "refined")
@@ -81,6 +81,9 @@ class ModelConfig:
             ``"checked-radial"``: as ``"checked"``, and a dynamic point moves radially by its
             Doppler residual times the interval (tangentially as the network's coarse flow
             relative to its own rigid fit).
+            ``"checked-frame2"``: as ``"checked"``, and on a pair where the classical transform
+            replaced the network's, a dynamic point keeps its own motion only where that puts
+            it nearer to its nearest frame-2 point than the rigid flow does (else it is static).
             No parameter is added: any checkpoint's weights run with every value.
         frame_interval_s: the frame interval the Doppler prior assumes when the caller passes
             none (the simulator's and raflow-demo's radars run at 10 Hz).

@@ -12,7 +12,9 @@ clouds ... sent to two heads to infer the radar rigid transformation and coarse 
    then taking that rigid flow plus its coarse flow's departure from the Kabsch fit; with
    ``"checked"``, that transform only on the pairs where it aligns the clouds clearly better
    (:mod:`radarflow.model.choice`), and a point the chosen motion's Doppler explains static
-   (``"checked-radial"``: a dynamic point's radial motion is the one its Doppler measures);
+   (``"checked-radial"``: a dynamic point's radial motion is the one its Doppler measures;
+   ``"checked-frame2"``: where the classical transform was taken, a dynamic point keeps its own
+   motion only where that puts it nearer to frame 2 than the rigid flow);
 5. points judged static (score above the threshold) take the rigid flow ``(R - I) p + t``.
 
 With ``ModelConfig.doppler_refine`` the rigid head's fit is refined jointly with the Doppler of
@@ -32,7 +34,12 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from radarflow.model.choice import checked_prior, doppler_motion, doppler_residual
+from radarflow.model.choice import (
+    checked_prior,
+    doppler_motion,
+    doppler_residual,
+    frame2_supported,
+)
 from radarflow.model.config import ModelConfig
 from radarflow.model.doppler import EgoEstimate, FloatArray
 from radarflow.model.errors import ModelInputError
@@ -110,7 +117,9 @@ def _checked(
     Per pair the classical transform replaces the network's ``(R, t)`` only where it aligns
     clearly better (:func:`~radarflow.model.choice.checked_prior`); there a dynamic point keeps
     its coarse flow's departure from the network's own rigid flow on top of the classical one.
-    With ``"checked-radial"`` the radial part of that motion is the point's Doppler residual.
+    With ``"checked-radial"`` the radial part of that motion is the point's Doppler residual;
+    with ``"checked-frame2"``, on the pairs that took the classical transform, a dynamic point
+    whose own motion does not put it nearer to frame 2 than the rigid flow is static too.
     """
     R, t, use = checked_prior(pc1, pc2, mask1, mask2, dt, R, t, cfg.prior_margin, fits=fits)
     u = use[:, None, None]
@@ -120,7 +129,11 @@ def _checked(
         moving = doppler_motion(xyz1, chosen, coarse - rigid, resid, dt) * real
     else:
         moving = torch.where(u, chosen + coarse - rigid, coarse)
-    return R, t, chosen, moving, resid.abs() < cfg.doppler_static_mps
+    static = resid.abs() < cfg.doppler_static_mps
+    if cfg.rigid_prior == "checked-frame2":  # where the network's motion lost, frame 2 decides
+        seen = frame2_supported(xyz1, moving, chosen, pc2[..., :3], mask2)
+        static = static | (use[:, None] & ~seen)
+    return R, t, chosen, moving, static
 
 
 def refined(

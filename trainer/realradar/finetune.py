@@ -95,7 +95,9 @@ class FinetuneConfig(BaseModel):
     max_points: int = Field(512, ge=8)
     log_every: int = Field(10, ge=1)
     device: Device = "auto"
-    rigid_prior: Literal["none", "doppler", "checked", "checked-radial"] | None = None
+    rigid_prior: (
+        Literal["none", "doppler", "checked", "checked-radial", "checked-frame2"] | None
+    ) = None
 
     @property
     def supervision(self) -> str:

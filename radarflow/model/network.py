@@ -130,7 +130,8 @@ def _checked(
     else:
         moving = torch.where(u, chosen + coarse - rigid, coarse)
     static = resid.abs() < cfg.doppler_static_mps
-    if cfg.rigid_prior == "checked-frame2":  # where the network's motion lost, frame 2 decides
+    if cfg.rigid_prior == "checked-frame2" and bool(use.any()):
+        # Frame 2 decides where the network's motion lost (pairs that kept it stay "checked").
         seen = frame2_supported(xyz1, moving, chosen, pc2[..., :3], mask2)
         static = static | (use[:, None] & ~seen)
     return R, t, chosen, moving, static

@@ -35,10 +35,12 @@ class VibrationLinesConfig(Params):
 
     The fundamental runs at ``base_hz + hz_per_mps * speed`` and harmonic ``k`` (1-based) at
     ``k`` times that; its amplitude is ``harmonics[k-1] * (amplitude + amplitude_per_mps *
-    speed)``. Sampled at the IMU's instants without an anti-alias filter, so lines above half
-    the rate fold back (aliasing) as a real MEMS IMU's do. Defaults: a four-cylinder engine
-    idling at 800 rpm (firing order 26.7 Hz), ~0.25 m/s² and ~0.016 rad/s RMS vertically while
-    standing (the low end of a real log's 0.16-1.08 m/s² and 0.014-0.08 rad/s).
+    speed)``: the vibration at the sensor. The IMU's anti-alias low-pass
+    (``ImuConfig.anti_alias``) attenuates each line before it is sampled at the IMU's instants, so
+    lines above half the rate fold back (aliasing) with the filter's gain, as a real MEMS IMU's
+    do. Defaults: a four-cylinder engine idling at 800 rpm (firing order 26.7 Hz), ~0.25 m/s²
+    and ~0.016 rad/s RMS vertically while standing at the sensor (the low end of a real log's
+    0.16-1.08 m/s² and 0.014-0.08 rad/s; 0.20 and 0.012 after a 100 Hz IMU's filter).
     """
 
     base_hz: float = Field(26.7, gt=0, description="fundamental at rest, Hz")
@@ -108,6 +110,24 @@ def real_vibration(scenario: str) -> ImuVibrationConfig:
     )
 
 
+class AntiAliasConfig(Params):
+    """The IMU's internal digital low-pass before decimation (see :mod:`sim.imu_filter`).
+
+    It acts on the engine or rotor lines only (``ImuVibrationConfig.lines``): the rest of the
+    IMU model is specified at the output rate already. ``None`` cut-offs take the Bosch BMI088's
+    figures for the output rate.
+    """
+
+    accel_internal_hz: float = Field(1600.0, gt=0, description="accelerometer's internal rate")
+    gyro_internal_hz: float = Field(2000.0, gt=0, description="gyroscope's internal rate")
+    accel_cutoff_hz: float | None = Field(
+        None, gt=0, description="3 dB frequency, Hz (None: 0.4 of the output rate)"
+    )
+    gyro_cutoff_hz: float | None = Field(
+        None, gt=0, description="3 dB frequency, Hz (None: BMI088's 32 / 64 / 47 Hz)"
+    )
+
+
 class ImuConfig(Params):
     """MEMS-grade IMU (Bosch BMI088-class noise densities, continuous time)."""
 
@@ -127,6 +147,10 @@ class ImuConfig(Params):
     gyro_bias_offset: tuple[float, float, float] = Field(
         (0.0, 0.0, 0.0),
         description="constant added to the gyro bias, rad/s (an uncalibrated MEMS: ~0.08)",
+    )
+    anti_alias: AntiAliasConfig | None = Field(
+        AntiAliasConfig(),
+        description="internal low-pass the lines pass before decimation (None: sampled raw)",
     )
 
 

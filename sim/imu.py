@@ -23,11 +23,16 @@ turning vibration on leaves the rest of the IMU's errors unchanged.
 Engine or rotor lines (``ImuVibrationConfig.lines``, off by default; :func:`sim.config.
 real_vibration` gives a car's engine idle or a drone's rotors) are present standing too: a
 fundamental at ``base_hz + hz_per_mps v`` and its harmonics, each a sinusoid of random phase per
-axis whose amplitude grows with ``v``. The phase integrates the frequency, and the sinusoid is
-evaluated at the IMU's sampling instants with no anti-alias filter, so a line above half the
-IMU rate shows at its alias ``|f - round(f / rate) rate|`` as a real MEMS IMU's does. Zero
-mean: no bias. ``ImuConfig.gyro_bias_offset`` adds a constant to the gyro bias (an
-uncalibrated MEMS gyro's ~0.08 rad/s), recorded in the truth's ``imu_gyro_bias``.
+axis whose amplitude grows with ``v``. The phase integrates the frequency. A real MEMS IMU
+samples at kHz and low-passes before it decimates to its output rate (:mod:`sim.imu_filter`,
+``ImuConfig.anti_alias``, a Bosch BMI088's): each line passes that filter (gain ``|H(f)|`` and
+phase ``arg H(f)`` at its instantaneous frequency, the filter's steady state, which is what
+running it at the internal rate and keeping every n-th sample gives for a slowly changing line)
+and is then evaluated at the IMU's sampling instants, so a line above half the IMU rate shows at
+its alias ``|f - round(f / rate) rate|`` with the filter's gain. ``anti_alias=None`` samples
+the lines raw (the simulator before the filter). Zero mean: no bias.
+``ImuConfig.gyro_bias_offset`` adds a constant to the gyro bias (an uncalibrated MEMS gyro's
+~0.08 rad/s), recorded in the truth's ``imu_gyro_bias``.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.config import ImuConfig, ImuVibrationConfig, VibrationLinesConfig
+from sim.imu_filter import LowPass, imu_filters
 from sim.trajectory import SplineTrajectory
 
 FloatArray = np.ndarray  # dtype noted in the name; numpy dtype generics trip mypy
@@ -87,7 +93,10 @@ def sample_imu(
     noise_a = rng.normal(0.0, config.accel_noise_density / np.sqrt(dt), (n, 3))
     noise_g = rng.normal(0.0, config.gyro_noise_density / np.sqrt(dt), (n, 3))
     if config.vibration is not None:
-        vib_a, vib_g = vibration(trajectory, t, config.rate_hz, config.vibration, rng)
+        filters = (
+            None if config.anti_alias is None else imu_filters(config.anti_alias, config.rate_hz)
+        )
+        vib_a, vib_g = vibration(trajectory, t, config.rate_hz, config.vibration, rng, filters)
         noise_a, noise_g = noise_a + vib_a, noise_g + vib_g
     return ImuSamples(
         t, (1 + s_a) * accel + b_a + noise_a, (1 + s_g) * gyro + b_g + noise_g, b_a, b_g, s_a, s_g
@@ -100,8 +109,10 @@ def vibration(
     rate_hz: float,
     config: ImuVibrationConfig,
     rng: np.random.Generator,
+    filters: tuple[LowPass, LowPass] | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """Speed-dependent (accel (N, 3), gyro (N, 3)) vibration in the body frame at times ``t``."""
+    """Speed-dependent (accel (N, 3), gyro (N, 3)) vibration in the body frame at times ``t``;
+    the lines pass the IMU's (accel, gyro) anti-alias ``filters`` (None: sampled raw)."""
     speed = np.linalg.norm(trajectory.state(t).velocity, axis=1)
     distance = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))])
     phase = distance / config.wheel_radius_m + rng.uniform(0.0, 2 * np.pi)
@@ -114,15 +125,20 @@ def vibration(
     gyro = np.zeros((len(t), 3))
     gyro[:, :2] = road[:, 3:] * (config.road_gyro_per_mps * speed)[:, None]
     if config.lines is not None:
-        line_a, line_g = vibration_lines(t, speed, config.lines, rng)
+        line_a, line_g = vibration_lines(t, speed, config.lines, rng, filters)
         accel, gyro = accel + line_a, gyro + line_g
     return accel, gyro
 
 
 def vibration_lines(
-    t: FloatArray, speed: FloatArray, config: VibrationLinesConfig, rng: np.random.Generator
+    t: FloatArray,
+    speed: FloatArray,
+    config: VibrationLinesConfig,
+    rng: np.random.Generator,
+    filters: tuple[LowPass, LowPass] | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """(accel (N, 3), gyro (N, 3)) engine or rotor lines sampled at ``t`` for ``speed`` (N,)."""
+    """(accel (N, 3), gyro (N, 3)) engine or rotor lines sampled at ``t`` for ``speed`` (N,),
+    each through the IMU's (accel, gyro) anti-alias ``filters`` first (None: sampled raw)."""
     freq = config.base_hz + config.hz_per_mps * speed
     cycles = np.concatenate([[0.0], np.cumsum(0.5 * (freq[1:] + freq[:-1]) * np.diff(t))])
     cycles += freq[0] * t[0] if len(t) else 0.0
@@ -132,8 +148,14 @@ def vibration_lines(
     grow_g = config.gyro_amplitude + config.gyro_per_mps * speed
     for k, rel in enumerate(config.harmonics):
         arg = 2 * np.pi * (k + 1) * cycles[:, None]
-        accel += rel * grow_a[:, None] * np.asarray(config.accel_axes) * np.sin(arg + phases[k, 0])
-        gyro += rel * grow_g[:, None] * np.asarray(config.gyro_axes) * np.sin(arg + phases[k, 1])
+        gain_a = gain_g = np.ones((len(t), 1), complex)
+        if filters is not None:
+            gain_a = filters[0].response((k + 1) * freq)[:, None]
+            gain_g = filters[1].response((k + 1) * freq)[:, None]
+        wave_a = np.abs(gain_a) * np.sin(arg + phases[k, 0] + np.angle(gain_a))
+        wave_g = np.abs(gain_g) * np.sin(arg + phases[k, 1] + np.angle(gain_g))
+        accel += rel * grow_a[:, None] * np.asarray(config.accel_axes) * wave_a
+        gyro += rel * grow_g[:, None] * np.asarray(config.gyro_axes) * wave_g
     return accel, gyro
 
 

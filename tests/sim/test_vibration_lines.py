@@ -52,7 +52,8 @@ def test_a_standing_car_idles_with_its_engine_lines_at_their_aliases() -> None:
     config = short_config("urban-car", 2.0, 2)
     ego = build_scene(config, np.random.default_rng(2)).ego
     t = np.arange(0.0, 1.9, 1 / RATE)  # the car stands for its first 2 s
-    imu_config = ImuConfig(vibration=real_vibration("urban-car"))
+    # the lines sampled raw (no anti-alias filter: tests/sim/test_imu_filter.py has the filter)
+    imu_config = ImuConfig(vibration=real_vibration("urban-car"), anti_alias=None)
     imu = sample_imu(ego, t, imu_config, np.random.default_rng(0))
     lines = VibrationLinesConfig()
     expected = sorted(_alias(k * lines.base_hz, RATE) for k in (1, 2, 3))

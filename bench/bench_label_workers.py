@@ -37,6 +37,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from shared.catalog import LogRecord, open_catalog
 from shared.config import CatalogSettings
 from shared.logs import read_log
@@ -44,6 +46,7 @@ from shared.store import FileStore, log_key
 from sim import make_config, simulate_drive
 
 KEY_HEX = "33" * 32
+MOVING_MS = 1.0  # a drive's second counts as moving above this truth speed
 THREAD_ENV = (
     "OMP_NUM_THREADS",
     "OPENBLAS_NUM_THREADS",
@@ -124,11 +127,32 @@ def drive_seconds(path: Path) -> float:
     return (log.radar[-1].t_ns - log.radar[0].t_ns) / 1e9
 
 
+def moving_seconds(path: Path, speed_ms: float = MOVING_MS) -> float | None:
+    """Seconds of the drive at ``path`` in which the simulator's truth (``LOG.gt.npz`` beside
+    the log) moves faster than ``speed_ms`` (each step counted at its two ends' mean speed);
+    None for a log without that truth."""
+    truth = path.with_suffix(".gt.npz")
+    if not truth.exists():
+        return None
+    with np.load(truth) as gt:
+        t = np.asarray(gt["body_t_ns"], np.int64)
+        speed = np.linalg.norm(np.asarray(gt["body_velocity"], float), axis=1)
+    step_s = np.diff(t) / 1e9
+    return float(step_s[(speed[1:] + speed[:-1]) / 2 > speed_ms].sum())
+
+
+def total_moving(logs: list[Path]) -> float | None:
+    """The logs' moving seconds (:func:`moving_seconds`) together; None if one lacks truth."""
+    seconds = [moving_seconds(p) for p in logs]
+    return None if any(s is None for s in seconds) else float(sum(s or 0.0 for s in seconds))
+
+
 def markdown(result: dict[str, Any]) -> str:
     """The table."""
     lines = [
         f"{result['logs']} × {result['seconds']} s {result['scenario']} logs "
-        f"(seeds {result['seeds'][0]}–{result['seeds'][-1]}), {result['drive_s']:.1f} s of drive; "
+        f"(seeds {result['seeds'][0]}–{result['seeds'][-1]}), {result['drive_s']:.1f} s of drive"
+        f"{_moving_note(result.get('moving_s'))}; "
         f"load average before {result['load_before']}, after {result['load_after']}",
         "",
         "| workers | wall s | real-time factor | CPU s (all workers) | drive s per CPU s "
@@ -149,20 +173,26 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _moving_note(moving: float | None) -> str:
+    return "" if moving is None else f" ({moving:.1f} s of it moving, above {MOVING_MS:g} m/s)"
+
+
 def compare_rows(result: dict[str, Any]) -> list[str]:
     """The table of a ``--compare`` run: one worker per row, in the order run."""
     lines = [
         "| code | run | wall s | wall s per drive s | CPU s | CPU s per drive s "
-        "| start CPU s | CPU s per drive s without the start | jobs done | load after |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| start CPU s | CPU s per drive s without the start | CPU s per moving s without the "
+        "start | jobs done | load after |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    drive = result["drive_s"]
+    drive, moving = result["drive_s"], result.get("moving_s")
     for run in result["compare"]:
         wall, cpu, start = run["wall_s"], run["cpu_s"], run["start_cpu_s"]
+        per_moving = "—" if not moving else f"{(cpu - start) / moving:.3f}"
         lines.append(
             f"| {run['code']} | {run['repeat']} | {wall:.1f} | {wall / drive:.3f} "
             f"| {cpu:.1f} | {cpu / drive:.3f} | {start:.2f} | {(cpu - start) / drive:.3f} "
-            f"| {run['jobs']['done']} | {run['load_after']} |"
+            f"| {per_moving} | {run['jobs']['done']} | {run['load_after']} |"
         )
     return lines
 
@@ -200,6 +230,7 @@ def main() -> int:
         cache = args.cache or Path(tmp) / "sim"
         logs = simulate(cache, args.scenario, args.seconds, seeds)
         total = sum(drive_seconds(p) for p in logs)
+        moving = total_moving(logs)
         load_before = " ".join(f"{x:.2f}" for x in os.getloadavg())
         if args.compare is not None:
             compared = compare(Path(tmp), logs, args.compare.resolve(), args.repeat)
@@ -209,6 +240,7 @@ def main() -> int:
                 "logs": args.logs,
                 "seeds": seeds,
                 "drive_s": total,
+                "moving_s": moving,
                 "compare": compared,
                 "load_before": load_before,
                 "load_after": " ".join(f"{x:.2f}" for x in os.getloadavg()),
@@ -227,6 +259,7 @@ def main() -> int:
         "logs": args.logs,
         "seeds": seeds,
         "drive_s": total,
+        "moving_s": moving,
         "runs": runs,
         "speedup": runs["1"]["wall_s"] / runs["2"]["wall_s"],
         "load_before": load_before,

@@ -73,6 +73,16 @@ class SupervisionConfig(BaseModel):
         "2 of 'medium' labels 3-4x faster than its own level 1 at nearly the same quality "
         "(bench/bench_label_flow.py on training seeds)",
     )
+    flow_refine_win_px: int | None = Field(
+        None,
+        ge=3,
+        description="Lucas-Kanade refinement (this window, px) of DIS's flow at the radar pixels, "
+        "both ways; None: off (the default). On the arterial-car training drives a window of 9 "
+        "took the camera-solved movers' labels 0.083 -> 0.064 m (DIS at level 2 reads 0.56-0.83x "
+        "of their image motion), but the optical EPE of urban-car development drives got worse "
+        "(3 of 4) and campus-drone 23's dynamic EPE 0.085 -> 0.096 (BENCHMARKS.md, realistic "
+        "radar)",
+    )
     fb_max_px: float = Field(1.0, gt=0, description="forward-backward optical-flow tolerance")
     texture_gradient_min: float = Field(
         4.0, ge=0, description="optical flow only near pixels with this smoothed gradient"
@@ -112,6 +122,10 @@ class SupervisionConfig(BaseModel):
     track: TrackConfig = Field(default_factory=TrackConfig, description="movers over frames")
 
     def config_hash(self) -> str:
-        """A short stable hash of the settings."""
-        text = json.dumps(self.model_dump(), sort_keys=True)
+        """A short stable hash of the settings (``flow_refine_win_px`` only when set: shards
+        labelled without the refinement keep the hash they had before it existed)."""
+        data = self.model_dump()
+        if data["flow_refine_win_px"] is None:
+            del data["flow_refine_win_px"]
+        text = json.dumps(data, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]

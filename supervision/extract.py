@@ -309,7 +309,9 @@ def _camera_view(
         return None
     size = None if factor == 1 else (g1.shape[1], g1.shape[0])
     flow = dense_flow(s1, s2, config.fb_max_px, preset, finest, image_size=size)
-    return geom, replace(flow, texture1=tex1, texture2=tex2)
+    refine = config.flow_refine_win_px
+    full = None if refine is None else (g1, g2)  # Lucas-Kanade at the samples, full size
+    return geom, replace(flow, texture1=tex1, texture2=tex2, images=full, refine_win_px=refine)
 
 
 def _radar_geometry(

@@ -6,6 +6,12 @@ projected radar points, so here DIS runs on the images shrunk to that level (the
 images it builds itself: one area-average resize) and the full-resolution field is evaluated at
 the sampled pixels only (:func:`resized_at`, the same arithmetic as ``cv2.resize``): the values
 are those of DIS on the full images, bit for bit, without the full-size upsampling.
+
+At its finest level DIS smooths over patches of a quarter-size image: a far car a few dozen
+pixels wide moves with the static background around it (on the arterial-car training drives the
+sampled flow held 0.56-0.83x of movers' true image motion, median per drive). So, where
+``refine_win_px`` is set, the sampled flows both ways are refined by Lucas-Kanade on the
+full-size images from DIS's values, at the sampled pixels only (:func:`lucas_kanade`).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import numpy as np
 from shared.geometry import transform_points
 
 MIN_DEPTH_M = 0.5
+LK_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 10, 0.03)  # iterations, px
 
 #: (N,) row and column indices → (N, C) float32 values of a field at those pixels.
 PixelValues = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -43,12 +50,15 @@ class DenseFlow:
     texture1: np.ndarray | None = None  # (H, W) bool: where image 1 has texture (None: all)
     texture2: np.ndarray | None = None
     image_size: tuple[int, int] | None = None
+    images: tuple[np.ndarray, np.ndarray] | None = None  # full-size grays 1, 2 (refinement)
+    refine_win_px: int | None = None  # Lucas-Kanade window at the samples (None: DIS's flow)
 
     def sample(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flow (N, 2) at pixels ``uv`` (nearest pixel) and whether it is valid (N,).
 
         Valid: inside image 1, the flow lands inside image 2, the backward flow there
-        (bilinear) brings it back within ``fb_max_px``, and both ends are textured. Checking
+        (bilinear) brings it back within ``fb_max_px``, and both ends are textured. With
+        ``images`` and ``refine_win_px`` both flows are Lucas-Kanade's from DIS's values. Checking
         only the sampled pixels, not the whole image, is what makes this cheap.
         """
         w, h = self._size()
@@ -58,10 +68,15 @@ class DenseFlow:
         ok = np.zeros(len(uv), bool)
         x, y = ij[inside, 0], ij[inside, 1]
         fwd = self._values(self.forward)(y, x).astype(np.float64)
+        images, win = self.images, self.refine_win_px
+        if images is not None and win is not None:
+            fwd = lucas_kanade(images[0], images[1], x, y, fwd, win)
         out[inside] = fwd
         x2, y2 = x + fwd[:, 0], y + fwd[:, 1]
         lands = (x2 >= 0) & (x2 < w) & (y2 >= 0) & (y2 < h)
         back = _bilinear(self._values(self.backward), w, h, x2[lands], y2[lands])
+        if images is not None and win is not None:
+            back = lucas_kanade(images[1], images[0], x2[lands], y2[lands], back, win)
         closes = np.zeros(len(x), bool)
         closes[lands] = np.linalg.norm(fwd[lands] + back, axis=1) < self.fb_max_px
         if self.texture1 is not None:
@@ -84,6 +99,30 @@ class DenseFlow:
         w, h = self.image_size
         factor = np.float32(w // field.shape[1])
         return lambda y, x: resized_at(field, w, h, x, y) * factor
+
+
+def lucas_kanade(
+    gray1: np.ndarray,
+    gray2: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    start: np.ndarray,
+    win_px: int,
+) -> np.ndarray:
+    """(N, 2) the flow image 1 -> 2 at pixels (``x``, ``y``) refined by Lucas-Kanade on the
+    full-size images from ``start`` (N, 2), one level, a ``win_px`` square window; a point
+    Lucas-Kanade loses keeps its ``start``."""
+    if not len(x):
+        return start
+    p0 = np.column_stack([x, y]).astype(np.float32)
+    p1 = (p0 + start).astype(np.float32)
+    got, status, _ = cv2.calcOpticalFlowPyrLK(
+        gray1, gray2, p0.reshape(-1, 1, 2), p1.reshape(-1, 1, 2), winSize=(win_px, win_px),
+        maxLevel=0, criteria=LK_CRITERIA, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+    )  # fmt: skip
+    flow = got.reshape(-1, 2).astype(np.float64) - p0
+    ok = status.reshape(-1).astype(bool) & np.isfinite(flow).all(axis=1)
+    return np.where(ok[:, None], flow, start)
 
 
 def bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -5,7 +5,9 @@ odometer, the learned odometer and the two-stage fusion) on each log, pinned to 
 with one torch/BLAS thread, and reports seconds per stage and the real-time factor (log
 seconds per wall second; above 1 is faster than real time). With ``--gt`` (default: the log's
 ``.gt.npz`` beside it) it also prints RTE/RAE/ATE/drift per method; ``--plot DIR`` draws the
-top-down trajectories (ground truth, VIO, fused) as PNGs; ``--json`` prints everything.
+top-down trajectories (ground truth, VIO, fused) as PNGs; ``--json`` prints everything;
+``--window START:END`` scores only the radar frames in that stretch (seconds from the log
+start), to compare runs that start at different times over the same span.
 
 Without logs it simulates a 60 s urban drive (seed 101) into a temporary folder first.
 ``--simulate OUT --scenario S --seed N [--smoke D] [--vibration] [--blackout START:END]`` only
@@ -64,11 +66,18 @@ def _single_core(core: int) -> None:
 
 
 def bench_log(
-    path: Path, odometer: Any, gt: Path | None, plot: Path | None, causal: bool = False
+    path: Path,
+    odometer: Any,
+    gt: Path | None,
+    plot: Path | None,
+    causal: bool = False,
+    window_s: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     """Time the stages on one log; metrics and a plot when the truth is there. ``causal``: the
     paper's causal setting (:func:`odometry.pipeline.causal.causal_settings`, with or without
-    Doppler as the settings' ``use_doppler`` says), as ``visc eval odometry --causal`` runs."""
+    Doppler as the settings' ``use_doppler`` says), as ``visc eval odometry --causal`` runs.
+    ``window_s``: the metrics of the radar frames inside it only (seconds from the log start),
+    so that two runs that start at different times can be scored over the same stretch."""
     from labeler.settings import LabelerSettings
     from odometry.pipeline import run_odometry
     from odometry.pipeline.evaluation import evaluate, load_ground_truth
@@ -102,7 +111,15 @@ def bench_log(
     truth = gt or path.with_name(path.name.replace(".mcap", ".gt.npz"))
     if truth.is_file():
         gt_t, gt_T = load_ground_truth(truth)
-        row["metrics"] = {k: v.to_dict() for k, v in evaluate(result, gt_t, gt_T).items()}
+        window = None
+        if window_s is not None:
+            window = (
+                log.start_ns + round(window_s[0] * 1e9),
+                log.start_ns + round(window_s[1] * 1e9),
+            )
+            row["window_s"] = list(window_s)
+        metrics = evaluate(result, gt_t, gt_T, window)
+        row["metrics"] = {k: v.to_dict() for k, v in metrics.items()}
         if plot is not None:
             from odometry.pipeline.plot import plot_trajectories
 
@@ -181,6 +198,11 @@ def main() -> None:
         action="store_true",
         help="the paper's causal VIO (visc eval odometry --causal; Doppler as the settings say)",
     )
+    parser.add_argument(
+        "--window",
+        type=_interval,
+        help="metrics over START:END only (seconds from the log start; ATE of that stretch)",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     if args.simulate is not None:
@@ -209,7 +231,7 @@ def main() -> None:
         config = make_config(scenario="urban-car", seconds=60.0, seed=101, depth={"enabled": False})
         logs = [simulate_drive(config, Path(tmp.name)).mcap]
     gt = args.gt if len(logs) == 1 else None
-    rows = [bench_log(p, odometer, gt, args.plot, args.causal) for p in logs]
+    rows = [bench_log(p, odometer, gt, args.plot, args.causal, args.window) for p in logs]
     if args.json:
         print(json.dumps(rows, indent=2))
     else:

@@ -136,10 +136,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 def run(args: argparse.Namespace) -> int:
     """Parse the configuration once and train."""
     given = {k: getattr(args, k) for k in _STOPPING if getattr(args, k) is not None}
-    if given and (args.steps is not None or args.epochs is not None):
+    fixed = args.steps is not None or args.epochs is not None
+    if given and fixed:
         flags = ", ".join("--" + k.replace("_", "-") for k in given)
         raise fail(f"train flow: {flags} apply to early stopping, not beside --steps/--epochs")
-    fixed = args.steps is not None or args.epochs is not None
     if args.no_lr_drop and any(k in given for k in _DROP):
         raise fail("train flow: --no-lr-drop beside --lr-drop/--drop-steps/--drop-dyn-labels")
     if not fixed and not args.no_lr_drop:  # the oracle's camera-seen labels are the truth: kept

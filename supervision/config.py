@@ -83,6 +83,12 @@ class SupervisionConfig(BaseModel):
         "(3 of 4) and campus-drone 23's dynamic EPE 0.085 -> 0.096 (BENCHMARKS.md, realistic "
         "radar)",
     )
+    flow_refine_min_range_m: float = Field(
+        20.0,
+        ge=0,
+        description="... only at points this far from the radar (small in the image; nearer "
+        "movers, e.g. the drones' walkers, keep DIS's flow)",
+    )
     fb_max_px: float = Field(1.0, gt=0, description="forward-backward optical-flow tolerance")
     texture_gradient_min: float = Field(
         4.0, ge=0, description="optical flow only near pixels with this smoothed gradient"
@@ -122,10 +128,10 @@ class SupervisionConfig(BaseModel):
     track: TrackConfig = Field(default_factory=TrackConfig, description="movers over frames")
 
     def config_hash(self) -> str:
-        """A short stable hash of the settings (``flow_refine_win_px`` only when set: shards
-        labelled without the refinement keep the hash they had before it existed)."""
+        """A short stable hash of the settings (the refinement's fields only when it is on:
+        shards labelled without it keep the hash they had before it existed)."""
         data = self.model_dump()
         if data["flow_refine_win_px"] is None:
-            del data["flow_refine_win_px"]
+            del data["flow_refine_win_px"], data["flow_refine_min_range_m"]
         text = json.dumps(data, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -179,7 +179,7 @@ def _label_pair(
     else:
         geom, flow = view
         uv1, uv2 = _static_pixels(geom, xyz)
-        optical, optical_ok = flow.sample(uv1)
+        optical, optical_ok = flow.sample(uv1, refine=_far(xyz, config))
         predicted = uv2 - uv1
         err = np.linalg.norm(optical - predicted, axis=1)
         limit = config.optical_floor_px + config.optical_rel * np.linalg.norm(predicted, axis=1)
@@ -312,6 +312,11 @@ def _camera_view(
     refine = config.flow_refine_win_px
     full = None if refine is None else (g1, g2)  # Lucas-Kanade at the samples, full size
     return geom, replace(flow, texture1=tex1, texture2=tex2, images=full, refine_win_px=refine)
+
+
+def _far(xyz: np.ndarray, config: SupervisionConfig) -> np.ndarray:
+    """(N,) the points far enough for the optical flow's refinement (small in the image)."""
+    return np.linalg.norm(xyz, axis=1) >= config.flow_refine_min_range_m
 
 
 def _radar_geometry(

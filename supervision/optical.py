@@ -53,13 +53,16 @@ class DenseFlow:
     images: tuple[np.ndarray, np.ndarray] | None = None  # full-size grays 1, 2 (refinement)
     refine_win_px: int | None = None  # Lucas-Kanade window at the samples (None: DIS's flow)
 
-    def sample(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def sample(
+        self, uv: np.ndarray, refine: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Flow (N, 2) at pixels ``uv`` (nearest pixel) and whether it is valid (N,).
 
         Valid: inside image 1, the flow lands inside image 2, the backward flow there
         (bilinear) brings it back within ``fb_max_px``, and both ends are textured. With
-        ``images`` and ``refine_win_px`` both flows are Lucas-Kanade's from DIS's values. Checking
-        only the sampled pixels, not the whole image, is what makes this cheap.
+        ``images`` and ``refine_win_px``, the samples ``refine`` (N,) marks (None: all) take
+        Lucas-Kanade's flows both ways from DIS's values. Checking only the sampled pixels, not
+        the whole image, is what makes this cheap.
         """
         w, h = self._size()
         ij = np.round(uv).astype(np.int64)
@@ -69,14 +72,18 @@ class DenseFlow:
         x, y = ij[inside, 0], ij[inside, 1]
         fwd = self._values(self.forward)(y, x).astype(np.float64)
         images, win = self.images, self.refine_win_px
+        r = np.zeros(len(x), bool)
         if images is not None and win is not None:
-            fwd = lucas_kanade(images[0], images[1], x, y, fwd, win)
+            r = np.ones(len(x), bool) if refine is None else np.asarray(refine, bool)[inside]
+            fwd[r] = lucas_kanade(images[0], images[1], x[r], y[r], fwd[r], win)
         out[inside] = fwd
         x2, y2 = x + fwd[:, 0], y + fwd[:, 1]
         lands = (x2 >= 0) & (x2 < w) & (y2 >= 0) & (y2 < h)
         back = _bilinear(self._values(self.backward), w, h, x2[lands], y2[lands])
-        if images is not None and win is not None:
-            back = lucas_kanade(images[1], images[0], x2[lands], y2[lands], back, win)
+        if images is not None and win is not None and r.any():
+            rl = r[lands]
+            xb, yb = x2[lands][rl], y2[lands][rl]
+            back[rl] = lucas_kanade(images[1], images[0], xb, yb, back[rl], win)
         closes = np.zeros(len(x), bool)
         closes[lands] = np.linalg.norm(fwd[lands] + back, axis=1) < self.fb_max_px
         if self.texture1 is not None:

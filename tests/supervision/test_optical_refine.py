@@ -56,6 +56,16 @@ def test_the_refined_flow_reads_the_movers_motion_and_the_still_background() -> 
     np.testing.assert_allclose(f[3], [0.0, 0.0], atol=0.1)
 
 
+def test_only_the_marked_samples_are_refined() -> None:
+    uv = _small_mover()[2]
+    plain, _ = _flow(None).sample(uv)
+    marked = np.array([True, False, True, False])
+    f, ok = _flow(9).sample(uv, refine=marked)
+    assert ok.all()
+    np.testing.assert_allclose(f[[0, 2], 0], SHIFT_PX, atol=0.1)
+    np.testing.assert_array_equal(f[[1, 3]], plain[[1, 3]])  # DIS's own values, untouched
+
+
 def test_the_refinement_is_off_by_default_and_leaves_the_config_hash_as_it_was() -> None:
     assert SupervisionConfig().flow_refine_win_px is None
     assert SupervisionConfig().config_hash() == "db10686662249100"  # the hash before the field

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 from shared.lazy import lazy_exports
 from sim.config import (
+    AntiAliasConfig,
     CameraConfig,
     DepthConfig,
     ImuConfig,
@@ -46,6 +47,7 @@ if not TYPE_CHECKING:  # type checkers see the imports above, and so flag unknow
 
 
 __all__ = [
+    "AntiAliasConfig",
     "CameraConfig",
     "DepthConfig",
     "DriveResult",

@@ -74,13 +74,13 @@ class SupervisionConfig(BaseModel):
         "(bench/bench_label_flow.py on training seeds)",
     )
     flow_refine_win_px: int | None = Field(
-        None,
+        9,
         ge=3,
         description="Lucas-Kanade refinement (this window, px) of DIS's flow at the radar pixels, "
-        "both ways; None: off (the default). On the arterial-car training drives a window of 9 "
-        "took the camera-solved movers' labels 0.083 -> 0.064 m (DIS at level 2 reads 0.56-0.83x "
-        "of their image motion), but the optical EPE of urban-car development drives got worse "
-        "(3 of 4) and campus-drone 23's dynamic EPE 0.085 -> 0.096 (BENCHMARKS.md, realistic "
+        "both ways, from DIS's values (None: off): DIS at level 2 reads 0.56-0.83x of far movers' "
+        "image motion. Arterial-car training drives: camera-solved movers' labels 0.083 -> 0.066 "
+        "m, dynamic EPE 0.112 -> 0.101; VISC's s104 EPE 0.0214 -> 0.0198, moving 0.050 -> 0.041; "
+        "development urban-car 700-703 and campus-drone 23 within +-3 % (BENCHMARKS.md, realistic "
         "radar)",
     )
     flow_refine_min_range_m: float = Field(

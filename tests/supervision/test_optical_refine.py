@@ -1,5 +1,5 @@
-"""Lucas-Kanade refinement of DIS's flow at the sampled pixels (opt-in): small movers keep their
-image motion, which DIS at its finest level (a quarter-size image) pulls toward the background."""
+"""Lucas-Kanade refinement of DIS's flow at the sampled pixels: small movers keep their image
+motion, which DIS at its finest level (a quarter-size image) pulls toward the background."""
 
 from __future__ import annotations
 
@@ -66,10 +66,15 @@ def test_only_the_marked_samples_are_refined() -> None:
     np.testing.assert_array_equal(f[[1, 3]], plain[[1, 3]])  # DIS's own values, untouched
 
 
-def test_the_refinement_is_off_by_default_and_leaves_the_config_hash_as_it_was() -> None:
-    assert SupervisionConfig().flow_refine_win_px is None
-    assert SupervisionConfig().config_hash() == "db10686662249100"  # the hash before the field
-    assert SupervisionConfig(flow_refine_win_px=9).config_hash() != "db10686662249100"
+def test_the_labeler_refines_far_points_by_default() -> None:
+    assert SupervisionConfig().flow_refine_win_px == 9
+    assert SupervisionConfig().flow_refine_min_range_m == 20.0
+
+
+def test_without_the_refinement_the_config_hash_is_the_one_before_it_existed() -> None:
+    off = SupervisionConfig(flow_refine_win_px=None)
+    assert off.config_hash() == "db10686662249100"  # shards labelled before keep their key
+    assert SupervisionConfig().config_hash() != "db10686662249100"
 
 
 def test_a_point_lucas_kanade_loses_keeps_its_start() -> None:

@@ -15,7 +15,7 @@ from typing import Any, Final
 SCHEMA_VERSION: Final = 1
 """Version of the summary's JSON form (``CatalogSummary.to_dict``); the tables have their own."""
 
-DEFAULT_LABELER_VERSION: Final = "v2"
+DEFAULT_LABELER_VERSION: Final = "v3"
 
 
 class LogState(StrEnum):

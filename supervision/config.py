@@ -10,8 +10,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 LABELER_VERSION = "v3"
 """The labels' version (a shard's key and header; the catalog's default jobs name it too:
-``shared.catalog.DEFAULT_LABELER_VERSION``). v2 (2026-12-21): tracked movers' dynamic flow; v3 (2026-12-21): the optical flow refined at
-far radar pixels (``flow_refine_win_px``)."""
+``shared.catalog.DEFAULT_LABELER_VERSION``). v2 (2026-12-21): tracked movers' dynamic flow;
+v3 (2026-12-21): the optical flow refined at far radar pixels (``flow_refine_win_px``)."""
 
 
 class TrackConfig(BaseModel):

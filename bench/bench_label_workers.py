@@ -71,8 +71,25 @@ def simulate(cache: Path, scenario: str, seconds: float, seeds: list[int]) -> li
     return logs
 
 
-def build_queue(data: Path, logs: list[Path]) -> None:
-    """A fresh catalog and store under ``data`` with one queued job per log."""
+def labeler_version(code: Path | None) -> str:
+    """The ``LABELER_VERSION`` of the checkout ``code`` (None: this one): its workers claim only
+    jobs of their own version, so each side's queue is made for it."""
+    if code is None:
+        from supervision.config import LABELER_VERSION
+
+        return LABELER_VERSION
+    env = {**os.environ, "PYTHONPATH": str(code)}
+    script = "from supervision.config import LABELER_VERSION; print(LABELER_VERSION)"
+    out = subprocess.run(
+        [sys.executable, "-c", script], env=env, cwd=code, capture_output=True, text=True,
+        check=True,
+    )  # fmt: skip
+    return out.stdout.strip()
+
+
+def build_queue(data: Path, logs: list[Path], version: str | None = None) -> None:
+    """A fresh catalog and store under ``data`` with one queued job per log, for workers of
+    labeler ``version`` (None: this checkout's)."""
     store = FileStore(data / "store")
     url = f"sqlite:///{data / 'catalog.sqlite'}"
     with open_catalog(CatalogSettings(url=url)) as catalog:
@@ -84,7 +101,7 @@ def build_queue(data: Path, logs: list[Path]) -> None:
                 vehicles.add(vehicle)
             info = store.put_file(log_key(vehicle, log_id), path)
             catalog.register_log(LogRecord(vehicle, log_id, info.key, info.sha256, info.size))
-            catalog.enqueue_job(vehicle, log_id)
+            catalog.enqueue_job(vehicle, log_id, labeler_version=version or labeler_version(None))
 
 
 def run_workers(data: Path, count: int, code: Path | None = None) -> dict[str, Any]:
@@ -118,6 +135,8 @@ def run_workers(data: Path, count: int, code: Path | None = None) -> dict[str, A
     counts = [json.loads(out.strip().splitlines()[-1]) for out in outs]
     with open_catalog(CatalogSettings(url=f"sqlite:///{data / 'catalog.sqlite'}")) as catalog:
         jobs = catalog.job_counts()
+    if jobs["queued"] or jobs["failed"]:  # a worker of another version claims nothing
+        raise SystemExit(f"the workers left jobs undone: {jobs}")
     return {"wall_s": wall, "cpu_s": cpu, "workers": counts, "jobs": jobs}
 
 
@@ -203,7 +222,7 @@ def compare(tmp: Path, logs: list[Path], other: Path, repeat: int) -> list[dict[
     for i in range(repeat):
         for name, code in ((str(other), other), ("this checkout", None)):
             data = tmp / f"compare-{i}-{len(runs)}"
-            build_queue(data, logs)
+            build_queue(data, logs, labeler_version(code))
             run = run_workers(data, 1, code)
             load = " ".join(f"{x:.2f}" for x in os.getloadavg())
             empty = tmp / f"start-{i}-{len(runs)}"

@@ -69,3 +69,27 @@ def test_moving_seconds_add_up_and_are_unknown_without_truth(
     assert bench.total_moving([a, b]) == pytest.approx(4.0)  # 2 s + 2 s (0 -> 3 m/s averages 1.5)
     assert bench.moving_seconds(tmp_path / "c.mcap") is None
     assert bench.total_moving([a, tmp_path / "c.mcap"]) is None
+
+
+def test_each_sides_queue_is_made_for_its_own_labeler_version(
+    bench: ModuleType, tmp_path: Path
+) -> None:
+    from shared.catalog import open_catalog
+    from shared.config import CatalogSettings
+    from supervision.config import LABELER_VERSION
+
+    other = tmp_path / "old-checkout"
+    (other / "supervision").mkdir(parents=True)
+    (other / "supervision" / "__init__.py").write_text("")
+    (other / "supervision" / "config.py").write_text('LABELER_VERSION = "v-old"\n')
+    assert bench.labeler_version(other) == "v-old"  # read from that checkout, not imported here
+    assert bench.labeler_version(None) == LABELER_VERSION
+    log = tmp_path / "logs" / "car-1" / "drive.mcap"
+    log.parent.mkdir(parents=True)
+    log.write_bytes(b"not parsed here")
+    bench.build_queue(tmp_path / "q", [log], "v-old")
+    with open_catalog(CatalogSettings(url=f"sqlite:///{tmp_path / 'q' / 'catalog.sqlite'}")) as c:
+        assert c.claim_job("w", labeler_version=LABELER_VERSION) is None
+        job = c.claim_job("w", labeler_version="v-old")
+    assert job is not None
+    assert job.labeler_version == "v-old"

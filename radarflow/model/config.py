@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
 from radarflow.model.errors import ModelConfigError
 
@@ -19,7 +19,8 @@ SCHEMA_VERSION = 1
 _TUPLE_FIELDS = {"encoder_k": int, "encoder_radius": float}
 
 #: The rigid motions the network can take (``ModelConfig.rigid_prior``).
-RIGID_PRIORS = ("none", "doppler", "checked", "checked-radial", "checked-frame2")
+RigidPrior = Literal["none", "doppler", "checked", "checked-radial", "checked-frame2"]
+RIGID_PRIORS: tuple[str, ...] = get_args(RigidPrior)
 
 #: The named inference settings (:func:`with_inference`; ``visc train flow --inference``).
 INFERENCES = ("plain", "refined")

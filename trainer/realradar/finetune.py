@@ -18,7 +18,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, TextIO
+from typing import TextIO
 
 import numpy as np
 import torch
@@ -26,6 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from radarflow.losses import LossConfig, VISCObjective
 from radarflow.model import RadarFlowNet, count_parameters, rebuilt
+from radarflow.model.config import RigidPrior
 from trainer.data import PairDataset, collate, find_logs, split_by_log
 from trainer.realradar.objective import RealObjective, real_batch
 from trainer.realradar.pairs import RealPair, read_pairs
@@ -95,9 +96,7 @@ class FinetuneConfig(BaseModel):
     max_points: int = Field(512, ge=8)
     log_every: int = Field(10, ge=1)
     device: Device = "auto"
-    rigid_prior: (
-        Literal["none", "doppler", "checked", "checked-radial", "checked-frame2"] | None
-    ) = None
+    rigid_prior: RigidPrior | None = None
 
     @property
     def supervision(self) -> str:

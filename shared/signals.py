@@ -6,10 +6,15 @@ handler free of locks the interrupted thread may hold, and the exception unwinds
 blocks that close sessions and files). ``with stop_signals(stop_event):`` sets the event instead,
 for a main thread that polls it. Either way, the first signal's name is kept (and, by default,
 further signals are ignored); the previous handlers come back on exit.
+
+A stop that is still not done ``stacks_after_s`` after its signal writes the stack of every
+thread to stderr, once (:mod:`faulthandler`, from its own thread: it works while a thread holds
+the GIL or waits in native code), so a shutdown that hangs says where.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import threading
 from collections.abc import Iterator
@@ -17,6 +22,8 @@ from contextlib import contextmanager
 from types import FrameType
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: Seconds after the stop signal before a shutdown still under way writes every thread's stack.
+STACKS_AFTER_S = 60.0
 
 
 class StopRequested(BaseException):
@@ -41,20 +48,31 @@ class StopState:
 
 @contextmanager
 def stop_signals(
-    event: threading.Event | None = None, *, ignore_repeats: bool = True
+    event: threading.Event | None = None,
+    *,
+    ignore_repeats: bool = True,
+    stacks_after_s: float | None = STACKS_AFTER_S,
 ) -> Iterator[StopState]:
     """Turn SIGINT/SIGTERM into :class:`StopRequested` (or ``event.set()``) while inside.
 
     With ``ignore_repeats`` (the default) signals after the first are ignored, so a shutdown
-    that takes a while is not cut short by an impatient second signal.
+    that takes a while is not cut short by an impatient second signal. ``stacks_after_s``
+    (None: never) after the first signal, a shutdown still inside writes every thread's stack
+    to stderr; leaving the ``with`` cancels that.
     """
     state = StopState()
+    armed = False
 
     def handle(signum: int, _frame: FrameType | None) -> None:
+        nonlocal armed
         if ignore_repeats:
             for sig in STOP_SIGNALS:
                 signal.signal(sig, signal.SIG_IGN)
+        first = state.signal_name is None
         state.signal_name = signal.Signals(signum).name
+        if first and stacks_after_s is not None:
+            faulthandler.dump_traceback_later(stacks_after_s, exit=False)
+            armed = True
         if event is None:
             raise StopRequested(state.signal_name)
         event.set()
@@ -65,6 +83,8 @@ def stop_signals(
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        if armed:
+            faulthandler.cancel_dump_traceback_later()
 
 
 def wait_in_main_thread(event: threading.Event, poll_s: float = 0.2) -> None:

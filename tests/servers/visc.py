@@ -94,6 +94,21 @@ class Process:
             self.proc.wait(timeout=START_TIMEOUT_S)
 
     def terminate(self) -> int:
+        """SIGTERM and wait for the exit code; a process that does not stop in time is aborted
+        (SIGABRT: faulthandler writes every thread's stack to its log) and the test fails with
+        the end of that log."""
         assert self.proc is not None
         self.proc.send_signal(signal.SIGTERM)
-        return self.proc.wait(timeout=START_TIMEOUT_S)
+        try:
+            return self.proc.wait(timeout=START_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self.proc.send_signal(signal.SIGABRT)
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=30)
+            raise AssertionError(
+                f"{self.name} did not stop within {START_TIMEOUT_S:g}s of SIGTERM; the end of "
+                f"its log (with the stacks of its threads at SIGABRT):\n{self.output()[-20000:]}"
+            ) from None

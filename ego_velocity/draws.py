@@ -6,7 +6,9 @@ few microseconds of call overhead each (60 draws are most of a scan's ego-veloci
 does with it (Robert Floyd's sampling, then a Fisher–Yates shuffle of the chosen few, both
 with Lemire's bounded integers), so every draw is the one ``choice`` gives:
 the same seeds give the same picks (``tests/ego_velocity/test_draws.py`` holds it against
-``choice`` itself).
+``choice`` itself). Without a rejection in Lemire's method (about one draw in a million) every
+draw reads the same number of stream values, so all draws are replayed at once as arrays; a
+call that meets a rejection replays its draws one by one.
 """
 
 from __future__ import annotations
@@ -62,6 +64,9 @@ def minimal_draws(seed: int, n: int, count: int, size: int = 3) -> np.ndarray:
     if n > _FLOYD_MAX or size > n or size < 1:
         rng = np.random.default_rng(seed)
         return np.array([rng.choice(n, size, replace=False) for _ in range(count)], int)
+    at_once = _draws_at_once(seed, n, count, size)
+    if at_once is not None:
+        return at_once
     stream = _Stream(seed, count * size)  # about half of what the draws read: read on demand
     rows = [[0] * size for _ in range(count)]
     for row in rows:
@@ -76,3 +81,38 @@ def minimal_draws(seed: int, n: int, count: int, size: int = 3) -> np.ndarray:
             k = stream.bounded(i)
             row[i], row[k] = row[k], row[i]
     return np.array(rows, int).reshape(count, size)
+
+
+def _draws_at_once(seed: int, n: int, count: int, size: int) -> np.ndarray | None:
+    """:func:`minimal_draws` for ``size <= n <= _FLOYD_MAX`` as array operations over all
+    draws; None when a bounded integer would be rejected (then the stream is read otherwise)."""
+    floyd = list(range(n - size, n))
+    # bounded(0) reads nothing: only Floyd's first bound can be 0 (when n == size)
+    highs = np.array([h for h in floyd if h > 0] + list(range(size - 1, 0, -1)), np.uint64)
+    per = len(highs)
+    raw = np.random.PCG64(seed).random_raw((count * per + 1) // 2)
+    values = np.empty((len(raw), 2), np.uint64)
+    values[:, 0] = raw & np.uint64(_MASK32)
+    values[:, 1] = raw >> np.uint64(32)
+    span = highs + np.uint64(1)
+    m = values.ravel()[: count * per].reshape(count, per) * span
+    threshold = (np.uint64(_MASK32) - highs) % span
+    if ((m & np.uint64(_MASK32)) < threshold).any():
+        return None
+    bounded = (m >> np.uint64(32)).astype(np.int64)
+    rows = np.zeros((count, size), np.int64)
+    column = 0
+    for i, j in enumerate(floyd):
+        if j > 0:
+            value = bounded[:, column]
+            column += 1
+            taken = (rows[:, :i] == value[:, None]).any(axis=1)
+            rows[:, i] = np.where(taken, j, value)
+    everyone = np.arange(count)
+    for i in range(size - 1, 0, -1):
+        k = bounded[:, column]
+        column += 1
+        held = rows[everyone, i].copy()
+        rows[everyone, i] = rows[everyone, k]
+        rows[everyone, k] = held
+    return rows.astype(int)

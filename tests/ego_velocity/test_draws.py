@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ego_velocity.draws import _Stream, minimal_draws
+from ego_velocity.draws import _draws_at_once, _Stream, minimal_draws
 
 
 def _choices(seed: int, n: int, count: int, size: int) -> np.ndarray:
@@ -41,3 +41,11 @@ def test_the_streams_bounded_integers_are_the_generators_rejections_included() -
 
 def test_no_draws_is_an_empty_array_of_draws() -> None:
     assert minimal_draws(0, 10, 0).shape == (0, 3)
+
+
+@pytest.mark.parametrize(("seed", "n"), [(1056, 10_000), (3367, 9_999), (7226, 7_919)])
+def test_a_call_that_meets_a_rejection_replays_its_draws_one_by_one_the_same(
+    seed: int, n: int
+) -> None:
+    assert _draws_at_once(seed, n, 60, 3) is None  # these seeds meet one (found by search)
+    assert np.array_equal(minimal_draws(seed, n, 60), _choices(seed, n, 60, 3))

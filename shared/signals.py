@@ -23,7 +23,7 @@ from types import FrameType
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: Seconds after the stop signal before a shutdown still under way writes every thread's stack.
-STACKS_AFTER_S = 60.0
+STACKS_AFTER_S = 25.0  # before the SIGKILL of deploy/'s supervisors (30 s or more)
 
 
 class StopRequested(BaseException):

@@ -21,7 +21,6 @@ import contextlib
 import json
 import logging
 import os
-import signal
 import socket
 import threading
 import time
@@ -32,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 from shared.cli import fail, settings_from_args
 from shared.health import port_number
 from shared.observability import configure_logging, event
+from shared.signals import stop_signals
 
 #: supervision.config.SupervisionConfig.flow_preset's values (a literal so that `visc` starts
 #: without OpenCV; a test keeps them equal).
@@ -42,7 +42,8 @@ if TYPE_CHECKING:
     from supervision import SupervisionConfig
 
 LOG = logging.getLogger("visc.labeler.label")
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+#: A worker's stop waits for the job in hand; its stacks come only near the 300 s deploy/ gives it.
+WORKER_STACKS_AFTER_S = 270.0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg,unused-ignore]
@@ -163,46 +164,42 @@ def run_worker_command(args: argparse.Namespace) -> int:
     section = worker_section(settings, args)
     worker_id = args.worker_id or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
     config = supervision_config(settings, args)
-    try:
-        with (
-            open_catalog(settings.catalog) as catalog,
-            open_store(settings.store) as store,
-            contextlib.ExitStack() as stack,
-        ):
-            metrics = LabelerMetrics()
-            metrics.watch(catalog, section.queue_refresh_s)
-            if section.metrics_port is not None:
-                checks = {"catalog": catalog_check(catalog), "store": store_check(store)}
-                endpoint = stack.enter_context(HealthServer(metrics.registry, checks))
-                port = endpoint.serve(section.metrics_port, section.metrics_host)
-                event(LOG, "metrics_serving", port=port, host=section.metrics_host)
-            worker = LabelWorker(
-                catalog,
-                store,
-                worker_id,
-                labeler=default_labeler(
-                    config,
-                    _odometer(args.odometer),
-                    DriveStates(catalog, store, LABELER_VERSION),
-                    settings.labeler.odometry,
-                ),
-                lease_s=settings.catalog.lease_s,
-                metrics=metrics,
-            )
-            event(LOG, "label_worker_start", worker_id=worker_id,
-                  idle_initial_s=section.idle_initial_s, idle_max_s=section.idle_max_s)  # fmt: skip
-            counts = run_worker(
-                worker,
-                stop,
-                until_empty=args.until_empty,
-                idle_s=section.idle_initial_s,
-                max_idle_s=section.idle_max_s,
-            )
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    with (
+        stop_signals(stop, ignore_repeats=False, stacks_after_s=WORKER_STACKS_AFTER_S),
+        open_catalog(settings.catalog) as catalog,
+        open_store(settings.store) as store,
+        contextlib.ExitStack() as stack,
+    ):
+        metrics = LabelerMetrics()
+        metrics.watch(catalog, section.queue_refresh_s)
+        if section.metrics_port is not None:
+            checks = {"catalog": catalog_check(catalog), "store": store_check(store)}
+            endpoint = stack.enter_context(HealthServer(metrics.registry, checks))
+            port = endpoint.serve(section.metrics_port, section.metrics_host)
+            event(LOG, "metrics_serving", port=port, host=section.metrics_host)
+        worker = LabelWorker(
+            catalog,
+            store,
+            worker_id,
+            labeler=default_labeler(
+                config,
+                _odometer(args.odometer),
+                DriveStates(catalog, store, LABELER_VERSION),
+                settings.labeler.odometry,
+            ),
+            lease_s=settings.catalog.lease_s,
+            metrics=metrics,
+        )
+        event(LOG, "label_worker_start", worker_id=worker_id,
+              idle_initial_s=section.idle_initial_s, idle_max_s=section.idle_max_s)  # fmt: skip
+        counts = run_worker(
+            worker,
+            stop,
+            until_empty=args.until_empty,
+            idle_s=section.idle_initial_s,
+            max_idle_s=section.idle_max_s,
+        )
     event(LOG, "label_worker_stop", worker_id=worker_id, **counts)
     if args.json:
         print(json.dumps({"worker_id": worker_id, **counts}, sort_keys=True))

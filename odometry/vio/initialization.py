@@ -34,7 +34,7 @@ from odometry.vio.imu import ImuStream, gravity_aligned_rotation
 from odometry.vio.params import VioParams
 from odometry.vio.records import FeatureFrame, InitMode, VelocityMeasurement
 from odometry.vio.sfm import window_structure
-from odometry.vio.standstill import feature_motion
+from odometry.vio.standstill import feature_motion, velocity_at_rest
 from odometry.vio.window import refine_window
 
 if TYPE_CHECKING:
@@ -97,7 +97,7 @@ def static_start(
         return None
     near = [m for m in velocities if t0_ns <= m.t_ns <= t1_ns]
     if near:
-        if any(np.linalg.norm(m.v_body) >= 0.1 for m in near):
+        if not all(velocity_at_rest(m, params.rest_velocity_sigmas) for m in near):
             return None
     elif len(frames) >= 2:
         motion = feature_motion(frames[0], frames[-1], params.static_min_tracks)

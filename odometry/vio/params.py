@@ -149,6 +149,15 @@ class VioParams(BaseModel):
         ),
     )
     zero_velocity_sigma: float = Field(0.01, gt=0, description="m/s, stationary constraint")
+    rest_velocity_sigmas: float = Field(
+        0.0,
+        ge=0,
+        description=(
+            "a measured velocity is at rest below 0.1 m/s along the axes it measures to better "
+            "than that, and within this many of its own sigmas along the others (a radar's "
+            "elevation: sigma 0.2 m/s); 0: below 0.1 m/s in all (standstill.velocity_at_rest)"
+        ),
+    )
     velocity_sigma_scale: float = Field(
         1.0, gt=0, description="inflates the given velocity measurement covariances"
     )

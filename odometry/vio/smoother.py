@@ -50,6 +50,7 @@ from odometry.vio.standstill import (
     gyro_bias_sigma,
     steady_imu,
     velocities_at_rest,
+    velocity_at_rest,
     vibrating_standstill,
 )
 from shared.logs import ImuSeries
@@ -516,7 +517,7 @@ def _stationary(
     near = _velocities_in(velocities, vel_times, t0, t1 + 1)
     if near:  # a measured velocity is the most direct evidence
         v = [m.v_body for m in near]
-        if all(np.linalg.norm(x) < 0.1 for x in v):
+        if all(velocity_at_rest(m, params.rest_velocity_sigmas) for m in near):
             return True
         if quiet:  # a quiet IMU's mean rate (< 0.02 rad/s) is no bias a lever arm shows
             return False

@@ -123,6 +123,31 @@ def vibrating_standstill(
     return np.stack([acc.mean(axis=0), gyr.mean(axis=0)])
 
 
+REST_SPEED = 0.1  # m/s: a measured velocity below this is a body at rest
+
+
+def velocity_at_rest(m: VelocityMeasurement, sigmas: float = 0.0) -> bool:
+    """Whether a measured velocity is that of a body at rest: below :data:`REST_SPEED`.
+
+    With ``sigmas`` above zero, only along the principal axes of its covariance whose sigma is
+    below :data:`REST_SPEED` (the sensor tells such a speed from rest there); along the others
+    it need only lie within ``sigmas`` of its own sigma. A radar's vertical axis (its elevation
+    floor, 0.2 m/s) reads ±0.1-0.33 m/s at rest (arterial-car's stops), which the plain test
+    takes for motion, so a quiet IMU at a stop got no standstill factor and the gyro's bias
+    went unmeasured."""
+    v = np.asarray(m.v_body, float)
+    if sigmas <= 0:
+        return float(np.linalg.norm(v)) < REST_SPEED
+    var, axes = np.linalg.eigh(0.5 * (m.covariance + m.covariance.T))
+    along = axes.T @ v
+    sigma = np.sqrt(np.maximum(var, 0.0))
+    poor = sigma >= REST_SPEED
+    return bool(
+        np.linalg.norm(along[~poor]) < REST_SPEED
+        and np.all(np.abs(along[poor]) < sigmas * sigma[poor])
+    )
+
+
 def velocities_at_rest(
     v_body: Sequence[np.ndarray], mean_rate: np.ndarray, max_lever_arm: float
 ) -> bool:

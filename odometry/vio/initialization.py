@@ -4,19 +4,23 @@ start (vision aligned with the preintegrated IMU, then refined by a window bundl
 Static start: a quiet IMU, or (``odometry.vio.standstill``) a still camera over a steady IMU
 that vibrates, whose mean rate is then the gyro bias.
 
-Moving start, VINS-style. The gyro bias comes first (``window_gyro_bias``): up-to-scale
+Moving start, VINS-style. The gyro bias comes first (``window_rotations``): up-to-scale
 structure from vision alone (``odometry.vio.sfm``) and the bias that makes the gyro's rotations
 agree with its rotations (``odometry.vio.gyro_bias``). With the bias-corrected gyro rotations
-trusted, the camera path follows up to scale from
-the bearings alone: with ``d_kj`` the unit bearing of landmark ``j`` in keyframe ``k`` (body-0
-frame), ``d_kj × (L_j − ĉ_k) = 0`` is linear in the centres ``ĉ`` and landmarks ``L``; the
-landmarks are eliminated and the centres are the null vector (reweighted by 1/depth² so the
-residuals are angles). The IMU then ties scale ``s``, the first velocity ``v0`` and gravity ``g0``
-to it: ``s ĉ_k = v0 t_k + ½ g0 t_k² + Δp_k + (ΔR_k − I) t_bc``, with body-velocity measurements
-(radar Doppler) adding ``v0 + g0 t_k = ΔR_k v_k − Δv_k``. When the vehicle accelerates little,
-the scale from this closed form is weak (a constant acceleration is indistinguishable from a
-tilt of gravity), so the window is re-solved by a visual-inertial bundle adjustment from several
-starting scales and the lowest-error solution kept.
+trusted, the camera path follows up to scale from the bearings alone: with ``d_kj`` the unit
+bearing of landmark ``j`` in keyframe ``k`` (body-0 frame), ``d_kj × (L_j − ĉ_k) = 0`` is linear
+in the centres ``ĉ`` and landmarks ``L``; the landmarks are eliminated and the centres are the
+null vector (reweighted by 1/depth² so the residuals are angles). Where that solve refuses (a
+second path nearly as cheap: a slow drone under far points, or rotations the gyro gets wrong),
+the path and rotations are the structure's own (its PnP poses, VINS-Mono's start). The IMU then
+ties scale ``s``, the first velocity ``v0`` and gravity ``g0`` to it:
+``s ĉ_k = v0 t_k + ½ g0 t_k² + Δp_k + (ΔR_k − I) t_bc``, with body-velocity measurements (radar
+Doppler) adding ``v0 + g0 t_k = ΔR_k v_k − Δv_k``. When the vehicle accelerates little, the
+scale from this closed form is weak (a constant acceleration is indistinguishable from a tilt of
+gravity), so the window is re-solved by a visual-inertial bundle adjustment from several
+starting scales; a start needs two of them to agree on a solution at which a fifth of the
+tracks triangulate (:func:`moving_state`), and the smoother takes it only where the start from
+the middle of its window agrees with it (:func:`velocity_disagreement`).
 """
 
 from __future__ import annotations
@@ -42,12 +46,15 @@ if TYPE_CHECKING:
 
 __all__ = [
     "InitialState",
+    "WindowRotations",
     "feature_motion",
+    "hover_state",
     "moving_state",
     "static_start",
     "static_state",
+    "velocity_disagreement",
     "velocity_state",
-    "window_gyro_bias",
+    "window_rotations",
 ]
 
 _MAX_INIT_LANDMARKS = 60
@@ -56,6 +63,12 @@ _SPEED_HYPOTHESES_MS = (2.0, 6.0, 15.0, 0.7)
 #: rad, RMS disagreement of visual and bias-corrected gyro rotations per keyframe interval
 #: beyond which the window's structure is wrong (a good one agrees to about a milliradian)
 _MAX_ROTATION_RMS = 0.01
+#: share of a window's tracks that must triangulate at a refined start: a collapsed scale
+#: leaves almost none (development drones: 0.00-0.17 there, 0.19-0.99 at right starts). A
+#: higher share does not separate right from wrong across drives (drone 24's right structure
+#: starts 0.35-0.54, drone 23 sparse's wrong one 0.60): the smoother checks a start against the
+#: start from the middle of its window instead
+_MIN_TRIANGULATED = 0.2
 
 
 @dataclass(frozen=True)
@@ -121,6 +134,67 @@ def static_state(
     )
 
 
+#: m/s, the velocity prior of a hover start (``hover_state``): a slow drift, not a standstill
+HOVER_VELOCITY_SIGMA = 0.5
+
+
+def hover_state(
+    stream: ImuStream,
+    keyframes: Sequence[FeatureFrame],
+    index: int,
+    T_body_camera: np.ndarray,
+    params: VioParams,
+) -> InitialState | None:
+    """A start at a hover, where a drone drifts too slowly for vision to give a path (the
+    moving start's lot) but neither stands still: over ``init_window_s`` from keyframe
+    ``index`` the features, less the turn the gyro measured, move less than
+    ``moving_init_min_parallax`` (90th percentile, first frame to last, at least
+    ``still_min_tracks`` of them) and the mean specific force is about ``g``. Gravity is the
+    mean specific force (in the first body's axes), the velocity zero within
+    :data:`HOVER_VELOCITY_SIGMA`. A gyro bias shows as a turn the features do not make, so a
+    biased gyro leaves no hover start. None otherwise."""
+    t0 = keyframes[index].t_ns
+    window = [f for f in keyframes[index:] if f.t_ns <= t0 + params.init_window_s * 1e9]
+    t1 = window[-1].t_ns
+    if len(window) < 2 or t1 - t0 < 0.5 * params.init_window_s * 1e9:
+        return None
+    dt, acc, gyr = stream.pieces(t0, t1)
+    R = np.eye(3)
+    force = np.zeros(3)
+    for k in range(len(dt)):
+        force += dt[k] * (R @ acc[k])
+        R = R @ _exp_so3(gyr[k] * dt[k])
+    force /= max(float(np.sum(dt)), 1e-9)
+    g = params.imu.gravity
+    if abs(float(np.linalg.norm(force)) - g) > 0.1 * g:
+        return None
+    R_bc = T_body_camera[:3, :3]
+    first, last = window[0], window[-1]
+    _, ia, ib = np.intersect1d(first.track_ids, last.track_ids, return_indices=True)
+    if len(ia) < params.still_min_tracks:
+        return None
+    rays = np.column_stack([last.xy[ib], np.ones(len(ib))]) @ (R_bc.T @ R @ R_bc).T
+    if np.any(rays[:, 2] <= 0):
+        return None
+    moved = np.linalg.norm(rays[:, :2] / rays[:, 2:3] - first.xy[ia], axis=1)
+    if float(np.percentile(moved, 90)) >= params.moving_init_min_parallax:
+        return None
+    T = np.eye(4)
+    T[:3, :3] = gravity_aligned_rotation(force)
+    zero = np.zeros((1, 3))
+    return InitialState("hover", index, T[None], zero, np.zeros(3), (index,))
+
+
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    """The rotation of the rotation vector ``w`` (Rodrigues)."""
+    theta = float(np.linalg.norm(w))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if theta < 1e-12:
+        return np.eye(3) + K
+    K /= theta
+    return np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * K @ K
+
+
 def velocity_state(
     stream: ImuStream,
     keyframes: Sequence[FeatureFrame],
@@ -160,9 +234,20 @@ def moving_state(
     params: VioParams,
     velocities: Sequence[VelocityMeasurement] = (),
     gyro_bias: np.ndarray | None = None,
+    structure: WindowRotations | None = None,
 ) -> InitialState | None:
     """Align the keyframes ``indices`` (a window) with the IMU, preintegrated about
-    ``gyro_bias`` (None: zero); None when ill-conditioned."""
+    ``gyro_bias`` (None: zero); None when ill-conditioned.
+
+    The up-to-scale camera path comes from the bearings with the gyro's rotations, or, with a
+    ``structure`` (:func:`window_rotations`), is that structure's: its PnP centres and
+    rotations, VINS-Mono's start, which holds where the bearing solve is ambiguous (a slow
+    drone under far points: a second path nearly as cheap) or the gyro's rotations are off
+    (rotor lines folded to a few hertz).
+
+    A start needs two of the refinement's starting scales to reach the same solution, one at
+    which a fifth of the window's tracks triangulate: a scale the IMU cannot pin down (a wrong
+    start) shows as solutions that disagree, or as a collapsed one whose tracks degenerate."""
     if len(indices) < 4:
         return None
     frames = [keyframes[i] for i in indices]
@@ -181,7 +266,12 @@ def moving_state(
     Rk, dpk, dvk, t = np.array(R), np.array(dp), np.array(dv), np.array(tk)
     R_bc, t_bc = T_body_camera[:3, :3], T_body_camera[:3, 3]
 
-    centres = _camera_centres(frames, Rk @ R_bc, params.min_track_length)
+    if structure is None:
+        R_body = Rk  # body k in body 0
+        centres = _camera_centres(frames, Rk @ R_bc, params.min_track_length)
+    else:
+        R_body = np.einsum("ij,kjl,ml->kim", R_bc, structure.R_c0_ck, R_bc)
+        centres = _structure_centres(structure.c_k, R_bc)
     if centres is None:
         return None
     # IMU: s ĉ_k = v0 t_k + ½ g0 t_k² + Δp_k + (ΔR_k − I) t_bc  (camera centre, body-0 frame)
@@ -193,8 +283,7 @@ def moving_state(
     free = _align(centres, t, known, meas, params.imu.gravity, None)
     if free is not None:
         scales.insert(0, free[0])
-    best: tuple[float, np.ndarray, np.ndarray] | None = None
-    speeds: list[float] = []
+    found: list[tuple[float, float, np.ndarray, np.ndarray]] = []  # (speed, error, T, v)
     for scale in scales:
         fit = _align(centres, t, known, meas, params.imu.gravity, scale)
         if fit is None:
@@ -202,33 +291,62 @@ def moving_state(
         _, v0, g0 = fit
         R_w0 = gravity_aligned_rotation(-g0)  # world: gravity along -z, yaw of body 0 is 0
         T = np.tile(np.eye(4), (len(frames), 1, 1))
-        T[:, :3, :3] = R_w0 @ Rk
-        T[:, :3, 3] = (t_bc + scale * centres - Rk @ t_bc) @ R_w0.T
+        T[:, :3, :3] = R_w0 @ R_body
+        T[:, :3, 3] = (t_bc + scale * centres - R_body @ t_bc) @ R_w0.T
         vel = (v0 + g0 * t[:, None] + dvk) @ R_w0.T
         refined = refine_window(stream, pim_params, frames, T_body_camera, params, T, vel, bias)
         if refined is None:
             continue
-        speed = float(np.linalg.norm(refined[1], axis=1).mean())
-        if best is None or refined[2] < best[0]:
-            best = (refined[2], refined[0], refined[1])
-        if any(abs(speed - other) < 0.02 * max(speed, 0.1) for other in speeds):
-            break  # two starting points agree: that minimum is the one
-        speeds.append(speed)
-    if best is None:
+        speed = float(np.linalg.norm(refined.velocity, axis=1).mean())
+        if refined.triangulated < _MIN_TRIANGULATED:
+            continue
+        here = (speed, refined.error, refined.T_world_body, refined.velocity)
+        same = [f for f in found if abs(speed - f[0]) < 0.02 * max(speed, 0.1)]
+        if same:  # two starting points agree: that minimum is the one
+            _, _, T_best, v_best = min([*same, here], key=lambda f: f[1])
+            return InitialState("moving", indices[0], T_best, v_best, bg.copy(), tuple(indices))
+        found.append(here)
+    return None
+
+
+def velocity_disagreement(a: InitialState, b: InitialState) -> float | None:
+    """How far two moving starts disagree on the body velocities of the keyframes both windows
+    hold: the median difference over the median speed of ``a`` (at least 0.1 m/s). Body axes,
+    since each start has its own yaw. None with fewer than four keyframes in common."""
+    common = sorted(set(a.window) & set(b.window))
+    if len(common) < 4:
         return None
-    return InitialState("moving", indices[0], best[1], best[2], bg.copy(), tuple(indices))
+    ia = [a.window.index(k) for k in common]
+    ib = [b.window.index(k) for k in common]
+    va = np.einsum("kji,kj->ki", a.T_world_body[ia, :3, :3], a.velocity[ia])
+    vb = np.einsum("kji,kj->ki", b.T_world_body[ib, :3, :3], b.velocity[ib])
+    speed = max(float(np.median(np.linalg.norm(va, axis=1))), 0.1)
+    return float(np.median(np.linalg.norm(va - vb, axis=1))) / speed
 
 
-def window_gyro_bias(
+@dataclass(frozen=True)
+class WindowRotations:
+    """A window's structure by vision alone: camera rotations ``R_c0_ck`` (W, 3, 3) and centres
+    ``c_k`` (W, 3, up to scale) in the first camera's frame, and the gyro bias that reconciles
+    the gyro with its rotations (None where no constant bias does)."""
+
+    gyro_bias: np.ndarray | None
+    R_c0_ck: np.ndarray
+    c_k: np.ndarray
+
+
+def window_rotations(
     stream: ImuStream,
     keyframes: Sequence[FeatureFrame],
     indices: Sequence[int],
     T_body_camera: np.ndarray,
     params: VioParams,
-) -> np.ndarray | None:
-    """The gyro bias of a VINS-style start of the window ``indices``: up-to-scale structure by
-    vision alone, then the bias that reconciles its rotations with the gyro's. None when the
-    structure fails or the bias cannot reconcile them (a wrong structure)."""
+) -> WindowRotations | None:
+    """The first step of a VINS-style start of the window ``indices``: up-to-scale structure
+    by vision alone and the gyro bias that reconciles its rotations with the gyro's. None when
+    the structure fails; its bias None when the bias cannot reconcile them or is no bias (too
+    large): a wrong structure, or a gyro whose error is no constant, such as rotor lines
+    folded to a few hertz."""
     if len(indices) < 4:
         return None
     frames = [keyframes[i] for i in indices]
@@ -237,8 +355,8 @@ def window_gyro_bias(
         return None
     bias, rms = gyro_bias_from_rotations(stream, frames, structure.R_c0_ck, T_body_camera[:3, :3])
     if rms > _MAX_ROTATION_RMS or np.linalg.norm(bias) > params.still_max_gyro_bias:
-        return None
-    return bias
+        return WindowRotations(None, structure.R_c0_ck, structure.c_k)
+    return WindowRotations(bias, structure.R_c0_ck, structure.c_k)
 
 
 def _align(
@@ -310,6 +428,16 @@ def _camera_centres(
         scale = np.median(np.abs(depth))
         weight = 1.0 / np.maximum(np.abs(depth) / scale, 0.05) ** 2
     return c
+
+
+def _structure_centres(c_k: np.ndarray, R_body_camera: np.ndarray) -> np.ndarray | None:
+    """A structure's camera centres (first camera's frame, up to scale) in body-0 axes, as
+    :func:`_camera_centres` gives them (``ĉ_0 = 0``, ``|ĉ| = 1``); None without a path."""
+    c = (c_k - c_k[0]) @ R_body_camera.T
+    norm = float(np.linalg.norm(c))
+    if not np.isfinite(norm) or norm < 1e-9:
+        return None
+    return c / norm
 
 
 def _reduced_system(

@@ -16,7 +16,7 @@ from odometry.vio.errors import VioInputError
 
 VIO_SCHEMA_VERSION: Final = 1
 DegradedReason = Literal["camera", "imu_gap"]
-InitMode = Literal["static", "velocity", "moving", "prior"]
+InitMode = Literal["static", "velocity", "moving", "hover", "prior"]
 
 
 def _timestamp(name: str, value: object) -> int:

@@ -14,9 +14,10 @@ works after the drive, so every estimate uses past and future measurements alike
 
 from __future__ import annotations
 
+import functools
 import itertools
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import gtsam
 import numpy as np
@@ -27,12 +28,15 @@ from odometry.vio.errors import InitializationError, VioInputError
 from odometry.vio.graph import VisualInertialGraph
 from odometry.vio.imu import ImuStream, preintegration_params
 from odometry.vio.initialization import (
+    HOVER_VELOCITY_SIGMA,
     InitialState,
+    hover_state,
     moving_state,
     static_start,
     static_state,
+    velocity_disagreement,
     velocity_state,
-    window_gyro_bias,
+    window_rotations,
 )
 from odometry.vio.lagged import FixedLagRecorder
 from odometry.vio.noise import ImuNoiseProfile
@@ -55,7 +59,10 @@ from odometry.vio.standstill import (
 )
 from shared.logs import ImuSeries
 
-_INIT_STEP_NS = 1_000_000_000  # a start is tried at keyframes this far apart
+_INIT_STEP_NS = 500_000_000  # a start is tried at keyframes this far apart
+#: a moving start is taken only where the start from the middle of its window, solved on its
+#: own, agrees with it on the body velocities both windows hold, to this share of the speed
+_MAX_START_DISAGREEMENT = 0.15
 
 
 def select_keyframes(frames: Sequence[FeatureFrame], interval_s: float) -> list[int]:
@@ -331,7 +338,7 @@ def _initialise(
     velocities: Sequence[VelocityMeasurement],
     source: str,
 ) -> InitialState:
-    """The first start the log allows, trying a start every second over the whole log.
+    """The first start the log allows, trying a start every half second over the whole log.
 
     At the first keyframe: a standstill (a quiet IMU, or a still camera over a vibrating but
     steady IMU), else measured velocities, else a moving vision–IMU alignment. At later ones
@@ -339,8 +346,11 @@ def _initialise(
     """
     t = np.array([f.t_ns for f in keyframes], np.int64)
     start = 0
+    solved: dict[int, InitialState | None] = {}  # moving starts by keyframe, each solved once
     while True:
-        state = _start_at(stream, pim_params, keyframes, start, T_body_camera, params, velocities)
+        state = _start_at(
+            stream, pim_params, keyframes, start, T_body_camera, params, velocities, solved
+        )
         if state is not None:
             return state
         nxt = int(np.searchsorted(t, t[start] + _INIT_STEP_NS))
@@ -363,11 +373,19 @@ def _start_at(
     T_body_camera: np.ndarray,
     params: VioParams,
     velocities: Sequence[VelocityMeasurement],
+    solved: dict[int, InitialState | None] | None = None,
 ) -> InitialState | None:
-    """A start at keyframe ``i`` (the order of :func:`_initialise`), or None."""
-    tries = (_still_start, _velocity_start, _moving_start)
+    """A start at keyframe ``i`` (the order of :func:`_initialise`), or None; ``solved`` holds
+    the moving starts already solved (by keyframe), so a search solves each once."""
+    moving = functools.partial(_confirmed_moving_start, solved={} if solved is None else solved)
+    tries: tuple[Callable[..., InitialState | None], ...] = (
+        _still_start,
+        _velocity_start,
+        moving,
+        _hover_start,
+    )
     if i > 0:
-        tries = (_moving_start, _still_start, _velocity_start)
+        tries = (moving, _still_start, _velocity_start, _hover_start)
     for attempt in tries:
         state = attempt(stream, pim_params, keyframes, i, T_body_camera, params, velocities)
         if state is not None:
@@ -411,6 +429,55 @@ def _velocity_start(
     return velocity_state(stream, keyframes, i, params.init_window_s, velocities)
 
 
+def _hover_start(
+    stream: ImuStream,
+    pim_params: gtsam.PreintegrationCombinedParams,
+    keyframes: Sequence[FeatureFrame],
+    i: int,
+    T_body_camera: np.ndarray,
+    params: VioParams,
+    velocities: Sequence[VelocityMeasurement],
+) -> InitialState | None:
+    return hover_state(stream, keyframes, i, T_body_camera, params)
+
+
+def _confirmed_moving_start(
+    stream: ImuStream,
+    pim_params: gtsam.PreintegrationCombinedParams,
+    keyframes: Sequence[FeatureFrame],
+    i: int,
+    T_body_camera: np.ndarray,
+    params: VioParams,
+    velocities: Sequence[VelocityMeasurement],
+    solved: dict[int, InitialState | None],
+) -> InitialState | None:
+    """The moving start at keyframe ``i`` where the start from the middle of its window agrees
+    with it (:data:`_MAX_START_DISAGREEMENT`). A scale the IMU cannot pin down lands each
+    window in its own wrong minimum, while the right one is the same from either window; the
+    second window shares only half the first's frames, so it cannot simply inherit its error."""
+
+    def at(k: int) -> InitialState | None:
+        if k not in solved:
+            solved[k] = _moving_start(
+                stream, pim_params, keyframes, k, T_body_camera, params, velocities
+            )
+        return solved[k]
+
+    state = at(i)
+    if state is None:
+        return None
+    t = np.array([f.t_ns for f in keyframes], np.int64)
+    first, last = t[state.window[0]], t[state.window[-1]]
+    middle = int(np.searchsorted(t, first + (last - first) // 2))
+    later = at(middle) if middle < len(t) else None
+    if later is None:
+        return None
+    disagreement = velocity_disagreement(state, later)
+    if disagreement is None or disagreement > _MAX_START_DISAGREEMENT:
+        return None
+    return state
+
+
 def _moving_start(
     stream: ImuStream,
     pim_params: gtsam.PreintegrationCombinedParams,
@@ -429,12 +496,14 @@ def _moving_start(
     length = params.moving_init_window_s
     while length <= params.max_init_window_s + 1e-9:
         idx = [j for j in range(i, len(t)) if t[j] <= t[i] + int(length * 1e9)]
-        bias = window_gyro_bias(stream, keyframes, idx, T_body_camera, params)
+        found = window_rotations(stream, keyframes, idx, T_body_camera, params)
+        bias = None if found is None else found.gyro_bias
         if bias is not None and np.linalg.norm(bias) <= params.moving_init_min_gyro_bias:
             bias = None
-        state = moving_state(
-            stream, pim_params, keyframes, idx, T_body_camera, params, velocities, bias
-        )
+        args = (stream, pim_params, keyframes, idx, T_body_camera, params, velocities, bias)
+        state = moving_state(*args)  # the bearings with the gyro's rotations
+        if state is None and found is not None:
+            state = moving_state(*args, found)  # else the structure's path and rotations
         if state is not None:
             return state
         if idx[-1] == len(t) - 1:
@@ -451,7 +520,11 @@ def _add_priors(graph: VisualInertialGraph, init: InitialState, params: VioParam
             X(k), gtsam.Pose3(init.T_world_body[0]), gtsam.noiseModel.Diagonal.Sigmas(pose_sigma)
         )
     )
-    v_sigma = {"static": params.zero_velocity_sigma, "velocity": 0.1}.get(init.mode, 1.0)
+    v_sigma = {
+        "static": params.zero_velocity_sigma,
+        "velocity": 0.1,
+        "hover": HOVER_VELOCITY_SIGMA,
+    }.get(init.mode, 1.0)
     graph.add(
         gtsam.PriorFactorVector(
             V(k), init.velocity[0], gtsam.noiseModel.Isotropic.Sigma(3, v_sigma)

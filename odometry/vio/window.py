@@ -10,6 +10,7 @@ trap the solver in a wrong minimum.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
@@ -21,6 +22,17 @@ from odometry.vio.records import FeatureFrame
 
 SCALE_HYPOTHESES = (1.0,)
 _MAX_WINDOW_TRACKS = 80
+
+
+@dataclass(frozen=True)
+class RefinedWindow:
+    """A window's bundle adjustment: poses (W, 4, 4), velocities (W, 3), its error per factor
+    (:func:`_score`) and the share of its tracks that triangulate at the solution."""
+
+    T_world_body: np.ndarray
+    velocity: np.ndarray
+    error: float
+    triangulated: float
 
 
 def smart_factor(
@@ -47,9 +59,9 @@ def refine_window(
     T_world_body: np.ndarray,
     velocity: np.ndarray,
     bias: gtsam.imuBias.ConstantBias | None = None,
-) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """Refined (poses (W, 4, 4), velocities (W, 3), error per factor) or None if it fails;
-    the IMU is preintegrated about ``bias`` (None: zero), which is also the bias prior."""
+) -> RefinedWindow | None:
+    """The refined window, or None if it fails; the IMU is preintegrated about ``bias``
+    (None: zero), which is also the bias prior."""
     graph = gtsam.NonlinearFactorGraph()
     body_P_camera = gtsam.Pose3(T_body_camera)
     prior = bias if bias is not None else gtsam.imuBias.ConstantBias()
@@ -85,7 +97,7 @@ def refine_window(
         gtsam.PriorFactorConstantBias(B(0), prior, gtsam.noiseModel.Diagonal.Sigmas(bias_sigma))
     )
 
-    best: tuple[np.ndarray, np.ndarray, float] | None = None
+    best: RefinedWindow | None = None
     origin = T_world_body[0, :3, 3]
     for s in SCALE_HYPOTHESES:
         values = gtsam.Values()
@@ -101,22 +113,27 @@ def refine_window(
             result = gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
         except RuntimeError:
             continue
-        err = _score(graph, result)
-        if best is None or err < best[2]:
+        err, triangulated = _score(graph, result)
+        if best is None or err < best.error:
             poses = np.array([result.atPose3(X(k)).matrix() for k in range(len(frames))])
             vels = np.array([result.atVector(V(k)) for k in range(len(frames))])
-            best = (poses, vels, err)
+            best = RefinedWindow(poses, vels, err, triangulated)
     return best
 
 
-def _score(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> float:
-    """Error per factor, where a track that cannot be triangulated costs as much as the median
-    track that can: a collapsed scale makes tracks degenerate, which must not look cheap."""
+def _score(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> tuple[float, float]:
+    """(error per factor, share of tracks triangulated), where a track that cannot be
+    triangulated costs as much as the median track that can: a collapsed scale makes tracks
+    degenerate, which must not look cheap."""
     total = 0.0
+    tracks = valid = 0
     for i in range(graph.size()):
         f = graph.at(i)
-        if isinstance(f, gtsam.SmartProjectionPoseFactorCal3_S2) and not f.point(values).valid():
-            total += f.size() - 1.5  # the expected error of a track of f.size() observations
-        else:
-            total += f.error(values)
-    return total / max(graph.size(), 1)
+        if isinstance(f, gtsam.SmartProjectionPoseFactorCal3_S2):
+            tracks += 1
+            if not f.point(values).valid():
+                total += f.size() - 1.5  # the expected error of a track of f.size() observations
+                continue
+            valid += 1
+        total += f.error(values)
+    return total / max(graph.size(), 1), valid / max(tracks, 1)

@@ -17,6 +17,13 @@ from odometry.vio import (
     estimate_trajectory,
 )
 from odometry.vio.gyro_bias import gyro_bias_from_rotations
+from odometry.vio.imu import preintegration_params
+from odometry.vio.initialization import (
+    InitialState,
+    moving_state,
+    velocity_disagreement,
+    window_rotations,
+)
 from odometry.vio.records import VelocityMeasurement
 from odometry.vio.sfm import window_structure
 from odometry.vio.smoother import select_keyframes
@@ -29,7 +36,7 @@ from odometry.vio.standstill import (
 from shared.geometry import rotation_angle
 from shared.logs import ImuSeries
 from shared.metrics import ate
-from tests.labeler.synthetic import SyntheticDrive, car_motion, drone_motion, make_drive
+from tests.labeler.synthetic import Motion, SyntheticDrive, car_motion, drone_motion, make_drive
 
 FAST = VioParams(covariances=False)
 BIAS = (0.0, 0.02, 0.08)  # rad/s, the real log's (MicroEuroc: 0.08 about one axis)
@@ -157,6 +164,81 @@ def test_moving_start_with_15_tracks_and_a_gyro_bias_starts_within_two_seconds()
     assert ate(traj.positions, _truth_positions(drive, traj.t_ns)) < 0.05
 
 
+def test_rotor_lines_folded_to_a_few_hertz_leave_the_moving_start_right() -> None:
+    # a 100 Hz IMU under rotors at 96 and 192 Hz: the lines fold to 4 and 8 Hz, a rotation
+    # error of milliradians per keyframe interval that no constant bias absorbs
+    drive = make_drive(
+        drone_motion(3), seconds=8.0, imu_hz=100.0, camera_hz=20, max_features=60, **NOISE
+    )
+    imu = _vibrating(drive, accel_std=0.7, gyro_std=0.06, lines=((96.0, 1.0), (192.0, 0.6)))
+    traj = estimate_trajectory(imu, drive.frames, drive.T_body_camera, FAST)
+    assert traj.init_mode == "moving"
+    assert traj.stats["init_delay_s"] <= 2.0
+    assert ate(traj.positions, _truth_positions(drive, traj.t_ns)) < 0.15  # was 1.65 m
+
+
+def test_a_window_under_rotor_lines_starts_from_its_structure_at_the_true_speed() -> None:
+    # the same rotor lines: the window's own structure (PnP path and rotations) gives the path,
+    # and two starting scales of the refinement agree on the truth's speed
+    drive = make_drive(
+        drone_motion(3), seconds=4.0, imu_hz=100.0, camera_hz=20, max_features=60, **NOISE
+    )
+    imu = _vibrating(drive, accel_std=0.7, gyro_std=0.06, lines=((96.0, 1.0), (192.0, 0.6)))
+    kf = select_keyframes(drive.frames, FAST.keyframe_interval_s)
+    keyframes = [drive.frames[i] for i in kf]
+    window = [k for k, i in enumerate(kf) if drive.frames[i].t_ns <= drive.frames[0].t_ns + 3e9]
+    stream = ImuStream(imu)
+    found = window_rotations(stream, keyframes, window, drive.T_body_camera, FAST)
+    assert found is not None
+    pim = preintegration_params(FAST.imu)
+    args = (stream, pim, keyframes, window, drive.T_body_camera, FAST)
+    assert moving_state(*args) is None  # the bearings with the gyro's rotations refuse
+    state = moving_state(*args, (), None, found)
+    assert state is not None
+    assert state.mode == "moving"
+    truth = np.linalg.norm(drive.gt_v[[kf[k] for k in window]], axis=1).mean()
+    speed = np.linalg.norm(state.velocity, axis=1).mean()
+    assert abs(speed / truth - 1.0) < 0.15  # a wrong scale is off by a factor (7.5 % here)
+
+
+def test_a_window_without_acceleration_is_refused_not_started_at_a_wrong_scale() -> None:
+    # straight and level at a constant 1.5 m/s: the IMU cannot tell the scale
+    still_motion = Motion(np.zeros((6, 1)), np.ones((6, 1)), np.zeros((6, 1)), speed=1.5)
+    drive = make_drive(still_motion, seconds=4.0, camera_hz=10, **NOISE)
+    keyframes = [drive.frames[i] for i in select_keyframes(drive.frames, FAST.keyframe_interval_s)]
+    pim = preintegration_params(FAST.imu)
+    window = list(range(31))
+    stream = ImuStream(drive.imu)
+    state = moving_state(stream, pim, keyframes, window, drive.T_body_camera, FAST)
+    assert state is None  # before: a start at 5 m/s
+
+
+def _start_of(window: tuple[int, ...], yaw: float, body_v: np.ndarray) -> InitialState:
+    """A moving start over keyframes ``window`` whose bodies face ``yaw`` and move at
+    ``body_v`` (W, 3) in their own axes."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.tile(np.eye(4), (len(window), 1, 1))
+    T[:, :3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    v = np.einsum("kij,kj->ki", T[:, :3, :3], body_v)
+    return InitialState("moving", window[0], T, v, np.zeros(3), window)
+
+
+def test_two_starts_agree_in_body_axes_whatever_their_yaw_and_a_wrong_scale_shows() -> None:
+    body_v = np.column_stack([np.linspace(0.5, 1.5, 12), np.full(12, 0.2), np.zeros(12)])
+    first = _start_of(tuple(range(12)), 0.0, body_v)
+    # the window from the middle: keyframes 6..17, its own yaw (each start has yaw 0 at its
+    # first keyframe), the same body velocities where the two overlap
+    later_v = np.vstack([body_v[6:], body_v[-1:].repeat(6, axis=0)])
+    later = _start_of(tuple(range(6, 18)), 1.3, later_v)
+    assert velocity_disagreement(first, later) == pytest.approx(0.0, abs=1e-12)
+    too_fast = _start_of(tuple(range(6, 18)), 1.3, 1.3 * later_v)
+    disagreement = velocity_disagreement(first, too_fast)
+    assert disagreement is not None
+    assert disagreement == pytest.approx(0.3)  # 30 % of the speed there
+    apart = _start_of(tuple(range(10, 22)), 0.0, body_v)
+    assert velocity_disagreement(first, apart) is None  # two keyframes in common are too few
+
+
 def test_structure_rotations_give_the_gyro_bias() -> None:
     drive = make_drive(drone_motion(2), seconds=3.0, camera_hz=10, gyro_bias=BIAS, **NOISE)
     frames = drive.frames
@@ -189,7 +271,7 @@ def test_a_log_that_cannot_start_keeps_a_clear_error() -> None:
     with pytest.raises(InitializationError, match="could not initialise: no standstill"):
         estimate_trajectory(drive.imu, blind, drive.T_body_camera, FAST, source="drive.mcap")
     kf = select_keyframes(blind, FAST.keyframe_interval_s)
-    assert len(kf) > 40  # there were keyframes to search, every second of them
+    assert len(kf) > 40  # there were keyframes to search, every half second of them
 
 
 def test_standstill_factors_hold_a_vibrating_standstill_that_vision_alone_cannot(

@@ -96,6 +96,18 @@ CAUSAL_ACCEL_BIAS_PRIOR_SIGMA = {False: 0.05}  # use_doppler -> m/s²
 # 9.1 -> 9.9 (drone 23), 6.4 -> 6.4 (drone 23 smoke). The lag stays CAUSAL_LAG_S (a keyframe's
 # state is then the window's solve 1 s after its time, while it is still inside).
 CAUSAL_WINDOW_S = {False: 2.0}  # use_doppler -> s
+# How often the causal window is anchored per Doppler mode (s; absent: never): the window's
+# keyframe graph over the whole past solved as one batch, the window's newest velocity held to
+# that solve's (VioParams.window_anchor_interval_s, odometry.vio.anchor). Measured without
+# Doppler on development drives only (urban-car 11-16 smoke, 60 s; every 1 s from 5 s on,
+# 0.05 m/s, 5 LM iterations, one setting tried; stage (b) at 543cdbb's constants): the VIO's
+# scale walk went (car 12 smoke's speed 1.20 of the truth's by its end -> within 0.97-1.02,
+# car 11 smoke's 0.94 -> 0.98), VIO RTE mean 0.0526 -> 0.0285 m and fused RTE 0.0246 ->
+# 0.0172 m, but the VIO's ATE worse on car 13, 15 and 16 smoke (0.83 -> 2.06 m on car 16) and
+# fused/VIO worse on 5 of 6 drives (car 13 smoke 0.647 -> 0.734, above the paper's 0.66), at
+# about 5x the VIO's time. So no mode uses it by default (BENCHMARKS.md, "Causal odometry
+# (the paper's Table III)").
+CAUSAL_ANCHOR_INTERVAL_S: dict[bool, float] = {}  # use_doppler -> s
 # Stage (b)'s two constants per Doppler mode and lag (s), for its forward (causal) filter,
 # fitted against ground truth on calibration drives only (car 13 and drone 23, clear and with
 # smoke 0.5) by `python bench/bench_odometry_causal.py --calibrate --doppler --lag S LOGS
@@ -178,6 +190,7 @@ def causal_settings(
             "retriangulation_passes": 0,
             "covariances": False,
             "window_outlier_threshold": CAUSAL_WINDOW_OUTLIER_THRESHOLD,
+            "window_anchor_interval_s": CAUSAL_ANCHOR_INTERVAL_S.get(use_doppler, 0.0),
         }
     )
     return settings.model_copy(

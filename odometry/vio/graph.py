@@ -24,6 +24,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, L, V, X
 
+from odometry.vio.anchor import ANCHOR_AFTER_S, past_solve, velocity_prior
 from odometry.vio.divergence import MAX_SPEED_MS, runaway
 from odometry.vio.params import VioParams
 from odometry.vio.records import FeatureFrame
@@ -108,11 +109,15 @@ class VisualInertialGraph:
         self.landmark_views: dict[int, list[tuple[int, np.ndarray]]] = {}  # -> (keyframe, xy)
         self.velocity_records: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         self.n_landmarks = 0
+        self.window_landmarks: set[int] = set()  # landmarks the causal window was given
         self.n_projections = 0
         self.window_outliers: set[int] = set()  # landmarks the window rejected
         self.runaways = 0  # causal window restarts after a runaway solve
         self.steadied = 0  # indeterminate causal steps solved again with weak priors
         self._to_remove: list[int] = []  # the window's factor slots to remove at its next step
+        self.anchors = 0  # velocity anchors from a solve of all past factors (anchor.py)
+        self._anchored_s = -np.inf
+        self._anchor_values: gtsam.Values | None = None
 
     def add(self, factor: gtsam.NonlinearFactor, causal: bool = True) -> None:
         """Queue a factor for the whole-log solve and, if ``causal``, for the next window step."""
@@ -254,6 +259,7 @@ class VisualInertialGraph:
         self.n_landmarks += 1
         if causal:
             self.insert(L(j), point, self.now_s)
+            self.window_landmarks.add(j)
         self.values.insert(L(j), point)
         self.landmark_factors[j] = [len(self.factors)]
         self.add(gtsam.PriorFactorPoint3(L(j), point, self.landmark_prior), causal)
@@ -291,7 +297,33 @@ class VisualInertialGraph:
         self.values.insert_or_assign(estimate)
         if self.params.window_outlier_threshold > 0:
             self._reject_window_outliers(estimate)
+        if self.params.causal_output and self.params.window_anchor_interval_s > 0:
+            self._anchor(estimate)
         return estimate
+
+    def _anchor(self, estimate: gtsam.Values) -> None:
+        """Every ``window_anchor_interval_s`` (from :data:`ANCHOR_AFTER_S` on), solve every
+        factor so far as one batch and hold the window's newest velocity to that solve's at the
+        next step (:mod:`odometry.vio.anchor`)."""
+        p = self.params
+        due = self._anchored_s + p.window_anchor_interval_s - 0.5 * p.keyframe_interval_s
+        k = self.latest
+        if self.now_s < ANCHOR_AFTER_S - 0.5 * p.keyframe_interval_s or self.now_s < due:
+            return
+        if not estimate.exists(V(k)):
+            return
+        self._anchored_s = self.now_s
+        start = gtsam.Values(self.values)
+        if self._anchor_values is not None:  # the last batch solve, then the window's newer one
+            start.update(self._anchor_values)
+            start.update(estimate)
+        full, _ = self.pruned(start, window_only=True)
+        self._anchor_values = past_solve(full, start, p.window_anchor_iterations)
+        if self._anchor_values is None:
+            return
+        velocity = self._anchor_values.atVector(V(k))
+        self.new_factors.add(velocity_prior(V(k), velocity, p.window_anchor_sigma))
+        self.anchors += 1
 
     def _reject_window_outliers(self, estimate: gtsam.Values) -> None:
         """VINS-Fusion's outlier rejection in the causal window: each landmark the window
@@ -355,17 +387,22 @@ class VisualInertialGraph:
         self.velocity_records.append(record)
         self.new_factors.add(_velocity_prior(*record, R_world_body))
 
-    def pruned(self, values: gtsam.Values) -> tuple[gtsam.NonlinearFactorGraph, int]:
+    def pruned(
+        self, values: gtsam.Values, window_only: bool = False
+    ) -> tuple[gtsam.NonlinearFactorGraph, int]:
         """Every factor except those of landmarks that reproject badly at ``values`` (behind a
         camera, or a median reprojection error over the outlier threshold); also returns how
         many landmarks were left out. A landmark on a moving object or a mistracked feature
-        would otherwise pull the whole solution."""
+        would otherwise pull the whole solution. ``window_only`` also leaves out the landmarks
+        the causal window never held or rejected (its factors over the whole past)."""
         drop: set[int] = set()
         ids, counts, errors = self._errors(values)
         medians = group_medians(counts, errors)
         kept = dict(zip(ids, (medians <= self.params.outlier_threshold).tolist(), strict=True))
         for j, idx in self.landmark_factors.items():
-            if not kept.get(j, False):  # no views, a view not finite, or a bad median
+            bad = not kept.get(j, False)  # no views, a view not finite, or a bad median
+            outside = j not in self.window_landmarks or j in self.window_outliers
+            if bad or (window_only and outside):
                 drop.update(idx)
         graph = gtsam.NonlinearFactorGraph()
         for i, factor in enumerate(self.factors):

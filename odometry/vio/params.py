@@ -197,6 +197,22 @@ class VioParams(BaseModel):
             "which prunes by outlier_threshold after its whole-log solve)"
         ),
     )
+    window_anchor_interval_s: float = Field(
+        0.0,
+        ge=0,
+        description=(
+            "with causal_output: every this many seconds (from 5 s on) the window's factors "
+            "over the whole past are solved as one batch and the window's newest velocity is "
+            "held to that solve's (odometry.vio.anchor; causal: no datum after that keyframe); "
+            "0: never"
+        ),
+    )
+    window_anchor_sigma: float = Field(
+        0.05, gt=0, description="m/s, the window's prior on the anchored velocity"
+    )
+    window_anchor_iterations: int = Field(
+        5, ge=1, description="Levenberg–Marquardt iterations of each anchoring batch solve"
+    )
     final_batch_iterations: int = Field(
         20, ge=0, description="Levenberg–Marquardt iterations of the hindsight pass (0: none)"
     )

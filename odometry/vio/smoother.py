@@ -257,6 +257,7 @@ def estimate_trajectory(
         stats["window_outliers"] = float(len(graph.window_outliers))
         stats["diverged_steps"] = float(graph.runaways)
         stats["window_steadied"] = float(graph.steadied)
+        stats["window_anchors"] = float(graph.anchors)
     else:
         causal = {
             k: (result.atPose3(X(k)).matrix(), result.atVector(V(k)), result.atConstantBias(B(k)))

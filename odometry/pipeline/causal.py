@@ -101,12 +101,13 @@ CAUSAL_WINDOW_S = {False: 2.0}  # use_doppler -> s
 # that solve's (VioParams.window_anchor_interval_s, odometry.vio.anchor). Measured without
 # Doppler on development drives only (urban-car 11-16 smoke, 60 s; every 1 s from 5 s on,
 # 0.05 m/s, 5 LM iterations, one setting tried; stage (b) at 543cdbb's constants): the VIO's
-# scale walk went (car 12 smoke's speed 1.20 of the truth's by its end -> within 0.97-1.02,
-# car 11 smoke's 0.94 -> 0.98), VIO RTE mean 0.0526 -> 0.0285 m and fused RTE 0.0246 ->
+# scale walk mostly went (car 12 smoke's speed over the truth's per 5 s at 40-55 s 1.06 /
+# 1.10 / 1.20 -> 1.02 / 1.02 / 0.99, car 11 smoke's lowest 0.94 -> 0.97; car 16 smoke's
+# worse, 0.98 -> 0.85 at 25-30 s), VIO RTE mean 0.0526 -> 0.0285 m and fused RTE 0.0246 ->
 # 0.0172 m, but the VIO's ATE worse on car 13, 15 and 16 smoke (0.83 -> 2.06 m on car 16) and
-# fused/VIO worse on 5 of 6 drives (car 13 smoke 0.647 -> 0.734, above the paper's 0.66), at
-# about 5x the VIO's time. So no mode uses it by default (BENCHMARKS.md, "Causal odometry
-# (the paper's Table III)").
+# fused/VIO worse on 5 of 6 drives (car 13 smoke 0.647 -> 0.734, above the paper's 0.66; 0.754
+# with stage (b) refitted for it), at about 5x the VIO's time. So no mode uses it by default
+# (BENCHMARKS.md, "Causal odometry (the paper's Table III)").
 CAUSAL_ANCHOR_INTERVAL_S: dict[bool, float] = {}  # use_doppler -> s
 # Stage (b)'s two constants per Doppler mode and lag (s), for its forward (causal) filter,
 # fitted against ground truth on calibration drives only (car 13 and drone 23, clear and with

@@ -4,6 +4,11 @@ start (vision aligned with the preintegrated IMU, then refined by a window bundl
 Static start: a quiet IMU, or (``odometry.vio.standstill``) a still camera over a steady IMU
 that vibrates, whose mean rate is then the gyro bias.
 
+Hover start (:func:`hover_state`), where no moving start is found: a drone that holds its place
+turns, so its camera is not still, but less the gyro's turn its features barely move; it
+starts level on the mean specific force with a loose zero velocity, and the window finds the
+scale once it accelerates.
+
 Moving start, VINS-style. The gyro bias comes first (``window_rotations``): up-to-scale
 structure from vision alone (``odometry.vio.sfm``) and the bias that makes the gyro's rotations
 agree with its rotations (``odometry.vio.gyro_bias``). With the bias-corrected gyro rotations

@@ -170,8 +170,10 @@ class VioTrajectory:
             rotation (rad) first, then translation (m) — gtsam's Pose3 ordering.
         degraded: intervals where the camera was blind or the IMU had gaps.
         init_mode: ``static`` (zero-velocity start), ``velocity`` (measured body velocity and
-            gravity from the accelerometer), ``moving`` (vision-IMU alignment) or ``prior``
-            (a state carried from the previous segment, ``odometry.vio.prior``).
+            gravity from the accelerometer), ``moving`` (vision-IMU alignment), ``hover`` (a
+            drone drifting too slowly for vision to give a path: gravity from the accelerometer,
+            a loose zero velocity) or ``prior`` (a state carried from the previous segment,
+            ``odometry.vio.prior``).
         stats: counts and timings of the solve (keyframes, factors, seconds).
         lagged: with ``VioParams.causal_output`` and a ``causal_lag_s`` above zero, each
             keyframe as re-solved up to that lag later (:class:`LaggedStates`); else None.

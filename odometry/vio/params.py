@@ -155,7 +155,9 @@ class VioParams(BaseModel):
         description=(
             "a measured velocity is at rest below 0.1 m/s along the axes it measures to better "
             "than that, and within this many of its own sigmas along the others (a radar's "
-            "elevation: sigma 0.2 m/s); 0: below 0.1 m/s in all (standstill.velocity_at_rest)"
+            "elevation: sigma 0.2 m/s), and in hindsight runs those of the next "
+            "static_window_s as well (a smooth start); 0: below 0.1 m/s in all, no look-ahead "
+            "(standstill.velocity_at_rest)"
         ),
     )
     velocity_sigma_scale: float = Field(

@@ -84,3 +84,23 @@ def test_a_quiet_stop_with_a_noisy_vertical_doppler_is_held_still() -> None:
         else:  # the failure this guards against: the stop drifts, the bias goes unmeasured
             assert drift > drift_m
             assert error > bias_err
+
+
+def test_in_hindsight_a_smooth_start_is_no_rest_though_its_first_readings_are() -> None:
+    from odometry.vio.smoother import _rest_ahead
+
+    # urban-car 700's start: forward readings 0.016-0.094 m/s (under 0.1), then faster
+    times = np.arange(10, dtype=np.int64) * 100_000_000
+    forward = [0.0, 0.0, 0.0, 0.0, 0.016, 0.038, 0.049, 0.08, 0.13, 0.2]
+    velocities = [
+        VelocityMeasurement(int(t), np.array([v, 0.0, 0.2]), RADAR_COV)
+        for t, v in zip(times, forward, strict=True)
+    ]
+    hindsight = VioParams(rest_velocity_sigmas=3.0)
+    at = int(times[3])  # the window up to here is at rest; the next half-second is not
+    assert not _rest_ahead(velocities, times, at, hindsight)
+    assert _rest_ahead(
+        velocities, times, int(times[0]) - 1, hindsight.model_copy(update={"static_window_s": 0.35})
+    )  # the readings ahead all at rest
+    assert _rest_ahead(velocities, times, at, hindsight.model_copy(update={"causal_output": True}))
+    assert _rest_ahead(velocities, times, at, VioParams())  # the old rule: no look-ahead

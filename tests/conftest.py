@@ -14,7 +14,9 @@ import os
 for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
+import threading
 import uuid
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -95,3 +97,22 @@ def worker_id(request: pytest.FixtureRequest) -> str:
     """
     workerinput: dict[str, Any] = getattr(request.config, "workerinput", {})
     return str(workerinput.get("workerid", "master"))
+
+
+@pytest.fixture(autouse=True)
+def _main_thread_niceness() -> Iterator[None]:
+    """Give the worker's main thread back the niceness it had before each test.
+
+    A command run in-process lowers its own thread's priority as it would its process's
+    (``visc edge label`` adds ``edge.labelling.nice``, 10, each run): without this, the worker
+    and every process it starts afterwards (ingest replicas, routers: a child inherits the
+    thread's niceness) ran the rest of the suite at niceness 19, starved by the other worker.
+    """
+    tid = threading.get_native_id()
+    before = os.getpriority(os.PRIO_PROCESS, tid)
+    yield
+    if os.getpriority(os.PRIO_PROCESS, tid) != before:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, before)
+        except PermissionError:  # lowering niceness needs CAP_SYS_NICE (root in CI)
+            warnings.warn("a test raised the main thread's niceness; it stays", stacklevel=1)

@@ -18,14 +18,8 @@ from shared.logs import ImuSeries
 from shared.metrics import ate
 from tests.labeler.synthetic import car_motion, make_drive
 from tests.odometry.vio.noise import NOISE
+from tests.odometry.vio.test_causal_output import CAUSAL
 
-CAUSAL = VioParams(
-    causal_output=True,
-    update_every=1,
-    final_batch_iterations=0,
-    retriangulation_passes=0,
-    covariances=False,
-)
 ANCHORED = CAUSAL.model_copy(update={"window_anchor_interval_s": 1.0})
 
 

@@ -11,7 +11,6 @@ import pytest
 
 from labeler.worker import Labeler, LabelWorker, Status, default_labeler, run_worker
 from odometry.settings import OdometrySettings
-from odometry.vio import InitializationError
 from shared.catalog import Catalog, JobState, LogRecord, open_catalog
 from shared.config import CatalogSettings
 from shared.labels import CAMERA_BLIND, NO_DYNAMIC, RADAR_GAP, LabelShard, read_shard
@@ -158,13 +157,16 @@ def test_the_default_labeler_labels_with_the_odometry_pipeline(
 
 
 def test_the_default_labeler_runs_the_odometry_settings_it_is_given(drive: Drive) -> None:
-    """``labeler.odometry`` reaches the worker's labelling: this 2.4 s drone log starts its VIO
-    from the radar's Doppler, and without Doppler it cannot start at all."""
+    """``labeler.odometry`` reaches the worker's labelling: without the radar's Doppler (a
+    factor of the default VIO) this 2.4 s drone log is labelled from another trajectory."""
     fast = SupervisionConfig(flow_preset="fast")
-    assert len(default_labeler(fast)(drive.mcap, VEHICLE, "drone-log-6")) > 10
+    with_doppler = default_labeler(fast)(drive.mcap, VEHICLE, "drone-log-6")
     without = default_labeler(fast, settings=OdometrySettings(use_doppler=False))
-    with pytest.raises(InitializationError, match="could not initialise"):
-        without(drive.mcap, VEHICLE, "drone-log-6")
+    no_doppler = without(drive.mcap, VEHICLE, "drone-log-6")
+    assert len(with_doppler) > 10
+    assert len(no_doppler) > 10
+    a, b = with_doppler.arrays["pair_T_21"], no_doppler.arrays["pair_T_21"]
+    assert a.shape != b.shape or not np.allclose(a, b, rtol=0, atol=1e-9)
 
 
 def test_logs_missing_things_give_flagged_labels_or_a_clear_failure_never_a_crash(

@@ -45,6 +45,7 @@ from odometry.vio.records import FeatureFrame, InitMode, VelocityMeasurement
 from odometry.vio.sfm import window_structure
 from odometry.vio.standstill import feature_motion, velocity_at_rest
 from odometry.vio.window import refine_window
+from shared.geometry import so3_exp
 
 if TYPE_CHECKING:
     from odometry.vio.prior import PriorSigmas
@@ -168,7 +169,7 @@ def hover_state(
     force = np.zeros(3)
     for k in range(len(dt)):
         force += dt[k] * (R @ acc[k])
-        R = R @ _exp_so3(gyr[k] * dt[k])
+        R = R @ so3_exp(gyr[k] * dt[k])
     force /= max(float(np.sum(dt)), 1e-9)
     g = params.imu.gravity
     if abs(float(np.linalg.norm(force)) - g) > 0.1 * g:
@@ -188,16 +189,6 @@ def hover_state(
     T[:3, :3] = gravity_aligned_rotation(force)
     zero = np.zeros((1, 3))
     return InitialState("hover", index, T[None], zero, np.zeros(3), (index,))
-
-
-def _exp_so3(w: np.ndarray) -> np.ndarray:
-    """The rotation of the rotation vector ``w`` (Rodrigues)."""
-    theta = float(np.linalg.norm(w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if theta < 1e-12:
-        return np.eye(3) + K
-    K /= theta
-    return np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * K @ K
 
 
 def velocity_state(

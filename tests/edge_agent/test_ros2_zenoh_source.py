@@ -192,14 +192,19 @@ def test_a_full_queue_drops_and_counts_instead_of_blocking_zenoh(
 ) -> None:
     for running in run_source(endpoint, pause_s=0.3, queue_size=2):
         wait_live(publisher, running)
-        for i in range(50):
-            publish(publisher, IMU_TOPIC, IMU_TYPE, imu(T0 + i, i), i)
-        wait_until(
-            lambda: running.source.dropped.get("queue_full", 0) > 0,  # noqa: B023 (runs once)
-            timeout_s=20.0,
-            message="the queue filled",
-        )
-        assert running.roles().count("imu") + running.source.dropped["queue_full"] <= 50
+        sent = 0
+
+        def flood() -> bool:
+            """50 IMU messages more (the IMU subscription is declared apart from /tf_static's,
+            which wait_live saw: until it is live at the router, puts find no subscriber)."""
+            nonlocal sent
+            for _ in range(50):
+                publish(publisher, IMU_TOPIC, IMU_TYPE, imu(T0 + sent, sent), sent)
+                sent += 1
+            return running.source.dropped.get("queue_full", 0) > 0  # noqa: B023 (runs once)
+
+        wait_until(flood, timeout_s=20.0, message="the queue filled")
+        assert running.roles().count("imu") + running.source.dropped["queue_full"] <= sent
 
 
 def test_reorder_hands_on_in_time_order_across_topics_and_drops_what_is_late() -> None:

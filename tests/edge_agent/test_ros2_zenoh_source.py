@@ -195,8 +195,9 @@ def test_a_full_queue_drops_and_counts_instead_of_blocking_zenoh(
         sent = 0
 
         def flood() -> bool:
-            """50 IMU messages more (the IMU subscription is declared apart from /tf_static's,
-            which wait_live saw: until it is live at the router, puts find no subscriber)."""
+            """50 IMU messages more. Stamped 1 ns apart they wait in the source's reorder
+            window, so the source drains its queue without the consumer's pauses: one burst
+            fills the 2 places only if it comes faster than the source decodes."""
             nonlocal sent
             for _ in range(50):
                 publish(publisher, IMU_TOPIC, IMU_TYPE, imu(T0 + sent, sent), sent)

@@ -45,7 +45,6 @@ from odometry.vio.records import FeatureFrame, InitMode, VelocityMeasurement
 from odometry.vio.sfm import window_structure
 from odometry.vio.standstill import feature_motion, velocity_at_rest
 from odometry.vio.window import refine_window
-from shared.geometry import so3_exp
 
 if TYPE_CHECKING:
     from odometry.vio.prior import PriorSigmas
@@ -146,6 +145,7 @@ HOVER_VELOCITY_SIGMA = 0.5
 
 def hover_state(
     stream: ImuStream,
+    pim_params: gtsam.PreintegrationCombinedParams,
     keyframes: Sequence[FeatureFrame],
     index: int,
     T_body_camera: np.ndarray,
@@ -164,13 +164,10 @@ def hover_state(
     t1 = window[-1].t_ns
     if len(window) < 2 or t1 - t0 < 0.5 * params.init_window_s * 1e9:
         return None
-    dt, acc, gyr = stream.pieces(t0, t1)
-    R = np.eye(3)
-    force = np.zeros(3)
-    for k in range(len(dt)):
-        force += dt[k] * (R @ acc[k])
-        R = R @ so3_exp(gyr[k] * dt[k])
-    force /= max(float(np.sum(dt)), 1e-9)
+    # the gyro's turn over the window and its mean specific force in the first body's axes
+    pim = stream.preintegrate(pim_params, t0, t1, gtsam.imuBias.ConstantBias())
+    R = pim.deltaRij().matrix()
+    force = pim.deltaVij() / max(pim.deltaTij(), 1e-9)
     g = params.imu.gravity
     if abs(float(np.linalg.norm(force)) - g) > 0.1 * g:
         return None

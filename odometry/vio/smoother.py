@@ -439,7 +439,7 @@ def _hover_start(
     params: VioParams,
     velocities: Sequence[VelocityMeasurement],
 ) -> InitialState | None:
-    return hover_state(stream, keyframes, i, T_body_camera, params)
+    return hover_state(stream, pim_params, keyframes, i, T_body_camera, params)
 
 
 def _confirmed_moving_start(

@@ -9,12 +9,14 @@ from typing import Any
 import numpy as np
 
 from odometry.vio import ImuStream, VioParams, estimate_trajectory
+from odometry.vio.imu import preintegration_params
 from odometry.vio.initialization import hover_state
 from odometry.vio.smoother import select_keyframes
 from shared.metrics import ate
 from tests.labeler.synthetic import Motion, SyntheticDrive, drone_motion, make_drive
 
 FAST = VioParams(covariances=False)
+PIM = preintegration_params(FAST.imu)
 NOISE: dict[str, Any] = {"pixel_sigma": 0.7, "accel_noise": 1.7e-3, "gyro_noise": 2.4e-4}
 
 
@@ -38,7 +40,7 @@ def _tilt_deg(R_est: np.ndarray, R_true: np.ndarray) -> float:
 
 def test_a_hovering_drone_that_turns_starts_level_at_rest() -> None:
     drive = make_drive(_hover(), seconds=3.0, camera_hz=20, max_features=30, **NOISE)
-    state = hover_state(ImuStream(drive.imu), _keyframes(drive), 0, drive.T_body_camera, FAST)
+    state = hover_state(ImuStream(drive.imu), PIM, _keyframes(drive), 0, drive.T_body_camera, FAST)
     assert state is not None
     assert state.mode == "hover"
     assert np.allclose(state.velocity, 0.0)
@@ -49,7 +51,7 @@ def test_a_hovering_drone_that_turns_starts_level_at_rest() -> None:
 def test_a_moving_drone_is_no_hover() -> None:
     drive = make_drive(drone_motion(2), seconds=3.0, camera_hz=20, max_features=30, **NOISE)
     keyframes = _keyframes(drive)
-    assert hover_state(ImuStream(drive.imu), keyframes, 0, drive.T_body_camera, FAST) is None
+    assert hover_state(ImuStream(drive.imu), PIM, keyframes, 0, drive.T_body_camera, FAST) is None
 
 
 def test_a_biased_gyro_turns_where_the_features_do_not_so_it_is_no_hover() -> None:
@@ -57,7 +59,7 @@ def test_a_biased_gyro_turns_where_the_features_do_not_so_it_is_no_hover() -> No
         _hover(), seconds=3.0, camera_hz=20, max_features=30, gyro_bias=(0.0, 0.02, 0.08), **NOISE
     )
     keyframes = _keyframes(drive)
-    assert hover_state(ImuStream(drive.imu), keyframes, 0, drive.T_body_camera, FAST) is None
+    assert hover_state(ImuStream(drive.imu), PIM, keyframes, 0, drive.T_body_camera, FAST) is None
 
 
 def test_a_hovering_drone_starts_at_its_first_keyframe_and_holds_its_place() -> None:

@@ -61,10 +61,8 @@ def stop_signals(
     to stderr; leaving the ``with`` cancels that.
     """
     state = StopState()
-    armed = False
 
     def handle(signum: int, _frame: FrameType | None) -> None:
-        nonlocal armed
         if ignore_repeats:
             for sig in STOP_SIGNALS:
                 signal.signal(sig, signal.SIG_IGN)
@@ -72,7 +70,6 @@ def stop_signals(
         state.signal_name = signal.Signals(signum).name
         if first and stacks_after_s is not None:
             faulthandler.dump_traceback_later(stacks_after_s, exit=False)
-            armed = True
         if event is None:
             raise StopRequested(state.signal_name)
         event.set()
@@ -83,7 +80,7 @@ def stop_signals(
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        if armed:
+        if stacks_after_s is not None and state.signal_name is not None:  # it was armed
             faulthandler.cancel_dump_traceback_later()
 
 

@@ -106,8 +106,7 @@ class Process:
             try:
                 self.proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=30)
+                self.kill()
             raise AssertionError(
                 f"{self.name} did not stop within {START_TIMEOUT_S:g}s of SIGTERM; the end of "
                 f"its log (with the stacks of its threads at SIGABRT):\n{self.output()[-20000:]}"

@@ -19,6 +19,15 @@ _MASK32 = 0xFFFFFFFF
 _FLOYD_MAX = 10_000  # numpy's choice samples by Floyd's method up to here (always for few)
 
 
+def _uint32s(raw: np.ndarray) -> np.ndarray:
+    """The 32-bit outputs of 64-bit outputs ``raw`` as ``next_uint32`` gives them: the low half
+    of each, then its high half."""
+    halves = np.empty((len(raw), 2), np.uint64)
+    halves[:, 0] = raw & np.uint64(_MASK32)
+    halves[:, 1] = raw >> np.uint64(32)
+    return halves.ravel()
+
+
 class _Stream:
     """The 32-bit outputs of a PCG64 generator, in the order ``next_uint32`` gives them (the
     low half of each 64-bit output, then its high half)."""
@@ -30,11 +39,7 @@ class _Stream:
         self._more(expected)
 
     def _more(self, count: int) -> None:
-        raw = self._bits.random_raw((count + 1) // 2)
-        halves = np.empty((len(raw), 2), np.uint64)
-        halves[:, 0] = raw & np.uint64(_MASK32)
-        halves[:, 1] = raw >> np.uint64(32)
-        self._values += halves.ravel().tolist()
+        self._values += _uint32s(self._bits.random_raw((count + 1) // 2)).tolist()
 
     def next(self) -> int:
         if self._at == len(self._values):
@@ -90,12 +95,9 @@ def _draws_at_once(seed: int, n: int, count: int, size: int) -> np.ndarray | Non
     # bounded(0) reads nothing: only Floyd's first bound can be 0 (when n == size)
     highs = np.array([h for h in floyd if h > 0] + list(range(size - 1, 0, -1)), np.uint64)
     per = len(highs)
-    raw = np.random.PCG64(seed).random_raw((count * per + 1) // 2)
-    values = np.empty((len(raw), 2), np.uint64)
-    values[:, 0] = raw & np.uint64(_MASK32)
-    values[:, 1] = raw >> np.uint64(32)
+    values = _uint32s(np.random.PCG64(seed).random_raw((count * per + 1) // 2))
     span = highs + np.uint64(1)
-    m = values.ravel()[: count * per].reshape(count, per) * span
+    m = values[: count * per].reshape(count, per) * span
     threshold = (np.uint64(_MASK32) - highs) % span
     if ((m & np.uint64(_MASK32)) < threshold).any():
         return None

@@ -12,3 +12,5 @@ NOISE: dict[str, Any] = {
     "gyro_bias": (2e-3, -1e-3, 1.5e-3),
     "max_features": 100,
 }
+#: The same sensor noise without the biases (drives whose tests set the biases themselves).
+UNBIASED: dict[str, Any] = {k: NOISE[k] for k in ("pixel_sigma", "accel_noise", "gyro_noise")}

@@ -4,8 +4,6 @@ drives with a known answer)."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from odometry.vio import ImuStream, VioParams, estimate_trajectory
@@ -14,10 +12,10 @@ from odometry.vio.initialization import hover_state
 from odometry.vio.smoother import select_keyframes
 from shared.metrics import ate
 from tests.labeler.synthetic import Motion, SyntheticDrive, drone_motion, make_drive
+from tests.odometry.vio.noise import UNBIASED as NOISE
 
 FAST = VioParams(covariances=False)
 PIM = preintegration_params(FAST.imu)
-NOISE: dict[str, Any] = {"pixel_sigma": 0.7, "accel_noise": 1.7e-3, "gyro_noise": 2.4e-4}
 
 
 def _hover(seed: int = 1) -> Motion:

@@ -4,8 +4,6 @@ that cannot start at all (synthetic drives with a known answer)."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import pytest
 
@@ -37,10 +35,10 @@ from shared.geometry import rotation_angle
 from shared.logs import ImuSeries
 from shared.metrics import ate
 from tests.labeler.synthetic import Motion, SyntheticDrive, car_motion, drone_motion, make_drive
+from tests.odometry.vio.noise import UNBIASED as NOISE
 
 FAST = VioParams(covariances=False)
 BIAS = (0.0, 0.02, 0.08)  # rad/s, the real log's (MicroEuroc: 0.08 about one axis)
-NOISE: dict[str, Any] = {"pixel_sigma": 0.7, "accel_noise": 1.7e-3, "gyro_noise": 2.4e-4}
 
 
 def _vibrating(

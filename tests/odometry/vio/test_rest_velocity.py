@@ -11,9 +11,9 @@ from odometry.vio import VioParams, estimate_trajectory
 from odometry.vio.records import VelocityMeasurement
 from odometry.vio.standstill import REST_SPEED, velocity_at_rest
 from tests.labeler.synthetic import SyntheticDrive, car_motion, make_drive
+from tests.odometry.vio.noise import UNBIASED as NOISE
 
 RADAR_COV = np.diag([0.05**2, 0.05**2, 0.2**2])  # the Doppler's floors: 0.05 m/s, 0.2 vertical
-NOISE: dict[str, Any] = {"pixel_sigma": 0.7, "accel_noise": 1.7e-3, "gyro_noise": 2.4e-4}
 
 
 def _measured(v: list[float], cov: np.ndarray = RADAR_COV) -> VelocityMeasurement:
